@@ -1,0 +1,224 @@
+"""Physical parameters of the quadrotor + cable + payload system.
+
+This module is the single place where physical constants live. Everything else (the MuJoCo
+model, the analytic model, planner limits, controller feed-forward, EKF) reads them back from a
+:class:`SystemParams` instance instead of copying numbers.
+
+Default profile: a Hummingbird-class quadrotor (AscTec Hummingbird: 0.5 kg, 0.17 m arms,
+inertia diag(2.32e-3, 2.32e-3, 4e-3) kg m^2) carrying a 0.15 kg payload on a 0.6 m cable.
+Each motor gives up to 4.5 N, so the loaded thrust-to-weight ratio is 18 N / 6.38 N = 2.82.
+
+Units are SI throughout. Quaternions are MuJoCo's (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+
+G = 9.81  # m/s^2, gravity along -e3 of the inertial frame (z up)
+
+
+def _check_finite(name: str, value: Any) -> None:
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+
+
+def _check_positive(name: str, value: float) -> None:
+    _check_finite(name, value)
+    if not value > 0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+
+
+def _check_vec(name: str, value: Any, n: int) -> tuple[float, ...]:
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a sequence of {n} numbers, got {value!r}") from exc
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have {n} elements, got {value!r}")
+    _check_finite(name, arr)
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class SystemParams:
+    """Quadrotor, cable and payload. Frozen and validated on construction.
+
+    Attributes:
+        m_Q: quadrotor mass [kg].
+        inertia: quadrotor inertia about its centre of mass in the body frame [kg m^2], either the
+            3 diagonal entries or the 9 entries of the full symmetric matrix (row-major).
+        arm_length: distance from the centre to each rotor [m]; rotors in X layout at 45 deg.
+        thrust_min, thrust_max: per-motor thrust limits [N].
+        yaw_torque_coeff: reaction torque per unit thrust of a rotor [m] (torque = c * thrust).
+        motor_tau: first-order motor time constant [s]; 0 disables the lag.
+        m_L: payload mass [kg].
+        cable_length: cable length l [m] (maximum distance from the attachment to the payload).
+        payload_radius: radius of the payload sphere [m] (also the radius of its tag).
+        attach_offset: cable attachment point on the quadrotor in the body frame [m]. The
+            analytic model assumes the attachment at the centre of mass (the default).
+        camera_pos: camera centre in the body frame [m].
+        camera_quat: camera orientation in the body frame, MuJoCo camera convention (looks along
+            its own -z, image up along +y), (w, x, y, z). Identity = looking straight down.
+        imu_pos: IMU site in the body frame [m].
+        g: gravity [m/s^2].
+        frame_radius, frame_height: collision box of the quadrotor frame (half extents) [m].
+    """
+
+    m_Q: float = 0.5
+    inertia: tuple[float, ...] = (2.32e-3, 2.32e-3, 4.0e-3)
+    arm_length: float = 0.17
+    thrust_min: float = 0.0
+    thrust_max: float = 4.5
+    yaw_torque_coeff: float = 0.016
+    motor_tau: float = 0.02
+    m_L: float = 0.15
+    cable_length: float = 0.6
+    payload_radius: float = 0.03
+    attach_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    camera_pos: tuple[float, float, float] = (0.0, 0.0, -0.04)
+    camera_quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    imu_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    g: float = G
+    frame_radius: float = 0.2
+    frame_height: float = 0.03
+    _J: Any = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("m_Q", "arm_length", "thrust_max", "m_L", "cable_length", "payload_radius",
+                     "g", "frame_radius", "frame_height"):
+            _check_positive(name, getattr(self, name))
+        for name in ("thrust_min", "yaw_torque_coeff", "motor_tau"):
+            _check_finite(name, getattr(self, name))
+        if self.thrust_min < 0:
+            raise ValueError(f"thrust_min must be >= 0, got {self.thrust_min!r}")
+        if self.motor_tau < 0:
+            raise ValueError(f"motor_tau must be >= 0 (0 disables the lag), got {self.motor_tau!r}")
+        if self.yaw_torque_coeff < 0:
+            raise ValueError(f"yaw_torque_coeff must be >= 0, got {self.yaw_torque_coeff!r}")
+        if not self.thrust_max > self.thrust_min:
+            raise ValueError(
+                f"thrust_max ({self.thrust_max!r}) must exceed thrust_min ({self.thrust_min!r})"
+            )
+        for name in ("attach_offset", "camera_pos", "imu_pos"):
+            object.__setattr__(self, name, _check_vec(name, getattr(self, name), 3))
+        q = np.asarray(_check_vec("camera_quat", self.camera_quat, 4))
+        if not abs(np.linalg.norm(q) - 1.0) < 1e-6:
+            raise ValueError(f"camera_quat must be a unit quaternion (w, x, y, z), got {self.camera_quat!r}")
+        object.__setattr__(self, "camera_quat", tuple(float(v) for v in q))
+        # Inertia: 3 diagonal entries or a full symmetric 3x3.
+        try:
+            inertia = np.asarray(self.inertia, dtype=float).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"inertia must be 3 or 9 numbers, got {self.inertia!r}") from exc
+        _check_finite("inertia", inertia)
+        if inertia.size == 3:
+            J = np.diag(inertia)
+        elif inertia.size == 9:
+            J = inertia.reshape(3, 3)
+            if not np.allclose(J, J.T, rtol=0, atol=1e-12):
+                raise ValueError(f"inertia must be symmetric, got {self.inertia!r}")
+        else:
+            raise ValueError(f"inertia must be 3 or 9 numbers, got {self.inertia!r}")
+        eig = np.linalg.eigvalsh(J)
+        if not eig.min() > 0:
+            raise ValueError(f"inertia must be positive definite, eigenvalues {eig.tolist()}")
+        # Principal moments must satisfy the triangle inequality of a physical rigid body.
+        if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
+            raise ValueError(f"inertia violates the triangle inequality, eigenvalues {eig.tolist()}")
+        object.__setattr__(self, "inertia", tuple(float(v) for v in inertia))
+        J.setflags(write=False)
+        object.__setattr__(self, "_J", J)
+        weight = self.m_total * self.g
+        if 4 * self.thrust_max <= weight:
+            raise ValueError(
+                f"thrust_max={self.thrust_max!r} N per motor cannot hover the loaded vehicle: "
+                f"4 x {self.thrust_max} N <= (m_Q + m_L) g = {weight:.3f} N"
+            )
+        if 4 * self.thrust_min >= weight:
+            raise ValueError(
+                f"thrust_min={self.thrust_min!r} N per motor exceeds the hover thrust {weight / 4:.3f} N"
+            )
+
+    # Derived quantities (read these instead of recomputing them elsewhere).
+    @property
+    def J(self) -> np.ndarray:
+        """Inertia matrix (3x3, read-only)."""
+        return self._J
+
+    @property
+    def m_total(self) -> float:
+        return self.m_Q + self.m_L
+
+    @property
+    def l(self) -> float:  # noqa: E743 - the paper's symbol
+        return self.cable_length
+
+    @property
+    def hover_thrust(self) -> float:
+        """Collective thrust that hovers the loaded vehicle [N]."""
+        return self.m_total * self.g
+
+    @property
+    def f_max(self) -> float:
+        """Largest collective thrust [N]."""
+        return 4 * self.thrust_max
+
+    @property
+    def f_min(self) -> float:
+        return 4 * self.thrust_min
+
+    @property
+    def thrust_to_weight(self) -> float:
+        return self.f_max / self.hover_thrust
+
+    @property
+    def swing_frequency(self) -> float:
+        """Small-angle pendulum frequency of the free system [rad/s]: sqrt(g (m_Q+m_L)/(m_Q l))."""
+        return math.sqrt(self.g * self.m_total / (self.m_Q * self.cable_length))
+
+    @property
+    def rotor_positions(self) -> np.ndarray:
+        """Rotor centres in the body frame, X layout: front-left, back-left, back-right, front-right."""
+        a = self.arm_length / math.sqrt(2.0)
+        return np.array([[a, a, 0.0], [-a, a, 0.0], [-a, -a, 0.0], [a, -a, 0.0]])
+
+    @property
+    def rotor_spin(self) -> np.ndarray:
+        """Spin direction of each rotor (+1 counter-clockwise seen from above).
+
+        A counter-clockwise rotor pushes a clockwise reaction torque, -c * thrust about body z.
+        """
+        return np.array([1.0, -1.0, 1.0, -1.0])
+
+    @property
+    def allocation_matrix(self) -> np.ndarray:
+        """Maps the 4 rotor thrusts to [f, Mx, My, Mz] (collective thrust, body moments)."""
+        r = self.rotor_positions
+        c = self.yaw_torque_coeff
+        return np.vstack([np.ones(4), r[:, 1], -r[:, 0], -c * self.rotor_spin])
+
+    def replace(self, **changes: Any) -> SystemParams:
+        """A validated copy with some fields changed."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("_J", None)
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SystemParams:
+        names = {f.name for f in fields(cls) if f.init}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown SystemParams fields: {sorted(unknown)}")
+        return cls(**d)
+
+
+DEFAULT_PARAMS = SystemParams()
