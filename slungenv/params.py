@@ -59,7 +59,9 @@ class SystemParams:
         motor_tau: first-order motor time constant [s]; 0 disables the lag.
         m_L: payload mass [kg].
         cable_length: cable length l [m] (maximum distance from the attachment to the payload).
-        payload_radius: radius of the payload sphere [m] (also the radius of its tag).
+        payload_radius: radius of the payload sphere [m].
+        tag_radius: outer radius of the circular tag on top of the payload [m]: a black disk
+            with a concentric white centre of radius ``tag_inner_ratio * tag_radius`` (WhyCon-like).
         attach_offset: cable attachment point on the quadrotor in the body frame [m]. The
             analytic model assumes the attachment at the centre of mass (the default).
         camera_pos: camera centre in the body frame [m].
@@ -80,6 +82,8 @@ class SystemParams:
     m_L: float = 0.15
     cable_length: float = 0.6
     payload_radius: float = 0.03
+    tag_radius: float = 0.04
+    tag_inner_ratio: float = 0.5
     attach_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     camera_pos: tuple[float, float, float] = (0.0, 0.0, -0.04)
     camera_quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
@@ -91,7 +95,7 @@ class SystemParams:
 
     def __post_init__(self) -> None:
         for name in ("m_Q", "arm_length", "thrust_max", "m_L", "cable_length", "payload_radius",
-                     "g", "frame_radius", "frame_height"):
+                     "tag_radius", "g", "frame_radius", "frame_height"):
             _check_positive(name, getattr(self, name))
         for name in ("thrust_min", "yaw_torque_coeff", "motor_tau"):
             _check_finite(name, getattr(self, name))
@@ -105,6 +109,8 @@ class SystemParams:
             raise ValueError(
                 f"thrust_max ({self.thrust_max!r}) must exceed thrust_min ({self.thrust_min!r})"
             )
+        if not 0 < self.tag_inner_ratio < 1:
+            raise ValueError(f"tag_inner_ratio must be in (0, 1), got {self.tag_inner_ratio!r}")
         for name in ("attach_offset", "camera_pos", "imu_pos"):
             object.__setattr__(self, name, _check_vec(name, getattr(self, name), 3))
         q = np.asarray(_check_vec("camera_quat", self.camera_quat, 4))
