@@ -1,0 +1,339 @@
+"""Simulator: MuJoCo stepping of the quadrotor + cable + payload with named state readouts.
+
+The physics (model contents, integrator, cable constraint and their tolerances) is described in
+:mod:`slungenv.model`. This class adds the edges to the rest of the package:
+
+* inputs: rotor thrusts [N] (:meth:`Simulator.step_motors`) or a collective thrust and body
+  moment (:meth:`Simulator.step_wrench`, through :func:`slungenv.control.allocation.allocate`,
+  whose saturation policy is: exact if feasible, else yaw is given up first, then the collective
+  is shifted, and roll/pitch are scaled only as a last resort; every rotor stays in its limits);
+* outputs: :class:`slungenv.state.SlungState` in the package conventions (z up, ``p`` from the
+  quadrotor to the payload, ``R`` body-to-world, ``Omega`` in the body frame), IMU readings and
+  rendered images.
+
+Cable geometry is measured from the attachment site: ``p = (x_L - x_A) / |x_L - x_A|`` with
+``x_A = x_Q + R attach_offset`` and ``p_dot`` the tangential relative velocity divided by the
+distance. With the default ``attach_offset = 0`` (the analytic model's assumption) this is
+``p = (x_L - x_Q) / |x_L - x_Q|`` and a taut state has ``x_Q = x_L - l p``.
+
+Readouts are exact at the current time: ``mj_step`` leaves forces, sensors and the constraint
+force of the *previous* state in ``data``, so readouts that need them run one ``mj_forward``
+first (once per step, only if read). ``mj_forward`` does not change the trajectory: the next
+``mj_step`` recomputes the same quantities from the same state.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from slungenv.control.allocation import allocate, allocation_inverse
+from slungenv.geometry import quat_to_rotmat, rotmat_to_quat
+from slungenv.model import (
+    ACCEL_SENSOR,
+    ATTACH_SITE,
+    CABLE_TENDON,
+    CABLE_TENDON_GROUP,
+    DEFAULT_TIMESTEP,
+    DOWNWARD_CAMERA,
+    GYRO_SENSOR,
+    HOVER_KEY,
+    PAYLOAD_BODY,
+    QUAD_BODY,
+    TRACK_CAMERA,
+    Box,
+    build_model,
+)
+from slungenv.params import DEFAULT_PARAMS, SystemParams
+from slungenv.state import SlungState
+
+_LIMIT_TENDON = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON)
+_WARNING_NAMES = [w.name for w in sorted(mujoco.mjtWarning.__members__.values(), key=int)
+                  if w.name != "mjNWARNING"]
+
+
+class SimulationError(RuntimeError):
+    """MuJoCo raised a warning (unstable or invalid simulation); the data must be reset."""
+
+
+class Simulator:
+    """MuJoCo simulation of the quadrotor with a cable-suspended payload.
+
+    Args:
+        params: physical parameters (the model is built from them, :func:`slungenv.model.build_model`).
+        timestep: physics timestep [s].
+        obstacles: static boxes (:class:`slungenv.model.Box`) added to the world.
+        camera_fovy: vertical field of view of the downward camera [deg].
+
+    Attributes:
+        params, model, data: the parameters and the MuJoCo model and data.
+        dt: physics timestep [s] (``model.opt.timestep``).
+    """
+
+    def __init__(self, params: SystemParams = DEFAULT_PARAMS, *, timestep: float = DEFAULT_TIMESTEP,
+                 obstacles: Sequence[Box] = (), camera_fovy: float = 140.0) -> None:
+        self.params = params
+        self.model = build_model(params, timestep=timestep, obstacles=obstacles,
+                                 camera_fovy=camera_fovy)
+        self.data = mujoco.MjData(self.model)
+        self.dt = float(self.model.opt.timestep)
+        m = self.model
+        name2id = mujoco.mj_name2id
+        quad = name2id(m, mujoco.mjtObj.mjOBJ_BODY, QUAD_BODY)
+        load = name2id(m, mujoco.mjtObj.mjOBJ_BODY, PAYLOAD_BODY)
+        jq, jl = m.body_jntadr[quad], m.body_jntadr[load]
+        self._qQ, self._qL = int(m.jnt_qposadr[jq]), int(m.jnt_qposadr[jl])
+        self._vQ, self._vL = int(m.jnt_dofadr[jq]), int(m.jnt_dofadr[jl])
+        self._tendon = name2id(m, mujoco.mjtObj.mjOBJ_TENDON, CABLE_TENDON)
+        self._attach = np.array(m.site_pos[name2id(m, mujoco.mjtObj.mjOBJ_SITE, ATTACH_SITE)])
+        self._has_offset = bool(np.any(self._attach != 0.0))
+        gyro = name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, GYRO_SENSOR)
+        acc = name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, ACCEL_SENSOR)
+        self._gyro = slice(int(m.sensor_adr[gyro]), int(m.sensor_adr[gyro]) + 3)
+        self._acc = slice(int(m.sensor_adr[acc]), int(m.sensor_adr[acc]) + 3)
+        self._key = name2id(m, mujoco.mjtObj.mjOBJ_KEY, HOVER_KEY)
+        self._lo, self._hi = params.thrust_min, params.thrust_max
+        self._Ainv = allocation_inverse(params)
+        self._hover_u = np.full(4, params.hover_thrust / 4.0)
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._stale = False  # True when data holds forces/sensors of the previous state
+        self.reset()
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, state: SlungState | None = None,
+              motor_thrusts: Sequence[float] | np.ndarray | None = None) -> SlungState:
+        """Set the state and return it as read back from MuJoCo.
+
+        Args:
+            state: ``None`` for the ``hover`` keyframe. A state with ``x_Q`` and ``v_Q`` ``None``
+                is taut: the attachment is put at ``x_L - l p`` moving with ``v_L - l p_dot``.
+                With both given, the cable may be slack (the attachment-payload distance must
+                not exceed ``l``). The payload starts unrotated and not spinning.
+            motor_thrusts: actual (filtered) rotor thrusts [N] at the start, each within the
+                limits; default ``hover_thrust / 4`` each. The command starts equal to them.
+        """
+        m, d, prm = self.model, self.data, self.params
+        mujoco.mj_resetDataKeyframe(m, d, self._key)
+        if state is not None:
+            if not isinstance(state, SlungState):
+                raise TypeError(f"state must be a SlungState or None, got {type(state).__name__}")
+            if (state.x_Q is None) != (state.v_Q is None):
+                raise ValueError("state: give both x_Q and v_Q (possibly slack) or neither (taut)")
+            R = state.R
+            r_A = R @ self._attach  # attachment offset in the world frame
+            w_A = R @ np.cross(state.Omega, self._attach)  # its velocity relative to the COM
+            if state.x_Q is None:
+                p_dot = state.p_dot - (state.p_dot @ state.p) * state.p
+                x_Q = state.x_L - prm.l * state.p - r_A
+                v_Q = state.v_L - prm.l * p_dot - w_A
+            else:
+                x_Q, v_Q = state.x_Q, state.v_Q
+                dist = float(np.linalg.norm(state.x_L - (x_Q + r_A)))
+                if dist > prm.l * (1 + 1e-9) + 1e-12:
+                    raise ValueError(f"state: attachment-payload distance {dist:.9g} m exceeds "
+                                     f"the cable length {prm.l!r} m")
+            qQ, qL, vQ, vL = self._qQ, self._qL, self._vQ, self._vL
+            d.qpos[qQ:qQ + 3] = x_Q
+            d.qpos[qQ + 3:qQ + 7] = rotmat_to_quat(R)
+            d.qpos[qL:qL + 3] = state.x_L
+            d.qpos[qL + 3:qL + 7] = (1.0, 0.0, 0.0, 0.0)
+            d.qvel[vQ:vQ + 3] = v_Q
+            d.qvel[vQ + 3:vQ + 6] = state.Omega  # free joint: angular velocity in the body frame
+            d.qvel[vL:vL + 3] = state.v_L
+            d.qvel[vL + 3:vL + 6] = 0.0
+            d.time = float(state.t)
+        if motor_thrusts is None:
+            u = self._hover_u
+        else:
+            u = self._thrusts(motor_thrusts)
+            if np.any(u < self._lo) or np.any(u > self._hi):
+                raise ValueError(f"motor_thrusts must lie in [{self._lo}, {self._hi}] N, got {u.tolist()}")
+        d.ctrl[:] = u
+        if m.na:
+            d.act[:] = u
+        mujoco.mj_forward(m, d)
+        self._stale = False
+        self._check_warnings()
+        return self.state
+
+    # ------------------------------------------------------------------ stepping
+    @staticmethod
+    def _thrusts(thrusts: Sequence[float] | np.ndarray) -> np.ndarray:
+        try:
+            u = np.asarray(thrusts, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"thrusts must be 4 numbers, got {thrusts!r}") from exc
+        if u.shape != (4,):
+            raise ValueError(f"thrusts must have shape (4,), got shape {u.shape}: {thrusts!r}")
+        if not np.isfinite(u).all():
+            raise ValueError(f"thrusts must be finite, got {u.tolist()}")
+        return u
+
+    @staticmethod
+    def _check_nsteps(nsteps: int) -> int:
+        if isinstance(nsteps, bool) or not isinstance(nsteps, (int, np.integer)) or nsteps < 1:
+            raise ValueError(f"nsteps must be an integer >= 1, got {nsteps!r}")
+        return int(nsteps)
+
+    def step_motors(self, thrusts: Sequence[float] | np.ndarray, nsteps: int = 1) -> None:
+        """Command rotor thrusts [N] (clipped to the limits) and hold them for ``nsteps`` steps.
+
+        With ``motor_tau > 0`` the actual thrusts follow the command through the first-order lag.
+        Raises ValueError for a wrong shape or non-finite value, SimulationError on a MuJoCo
+        warning.
+        """
+        u = self._thrusts(thrusts)
+        n = self._check_nsteps(nsteps)
+        np.clip(u, self._lo, self._hi, out=self.data.ctrl)
+        mujoco.mj_step(self.model, self.data, n)
+        self._stale = True
+        self._check_warnings()
+
+    def step_wrench(self, f: float, M: Sequence[float] | np.ndarray, nsteps: int = 1) -> np.ndarray:
+        """Command a collective thrust ``f`` [N] and body moment ``M`` [N m] for ``nsteps`` steps.
+
+        The rotor thrusts come from :func:`slungenv.control.allocation.allocate` (saturation
+        policy in its module docstring); they are returned.
+        """
+        M = np.asarray(M, dtype=float)
+        if M.shape != (3,):
+            raise ValueError(f"M must have shape (3,), got shape {M.shape}: {M!r}")
+        try:
+            f = float(f)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"f must be a number, got {f!r}") from exc
+        if not (math.isfinite(f) and np.isfinite(M).all()):
+            raise ValueError(f"f and M must be finite, got f={f!r}, M={M.tolist()}")
+        u = allocate(self.params, f, M, self._Ainv)
+        self.step_motors(u, nsteps)
+        return u
+
+    def _check_warnings(self) -> None:
+        counts = self.data.warning.number
+        if counts.any():
+            hit = [f"{_WARNING_NAMES[i]} (x{int(c)}, info {int(self.data.warning[i].lastinfo)})"
+                   for i, c in enumerate(counts) if c]
+            raise SimulationError(f"MuJoCo warning at t={self.data.time:.6f} s: {', '.join(hit)}; "
+                                  "the simulation is invalid, call reset()")
+
+    def _sync(self) -> None:
+        if self._stale:
+            mujoco.mj_forward(self.model, self.data)
+            self._stale = False
+
+    # ------------------------------------------------------------------ readouts
+    @property
+    def time(self) -> float:
+        """Simulation time [s]."""
+        return float(self.data.time)
+
+    @property
+    def tension(self) -> float:
+        """Cable tension [N] from the tendon-limit constraint force; 0 when slack."""
+        self._sync()
+        d = self.data
+        rows = np.flatnonzero((d.efc_type == _LIMIT_TENDON) & (d.efc_id == self._tendon))
+        return float(d.efc_force[rows[0]]) if rows.size else 0.0
+
+    @property
+    def motor_thrusts(self) -> np.ndarray:
+        """Actual rotor thrusts [N] (the filtered motor states; the clipped command without lag)."""
+        return (self.data.act if self.model.na else self.data.ctrl).copy()
+
+    def _attachment(self, x_Q: np.ndarray, v_Q: np.ndarray, R: np.ndarray,
+                    Omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if not self._has_offset:
+            return x_Q, v_Q
+        return x_Q + R @ self._attach, v_Q + R @ np.cross(Omega, self._attach)
+
+    @property
+    def state(self) -> SlungState:
+        """The current state (a fresh object; see the module docstring for the cable geometry)."""
+        d = self.data
+        qQ, qL, vQ, vL = self._qQ, self._qL, self._vQ, self._vL
+        x_Q = d.qpos[qQ:qQ + 3].copy()
+        R = quat_to_rotmat(d.qpos[qQ + 3:qQ + 7])
+        x_L = d.qpos[qL:qL + 3].copy()
+        v_Q = d.qvel[vQ:vQ + 3].copy()
+        Omega = d.qvel[vQ + 3:vQ + 6].copy()
+        v_L = d.qvel[vL:vL + 3].copy()
+        x_A, v_A = self._attachment(x_Q, v_Q, R, Omega)
+        r = x_L - x_A
+        dist = math.sqrt(r @ r)
+        p = r / dist
+        w = v_L - v_A
+        p_dot = (w - (w @ p) * p) / dist
+        T = self.tension
+        s = object.__new__(SlungState)  # fields are valid by construction: skip re-validation
+        s.__dict__.update(x_L=x_L, v_L=v_L, p=p, p_dot=p_dot, R=R, Omega=Omega, x_Q=x_Q, v_Q=v_Q,
+                          tension=T, taut=T > 0.0, t=float(d.time),
+                          motor_thrusts=self.motor_thrusts)
+        return s
+
+    @property
+    def cable_length_now(self) -> float:
+        """Distance between the attachment point and the payload centre [m] (<= l up to the stretch)."""
+        d = self.data
+        qQ, qL = self._qQ, self._qL
+        x_A = d.qpos[qQ:qQ + 3]
+        if self._has_offset:
+            x_A = x_A + quat_to_rotmat(d.qpos[qQ + 3:qQ + 7]) @ self._attach
+        r = d.qpos[qL:qL + 3] - x_A
+        return math.sqrt(r @ r)
+
+    def imu(self) -> tuple[np.ndarray, np.ndarray]:
+        """Ideal IMU at the ``imu`` site, body axes: (gyro [rad/s], accelerometer [m/s^2]).
+
+        The accelerometer measures the specific force ``R^T (a - g)``: ``+g e3`` at rest.
+        """
+        self._sync()
+        s = self.data.sensordata
+        return s[self._gyro].copy(), s[self._acc].copy()
+
+    # ------------------------------------------------------------------ rendering
+    def render(self, camera: str = TRACK_CAMERA, width: int = 640, height: int = 480, *,
+               show_cable: bool | None = None) -> np.ndarray:
+        """RGB image (height, width, 3) uint8 from a named camera.
+
+        Args:
+            camera: ``"track"`` (videos) or ``"downward"`` (the onboard camera), or any model camera.
+            show_cable: draw the cable. Default: yes, except for ``"downward"``, where the cable
+                runs along the optical axis and would hide the tag (a real camera sits beside the
+                attachment; the detector is tested on the tag, not on the cable).
+        """
+        if mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
+            raise ValueError(f"unknown camera {camera!r}")
+        vis = self.model.vis.global_
+        if not (0 < width <= vis.offwidth and 0 < height <= vis.offheight):
+            raise ValueError(f"image size {width}x{height} must be within 1..{vis.offwidth} x "
+                             f"1..{vis.offheight}")
+        self._sync()
+        key = (int(width), int(height))
+        renderer = self._renderers.get(key)
+        if renderer is None:
+            renderer = mujoco.Renderer(self.model, height=key[1], width=key[0])
+            self._renderers[key] = renderer
+        if show_cable is None:
+            show_cable = camera != DOWNWARD_CAMERA
+        opt = mujoco.MjvOption()
+        opt.tendongroup[CABLE_TENDON_GROUP] = int(show_cable)
+        renderer.update_scene(self.data, camera=camera, scene_option=opt)
+        return renderer.render()
+
+    def close(self) -> None:
+        """Release the renderers (OpenGL contexts). The simulator can still step."""
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()
+
+    def __enter__(self) -> Simulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["SimulationError", "Simulator"]
