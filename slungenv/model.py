@@ -25,26 +25,39 @@ Bodies and elements (names are module constants, so readers never hard-code stri
   one-sided constraint, so it pulls but never pushes and can go slack.
 * ``floor`` (checker texture) at z = 0, lights, a skybox, a tracking camera ``track`` (mode
   trackcom on the whole system) for videos, and the keyframe ``hover`` (payload at (0, 0, 1),
-  quadrotor straight above at 1 + l, every motor at ``hover_thrust / 4``, at rest).
+  the attachment straight above at height 1 + l, so the quadrotor is at 1 + l with the default
+  ``attach_offset = 0``; every motor at ``hover_thrust / 4``, at rest).
 
 Contacts: floor, obstacles, quadrotor box and payload sphere all collide with each other. The
 quadrotor-payload contact cannot occur while the cable is taut (``l`` exceeds the frame radius
 plus the payload radius), but a slack payload can hit the frame in aggressive flight; letting it
 pass through would be unphysical.
 
-Solver choices (measured with ``tests/test_sim.py`` and the script quoted in the simulator's
-report; default parameters):
+Solver choices, measured against the analytic taut model (:mod:`slungenv.dynamics`) on the six
+open-loop cases of ``tests/test_sim.py`` (cable at 15-60 deg, swinging and spinning, 1 s of
+random held (f, M), no motor lag); max payload position error over 1 s and mj_step rate:
 
-* Integrator: semi-implicit ``Euler`` at ``DEFAULT_TIMESTEP = 1 ms``. Against the analytic taut
-  model over 1 s of random open-loop inputs it agrees with implicitfast to better than 0.1 mm
-  (the model has no velocity-dependent passive forces, so the implicit variants buy nothing) and
-  RK4 is about 3.5x slower per step for an error that is dominated by the cable constraint, not
-  by the integrator. Payload position error after 1 s is about 1 mm at 1 ms and about 2-3 mm at
-  2 ms; 1 ms also halves the overshoot when a slack cable snaps taut (about ``v_rel * dt``).
+    ==========  ============  ===========  =========  =================
+    timestep    Euler         implicitfast RK4        steps/s E / if / RK4
+    ==========  ============  ===========  =========  =================
+    2 ms        7.8 mm        7.4 mm       1.2 mm     ~240k / 150k / 60k
+    1 ms        3.9 mm        3.7 mm       0.3 mm
+    0.5 ms      2.0 mm        1.9 mm       0.08 mm
+    ==========  ============  ===========  =========  =================
+
+* Integrator: semi-implicit ``Euler`` at ``DEFAULT_TIMESTEP = 1 ms``. Its error is first order
+  (halves with dt) and within the 1 cm / 1 deg target (3.9 mm, 0.15 deg of cable direction);
+  implicitfast only adds cost (the model has no velocity-dependent passive forces for it to
+  treat implicitly); RK4 is far more accurate on smooth taut motion but about 4x the cost per
+  step, and the events that matter for the payload (slack, snap, contact) are impulsive, where
+  a small step beats a high order. 1 ms also keeps a snap's overshoot at ``v_rel * dt``.
 * Cable limit: ``solref = (2 dt, 1)`` (the stiffest time constant MuJoCo allows, critically
-  damped) and ``solimp = (0.99, 0.999, 1e-3)`` (nearly hard). The stretch beyond ``l`` stays
-  below ``CABLE_STRETCH_TOLERANCE`` (2 mm) under random saturating inputs with snap events; in
-  steady hover it is far below 1 um.
+  damped) and ``solimp = (0.99, 0.999, 1e-3)`` (nearly hard). Stretch beyond ``l``: < 1 um in
+  steady hover, about 0.1 mm in taut swinging flight (MuJoCo's constraint ignores the centripetal
+  term ``J_dot qvel``, which the stabilisation must absorb), and at a snap from slack up to
+  ``v_rel * dt`` (the step that crosses ``l`` is not yet constrained): 1 mm per m/s of radial
+  relative speed at 1 ms. ``CABLE_STRETCH_TOLERANCE = 3 mm`` covers snaps up to 3 m/s; under
+  random saturating rotor inputs with repeated slack/snap the measured maximum is 1.1 mm.
 """
 
 from __future__ import annotations
@@ -62,8 +75,8 @@ from slungenv.params import DEFAULT_PARAMS, SystemParams
 DEFAULT_TIMESTEP = 0.001
 """Physics timestep [s] (see the module docstring for the choice)."""
 
-CABLE_STRETCH_TOLERANCE = 0.002
-"""Largest stretch of the cable beyond ``l`` [m] the default model guarantees (tested)."""
+CABLE_STRETCH_TOLERANCE = 0.003
+"""Stretch of the cable beyond ``l`` [m] the default model stays within: snaps up to 3 m/s (tested)."""
 
 # Names of model elements: the only place they are spelled.
 QUAD_BODY = "quadrotor"
@@ -119,9 +132,13 @@ class Box:
             try:
                 arr = np.asarray(value, dtype=float).reshape(-1)
             except (TypeError, ValueError) as exc:
-                raise ValueError(f"Box {self.name!r}: {field_name} must be {n} numbers, got {value!r}") from exc
+                raise ValueError(
+                    f"Box {self.name!r}: {field_name} must be {n} numbers, got {value!r}"
+                ) from exc
             if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-                raise ValueError(f"Box {self.name!r}: {field_name} must be {n} finite numbers, got {value!r}")
+                raise ValueError(
+                    f"Box {self.name!r}: {field_name} must be {n} finite numbers, got {value!r}"
+                )
             object.__setattr__(self, field_name, tuple(float(v) for v in arr))
         if min(self.half_size) <= 0:
             raise ValueError(f"Box {self.name!r}: half_size must be > 0, got {self.half_size!r}")
@@ -169,6 +186,15 @@ def _add_assets(spec: mujoco.MjSpec) -> None:
     mat.texuniform = True
     mat.reflectance = 0.1
 
+    # Matte tag materials: no specular highlight, so the black ring stays black for the detector.
+    for name, rgb in (("tag_black", 0.0), ("tag_white", 1.0)):
+        tag = spec.add_material()
+        tag.name = name
+        tag.rgba = [rgb, rgb, rgb, 1.0]
+        tag.specular = 0.0
+        tag.shininess = 0.0
+        tag.reflectance = 0.0
+
 
 def _visual_geom(body: mujoco.MjsBody, name: str, rgba: Sequence[float]) -> mujoco.MjsGeom:
     """A geom that is only drawn: no contact, no mass (the body's inertial is explicit anyway)."""
@@ -182,8 +208,9 @@ def _visual_geom(body: mujoco.MjsBody, name: str, rgba: Sequence[float]) -> mujo
     return g
 
 
-def _add_quadrotor(spec: mujoco.MjSpec, params: SystemParams, pos: np.ndarray,
-                   camera_fovy: float) -> None:
+def _add_quadrotor(
+    spec: mujoco.MjSpec, params: SystemParams, pos: np.ndarray, camera_fovy: float
+) -> None:
     quad = spec.worldbody.add_body()
     quad.name = QUAD_BODY
     quad.pos = pos.tolist()
@@ -218,8 +245,9 @@ def _add_quadrotor(spec: mujoco.MjSpec, params: SystemParams, pos: np.ndarray,
         arm.type = mujoco.mjtGeom.mjGEOM_CAPSULE
         arm.fromto = [0.0, 0.0, 0.0, *r.tolist()]
         arm.size = [arm_r, 0.0, 0.0]
-        disk = _visual_geom(quad, f"rotor{i}_disk",
-                            (0.2, 0.5, 0.9, 0.45) if spin > 0 else (0.9, 0.3, 0.3, 0.45))
+        disk = _visual_geom(
+            quad, f"rotor{i}_disk", (0.2, 0.5, 0.9, 0.45) if spin > 0 else (0.9, 0.3, 0.3, 0.45)
+        )
         disk.type = mujoco.mjtGeom.mjGEOM_CYLINDER
         disk.pos = (r + [0.0, 0.0, 0.5 * params.frame_height]).tolist()
         disk.size = [rotor_r, 0.1 * params.frame_height, 0.0]
@@ -269,10 +297,12 @@ def _add_payload(spec: mujoco.MjSpec, params: SystemParams, pos: np.ndarray) -> 
     outer.type = mujoco.mjtGeom.mjGEOM_CYLINDER
     outer.size = [params.tag_radius, h, 0.0]
     outer.pos = [0.0, 0.0, params.payload_radius + h]
+    outer.material = "tag_black"
     inner = _visual_geom(body, TAG_INNER_GEOM, (1.0, 1.0, 1.0, 1.0))
     inner.type = mujoco.mjtGeom.mjGEOM_CYLINDER
     inner.size = [params.tag_inner_ratio * params.tag_radius, h, 0.0]
     inner.pos = [0.0, 0.0, params.payload_radius + 3 * h]
+    inner.material = "tag_white"
 
     site = body.add_site()
     site.name = PAYLOAD_SITE
@@ -319,8 +349,10 @@ def _add_actuators(spec: mujoco.MjSpec, params: SystemParams) -> None:
 
 
 def _add_sensors(spec: mujoco.MjSpec) -> None:
-    for name, kind in ((GYRO_SENSOR, mujoco.mjtSensor.mjSENS_GYRO),
-                       (ACCEL_SENSOR, mujoco.mjtSensor.mjSENS_ACCELEROMETER)):
+    for name, kind in (
+        (GYRO_SENSOR, mujoco.mjtSensor.mjSENS_GYRO),
+        (ACCEL_SENSOR, mujoco.mjtSensor.mjSENS_ACCELEROMETER),
+    ):
         s = spec.add_sensor()
         s.name = name
         s.type = kind
@@ -338,8 +370,13 @@ def _look_at_quat(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     return rotmat_to_quat(np.column_stack([x, y, z]))
 
 
-def build_spec(params: SystemParams = DEFAULT_PARAMS, *, timestep: float = DEFAULT_TIMESTEP,
-               obstacles: Sequence[Box] = (), camera_fovy: float = 140.0) -> mujoco.MjSpec:
+def build_spec(
+    params: SystemParams = DEFAULT_PARAMS,
+    *,
+    timestep: float = DEFAULT_TIMESTEP,
+    obstacles: Sequence[Box] = (),
+    camera_fovy: float = 140.0,
+) -> mujoco.MjSpec:
     """The model as an editable :class:`mujoco.MjSpec` (see the module docstring for contents).
 
     Args:
@@ -370,7 +407,10 @@ def build_spec(params: SystemParams = DEFAULT_PARAMS, *, timestep: float = DEFAU
     floor.type = mujoco.mjtGeom.mjGEOM_PLANE
     floor.size = [0.0, 0.0, 0.05]  # infinite plane
     floor.material = "grid"
-    for name, direction, diffuse in (("sun", (0.3, 0.2, -1.0), 0.7), ("fill", (-0.5, -0.4, -0.6), 0.3)):
+    for name, direction, diffuse in (
+        ("sun", (0.3, 0.2, -1.0), 0.7),
+        ("fill", (-0.5, -0.4, -0.6), 0.3),
+    ):
         light = world.add_light()
         light.name = name
         light.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
@@ -387,7 +427,8 @@ def build_spec(params: SystemParams = DEFAULT_PARAMS, *, timestep: float = DEFAU
         g.rgba = list(ob.rgba)
 
     x_L = np.array([0.0, 0.0, HOVER_PAYLOAD_HEIGHT])
-    x_Q = x_L + np.array([0.0, 0.0, params.cable_length])
+    # Attachment point straight above the payload at distance l (x_Q = x_L - l p, p = -e3).
+    x_Q = x_L + np.array([0.0, 0.0, params.cable_length]) - np.asarray(params.attach_offset)
     # Bodies are placed in the hover pose so qpos0 is the hover configuration and the tracking
     # camera's offset (fixed at compile time from qpos0) is taken from it.
     _add_quadrotor(spec, params, x_Q, camera_fovy)
@@ -417,17 +458,42 @@ def build_spec(params: SystemParams = DEFAULT_PARAMS, *, timestep: float = DEFAU
     return spec
 
 
-def build_model(params: SystemParams = DEFAULT_PARAMS, *, timestep: float = DEFAULT_TIMESTEP,
-                obstacles: Sequence[Box] = (), camera_fovy: float = 140.0) -> mujoco.MjModel:
+def build_model(
+    params: SystemParams = DEFAULT_PARAMS,
+    *,
+    timestep: float = DEFAULT_TIMESTEP,
+    obstacles: Sequence[Box] = (),
+    camera_fovy: float = 140.0,
+) -> mujoco.MjModel:
     """Compile :func:`build_spec` into a :class:`mujoco.MjModel`."""
-    return build_spec(params, timestep=timestep, obstacles=obstacles,
-                      camera_fovy=camera_fovy).compile()
+    return build_spec(
+        params, timestep=timestep, obstacles=obstacles, camera_fovy=camera_fovy
+    ).compile()
 
 
 __all__ = [
-    "ACCEL_SENSOR", "ATTACH_SITE", "CABLE_STRETCH_TOLERANCE", "CABLE_TENDON", "CABLE_TENDON_GROUP",
-    "COLLISION_GEOM_GROUP", "DEFAULT_TIMESTEP", "DOWNWARD_CAMERA", "FLOOR_GEOM", "GYRO_SENSOR",
-    "HOVER_KEY", "HOVER_PAYLOAD_HEIGHT", "IMU_SITE", "PAYLOAD_BODY", "PAYLOAD_SITE", "QUAD_BODY",
-    "ROTOR_SITES", "TAG_INNER_GEOM", "TAG_OUTER_GEOM", "THRUST_ACTUATORS", "TRACK_CAMERA", "Box",
-    "build_model", "build_spec",
+    "ACCEL_SENSOR",
+    "ATTACH_SITE",
+    "CABLE_STRETCH_TOLERANCE",
+    "CABLE_TENDON",
+    "CABLE_TENDON_GROUP",
+    "COLLISION_GEOM_GROUP",
+    "DEFAULT_TIMESTEP",
+    "DOWNWARD_CAMERA",
+    "FLOOR_GEOM",
+    "GYRO_SENSOR",
+    "HOVER_KEY",
+    "HOVER_PAYLOAD_HEIGHT",
+    "IMU_SITE",
+    "PAYLOAD_BODY",
+    "PAYLOAD_SITE",
+    "QUAD_BODY",
+    "ROTOR_SITES",
+    "TAG_INNER_GEOM",
+    "TAG_OUTER_GEOM",
+    "THRUST_ACTUATORS",
+    "TRACK_CAMERA",
+    "Box",
+    "build_model",
+    "build_spec",
 ]

@@ -35,6 +35,7 @@ from slungenv.geometry import quat_to_rotmat, rotmat_to_quat
 from slungenv.model import (
     ACCEL_SENSOR,
     ATTACH_SITE,
+    CABLE_STRETCH_TOLERANCE,
     CABLE_TENDON,
     CABLE_TENDON_GROUP,
     DEFAULT_TIMESTEP,
@@ -51,8 +52,11 @@ from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
 
 _LIMIT_TENDON = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON)
-_WARNING_NAMES = [w.name for w in sorted(mujoco.mjtWarning.__members__.values(), key=int)
-                  if w.name != "mjNWARNING"]
+_WARNING_NAMES = [
+    w.name
+    for w in sorted(mujoco.mjtWarning.__members__.values(), key=int)
+    if w.name != "mjNWARNING"
+]
 
 
 class SimulationError(RuntimeError):
@@ -73,11 +77,18 @@ class Simulator:
         dt: physics timestep [s] (``model.opt.timestep``).
     """
 
-    def __init__(self, params: SystemParams = DEFAULT_PARAMS, *, timestep: float = DEFAULT_TIMESTEP,
-                 obstacles: Sequence[Box] = (), camera_fovy: float = 140.0) -> None:
+    def __init__(
+        self,
+        params: SystemParams = DEFAULT_PARAMS,
+        *,
+        timestep: float = DEFAULT_TIMESTEP,
+        obstacles: Sequence[Box] = (),
+        camera_fovy: float = 140.0,
+    ) -> None:
         self.params = params
-        self.model = build_model(params, timestep=timestep, obstacles=obstacles,
-                                 camera_fovy=camera_fovy)
+        self.model = build_model(
+            params, timestep=timestep, obstacles=obstacles, camera_fovy=camera_fovy
+        )
         self.data = mujoco.MjData(self.model)
         self.dt = float(self.model.opt.timestep)
         m = self.model
@@ -87,6 +98,7 @@ class Simulator:
         jq, jl = m.body_jntadr[quad], m.body_jntadr[load]
         self._qQ, self._qL = int(m.jnt_qposadr[jq]), int(m.jnt_qposadr[jl])
         self._vQ, self._vL = int(m.jnt_dofadr[jq]), int(m.jnt_dofadr[jl])
+        self._quad = quad
         self._tendon = name2id(m, mujoco.mjtObj.mjOBJ_TENDON, CABLE_TENDON)
         self._attach = np.array(m.site_pos[name2id(m, mujoco.mjtObj.mjOBJ_SITE, ATTACH_SITE)])
         self._has_offset = bool(np.any(self._attach != 0.0))
@@ -103,17 +115,21 @@ class Simulator:
         self.reset()
 
     # ------------------------------------------------------------------ reset
-    def reset(self, state: SlungState | None = None,
-              motor_thrusts: Sequence[float] | np.ndarray | None = None) -> SlungState:
+    def reset(
+        self,
+        state: SlungState | None = None,
+        motor_thrusts: Sequence[float] | np.ndarray | None = None,
+    ) -> SlungState:
         """Set the state and return it as read back from MuJoCo.
 
         Args:
             state: ``None`` for the ``hover`` keyframe. A state with ``x_Q`` and ``v_Q`` ``None``
                 is taut: the attachment is put at ``x_L - l p`` moving with ``v_L - l p_dot``.
                 With both given, the cable may be slack (the attachment-payload distance must
-                not exceed ``l``). The payload starts unrotated and not spinning.
+                not exceed ``l`` by more than ``model.CABLE_STRETCH_TOLERANCE``). The payload starts unrotated and not spinning.
             motor_thrusts: actual (filtered) rotor thrusts [N] at the start, each within the
-                limits; default ``hover_thrust / 4`` each. The command starts equal to them.
+                limits; default ``state.motor_thrusts`` if set, else ``hover_thrust / 4`` each.
+                The command starts equal to them. So ``reset(sim.state)`` restores a state.
         """
         m, d, prm = self.model, self.data, self.params
         mujoco.mj_resetDataKeyframe(m, d, self._key)
@@ -132,25 +148,32 @@ class Simulator:
             else:
                 x_Q, v_Q = state.x_Q, state.v_Q
                 dist = float(np.linalg.norm(state.x_L - (x_Q + r_A)))
-                if dist > prm.l * (1 + 1e-9) + 1e-12:
-                    raise ValueError(f"state: attachment-payload distance {dist:.9g} m exceeds "
-                                     f"the cable length {prm.l!r} m")
+                # A state read back may carry the constraint's small stretch; more is an error.
+                if dist > prm.l + CABLE_STRETCH_TOLERANCE:
+                    raise ValueError(
+                        f"state: attachment-payload distance {dist:.9g} m exceeds "
+                        f"the cable length {prm.l!r} m (+ {CABLE_STRETCH_TOLERANCE} m)"
+                    )
             qQ, qL, vQ, vL = self._qQ, self._qL, self._vQ, self._vL
-            d.qpos[qQ:qQ + 3] = x_Q
-            d.qpos[qQ + 3:qQ + 7] = rotmat_to_quat(R)
-            d.qpos[qL:qL + 3] = state.x_L
-            d.qpos[qL + 3:qL + 7] = (1.0, 0.0, 0.0, 0.0)
-            d.qvel[vQ:vQ + 3] = v_Q
-            d.qvel[vQ + 3:vQ + 6] = state.Omega  # free joint: angular velocity in the body frame
-            d.qvel[vL:vL + 3] = state.v_L
-            d.qvel[vL + 3:vL + 6] = 0.0
+            d.qpos[qQ : qQ + 3] = x_Q
+            d.qpos[qQ + 3 : qQ + 7] = rotmat_to_quat(R)
+            d.qpos[qL : qL + 3] = state.x_L
+            d.qpos[qL + 3 : qL + 7] = (1.0, 0.0, 0.0, 0.0)
+            d.qvel[vQ : vQ + 3] = v_Q
+            d.qvel[vQ + 3 : vQ + 6] = state.Omega  # free joint: angular velocity in the body frame
+            d.qvel[vL : vL + 3] = state.v_L
+            d.qvel[vL + 3 : vL + 6] = 0.0
             d.time = float(state.t)
+        if motor_thrusts is None and state is not None:
+            motor_thrusts = state.motor_thrusts
         if motor_thrusts is None:
             u = self._hover_u
         else:
             u = self._thrusts(motor_thrusts)
             if np.any(u < self._lo) or np.any(u > self._hi):
-                raise ValueError(f"motor_thrusts must lie in [{self._lo}, {self._hi}] N, got {u.tolist()}")
+                raise ValueError(
+                    f"motor_thrusts must lie in [{self._lo}, {self._hi}] N, got {u.tolist()}"
+                )
         d.ctrl[:] = u
         if m.na:
             d.act[:] = u
@@ -214,10 +237,15 @@ class Simulator:
     def _check_warnings(self) -> None:
         counts = self.data.warning.number
         if counts.any():
-            hit = [f"{_WARNING_NAMES[i]} (x{int(c)}, info {int(self.data.warning[i].lastinfo)})"
-                   for i, c in enumerate(counts) if c]
-            raise SimulationError(f"MuJoCo warning at t={self.data.time:.6f} s: {', '.join(hit)}; "
-                                  "the simulation is invalid, call reset()")
+            hit = [
+                f"{_WARNING_NAMES[i]} (x{int(c)}, info {int(self.data.warning[i].lastinfo)})"
+                for i, c in enumerate(counts)
+                if c
+            ]
+            raise SimulationError(
+                f"MuJoCo warning at t={self.data.time:.6f} s: {', '.join(hit)}; "
+                "the simulation is invalid, call reset()"
+            )
 
     def _sync(self) -> None:
         if self._stale:
@@ -243,8 +271,9 @@ class Simulator:
         """Actual rotor thrusts [N] (the filtered motor states; the clipped command without lag)."""
         return (self.data.act if self.model.na else self.data.ctrl).copy()
 
-    def _attachment(self, x_Q: np.ndarray, v_Q: np.ndarray, R: np.ndarray,
-                    Omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _attachment(
+        self, x_Q: np.ndarray, v_Q: np.ndarray, R: np.ndarray, Omega: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         if not self._has_offset:
             return x_Q, v_Q
         return x_Q + R @ self._attach, v_Q + R @ np.cross(Omega, self._attach)
@@ -252,14 +281,17 @@ class Simulator:
     @property
     def state(self) -> SlungState:
         """The current state (a fresh object; see the module docstring for the cable geometry)."""
+        self._sync()
         d = self.data
         qQ, qL, vQ, vL = self._qQ, self._qL, self._vQ, self._vL
-        x_Q = d.qpos[qQ:qQ + 3].copy()
-        R = quat_to_rotmat(d.qpos[qQ + 3:qQ + 7])
-        x_L = d.qpos[qL:qL + 3].copy()
-        v_Q = d.qvel[vQ:vQ + 3].copy()
-        Omega = d.qvel[vQ + 3:vQ + 6].copy()
-        v_L = d.qvel[vL:vL + 3].copy()
+        x_Q = d.qpos[qQ : qQ + 3].copy()
+        # R from the w-first quaternion: MuJoCo's xmat of the current qpos (after _sync) is
+        # geometry.quat_to_rotmat(qpos quaternion) to rounding (tested), 20x cheaper here.
+        R = d.xmat[self._quad].reshape(3, 3).copy()
+        x_L = d.qpos[qL : qL + 3].copy()
+        v_Q = d.qvel[vQ : vQ + 3].copy()
+        Omega = d.qvel[vQ + 3 : vQ + 6].copy()
+        v_L = d.qvel[vL : vL + 3].copy()
         x_A, v_A = self._attachment(x_Q, v_Q, R, Omega)
         r = x_L - x_A
         dist = math.sqrt(r @ r)
@@ -268,9 +300,20 @@ class Simulator:
         p_dot = (w - (w @ p) * p) / dist
         T = self.tension
         s = object.__new__(SlungState)  # fields are valid by construction: skip re-validation
-        s.__dict__.update(x_L=x_L, v_L=v_L, p=p, p_dot=p_dot, R=R, Omega=Omega, x_Q=x_Q, v_Q=v_Q,
-                          tension=T, taut=T > 0.0, t=float(d.time),
-                          motor_thrusts=self.motor_thrusts)
+        s.__dict__.update(
+            x_L=x_L,
+            v_L=v_L,
+            p=p,
+            p_dot=p_dot,
+            R=R,
+            Omega=Omega,
+            x_Q=x_Q,
+            v_Q=v_Q,
+            tension=T,
+            taut=T > 0.0,
+            t=float(d.time),
+            motor_thrusts=self.motor_thrusts,
+        )
         return s
 
     @property
@@ -278,10 +321,10 @@ class Simulator:
         """Distance between the attachment point and the payload centre [m] (<= l up to the stretch)."""
         d = self.data
         qQ, qL = self._qQ, self._qL
-        x_A = d.qpos[qQ:qQ + 3]
+        x_A = d.qpos[qQ : qQ + 3]
         if self._has_offset:
-            x_A = x_A + quat_to_rotmat(d.qpos[qQ + 3:qQ + 7]) @ self._attach
-        r = d.qpos[qL:qL + 3] - x_A
+            x_A = x_A + quat_to_rotmat(d.qpos[qQ + 3 : qQ + 7]) @ self._attach
+        r = d.qpos[qL : qL + 3] - x_A
         return math.sqrt(r @ r)
 
     def imu(self) -> tuple[np.ndarray, np.ndarray]:
@@ -294,22 +337,29 @@ class Simulator:
         return s[self._gyro].copy(), s[self._acc].copy()
 
     # ------------------------------------------------------------------ rendering
-    def render(self, camera: str = TRACK_CAMERA, width: int = 640, height: int = 480, *,
-               show_cable: bool | None = None) -> np.ndarray:
+    def render(
+        self,
+        camera: str = TRACK_CAMERA,
+        width: int = 640,
+        height: int = 480,
+        *,
+        show_cable: bool | None = None,
+    ) -> np.ndarray:
         """RGB image (height, width, 3) uint8 from a named camera.
 
         Args:
             camera: ``"track"`` (videos) or ``"downward"`` (the onboard camera), or any model camera.
-            show_cable: draw the cable. Default: yes, except for ``"downward"``, where the cable
-                runs along the optical axis and would hide the tag (a real camera sits beside the
-                attachment; the detector is tested on the tag, not on the cable).
+            show_cable: draw the cable. Default: yes, except for ``"downward"``: the detector's
+                view is idealised to the tag (with a camera offset from the attachment the cable
+                would cross the tag's centre, where it pierces the tag to reach the payload).
         """
         if mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
             raise ValueError(f"unknown camera {camera!r}")
         vis = self.model.vis.global_
         if not (0 < width <= vis.offwidth and 0 < height <= vis.offheight):
-            raise ValueError(f"image size {width}x{height} must be within 1..{vis.offwidth} x "
-                             f"1..{vis.offheight}")
+            raise ValueError(
+                f"image size {width}x{height} must be within 1..{vis.offwidth} x 1..{vis.offheight}"
+            )
         self._sync()
         key = (int(width), int(height))
         renderer = self._renderers.get(key)

@@ -75,15 +75,21 @@ def test_roll_pitch_scaled_keeping_direction() -> None:
     u = allocate(P, P.hover_thrust, M)
     w = wrench_from_thrusts(P, u)
     assert np.all(u >= P.thrust_min - 1e-12) and np.all(u <= P.thrust_max + 1e-12)
-    np.testing.assert_allclose(w[1:3] / np.linalg.norm(w[1:3]), M[:2] / np.linalg.norm(M[:2]), atol=1e-12)
+    np.testing.assert_allclose(
+        w[1:3] / np.linalg.norm(w[1:3]), M[:2] / np.linalg.norm(M[:2]), atol=1e-12
+    )
     # Rotor thrusts span the whole range: the largest roll/pitch moment in that direction.
     assert np.ptp(u) == pytest.approx(P.thrust_max - P.thrust_min)
 
 
 @pytest.mark.parametrize(
     ("f", "M"),
-    [(float("nan"), np.zeros(3)), (1.0, np.array([0.0, np.nan, 0.0])), (np.inf, np.zeros(3)),
-     (1.0, np.zeros(2))],
+    [
+        (float("nan"), np.zeros(3)),
+        (1.0, np.array([0.0, np.nan, 0.0])),
+        (np.inf, np.zeros(3)),
+        (1.0, np.zeros(2)),
+    ],
 )
 def test_rejects_bad_input(f: float, M: np.ndarray) -> None:
     with pytest.raises(ValueError, match="allocate"):

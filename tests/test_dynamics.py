@@ -19,16 +19,22 @@ from slungenv.state import SlungState
 P = DEFAULT_PARAMS
 
 
-def random_taut_state(rng: np.random.Generator, params: SystemParams = P,
-                      max_angle_deg: float = 50.0) -> SlungState:
+def random_taut_state(
+    rng: np.random.Generator, params: SystemParams = P, max_angle_deg: float = 50.0
+) -> SlungState:
     th = np.deg2rad(rng.uniform(5.0, max_angle_deg))
     az = rng.uniform(0.0, 2 * np.pi)
     p = np.array([np.sin(th) * np.cos(az), np.sin(th) * np.sin(az), -np.cos(th)])
     p_dot = rng.normal(size=3)
     p_dot -= (p_dot @ p) * p
     return SlungState.from_payload(
-        params, x_L=rng.normal(size=3), v_L=rng.normal(size=3), p=p, p_dot=p_dot,
-        R=expm_so3(0.3 * rng.normal(size=3)), Omega=rng.normal(size=3),
+        params,
+        x_L=rng.normal(size=3),
+        v_L=rng.normal(size=3),
+        p=p,
+        p_dot=p_dot,
+        R=expm_so3(0.3 * rng.normal(size=3)),
+        Omega=rng.normal(size=3),
     )
 
 
@@ -111,8 +117,9 @@ def test_newton_on_each_body_and_tension() -> None:
 
 
 def test_angular_momentum_conserved_torque_free() -> None:
-    s0 = SlungState.from_payload(P, x_L=[0.0, 0.0, 0.0], R=expm_so3([0.2, -0.4, 0.1]),
-                                 Omega=[3.0, -2.0, 5.0])
+    s0 = SlungState.from_payload(
+        P, x_L=[0.0, 0.0, 0.0], R=expm_so3([0.2, -0.4, 0.1]), Omega=[3.0, -2.0, 5.0]
+    )
     P_full = P.replace(inertia=(2.5e-3, 2e-4, 1e-4, 2e-4, 2.2e-3, 0.0, 1e-4, 0.0, 4e-3))
     out = simulate(P_full, s0, [P.hover_thrust] * 100, [np.zeros(3)] * 100, 0.01, substeps=5)
     L0 = s0.R @ P_full.J @ s0.Omega

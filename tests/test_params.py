@@ -25,9 +25,16 @@ def test_defaults_valid_and_physical() -> None:
 @pytest.mark.parametrize(
     ("field", "value"),
     [
-        ("m_Q", 0.0), ("m_Q", -0.5), ("m_L", 0.0), ("m_L", -0.1),
-        ("cable_length", 0.0), ("cable_length", -1.0), ("arm_length", 0.0),
-        ("payload_radius", 0.0), ("frame_radius", -0.1), ("g", 0.0),
+        ("m_Q", 0.0),
+        ("m_Q", -0.5),
+        ("m_L", 0.0),
+        ("m_L", -0.1),
+        ("cable_length", 0.0),
+        ("cable_length", -1.0),
+        ("arm_length", 0.0),
+        ("payload_radius", 0.0),
+        ("frame_radius", -0.1),
+        ("g", 0.0),
     ],
 )
 def test_non_positive_rejected(field: str, value: float) -> None:
@@ -38,10 +45,15 @@ def test_non_positive_rejected(field: str, value: float) -> None:
 @pytest.mark.parametrize(
     ("field", "value"),
     [
-        ("m_Q", float("nan")), ("m_L", float("inf")), ("cable_length", float("nan")),
-        ("motor_tau", float("nan")), ("yaw_torque_coeff", float("nan")),
-        ("inertia", (2e-3, float("nan"), 4e-3)), ("camera_pos", (0.0, float("nan"), 0.0)),
-        ("attach_offset", (0.0, 0.0, float("inf"))), ("imu_pos", (float("nan"), 0.0, 0.0)),
+        ("m_Q", float("nan")),
+        ("m_L", float("inf")),
+        ("cable_length", float("nan")),
+        ("motor_tau", float("nan")),
+        ("yaw_torque_coeff", float("nan")),
+        ("inertia", (2e-3, float("nan"), 4e-3)),
+        ("camera_pos", (0.0, float("nan"), 0.0)),
+        ("attach_offset", (0.0, 0.0, float("inf"))),
+        ("imu_pos", (float("nan"), 0.0, 0.0)),
     ],
 )
 def test_non_finite_rejected(field: str, value: object) -> None:
@@ -105,6 +117,11 @@ def test_allocation_matrix_from_cross_products() -> None:
         assert np.linalg.norm(r[:2]) == pytest.approx(p.arm_length)
     # X layout: front-left, back-left, back-right, front-right; adjacent rotors spin oppositely.
     r = p.rotor_positions
-    assert r[0, 0] > 0 < r[0, 1] and r[1, 0] < 0 < r[1, 1] and r[2, 0] < 0 > r[2, 1] and r[3, 0] > 0 > r[3, 1]
+    assert (
+        r[0, 0] > 0 < r[0, 1]
+        and r[1, 0] < 0 < r[1, 1]
+        and r[2, 0] < 0 > r[2, 1]
+        and r[3, 0] > 0 > r[3, 1]
+    )
     assert np.all(p.rotor_spin[:-1] * p.rotor_spin[1:] < 0) and p.rotor_spin.sum() == 0
     assert np.linalg.matrix_rank(A) == 4
