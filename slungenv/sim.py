@@ -126,7 +126,8 @@ class Simulator:
             state: ``None`` for the ``hover`` keyframe. A state with ``x_Q`` and ``v_Q`` ``None``
                 is taut: the attachment is put at ``x_L - l p`` moving with ``v_L - l p_dot``.
                 With both given, the cable may be slack (the attachment-payload distance must
-                not exceed ``l`` by more than ``model.CABLE_STRETCH_TOLERANCE``). The payload starts unrotated and not spinning.
+                not exceed ``l`` by more than ``model.CABLE_STRETCH_TOLERANCE``). The payload
+                starts unrotated and not spinning.
             motor_thrusts: actual (filtered) rotor thrusts [N] at the start, each within the
                 limits; default ``state.motor_thrusts`` if set, else ``hover_thrust / 4`` each.
                 The command starts equal to them. So ``reset(sim.state)`` restores a state.
@@ -346,6 +347,9 @@ class Simulator:
         show_cable: bool | None = None,
     ) -> np.ndarray:
         """RGB image (height, width, 3) uint8 from a named camera.
+
+        Needs an OpenGL backend; on a headless machine set ``MUJOCO_GL=egl`` (or ``osmesa``)
+        before ``mujoco`` is imported. One renderer per image size is cached until :meth:`close`.
 
         Args:
             camera: ``"track"`` (videos) or ``"downward"`` (the onboard camera), or any model camera.

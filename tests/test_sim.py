@@ -13,7 +13,7 @@ import pytest
 from slungenv.control.allocation import allocation_inverse
 from slungenv.dynamics import simulate
 from slungenv.geometry import E3, expm_so3, logm_so3, quat_to_rotmat, rot_angle
-from slungenv.model import CABLE_STRETCH_TOLERANCE, DEFAULT_TIMESTEP
+from slungenv.model import CABLE_STRETCH_TOLERANCE, DEFAULT_TIMESTEP, Box
 from slungenv.params import DEFAULT_PARAMS
 from slungenv.sim import SimulationError, Simulator
 from slungenv.state import SlungState
@@ -388,6 +388,21 @@ def test_mujoco_warning_raises(sim: Simulator) -> None:
         sim.step_motors(np.full(4, P.hover_thrust / 4))
     sim.reset()  # recovers
     sim.step_motors(np.full(4, P.hover_thrust / 4))
+
+
+def test_payload_rests_on_obstacle() -> None:
+    """Contacts: the payload lands on a box obstacle and rests on its top face, cable slack."""
+    top = 0.5
+    box = Box("table", (0.0, 0.0, top / 2), (0.3, 0.3, top / 2))
+    with Simulator(P0, obstacles=(box,)) as s:
+        x_L = np.array([0.0, 0.0, top + P0.payload_radius + 0.05])
+        # Quadrotor held up by thrust = its own weight, cable slack (0.8 l).
+        s.reset(slack_state(x_L, [0.0] * 3, x_L + 0.8 * P0.l * E3, [0.0] * 3))
+        s.step_motors(np.full(4, P0.m_Q * P0.g / 4), round(1.5 / s.dt))
+        st = s.state
+        assert st.x_L[2] == pytest.approx(top + P0.payload_radius, abs=2e-3)
+        np.testing.assert_allclose(st.v_L, 0.0, atol=1e-3)
+        assert not st.taut
 
 
 def test_other_timestep() -> None:
