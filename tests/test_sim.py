@@ -382,7 +382,10 @@ def test_bad_inputs_raise(sim: Simulator) -> None:
         sim.reset({"x_L": [0, 0, 1]})
 
 
-def test_mujoco_warning_raises(sim: Simulator) -> None:
+def test_mujoco_warning_raises(
+    sim: Simulator, tmp_path: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo also appends the warning to ./MUJOCO_LOG.TXT
     sim.reset(SlungState.from_payload(P, x_L=[0, 0, 1.0], v_L=[1e11, 0.0, 0.0]))
     with pytest.raises(SimulationError, match="BADQVEL"):
         sim.step_motors(np.full(4, P.hover_thrust / 4))
