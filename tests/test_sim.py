@@ -5,6 +5,7 @@ differences of the readouts, and the camera's pinhole projection."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -383,7 +384,7 @@ def test_bad_inputs_raise(sim: Simulator) -> None:
 
 
 def test_mujoco_warning_raises(
-    sim: Simulator, tmp_path: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch
+    sim: Simulator, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(tmp_path)  # MuJoCo also appends the warning to ./MUJOCO_LOG.TXT
     sim.reset(SlungState.from_payload(P, x_L=[0, 0, 1.0], v_L=[1e11, 0.0, 0.0]))
