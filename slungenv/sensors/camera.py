@@ -1,0 +1,446 @@
+"""Omnidirectional camera model (Scaramuzza / OCamCalib) and the downward camera's calibration.
+
+Frames and pixels (one convention for the whole package):
+
+* Camera frame **C** ("computer-vision" frame): origin at the projection centre, ``z`` along the
+  optical axis (into the scene), ``x`` along increasing pixel column ``u`` (image right), ``y``
+  along increasing pixel row ``v`` (image down). Right-handed.
+* MuJoCo's camera frame **M** looks along its own ``-z`` with the image up along its ``+y``, so
+  ``C = (x_M, -y_M, -z_M)``: the fixed rotation :data:`R_MC` = diag(1, -1, -1) maps C vectors to
+  M vectors (it is its own inverse). With ``params.camera_quat`` (body <- M) the camera-to-body
+  rotation is ``R_BC = quat_to_rotmat(camera_quat) @ R_MC`` (:func:`camera_extrinsics`). For the
+  default identity quaternion: image right = body forward (x), image down = body right (-y),
+  optical axis = body down (-z). ``tests/test_camera.py`` proves this against MuJoCo renders.
+* Pixels ``(u, v)``: column and row, with integer values at pixel *centres*, ``(0, 0)`` the
+  centre of the top-left pixel; the image covers ``[-0.5, W - 0.5] x [-0.5, H - 0.5]``.
+  (OCamCalib swaps rows and columns; here ``xc`` goes with ``u`` and ``yc`` with ``v``.)
+
+Model (Scaramuzza et al., IROS 2006; the OCamCalib toolbox): an affine map takes the sensor point
+``(u', v')`` to the pixel, ``[u, v] = [[c, d], [e, 1]] [u', v'] + [xc, yc]``, and the ray through
+it is ``n^C ~ [u', v', f(rho)]`` with ``rho = |(u', v')|`` and ``f(rho) = a0 + a1 rho + ... +
+aN rho^N`` (``a1 = 0`` in OCamCalib; any coefficients are accepted). ``a0 > 0`` because the
+optical axis looks along ``+z``. Projecting a point needs the inverse: ``rho`` solves
+``f(rho) = rho z / r`` with ``r = |(x, y)|``, and the smallest positive real root in the valid
+range ``[0, rho_max]`` is kept, where ``rho_max`` is where the ray angle from the axis,
+``theta(rho) = atan2(rho, f(rho))``, reaches half the field of view. ``theta`` must increase
+strictly on ``[0, rho_max]`` (checked), so that root is unique there.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from scipy.optimize import brentq
+
+from slungenv.geometry import quat_to_rotmat
+from slungenv.params import SystemParams
+
+R_MC = np.diag([1.0, -1.0, -1.0])
+"""Rotation from the camera frame C (z forward, x right, y down) to MuJoCo's camera frame M."""
+R_MC.setflags(write=False)
+
+# Design target of the default lens: equidistant fisheye rho = k * theta with k = 145 px and a
+# 185 deg field of view, so the image circle (radius ~234 px) fits the 480 px sensor height.
+_DEFAULT_FOCAL_PX = 145.0
+_DEFAULT_FOV_DEG = 185.0
+_DEFAULT_WIDTH, _DEFAULT_HEIGHT = 752, 480
+
+
+def _fit_equidistant(focal_px: float, fov_deg: float, degree: int) -> tuple[float, ...]:
+    """Least-squares OCamCalib polynomial (a1 = 0) of the equidistant lens rho = focal * theta.
+
+    The ray of an equidistant lens at radius rho has ``f(rho) = rho / tan(rho / focal)``; the fit
+    runs over ``[0, rho_max]`` (the radius of the field-of-view edge), weighted to minimise the
+    angle error.
+    """
+    if degree < 2:
+        raise ValueError(f"degree must be >= 2, got {degree!r}")
+    rho_max = focal_px * math.radians(fov_deg) / 2
+    rho = np.linspace(0.0, rho_max, 2001)
+    theta = rho / focal_px
+    f = np.empty_like(rho)
+    f[0] = focal_px
+    f[1:] = rho[1:] / np.tan(theta[1:])
+    powers = [0, *range(2, degree + 1)]
+    A = np.stack([(rho / rho_max) ** k for k in powers], axis=1)  # scaled columns: well conditioned
+    # Weight each residual of f by d theta / d f = -rho / (rho^2 + f^2), so the fit minimises the
+    # ray-angle (hence pixel) error rather than the error of f itself.
+    w = focal_px * rho / (rho**2 + f**2) + 1e-3
+    coef, *_ = np.linalg.lstsq(A * w[:, None], f * w, rcond=None)
+    poly = np.zeros(degree + 1)
+    poly[powers] = coef / rho_max ** np.asarray(powers, dtype=float)
+    return tuple(float(a) for a in poly)
+
+
+_DEFAULT_POLY = _fit_equidistant(_DEFAULT_FOCAL_PX, _DEFAULT_FOV_DEG, 4)
+
+
+def _finite(name: str, value: Any) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be numeric, got {value!r}") from exc
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return arr
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """Intrinsics (OCamCalib model), timing and measurement-noise model of the downward camera.
+
+    Frozen and validated: any bad value raises ValueError naming it. The default is a realistic
+    downward fisheye on a 752 x 480 global-shutter sensor (an MT9V034-class machine-vision camera
+    as used on small quadrotors): an equidistant-like lens (design ``rho = 145 px * theta``) with
+    a 185 deg field of view, fitted by a 4th-order OCamCalib polynomial (``a1 = 0``; the fit
+    deviates from the equidistant design by < 0.15 px, tested), its centre a few pixels off the
+    sensor centre and a near-identity stretch as real calibrations give (illustrative values that
+    also exercise the affine part of the model).
+
+    Attributes:
+        width, height: image size [px].
+        center: ``(xc, yc)``, the pixel of the optical axis (column, row) [px].
+        stretch: ``(c, d, e)`` of the affine matrix ``[[c, d], [e, 1]]`` (sensor to pixel).
+        poly: ``(a0, a1, ..., aN)`` of ``f(rho)`` [px^(1-k) for a_k], ``a0 > 0``.
+        fov_deg: full field of view (twice the largest ray angle from the axis) [deg].
+        rate_hz: frame rate [Hz].
+        exposure_offset_s: time of the first exposure [s] (frames at ``offset + k / rate``).
+        latency_s: time from exposure to the detection being available (transfer + processing) [s].
+        pixel_sigma: standard deviation of the detected tag centre per axis [px].
+        outlier_prob: probability that a detection is a gross outlier (uniform over the view).
+        max_incidence_deg: the tag is only detected when the angle between its normal and the
+            line of sight is below this [deg] (a flat tag seen edge-on is not detectable).
+    """
+
+    width: int = _DEFAULT_WIDTH
+    height: int = _DEFAULT_HEIGHT
+    center: tuple[float, float] = (377.8, 237.9)
+    stretch: tuple[float, float, float] = (1.0005, 0.0003, -0.0002)
+    poly: tuple[float, ...] = _DEFAULT_POLY
+    fov_deg: float = _DEFAULT_FOV_DEG
+    rate_hz: float = 30.0
+    exposure_offset_s: float = 0.0
+    latency_s: float = 0.030
+    pixel_sigma: float = 0.5
+    outlier_prob: float = 0.01
+    max_incidence_deg: float = 80.0
+    _rho_max: float = field(init=False, repr=False, compare=False)
+    _A: Any = field(init=False, repr=False, compare=False)
+    _A_inv: Any = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+            object.__setattr__(self, name, int(v))
+        center = _finite("center", self.center).reshape(-1)
+        if center.shape != (2,):
+            raise ValueError(f"center must be 2 numbers, got {self.center!r}")
+        if not (-0.5 <= center[0] <= self.width - 0.5 and -0.5 <= center[1] <= self.height - 0.5):
+            raise ValueError(f"center {self.center!r} lies outside the {self.width}x{self.height} image")
+        object.__setattr__(self, "center", (float(center[0]), float(center[1])))
+        stretch = _finite("stretch", self.stretch).reshape(-1)
+        if stretch.shape != (3,):
+            raise ValueError(f"stretch must be 3 numbers (c, d, e), got {self.stretch!r}")
+        c, d, e = stretch
+        det = c - d * e
+        if not det > 1e-6:
+            raise ValueError(f"stretch (c, d, e) = {self.stretch!r} gives det(c - d e) = {det!r}; "
+                             "it must be > 0 (invertible, no mirroring)")
+        object.__setattr__(self, "stretch", (float(c), float(d), float(e)))
+        poly = _finite("poly", self.poly).reshape(-1)
+        if poly.size < 1:
+            raise ValueError("poly must have at least a0")
+        if not poly[0] > 0:
+            raise ValueError(f"poly[0] = a0 must be > 0 (optical axis along +z), got {poly[0]!r}")
+        object.__setattr__(self, "poly", tuple(float(a) for a in poly))
+        fov = float(_finite("fov_deg", self.fov_deg))
+        if not 0 < fov < 360:
+            raise ValueError(f"fov_deg must be in (0, 360), got {self.fov_deg!r}")
+        object.__setattr__(self, "fov_deg", fov)
+        for name in ("rate_hz", "latency_s", "exposure_offset_s", "pixel_sigma", "outlier_prob",
+                     "max_incidence_deg"):
+            object.__setattr__(self, name, float(_finite(name, getattr(self, name))))
+        if not self.rate_hz > 0:
+            raise ValueError(f"rate_hz must be > 0, got {self.rate_hz!r}")
+        if self.latency_s < 0:
+            raise ValueError(f"latency_s must be >= 0, got {self.latency_s!r}")
+        if self.exposure_offset_s < 0:
+            raise ValueError(f"exposure_offset_s must be >= 0, got {self.exposure_offset_s!r}")
+        if self.pixel_sigma < 0:
+            raise ValueError(f"pixel_sigma must be >= 0, got {self.pixel_sigma!r}")
+        if not 0 <= self.outlier_prob < 1:
+            raise ValueError(f"outlier_prob must be in [0, 1), got {self.outlier_prob!r}")
+        if not 0 < self.max_incidence_deg <= 90:
+            raise ValueError(f"max_incidence_deg must be in (0, 90], got {self.max_incidence_deg!r}")
+        A = np.array([[c, d], [e, 1.0]])
+        A_inv = np.linalg.inv(A)
+        A.setflags(write=False)
+        A_inv.setflags(write=False)
+        object.__setattr__(self, "_A", A)
+        object.__setattr__(self, "_A_inv", A_inv)
+        object.__setattr__(self, "_rho_max", self._find_rho_max())
+
+    # ----------------------------------------------------------------------------------------
+    def _find_rho_max(self) -> float:
+        """Radius where theta(rho) reaches fov/2; theta must increase strictly up to it."""
+        theta_max = math.radians(self.fov_deg) / 2
+        diag = math.hypot(self.width, self.height)
+        rho = np.linspace(0.0, 20.0 * diag, 20001)
+        theta = np.arctan2(rho, self.f(rho))
+        above = np.nonzero(theta >= theta_max)[0]
+        if above.size == 0:
+            raise ValueError(
+                f"fov_deg={self.fov_deg!r}: the polynomial {self.poly!r} never reaches a ray angle "
+                f"of {math.degrees(theta_max):.2f} deg (largest {math.degrees(theta.max()):.2f} deg)")
+        i = int(above[0])
+        if np.any(np.diff(theta[: i + 1]) <= 0):
+            raise ValueError(f"poly {self.poly!r}: the ray angle must increase strictly with rho "
+                             f"up to the field-of-view edge ({self.fov_deg!r} deg)")
+        return float(brentq(lambda r: math.atan2(r, float(self.f(r))) - theta_max,
+                            rho[i - 1], rho[i], xtol=1e-13, rtol=1e-15))
+
+    @property
+    def rho_max(self) -> float:
+        """Sensor radius of the field-of-view edge [px]."""
+        return self._rho_max
+
+    @property
+    def affine(self) -> np.ndarray:
+        """The stretch matrix ``[[c, d], [e, 1]]`` (read-only)."""
+        return self._A
+
+    @property
+    def frame_period(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def f(self, rho: np.ndarray | float) -> np.ndarray:
+        """The imaging polynomial f(rho) (vectorised)."""
+        return np.polynomial.polynomial.polyval(np.asarray(rho, dtype=float), self.poly)
+
+    def df(self, rho: np.ndarray | float) -> np.ndarray:
+        """d f / d rho (vectorised)."""
+        der = np.polynomial.polynomial.polyder(np.asarray(self.poly))
+        return np.polynomial.polynomial.polyval(np.asarray(rho, dtype=float), der)
+
+    def replace(self, **changes: Any) -> CameraCalibration:
+        """A validated copy with some fields changed."""
+        return replace(self, **changes)
+
+    # ----------------------------------------------------------------------------------------
+    def pixel_to_sensor(self, pixels: np.ndarray) -> np.ndarray:
+        """Pixel ``(u, v)`` -> sensor point ``(u', v')`` (inverse affine map). Shape (..., 2)."""
+        pix = np.asarray(pixels, dtype=float)
+        return (pix - np.asarray(self.center)) @ self._A_inv.T
+
+    def sensor_to_pixel(self, sensor: np.ndarray) -> np.ndarray:
+        """Sensor point ``(u', v')`` -> pixel ``(u, v)``. Shape (..., 2)."""
+        return np.asarray(sensor, dtype=float) @ self._A.T + np.asarray(self.center)
+
+    def back_project(self, pixels: np.ndarray) -> np.ndarray:
+        """Unit rays in the camera frame C through the given pixels. Shape (..., 2) -> (..., 3).
+
+        Defined for every pixel (the polynomial extends past the field of view); use
+        :meth:`in_view` to know whether the pixel is part of the image.
+        """
+        s = self.pixel_to_sensor(pixels)
+        rho = np.linalg.norm(s, axis=-1)
+        m = np.concatenate([s, self.f(rho)[..., None]], axis=-1)
+        return m / np.linalg.norm(m, axis=-1, keepdims=True)
+
+    def ray_jacobian(self, pixel: np.ndarray) -> np.ndarray:
+        """d n^C / d (u, v) of :meth:`back_project` at one pixel (3 x 2)."""
+        s = self.pixel_to_sensor(np.asarray(pixel, dtype=float).reshape(2))
+        rho = float(np.linalg.norm(s))
+        m = np.array([s[0], s[1], float(self.f(rho))])
+        nm = float(np.linalg.norm(m))
+        n = m / nm
+        # d f(rho) / d s = f'(rho) s / rho; f'(rho)/rho stays finite at 0 unless a1 != 0.
+        der = np.polynomial.polynomial.polyder(np.asarray(self.poly))
+        if rho > 1e-9:
+            g = float(np.polynomial.polynomial.polyval(rho, der)) / rho
+        else:
+            g = 2.0 * self.poly[2] if len(self.poly) > 2 else 0.0
+            if len(self.poly) > 1 and self.poly[1] != 0.0:
+                g = float(np.polynomial.polynomial.polyval(1e-9, der)) / 1e-9
+        dm_ds = np.vstack([np.eye(2), g * s[None, :]])
+        dn_dm = (np.eye(3) - np.outer(n, n)) / nm
+        return dn_dm @ dm_ds @ self._A_inv
+
+    def in_bounds(self, pixels: np.ndarray) -> np.ndarray:
+        """Whether pixels lie on the sensor (``[-0.5, W - 0.5] x [-0.5, H - 0.5]``)."""
+        pix = np.asarray(pixels, dtype=float)
+        u, v = pix[..., 0], pix[..., 1]
+        return (u >= -0.5) & (u <= self.width - 0.5) & (v >= -0.5) & (v <= self.height - 0.5)
+
+    def in_fov(self, pixels: np.ndarray) -> np.ndarray:
+        """Whether pixels lie inside the field of view (``rho <= rho_max``)."""
+        rho = np.linalg.norm(self.pixel_to_sensor(pixels), axis=-1)
+        return rho <= self._rho_max * (1 + 1e-12)
+
+    def in_view(self, pixels: np.ndarray) -> np.ndarray:
+        """Whether pixels are imaged: on the sensor and inside the field of view."""
+        return self.in_bounds(pixels) & self.in_fov(pixels)
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Project points given in the camera frame C to pixels (vectorised).
+
+        Args:
+            points: shape (3,) or (N, 3) [m] (any unit: only the direction matters).
+
+        Returns:
+            ``(pixels, valid)``: pixels of shape (2,) or (N, 2) (NaN where there is no image) and
+            a boolean mask (scalar or (N,)): True where the point is inside the field of view
+            and its pixel on the sensor.
+        """
+        X = np.asarray(points, dtype=float)
+        single = X.ndim == 1
+        X = np.atleast_2d(X)
+        if X.shape[-1] != 3 or X.ndim != 2:
+            raise ValueError(f"points must have shape (3,) or (N, 3), got {np.shape(points)}")
+        if not np.all(np.isfinite(X)):
+            raise ValueError("points must be finite")
+        x, y, z = X[:, 0], X[:, 1], X[:, 2]
+        r = np.hypot(x, y)
+        norm = np.linalg.norm(X, axis=1)
+        rho = np.full(len(X), np.nan)
+        on_axis = r <= 1e-14 * np.maximum(norm, 1e-300)
+        rho[on_axis & (z > 0)] = 0.0
+        off = ~on_axis
+        if np.any(off):
+            rho[off] = self._solve_rho(z[off] / r[off])
+        valid_rho = np.isfinite(rho)
+        scale = np.where(off & valid_rho, rho / np.where(off, r, 1.0), 0.0)
+        sensor = np.stack([x * scale, y * scale], axis=1)
+        pix = self.sensor_to_pixel(sensor)
+        pix[~valid_rho] = np.nan
+        valid = valid_rho & (norm > 0)
+        valid[valid] = self.in_bounds(pix[valid])
+        if single:
+            return pix[0], bool(valid[0])
+        return pix, valid
+
+    def _solve_rho(self, m: np.ndarray) -> np.ndarray:
+        """Smallest real root in ``[0, rho_max]`` of ``f(rho) - m rho`` per entry (NaN if none).
+
+        Roots in the scaled variable ``t = rho / rho_max`` come from batched companion-matrix
+        eigenvalues, then two Newton steps polish them to machine precision.
+        """
+        a = np.array(self.poly, dtype=float)
+        s = self._rho_max
+        n = len(a) - 1
+        while n >= 2 and a[n] == 0.0:
+            n -= 1
+        out = np.full(m.shape, np.nan)
+        a1 = a[1] if len(a) > 1 else 0.0
+        if n <= 1:  # f(rho) = a0 + a1 rho: one linear root
+            denom = m - a1
+            ok = denom > 0
+            rho = np.where(ok, a[0] / np.where(ok, denom, 1.0), np.nan)
+            ok &= rho <= s * (1 + 1e-12)
+            out[ok] = rho[ok]
+            return out
+        b = a[: n + 1] * s ** np.arange(n + 1)  # coefficients in t, except the a1 - m term
+        B = np.tile(b, (len(m), 1))
+        B[:, 1] = (a1 - m) * s
+        monic = B[:, :n] / B[:, n:n + 1]
+        C = np.zeros((len(m), n, n))
+        C[:, np.arange(1, n), np.arange(n - 1)] = 1.0
+        C[:, :, -1] = -monic
+        roots = np.linalg.eigvals(C)
+        cand = roots.real.copy()
+        good = (np.abs(roots.imag) < 1e-6) & (cand > -1e-9) & (cand < 1 + 1e-6)
+        cand = np.where(good, cand, np.inf)
+        t = cand.min(axis=1)
+        found = np.isfinite(t)
+        if not np.any(found):
+            return out
+        tf, Bf = t[found], B[found]
+        dB = Bf[:, 1:] * np.arange(1, n + 1)
+        for _ in range(3):
+            val = np.polynomial.polynomial.polyval(tf, Bf.T, tensor=False)
+            der = np.polynomial.polynomial.polyval(tf, dB.T, tensor=False)
+            step = np.where(der != 0, val / np.where(der != 0, der, 1.0), 0.0)
+            tf = tf - step
+        ok = (tf >= -1e-12) & (tf <= 1 + 1e-12)
+        rho = np.where(ok, np.maximum(tf, 0.0) * s, np.nan)
+        out[found] = rho
+        return out
+
+    # ----------------------------------------------------------------------------------------
+    @classmethod
+    def pinhole(cls, width: int, height: int, fovy_deg: float, **kwargs: Any) -> CameraCalibration:
+        """The ideal pinhole camera MuJoCo renders: square pixels, centre at the image centre.
+
+        MuJoCo's ``fovy`` is the full vertical field of view, so the focal length is
+        ``(height / 2) / tan(fovy / 2)`` [px] and the model is ``f(rho) = a0`` only. The field of
+        view recorded is the one of the image corners (the widest imaged ray). Timing and noise
+        fields can be given as keyword arguments.
+        """
+        if not (isinstance(fovy_deg, (int, float)) and 0 < fovy_deg < 180):
+            raise ValueError(f"fovy_deg must be in (0, 180), got {fovy_deg!r}")
+        if isinstance(width, bool) or not isinstance(width, (int, np.integer)) or width <= 0:
+            raise ValueError(f"width must be a positive integer, got {width!r}")
+        if isinstance(height, bool) or not isinstance(height, (int, np.integer)) or height <= 0:
+            raise ValueError(f"height must be a positive integer, got {height!r}")
+        focal = (height / 2) / math.tan(math.radians(fovy_deg) / 2)
+        corner = math.hypot(width / 2, height / 2)
+        fov = 2 * math.degrees(math.atan2(corner, focal)) * (1 + 1e-9)
+        return cls(width=int(width), height=int(height),
+                   center=((width - 1) / 2, (height - 1) / 2), stretch=(1.0, 0.0, 0.0),
+                   poly=(focal,), fov_deg=min(fov, 179.999999), **kwargs)
+
+    @classmethod
+    def equidistant(cls, focal_px: float, fov_deg: float, width: int, height: int,
+                    center: tuple[float, float] | None = None,
+                    stretch: tuple[float, float, float] = (1.0, 0.0, 0.0), degree: int = 4,
+                    **kwargs: Any) -> CameraCalibration:
+        """OCamCalib fit (``a1 = 0``, given degree) of an equidistant fisheye ``rho = focal * theta``.
+
+        Args:
+            focal_px: equidistant focal length [px/rad].
+            fov_deg: full field of view [deg].
+            width, height: image size [px]; ``center`` defaults to the image centre.
+            stretch: affine ``(c, d, e)`` (default: none).
+            degree: polynomial degree (>= 2).
+            kwargs: other :class:`CameraCalibration` fields (timing, noise).
+        """
+        _finite("focal_px", focal_px)
+        if not focal_px > 0:
+            raise ValueError(f"focal_px must be > 0, got {focal_px!r}")
+        if not (isinstance(fov_deg, (int, float)) and 0 < fov_deg < 360):
+            raise ValueError(f"fov_deg must be in (0, 360), got {fov_deg!r}")
+        if center is None:
+            center = ((width - 1) / 2, (height - 1) / 2)
+        return cls(width=width, height=height, center=center, stretch=stretch,
+                   poly=_fit_equidistant(float(focal_px), float(fov_deg), int(degree)),
+                   fov_deg=fov_deg, **kwargs)
+
+
+def camera_extrinsics(params: SystemParams) -> tuple[np.ndarray, np.ndarray]:
+    """Camera centre ``x_C^B`` in the body frame and the rotation ``R_BC`` (camera C -> body).
+
+    ``R_BC = quat_to_rotmat(params.camera_quat) @ R_MC``: ``camera_quat`` is MuJoCo's camera
+    orientation in the body, and :data:`R_MC` turns the C frame into MuJoCo's camera frame.
+    """
+    return np.asarray(params.camera_pos, dtype=float), quat_to_rotmat(params.camera_quat) @ R_MC
+
+
+def world_to_camera(params: SystemParams, x_Q: np.ndarray, R: np.ndarray,
+                    points_world: np.ndarray) -> np.ndarray:
+    """World points -> camera frame C, for the quadrotor at ``x_Q`` with attitude ``R``."""
+    c_B, R_BC = camera_extrinsics(params)
+    X = np.asarray(points_world, dtype=float)
+    p_B = (X - np.asarray(x_Q, dtype=float)) @ np.asarray(R, dtype=float)  # R^T (X - x_Q)
+    return (p_B - c_B) @ R_BC  # R_BC^T (p_B - c_B)
+
+
+DEFAULT_CALIBRATION = CameraCalibration()
+"""The default downward fisheye (see :class:`CameraCalibration`)."""
+
+__all__ = ["DEFAULT_CALIBRATION", "R_MC", "CameraCalibration", "camera_extrinsics",
+           "world_to_camera"]
