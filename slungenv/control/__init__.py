@@ -1,5 +1,52 @@
-"""Controllers: payload cascade, quadrotor SO(3) controller, motor allocation."""
+"""Controllers: payload cascade, payload-unaware quadrotor SO(3) baseline, motor allocation.
+
+``PayloadController(params, gains).compute(state, ref, dt)`` and
+``QuadrotorController(params, gains).compute(state, ref, dt)`` share one interface: a (true or
+estimated) :class:`~slungenv.state.SlungState`, a :class:`ReferencePoint` (the plan's flat
+outputs at one time) and the control period, returning a :class:`ControlOutput`.
+"""
 
 from slungenv.control.allocation import allocate, allocation_inverse, wrench_from_thrusts
+from slungenv.control.attitude import (
+    ControlOutput,
+    attitude_from_thrust,
+    rotation_from_b3,
+    so3_moment,
+)
+from slungenv.control.gains import AttitudeGains, PayloadGains, QuadrotorGains
+from slungenv.control.payload import PayloadController
+from slungenv.control.quadrotor import QuadrotorController
+from slungenv.control.reference import ReferencePoint, reference_at, yaw_from_rotation
 
-__all__ = ["allocate", "allocation_inverse", "wrench_from_thrusts"]
+CONTROLLERS = {"payload": PayloadController, "quad": QuadrotorController}
+"""Controller classes by the name the CLI and the envs use."""
+
+
+def make_controller(name: str, params=None, gains=None):  # noqa: ANN001, ANN201 - thin factory
+    """``PayloadController`` for ``"payload"``, ``QuadrotorController`` for ``"quad"``."""
+    from slungenv.params import DEFAULT_PARAMS
+
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; valid: {sorted(CONTROLLERS)}")
+    return CONTROLLERS[name](DEFAULT_PARAMS if params is None else params, gains)
+
+
+__all__ = [
+    "CONTROLLERS",
+    "AttitudeGains",
+    "ControlOutput",
+    "PayloadController",
+    "PayloadGains",
+    "QuadrotorController",
+    "QuadrotorGains",
+    "ReferencePoint",
+    "allocate",
+    "allocation_inverse",
+    "attitude_from_thrust",
+    "make_controller",
+    "reference_at",
+    "rotation_from_b3",
+    "so3_moment",
+    "wrench_from_thrusts",
+    "yaw_from_rotation",
+]

@@ -1,0 +1,210 @@
+"""SO(3) pieces shared by both controllers: commanded attitude from a thrust vector, its flatness
+derivatives, the Lee (2010) attitude law, and the controller output record.
+
+Lee, Leok, McClamroch, "Geometric tracking control of a quadrotor UAV on SE(3)", CDC 2010:
+
+    e_R = 1/2 vee(R_c^T R - R^T R_c),   e_Omega = Omega - R^T R_c Omega_c
+    M   = -k_R e_R - k_Omega e_Omega + Omega x J Omega - J (hat(Omega) R^T R_c Omega_c - R^T R_c Omega_c_dot)
+
+with the gains normalised by J here (``M = J(-k_R e_R - k_Omega e_Omega) + ...``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slungenv.control.gains import AttitudeGains
+from slungenv.geometry import E3, hat, vee
+
+_EPS_F = 1e-6  # N: a thrust vector this small has no direction
+
+
+def heading(yaw: float) -> np.ndarray:
+    """c1 = [cos yaw, sin yaw, 0]."""
+    return np.array([math.cos(yaw), math.sin(yaw), 0.0])
+
+
+def limit_tilt(b3: np.ndarray, max_tilt: float) -> tuple[np.ndarray, bool]:
+    """Rotate the unit vector b3 towards e3 so its angle from e3 is at most ``max_tilt`` [rad]."""
+    c = float(b3[2])
+    if c >= math.cos(max_tilt):
+        return b3, False
+    h = b3[:2]
+    nh = float(np.linalg.norm(h))
+    d = np.array([1.0, 0.0]) if nh < 1e-12 else h / nh
+    return np.array([math.sin(max_tilt) * d[0], math.sin(max_tilt) * d[1], math.cos(max_tilt)]), True
+
+
+def rotation_from_b3(b3: np.ndarray, yaw: float) -> np.ndarray:
+    """R_c = [b1c b2c b3c] with b2c = b3c x c1 / ||.||, b1c = b2c x b3c (MODEL.md, Lee 2010).
+
+    When b3 is parallel to the heading c1 (a 90 deg tilt along it) the heading is undefined; the
+    construction then uses the heading turned by 90 deg, which keeps R_c continuous enough for a
+    case that the tilt limit excludes in normal operation.
+    """
+    c1 = heading(yaw)
+    b2 = np.cross(b3, c1)
+    n = float(np.linalg.norm(b2))
+    if n < 1e-9:
+        b2 = np.cross(b3, heading(yaw + math.pi / 2))
+        n = float(np.linalg.norm(b2))
+    b2 = b2 / n
+    b1 = np.cross(b2, b3)
+    return np.column_stack([b1, b2, b3])
+
+
+def attitude_from_thrust(F: np.ndarray, F_dot: np.ndarray, F_ddot: np.ndarray,
+                         yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(R, Omega, Omega_dot) of the attitude that points b3 along F(t) at constant yaw.
+
+    The flatness step from a thrust-vector trajectory to the attitude: b3 = F/||F|| and its two
+    derivatives, b2 = b3 x c1 normalised, b1 = b2 x b3, then hat(Omega) = R^T R_dot and
+    hat(Omega_dot) = R^T R_ddot - hat(Omega)^2. Needs ||F|| > 0 and F not parallel to c1.
+    """
+    F, Fd, Fdd = (np.asarray(v, dtype=float) for v in (F, F_dot, F_ddot))
+    n = float(np.linalg.norm(F))
+    if not n > _EPS_F:
+        raise ValueError(f"thrust vector has no direction: ||F|| = {n:.3g} N")
+    b3 = F / n
+    nd = float(b3 @ Fd)
+    b3d = (Fd - nd * b3) / n
+    ndd = float(b3d @ Fd + b3 @ Fdd)
+    b3dd = (Fdd - ndd * b3 - 2 * nd * b3d) / n
+    c1 = heading(yaw)
+    w, wd, wdd = np.cross(b3, c1), np.cross(b3d, c1), np.cross(b3dd, c1)
+    m = float(np.linalg.norm(w))
+    if not m > 1e-9:
+        raise ValueError("thrust vector parallel to the heading: yaw undefined")
+    b2 = w / m
+    md = float(b2 @ wd)
+    b2d = (wd - md * b2) / m
+    mdd = float(b2d @ wd + b2 @ wdd)
+    b2dd = (wdd - mdd * b2 - 2 * md * b2d) / m
+    b1 = np.cross(b2, b3)
+    b1d = np.cross(b2d, b3) + np.cross(b2, b3d)
+    b1dd = np.cross(b2dd, b3) + 2 * np.cross(b2d, b3d) + np.cross(b2, b3dd)
+    R = np.column_stack([b1, b2, b3])
+    Rd = np.column_stack([b1d, b2d, b3d])
+    Rdd = np.column_stack([b1dd, b2dd, b3dd])
+    Om = vee(R.T @ Rd)
+    Omd = vee(R.T @ Rdd - hat(Om) @ hat(Om))
+    return R, Om, Omd
+
+
+def so3_moment(J: np.ndarray, gains: AttitudeGains, R: np.ndarray, Omega: np.ndarray,
+               R_c: np.ndarray, Omega_c: np.ndarray,
+               Omega_c_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lee (2010) attitude tracking law; returns (M, e_R, e_Omega)."""
+    k_R = np.asarray(gains.k_R)
+    k_W = np.asarray(gains.k_Omega)
+    RtRc = R.T @ R_c
+    e_R = 0.5 * vee(R_c.T @ R - R.T @ R_c)
+    w_c = RtRc @ Omega_c
+    e_W = Omega - w_c
+    M = J @ (-k_R * e_R - k_W * e_W) + np.cross(Omega, J @ Omega) \
+        - J @ (np.cross(Omega, w_c) - RtRc @ Omega_c_dot)
+    return M, e_R, e_W
+
+
+class MotorLagInverse:
+    """Speeds up first-order motors by commanding past the target (feedback on the motor state).
+
+    A rotor thrust T follows its command u through T' = (u - T)/tau; held for one control period
+    dt it moves T -> a T + (1 - a) u with a = exp(-dt/tau). Commanding
+    ``u = T + kappa (u_des - T)`` with ``kappa = (1 - a_eff)/(1 - a)``, ``a_eff = exp(-dt/tau_eff)``
+    makes the motor behave like a lag of time constant ``tau_eff < tau`` (``tau_eff -> 0`` is
+    dead-beat: T reaches u_des at the end of the period). The motor state T is read from
+    ``state.motor_thrusts`` when given (sensed or simulated), else predicted from the commands this
+    object sent; the result is clipped to the rotor limits.
+    """
+
+    def __init__(self, tau: float, tau_eff: float, lo: float, hi: float) -> None:
+        self.tau, self.tau_eff, self.lo, self.hi = float(tau), float(tau_eff), float(lo), float(hi)
+        self.reset()
+
+    @property
+    def active(self) -> bool:
+        return self.tau > 0 and self.tau_eff < self.tau
+
+    @property
+    def effective_tau(self) -> float:
+        """Time constant the motors respond with (tau_eff when active, else tau) [s]."""
+        return self.tau_eff if self.active else self.tau
+
+    def reset(self) -> None:
+        self._T: np.ndarray | None = None
+        self._a = 0.0
+
+    def command(self, u_des: np.ndarray, dt: float, measured: np.ndarray | None) -> np.ndarray:
+        if not self.active:
+            self._T = np.asarray(u_des, dtype=float).copy()
+            return self._T.copy()
+        a = math.exp(-dt / self.tau)
+        T = measured if measured is not None else self._T
+        if T is None:  # first call without a measurement: assume the motors are on target
+            T = u_des
+        T = np.asarray(T, dtype=float)
+        kappa = (1.0 - math.exp(-dt / self.tau_eff)) / (1.0 - a) if self.tau_eff > 0 else 1.0 / (1.0 - a)
+        u = np.clip(T + kappa * (u_des - T), self.lo, self.hi)
+        self._T = a * T + (1.0 - a) * u  # the motor state at the next control step
+        return u
+
+
+def tilt_angle(R: np.ndarray) -> float:
+    """Angle of the body z axis from vertical [rad]."""
+    return float(math.acos(max(-1.0, min(1.0, float(R[2, 2])))))
+
+
+@dataclass
+class ControlOutput:
+    """What a controller commands at one step, and why (diagnostics for logs and plots).
+
+    Attributes:
+        f, M: collective thrust [N] and body moment [N m] the motors are asked for (the
+            allocated, saturated wrench).
+        thrusts: the 4 motor thrust commands [N] (front-left, back-left, back-right, front-right).
+        f_des, M_des: the wrench the control law asked for before motor saturation.
+        F: desired thrust vector [N] (inertial).
+        R_c, Omega_c, Omega_c_dot: commanded attitude, body rate and acceleration.
+        e_x: position error of the tracked point (payload, or quadrotor in ``quad`` mode) [m].
+        e_R: attitude error vector.
+        p_c: commanded cable direction (``payload`` mode; None otherwise). e_p: cable error.
+        saturated: True when the thrust, tilt, feedback or a motor limit was active.
+        mode: ``"payload"`` (cable cascade), ``"quad"`` (quadrotor position loop: baseline or
+            slack-cable fallback).
+    """
+
+    f: float
+    M: np.ndarray
+    thrusts: np.ndarray
+    f_des: float
+    M_des: np.ndarray
+    F: np.ndarray
+    R_c: np.ndarray
+    Omega_c: np.ndarray
+    Omega_c_dot: np.ndarray
+    e_x: np.ndarray
+    e_R: np.ndarray
+    saturated: bool
+    mode: str
+    p_c: np.ndarray | None = None
+    e_p: np.ndarray | None = None
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+def check_state(state: object) -> None:
+    """ValueError naming the first non-finite field of a (possibly estimated) state."""
+    for name in ("x_L", "v_L", "p", "p_dot", "R", "Omega", "x_Q", "v_Q"):
+        v = getattr(state, name, None)
+        if v is None:
+            continue
+        a = np.asarray(v, dtype=float)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"state {name} is not finite: {a.tolist()}")
+
+
+__all__ = ["ControlOutput", "attitude_from_thrust", "check_state", "heading", "limit_tilt",
+           "rotation_from_b3", "so3_moment", "tilt_angle", "E3"]
