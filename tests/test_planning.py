@@ -85,8 +85,8 @@ def kkt_reference(
 def _jumps(tr: PayloadTrajectory, k: int) -> np.ndarray:
     """|x^(k)(t_j^-) - x^(k)(t_j^+)| at the interior breaks."""
     m = tr.n_segments
-    left = np.array([tr._eval_at(np.array([j]), np.array([1.0]), k)[0] for j in range(m - 1)])
-    right = np.array([tr._eval_at(np.array([j + 1]), np.array([0.0]), k)[0] for j in range(m - 1)])
+    left = np.array([tr.eval_segment(j, 1.0, k) for j in range(m - 1)])
+    right = np.array([tr.eval_segment(j + 1, 0.0, k) for j in range(m - 1)])
     return np.abs(left - right)
 
 
@@ -123,8 +123,8 @@ def test_constraints_hold(case: tuple[np.ndarray, np.ndarray, PayloadTrajectory]
     for k in range(1, 6):
         ends = np.vstack(
             [
-                tr._eval_at(np.array([0]), np.array([0.0]), k),
-                tr._eval_at(np.array([tr.n_segments - 1]), np.array([1.0]), k),
+                tr.eval_segment(0, 0.0, k),
+                tr.eval_segment(tr.n_segments - 1, 1.0, k),
             ]
         )
         assert np.abs(ends).max() <= 1e-8 * _peak(tr, k), f"derivative {k} at the ends"
@@ -143,7 +143,7 @@ def test_cost_matches_independent_kkt(
     tq = 0.5 * (xg + 1)
     J = 0.0
     for j in range(tr.n_segments):
-        d6 = tr._eval_at(np.full(tq.size, j), tq, 6)
+        d6 = tr.eval_segment(j, tq, 6)
         J += float(np.sum(0.5 * wg[:, None] * d6**2)) * T[j]
     assert J == pytest.approx(cost_ref, rel=1e-6)
 

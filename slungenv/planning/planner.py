@@ -296,7 +296,8 @@ def plan_trajectory(
     sol = solve_at(T)
     info["qp"] = sol.info
     base = PayloadTrajectory(T, sol.coeffs, waypoints=w, yaw=yaw)
-    if not time_scaling:
+    moves = bool(np.ptp(w, axis=0).max() > 0) or not cons.scale_invariant
+    if not time_scaling or not moves:  # a plan that stays put has nothing to scale
         info["time"] = time.perf_counter() - t_start
         return PayloadTrajectory(T, sol.coeffs, waypoints=w, yaw=yaw, info=info)
 

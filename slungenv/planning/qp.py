@@ -29,7 +29,12 @@ through an active-set refinement: the equality rows plus the inequality rows OSQ
 null-space method with the stable QR above; violated rows are added and rows with wrong-signed
 multipliers dropped until the KKT conditions hold. That is OSQP's polishing step done without
 regularisation and without normal equations; ``info`` reports it (``refined``, residuals before
-and after).
+and after). When OSQP stops far from the solution (durations spread over ~30x with box or
+corridor rows), the refinement restarts from the equality-only optimum and adds one row at a time;
+that always settled in the cases tried but can take hundreds of QR solves (measured: 30 s for 20
+segments of 0.3-10 s in a 0.3 m corridor, 1 ms-1 s for durations within a factor of 6), and a
+RuntimeError reports it if it does not settle. Inequalities hold at the sample points only;
+between them a box can be crossed by a little (measured: ~1-3 mm with 16 samples per segment).
 """
 
 from __future__ import annotations
@@ -152,19 +157,20 @@ def _constrained_lstsq(
     A: np.ndarray, c: np.ndarray, G: np.ndarray, h: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """min 1/2 |A x + c|^2 s.t. G x = h (null-space method), with the multipliers nu of
-    ``A^T (A x + c) + G^T nu = 0``."""
+    ``A^T (A x + c) + G^T nu = 0``. Linearly dependent rows of G get nu = 0 (they must be
+    consistent with the others; the caller checks feasibility)."""
     if G.shape[0] == 0:
         return _qr_lstsq(A, -c), np.zeros(0)
-    k = G.shape[0]
-    Q, R = sla.qr(G.T, mode="full")
-    R1 = R[:k]
-    rd = np.abs(np.diag(R1))
-    if not rd.min() > 1e-12 * rd.max():
-        raise ValueError("active constraint rows are linearly dependent")
+    Q, R, piv = sla.qr(G.T, mode="full", pivoting=True)
+    rd = np.abs(np.diag(R))
+    k = int(np.sum(rd > 1e-12 * rd[0])) if rd.size else 0
+    R1 = R[:k, :k]
+    rows = piv[:k]
     Q1, Q2 = Q[:, :k], Q[:, k:]
-    xp = Q1 @ sla.solve_triangular(R1, h, trans="T")
+    xp = Q1 @ sla.solve_triangular(R1, h[rows], trans="T")
     x = xp + Q2 @ _qr_lstsq(A @ Q2, -(A @ xp + c)) if Q2.shape[1] else xp
-    nu = -sla.solve_triangular(R1, Q1.T @ (A.T @ (A @ x + c)))
+    nu = np.zeros(G.shape[0])
+    nu[rows] = -sla.solve_triangular(R1, Q1.T @ (A.T @ (A @ x + c)))
     return x, nu
 
 
@@ -308,7 +314,7 @@ OSQP_SETTINGS: dict[str, Any] = {
     "verbose": False,
     "eps_abs": 1e-7,
     "eps_rel": 1e-7,
-    "max_iter": 10_000,
+    "max_iter": 4_000,
     "polishing": True,
     "polish_refine_iter": 10,
     "scaling": 10,
@@ -343,11 +349,18 @@ def _blockwise_lstsq(
 
 
 def _refine(
-    data: dict[str, Any], lam0: np.ndarray, max_iter: int = 100
+    data: dict[str, Any], lam0: np.ndarray | None, max_iter: int = 25
 ) -> tuple[np.ndarray, np.ndarray, int] | None:
-    """Primal active-set iterations on the least-squares KKT system, from OSQP's active set.
+    """Active-set iterations on the least-squares KKT system.
 
-    Returns (y, multipliers of all rows, iterations), or None if it did not settle.
+    From OSQP's active set (``lam0``: the rows its duals mark active), primal-dual active-set
+    updates: add every violated row, drop every row whose multiplier has the wrong sign; they
+    settle in one or a few iterations when OSQP's guess is close. With ``lam0 = None`` it
+    starts from no active row (the equality-only optimum) and changes one row per iteration
+    (drop the worst wrong-signed multiplier, else add the most violated row), the slow but
+    robust way for when OSQP stopped far from the solution. Either switches to one change per
+    iteration if the set repeats. Returns (y, multipliers of all rows, iterations), or None
+    if it did not settle within ``max_iter``.
     """
     A, l, u, n_eq = data["A"], data["l"], data["u"], data["n_eq"]
     fixed_cols, y_fixed = data["fixed_cols"], data["y_fixed"]
@@ -361,7 +374,7 @@ def _refine(
     li, ui = l[n_eq:], u[n_eq:]
     ni = Gi.shape[0]
     side = np.zeros(ni, dtype=int)  # 0 inactive, -1 lower bound active, +1 upper bound active
-    if ni:
+    if ni and lam0 is not None:
         lam = lam0[n_eq:]
         act = np.abs(lam) > 1e-7 * max(1.0, float(np.abs(lam).max()))
         side[act] = np.sign(lam[act]).astype(int)
@@ -373,13 +386,12 @@ def _refine(
     tol = 1e-10
     y = np.empty(n)
     y[fixed_cols] = y_fixed
+    seen: set[bytes] = set()
+    single = lam0 is None
     for it in range(1, max_iter + 1):
         W = np.flatnonzero(side)
         h = np.where(side[W] > 0, ui[W], li[W]) - shift[W]
-        try:
-            x, nu = _blockwise_lstsq(Ff, c, Gf[W], h, data["axis_free"])
-        except ValueError:
-            return None
+        x, nu = _blockwise_lstsq(Ff, c, Gf[W], h, data["axis_free"])
         y[free] = x
         g = Gi @ y
         viol = np.maximum(li - g, g - ui) / bscale
@@ -387,17 +399,25 @@ def _refine(
         wrong = np.full(ni, -np.inf)
         wrong[W] = -nu * side[W]  # upper-active needs nu >= 0, lower-active nu <= 0
         nu_scale = 1.0 + (float(np.abs(nu).max()) if nu.size else 0.0)
-        bad_v = ni > 0 and viol.max() > tol
-        bad_w = ni > 0 and wrong.max() > tol * nu_scale
-        if not bad_v and not bad_w:
+        bad_v = viol > tol
+        bad_w = wrong > tol * nu_scale
+        if not bad_v.any() and not bad_w.any():
             lam_all = np.zeros(A.shape[0])
             lam_all[n_eq:][W] = nu
             return y.copy(), lam_all, it
-        if bad_w:
-            side[int(np.argmax(wrong))] = 0
-        if bad_v:
-            i = int(np.argmax(viol))
-            side[i] = -1 if g[i] < li[i] else 1
+        key = side.tobytes()
+        if key in seen:
+            single = True
+        seen.add(key)
+        if single:
+            if bad_w.any():
+                side[int(np.argmax(wrong))] = 0
+            else:
+                i = int(np.argmax(viol))
+                side[i] = -1 if g[i] < li[i] else 1
+        else:
+            side[bad_w] = 0
+            side[bad_v] = np.where(g[bad_v] < li[bad_v], -1, 1)
     return None
 
 
@@ -443,10 +463,18 @@ def solve_osqp(cons: QPConstraints, durations: np.ndarray, refine: bool = True) 
     if refine:
         t1 = time.perf_counter()
         out = _refine(data, lam)
+        if out is None and data["A"].shape[0] > data["n_eq"]:
+            out = _refine(data, None, max_iter=500)  # OSQP's set was too far off: start afresh
+            info["refine_restarted"] = True
         info["refine_time"] = time.perf_counter() - t1
-        if out is not None:
-            y, lam, info["refine_iterations"] = out
-            info["refined"] = True
+        if out is None:
+            raise RuntimeError(
+                f"trajectory QP not solved: OSQP stopped with status {status!r} and the "
+                "active-set refinement did not settle (very uneven durations with box/corridor "
+                "constraints?); residuals " + str(info["residual_osqp"])
+            )
+        y, lam, info["refine_iterations"] = out
+        info["refined"] = True
     info["residual"] = _residuals(data, y)
     z_flat = y * data["d"]
     nz = data["nz"]

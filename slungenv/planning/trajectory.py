@@ -132,6 +132,30 @@ class PayloadTrajectory:
     def _eval_at(self, seg: np.ndarray, tau: np.ndarray, order: int) -> np.ndarray:
         return poly.evaluate(self._c[seg], tau, order) / self._T[seg, None] ** order
 
+    def eval_segment(
+        self, segment: int | np.ndarray, tau: float | np.ndarray, order: int = 0
+    ) -> np.ndarray:
+        """``x_L^(order)`` at normalised time ``tau`` in [0, 1] of ``segment`` (arrays broadcast).
+
+        One-sided values at the breaks (tau = 1 of segment j, tau = 0 of segment j+1), which
+        :meth:`eval` cannot give at an interior break. Returns (N, 3), or (3,) for scalars.
+        """
+        seg, ta = np.broadcast_arrays(np.asarray(segment), np.asarray(tau, dtype=float))
+        scalar = seg.ndim == 0
+        seg, ta = seg.reshape(-1), ta.reshape(-1)
+        if (
+            not np.issubdtype(seg.dtype, np.integer)
+            or seg.min() < 0
+            or seg.max() >= self.n_segments
+        ):
+            raise ValueError(
+                f"segment must be integers in [0, {self.n_segments - 1}], got {segment!r}"
+            )
+        if not np.all((ta >= 0) & (ta <= 1)):
+            raise ValueError("tau must lie in [0, 1]")
+        out = self._eval_at(seg, ta, int(order))
+        return out[0] if scalar else out
+
     def eval(self, t: float | np.ndarray, order: int = 0) -> np.ndarray:
         """``x_L^(order)(t)``: (3,) for scalar t, (N, 3) for an array; hover outside [0, duration]."""
         if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or order < 0:
