@@ -114,7 +114,7 @@ def case(request: pytest.FixtureRequest) -> tuple[np.ndarray, np.ndarray, Payloa
 
 
 def test_constraints_hold(case: tuple[np.ndarray, np.ndarray, PayloadTrajectory]) -> None:
-    """Waypoints, continuity of 0-5, hover ends: all to 1e-6 relative (measured <= 1e-8)."""
+    """Waypoints, continuity of 0-5, hover ends: all to 1e-8 relative (measured <= 2.7e-9)."""
     W, T, tr = case
     np.testing.assert_array_equal(tr.durations, T)
     np.testing.assert_allclose(tr.eval(tr.breaks), W, rtol=0, atol=1e-9 * np.abs(W).max())
@@ -153,7 +153,7 @@ def test_higher_derivatives_continuous_at_optimum(
 ) -> None:
     """Optimality (Euler-Lagrange): derivatives 6-10 are continuous at interior breaks.
 
-    Tolerance 1e-5 of each derivative's peak (measured: <= 3e-7 with 0.3-10 s segments mixed,
+    Tolerance 1e-5 of each derivative's peak (measured: 6.4e-7 with 0.3-10 s segments mixed,
     <= 1e-10 otherwise). Derivative 11 must jump (the waypoints are active constraints).
     """
     _, _, tr = case
