@@ -1,0 +1,265 @@
+"""Camera measurement pipeline: timestamped tag pixels from geometry or from rendered images.
+
+Both paths produce the same :class:`CameraMeasurement` (exposure time, arrival time = exposure +
+latency, pixel centre, source), so the estimator cannot tell them apart:
+
+* ``"geometry"``: the true tag centre is projected through the calibration
+  (:func:`view_tag`), dropped when it is not visible (behind the camera, outside the field of
+  view or the sensor, occluded by the quadrotor frame, tag facing away or seen too obliquely),
+  corrupted with Gaussian pixel noise and, rarely, replaced by a gross outlier (a uniformly random
+  pixel of the view: a false detection).
+* ``"image"``: a rendered image goes through the real :class:`~slungenv.sensors.detector.TagDetector`;
+  the calibration must then describe the rendering camera
+  (:meth:`~slungenv.sensors.camera.CameraCalibration.pinhole` for MuJoCo); no noise is added: the
+  detector's own error is the noise.
+
+Tag model: the tag lies on top of the payload sphere, its centre at ``x_L + payload_radius * n``
+with ``n = R_L e3`` the payload's up axis. In the simulator the cable and gravity act through the
+payload's centre, so the payload never rotates (``R_L = I``, ``n = e3``) unless it hits something.
+
+Exposures happen at ``exposure_offset_s + k / rate_hz``; a loop running at a finite rate takes the
+exposure at its first tick at or after that time and stamps it with the tick time (the time of the
+state it images), skipping frames it missed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slungenv.geometry import E3
+from slungenv.params import SystemParams
+from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration, camera_extrinsics
+from slungenv.sensors.detector import TagDetector
+
+SOURCES = ("geometry", "image")
+
+
+@dataclass(frozen=True)
+class CameraMeasurement:
+    """One detection of the tag, as the estimator receives it.
+
+    Attributes:
+        t_exposure: time the image was exposed [s] (the state the pixel belongs to).
+        t_arrival: time the detection is available, ``t_exposure + latency`` [s].
+        pixel: tag centre ``(u, v)`` [px].
+        source: ``"geometry"`` or ``"image"``.
+        quality: detector quality in (0, 1] (1 for the geometric path).
+    """
+
+    t_exposure: float
+    t_arrival: float
+    pixel: np.ndarray
+    source: str
+    quality: float = 1.0
+
+    def __post_init__(self) -> None:
+        pix = np.array(self.pixel, dtype=float).reshape(-1)
+        if pix.shape != (2,) or not np.all(np.isfinite(pix)):
+            raise ValueError(f"pixel must be 2 finite numbers, got {self.pixel!r}")
+        pix.setflags(write=False)
+        object.__setattr__(self, "pixel", pix)
+        if self.source not in SOURCES:
+            raise ValueError(f"source must be one of {SOURCES}, got {self.source!r}")
+        if not (math.isfinite(self.t_exposure) and math.isfinite(self.t_arrival)):
+            raise ValueError("t_exposure and t_arrival must be finite")
+        if self.t_arrival < self.t_exposure:
+            raise ValueError(f"t_arrival {self.t_arrival!r} precedes t_exposure {self.t_exposure!r}")
+
+
+def tag_center_world(params: SystemParams, x_L: np.ndarray,
+                     R_L: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Tag centre and normal in the world frame: ``x_L + r n`` and ``n = R_L e3``."""
+    n = E3.copy() if R_L is None else np.asarray(R_L, dtype=float)[:, 2]
+    return np.asarray(x_L, dtype=float) + params.payload_radius * n, n
+
+
+def frame_occludes(params: SystemParams, start_B: np.ndarray, end_B: np.ndarray) -> bool:
+    """Whether the quadrotor frame box hides ``end_B`` from ``start_B`` (both in the body frame).
+
+    The frame is the box of half extents ``(frame_radius, frame_radius, frame_height)`` centred on
+    the body origin (the model's collision box). A camera inside the box looks out through its
+    bottom face: only segments leaving through a side or the top are occluded.
+    """
+    half = np.array([params.frame_radius, params.frame_radius, params.frame_height])
+    a = np.asarray(start_B, dtype=float)
+    d = np.asarray(end_B, dtype=float) - a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (-half - a) / d
+        t2 = (half - a) / d
+    t_lo = np.where(d != 0, np.minimum(t1, t2), -np.inf)
+    t_hi = np.where(d != 0, np.maximum(t1, t2), np.inf)
+    # Along an axis the segment does not move on, it is inside that slab or never.
+    outside_slab = (d == 0) & (np.abs(a) > half)
+    if np.any(outside_slab):
+        return False
+    enter, leave = float(t_lo.max()), float(t_hi.min())
+    if enter > leave or leave <= 0.0 or enter >= 1.0:
+        return False
+    if enter < 0.0:  # the camera is inside the box
+        axis = int(np.argmin(t_hi))
+        through_bottom = axis == 2 and d[2] < 0
+        return not through_bottom and leave < 1.0
+    return True
+
+
+@dataclass(frozen=True)
+class TagView:
+    """Where the tag appears, or why it does not.
+
+    Attributes:
+        pixel: ``(u, v)`` [px], NaN where there is no image point.
+        visible: True when the detector could see the tag.
+        reason: ``"visible"``, ``"fov"`` (outside the field of view, e.g. behind the camera),
+            ``"bounds"`` (inside the field of view but off the sensor), ``"facing_away"``, ``"incidence"`` or ``"occluded"``.
+    """
+
+    pixel: np.ndarray
+    visible: bool
+    reason: str
+
+
+def view_tag(params: SystemParams, calib: CameraCalibration, x_Q: np.ndarray, R: np.ndarray,
+             x_tag: np.ndarray, n_tag: np.ndarray = E3) -> TagView:
+    """Geometric visibility and pixel of the tag centre for the quadrotor at ``(x_Q, R)``."""
+    c_B, R_BC = camera_extrinsics(params)
+    R = np.asarray(R, dtype=float)
+    x_Q = np.asarray(x_Q, dtype=float)
+    tag_B = R.T @ (np.asarray(x_tag, dtype=float) - x_Q)
+    X_C = R_BC.T @ (tag_B - c_B)
+    pix, ok = calib.project(X_C)
+    if not np.all(np.isfinite(pix)):
+        return TagView(pix, False, "fov")
+    if not ok:
+        return TagView(pix, False, "bounds" if calib.in_fov(pix) else "fov")
+    to_cam = (x_Q + R @ c_B) - np.asarray(x_tag, dtype=float)
+    cos_inc = float(np.dot(n_tag, to_cam) / np.linalg.norm(to_cam))
+    if cos_inc <= 0:
+        return TagView(pix, False, "facing_away")
+    if cos_inc < math.cos(math.radians(calib.max_incidence_deg)):
+        return TagView(pix, False, "incidence")
+    if frame_occludes(params, c_B, tag_B):
+        return TagView(pix, False, "occluded")
+    return TagView(pix, True, "visible")
+
+
+@dataclass
+class CameraStats:
+    """Counters of a :class:`CameraSensor` (diagnostics; the estimator never sees them)."""
+
+    exposures: int = 0
+    detections: int = 0
+    outliers: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+
+
+class CameraSensor:
+    """The downward camera as a sensor: exposure schedule, detection, noise, latency queue.
+
+    Args:
+        params: system parameters (camera pose, tag geometry, frame box).
+        calib: calibration, timing and noise model.
+        rng: the numpy Generator for pixel noise and outliers (required: no hidden randomness).
+        detector: tag detector for the image path (default: one for ``params``' tag).
+    """
+
+    def __init__(self, params: SystemParams, calib: CameraCalibration = DEFAULT_CALIBRATION, *,
+                 rng: np.random.Generator, detector: TagDetector | None = None) -> None:
+        if not isinstance(params, SystemParams):
+            raise TypeError(f"params must be SystemParams, got {type(params).__name__}")
+        if not isinstance(calib, CameraCalibration):
+            raise TypeError(f"calib must be CameraCalibration, got {type(calib).__name__}")
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
+        self.params = params
+        self.calib = calib
+        self.rng = rng
+        self.detector = detector if detector is not None else TagDetector.from_params(params)
+        self.stats = CameraStats()
+        self._next = calib.exposure_offset_s
+        self._queue: list[CameraMeasurement] = []
+
+    def reset(self, t: float = 0.0) -> None:
+        """Clear the queue and the counters; the next exposure is the first one at or after t."""
+        self._queue.clear()
+        self.stats = CameraStats()
+        T = self.calib.frame_period
+        k = max(0, math.ceil((t - self.calib.exposure_offset_s) / T - 1e-9))
+        self._next = self.calib.exposure_offset_s + k * T
+
+    @property
+    def next_exposure(self) -> float:
+        return self._next
+
+    def exposure_due(self, t: float) -> bool:
+        """True (once) when an exposure falls at or before ``t``; frames missed are skipped."""
+        if t + 1e-9 < self._next:
+            return False
+        T = self.calib.frame_period
+        self._next += T * (math.floor((t + 1e-9 - self._next) / T) + 1)
+        self.stats.exposures += 1
+        return True
+
+    def _drop(self, reason: str) -> None:
+        self.stats.dropped[reason] = self.stats.dropped.get(reason, 0) + 1
+
+    def _emit(self, t: float, pixel: np.ndarray, source: str, quality: float) -> CameraMeasurement:
+        m = CameraMeasurement(t_exposure=float(t), t_arrival=float(t) + self.calib.latency_s,
+                              pixel=pixel, source=source, quality=quality)
+        self._queue.append(m)
+        self.stats.detections += 1
+        return m
+
+    def capture_geometry(self, t: float, x_Q: np.ndarray, R: np.ndarray, x_L: np.ndarray,
+                         R_L: np.ndarray | None = None) -> CameraMeasurement | None:
+        """Expose at ``t`` from the true poses; returns (and queues) the measurement or None."""
+        x_tag, n_tag = tag_center_world(self.params, x_L, R_L)
+        view = view_tag(self.params, self.calib, x_Q, R, x_tag, n_tag)
+        if not view.visible:
+            self._drop(view.reason)
+            return None
+        cal = self.calib
+        if cal.outlier_prob > 0 and self.rng.random() < cal.outlier_prob:
+            self.stats.outliers += 1
+            return self._emit(t, self._random_view_pixel(), "geometry", 1.0)
+        pix = view.pixel + cal.pixel_sigma * self.rng.standard_normal(2)
+        if not cal.in_view(pix):
+            self._drop("bounds")
+            return None
+        return self._emit(t, pix, "geometry", 1.0)
+
+    def _random_view_pixel(self) -> np.ndarray:
+        cal = self.calib
+        while True:  # rejection sampling over the sensor, keeping pixels inside the view
+            pix = self.rng.uniform([-0.5, -0.5], [cal.width - 0.5, cal.height - 0.5])
+            if cal.in_view(pix):
+                return pix
+
+    def capture_image(self, t: float, image: np.ndarray) -> CameraMeasurement | None:
+        """Expose at ``t`` with a rendered image: run the detector; returns (and queues) or None."""
+        det = self.detector.detect(image)
+        if det is None:
+            self._drop("not_detected")
+            return None
+        if not self.calib.in_view(det.center):
+            self._drop("bounds")
+            return None
+        return self._emit(t, det.center, "image", det.quality)
+
+    def arrived(self, t: float) -> list[CameraMeasurement]:
+        """Pop the measurements whose arrival time is at or before ``t`` (oldest first)."""
+        ready = [m for m in self._queue if m.t_arrival <= t + 1e-9]
+        if ready:
+            self._queue = [m for m in self._queue if m.t_arrival > t + 1e-9]
+        return ready
+
+    @property
+    def pending(self) -> int:
+        """Measurements exposed but not yet arrived."""
+        return len(self._queue)
+
+
+__all__ = ["SOURCES", "CameraMeasurement", "CameraSensor", "CameraStats", "TagView",
+           "frame_occludes", "tag_center_world", "view_tag"]

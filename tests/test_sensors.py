@@ -1,0 +1,234 @@
+"""IMU, pose sensor and the camera measurement pipeline (scheduling, noise, dropouts, latency)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from slungenv.dynamics import rk4_step
+from slungenv.geometry import logm_so3, rot_x, rot_y, rot_z
+from slungenv.params import DEFAULT_PARAMS, SystemParams
+from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
+from slungenv.sensors.imu import Imu, ImuNoise, imu_truth
+from slungenv.sensors.measurement import (
+    CameraMeasurement,
+    CameraSensor,
+    frame_occludes,
+    tag_center_world,
+    view_tag,
+)
+from slungenv.sensors.pose import PoseNoise, PoseSensor, yaw_of
+from slungenv.state import SlungState
+
+P = DEFAULT_PARAMS
+
+
+# ------------------------------------------------------------------------------------ IMU
+def test_imu_white_noise_matches_density() -> None:
+    noise = ImuNoise(gyro_bias_random_walk=0.0, accel_bias_random_walk=0.0)
+    imu = Imu(noise, rng=np.random.default_rng(0))
+    n = 4000
+    g = np.array([imu.measure(k * noise.dt, np.zeros(3), np.zeros(3)).gyro for k in range(n)])
+    imu.reset()
+    a = np.array([imu.measure(k * noise.dt, np.zeros(3), np.zeros(3)).accel for k in range(n)])
+    # Sample variance of 3n normal draws: chi-square bounds (99.9 %).
+    for x, sigma in ((g, noise.gyro_noise_density * math.sqrt(noise.rate_hz)),
+                     (a, noise.accel_noise_density * math.sqrt(noise.rate_hz))):
+        dof = x.size
+        lo, hi = chi2.ppf([0.0005, 0.9995], dof) / dof
+        assert lo < np.mean(x**2) / sigma**2 < hi
+
+
+def test_imu_bias_random_walk_variance_grows_linearly() -> None:
+    noise = ImuNoise(rate_hz=100.0, gyro_bias_random_walk=1e-3, accel_bias_random_walk=1e-2)
+    rng = np.random.default_rng(1)
+    m, steps = 60, 100  # independent IMUs, 1 s each
+    gb, ab = [], []
+    for _ in range(m):
+        imu = Imu(noise, rng=rng)
+        for k in range(steps):
+            imu.measure(k * noise.dt, np.zeros(3), np.zeros(3))
+        gb.append(imu.gyro_bias)
+        ab.append(imu.accel_bias)
+    T = steps * noise.dt
+    dof = 3 * m
+    lo, hi = chi2.ppf([0.0005, 0.9995], dof) / dof
+    assert lo < np.mean(np.square(gb)) / (noise.gyro_bias_random_walk**2 * T) < hi
+    assert lo < np.mean(np.square(ab)) / (noise.accel_bias_random_walk**2 * T) < hi
+
+
+def test_imu_truth_at_rest_and_against_finite_differences() -> None:
+    s = SlungState.from_payload(P, x_L=[0, 0, 1.0])
+    gyro, acc = imu_truth(P, s, P.hover_thrust, np.zeros(3))
+    assert np.allclose(gyro, 0) and np.allclose(acc, [0, 0, P.g], atol=1e-12)
+    # A moving, rotating vehicle with the IMU off the centre of mass: the accelerometer equals
+    # R^T (second difference of the IMU site position + g e3).
+    params = P.replace(imu_pos=(0.05, -0.03, 0.02))
+    s = SlungState.from_payload(params, x_L=[0, 0, 1.0], p=[0.3, 0.0, -math.sqrt(1 - 0.09)],
+                                p_dot=[0.0, 0.4, 0.0], R=rot_x(0.2) @ rot_z(0.5), Omega=[0.5, -0.3, 1.0])
+    f, M = 7.0, np.array([0.002, -0.001, 0.0005])
+    h = 1e-3
+    r = np.asarray(params.imu_pos)
+    s_plus = rk4_step(params, s, f, M, h)
+    s_minus = rk4_step(params, s, f, M, -h)
+    site = [x.x_Q + x.R @ r for x in (s_minus, s, s_plus)]
+    a_fd = (site[2] - 2 * site[1] + site[0]) / h**2
+    _, acc = imu_truth(params, s, f, M)
+    assert np.allclose(acc, s.R.T @ (a_fd + params.g * np.array([0, 0, 1])), atol=1e-5)
+
+
+def test_imu_schedule_and_validation() -> None:
+    imu = Imu(ImuNoise(rate_hz=500.0), rng=np.random.default_rng(2))
+    ticks = [k * 1e-3 for k in range(1000)]
+    assert sum(imu.due(t) for t in ticks) == 500
+    for bad in ({"rate_hz": 0.0}, {"gyro_noise_density": -1.0}, {"accel_bias_init": float("nan")},
+                {"accel_noise_density": True}):
+        with pytest.raises(ValueError):
+            ImuNoise(**bad)
+    with pytest.raises(TypeError):
+        Imu(rng=np.random.default_rng(0), noise="loud")  # type: ignore[arg-type]
+    with pytest.raises(TypeError):
+        Imu(ImuNoise(), rng=0)  # type: ignore[arg-type]
+
+
+# ----------------------------------------------------------------------------------- pose
+def test_pose_noise_statistics_and_yaw() -> None:
+    noise = PoseNoise()
+    sensor = PoseSensor(noise, rng=np.random.default_rng(3))
+    R = rot_z(0.8) @ rot_y(0.2)
+    n = 2000
+    ms = [sensor.measure(0.0, np.zeros(3), np.zeros(3), R) for _ in range(n)]
+    ang2 = np.array([np.sum(logm_so3(R.T @ m.R) ** 2) for m in ms])  # sum of 3 squared normals
+    lo, hi = chi2.ppf([0.0005, 0.9995], 3 * n) / (3 * n)
+    assert lo < ang2.mean() / (3 * noise.attitude_sigma**2) < hi
+    pos2 = np.array([np.sum(m.x_Q**2) for m in ms])
+    assert lo < pos2.mean() / (3 * noise.position_sigma**2) < hi
+    assert all(abs(m.yaw - yaw_of(m.R)) < 1e-15 for m in ms)
+    assert yaw_of(R) == pytest.approx(0.8)
+    for bad in ({"rate_hz": -1.0}, {"attitude_sigma": 1.0}, {"velocity_sigma": float("inf")}):
+        with pytest.raises(ValueError):
+            PoseNoise(**bad)
+
+
+# --------------------------------------------------------------------------------- camera
+def _hover(p: np.ndarray | None = None, R: np.ndarray | None = None) -> SlungState:
+    return SlungState.from_payload(P, x_L=[0, 0, 1.0], p=[0, 0, -1.0] if p is None else p,
+                                   R=np.eye(3) if R is None else R)
+
+
+def test_camera_schedule_latency_and_arrival() -> None:
+    cal = DEFAULT_CALIBRATION.replace(outlier_prob=0.0, exposure_offset_s=0.004)
+    cam = CameraSensor(P, cal, rng=np.random.default_rng(4))
+    s = _hover()
+    exposures, arrivals = [], []
+    for k in range(1001):  # 1 s at 1 kHz
+        t = k * 1e-3
+        if cam.exposure_due(t):
+            m = cam.capture_geometry(t, s.x_Q, s.R, s.x_L)
+            assert m is not None
+            exposures.append(t)
+        for m in cam.arrived(t):
+            assert m.t_arrival <= t + 1e-9 and t - m.t_arrival < 1e-3 + 1e-9
+            assert m.t_arrival == pytest.approx(m.t_exposure + cal.latency_s)
+            arrivals.append(m.t_exposure)
+    assert len(exposures) == 30
+    expected = 0.004 + np.arange(30) / 30.0
+    assert np.all(np.array(exposures) - expected >= -1e-9)
+    assert np.all(np.array(exposures) - expected < 1e-3)
+    assert arrivals == exposures[: len(arrivals)] and cam.pending == len(exposures) - len(arrivals)
+
+
+def test_camera_pixel_noise_and_outlier_rate() -> None:
+    cal = DEFAULT_CALIBRATION.replace(outlier_prob=0.1)
+    cam = CameraSensor(P, cal, rng=np.random.default_rng(5))
+    s = _hover(p=[0.3, -0.2, -math.sqrt(1 - 0.13)])
+    x_tag, n_tag = tag_center_world(P, s.x_L)
+    true = view_tag(P, cal, s.x_Q, s.R, x_tag, n_tag).pixel
+    n = 3000
+    pix = np.array([cam.capture_geometry(0.0, s.x_Q, s.R, s.x_L).pixel for _ in range(n)])
+    err = np.linalg.norm(pix - true, axis=1)
+    outliers = err > 8 * cal.pixel_sigma
+    k = int(outliers.sum())
+    # Binomial(n, 0.1) 99.9 % interval (a near-true outlier pixel is possible but rare).
+    assert abs(k - 0.1 * n) < 3.3 * math.sqrt(n * 0.1 * 0.9)
+    assert cam.stats.outliers >= k
+    good = pix[~outliers] - true
+    dof = good.size
+    lo, hi = chi2.ppf([0.0005, 0.9995], dof) / dof
+    assert lo < np.mean(good**2) / cal.pixel_sigma**2 < hi
+    assert np.all(cal.in_view(pix))
+
+
+def test_camera_dropouts() -> None:
+    cal = DEFAULT_CALIBRATION.replace(outlier_prob=0.0)
+    cam = CameraSensor(P, cal, rng=np.random.default_rng(6))
+    # Payload above the vehicle (cable angle 150 deg): outside the 185 deg field of view.
+    s = _hover(p=[math.sin(math.radians(150)), 0.0, -math.cos(math.radians(150))])
+    assert cam.capture_geometry(0.0, s.x_Q, s.R, s.x_L) is None
+    assert cam.stats.dropped == {"fov": 1}
+    # Cable at 75 deg: in the field of view, but the tag (facing up) is seen at 82 deg incidence.
+    a = math.radians(75)
+    s = _hover(p=[math.sin(a), 0.0, -math.cos(a)])
+    x_tag, n_tag = tag_center_world(P, s.x_L)
+    assert view_tag(P, cal, s.x_Q, s.R, x_tag, n_tag).reason == "incidence"
+    assert view_tag(P, cal.replace(max_incidence_deg=85.0), s.x_Q, s.R, x_tag, n_tag).visible
+    # A tilted payload whose tag faces away from the camera.
+    assert view_tag(P, cal, *_hover_pose(), *tag_center_world(P, [0, 0, 1.0], rot_x(math.pi))).reason \
+        == "facing_away"
+    # A narrow pinhole (half-FOV 25.9 deg horizontally, 31.2 deg to the corners): at 27 deg along
+    # the image rows (cable at 24 deg) the tag is inside the field of view but off the sensor.
+    pin = CameraCalibration.pinhole(320, 240, 40.0)
+    a = math.radians(24)
+    s = _hover(p=[math.sin(a), 0.0, -math.cos(a)])
+    x_tag, n_tag = tag_center_world(P, s.x_L)
+    assert view_tag(P, pin, s.x_Q, s.R, x_tag, n_tag).reason == "bounds"
+
+
+def _hover_pose() -> tuple[np.ndarray, np.ndarray]:
+    s = _hover()
+    return s.x_Q, s.R
+
+
+def test_frame_occlusion() -> None:
+    # Camera above the frame looking down through it: occluded.
+    params = SystemParams(camera_pos=(0.0, 0.0, 0.06))
+    s = SlungState.from_payload(params, x_L=[0, 0, 1.0])
+    x_tag, n_tag = tag_center_world(params, s.x_L)
+    assert view_tag(params, DEFAULT_CALIBRATION, s.x_Q, s.R, x_tag, n_tag).reason == "occluded"
+    # The default camera below the frame sees the payload.
+    s = _hover()
+    x_tag, n_tag = tag_center_world(P, s.x_L)
+    assert view_tag(P, DEFAULT_CALIBRATION, s.x_Q, s.R, x_tag, n_tag).visible
+    # Segment tests: camera inside the box sees out of the bottom face only.
+    assert not frame_occludes(P, [0, 0, 0], [0.1, 0.0, -0.6])
+    assert frame_occludes(P, [0, 0, 0], [1.0, 0.0, -0.05])  # leaves through a side
+    assert frame_occludes(P, [0.5, 0, 0], [-0.5, 0.0, 0.0])  # crosses the whole frame
+    assert not frame_occludes(P, [0.5, 0, 0], [0.5, 0.0, -1.0])  # beside it
+    assert not frame_occludes(P, [0.0, 0.0, -0.04], [0.3, 0.2, -0.6])
+
+
+def test_image_path_uses_the_detector() -> None:
+    from tests.test_detector import _draw, _u8
+
+    cal = CameraCalibration.pinhole(160, 120, 90.0, outlier_prob=0.0)
+    cam = CameraSensor(P, cal, rng=np.random.default_rng(7))
+    img = _u8(_draw((120, 160), (70.4, 50.7), np.eye(2), 9.0, 4.5, np.full((120, 160), 140.0)))
+    m = cam.capture_image(0.1, img)
+    assert m is not None and m.source == "image" and m.t_arrival == pytest.approx(0.1 + cal.latency_s)
+    assert np.linalg.norm(m.pixel - [70.4, 50.7]) < 0.1
+    assert cam.capture_image(0.2, np.full((120, 160), 140, dtype=np.uint8)) is None
+    assert cam.stats.dropped == {"not_detected": 1}
+
+
+def test_measurement_validation() -> None:
+    with pytest.raises(ValueError):
+        CameraMeasurement(t_exposure=1.0, t_arrival=0.5, pixel=np.zeros(2), source="geometry")
+    with pytest.raises(ValueError):
+        CameraMeasurement(t_exposure=0.0, t_arrival=0.0, pixel=np.zeros(3), source="geometry")
+    with pytest.raises(ValueError):
+        CameraMeasurement(t_exposure=0.0, t_arrival=0.0, pixel=np.zeros(2), source="lidar")
+    with pytest.raises(TypeError):
+        CameraSensor(P, DEFAULT_CALIBRATION, rng=None)  # type: ignore[arg-type]
