@@ -1,0 +1,556 @@
+"""Payload EKF on the tangent bundle of S^2, with latency compensation by replay.
+
+State ``X = [p, p_dot]`` in the inertial frame (``p`` the unit cable direction, quadrotor to
+payload); inputs: collective thrust ``f`` and the sensed attitude ``R`` and body rate ``Omega``.
+
+Process (``slungenv/dynamics.py``, MODEL.md; ``F = f R e3``)::
+
+    p_dot' = p_dot
+    p_ddot = (1 / (m_Q l)) p x (p x F) - |p_dot|^2 p            + white noise (PSD accel_psd)
+
+Measurement (the cable constraint gives ``x_L^B`` relative to the attachment)::
+
+    x_L^B     = l R^T p
+    x_L^B dot = l (R^T p_dot - Omega x (R^T p))                  (optional, see below)
+
+Coordinate-free formulation: a 6-D state kept on ``TS^2 = {|p| = 1, p . p_dot = 0}`` by the
+retraction ``(p, v) -> (p/|p|, v - (p.v) p/|p|^2)`` after every prediction and update, and a
+covariance kept in the 4-D tangent space of ``TS^2`` by projecting it with the retraction's
+Jacobian at the new state,
+
+    Pi = [[I - p p^T, 0], [-p v^T, I - p p^T]]      (for |p| = 1, p . v = 0),
+
+whose range is exactly ``{(dp, dv): p . dp = 0, v . dp + p . dv = 0}``. ``P`` therefore has rank 4,
+no angle parameterisation and no singularity anywhere on the sphere. NEES is computed in an
+orthonormal basis of that tangent space (:func:`tangent_basis`).
+
+Prediction: RK4 on the mean over each interval between input samples (sub-stepped to at most
+``max_step_s``), the thrust direction interpolated between the attitudes at both ends; covariance
+by ``Phi P Phi^T + Q`` with ``Phi`` the 3rd-order series of ``exp(A h)``, ``A`` the analytic
+Jacobian (tested against finite differences), and ``Q`` the discretised white-acceleration noise.
+
+Update: ``x_L^B`` lies on the sphere of radius ``l`` by construction (the cable constraint), so its
+radial component is no information and the update uses its two components tangent to that sphere
+at the prediction (plus the 3 of the velocity when given); Joseph form; Mahalanobis gating
+(``NIS > chi2.ppf(gate_probability, dim)`` rejects, ``dim`` = 2 or 5).
+
+Latency: camera detections arrive ``latency`` after their exposure. With latency compensation the
+filter keeps, for ``history_s``, every input sample with the state and covariance after it, plus
+the measurements already applied. A detection stamped ``t_e`` is applied at ``t_e`` (the state
+propagated from the last sample before ``t_e``, the attitude interpolated to ``t_e``) and every
+later prediction and measurement is re-run to now. Without compensation the detection is applied
+at the newest sample as if it were current.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from scipy.stats import chi2
+
+from slungenv.geometry import expm_so3, hat, logm_so3
+from slungenv.params import SystemParams
+
+
+# ------------------------------------------------------------------------------------- model
+def process_rhs(x: np.ndarray, F: np.ndarray, m_Q: float, l: float) -> np.ndarray:
+    """``d/dt [p, p_dot]`` of the taut cable for the thrust vector ``F = f R e3``."""
+    p, v = x[:3], x[3:]
+    pF = float(p @ F)
+    pp = float(p @ p)
+    a = (p * pF - F * pp) / (m_Q * l) - float(v @ v) * p  # p x (p x F) = p (p.F) - F (p.p)
+    return np.concatenate([v, a])
+
+
+def process_jacobian(x: np.ndarray, F: np.ndarray, m_Q: float, l: float) -> np.ndarray:
+    """Analytic ``d process_rhs / d x`` (6 x 6)."""
+    p, v = x[:3], x[3:]
+    A = np.zeros((6, 6))
+    A[:3, 3:] = np.eye(3)
+    A[3:, :3] = (float(p @ F) * np.eye(3) + np.outer(p, F) - 2.0 * np.outer(F, p)) / (m_Q * l) \
+        - float(v @ v) * np.eye(3)
+    A[3:, 3:] = -2.0 * np.outer(p, v)
+    return A
+
+
+def measurement_model(x: np.ndarray, R: np.ndarray, Omega: np.ndarray, l: float,
+                      with_velocity: bool) -> np.ndarray:
+    """``[l R^T p]`` or ``[l R^T p, l (R^T p_dot - Omega x R^T p)]``."""
+    pb = R.T @ x[:3]
+    z = l * pb
+    if not with_velocity:
+        return z
+    return np.concatenate([z, l * (R.T @ x[3:] - np.cross(Omega, pb))])
+
+
+def measurement_jacobian(R: np.ndarray, Omega: np.ndarray, l: float, with_velocity: bool) -> np.ndarray:
+    """``d measurement_model / d x`` (3 x 6 or 6 x 6; the model is linear in x)."""
+    H = np.zeros((6 if with_velocity else 3, 6))
+    H[:3, :3] = l * R.T
+    if with_velocity:
+        H[3:, :3] = -l * hat(Omega) @ R.T
+        H[3:, 3:] = l * R.T
+    return H
+
+
+def retract(x: np.ndarray) -> np.ndarray:
+    """Closest point of ``TS^2``: normalise ``p``, remove the radial part of ``p_dot``."""
+    p = x[:3] / np.linalg.norm(x[:3])
+    v = x[3:] - float(p @ x[3:]) * p
+    return np.concatenate([p, v])
+
+
+def retraction_jacobian(x: np.ndarray) -> np.ndarray:
+    """Jacobian of :func:`retract` at a point of ``TS^2`` (a projector onto its tangent space)."""
+    p, v = x[:3], x[3:]
+    T = np.eye(3) - np.outer(p, p)
+    Pi = np.zeros((6, 6))
+    Pi[:3, :3] = T
+    Pi[3:, :3] = -np.outer(p, v)
+    Pi[3:, 3:] = T
+    return Pi
+
+
+def tangent_basis(x: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (6 x 4) of the tangent space of ``TS^2`` at ``x``.
+
+    Spanned by ``(b_i, -(v . b_i) p)`` and ``(0, b_i)`` for an orthonormal pair ``b_i`` orthogonal
+    to ``p``; orthonormalised by QR.
+    """
+    p, v = x[:3], x[3:]
+    B = _sphere_basis(p)
+    G = np.zeros((6, 4))
+    G[:3, :2] = B
+    G[3:, :2] = -np.outer(p, v @ B)
+    G[3:, 2:] = B
+    return np.linalg.qr(G)[0]
+
+
+def _sphere_basis(u: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (3 x 2) of the plane orthogonal to the nonzero vector ``u``."""
+    u = u / np.linalg.norm(u)
+    a = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    b1 = np.cross(u, a)
+    b1 /= np.linalg.norm(b1)
+    return np.column_stack([b1, np.cross(u, b1)])
+
+
+def nees(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray) -> float:
+    """Normalised estimation error squared in the 4-D tangent coordinates at the estimate."""
+    B = tangent_basis(x_est)
+    e = B.T @ (np.asarray(x_true, dtype=float) - x_est)
+    return float(e @ np.linalg.solve(B.T @ P @ B, e))
+
+
+# ------------------------------------------------------------------------------------- noise
+@dataclass(frozen=True)
+class EkfNoise:
+    """Noise model and settings of the payload EKF. Frozen and validated (ValueError).
+
+    Attributes:
+        accel_psd: power spectral density of the white noise on ``p_ddot`` [1/s^3] (per axis).
+            It covers what the process model lacks: thrust and attitude errors (a thrust-vector
+            error ``dF`` moves ``p_ddot`` by ``|dF_perp| / (m_Q l)``), drag, cable stretch.
+        rate_psd: PSD of white noise on ``p_dot`` [1/s] (usually 0).
+        attitude_sigma: noise of the sensed attitude [rad] (enters ``l R^T p``).
+        gyro_sigma: per-sample noise of the sensed ``Omega`` [rad/s] (enters the velocity).
+        position_floor: isotropic noise added to the ``x_L^B`` covariance [m] (model errors of
+            the camera chain: tag offset, detector bias; it also keeps S positive definite).
+        velocity_floor: isotropic noise added to the ``x_L^B dot`` covariance [m/s].
+        gate_probability: chi-square quantile of the Mahalanobis gate; 1 disables gating.
+        init_pdot_sigma: initial standard deviation of ``p_dot`` [1/s] when the filter starts
+            from a single position measurement.
+        history_s: length of the replay buffer [s] (longer than the camera latency).
+        max_step_s: longest prediction sub-step [s].
+    """
+
+    accel_psd: float = 4.0
+    rate_psd: float = 0.0
+    attitude_sigma: float = math.radians(0.2)
+    gyro_sigma: float = 5e-3
+    position_floor: float = 1.0e-3
+    velocity_floor: float = 0.02
+    gate_probability: float = 0.9999
+    init_pdot_sigma: float = 1.0
+    history_s: float = 0.5
+    max_step_s: float = 0.005
+
+    def __post_init__(self) -> None:
+        for name in ("accel_psd", "rate_psd", "attitude_sigma", "gyro_sigma", "position_floor",
+                     "velocity_floor", "gate_probability", "init_pdot_sigma", "history_s",
+                     "max_step_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        for name in ("rate_psd", "attitude_sigma", "gyro_sigma"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        for name in ("accel_psd", "position_floor", "velocity_floor", "init_pdot_sigma",
+                     "history_s", "max_step_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 < self.gate_probability <= 1:
+            raise ValueError(f"gate_probability must be in (0, 1], got {self.gate_probability!r}")
+
+    def gate(self, dim: int) -> float:
+        """Gate on the NIS for a measurement of dimension ``dim`` (inf when disabled)."""
+        return math.inf if self.gate_probability >= 1 else float(chi2.ppf(self.gate_probability, dim))
+
+    def replace(self, **changes: Any) -> EkfNoise:
+        return replace(self, **changes)
+
+
+DEFAULT_EKF_NOISE = EkfNoise()
+
+
+# ------------------------------------------------------------------------------------- filter
+@dataclass
+class UpdateResult:
+    """Outcome of one measurement update.
+
+    Attributes:
+        status: ``"accepted"``, ``"rejected"`` (gated), ``"too_old"`` (before the replay
+            buffer) or ``"not_initialized"``.
+        nis: normalised innovation squared (nan when not evaluated).
+        dim: dimension of the innovation (2, or 5 with the velocity).
+    """
+
+    status: str
+    nis: float = float("nan")
+    dim: int = 0
+
+    @property
+    def accepted(self) -> bool:
+        return self.status == "accepted"
+
+
+@dataclass
+class _Node:
+    """An input sample: time, thrust over the interval ending here, sensed R and Omega, and the
+    estimate at this time after every measurement stamped at or before it."""
+
+    t: float
+    f: float
+    R: np.ndarray
+    Omega: np.ndarray
+    x: np.ndarray | None = None
+    P: np.ndarray | None = None
+
+
+@dataclass
+class _Meas:
+    t: float
+    z: np.ndarray
+    S: np.ndarray
+    seq: int
+    result: UpdateResult = field(default_factory=lambda: UpdateResult("accepted"))
+
+
+def _interp_attitude(a: _Node, b: _Node, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Attitude and body rate at ``a.t <= t <= b.t``: geodesic R, linear Omega."""
+    if t >= b.t:
+        return b.R, b.Omega
+    if t <= a.t:
+        return a.R, a.Omega
+    s = (t - a.t) / (b.t - a.t)
+    R = a.R @ expm_so3(s * logm_so3(a.R.T @ b.R))
+    return R, (1 - s) * a.Omega + s * b.Omega
+
+
+class PayloadEKF:
+    """The payload EKF (see the module docstring).
+
+    Call :meth:`predict` at every input sample (IMU or control rate) and :meth:`update` with
+    each camera-derived measurement once it has arrived. Start it with :meth:`initialize`.
+
+    Args:
+        params: uses ``m_Q`` and ``l``.
+        noise: noise model and settings.
+        latency_compensation: apply late measurements at their exposure time (replay); if False
+            they are applied at the newest sample as if current.
+    """
+
+    def __init__(self, params: SystemParams, noise: EkfNoise = DEFAULT_EKF_NOISE, *,
+                 latency_compensation: bool = True) -> None:
+        if not isinstance(params, SystemParams):
+            raise TypeError(f"params must be SystemParams, got {type(params).__name__}")
+        if not isinstance(noise, EkfNoise):
+            raise TypeError(f"noise must be EkfNoise, got {type(noise).__name__}")
+        self.params = params
+        self.noise = noise
+        self.latency_compensation = bool(latency_compensation)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every sample, measurement and the state."""
+        self._nodes: list[_Node] = []
+        self._meas: list[_Meas] = []
+        self._q_cache: dict[float, np.ndarray] = {}
+        self._seq = 0
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def initialized(self) -> bool:
+        return bool(self._nodes) and self._nodes[-1].x is not None
+
+    @property
+    def has_samples(self) -> bool:
+        """Whether at least one input sample was given."""
+        return bool(self._nodes)
+
+    @property
+    def t(self) -> float:
+        """Time of the newest input sample [s] (nan before the first)."""
+        return self._nodes[-1].t if self._nodes else float("nan")
+
+    @property
+    def x(self) -> np.ndarray:
+        """Current ``[p, p_dot]`` (a copy)."""
+        self._require_init()
+        return self._nodes[-1].x.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        """Current covariance (6 x 6, rank 4, a copy)."""
+        self._require_init()
+        return self._nodes[-1].P.copy()
+
+    def _require_init(self) -> None:
+        if not self.initialized:
+            raise RuntimeError("PayloadEKF is not initialized: call initialize() first")
+
+    def attitude_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Sensed (R, Omega) at time ``t`` within the buffer (interpolated between samples)."""
+        if not self._nodes:
+            raise RuntimeError("no input samples yet")
+        nodes = self._nodes
+        if t >= nodes[-1].t:
+            return nodes[-1].R, nodes[-1].Omega
+        j = self._index_before(t)
+        if j < 0:
+            return nodes[0].R, nodes[0].Omega
+        return _interp_attitude(nodes[j], nodes[j + 1], t)
+
+    def _index_before(self, t: float) -> int:
+        """Largest index with ``nodes[j].t < t`` (-1 if none)."""
+        j = -1
+        for i in range(len(self._nodes) - 1, -1, -1):
+            if self._nodes[i].t < t:
+                j = i
+                break
+        return j
+
+    # ------------------------------------------------------------------ initialise
+    def initialize(self, t: float, p: np.ndarray, p_dot: np.ndarray, P: np.ndarray) -> None:
+        """Start (or restart) the filter at time ``t`` within the input buffer.
+
+        The state is set at the last input sample at or before ``t`` (at most one input period
+        early; before the first sample it is set at the first) and propagated to now; stored
+        measurements are dropped.
+        """
+        if not self._nodes:
+            raise RuntimeError("initialize() needs at least one input sample (call predict first)")
+        x = retract(np.concatenate([np.asarray(p, dtype=float), np.asarray(p_dot, dtype=float)]))
+        P = np.asarray(P, dtype=float)
+        if P.shape != (6, 6) or not np.all(np.isfinite(P)):
+            raise ValueError(f"P must be a finite 6x6 matrix, got shape {P.shape}")
+        Pi = retraction_jacobian(x)
+        j = max(self._index_before(t + 1e-12), 0)
+        for node in self._nodes[:j]:
+            node.x = node.P = None
+        self._nodes[j].x = x
+        self._nodes[j].P = Pi @ (0.5 * (P + P.T)) @ Pi.T
+        self._meas.clear()
+        self._replay_from(j)
+
+    # ------------------------------------------------------------------ predict
+    def predict(self, t: float, f: float, R: np.ndarray, Omega: np.ndarray) -> None:
+        """Add the input sample at ``t``: propagate from the previous one with thrust ``f``.
+
+        Args:
+            t: time of the sample [s], not earlier than the previous one.
+            f: collective thrust applied over the interval that ends at ``t`` [N].
+            R, Omega: sensed attitude and body rate at ``t``.
+        """
+        t = float(t)
+        R = np.asarray(R, dtype=float)
+        Omega = np.asarray(Omega, dtype=float)
+        if not (math.isfinite(t) and math.isfinite(f) and np.all(np.isfinite(R))
+                and np.all(np.isfinite(Omega))):
+            raise ValueError("predict: t, f, R and Omega must be finite")
+        if R.shape != (3, 3) or Omega.shape != (3,):
+            raise ValueError(f"predict: R must be 3x3 and Omega (3,), got {R.shape}, {Omega.shape}")
+        node = _Node(t=t, f=float(f), R=R.copy(), Omega=Omega.copy())
+        if self._nodes:
+            last = self._nodes[-1]
+            if t < last.t:
+                raise ValueError(f"predict: time {t!r} precedes the last sample {last.t!r}")
+            if t == last.t:
+                last.R, last.Omega = node.R, node.Omega  # same instant: newer sensing wins
+                return
+            if last.x is not None:
+                node.x, node.P = self._propagate(last.x, last.P, last, node, last.t, t)
+        self._nodes.append(node)
+        self._prune()
+
+    def _prune(self) -> None:
+        cutoff = self._nodes[-1].t - self.noise.history_s
+        k = 0
+        while k + 1 < len(self._nodes) and self._nodes[k + 1].t <= cutoff:
+            k += 1
+        if k:
+            del self._nodes[:k]
+        t0 = self._nodes[0].t
+        self._meas = [m for m in self._meas if m.t > t0]
+
+    def _process_noise(self, h: float) -> np.ndarray:
+        """Discretised white-acceleration (+ white-rate) noise over a step ``h`` (cached)."""
+        Q = self._q_cache.get(h)
+        if Q is None:
+            qa, qv = self.noise.accel_psd, self.noise.rate_psd
+            q = np.array([[qa * h**3 / 3 + qv * h, qa * h**2 / 2], [qa * h**2 / 2, qa * h]])
+            Q = np.kron(q, np.eye(3))
+            if len(self._q_cache) > 64:
+                self._q_cache.clear()
+            self._q_cache[h] = Q
+        return Q
+
+    def _propagate(self, x: np.ndarray, P: np.ndarray, a: _Node, b: _Node, t0: float,
+                   t1: float) -> tuple[np.ndarray, np.ndarray]:
+        """Propagate over ``[t0, t1]`` inside the interval ``[a.t, b.t]`` (thrust ``b.f``)."""
+        if t1 <= t0:
+            return x, P
+        mQ, l = self.params.m_Q, self.params.l
+        b3a, db3 = a.R[:, 2], b.R[:, 2] - a.R[:, 2]
+        span = b.t - a.t
+
+        def F_at(t: float) -> np.ndarray:
+            d = b3a + ((t - a.t) / span) * db3  # thrust direction interpolated in time
+            return (b.f / math.sqrt(float(d @ d))) * d
+
+        n = max(1, math.ceil((t1 - t0) / self.noise.max_step_s - 1e-9))
+        h = (t1 - t0) / n
+        Q = self._process_noise(h)
+        I6 = np.eye(6)
+        tc = t0
+        for _ in range(n):
+            F0, Fm, F1 = F_at(tc), F_at(tc + h / 2), F_at(tc + h)
+            k1 = process_rhs(x, F0, mQ, l)
+            k2 = process_rhs(x + h / 2 * k1, Fm, mQ, l)
+            k3 = process_rhs(x + h / 2 * k2, Fm, mQ, l)
+            k4 = process_rhs(x + h * k3, F1, mQ, l)
+            Ah = process_jacobian(x, F0, mQ, l) * h
+            Ah2 = Ah @ Ah
+            Phi = I6 + Ah + Ah2 / 2 + Ah2 @ Ah / 6
+            x = retract(x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+            Pi = retraction_jacobian(x)
+            P = Pi @ (Phi @ P @ Phi.T + Q) @ Pi.T
+            P = 0.5 * (P + P.T)
+            tc += h
+        return x, P
+
+    # ------------------------------------------------------------------ update
+    def update(self, t: float, z: np.ndarray, S: np.ndarray) -> UpdateResult:
+        """Apply a measurement exposed at ``t``: ``z = x_L^B`` (3) or ``[x_L^B, x_L^B dot]`` (6).
+
+        Args:
+            t: exposure time [s] (not later than the newest input sample).
+            z: measurement relative to the cable attachment, body frame.
+            S: its covariance (3 x 3 or 6 x 6), without the attitude/gyro/floor terms, which the
+                filter adds.
+        """
+        z = np.asarray(z, dtype=float).reshape(-1)
+        S = np.asarray(S, dtype=float)
+        if z.shape not in ((3,), (6,)) or S.shape != (z.size, z.size):
+            raise ValueError(f"update: z must have 3 or 6 entries and S matching, got {z.shape}, {S.shape}")
+        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(S)) and math.isfinite(t)):
+            raise ValueError("update: t, z and S must be finite")
+        if not self.initialized:
+            return UpdateResult("not_initialized", dim=z.size)
+        nodes = self._nodes
+        if t > nodes[-1].t + 1e-9:
+            raise ValueError(f"update: exposure time {t!r} is after the newest sample {nodes[-1].t!r}")
+        if not self.latency_compensation:
+            last = nodes[-1]
+            last.x, last.P, res = self._apply(last.x, last.P, z, S, last.R, last.Omega)
+            return res
+        j = self._index_before(t)
+        if j < 0 or nodes[j].x is None:
+            return UpdateResult("too_old", dim=z.size)
+        m = _Meas(t=float(min(t, nodes[-1].t)), z=z, S=S, seq=self._seq)
+        self._seq += 1
+        self._meas.append(m)
+        self._meas.sort(key=lambda q: (q.t, q.seq))
+        self._replay_from(j)
+        return m.result
+
+    def _replay_from(self, j: int) -> None:
+        nodes = self._nodes
+        x, P = nodes[j].x, nodes[j].P
+        k = 0
+        meas = self._meas
+        while k < len(meas) and meas[k].t <= nodes[j].t:
+            k += 1
+        for i in range(j, len(nodes) - 1):
+            a, b = nodes[i], nodes[i + 1]
+            tc = a.t
+            while k < len(meas) and meas[k].t <= b.t:
+                m = meas[k]
+                x, P = self._propagate(x, P, a, b, tc, m.t)
+                tc = m.t
+                R, Om = _interp_attitude(a, b, m.t)
+                x, P, m.result = self._apply(x, P, m.z, m.S, R, Om)
+                k += 1
+            x, P = self._propagate(x, P, a, b, tc, b.t)
+            b.x, b.P = x, P
+
+    def measurement_cov(self, x: np.ndarray, S: np.ndarray, R: np.ndarray,
+                         Omega: np.ndarray) -> np.ndarray:
+        """``S`` plus the attitude, gyro and floor terms at the state ``x``."""
+        nz = self.noise
+        l = self.params.l
+        zb = l * (R.T @ x[:3])
+        Hz = hat(zb)
+        S = S.copy()
+        S[:3, :3] += nz.attitude_sigma**2 * Hz @ Hz.T + nz.position_floor**2 * np.eye(3)
+        if S.shape[0] == 6:
+            Hv = hat(l * (R.T @ x[3:]))
+            S[3:, 3:] += (nz.gyro_sigma**2 * Hz @ Hz.T + nz.attitude_sigma**2 * Hv @ Hv.T
+                          + nz.velocity_floor**2 * np.eye(3))
+        return S
+
+    def _apply(self, x: np.ndarray, P: np.ndarray, z: np.ndarray, S: np.ndarray, R: np.ndarray,
+               Omega: np.ndarray) -> tuple[np.ndarray, np.ndarray, UpdateResult]:
+        l = self.params.l
+        vel = z.size == 6
+        # x_L^B lies on the sphere |x_L^B| = l by construction, so its radial component carries
+        # no information (and is exact to first order): keep the two tangential components.
+        Tm = np.zeros((5 if vel else 2, z.size))
+        Tm[:2, :3] = _sphere_basis(R.T @ x[:3]).T
+        if vel:
+            Tm[2:, 3:] = np.eye(3)
+        H = Tm @ measurement_jacobian(R, Omega, l, vel)
+        y = Tm @ (z - measurement_model(x, R, Omega, l, vel))
+        Sm = Tm @ self.measurement_cov(x, S, R, Omega) @ Tm.T
+        St = H @ P @ H.T + Sm
+        Sinv_y = np.linalg.solve(St, y)
+        nis = float(y @ Sinv_y)
+        dim = y.size
+        if nis > self.noise.gate(dim):
+            return x, P, UpdateResult("rejected", nis, dim)
+        K = np.linalg.solve(St, H @ P).T  # P H^T St^-1 (St, P symmetric)
+        x_new = retract(x + K @ y)
+        IKH = np.eye(6) - K @ H
+        P_new = IKH @ P @ IKH.T + K @ Sm @ K.T
+        Pi = retraction_jacobian(x_new)
+        P_new = Pi @ P_new @ Pi.T
+        return x_new, 0.5 * (P_new + P_new.T), UpdateResult("accepted", nis, dim)
+
+
+__all__ = ["DEFAULT_EKF_NOISE", "EkfNoise", "PayloadEKF", "UpdateResult", "measurement_jacobian", "measurement_model",
+           "nees", "process_jacobian", "process_rhs", "retract", "retraction_jacobian",
+           "tangent_basis"]

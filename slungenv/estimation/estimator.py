@@ -1,0 +1,293 @@
+"""Payload estimator for a flight loop: camera pixels + sensed pose -> payload state.
+
+Ties together the camera model (:mod:`slungenv.sensors.camera`), the cable constraint
+(:mod:`slungenv.estimation.cable`) and the EKF (:mod:`slungenv.estimation.ekf`). Call
+:meth:`PayloadEstimator.step` once per control (or IMU) tick with
+
+* ``t``: the tick time [s];
+* ``f_cmd``: the collective thrust commanded to the motors since the previous call [N] (the
+  last command sent, after allocation/saturation when known). With ``thrust_tau > 0`` (default
+  ``params.motor_tau``) the estimator runs the same first-order motor lag on it to get the thrust
+  actually produced over the interval;
+* the sensed ``R``, ``Omega`` (attitude sensor and gyro), ``x_Q``, ``v_Q`` (motion capture), and
+  optionally the mocap ``yaw`` (it then replaces the yaw of ``R``: the paper's "IMU attitude +
+  Vicon yaw");
+* the camera measurements that have *arrived* by ``t``
+  (:meth:`slungenv.sensors.measurement.CameraSensor.arrived`).
+
+It returns a :class:`PayloadEstimate` (``x_L, v_L, p, p_dot``, covariance) whose
+:meth:`~PayloadEstimate.as_state` is a :class:`~slungenv.state.SlungState` for the controller.
+
+Start-up: without a prior the filter waits for the first detection and starts from it
+(``p`` from the cable constraint, ``p_dot = 0`` with ``init_pdot_sigma``); until then the estimate
+is the hanging-at-rest guess ``p = -e3`` with ``initialized = False``. After ``reinit_after``
+consecutive gated rejections (a filter that lost track, e.g. after a long dropout), it restarts
+from the newest detection.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slungenv.estimation.cable import CableDifferentiator, pixel_to_cable
+from slungenv.estimation.ekf import (
+    DEFAULT_EKF_NOISE,
+    EkfNoise,
+    PayloadEKF,
+    nees,
+    retraction_jacobian,
+)
+from slungenv.geometry import rot_z
+from slungenv.params import SystemParams
+from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
+from slungenv.sensors.measurement import CameraMeasurement
+from slungenv.sensors.pose import yaw_of
+from slungenv.state import SlungState
+
+
+def with_yaw(R: np.ndarray, yaw: float) -> np.ndarray:
+    """``R`` with its (ZYX) yaw replaced by ``yaw``: ``rot_z(yaw - yaw(R)) @ R``."""
+    return rot_z(float(yaw) - yaw_of(R)) @ np.asarray(R, dtype=float)
+
+
+@dataclass(frozen=True)
+class PayloadEstimate:
+    """The estimator's output at one tick.
+
+    Attributes:
+        t: time [s].
+        initialized: False until the first detection (the estimate is then a guess).
+        p, p_dot: cable direction and its rate (inertial frame).
+        P: covariance of ``[p, p_dot]`` (6 x 6, rank 4: tangent to ``TS^2``).
+        x_L, v_L: payload position and velocity, ``x_Q + R a + l p`` and
+            ``v_Q + R (Omega x a) + l p_dot`` (``a`` the attachment offset).
+        x_Q, v_Q, R, Omega: the sensed quadrotor state the estimate was built on.
+        cable_length: ``l`` [m].
+        last_update: exposure time of the newest accepted detection [s] (None if none).
+    """
+
+    t: float
+    initialized: bool
+    p: np.ndarray
+    p_dot: np.ndarray
+    P: np.ndarray
+    x_L: np.ndarray
+    v_L: np.ndarray
+    x_Q: np.ndarray
+    v_Q: np.ndarray
+    R: np.ndarray
+    Omega: np.ndarray
+    cable_length: float
+    last_update: float | None = None
+
+    @property
+    def cov_x_L(self) -> np.ndarray:
+        """Covariance of ``x_L`` from the cable direction alone (``l^2 P_pp``) [m^2]."""
+        return self.cable_length**2 * self.P[:3, :3]
+
+    @property
+    def cov_v_L(self) -> np.ndarray:
+        """Covariance of ``v_L`` from the cable rate alone (``l^2 P_vv``) [m^2/s^2]."""
+        return self.cable_length**2 * self.P[3:, 3:]
+
+    def nees(self, p_true: np.ndarray, p_dot_true: np.ndarray) -> float:
+        """NEES of ``[p, p_dot]`` against the truth (4 degrees of freedom)."""
+        return nees(np.concatenate([self.p, self.p_dot]), self.P,
+                    np.concatenate([np.asarray(p_true, dtype=float), np.asarray(p_dot_true, dtype=float)]))
+
+    def as_state(self) -> SlungState:
+        """A :class:`SlungState` (taut) for the controller."""
+        return SlungState(x_L=self.x_L, v_L=self.v_L, p=self.p, p_dot=self.p_dot, R=self.R,
+                          Omega=self.Omega, x_Q=self.x_Q, v_Q=self.v_Q, taut=True, t=self.t)
+
+
+@dataclass
+class EstimatorStats:
+    """Counters of the measurement chain (diagnostics)."""
+
+    received: int = 0
+    accepted: int = 0
+    rejected: int = 0
+    too_old: int = 0
+    no_solution: int = 0
+    initializations: int = 0
+    by_status: dict[str, int] = field(default_factory=dict)
+
+
+class PayloadEstimator:
+    """Camera + EKF payload estimator (see the module docstring).
+
+    Args:
+        params: system parameters (m_Q, l, camera pose, attachment, payload radius, motor lag).
+        calib: calibration of the camera that produced the pixels (the pinhole of
+            :meth:`CameraCalibration.pinhole` for MuJoCo renders).
+        noise: EKF noise model.
+        latency_compensation: replay late detections at their exposure time.
+        use_velocity: also fuse the backward-difference ``x_L^B dot`` (the paper's 6-D
+            measurement); off by default: it re-uses the position measurements, so the filter
+            double counts them (see :class:`~slungenv.estimation.cable.CableDifferentiator`).
+        thrust_tau: motor time constant for the thrust lag [s]; default ``params.motor_tau``;
+            0 uses ``f_cmd`` as the thrust.
+        tag_height: payload centre to tag centre [m]; default ``params.payload_radius``.
+        reinit_after: consecutive rejections that restart the filter from a detection.
+        prior: optional ``(p, p_dot, P)`` to start from at the first call instead of waiting.
+    """
+
+    def __init__(self, params: SystemParams, calib: CameraCalibration = DEFAULT_CALIBRATION,
+                 noise: EkfNoise = DEFAULT_EKF_NOISE, *, latency_compensation: bool = True,
+                 use_velocity: bool = False, thrust_tau: float | None = None,
+                 tag_height: float | None = None, reinit_after: int = 10,
+                 prior: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
+        if not isinstance(calib, CameraCalibration):
+            raise TypeError(f"calib must be CameraCalibration, got {type(calib).__name__}")
+        self.params = params
+        self.calib = calib
+        self.ekf = PayloadEKF(params, noise, latency_compensation=latency_compensation)
+        self.use_velocity = bool(use_velocity)
+        tau = params.motor_tau if thrust_tau is None else float(thrust_tau)
+        if not (math.isfinite(tau) and tau >= 0):
+            raise ValueError(f"thrust_tau must be >= 0, got {thrust_tau!r}")
+        self.thrust_tau = tau
+        h = params.payload_radius if tag_height is None else float(tag_height)
+        if not (math.isfinite(h) and 0 <= h < params.l):
+            raise ValueError(f"tag_height must be in [0, l), got {tag_height!r}")
+        self.tag_height = h
+        if isinstance(reinit_after, bool) or not isinstance(reinit_after, int) or reinit_after < 1:
+            raise ValueError(f"reinit_after must be an integer >= 1, got {reinit_after!r}")
+        self.reinit_after = reinit_after
+        self.prior = prior
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (state, buffers, counters)."""
+        self.ekf.reset()
+        self.diff = CableDifferentiator(max_gap=2.5 * self.calib.frame_period)
+        self.stats = EstimatorStats()
+        self._f_act: float | None = None
+        self._t_prev: float | None = None
+        self._rejections = 0
+        self._last_update: float | None = None
+
+    @property
+    def noise(self) -> EkfNoise:
+        return self.ekf.noise
+
+    def _thrust(self, t: float, f_cmd: float) -> float:
+        """Mean motor thrust over ``[t_prev, t]`` for the command held since ``t_prev``.
+
+        The first-order lag ``tau f_dot = f_cmd - f`` integrated exactly over the interval; the
+        lag state starts at the first command.
+        """
+        t_prev, self._t_prev = self._t_prev, t
+        if self._f_act is None or t_prev is None or self.thrust_tau == 0:
+            self._f_act = f_cmd
+            return f_cmd
+        dt = t - t_prev
+        if dt <= 0:
+            return self._f_act
+        e = math.exp(-dt / self.thrust_tau)
+        mean = f_cmd + (self._f_act - f_cmd) * self.thrust_tau / dt * (1 - e)
+        self._f_act = f_cmd + (self._f_act - f_cmd) * e
+        return mean
+
+    def step(self, t: float, f_cmd: float, R: np.ndarray, Omega: np.ndarray, x_Q: np.ndarray,
+             v_Q: np.ndarray, measurements: Iterable[CameraMeasurement] = (),
+             yaw: float | None = None) -> PayloadEstimate:
+        """Advance to ``t`` with the inputs, fuse the arrived detections, return the estimate."""
+        t = float(t)
+        R = np.asarray(R, dtype=float)
+        if yaw is not None:
+            R = with_yaw(R, yaw)
+        f = self._thrust(t, float(f_cmd))
+        self.ekf.predict(t, f, R, Omega)
+        if self.prior is not None and not self.ekf.initialized:
+            p0, v0, P0 = self.prior
+            self.ekf.initialize(t, p0, v0, P0)
+            self.stats.initializations += 1
+        for m in sorted(measurements, key=lambda q: q.t_exposure):
+            if m.t_arrival > t + 1e-9:
+                raise ValueError(f"measurement arrives at {m.t_arrival!r}, after t = {t!r}")
+            self._fuse(m)
+        return self.estimate(x_Q, v_Q)
+
+    def _count(self, status: str) -> None:
+        self.stats.by_status[status] = self.stats.by_status.get(status, 0) + 1
+
+    def _fuse(self, m: CameraMeasurement) -> None:
+        self.stats.received += 1
+        R_e, Om_e = self.ekf.attitude_at(m.t_exposure)
+        cm = pixel_to_cable(self.params, self.calib, m.pixel, R_e, tag_height=self.tag_height)
+        if cm is None:
+            self.stats.no_solution += 1
+            self._count("no_solution")
+            return
+        if not self.ekf.initialized:
+            self._initialize_from(m.t_exposure, cm.z, cm.cov, R_e)
+            return
+        z, S = cm.z, cm.cov
+        if self.use_velocity:
+            v = self.diff.estimate(m.t_exposure, z, S)
+            if v is not None:
+                z = np.concatenate([z, v.zdot])
+                S = np.block([[S, v.cross], [v.cross.T, v.cov]])
+        res = self.ekf.update(m.t_exposure, z, S)
+        self._count(res.status)
+        if res.status == "accepted":
+            self.stats.accepted += 1
+            self._rejections = 0
+            self.diff.push(m.t_exposure, cm.z, cm.cov)
+            self._last_update = max(self._last_update or -math.inf, m.t_exposure)
+        elif res.status == "rejected":
+            self.stats.rejected += 1
+            self._rejections += 1
+            if self._rejections >= self.reinit_after:
+                self._initialize_from(m.t_exposure, cm.z, cm.cov, R_e)
+        elif res.status == "too_old":
+            self.stats.too_old += 1
+
+    def _initialize_from(self, t_e: float, z: np.ndarray, cov: np.ndarray, R_e: np.ndarray) -> None:
+        """Start the filter from one position measurement (p_dot = 0, wide)."""
+        nz = self.noise
+        l = self.params.l
+        p = R_e @ z / l
+        S = self.ekf.measurement_cov(np.concatenate([p, np.zeros(3)]), cov, R_e, np.zeros(3))
+        P = np.zeros((6, 6))
+        P[:3, :3] = R_e @ S @ R_e.T / l**2
+        P[3:, 3:] = nz.init_pdot_sigma**2 * np.eye(3)
+        self.ekf.initialize(t_e, p, np.zeros(3), P)
+        self.diff.reset()
+        self.diff.push(t_e, z, cov)
+        self._rejections = 0
+        self._last_update = t_e
+        self.stats.initializations += 1
+        self._count("initialized")
+
+    def estimate(self, x_Q: np.ndarray, v_Q: np.ndarray) -> PayloadEstimate:
+        """The current estimate built on the sensed quadrotor position and velocity."""
+        if not self.ekf.has_samples:
+            raise RuntimeError("call step() first")
+        R, Om = self.ekf.attitude_at(self.ekf.t)
+        x_Q = np.asarray(x_Q, dtype=float)
+        v_Q = np.asarray(v_Q, dtype=float)
+        l = self.params.l
+        if self.ekf.initialized:
+            x, P = self.ekf.x, self.ekf.P
+            p, pd = x[:3], x[3:]
+        else:
+            # The hanging-at-rest guess with an uninformative spread (1 rad, 3 rad/s).
+            p, pd = np.array([0.0, 0.0, -1.0]), np.zeros(3)
+            Pi = retraction_jacobian(np.concatenate([p, pd]))
+            P = Pi @ np.diag([1.0, 1.0, 1.0, 10.0, 10.0, 10.0]) @ Pi.T
+        a = np.asarray(self.params.attach_offset)
+        x_L = x_Q + R @ a + l * p
+        v_L = v_Q + R @ np.cross(Om, a) + l * pd
+        return PayloadEstimate(t=self.ekf.t, initialized=self.ekf.initialized, p=p, p_dot=pd, P=P,
+                               x_L=x_L, v_L=v_L, x_Q=x_Q.copy(), v_Q=v_Q.copy(), R=R.copy(),
+                               Omega=Om.copy(), cable_length=l, last_update=self._last_update)
+
+
+__all__ = ["EstimatorStats", "PayloadEstimate", "PayloadEstimator", "with_yaw"]

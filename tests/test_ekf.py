@@ -1,0 +1,450 @@
+"""Payload EKF: model and Jacobians, manifold, latency replay, accuracy and NEES on synthetic truth.
+
+The truth comes from the analytic model (:func:`slungenv.dynamics.rk4_step`): a quadrotor whose
+attitude follows a slow random oscillation under a PD moment, swinging its payload up to ~65 deg.
+The filter sees the commanded thrust, a noisy attitude (``R exp(hat(w))``, ``w`` white) and gyro,
+and camera pixels from :class:`slungenv.sensors.measurement.CameraSensor` (default fisheye, 30 Hz,
+30 ms latency, 0.5 px noise).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from slungenv.dynamics import accelerations, rk4_step
+from slungenv.estimation.ekf import (
+    EkfNoise,
+    PayloadEKF,
+    measurement_jacobian,
+    measurement_model,
+    nees,
+    process_jacobian,
+    process_rhs,
+    retract,
+    retraction_jacobian,
+    tangent_basis,
+)
+from slungenv.estimation.estimator import PayloadEstimator, with_yaw
+from slungenv.geometry import expm_so3, rot_x, rot_y, rot_z, vee
+from slungenv.params import DEFAULT_PARAMS
+from slungenv.sensors.camera import DEFAULT_CALIBRATION
+from slungenv.sensors.measurement import CameraMeasurement, CameraSensor
+from slungenv.sensors.pose import yaw_of
+from slungenv.state import SlungState
+
+P = DEFAULT_PARAMS
+DT = 0.002  # IMU / filter rate 500 Hz
+N_RUNS = 8
+T_RUN = 2.0
+
+
+def _tangent_state(rng: np.random.Generator, speed: float = 1.0) -> np.ndarray:
+    p = rng.normal(size=3)
+    p /= np.linalg.norm(p)
+    v = np.cross(p, rng.normal(size=3)) * speed
+    return np.concatenate([p, v])
+
+
+# ----------------------------------------------------------------------------- model parts
+def test_process_model_matches_the_dynamics_module() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        x = _tangent_state(rng)
+        R = expm_so3(rng.normal(size=3))
+        f = rng.uniform(2, 12)
+        d = accelerations(P, x[:3], x[3:], R, np.zeros(3), f, np.zeros(3))
+        xd = process_rhs(x, f * R[:, 2], P.m_Q, P.l)
+        assert np.allclose(xd[:3], x[3:]) and np.allclose(xd[3:], d.p_ddot, atol=1e-12)
+
+
+def test_process_jacobian_matches_finite_differences() -> None:
+    rng = np.random.default_rng(1)
+    h = 1e-6
+    for k in range(20):
+        x = _tangent_state(rng) if k % 2 else rng.normal(size=6)  # on and off the manifold
+        F = rng.normal(size=3) * 5
+        A = process_jacobian(x, F, P.m_Q, P.l)
+        num = np.column_stack([(process_rhs(x + h * e, F, P.m_Q, P.l) - process_rhs(x - h * e, F, P.m_Q, P.l))
+                               / (2 * h) for e in np.eye(6)])
+        assert np.allclose(A, num, atol=1e-6 * max(1.0, np.abs(num).max()))
+
+
+@pytest.mark.parametrize("with_velocity", [False, True])
+def test_measurement_jacobian_matches_finite_differences(with_velocity: bool) -> None:
+    rng = np.random.default_rng(2)
+    h = 1e-6
+    for _ in range(10):
+        x = rng.normal(size=6)
+        R = expm_so3(rng.normal(size=3))
+        Om = rng.normal(size=3)
+        H = measurement_jacobian(R, Om, P.l, with_velocity)
+        num = np.column_stack([(measurement_model(x + h * e, R, Om, P.l, with_velocity)
+                                - measurement_model(x - h * e, R, Om, P.l, with_velocity)) / (2 * h)
+                               for e in np.eye(6)])
+        assert np.allclose(H, num, atol=1e-8)
+    # The velocity measurement is the time derivative of the position one along a rotation.
+    x = _tangent_state(rng)
+    R0, Om = expm_so3(rng.normal(size=3)), rng.normal(size=3)
+    def z_at(t: float) -> np.ndarray:
+        p_t = math.cos(t * np.linalg.norm(x[3:])) * x[:3] + math.sin(t * np.linalg.norm(x[3:])) * x[3:] / np.linalg.norm(x[3:])
+        return measurement_model(np.concatenate([p_t, np.zeros(3)]), R0 @ expm_so3(Om * t), Om, P.l, False)
+    zd = (z_at(1e-6) - z_at(-1e-6)) / 2e-6
+    assert np.allclose(measurement_model(x, R0, Om, P.l, True)[3:], zd, atol=1e-6)
+
+
+def test_retraction_and_tangent_space() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        x = _tangent_state(rng, speed=2.0)
+        C = np.zeros((2, 6))
+        C[0, :3], C[1, :3], C[1, 3:] = x[:3], x[3:], x[:3]
+        Pi = retraction_jacobian(x)
+        num = np.column_stack([(retract(x + 1e-6 * e) - retract(x - 1e-6 * e)) / 2e-6 for e in np.eye(6)])
+        assert np.allclose(Pi, num, atol=1e-8)
+        assert np.allclose(Pi @ Pi, Pi) and np.allclose(C @ Pi, 0, atol=1e-12)
+        B = tangent_basis(x)
+        assert np.allclose(B.T @ B, np.eye(4)) and np.allclose(C @ B, 0, atol=1e-12)
+        y = retract(x + 0.1 * rng.normal(size=6))
+        assert abs(np.linalg.norm(y[:3]) - 1) < 1e-15 and abs(y[:3] @ y[3:]) < 1e-15
+
+
+def test_prediction_follows_the_analytic_model() -> None:
+    """No noise: 1 s of prediction at 500 Hz tracks rk4_step's truth to 1e-5 (thrust direction
+    interpolated between attitude samples), and the state stays on TS^2, P tangent to it."""
+    s = SlungState.from_payload(P, x_L=[0, 0, 1], p=[0.5, 0.0, -math.sqrt(0.75)], p_dot=[0, 0.8, 0],
+                                R=rot_x(0.1), Omega=[0.3, -0.2, 0.5])
+    ekf = PayloadEKF(P, EkfNoise(accel_psd=1e-3))
+    ekf.predict(0.0, 0.0, s.R, s.Omega)
+    ekf.initialize(0.0, s.p, s.p_dot, np.eye(6) * 1e-4)
+    f = P.hover_thrust
+    for k in range(500):
+        M = 1e-3 * np.array([math.sin(3 * k * DT), math.cos(2 * k * DT), 0.2])
+        s = rk4_step(P, s, f, M, DT)
+        ekf.predict((k + 1) * DT, f, s.R, s.Omega)
+    x, Pk = ekf.x, ekf.P
+    assert np.linalg.norm(x[:3] - s.p) < 1e-5 and np.linalg.norm(x[3:] - s.p_dot) < 1e-4
+    C = np.array([np.r_[x[:3], 0, 0, 0], np.r_[x[3:], x[:3]]])
+    assert np.allclose(C @ Pk, 0, atol=1e-12) and abs(np.linalg.norm(x[:3]) - 1) < 1e-14
+
+
+# -------------------------------------------------------------------------- synthetic truth
+@dataclass
+class Truth:
+    states: list[SlungState]
+    f: np.ndarray  # thrust applied over [t_k, t_k+1]
+
+
+def _truth(seed: int) -> Truth:
+    rng = np.random.default_rng(seed)
+    ang, az = math.radians(rng.uniform(10, 35)), rng.uniform(0, 2 * np.pi)
+    p0 = np.array([math.sin(ang) * math.cos(az), math.sin(ang) * math.sin(az), -math.cos(ang)])
+    s = SlungState.from_payload(P, x_L=[0, 0, 1.0], p=p0, p_dot=np.cross(p0, rng.normal(size=3)) * 0.5)
+    ph = rng.uniform(0, 2 * np.pi, 3)
+    amp = np.radians(rng.uniform(3, 12, 2))
+    w = 15.0  # attitude loop bandwidth [rad/s]
+    kR, kW = P.J[0, 0] * w**2, 2 * 0.8 * w * P.J[0, 0]
+    states, fs = [s], []
+    for k in range(int(round(T_RUN / DT))):
+        t = k * DT
+        Rd = rot_x(amp[0] * math.sin(2 * np.pi * 0.25 * t + ph[0])) @ rot_y(amp[1] * math.sin(2 * np.pi * 0.35 * t + ph[1]))
+        M = -kR * 0.5 * vee(Rd.T @ s.R - s.R.T @ Rd) - kW * s.Omega
+        f = P.hover_thrust * (1 + 0.1 * math.sin(2 * np.pi * 0.3 * t + ph[2])) / max(s.R[2, 2], 0.5)
+        s = rk4_step(P, s, f, M, DT)
+        states.append(s)
+        fs.append(f)
+    return Truth(states, np.array(fs))
+
+
+@pytest.fixture(scope="module")
+def truths() -> list[Truth]:
+    return [_truth(seed) for seed in range(N_RUNS)]
+
+
+@dataclass
+class Run:
+    t: np.ndarray
+    nees: np.ndarray
+    err_x: np.ndarray  # |x_L error| [m]
+    err_v: np.ndarray
+    spread: np.ndarray  # trace(P_pp) + trace(P_vv) / w^2: w the swing frequency
+    est: PayloadEstimator
+
+
+def _run(tr: Truth, seed: int, *, att_sigma: float = math.radians(0.5), gyro_sigma: float = 5e-3,
+         outlier_prob: float = 0.0, latency: float = 0.03, dropout: tuple[float, float] | None = None,
+         noise: EkfNoise | None = None, thrust_scale: float = 1.0, **kwargs: object) -> Run:
+    rng = np.random.default_rng(1000 + seed)
+    cal = DEFAULT_CALIBRATION.replace(outlier_prob=outlier_prob, latency_s=latency)
+    cam = CameraSensor(P, cal, rng=rng)
+    if noise is None:
+        # Matched to the truth: the attitude noise moves the thrust direction by att_sigma per
+        # sample, i.e. white noise on p_ddot of PSD (att_sigma f / (m_Q l))^2 dt.
+        q = (att_sigma * P.hover_thrust / (P.m_Q * P.l)) ** 2 * DT
+        noise = EkfNoise(accel_psd=q, attitude_sigma=att_sigma, gyro_sigma=gyro_sigma,
+                         position_floor=1e-5)
+    est = PayloadEstimator(P, cal, noise, thrust_tau=0.0, **kwargs)
+    rows = []
+    for k, s in enumerate(tr.states):
+        t = k * DT
+        R_s = s.R @ expm_so3(att_sigma * rng.standard_normal(3))
+        Om_s = s.Omega + gyro_sigma * rng.standard_normal(3)
+        if cam.exposure_due(t) and not (dropout and dropout[0] <= t < dropout[1]):
+            cam.capture_geometry(t, s.x_Q, s.R, s.x_L)
+        f = thrust_scale * (tr.f[k - 1] if k else tr.f[0])
+        e = est.step(t, f, R_s, Om_s, s.x_Q, s.v_Q, cam.arrived(t))
+        if e.initialized:
+            rows.append((t, e.nees(s.p, s.p_dot), np.linalg.norm(e.x_L - s.x_L),
+                         np.linalg.norm(e.v_L - s.v_L),
+                         np.trace(e.P[:3, :3]) + np.trace(e.P[3:, 3:]) / P.swing_frequency**2))
+    a = np.array(rows)
+    return Run(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], est)
+
+
+def _rms(runs: list[Run], t0: float = 0.5) -> tuple[float, float]:
+    ex = np.concatenate([r.err_x[r.t >= t0] for r in runs])
+    ev = np.concatenate([r.err_v[r.t >= t0] for r in runs])
+    return float(np.sqrt(np.mean(ex**2))), float(np.sqrt(np.mean(ev**2)))
+
+
+def test_truth_is_an_interesting_swing(truths: list[Truth]) -> None:
+    angles = [max(s.cable_angle for s in tr.states) for tr in truths]
+    assert max(angles) > math.radians(45) and all(s.tension > 0 for tr in truths for s in tr.states[1:])
+
+
+def test_accuracy_and_nees_consistency(truths: list[Truth]) -> None:
+    """Mean NEES over the seeded runs inside the two-sided 95 % chi-square band (4 dof)."""
+    runs = [_run(tr, i) for i, tr in enumerate(truths)]
+    n = min(len(r.nees) for r in runs)
+    eps = np.array([r.nees[-n:] for r in runs])  # aligned on the end: same times in every run
+    mean_t = eps.mean(axis=0)
+    lo, hi = chi2.ppf([0.025, 0.975], 4 * N_RUNS) / N_RUNS
+    assert lo < mean_t.mean() < hi
+    assert np.mean((mean_t > lo) & (mean_t < hi)) > 0.7  # most instants are in the band too
+    rms_x, rms_v = _rms(runs)
+    assert rms_x < 0.004 and rms_v < 0.03
+    assert all(r.est.stats.rejected == 0 for r in runs)
+
+
+def test_latency_compensation_matters(truths: list[Truth]) -> None:
+    on = [_run(tr, i) for i, tr in enumerate(truths[:4])]
+    off = [_run(tr, i, latency_compensation=False) for i, tr in enumerate(truths[:4])]
+    assert _rms(off)[0] > 3 * _rms(on)[0]
+
+
+def test_outliers_are_gated(truths: list[Truth]) -> None:
+    clean = [_run(tr, i) for i, tr in enumerate(truths[:4])]
+    gated = [_run(tr, i, outlier_prob=0.05) for i, tr in enumerate(truths[:4])]
+    q = (math.radians(0.5) * P.hover_thrust / (P.m_Q * P.l)) ** 2 * DT
+    ungated_noise = EkfNoise(accel_psd=q, attitude_sigma=math.radians(0.5), gyro_sigma=5e-3,
+                             position_floor=1e-5, gate_probability=1.0)
+    ungated = [_run(tr, i, outlier_prob=0.05, noise=ungated_noise) for i, tr in enumerate(truths[:4])]
+    assert sum(r.est.stats.rejected for r in gated) >= 3
+    assert _rms(gated)[0] < 1.5 * _rms(clean)[0]
+    assert _rms(ungated)[0] > 3 * _rms(gated)[0]
+
+
+def test_dropout_recovery(truths: list[Truth]) -> None:
+    """0.5 s without detections: the covariance grows, the estimate drifts (the filter is given a
+    thrust 8 % too low, a model error), then within 0.5 s of reacquisition the error is back.
+
+    The growth is measured on ``trace(P_pp) + trace(P_vv) / w^2`` (``w`` the swing frequency),
+    which the pendulum's own dynamics only exchange between p and p_dot (the "energy" of the
+    uncertainty), so only the process noise changes it.
+    """
+    drop = (0.8, 1.3)
+    noise = EkfNoise(accel_psd=0.05, attitude_sigma=math.radians(0.5), gyro_sigma=5e-3)
+    for i, tr in enumerate(truths[:3]):
+        base = _run(tr, i, noise=noise, thrust_scale=0.92)
+        r = _run(tr, i, dropout=drop, noise=noise, thrust_scale=0.92)
+        during = r.spread[(r.t >= drop[0] + 0.04) & (r.t < drop[1] + 0.03)]  # last update + latency
+        assert during[-1] > 2.5 * during[0]
+        assert np.min(np.diff(during)) > -0.01 * during[0]
+        nominal = np.sqrt(np.mean(base.err_x[base.t >= 0.5] ** 2))
+        end = (r.t >= drop[1] - 0.05) & (r.t < drop[1] + 0.03)
+        assert r.err_x[end].max() > 2 * nominal  # it did drift
+        after = r.t >= drop[1] + 0.5
+        assert np.sqrt(np.mean(r.err_x[after] ** 2)) < 1.5 * nominal
+
+
+def test_paper_velocity_measurement_runs(truths: list[Truth]) -> None:
+    """The paper's 6-D measurement (backward-difference x_L^B dot): works, but double counts."""
+    runs = [_run(tr, i, use_velocity=True) for i, tr in enumerate(truths[:3])]
+    assert all(r.est.stats.accepted > 40 for r in runs)
+    assert _rms(runs)[0] < 0.015
+
+
+# ---------------------------------------------------------------------------- latency replay
+def _inputs(n: int, seed: int) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    f = P.hover_thrust * (1 + 0.2 * np.sin(np.arange(n) * 0.05))
+    R = [rot_z(0.3 * math.sin(0.01 * k)) @ rot_x(0.2 * math.sin(0.02 * k)) for k in range(n)]
+    Om = [rng.normal(size=3) * 0.1 for _ in range(n)]
+    return f, R, Om
+
+
+def test_replayed_late_updates_equal_immediate_updates() -> None:
+    """A filter fed each measurement at its exposure (no replay: plain predict/update) and one fed
+    them 30-60 ms late and out of order (replay) end in the same state to 1e-12."""
+    n = 300
+    f, R, Om = _inputs(n, 4)
+    rng = np.random.default_rng(5)
+    exposures = list(range(10, n - 40, 9))  # at input samples
+    meas = {k: (rng.normal(size=3) * 0.01 + P.l * R[k].T @ [0.1, 0.0, -0.995], np.eye(3) * 1e-6)
+            for k in exposures}
+    delay = {k: int(rng.integers(15, 31)) for k in exposures}  # 30-60 ms, so arrivals reorder
+    noise = EkfNoise(accel_psd=0.5, gate_probability=1.0)  # synthetic z: no gating here
+    now = PayloadEKF(P, noise, latency_compensation=False)
+    late = PayloadEKF(P, noise, latency_compensation=True)
+    x0 = np.array([0.1, 0.0, -math.sqrt(1 - 0.01), 0.0, 0.3, 0.0])
+    reordered = any(i < j and i + delay[i] > j + delay[j] for i in exposures for j in exposures)
+    gap = 0.0
+    for k in range(n):
+        for ekf in (now, late):
+            ekf.predict(k * DT, f[k], R[k], Om[k])
+            if k == 0:
+                ekf.initialize(0.0, x0[:3], x0[3:], np.eye(6) * 1e-2)
+        if k in meas:
+            assert now.update(k * DT, *meas[k]).accepted
+        arriving = sorted((j for j in exposures if j + delay[j] == k), key=lambda j: -j)
+        for j in arriving:
+            assert late.update(j * DT, *meas[j]).accepted
+        gap = max(gap, float(np.abs(late.x - now.x).max()))
+    assert np.allclose(late.x, now.x, rtol=0, atol=1e-12)
+    assert np.allclose(late.P, now.P, rtol=0, atol=1e-12)
+    assert reordered and gap > 1e-3  # arrivals did reorder; the filters differed in between
+
+
+def test_replay_between_samples_matches_a_split_interval() -> None:
+    """A measurement stamped between two input samples is applied at its own time: the result
+    equals that of a filter whose input samples include that time (same thrust, same attitude)."""
+    R = rot_x(0.2)
+    a = PayloadEKF(P, EkfNoise(accel_psd=0.5))
+    b = PayloadEKF(P, EkfNoise(accel_psd=0.5))
+    x0 = np.array([0.3, 0.0, -math.sqrt(0.91), 0.0, 0.5, 0.0])
+    for ekf in (a, b):
+        ekf.predict(0.0, 6.0, R, np.zeros(3))
+        ekf.initialize(0.0, x0[:3], x0[3:], np.eye(6) * 1e-2)
+    z, S = P.l * R.T @ np.array([0.32, 0.03, -0.946]), np.eye(3) * 1e-6
+    a.predict(0.004, 6.0, R, np.zeros(3))
+    a.update(0.0013, z, S)
+    b.predict(0.0013, 6.0, R, np.zeros(3))
+    b.update(0.0013, z, S)
+    b.predict(0.004, 6.0, R, np.zeros(3))
+    assert np.allclose(a.x, b.x, atol=1e-14) and np.allclose(a.P, b.P, atol=1e-14)
+
+
+# ------------------------------------------------------------------------------- interfaces
+@pytest.mark.parametrize("changes", [
+    {"accel_psd": 0.0}, {"rate_psd": -1.0}, {"attitude_sigma": float("nan")}, {"position_floor": 0.0},
+    {"gate_probability": 0.0}, {"gate_probability": 1.5}, {"history_s": 0.0}, {"max_step_s": -1.0},
+    {"init_pdot_sigma": True}, {"velocity_floor": "big"},
+])
+def test_invalid_noise_raises(changes: dict) -> None:
+    with pytest.raises(ValueError):
+        EkfNoise(**changes)
+
+
+def test_ekf_misuse_raises() -> None:
+    ekf = PayloadEKF(P)
+    with pytest.raises(RuntimeError):
+        ekf.initialize(0.0, [0, 0, -1], [0, 0, 0], np.eye(6))
+    ekf.predict(0.0, 6.0, np.eye(3), np.zeros(3))
+    assert ekf.update(0.0, np.zeros(3) + [0, 0, -P.l], np.eye(3)).status == "not_initialized"
+    with pytest.raises(RuntimeError):
+        _ = ekf.x
+    ekf.initialize(0.0, [0, 0, -1], [0, 0, 0], np.eye(6) * 0.01)
+    ekf.predict(0.01, 6.0, np.eye(3), np.zeros(3))
+    with pytest.raises(ValueError):
+        ekf.predict(0.005, 6.0, np.eye(3), np.zeros(3))
+    with pytest.raises(ValueError):
+        ekf.update(0.02, np.array([0, 0, -P.l]), np.eye(3))
+    with pytest.raises(ValueError):
+        ekf.update(0.01, np.zeros(4), np.eye(4))
+    with pytest.raises(ValueError):
+        ekf.predict(0.02, float("nan"), np.eye(3), np.zeros(3))
+    for _ in range(400):  # 2 s: the buffer (0.5 s) forgets t = 0.01
+        ekf.predict(ekf.t + 0.005, 6.0, np.eye(3), np.zeros(3))
+    assert ekf.update(0.01, np.array([0, 0, -P.l]), np.eye(3) * 1e-6).status == "too_old"
+
+
+def test_estimator_outputs_and_start_up() -> None:
+    cal = DEFAULT_CALIBRATION
+    est = PayloadEstimator(P, cal, thrust_tau=0.0)
+    s = SlungState.from_payload(P, x_L=[1.0, 2.0, 3.0], p=[0.3, 0.0, -math.sqrt(0.91)], R=rot_z(0.5))
+    e = est.step(0.0, P.hover_thrust, s.R, s.Omega, s.x_Q, s.v_Q)
+    assert not e.initialized and np.allclose(e.p, [0, 0, -1])
+    cam = CameraSensor(P, cal.replace(outlier_prob=0.0, pixel_sigma=0.0), rng=np.random.default_rng(0))
+    m = cam.capture_geometry(0.0, s.x_Q, s.R, s.x_L)
+    with pytest.raises(ValueError):
+        est.step(0.01, P.hover_thrust, s.R, s.Omega, s.x_Q, s.v_Q, [m])  # not arrived yet
+    s_now = s
+    for _ in range(15):
+        s_now = rk4_step(P, s_now, P.hover_thrust, np.zeros(3), DT)
+    e = est.step(0.03, P.hover_thrust, s_now.R, s_now.Omega, s_now.x_Q, s_now.v_Q, cam.arrived(0.03))
+    assert e.initialized and e.last_update == 0.0
+    # From one noise-free pixel at t = 0 (payload at rest) and 30 ms of prediction.
+    assert np.linalg.norm(e.p - s_now.p) < 1e-4 and np.linalg.norm(e.p_dot - s_now.p_dot) < 1e-3
+    st = e.as_state()
+    assert isinstance(st, SlungState) and np.allclose(st.x_Q, st.x_L - P.l * st.p)
+    assert np.allclose(e.cov_x_L, P.l**2 * e.P[:3, :3])
+
+
+def test_estimator_restarts_after_consecutive_rejections() -> None:
+    """The filter tracks a payload hanging at rest; at 0.3 s the measurements switch to another
+    payload (released at rest at 30 deg): rejected, then after ``reinit_after`` rejections the
+    filter restarts from a detection and tracks the new one."""
+    est = PayloadEstimator(P, DEFAULT_CALIBRATION, thrust_tau=0.0, reinit_after=3)
+    cam = CameraSensor(P, DEFAULT_CALIBRATION.replace(outlier_prob=0.0), rng=np.random.default_rng(1))
+    a = SlungState.from_payload(P, x_L=[0, 0, 1.0])
+    b = SlungState.from_payload(P, x_L=[0, 0, 1.0], p=[math.sin(0.5), 0.0, -math.cos(0.5)])
+    f = P.hover_thrust
+    for k in range(451):
+        t = k * DT
+        if k >= 150:
+            s = b
+            b = rk4_step(P, b, f, np.zeros(3), DT)
+        else:
+            s = a
+        if cam.exposure_due(t):
+            cam.capture_geometry(t, s.x_Q, s.R, s.x_L)
+        e = est.step(t, f, s.R, s.Omega, s.x_Q, s.v_Q, cam.arrived(t))
+    assert est.stats.initializations == 2 and est.stats.rejected >= 3
+    assert np.linalg.norm(e.p - s.p) < 0.01
+
+
+def test_with_yaw_and_thrust_lag() -> None:
+    R = rot_z(0.3) @ rot_y(0.2) @ rot_x(-0.1)
+    R2 = with_yaw(R, -1.2)
+    assert yaw_of(R2) == pytest.approx(-1.2)
+    assert np.allclose(R2[2], R[2])  # roll and pitch (the third row) unchanged
+    # Thrust lag: the mean over an interval equals the average of a finely integrated lag.
+    est = PayloadEstimator(P, DEFAULT_CALIBRATION, thrust_tau=0.02)
+    est._thrust(0.0, 5.0)
+    mean = est._thrust(0.01, 8.0)
+    n = 100000
+    ts = (np.arange(n) + 0.5) * 0.01 / n
+    fine = 8.0 + (5.0 - 8.0) * np.exp(-ts / 0.02)
+    assert mean == pytest.approx(fine.mean(), rel=1e-8)
+
+
+def test_nees_function_is_chi_square_for_sampled_errors() -> None:
+    """Errors drawn from the covariance (tangent space) give NEES ~ chi2(4)."""
+    rng = np.random.default_rng(6)
+    x = _tangent_state(rng)
+    B = tangent_basis(x)
+    C4 = np.diag([1e-3, 2e-3, 5e-2, 1e-2])
+    Pm = B @ C4 @ B.T
+    vals = [nees(x, Pm, x + B @ (np.sqrt(np.diag(C4)) * rng.standard_normal(4))) for _ in range(4000)]
+    assert np.mean(vals) == pytest.approx(4.0, rel=0.05)
+
+
+def test_camera_measurement_type_is_what_the_estimator_takes() -> None:
+    m = CameraMeasurement(t_exposure=0.0, t_arrival=0.03, pixel=np.array([376.0, 240.0]), source="image")
+    est = PayloadEstimator(P, DEFAULT_CALIBRATION, thrust_tau=0.0)
+    e = est.step(0.03, P.hover_thrust, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3), [m])
+    assert e.initialized and e.p[2] < -0.99  # the image centre is straight down
