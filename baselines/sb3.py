@@ -1,0 +1,194 @@
+"""Stable-baselines3 checkpoints as policies, and the residual-policy initialisation.
+
+A checkpoint is a directory written by ``python -m train`` (or a committed copy of one under
+``baselines/checkpoints/``)::
+
+    model.zip                      SB3 model (PPO / SAC / TD3), loadable with ``SAC.load`` etc.
+    model_vecnormalize.pkl         VecNormalize statistics, when the run normalised observations
+    best_model.zip                 best model by evaluation return (optional)
+    best_model_vecnormalize.pkl    the statistics that went with it (optional)
+    config.yml                     the full training configuration (env id, env kwargs, ...)
+
+:class:`SB3Policy` bundles a model with its observation statistics and configuration behind
+the same ``predict(obs, state=None, episode_start=None, deterministic=True)`` interface as the
+expert and the payload-unaware baseline, so evaluation code never needs to know which it got.
+"""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+ALGO_NAMES = ("ppo", "sac", "td3")
+
+
+def vecnormalize_path(model_path: str | Path) -> Path:
+    """The statistics file that belongs to a model file: ``<stem>_vecnormalize.pkl``."""
+    p = Path(model_path)
+    return p.with_name(f"{p.stem}_vecnormalize.pkl")
+
+
+def _algo_class(name: str) -> Any:
+    from stable_baselines3 import PPO, SAC, TD3
+
+    classes = {"ppo": PPO, "sac": SAC, "td3": TD3}
+    if name not in classes:
+        raise ValueError(f"algo must be one of {ALGO_NAMES}, got {name!r}")
+    return classes[name]
+
+
+def _detect_algo(path: Path) -> str:
+    """The algorithm of an SB3 zip, from the policy class it stores (no config needed)."""
+    import json
+    import zipfile
+
+    with zipfile.ZipFile(path) as zf:
+        data = json.loads(zf.read("data").decode())
+    policy = str(data.get("policy_class", {}).get(":type:", "")) + " " + \
+        str(data.get("policy_class", {}).get("__module__", ""))
+    for name in ("sac", "td3"):
+        if f"stable_baselines3.{name}." in policy:
+            return name
+    if "stable_baselines3.common.policies" in policy or "ppo" in policy:
+        return "ppo"
+    raise ValueError(f"cannot tell the algorithm of {path}; pass algo= explicitly")
+
+
+class SB3Policy:
+    """A trained SB3 model with its observation normalisation and training configuration.
+
+    Build it with :meth:`load`. ``predict`` normalises the observation exactly as the
+    training-time ``VecNormalize`` did (same mean, variance, epsilon and clip) and returns the
+    model's action; it accepts one observation or a batch.
+
+    Attributes:
+        model: the SB3 algorithm object.
+        obs_rms: running mean / variance of the observations (None without normalisation).
+        clip_obs, epsilon: VecNormalize's clip and epsilon.
+        config: the run's ``config.yml`` as a dict (empty if there is none).
+        path: the model file.
+    """
+
+    def __init__(self, model: Any, obs_rms: Any | None = None, clip_obs: float = 10.0,
+                 epsilon: float = 1e-8, config: dict[str, Any] | None = None,
+                 path: Path | None = None) -> None:
+        self.model = model
+        self.obs_rms = obs_rms
+        self.clip_obs = float(clip_obs)
+        self.epsilon = float(epsilon)
+        self.config = dict(config or {})
+        self.path = path
+        self.observation_space = model.observation_space
+        self.action_space = model.action_space
+
+    @classmethod
+    def load(cls, path: str | Path, algo: str | None = None, device: str = "cpu") -> SB3Policy:
+        """Load ``path`` (a model zip, or a run directory: its ``model.zip``).
+
+        The statistics file next to the zip (:func:`vecnormalize_path`) and ``config.yml`` in
+        the same directory are picked up when they exist. ``algo`` defaults to the config's,
+        else it is read from the zip.
+        """
+        p = Path(path)
+        if p.is_dir():
+            p = p / "model.zip"
+        if not p.is_file():
+            raise FileNotFoundError(f"no SB3 model at {p}")
+        cfg_file = p.parent / "config.yml"
+        config: dict[str, Any] = {}
+        if cfg_file.is_file():
+            with open(cfg_file) as fh:
+                config = yaml.safe_load(fh) or {}
+        name = algo or config.get("algo") or _detect_algo(p)
+        model = _algo_class(name).load(str(p), device=device)
+        obs_rms, clip_obs, eps = None, 10.0, 1e-8
+        stats = vecnormalize_path(p)
+        if stats.is_file():
+            with open(stats, "rb") as fh:
+                vn = pickle.load(fh)
+            if getattr(vn, "norm_obs", False):
+                obs_rms = vn.obs_rms
+            clip_obs, eps = vn.clip_obs, vn.epsilon
+        return cls(model, obs_rms, clip_obs, eps, config, p)
+
+    @property
+    def env_id(self) -> str | None:
+        """The env id the model was trained on (from the config)."""
+        return self.config.get("env_id")
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        """The env arguments the model was trained with (from the config)."""
+        return dict(self.config.get("env_kwargs") or {})
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        """``clip((obs - mean) / sqrt(var + eps), -clip, clip)``, as VecNormalize does."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if self.obs_rms is None:
+            return obs
+        z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
+        return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
+
+    def predict(self, obs: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Action(s) for an observation or a batch of them (SB3 signature)."""
+        obs = np.asarray(obs)
+        shape = self.observation_space.shape
+        if obs.shape != shape and obs.shape[1:] != shape:
+            raise ValueError(f"observation shape {obs.shape} does not match the model's "
+                             f"{shape} (or a batch of it)")
+        if not np.all(np.isfinite(obs)):
+            raise ValueError("observation has non-finite entries")
+        return self.model.predict(self.normalize(obs), state=state, episode_start=episode_start,
+                                  deterministic=deterministic)
+
+    def __repr__(self) -> str:
+        return f"SB3Policy({self.config.get('algo', '?')}, {self.path})"
+
+
+def init_residual_policy(model: Any, log_std: float = -3.0) -> None:
+    """Make a fresh policy start as "no correction": zero mean action, small exploration.
+
+    The layer that outputs the mean action gets zero weights and bias, so at the start the
+    deterministic action is exactly 0 (the residual env then sends the expert's command
+    unchanged) while gradients still flow into it; the exploration standard deviation starts
+    at ``exp(log_std)``. Works for SB3 SAC (``actor.mu``, ``actor.log_std`` layers), TD3
+    (last Linear of ``actor.mu``; the target actor is re-synchronised) and PPO
+    (``action_net``, ``log_std`` parameter). Raises TypeError for other models.
+    """
+    import torch as th
+    from torch import nn
+
+    if not np.isfinite(log_std):
+        raise ValueError(f"log_std must be finite, got {log_std!r}")
+    policy = model.policy
+    with th.no_grad():
+        if hasattr(policy, "actor") and hasattr(policy.actor, "log_std") \
+                and isinstance(policy.actor.mu, nn.Linear):  # SAC (no gSDE)
+            policy.actor.mu.weight.zero_()
+            policy.actor.mu.bias.zero_()
+            ls = policy.actor.log_std
+            if isinstance(ls, nn.Linear):
+                ls.weight.zero_()
+                ls.bias.fill_(log_std)
+            else:
+                ls.fill_(log_std)
+        elif hasattr(policy, "actor") and isinstance(getattr(policy.actor, "mu", None),
+                                                     nn.Sequential):  # TD3
+            linears = [m for m in policy.actor.mu if isinstance(m, nn.Linear)]
+            linears[-1].weight.zero_()
+            linears[-1].bias.zero_()
+            policy.actor_target.load_state_dict(policy.actor.state_dict())
+        elif hasattr(policy, "action_net") and hasattr(policy, "log_std"):  # PPO / A2C
+            policy.action_net.weight.zero_()
+            policy.action_net.bias.zero_()
+            policy.log_std.fill_(log_std)
+        else:
+            raise TypeError(f"cannot initialise a residual policy of {type(model).__name__}")
+
+
+__all__ = ["SB3Policy", "init_residual_policy", "vecnormalize_path"]

@@ -1,0 +1,353 @@
+"""Training runs: vector envs, the SB3 model, callbacks, checkpoints, resume.
+
+A run directory (``--out``) ends up holding::
+
+    config.yml                      the full resolved configuration (+ versions, command, git)
+    model.zip, model_vecnormalize.pkl              the final model and its statistics
+    best_model.zip, best_model_vecnormalize.pkl    best by evaluation return
+    eval/evaluations.npz            periodic evaluation (SB3 EvalCallback format)
+    checkpoints/last.zip, last_vecnormalize.pkl, last_replay_buffer.pkl   for --resume
+    checkpoints/model_<N>_steps.zip                periodic snapshots (model only)
+    monitor/*.monitor.csv           training episodes (return, length, time)
+    logs/progress.csv, logs/events.out.tfevents.*  SB3 logger (CSV, TensorBoard)
+    summary.json                    steps, wall time, steps/s, best evaluation
+
+Seeds: the algorithm gets ``seed``, training env ``i`` gets ``seed + i`` and the evaluation
+env ``seed + EVAL_SEED_OFFSET``, so evaluation episodes never repeat training ones.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from train.config import ACTIVATIONS, TrainConfig
+
+EVAL_SEED_OFFSET = 100_000
+"""Offset of the evaluation env's seed from the run's seed."""
+
+
+def ensure_registered(env_id: str) -> None:
+    """Import slungenv before ``gym.make`` of one of its ids (registration is by import).
+
+    Needed in SubprocVecEnv workers, which start from a fresh interpreter.
+    """
+    if env_id.startswith("slungenv/"):
+        import slungenv  # noqa: F401
+
+
+def make_env(env_id: str, **env_kwargs: Any) -> Any:
+    """``gym.make(env_id, **env_kwargs)`` after registering slungenv's ids."""
+    import gymnasium as gym
+
+    ensure_registered(env_id)
+    return gym.make(env_id, **env_kwargs)
+
+
+def linear_schedule(initial: float) -> Callable[[float], float]:
+    """``progress_remaining -> progress_remaining * initial`` (1 at the start, 0 at the end)."""
+    def schedule(progress_remaining: float) -> float:
+        return progress_remaining * initial
+    schedule.initial = initial  # type: ignore[attr-defined]
+    return schedule
+
+
+def _convert_schedule(name: str, v: Any) -> Any:
+    if isinstance(v, str) and v.startswith("lin_"):
+        try:
+            return linear_schedule(float(v[4:]))
+        except ValueError:
+            raise ValueError(f"{name}: bad linear schedule {v!r} (want lin_<number>)") from None
+    return v
+
+
+def sb3_kwargs(cfg: TrainConfig, action_dim: int) -> dict[str, Any]:
+    """The algorithm's constructor arguments: YAML values turned into SB3 objects."""
+    from torch import nn
+
+    kw = dict(cfg.algo_kwargs)
+    for name in ("learning_rate", "clip_range", "clip_range_vf"):
+        if name in kw:
+            kw[name] = _convert_schedule(name, kw[name])
+    pk = dict(kw.get("policy_kwargs") or {})
+    if "activation_fn" in pk:
+        act = pk["activation_fn"]
+        if act not in ACTIVATIONS:
+            raise ValueError(f"policy_kwargs.activation_fn must be one of {ACTIVATIONS}, got "
+                             f"{act!r}")
+        pk["activation_fn"] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU,
+                               "leaky_relu": nn.LeakyReLU, "gelu": nn.GELU,
+                               "silu": nn.SiLU}[act]
+    if pk:
+        kw["policy_kwargs"] = pk
+    if isinstance(kw.get("train_freq"), list):
+        kw["train_freq"] = tuple(kw["train_freq"])
+    if cfg.noise_type is not None:
+        from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+        cls = NormalActionNoise if cfg.noise_type == "normal" else OrnsteinUhlenbeckActionNoise
+        kw["action_noise"] = cls(mean=np.zeros(action_dim),
+                                 sigma=float(cfg.noise_std) * np.ones(action_dim))
+    return kw
+
+
+def build_vec_env(cfg: TrainConfig, n_envs: int, seed: int, monitor_dir: str | None,
+                  normalize_training: bool, subproc: bool, wrap_normalize: bool = True,
+                  append_monitor: bool = False) -> Any:
+    """Monitored vector env (SubprocVecEnv or DummyVecEnv), VecNormalize-wrapped if configured.
+
+    ``normalize_training=False`` makes an evaluation env: statistics frozen (the training env's
+    are copied in before each evaluation) and rewards left raw. ``wrap_normalize=False`` leaves
+    the wrapper off (a resumed run loads its saved one); ``append_monitor`` continues the
+    monitor files instead of overwriting them.
+    """
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    def factory(**kwargs: Any) -> Any:
+        return make_env(cfg.env_id, **kwargs)
+
+    use_subproc = subproc and n_envs > 1
+    venv = make_vec_env(factory, n_envs=n_envs, seed=seed, monitor_dir=monitor_dir,
+                        env_kwargs=dict(cfg.env_kwargs),
+                        vec_env_cls=SubprocVecEnv if use_subproc else DummyVecEnv,
+                        vec_env_kwargs={"start_method": "forkserver"} if use_subproc else None,
+                        monitor_kwargs={"override_existing": not append_monitor})
+    if cfg.normalize is not None and wrap_normalize:
+        nkw = {"gamma": cfg.algo_kwargs.get("gamma", 0.99), **cfg.normalize}
+        if not normalize_training:
+            nkw["norm_reward"] = False
+        venv = VecNormalize(venv, training=normalize_training, **nkw)
+    return venv
+
+
+def _git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parent, timeout=5, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def _versions() -> dict[str, str]:
+    import gymnasium
+    import stable_baselines3
+    import torch
+
+    v = {"python": platform.python_version(), "numpy": np.__version__,
+         "gymnasium": gymnasium.__version__, "stable_baselines3": stable_baselines3.__version__,
+         "torch": str(torch.__version__)}
+    try:
+        import mujoco
+
+        import slungenv
+        v["mujoco"] = mujoco.__version__
+        v["slungenv"] = getattr(slungenv, "__version__", "?")
+    except ImportError:
+        pass
+    return v
+
+
+def _command_line() -> str:
+    argv = list(sys.argv)
+    if argv and argv[0].endswith(os.path.join("train", "__main__.py")):
+        argv[0] = "-m train"
+    return " ".join(["python", *argv])
+
+
+def write_config(cfg: TrainConfig, out: Path, extra: dict[str, Any] | None = None) -> Path:
+    """Write ``config.yml``: the configuration plus provenance (versions, command, git)."""
+    doc = cfg.to_dict()
+    doc["meta"] = {"written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                   "command": _command_line(),
+                   "git_commit": _git_commit(), "versions": _versions(),
+                   "cpu_count": os.cpu_count(), **(extra or {})}
+    path = out / "config.yml"
+    with open(path, "w") as fh:
+        yaml.safe_dump(doc, fh, sort_keys=False)
+    return path
+
+
+def read_config(run_dir: str | Path) -> TrainConfig:
+    """The :class:`TrainConfig` stored in ``run_dir/config.yml`` (provenance dropped)."""
+    path = Path(run_dir) / "config.yml"
+    if not path.is_file():
+        raise FileNotFoundError(f"no config.yml in {run_dir} (not a run directory?)")
+    with open(path) as fh:
+        doc = yaml.safe_load(fh) or {}
+    doc.pop("meta", None)
+    return TrainConfig.from_dict(doc)
+
+
+def _make_callbacks(cfg: TrainConfig, out: Path, train_env: Any, eval_env: Any | None) -> list:
+    from train.callbacks import LastCheckpoint, RunEval
+
+    cbs: list = [LastCheckpoint(out / "checkpoints", every=cfg.checkpoint_freq,
+                                n_envs=cfg.n_envs)]
+    if eval_env is not None:
+        cbs.append(RunEval(eval_env, out, n_eval_episodes=cfg.eval_episodes,
+                           eval_freq=max(cfg.eval_freq // cfg.n_envs, 1)))
+    return cbs
+
+
+def _logger(out: Path) -> Any:
+    from stable_baselines3.common.logger import configure
+
+    formats = ["csv", "log"]
+    try:
+        import tensorboard  # noqa: F401
+        formats.append("tensorboard")
+    except ImportError:
+        print("train: tensorboard is not installed, logging CSV only "
+              "(pip install tensorboard)", file=sys.stderr)
+    return configure(str(out / "logs"), formats)
+
+
+def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
+    """Train (or resume) the run described by ``cfg``; returns the run summary.
+
+    A fresh run refuses a directory that already holds a model or checkpoint (resume it or
+    pick another ``out``). A resumed run loads ``checkpoints/last*`` (model, VecNormalize
+    statistics, replay buffer) and trains on to ``cfg.timesteps`` total steps; its
+    evaluation history continues in the same file.
+    """
+    import torch
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from baselines.sb3 import _algo_class, init_residual_policy
+
+    cls = _algo_class(cfg.algo)
+    _check_algo_kwargs(cls, cfg.algo_kwargs)
+    out = Path(cfg.out)
+    ckpt = out / "checkpoints" / "last.zip"
+    if not resume and (ckpt.exists() or (out / "model.zip").exists()):
+        raise ValueError(f"{out} already holds a run; use --resume or another --out")
+    if resume and not ckpt.exists():
+        raise FileNotFoundError(f"cannot resume: no checkpoint {ckpt}")
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(cfg.threads)
+    (out / "monitor").mkdir(exist_ok=True)
+
+    subproc = cfg.vec_env == "subproc"
+    done = _checkpoint_step(out) if resume else 0
+    # A resumed run seeds its envs past the steps done, so it does not replay the first episodes.
+    train_env = build_vec_env(cfg, cfg.n_envs, cfg.seed + done, str(out / "monitor"),
+                              normalize_training=True, subproc=subproc,
+                              wrap_normalize=not resume, append_monitor=resume)
+    eval_env = None
+    if cfg.eval_freq > 0:
+        eval_env = build_vec_env(cfg, 1, cfg.seed + EVAL_SEED_OFFSET, None,
+                                 normalize_training=False, subproc=False)
+    action_dim = int(np.prod(train_env.action_space.shape))
+    if resume:
+        if cfg.normalize is not None:
+            stats = out / "checkpoints" / "last_vecnormalize.pkl"
+            train_env = VecNormalize.load(str(stats), train_env)
+            train_env.training = True
+        model = cls.load(str(ckpt), env=train_env, device=cfg.device,
+                         custom_objects=_custom_objects(cfg))
+        buf = out / "checkpoints" / "last_replay_buffer.pkl"
+        if hasattr(model, "load_replay_buffer") and buf.exists():
+            model.load_replay_buffer(str(buf))
+    else:
+        model = cls(cfg.policy, train_env, seed=cfg.seed, device=cfg.device, verbose=0,
+                    **sb3_kwargs(cfg, action_dim))
+        if cfg.residual:
+            init_residual_policy(model, cfg.residual_log_std)
+    model.set_logger(_logger(out))
+    write_config(cfg, out, {"resumed_from_step": done} if resume else None)
+
+    remaining = cfg.timesteps - done
+    t0 = time.perf_counter()
+    interrupted = False
+    if remaining > 0:
+        try:
+            model.learn(total_timesteps=remaining, callback=_make_callbacks(cfg, out, train_env,
+                                                                              eval_env),
+                        progress_bar=cfg.progress_bar, reset_num_timesteps=not resume,
+                        tb_log_name="run")
+        except KeyboardInterrupt:
+            interrupted = True
+    wall = time.perf_counter() - t0
+    from train.callbacks import save_run_state
+
+    save_run_state(model, out / "checkpoints", "last", replay_buffer=True)
+    if not interrupted:
+        model.save(str(out / "model.zip"))
+        vn = model.get_vec_normalize_env()
+        if vn is not None:
+            vn.save(str(out / "model_vecnormalize.pkl"))
+    summary = _summary(out, model, wall, done, interrupted)
+    train_env.close()
+    if eval_env is not None:
+        eval_env.close()
+    return summary
+
+
+def _check_algo_kwargs(cls: type, kwargs: dict[str, Any]) -> None:
+    """Unknown constructor arguments -> ValueError before anything is built or written."""
+    import inspect
+
+    # seed, device and verbosity come from the run config, not the YAML entry.
+    valid = set(inspect.signature(cls.__init__).parameters) - {
+        "self", "policy", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model"}
+    unknown = sorted(set(kwargs) - valid)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} hyperparameters {unknown}; valid: "
+                         f"{sorted(valid)}")
+
+
+def _checkpoint_step(out: Path) -> int:
+    """Env steps done at the last checkpoint (``checkpoints/last.json``)."""
+    path = out / "checkpoints" / "last.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"cannot resume: no {path}")
+    return int(json.loads(path.read_text())["num_timesteps"])
+
+
+def _custom_objects(cfg: TrainConfig) -> dict[str, Any]:
+    """Objects to rebuild instead of unpickling (schedules are closures)."""
+    kw = sb3_kwargs(cfg, 1)
+    return {k: kw[k] for k in ("learning_rate", "clip_range") if k in kw}
+
+
+def _summary(out: Path, model: Any, wall: float, start_step: int,
+             interrupted: bool) -> dict[str, Any]:
+    path = out / "summary.json"
+    prev: dict[str, Any] = {}
+    if path.is_file():
+        prev = json.loads(path.read_text())
+    steps = int(model.num_timesteps)
+    segments = prev.get("segments", []) + [{"from_step": start_step, "to_step": steps,
+                                             "wall_s": round(wall, 2),
+                                             "interrupted": interrupted}]
+    total_wall = sum(s["wall_s"] for s in segments)
+    best = None
+    npz = out / "eval" / "evaluations.npz"
+    if npz.is_file():
+        with np.load(npz) as d:
+            if len(d["results"]):
+                means = d["results"].mean(axis=1)
+                i = int(np.argmax(means))
+                best = {"step": int(d["timesteps"][i]), "mean_return": float(means[i])}
+    summary = {"timesteps": steps, "wall_s": round(total_wall, 2),
+               "steps_per_s": round(steps / total_wall, 1) if total_wall > 0 else None,
+               "best_eval": best, "interrupted": interrupted, "segments": segments}
+    path.write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+__all__ = ["EVAL_SEED_OFFSET", "build_vec_env", "ensure_registered", "linear_schedule",
+           "make_env", "read_config", "sb3_kwargs", "train", "write_config"]
