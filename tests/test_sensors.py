@@ -211,7 +211,7 @@ def test_frame_occlusion() -> None:
 
 
 def test_image_path_uses_the_detector() -> None:
-    from tests.test_detector import _draw, _u8
+    from test_detector import _draw, _u8
 
     cal = CameraCalibration.pinhole(160, 120, 90.0, outlier_prob=0.0)
     cam = CameraSensor(P, cal, rng=np.random.default_rng(7))

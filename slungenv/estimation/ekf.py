@@ -153,7 +153,10 @@ class EkfNoise:
     Attributes:
         accel_psd: power spectral density of the white noise on ``p_ddot`` [1/s^3] (per axis).
             It covers what the process model lacks: thrust and attitude errors (a thrust-vector
-            error ``dF`` moves ``p_ddot`` by ``|dF_perp| / (m_Q l)``), drag, cable stretch.
+            error ``dF`` moves ``p_ddot`` by ``|dF_perp| / (m_Q l)``), drag, cable stretch, short
+            slack phases. Default 0.5, chosen on MuJoCo flights with the default sensors
+            (payload error RMS about 5 mm): 0.05 is ~30 % more accurate while the cable stays taut
+            but loses track after a slack phase; 4 is ~2x less accurate.
         rate_psd: PSD of white noise on ``p_dot`` [1/s] (usually 0).
         attitude_sigma: noise of the sensed attitude [rad] (enters ``l R^T p``).
         gyro_sigma: per-sample noise of the sensed ``Omega`` [rad/s] (enters the velocity).
@@ -167,7 +170,7 @@ class EkfNoise:
         max_step_s: longest prediction sub-step [s].
     """
 
-    accel_psd: float = 4.0
+    accel_psd: float = 0.5
     rate_psd: float = 0.0
     attitude_sigma: float = math.radians(0.2)
     gyro_sigma: float = 5e-3
