@@ -18,6 +18,7 @@ import numpy as np
 
 from slungenv.control.gains import AttitudeGains
 from slungenv.geometry import E3, hat, vee
+from slungenv.params import SystemParams
 
 _EPS_F = 1e-6  # N: a thrust vector this small has no direction
 
@@ -54,6 +55,51 @@ def rotation_from_b3(b3: np.ndarray, yaw: float) -> np.ndarray:
     b2 = b2 / n
     b1 = np.cross(b2, b3)
     return np.column_stack([b1, b2, b3])
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def heading_of(R: np.ndarray) -> float:
+    """Heading psi of an attitude in the sense of the c1 construction (c1 parallel to b2 x e3)."""
+    b2 = R[:, 1]
+    return math.atan2(-float(b2[0]), float(b2[1]))
+
+
+def attitude_command(b3c: np.ndarray, R: np.ndarray, R_r: np.ndarray, Omega_r: np.ndarray,
+                     Omega_dot_r: np.ndarray, yaw_r: float,
+                     gains: AttitudeGains) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(R_c, Omega_c, Omega_c_dot) for the commanded thrust axis ``b3c``.
+
+    ``R_r, Omega_r, Omega_dot_r, yaw_r`` are the reference's attitude, body rates and yaw (the
+    flatness map's, built with the c1 construction at constant yaw).
+
+    ``yaw_mode="track"``: R_c from b3c and the reference yaw; Omega_c, Omega_c_dot are the
+    reference's world rates in the commanded frame (exact along the plan: pure feed-forward).
+
+    ``yaw_mode="thrust"`` (default): the c1 construction at constant yaw makes the body spin
+    about b3 whenever the thrust axis swings (Omega_z != 0), and with yaw authority ~7x below
+    roll/pitch (reaction torque coefficient vs arm) the plan's yaw moment alone can exceed the
+    rotor range. Here R_c turns the current attitude to b3c with its heading moved towards the
+    plan's yaw by at most ``yaw_error_max_deg``, and the feed-forward is the reference's
+    thrust-axis motion without twist: omega_c = b3 x b3_dot, omega_c_dot = b3 x b3_ddot (zero
+    component along b3, so no yaw moment for J_x = J_y). The thrust direction, all that the
+    payload and cable feel, is tracked exactly as in ``track``; yaw follows slowly.
+    """
+    if gains.yaw_mode == "track":
+        R_c = rotation_from_b3(b3c, yaw_r)
+        Rrel = R_c.T @ R_r
+        return R_c, Rrel @ Omega_r, Rrel @ Omega_dot_r
+    psi = heading_of(R)
+    d = _wrap(yaw_r - psi)
+    lim = math.radians(gains.yaw_error_max_deg)
+    R_c = rotation_from_b3(b3c, psi + max(-lim, min(lim, d)))
+    b3r = R_r[:, 2]
+    w = R_r @ Omega_r
+    w_perp = w - float(w @ b3r) * b3r
+    b3dd = R_r @ (np.cross(Omega_r, np.cross(Omega_r, E3)) + np.cross(Omega_dot_r, E3))
+    return R_c, R_c.T @ w_perp, R_c.T @ np.cross(b3r, b3dd)
 
 
 def attitude_from_thrust(F: np.ndarray, F_dot: np.ndarray, F_ddot: np.ndarray,
@@ -114,15 +160,22 @@ class MotorLagInverse:
 
     A rotor thrust T follows its command u through T' = (u - T)/tau; held for one control period
     dt it moves T -> a T + (1 - a) u with a = exp(-dt/tau). Commanding
-    ``u = T + kappa (u_des - T)`` with ``kappa = (1 - a_eff)/(1 - a)``, ``a_eff = exp(-dt/tau_eff)``
-    makes the motor behave like a lag of time constant ``tau_eff < tau`` (``tau_eff -> 0`` is
-    dead-beat: T reaches u_des at the end of the period). The motor state T is read from
-    ``state.motor_thrusts`` when given (sensed or simulated), else predicted from the commands this
-    object sent; the result is clipped to the rotor limits.
+    ``u = T + kappa (u_target - T)`` with ``kappa = (1 - a_eff)/(1 - a)``,
+    ``a_eff = exp(-dt/tau_eff)`` makes the motor behave like a lag of time constant
+    ``tau_eff < tau`` (``tau_eff = 0`` is dead-beat: T reaches the target at the end of the
+    period). All rotors share tau, so the lead is applied to the wrench [f, M] (linear in the
+    thrusts) and the result allocated again with :func:`~slungenv.control.allocation.allocate`:
+    when the lead does not fit the rotor limits, the allocation's priorities (yaw first, roll and
+    pitch last) decide what gives, instead of a per-rotor clip. The motor state T is read from
+    ``state.motor_thrusts`` when given (sensed or simulated), else predicted from the commands
+    this object sent.
     """
 
-    def __init__(self, tau: float, tau_eff: float, lo: float, hi: float) -> None:
-        self.tau, self.tau_eff, self.lo, self.hi = float(tau), float(tau_eff), float(lo), float(hi)
+    def __init__(self, params: SystemParams, tau_eff: float) -> None:
+        self.params = params
+        self.tau, self.tau_eff = float(params.motor_tau), float(tau_eff)
+        self._A = params.allocation_matrix
+        self._Ainv = np.linalg.inv(self._A)
         self.reset()
 
     @property
@@ -135,22 +188,29 @@ class MotorLagInverse:
         return self.tau_eff if self.active else self.tau
 
     def reset(self) -> None:
+        """Forget the predicted motor state."""
         self._T: np.ndarray | None = None
-        self._a = 0.0
 
-    def command(self, u_des: np.ndarray, dt: float, measured: np.ndarray | None) -> np.ndarray:
+    def command(self, u_target: np.ndarray, dt: float,
+                measured: np.ndarray | None) -> tuple[np.ndarray, bool]:
+        """Rotor commands that bring the thrusts towards ``u_target`` (feasible rotor thrusts)
+        with time constant tau_eff; and whether the lead was cut by the rotor limits."""
+        from slungenv.control.allocation import allocate
+
+        u_target = np.asarray(u_target, dtype=float)
         if not self.active:
-            self._T = np.asarray(u_des, dtype=float).copy()
-            return self._T.copy()
+            self._T = u_target.copy()
+            return u_target.copy(), False
         a = math.exp(-dt / self.tau)
         T = measured if measured is not None else self._T
-        if T is None:  # first call without a measurement: assume the motors are on target
-            T = u_des
-        T = np.asarray(T, dtype=float)
+        T = u_target if T is None else np.asarray(T, dtype=float)  # first call: assume on target
         kappa = (1.0 - math.exp(-dt / self.tau_eff)) / (1.0 - a) if self.tau_eff > 0 else 1.0 / (1.0 - a)
-        u = np.clip(T + kappa * (u_des - T), self.lo, self.hi)
+        W_T = self._A @ T
+        W = W_T + kappa * (self._A @ u_target - W_T)
+        u = allocate(self.params, float(W[0]), W[1:], self._Ainv)
+        cut = bool(np.max(np.abs(self._A @ u - W)) > 1e-6)
         self._T = a * T + (1.0 - a) * u  # the motor state at the next control step
-        return u
+        return u, cut
 
 
 def tilt_angle(R: np.ndarray) -> float:

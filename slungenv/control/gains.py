@@ -54,16 +54,25 @@ class AttitudeGains:
         motor_tau_eff: time constant the motors are driven to behave with [s]
             (:class:`~slungenv.control.attitude.MotorLagInverse`); a value >= the vehicle's
             ``motor_tau`` switches the compensation off, 0 is dead-beat.
+        yaw_mode: ``"thrust"`` (default: track the thrust axis exactly, steer the heading to
+            the plan's yaw with at most ``yaw_error_max_deg`` of error) or ``"track"`` (full
+            SO(3) tracking of the plan's attitude); see
+            :func:`~slungenv.control.attitude.attitude_command`.
+        yaw_error_max_deg: largest heading error the ``"thrust"`` mode commands [deg].
     """
 
-    k_R: Any = (950.0, 950.0, 200.0)
-    k_Omega: Any = (43.0, 43.0, 20.0)
+    k_R: Any = (950.0, 950.0, 100.0)
+    k_Omega: Any = (43.0, 43.0, 14.0)
     motor_tau_eff: float = 0.005
+    yaw_mode: str = "thrust"
+    yaw_error_max_deg: float = 3.0
 
     def __post_init__(self) -> None:
         _vec3(self, "k_R")
         _vec3(self, "k_Omega")
-        _check(self, ("k_R", "k_Omega"), ("motor_tau_eff",))
+        _check(self, ("k_R", "k_Omega", "yaw_error_max_deg"), ("motor_tau_eff",))
+        if self.yaw_mode not in ("thrust", "track"):
+            raise ValueError(f"yaw_mode must be 'thrust' or 'track', got {self.yaw_mode!r}")
 
 
 @dataclass(frozen=True)

@@ -55,9 +55,9 @@ from slungenv.control.allocation import allocation_inverse
 from slungenv.control.attitude import (
     ControlOutput,
     MotorLagInverse,
+    attitude_command,
     check_state,
     limit_tilt,
-    rotation_from_b3,
     so3_moment,
 )
 from slungenv.control.gains import PayloadGains, position_feedback
@@ -96,8 +96,7 @@ class PayloadController:
         self._Ainv = allocation_inverse(params)
         self._max_tilt = math.radians(self.gains.max_tilt_deg)
         self.fallback = QuadrotorPositionLoop(params, self.gains.fallback, params.m_total)
-        self.motors = MotorLagInverse(params.motor_tau, self.gains.attitude.motor_tau_eff,
-                                      params.thrust_min, params.thrust_max)
+        self.motors = MotorLagInverse(params, self.gains.attitude.motor_tau_eff)
         self.reset()
 
     def reset(self) -> None:
@@ -151,7 +150,7 @@ class PayloadController:
             self._prev_ref = (ref.t, ref.M.copy())
         else:
             out = self._payload_law(state, ref, dt, f_est)
-        out.thrusts = self.motors.command(out.thrusts, dt, getattr(state, "motor_thrusts", None))
+        out.thrusts, _ = self.motors.command(out.thrusts, dt, getattr(state, "motor_thrusts", None))
         return out
 
     def _payload_law(self, state: SlungState, ref: ReferencePoint, dt: float,
@@ -223,17 +222,16 @@ class PayloadController:
 
         # Attitude command.
         nF = float(np.linalg.norm(F))
-        if nF < 1e-6:
+        if nF < 1e-6:  # no thrust direction: hold the last attitude command
             R_c = R.copy() if self._R_c_prev is None else self._R_c_prev
+            Om_c, Omd_c = np.zeros(3), np.zeros(3)
             sat = True
         else:
             b3c, tilted = limit_tilt(F / nF, self._max_tilt)
             sat |= tilted
-            R_c = rotation_from_b3(b3c, ref.yaw)
+            R_c, Om_c, Omd_c = attitude_command(b3c, R, ref.R, ref.Omega, ref.Omega_dot, ref.yaw,
+                                                g.attitude)
         self._R_c_prev = R_c
-        Rrel = R_c.T @ ref.R  # plan's world rates in the commanded frame
-        Om_c = Rrel @ ref.Omega
-        Omd_c = Rrel @ ref.Omega_dot
         f_des = float(F @ R[:, 2])
         M_des, e_R, _ = so3_moment(P.J, g.attitude, R, Om, R_c, Om_c, Omd_c)
 

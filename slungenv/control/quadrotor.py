@@ -22,6 +22,7 @@ from slungenv.control.allocation import allocate, allocation_inverse, wrench_fro
 from slungenv.control.attitude import (
     ControlOutput,
     MotorLagInverse,
+    attitude_command,
     attitude_from_thrust,
     check_state,
     limit_tilt,
@@ -70,7 +71,7 @@ class QuadrotorPositionLoop:
                                       dt, self._saturated)
         m = self.mass
         F = m * (a_fb + ref.a_Q + p.g * E3)
-        R_c, Om_c, Omd_c, tilted = self._attitude_command(F, ref, m)
+        R_c, Om_c, Omd_c, tilted = self._attitude_command(F, ref, state.R, m)
         sat |= tilted
         b3 = state.R[:, 2]
         f_des = float(F @ b3)
@@ -81,24 +82,22 @@ class QuadrotorPositionLoop:
                              R_c=R_c, Omega_c=Om_c, Omega_c_dot=Omd_c, e_x=e, e_R=e_R,
                              saturated=self._saturated, mode=mode)
 
-    def _attitude_command(self, F: np.ndarray, ref: ReferencePoint,
+    def _attitude_command(self, F: np.ndarray, ref: ReferencePoint, R: np.ndarray,
                           m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
         nF = float(np.linalg.norm(F))
         if nF < 1e-6:  # commanded free fall: keep the last attitude command
-            R_c = np.eye(3) if self._R_c_prev is None else self._R_c_prev
+            R_c = R.copy() if self._R_c_prev is None else self._R_c_prev
             return R_c, np.zeros(3), np.zeros(3), True
         b3, tilted = limit_tilt(F / nF, self._max_tilt)
-        R_c = rotation_from_b3(b3, ref.yaw)
-        self._R_c_prev = R_c
         # Point-mass flatness of the quadrotor path (the payload-unaware feed-forward).
         F_ref = m * (ref.a_Q + self.params.g * E3)
         try:
             R_r, Om_r, Omd_r = attitude_from_thrust(F_ref, m * ref.j_Q, m * ref.s_Q, ref.yaw)
         except ValueError:
-            return R_c, np.zeros(3), np.zeros(3), tilted
-        # World-frame rates of the reference, expressed in the commanded body frame.
-        Rrel = R_c.T @ R_r
-        return R_c, Rrel @ Om_r, Rrel @ Omd_r, tilted
+            R_r, Om_r, Omd_r = rotation_from_b3(b3, ref.yaw), np.zeros(3), np.zeros(3)
+        R_c, Om_c, Omd_c = attitude_command(b3, R, R_r, Om_r, Omd_r, ref.yaw, self.gains.attitude)
+        self._R_c_prev = R_c
+        return R_c, Om_c, Omd_c, tilted
 
 
 def _allocate(params: SystemParams, Ainv: np.ndarray, f: float,
@@ -131,8 +130,7 @@ class QuadrotorController:
         if not isinstance(self.gains, QuadrotorGains):
             raise TypeError(f"gains must be QuadrotorGains, got {type(self.gains).__name__}")
         self.loop = QuadrotorPositionLoop(params, self.gains, params.m_total if mass is None else mass)
-        self.motors = MotorLagInverse(params.motor_tau, self.gains.attitude.motor_tau_eff,
-                                      params.thrust_min, params.thrust_max)
+        self.motors = MotorLagInverse(params, self.gains.attitude.motor_tau_eff)
 
     def reset(self) -> None:
         """Clear the integral state and the motor model."""
@@ -145,7 +143,7 @@ class QuadrotorController:
         _check_dt(dt)
         check_state(state)
         out = self.loop.compute(state, ref, dt, mode="quad")
-        out.thrusts = self.motors.command(out.thrusts, dt, getattr(state, "motor_thrusts", None))
+        out.thrusts, _ = self.motors.command(out.thrusts, dt, getattr(state, "motor_thrusts", None))
         return out
 
 

@@ -139,10 +139,9 @@ class ReferencePoint:
 
 
 def reference_at(trajectory: Any, t: float, params: SystemParams, yaw: float = 0.0) -> ReferencePoint:
-    """Evaluate a ``PayloadTrajectory`` at time ``t`` (clamped to [0, duration]: the plan starts
-    and ends at rest, so holding its end points is exact)."""
-    tc = float(np.clip(t, 0.0, trajectory.duration))
-    return ReferencePoint.from_flat(trajectory.flat(tc, params, yaw=yaw), 0, t=t, yaw=yaw)
+    """Evaluate a ``PayloadTrajectory`` at time ``t``; outside [0, duration] it hovers at its
+    end points with all derivatives zero (PayloadTrajectory's convention)."""
+    return ReferencePoint.from_flat(trajectory.flat(float(t), params, yaw=yaw), 0, t=float(t), yaw=yaw)
 
 
 __all__ = ["ReferencePoint", "reference_at", "yaw_from_rotation"]
