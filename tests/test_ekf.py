@@ -448,3 +448,63 @@ def test_camera_measurement_type_is_what_the_estimator_takes() -> None:
     est = PayloadEstimator(P, DEFAULT_CALIBRATION, thrust_tau=0.0)
     e = est.step(0.03, P.hover_thrust, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3), [m])
     assert e.initialized and e.p[2] < -0.99  # the image centre is straight down
+
+
+# ------------------------------------------------------------------------- MuJoCo end to end
+def _mujoco_flight(seed: int, source: str, T: float) -> tuple[float, float, PayloadEstimator]:
+    """Open-loop swinging flight in the simulator with the default sensors and estimator.
+
+    Returns the payload position and velocity error RMS after 0.5 s [m, m/s] and the estimator.
+    """
+    from slungenv.sensors import CameraCalibration, Imu, ImuNoise, PoseNoise, PoseSensor
+    from slungenv.sim import Simulator
+
+    rng = np.random.default_rng(seed)
+    W, H, fovy = 752, 480, 140.0
+    ang, az = math.radians(rng.uniform(10, 35)), rng.uniform(0, 2 * np.pi)
+    p0 = np.array([math.sin(ang) * math.cos(az), math.sin(ang) * math.sin(az), -math.cos(ang)])
+    cal = DEFAULT_CALIBRATION if source == "geometry" else CameraCalibration.pinhole(W, H, fovy)
+    cam = CameraSensor(P, cal, rng=rng)
+    imu, pose = Imu(ImuNoise(), rng=rng), PoseSensor(PoseNoise(), rng=rng)
+    est = PayloadEstimator(P, cal)  # default noise, motor lag from params
+    ph, amp = rng.uniform(0, 2 * np.pi, 3), np.radians(rng.uniform(3, 12, 2))
+    w = 15.0
+    kR, kW = P.J[0, 0] * w**2, 2 * 0.8 * w * P.J[0, 0]
+    f_cmd, errs = P.hover_thrust, []
+    with Simulator(P, camera_fovy=fovy) as sim:
+        sim.reset(SlungState.from_payload(P, x_L=[0, 0, 1.5], p=p0))
+        for k in range(int(round(T / DT)) + 1):
+            t = k * DT
+            s = sim.state
+            gyro = imu.measure(t, *sim.imu()).gyro
+            pm = pose.measure(t, s.x_Q, s.v_Q, s.R)
+            if cam.exposure_due(t):
+                if source == "geometry":
+                    cam.capture_geometry(t, s.x_Q, s.R, s.x_L)
+                else:
+                    cam.capture_image(t, sim.render("downward", W, H))
+            e = est.step(t, f_cmd, pm.R, gyro, pm.x_Q, pm.v_Q, cam.arrived(t))
+            if e.initialized and t >= 0.5:
+                assert s.taut
+                errs.append((np.linalg.norm(e.x_L - s.x_L), np.linalg.norm(e.v_L - s.v_L)))
+            Rd = rot_x(amp[0] * math.sin(2 * np.pi * 0.25 * t + ph[0])) @ rot_y(amp[1] * math.sin(2 * np.pi * 0.35 * t + ph[1]))
+            M = -kR * 0.5 * vee(Rd.T @ s.R - s.R.T @ Rd) - kW * s.Omega
+            f = P.hover_thrust * (1 + 0.1 * math.sin(2 * np.pi * 0.3 * t + ph[2])) / max(s.R[2, 2], 0.5)
+            f_cmd = float(np.sum(sim.step_wrench(f, M, int(round(DT / sim.dt)))))
+    a = np.array(errs)
+    return float(np.sqrt(np.mean(a[:, 0] ** 2))), float(np.sqrt(np.mean(a[:, 1] ** 2))), est
+
+
+def test_mujoco_flight_geometric_camera() -> None:
+    """Against the MuJoCo truth (not the analytic model): fisheye pixels, sensed pose, motor lag."""
+    for seed in (0, 1):
+        rms_x, rms_v, est = _mujoco_flight(seed, "geometry", 2.0)
+        assert rms_x < 0.008 and rms_v < 0.1
+        assert est.stats.accepted > 50
+
+
+def test_mujoco_flight_rendered_images() -> None:
+    """The image path end to end: MuJoCo renders -> detector -> pinhole calibration -> EKF."""
+    rms_x, rms_v, est = _mujoco_flight(0, "image", 1.5)
+    assert rms_x < 0.008 and rms_v < 0.1
+    assert est.stats.accepted >= 40
