@@ -16,6 +16,11 @@ __version__ = "0.1.0"
 
 __all__ = ["DEFAULT_PARAMS", "Simulator", "SlungState", "SystemParams", "__version__"]
 
+# Gymnasium ids slungenv/Hover-v0 etc.: registration records entry points only (cheap).
+from slungenv.envs import register_envs as _register_envs  # noqa: E402
+
+_register_envs()
+
 
 def __getattr__(name: str) -> Any:
     # Lazy: importing slungenv stays cheap (no MuJoCo model compiled on import).

@@ -202,19 +202,32 @@ class Simulator:
             raise ValueError(f"nsteps must be an integer >= 1, got {nsteps!r}")
         return int(nsteps)
 
-    def step_motors(self, thrusts: Sequence[float] | np.ndarray, nsteps: int = 1) -> None:
+    def step_motors(self, thrusts: Sequence[float] | np.ndarray, nsteps: int = 1, *,
+                    stop_on_contact: bool = False) -> int:
         """Command rotor thrusts [N] (clipped to the limits) and hold them for ``nsteps`` steps.
 
         With ``motor_tau > 0`` the actual thrusts follow the command through the first-order lag.
-        Raises ValueError for a wrong shape or non-finite value, SimulationError on a MuJoCo
-        warning.
+        With ``stop_on_contact`` the steps stop after the first one that ends with a contact
+        (``data.ncon > 0``), the same trajectory as single steps checked one by one. Returns the
+        number of steps taken. Raises ValueError for a wrong shape or non-finite value,
+        SimulationError on a MuJoCo warning (after the step that raised it).
         """
         u = self._thrusts(thrusts)
         n = self._check_nsteps(nsteps)
-        np.clip(u, self._lo, self._hi, out=self.data.ctrl)
-        mujoco.mj_step(self.model, self.data, n)
+        m, d = self.model, self.data
+        np.clip(u, self._lo, self._hi, out=d.ctrl)
+        if not stop_on_contact:
+            mujoco.mj_step(m, d, n)
+        else:
+            warn = d.warning
+            for i in range(n):
+                mujoco.mj_step(m, d)
+                if d.ncon or warn.number.any():
+                    n = i + 1
+                    break
         self._stale = True
         self._check_warnings()
+        return n
 
     def step_wrench(self, f: float, M: Sequence[float] | np.ndarray, nsteps: int = 1) -> np.ndarray:
         """Command a collective thrust ``f`` [N] and body moment ``M`` [N m] for ``nsteps`` steps.

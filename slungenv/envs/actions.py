@@ -1,0 +1,159 @@
+"""Action modes of the slungenv environments: normalised actions in [-1, 1] to rotor commands.
+
+==============  ====  ========================================================================
+mode            dim   meaning of ``a`` (every entry in [-1, 1]; outside values are clipped)
+==============  ====  ========================================================================
+``motors``      4     rotor thrust commands, ``u_i = u_min + (a_i + 1)/2 (u_max - u_min)``,
+                      rotor order front-left, back-left, back-right, front-right
+``ctbr``        4     collective thrust ``f = f_min + (a_0 + 1)/2 (f_max - f_min)`` and body
+                      rates ``Omega_c = a_1..3 * CTBR_MAX_RATE``, tracked by a rate loop at the
+                      physics rate (:class:`RateLoop`)
+``wrench``      4     collective thrust (as ``ctbr``) and body moments ``M = a_1..3 * M_max``,
+                      ``M_max`` the largest moment the rotors can make about each axis
+                      (:func:`moment_limits`); allocated with the package's saturation policy
+``residual``    4     a correction to the expert's command: ``u = u_expert + A^-1 s W a`` with
+                      ``W = diag((f_max - f_min)/2, M_max)``, ``s = residual_scale`` and ``A`` the
+                      allocation matrix, i.e. the wrench ``s W a`` added in rotor space; zero
+                      action sends the expert's rotor commands unchanged
+==============  ====  ========================================================================
+
+Every mode ends in rotor commands, which the simulator clips to the rotor limits (the motor lag
+then filters them). The scales come from :class:`~slungenv.params.SystemParams` of the policy's
+*nominal* vehicle, not of a randomised one, so an action means the same on every episode.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from slungenv.control.allocation import allocate, allocation_inverse
+from slungenv.control.attitude import MotorLagInverse
+from slungenv.control.gains import AttitudeGains
+from slungenv.params import SystemParams
+
+ACTION_MODES = ("motors", "ctbr", "wrench", "residual")
+"""Valid ``action_mode`` values."""
+
+CTBR_MAX_RATE = (10.0, 10.0, 5.0)
+"""Body rates [rad/s] that a ctbr action of +-1 commands (roll, pitch, yaw)."""
+
+
+def check_action(action: object, dim: int) -> np.ndarray:
+    """The action as a float64 array of shape (dim,), clipped to [-1, 1].
+
+    Raises ValueError naming the problem for a wrong shape or a NaN/inf entry.
+    """
+    try:
+        a = np.asarray(action, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"action must be {dim} numbers, got {action!r}") from exc
+    if a.shape != (dim,):
+        raise ValueError(f"action must have shape ({dim},), got shape {a.shape}: {action!r}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"action must be finite, got {a.tolist()}")
+    return np.clip(a, -1.0, 1.0)
+
+
+def moment_limits(params: SystemParams) -> np.ndarray:
+    """Largest |M_x|, |M_y|, |M_z| [N m] the rotors can make (others free), from the allocation.
+
+    Each moment row of the allocation matrix is linear in the rotor thrusts, so its largest
+    magnitude over the box [u_min, u_max]^4 is half the sum of |row| times the thrust range.
+    """
+    A = params.allocation_matrix
+    return 0.5 * np.abs(A[1:]).sum(axis=1) * (params.thrust_max - params.thrust_min)
+
+
+class ActionScaling:
+    """Normalised <-> physical maps of the action modes, for one (nominal) vehicle."""
+
+    def __init__(self, params: SystemParams, residual_scale: float) -> None:
+        if not (isinstance(residual_scale, (int, float)) and math.isfinite(residual_scale)
+                and residual_scale > 0):
+            raise ValueError(f"residual_scale must be a finite number > 0, got {residual_scale!r}")
+        self.params = params
+        self.u_lo, self.u_hi = params.thrust_min, params.thrust_max
+        self.f_lo, self.f_hi = params.f_min, params.f_max
+        self.M_max = moment_limits(params)
+        self.rate_max = np.asarray(CTBR_MAX_RATE, dtype=float)
+        self.Ainv = allocation_inverse(params)
+        self.residual_scale = float(residual_scale)
+        self.wrench_scale = np.concatenate([[0.5 * (self.f_hi - self.f_lo)], self.M_max])
+        # Rotor-space correction per unit residual action: A^-1 s W.
+        self.residual_matrix = self.Ainv * (self.residual_scale * self.wrench_scale)[None, :]
+
+    # normalised -> physical
+    def thrusts(self, a: np.ndarray) -> np.ndarray:
+        return self.u_lo + 0.5 * (a + 1.0) * (self.u_hi - self.u_lo)
+
+    def collective(self, a0: float) -> float:
+        return self.f_lo + 0.5 * (a0 + 1.0) * (self.f_hi - self.f_lo)
+
+    def wrench(self, a: np.ndarray) -> tuple[float, np.ndarray]:
+        return self.collective(float(a[0])), a[1:] * self.M_max
+
+    def rates(self, a: np.ndarray) -> tuple[float, np.ndarray]:
+        return self.collective(float(a[0])), a[1:] * self.rate_max
+
+    def residual(self, u_expert: np.ndarray, a: np.ndarray) -> np.ndarray:
+        return u_expert + self.residual_matrix @ a
+
+    # physical -> normalised (clipped): what a policy that thinks in physical units sends
+    def from_thrusts(self, u: np.ndarray) -> np.ndarray:
+        return np.clip(2.0 * (np.asarray(u) - self.u_lo) / (self.u_hi - self.u_lo) - 1.0, -1, 1)
+
+    def _from_collective(self, f: float) -> float:
+        return 2.0 * (f - self.f_lo) / (self.f_hi - self.f_lo) - 1.0
+
+    def from_wrench(self, f: float, M: np.ndarray) -> np.ndarray:
+        a = np.concatenate([[self._from_collective(f)], np.asarray(M) / self.M_max])
+        return np.clip(a, -1.0, 1.0)
+
+    def from_rates(self, f: float, Omega_c: np.ndarray) -> np.ndarray:
+        a = np.concatenate([[self._from_collective(f)], np.asarray(Omega_c) / self.rate_max])
+        return np.clip(a, -1.0, 1.0)
+
+
+class RateLoop:
+    """Body-rate loop of the ``ctbr`` mode, run at every physics step.
+
+    ``M = J k_Omega (Omega_c - Omega) + Omega x J Omega``: the damping part of the expert's
+    SO(3) law (:class:`~slungenv.control.gains.AttitudeGains` ``k_Omega``, normalised by J) with
+    the gyroscopic term cancelled, so the rate error decays at ``k_Omega`` per axis. The wrench
+    is allocated with :func:`~slungenv.control.allocation.allocate` and sent through the same
+    motor-lag inverse as the expert's (:class:`~slungenv.control.attitude.MotorLagInverse`,
+    ``motor_tau_eff``, on its own prediction of the motor states). The loop reads the true body
+    rate (an onboard rate loop uses the gyro at a kHz rate; its noise is negligible at this
+    bandwidth). Args: ``params`` (nominal vehicle), ``dt`` (physics step [s]), ``gains``.
+    """
+
+    def __init__(self, params: SystemParams, dt: float, gains: AttitudeGains | None = None) -> None:
+        self.params = params
+        g = AttitudeGains() if gains is None else gains
+        self.k = np.asarray(g.k_Omega, dtype=float)
+        self.J = params.J
+        self.Ainv = allocation_inverse(params)
+        self.dt = float(dt)
+        self.motors = MotorLagInverse(params, g.motor_tau_eff)
+
+    def reset(self) -> None:
+        self.motors.reset()
+
+    def thrusts(self, f: float, Omega_c: np.ndarray, Omega: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Rotor commands for the collective ``f`` and rate command; True when they saturate."""
+        JW = self.J @ Omega
+        M = self.J @ (self.k * (Omega_c - Omega)) + np.cross(Omega, JW)
+        A = self.Ainv
+        u = A[:, 0] * f + A[:, 1:] @ M
+        p = self.params
+        sat = not (np.all(u >= p.thrust_min) and np.all(u <= p.thrust_max))
+        if sat:
+            u = allocate(p, f, M, A)
+        u, cut = self.motors.command(u, self.dt, None)
+        return u, sat or cut
+
+
+__all__ = ["ACTION_MODES", "CTBR_MAX_RATE", "ActionScaling", "RateLoop", "check_action",
+           "moment_limits"]

@@ -1,0 +1,707 @@
+"""Shared machinery of the slungenv Gymnasium environments (one subclass per task).
+
+The env runs the same closed loop as :func:`slungenv.flight.fly`, with the policy in the place of
+the controller: at each control tick it reads the truth, asks the state source (truth, or the
+sensors + payload estimator) what the vehicle knows, builds the observation from that, and on
+``step`` turns the action into rotor commands, holds them for one control period of physics
+steps (checking for contacts after every physics step, as ``fly`` does) and scores the result.
+The per-step work is a handful of small numpy operations on precomputed reference arrays; the
+observation (:mod:`.observation`) and reward (:mod:`.reward`) are pure functions of arrays.
+
+See :data:`COMMON_DOC` (appended to every env class docstring) for the spaces, reward, episode
+end and arguments.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from slungenv.control.attitude import ControlOutput, tilt_angle
+from slungenv.control.payload import PayloadController
+from slungenv.control.reference import ReferencePoint
+from slungenv.envs import episode
+from slungenv.envs.actions import ACTION_MODES, ActionScaling, RateLoop, check_action
+from slungenv.envs.observation import ObsLayout, build_observation
+from slungenv.envs.randomization import Draw, RandomizationRanges, sample
+from slungenv.envs.reward import REWARD_TERMS, RewardWeights, reward_terms, total_reward
+from slungenv.model import DEFAULT_TIMESTEP, DOWNWARD_CAMERA, QUAD_BODY, TRACK_CAMERA
+from slungenv.params import DEFAULT_PARAMS, SystemParams
+from slungenv.state import SlungState
+from slungenv.tasks import Task, make_task
+
+OBS_MODES = ("ekf", "state", "image")
+"""Valid ``obs_mode`` values."""
+
+RENDER_MODES = ("human", "rgb_array")
+"""Valid ``render_mode`` values (besides None)."""
+
+STATE_SOURCE_OF_MODE = {"state": "truth", "ekf": "ekf", "image": "image"}
+"""Name of the :mod:`slungenv.flight` state source each observation mode reads."""
+
+_TASK_CACHE_SIZE = 16  # planned tasks kept per env (a waypoint plan costs 0.1-0.3 s)
+
+
+COMMON_DOC = """
+    ## Action Space
+
+    ``Box(-1, 1, (4,), float32)``; the meaning depends on ``action_mode``
+    (:mod:`slungenv.envs.actions`): ``"motors"`` normalised rotor thrusts (front-left, back-left,
+    back-right, front-right), ``"ctbr"`` collective thrust and body rates (inner rate loop at the
+    physics rate), ``"wrench"`` collective thrust and body moments, ``"residual"`` a correction
+    added to the expert's command (zero action = the expert exactly). Values outside [-1, 1] are
+    clipped; NaN/inf or a wrong shape raise ValueError.
+
+    ## Observation Space
+
+    ``Box(low, high, (31 + 3K,), float32)`` for ``obs_mode="state"`` or ``"ekf"``, with
+    ``K = ref_samples`` (default 5, so 46 entries); ``obs_mode="image"`` gives
+    ``Dict(state=<that Box>, image=Box(0, 255, (image_size, image_size, 3), uint8))``, the image
+    being the downward camera's latest frame. Values are clipped to the bounds.
+
+    =========  ==================  =====  =====  ===============================================
+    index      name                unit   bound  description
+    =========  ==================  =====  =====  ===============================================
+    0-2        payload_pos_error   m      10     x_L - x_L,ref(t)
+    3-5        payload_vel_error   m/s    20     v_L - v_L,ref(t)
+    6-8        ref_acc             m/s^2  50     a_L,ref(t) (feed-forward)
+    9-11       quad_vel            m/s    20     v_Q, world frame
+    12-14      rot_col1            -      1      R e1 (body x axis in the world)
+    15-17      rot_col2            -      1      R e2 (body y axis in the world)
+    18-20      body_rate           rad/s  35     Omega, body frame
+    21-23      cable_dir           -      1      p (unit, quadrotor to payload)
+    24-26      cable_rate          1/s    30     p_dot
+    27-(26+3K) ref_ahead           m      10     x_L,ref(t + k h) - x_L, k = 1..K, h = ref_spacing
+    (27+3K)-   prev_action         -      1      the previous action (zeros after reset)
+    (30+3K)
+    =========  ==================  =====  =====  ===============================================
+
+    ``x_L, v_L, p, p_dot, v_Q, R, Omega`` are what the vehicle knows: the ground truth for
+    ``obs_mode="state"``; for ``"ekf"`` the pose sensor (``v_Q``, ``R``), the gyro (``Omega``)
+    and the payload EKF fed by the camera's tag detections (``p``, ``p_dot``;
+    ``x_L = x_Q + l p``, ``v_L = v_Q + l p_dot``); for ``"image"`` the same EKF fed by the tag
+    detector run on rendered camera images. One layout for all three, so a policy transfers.
+
+    ## Rewards
+
+    Named terms, each in ``info["reward_<name>"]``, summing to the reward
+    (:mod:`slungenv.envs.reward`): ``tracking`` (+, payload near the reference), ``waypoint``
+    (+, per waypoint passed), ``effort`` (-, thrust away from hover), ``smoothness`` (-, action
+    changes), ``swing`` (-, cable angle beyond the plan's), ``slack`` (-, slack cable),
+    ``crash`` (-, on the crashing step). Rate terms are scaled by the control period, so the
+    return does not depend on ``control_freq``.
+
+    ## Starting State
+
+    The task's start (:func:`slungenv.tasks.make_task`): taut cable, at rest (hover task: the
+    payload released from a swung position); motors at hover thrust.
+
+    ## Episode End
+
+    Termination on a crash, exactly as :func:`slungenv.flight.fly` scores one: any contact
+    (floor, window frame, vehicle-payload), the cable crossing an obstacle, the payload leaving
+    the arena (or a non-finite state), a simulator failure; ``info["crash_reason"]`` says
+    which. Truncation after the episode duration (:data:`slungenv.envs.episode.EPISODE_SECONDS`;
+    ``max_episode_steps`` is that at 100 Hz; the env truncates itself at the same time at any
+    control rate, so at ``control_freq > 100`` pass ``max_episode_steps=-1`` to ``gym.make``).
+    On the last step ``info["metrics"]`` holds the flight metrics of ``fly`` (same keys).
+
+    ## Arguments
+
+    ``gym.make(id, obs_mode="ekf", action_mode="motors", control_freq=100.0, randomize=False,
+    render_mode=None, task_seed=None, image_size=64, ref_samples=5, ref_spacing=0.1,
+    residual_scale=0.2, reward_weights=None, params=None, render_size=(640, 480))``
+
+    * ``obs_mode``: ``"ekf"`` | ``"state"`` | ``"image"``.
+    * ``action_mode``: ``"motors"`` | ``"ctbr"`` | ``"wrench"`` | ``"residual"``.
+    * ``control_freq``: policy rate [Hz]; the period must be a whole number of physics steps
+      (1 ms). Physics 1000 Hz, pose sensor and IMU at their own rates, camera 30 Hz with 30 ms
+      latency (:mod:`slungenv.sensors`), independent of this.
+    * ``randomize``: domain randomisation at every reset (:mod:`slungenv.envs.randomization`).
+    * ``render_mode``: ``"rgb_array"`` (tracking camera, ``render_size``) or ``"human"``
+      (``mujoco.viewer``, needs a display).
+    * ``task_seed``: seeds the task (hover: swing direction; waypoints: the course). None: a new
+      one per reset, drawn from the env's ``np_random`` (a new waypoint course is planned then).
+    * ``image_size``: side of the square camera image of ``obs_mode="image"`` [px].
+    * ``ref_samples``, ``ref_spacing``: K future reference samples, h apart [s].
+    * ``residual_scale``: size of a full residual action as a fraction of the wrench range.
+    * ``reward_weights``: overrides of :class:`slungenv.envs.reward.RewardWeights` fields.
+    * ``params``: the nominal vehicle (:class:`slungenv.params.SystemParams`).
+
+    Documented attributes (what :mod:`baselines.policies` may read): ``nominal_params``,
+    ``task``, ``control_dt``, ``time``, ``elapsed_steps``, ``action_scaling``,
+    ``obs_layout``, ``reference_point()``, and ``expert_output`` (residual mode).
+
+    ## Version History
+
+    * v0: initial release.
+"""
+
+
+def _check_choice(name: str, value: object, valid: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in valid:
+        raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+    return value
+
+
+def _check_int(name: str, value: object, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
+        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
+    return int(value)
+
+
+def _check_positive(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(float(value)) or not float(value) > 0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+class _Reference:
+    """The task's reference on the control grid (precomputed once per task)."""
+
+    def __init__(self, task: Task, dt: float, n_steps: int, ahead: int, ahead_stride: int) -> None:
+        n_grid = n_steps + 1 + ahead * ahead_stride
+        self.t = np.arange(n_grid) * dt
+        self.flat = task.flat(self.t)  # clamped to the plan: it holds the goal after the end
+        self.x = np.ascontiguousarray(self.flat.x_L)
+        self.v = np.ascontiguousarray(self.flat.v_L)
+        self.a = np.ascontiguousarray(self.flat.a_L)
+        self.p = np.ascontiguousarray(self.flat.p)
+        self.cable_angle = np.arccos(np.clip(-self.p[:, 2], -1.0, 1.0))
+        self.ahead_index = np.arange(1, ahead + 1) * ahead_stride
+        self.yaw = task.yaw
+
+    def point(self, k: int) -> ReferencePoint:
+        return ReferencePoint.from_flat(self.flat, k, t=float(self.t[k]), yaw=self.yaw)
+
+
+class SlungEnv(gym.Env):
+    """Base class: a quadrotor carrying a cable-suspended payload on one task.
+
+    Subclasses set :attr:`env_id` and :attr:`task_name` (and may override
+    :meth:`_build_task`). See :data:`COMMON_DOC` for the interface.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 100}
+    env_id: ClassVar[str] = ""
+    task_name: ClassVar[str] = ""
+    task_options: ClassVar[dict[str, Any]] = {}
+    seeded_task: ClassVar[bool] = True  # False: the task does not depend on its seed
+
+    def __init__(self, obs_mode: str = "ekf", action_mode: str = "motors",
+                 control_freq: float = episode.DEFAULT_CONTROL_FREQ, randomize: bool = False,
+                 render_mode: str | None = None, task_seed: int | None = None,
+                 image_size: int = 64, ref_samples: int = 5, ref_spacing: float = 0.1,
+                 residual_scale: float = 0.2,
+                 reward_weights: Mapping[str, float] | RewardWeights | None = None,
+                 params: SystemParams | None = None,
+                 render_size: tuple[int, int] = (640, 480)) -> None:
+        super().__init__()
+        self.obs_mode = _check_choice("obs_mode", obs_mode, OBS_MODES)
+        self.action_mode = _check_choice("action_mode", action_mode, ACTION_MODES)
+        if render_mode is not None:
+            _check_choice("render_mode", render_mode, RENDER_MODES)
+        self.render_mode = render_mode
+        if not isinstance(randomize, (bool, np.bool_)):
+            raise ValueError(f"randomize must be a bool, got {randomize!r}")
+        self.randomize = bool(randomize)
+        self.control_freq = _check_positive("control_freq", control_freq)
+        self.control_dt = 1.0 / self.control_freq
+        self.physics_dt = DEFAULT_TIMESTEP
+        n_sub = int(round(self.control_dt / self.physics_dt))
+        if n_sub < 1 or abs(n_sub * self.physics_dt - self.control_dt) > 1e-9:
+            raise ValueError(f"control_freq={control_freq!r}: the control period must be a whole "
+                             f"number of physics steps of {self.physics_dt} s")
+        self.n_substeps = n_sub
+        if task_seed is not None:
+            _check_int("task_seed", task_seed, 0)
+        self.task_seed = None if task_seed is None else int(task_seed)
+        self.image_size = _check_int("image_size", image_size, 8)
+        self.ref_samples = _check_int("ref_samples", ref_samples, 1)
+        self.ref_spacing = _check_positive("ref_spacing", ref_spacing)
+        stride = self.ref_spacing / self.control_dt
+        self._ref_stride = int(round(stride))
+        if self._ref_stride < 1 or abs(self._ref_stride - stride) > 1e-6:
+            raise ValueError(f"ref_spacing={ref_spacing!r} must be a whole number (>= 1) of "
+                             f"control periods of {self.control_dt} s")
+        self.reward_weights = RewardWeights.from_overrides(reward_weights)
+        if params is None:
+            params = DEFAULT_PARAMS
+        if not isinstance(params, SystemParams):
+            raise TypeError(f"params must be SystemParams, got {type(params).__name__}")
+        self.nominal_params = params
+        self.params = params  # the physics of the current episode (randomised or nominal)
+        try:
+            rw, rh = (int(v) for v in render_size)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"render_size must be (width, height), got {render_size!r}") from exc
+        self.render_size = (rw, rh)
+        self.metadata = {**type(self).metadata, "render_fps": int(round(self.control_freq))}
+        self.randomization_ranges = RandomizationRanges()
+
+        self.action_scaling = ActionScaling(params, residual_scale)
+        self.rate_loop = RateLoop(params, self.physics_dt)
+        self.obs_layout = ObsLayout(self.ref_samples, 4)
+        self.episode_seconds = episode.EPISODE_SECONDS[self.env_id]
+        self.max_episode_steps = int(math.ceil(self.episode_seconds * self.control_freq - 1e-9))
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+        vec_space = spaces.Box(self.obs_layout.low, self.obs_layout.high, dtype=np.float32)
+        if self.obs_mode == "image":
+            img = spaces.Box(0, 255, shape=(self.image_size, self.image_size, 3), dtype=np.uint8)
+            self.observation_space = spaces.Dict({"state": vec_space, "image": img})
+        else:
+            self.observation_space = vec_space
+
+        self._source_name = STATE_SOURCE_OF_MODE[self.obs_mode]
+        self._make_source()  # fails early when the source is not available
+        self.expert = PayloadController(params) if self.action_mode == "residual" else None
+        self._task_cache: OrderedDict[int, tuple[Task, _Reference]] = OrderedDict()
+        self.task: Task | None = None
+        self._ref: _Reference | None = None
+        self.sim: Any = None
+        self._sim_key: Any = None
+        self._viewer: Any = None
+        self._obs_image: np.ndarray | None = None
+        self._next_frame = 0.0
+        self.elapsed_steps = 0
+        self.expert_output: ControlOutput | None = None
+        self.draw: Draw | None = None
+        self.sensor_seed: int | None = None
+        self._done = True
+
+    # ------------------------------------------------------------------ task and world
+    def _build_task(self, seed: int) -> Task:
+        """The task of this env for a task seed (subclasses add options)."""
+        task = make_task(self.task_name, seed=seed, params=self.nominal_params, **self.task_options)
+        plan = 0.0 if task.trajectory is None else task.trajectory.duration
+        if plan + episode.MIN_HOLD_S > self.episode_seconds:
+            raise ValueError(f"{self.env_id}: the plan of task seed {seed} lasts {plan:.2f} s, more "
+                             f"than the {self.episode_seconds} s episode allows")
+        return replace(task, duration=self.episode_seconds)
+
+    def _task_for(self, seed: int) -> tuple[Task, _Reference]:
+        key = seed if self.seeded_task else 0
+        hit = self._task_cache.get(key)
+        if hit is not None:
+            self._task_cache.move_to_end(key)
+            return hit
+        task = self._build_task(seed)
+        ref = _Reference(task, self.control_dt, self.max_episode_steps, self.ref_samples,
+                         self._ref_stride)
+        self._task_cache[key] = (task, ref)
+        while len(self._task_cache) > _TASK_CACHE_SIZE:
+            self._task_cache.popitem(last=False)
+        return task, ref
+
+    def _make_source(self) -> Any:
+        from slungenv import flight
+
+        self._ensure_sources()
+        factory = flight.STATE_SOURCES.get(self._source_name)
+        if factory is None:
+            raise ValueError(f"obs_mode={self.obs_mode!r} needs the state source "
+                             f"{self._source_name!r}, which is not registered; available: "
+                             f"{sorted(flight.STATE_SOURCES)}")
+        return factory()
+
+    @staticmethod
+    def _ensure_sources() -> None:
+        """Import the modules that register the estimator state sources with slungenv.flight."""
+        import importlib
+
+        for mod in ("slungenv.estimation.source",):
+            try:
+                importlib.import_module(mod)
+            except ModuleNotFoundError as exc:
+                if exc.name != mod:
+                    raise
+
+    def _world(self, task: Task, params: SystemParams) -> Any:
+        """The simulator for this task and vehicle (rebuilt only when either changes)."""
+        from slungenv.sim import Simulator
+
+        key = (id(params), task.obstacles)
+        if self.sim is None or self._sim_key != key:
+            if self.sim is not None:
+                self.sim.close()
+                self._close_viewer()
+            self.sim = Simulator(params, timestep=self.physics_dt, obstacles=task.obstacles)
+            self._sim_key = key
+            m = self.sim.model
+            quad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, QUAD_BODY)
+            # The quadrotor's free joint: qvel[dof + 3 : dof + 6] is Omega in the body frame.
+            self._omega_index = int(m.jnt_dofadr[m.body_jntadr[quad]]) + 3
+        return self.sim
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        """Start an episode. ``options`` may hold ``task_seed`` (overrides the constructor's).
+
+        Seeding: ``reset(seed=s)`` seeds ``np_random`` (task and randomisation draws, through a
+        spawned child stream) and gives the sensors ``np.random.default_rng(s)``, exactly the
+        generator ``fly(seed=s)`` gives its state source; a reset without a seed draws the sensor
+        seed from ``np_random``. ``self.sensor_seed`` records it.
+        """
+        super().reset(seed=seed)
+        opts = dict(options or {})
+        task_seed = opts.pop("task_seed", self.task_seed)
+        if opts:
+            raise ValueError(f"unknown reset options {sorted(opts)}; valid: ['task_seed']")
+        draws = self.np_random.spawn(1)[0]
+        if task_seed is None:
+            task_seed = int(draws.integers(2**31)) if self.seeded_task else 0
+        else:
+            task_seed = _check_int("task_seed", task_seed, 0)
+        self.task, self._ref = self._task_for(task_seed)
+        if self.randomize:
+            self.draw = sample(self.nominal_params, draws, self.randomization_ranges)
+            self.params = self.draw.params
+        else:
+            self.draw, self.params = None, self.nominal_params
+        self.sensor_seed = int(seed) if seed is not None else int(self.np_random.integers(2**63))
+        sim = self._world(self.task, self.params)
+        self._truth = sim.reset(self.task.start)
+        self._source = self._make_source()
+        self._configure_source(self._source)
+        self._source.reset(sim, self.task, np.random.default_rng(self.sensor_seed))
+        if self.expert is not None:
+            self.expert.reset()
+        self.rate_loop.reset()
+        self.elapsed_steps = 0
+        self._crash: tuple[str, float] | None = None
+        self._done = False
+        self._last: ControlOutput | None = None
+        self._prev_action = np.zeros(4)
+        self._wp_next = 0
+        self._log: dict[str, list[Any]] = {k: [] for k in _LOG_KEYS}
+        self._wp_times, self._wp_points = self._waypoint_targets(self.task)
+        self._next_frame = 0.0
+        self._obs_image = None
+        obs = self._observe()
+        info = self._info(reward_terms_=None)
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def _configure_source(self, source: Any) -> None:
+        """Hook for sources with options (image size, noise scale under randomisation)."""
+        if self.draw is not None and hasattr(source, "set_randomization"):
+            source.set_randomization(noise_scale=self.draw.noise_scale,
+                                     latency_scale=self.draw.latency_scale)
+
+    @staticmethod
+    def _waypoint_targets(task: Task) -> tuple[np.ndarray, np.ndarray]:
+        times, points = task.waypoint_schedule
+        if task.trajectory is not None:  # the start point is not a target
+            times, points = times[1:], points[1:]
+        return np.asarray(times, dtype=float), np.asarray(points, dtype=float)
+
+    # ------------------------------------------------------------------ sensing
+    def _observe(self) -> Any:
+        """Estimate at the current tick, log the tick, build the observation (and expert)."""
+        k = self.elapsed_steps
+        t = k * self.control_dt
+        truth = self._truth
+        est = self._source(self.sim, truth, self._last, t)
+        self._est = est
+        ref = self._ref
+        if self.expert is not None:
+            self.expert_output = self.expert.compute(est, ref.point(k), self.control_dt)
+        self._log_tick(k, t, truth)
+        obs = build_observation(
+            self.obs_layout, est.x_L, est.v_L, est.v_Q, est.R, est.Omega, est.p, est.p_dot,
+            ref.x[k], ref.v[k], ref.a[k], ref.x[k + ref.ahead_index], self._prev_action)
+        self._obs_vec = obs
+        if self.obs_mode == "image":
+            return {"state": obs, "image": self._camera_image(t)}
+        return obs
+
+    def _camera_image(self, t: float) -> np.ndarray:
+        """The downward camera's latest frame at its own rate (rendered at each exposure)."""
+        from slungenv.sensors.camera import DEFAULT_CALIBRATION
+
+        if self._obs_image is None or t + 1e-9 >= self._next_frame:
+            n = self.image_size
+            self._obs_image = self.sim.render(DOWNWARD_CAMERA, width=n, height=n)
+            period = 1.0 / DEFAULT_CALIBRATION.rate_hz
+            self._next_frame = (math.floor((t + 1e-9) / period) + 1) * period
+        return self._obs_image.copy()
+
+    def _log_tick(self, k: int, t: float, truth: SlungState) -> None:
+        from slungenv.flight import SLACK_TOLERANCE
+
+        ref = self._ref
+        rows = self._log
+        rows["t"].append(t)
+        rows["x_L"].append(truth.x_L)
+        rows["x_L_ref"].append(ref.x[k])
+        rows["cable_angle"].append(truth.cable_angle)
+        rows["cable_angle_ref"].append(ref.cable_angle[k])
+        rows["tilt"].append(tilt_angle(truth.R))
+        rows["tension"].append(truth.tension)
+        rows["slack"].append(self.sim.cable_length_now < self.params.l - SLACK_TOLERANCE)
+        rows["saturated"].append(False)  # set by step() once the command of this tick is known
+        rows["mode"].append(1)
+
+    # ------------------------------------------------------------------ step
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        if self._done:
+            raise RuntimeError("step() after the episode ended; call reset()")
+        raw = np.asarray(action, dtype=float) if isinstance(action, np.ndarray) else action
+        a = check_action(raw, 4)
+        clipped = bool(np.any(a != np.asarray(raw, dtype=float)))
+        sc = self.action_scaling
+        mode = self.action_mode
+        sat = clipped
+        ctrl_mode = 1
+        if mode == "motors":
+            u = sc.thrusts(a)
+        elif mode == "residual":
+            out = self.expert_output
+            u = sc.residual(out.thrusts, a)
+            sat = sat or out.saturated
+            ctrl_mode = 1 if out.mode == "payload" else 0
+        elif mode == "wrench":
+            f, M = sc.wrench(a)
+            u, s = self._allocate(f, M)
+            sat = sat or s
+        else:  # ctbr: rotor commands are recomputed at every physics step below
+            f, rates = sc.rates(a)
+            u = None
+        lo, hi = self.params.thrust_min, self.params.thrust_max
+        rows = self._log
+        k = self.elapsed_steps
+        sim = self.sim
+        from slungenv.sim import SimulationError
+
+        crash: tuple[str, float] | None = None
+        try:
+            if u is not None:
+                sat = sat or bool(np.any(u < lo - 1e-12) or np.any(u > hi + 1e-12))
+                sim.step_motors(u, self.n_substeps, stop_on_contact=True)
+                if sim.data.ncon:
+                    crash = (_contact_name(sim), sim.time)
+            else:
+                W = sim.data.qvel
+                iw = self._omega_index
+                for _ in range(self.n_substeps):
+                    u, s = self.rate_loop.thrusts(f, rates, W[iw:iw + 3])
+                    sat = sat or s
+                    sim.step_motors(u)
+                    if sim.data.ncon:
+                        crash = (_contact_name(sim), sim.time)
+                        break
+        except SimulationError as exc:
+            crash = (f"simulation error: {exc}", sim.time)
+        rows["saturated"][k] = sat
+        rows["mode"][k] = ctrl_mode
+        u_cmd = np.clip(u, lo, hi)
+        if mode == "residual" and not np.any(a):
+            self._last = self.expert_output
+        else:
+            self._last = self._command_record(u_cmd, sat, ctrl_mode)
+        self.elapsed_steps = k + 1
+        truth = None
+        if crash is None:
+            truth = sim.state
+            crash = self._check_world(truth)
+        finite = truth is not None and bool(np.all(np.isfinite(truth.x_L)))
+        if finite:
+            self._truth = truth
+        self._crash = crash
+        terminated = crash is not None
+        truncated = not terminated and self.elapsed_steps >= self.max_episode_steps
+        thrust_dev = (u_cmd - self.nominal_params.hover_thrust / 4) / (hi - lo)
+        passed = self._waypoints_passed(self._truth.x_L) if finite else 0
+        k1 = min(self.elapsed_steps, len(self._ref.x) - 1)
+        T = self._truth
+        terms = reward_terms(
+            self.reward_weights, self.control_dt, T.x_L - self._ref.x[k1], T.p, self._ref.p[k1],
+            thrust_dev, a, self._prev_action,
+            sim.cable_length_now < self.params.l - _slack_tol() if finite else False,
+            passed, terminated)
+        if not finite:
+            for name in ("tracking", "swing", "slack"):
+                terms[name] = 0.0
+        terms = {name: float(v) for name, v in terms.items()}
+        reward = float(total_reward(terms))
+        self._prev_action = a
+        if terminated or truncated:
+            self._done = True
+            obs = self._final_observation(a)
+        else:
+            obs = self._observe()
+        info = self._info(terms)
+        if self._done:
+            info["metrics"] = self.episode_metrics()
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, truncated, info
+
+    def _allocate(self, f: float, M: np.ndarray) -> tuple[np.ndarray, bool]:
+        from slungenv.control.allocation import allocate
+
+        sc = self.action_scaling
+        u = sc.Ainv[:, 0] * f + sc.Ainv[:, 1:] @ M
+        if np.all(u >= sc.u_lo) and np.all(u <= sc.u_hi):
+            return u, False
+        return allocate(self.nominal_params, f, M, sc.Ainv), True
+
+    def _command_record(self, u: np.ndarray, saturated: bool, mode: int) -> ControlOutput:
+        """What the state source is told was commanded (it reads the collective thrust)."""
+        w = self.nominal_params.allocation_matrix @ u
+        z = np.zeros(3)
+        return ControlOutput(f=float(w[0]), M=w[1:], thrusts=u, f_des=float(w[0]), M_des=w[1:],
+                             F=z, R_c=np.eye(3), Omega_c=z, Omega_c_dot=z, e_x=z, e_R=z,
+                             saturated=saturated, mode="payload" if mode else "quad")
+
+    def _check_world(self, truth: SlungState) -> tuple[str, float] | None:
+        """Crash checks of ``fly`` that are not contacts: arena, non-finite, cable through a box."""
+        from slungenv.flight import ARENA_HALF_SIZE, segment_hits_box
+
+        if not np.all(np.isfinite(truth.x_L)) or np.abs(truth.x_L).max() > ARENA_HALF_SIZE:
+            return ("left the arena", self.sim.time)
+        for box in self.task.obstacles:
+            if segment_hits_box(truth.x_Q, truth.x_L, box):
+                return (f"cable through {box.name}", self.sim.time)
+        return None
+
+    def _waypoints_passed(self, x_L: np.ndarray) -> int:
+        n = 0
+        pts = self._wp_points
+        r2 = self.reward_weights.waypoint_radius ** 2
+        while self._wp_next < len(pts):
+            d = x_L - pts[self._wp_next]
+            if float(d @ d) > r2:
+                break
+            self._wp_next += 1
+            n += 1
+        return n
+
+    def _final_observation(self, a: np.ndarray) -> Any:
+        """Observation on the last step: from the final truth through the layout, no estimator
+        call (the episode is over; after a simulator failure the last finite state is used)."""
+        T = self._truth
+        ref = self._ref
+        k = min(self.elapsed_steps, len(ref.x) - 1 - ref.ahead_index[-1])
+        obs = build_observation(
+            self.obs_layout, T.x_L, T.v_L, T.v_Q, T.R, T.Omega, T.p, T.p_dot,
+            ref.x[k], ref.v[k], ref.a[k], ref.x[k + ref.ahead_index], a)
+        self._obs_vec = obs
+        if self.obs_mode == "image":
+            img = self._obs_image if self._obs_image is not None else np.zeros(
+                (self.image_size, self.image_size, 3), np.uint8)
+            return {"state": obs, "image": img.copy()}
+        return obs
+
+    # ------------------------------------------------------------------ info and metrics
+    def _info(self, reward_terms_: dict[str, float] | None) -> dict[str, Any]:
+        T, est, ref = self._truth, self._est, self._ref
+        k = min(self.elapsed_steps, len(ref.x) - 1)
+        info: dict[str, Any] = {
+            "t": self.elapsed_steps * self.control_dt,
+            "truth": {"x_L": T.x_L.copy(), "v_L": T.v_L.copy(), "x_Q": T.x_Q.copy(),
+                      "v_Q": T.v_Q.copy(), "p": T.p.copy(), "p_dot": T.p_dot.copy(),
+                      "R": T.R.copy(), "Omega": T.Omega.copy(), "tension": float(T.tension),
+                      "cable_angle_deg": math.degrees(T.cable_angle)},
+            "estimate": {"x_L": np.array(est.x_L), "v_L": np.array(est.v_L),
+                         "p": np.array(est.p), "p_dot": np.array(est.p_dot)},
+            "reference": {"x_L": ref.x[k].copy(), "v_L": ref.v[k].copy(), "a_L": ref.a[k].copy(),
+                          "p": ref.p[k].copy()},
+            "task_seed": self.task.seed,
+            "crash_reason": None if self._crash is None else self._crash[0],
+        }
+        if reward_terms_ is not None:
+            for name in REWARD_TERMS:
+                info[f"reward_{name}"] = reward_terms_[name]
+        if self.draw is not None and self.elapsed_steps == 0:
+            info["randomization"] = dict(self.draw.factors)
+        return info
+
+    def episode_metrics(self) -> dict[str, Any]:
+        """The metrics of :func:`slungenv.flight.fly` for the episode so far (same keys)."""
+        from slungenv.flight import _metrics
+
+        log = {k: np.asarray(v, dtype=float) for k, v in self._log.items()}
+        log["mode"] = log["mode"].astype(np.int8)
+        log["saturated"] = log["saturated"].astype(bool)
+        log["slack"] = log["slack"].astype(bool)
+        return _metrics(self.task, log, self._crash, f"policy:{self.action_mode}",
+                        int(self.sensor_seed), self.control_freq, self.physics_dt,
+                        self._source_name)
+
+    # ------------------------------------------------------------------ for policies
+    @property
+    def time(self) -> float:
+        """Time of the current observation [s] (``elapsed_steps * control_dt``)."""
+        return self.elapsed_steps * self.control_dt
+
+    def reference_point(self, k: int | None = None) -> ReferencePoint:
+        """The plan's :class:`ReferencePoint` at control tick ``k`` (default: the current one),
+        exactly what ``fly`` gives its controller at that tick."""
+        if self._ref is None:
+            raise RuntimeError("call reset() first")
+        k = self.elapsed_steps if k is None else int(k)
+        return self._ref.point(min(k, len(self._ref.t) - 1))
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() without a render_mode; pass render_mode='rgb_array' to make")
+            return None
+        if self.sim is None:
+            raise RuntimeError("call reset() before render()")
+        if self.render_mode == "rgb_array":
+            return self.sim.render(TRACK_CAMERA, width=self.render_size[0],
+                                   height=self.render_size[1])
+        if self._viewer is None:
+            import mujoco.viewer
+
+            try:
+                self._viewer = mujoco.viewer.launch_passive(self.sim.model, self.sim.data)
+            except Exception as exc:  # no display, no GLFW: say so instead of a bare GL error
+                raise RuntimeError(f"render_mode='human' needs a display for mujoco.viewer "
+                                   f"({exc}); use render_mode='rgb_array' instead") from exc
+        self._viewer.sync()
+        return None
+
+    def _close_viewer(self) -> None:
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+    def close(self) -> None:
+        self._close_viewer()
+        if self.sim is not None:
+            self.sim.close()
+        super().close()
+
+
+def _slack_tol() -> float:
+    from slungenv.flight import SLACK_TOLERANCE
+
+    return SLACK_TOLERANCE
+
+
+def _contact_name(sim: Any) -> str:
+    from slungenv.flight import _contact_name as name
+
+    return name(sim)
+
+
+_LOG_KEYS = ("t", "x_L", "x_L_ref", "cable_angle", "cable_angle_ref", "tilt", "tension", "slack",
+             "saturated", "mode")
+
+
+__all__ = ["COMMON_DOC", "OBS_MODES", "RENDER_MODES", "SlungEnv"]

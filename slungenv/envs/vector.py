@@ -1,0 +1,460 @@
+"""Native vector env: N slungenv worlds in one process, ``gymnasium.make_vec(..., "vector_entry_point")``.
+
+``gymnasium.make_vec("slungenv/Hover-v0", num_envs=N, vectorization_mode="vector_entry_point",
+**env_kwargs)`` returns a :class:`SlungVectorEnv`. Each world is the single env's own class
+(:class:`~slungenv.envs.base.SlungEnv` subclass), so sensors, estimator, controllers, physics,
+reward and termination are the single env's code: for the same seeds and actions the vector env
+gives exactly (bitwise) the single env's observations, rewards, terminations and truncations
+(tested). What the vector env removes is the per-world overhead of a generic vector env around
+it: the wrapper stack of ``gym.make`` (checker, order enforcing, time limit), per-key info
+merging of every nested info dict, repeated task planning (the planned tasks are cached once for
+all worlds) and the observation copies; actions are validated once for the batch.
+
+Seeding (as Gymnasium's ``SyncVectorEnv``): ``reset(seed=s)`` resets world ``i`` with
+``seed=s + i``; a list gives one seed per world; None leaves each world's generator as it is.
+
+Autoreset (Gymnasium 1.x, ``metadata["autoreset_mode"]``, chosen by ``autoreset_mode``):
+
+* ``NEXT_STEP`` (default): the step after a world's episode ended resets it (the action for it is
+  ignored) and returns its first observation with reward 0 and both flags False;
+* ``SAME_STEP``: the ending step resets the world at once, returns the new first observation and
+  puts the last one in ``info["final_obs"]`` and its info in ``info["final_info"]`` (with the
+  masks ``info["_final_obs"]``, ``info["_final_info"]``);
+* ``DISABLED``: no automatic reset; reset ended worlds with ``reset(options={"reset_mask": m})``.
+
+Infos (``info_mode``): ``"minimal"`` (default) gives, per world, ``t``, ``task_seed``,
+``crash_reason`` and every ``reward_<term>``, plus ``metrics`` on the step that ends an episode
+(with its ``_metrics`` mask); ``"full"`` merges every key of the single env's info the way
+Gymnasium's vector envs do (nested dicts become dicts of arrays), at a cost per key and world.
+
+stable-baselines3: :class:`SB3VecEnv` adapts a :class:`SlungVectorEnv` to SB3's ``VecEnv``
+interface (``terminal_observation`` in the infos, ``TimeLimit.truncated``), see its docstring.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from slungenv.envs.base import SlungEnv
+
+INFO_MODES = ("minimal", "full")
+"""Valid ``info_mode`` values."""
+
+_MINIMAL_KEYS = ("t", "task_seed", "crash_reason")
+
+
+def _env_class(env_id: str) -> type[SlungEnv]:
+    from gymnasium.envs.registration import load_env_creator
+
+    from slungenv.envs import ENV_IDS
+
+    if env_id not in ENV_IDS:
+        raise ValueError(f"unknown slungenv id {env_id!r}; valid: {sorted(ENV_IDS)}")
+    cls = load_env_creator(ENV_IDS[env_id])
+    if not (isinstance(cls, type) and issubclass(cls, SlungEnv)):
+        raise TypeError(f"{env_id}: entry point {ENV_IDS[env_id]!r} is not a SlungEnv class")
+    return cls
+
+
+class SlungVectorEnv(VectorEnv):
+    """N worlds of one slungenv task, stepped together (module docstring).
+
+    Args:
+        num_envs: number of worlds N (>= 1).
+        env_id: the registered id (a subclass per id fixes it; see :data:`VECTOR_ENTRY_POINTS`).
+        autoreset_mode: :class:`gymnasium.vector.AutoresetMode` or its value string.
+        info_mode: ``"minimal"`` or ``"full"`` (module docstring).
+        max_episode_steps: truncate after this many steps, as ``gym.make``'s TimeLimit does
+            (``make_vec`` passes the registered value; None or -1: the env's own duration only).
+        **env_kwargs: the single env's arguments (``obs_mode``, ``action_mode``, ...), the same
+            for every world.
+    """
+
+    env_id: ClassVar[str] = ""
+
+    def __init__(self, num_envs: int = 1, *, env_id: str | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 info_mode: str = "minimal", max_episode_steps: int | None = None,
+                 **env_kwargs: Any) -> None:
+        super().__init__()
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
+                or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        env_id = env_id or self.env_id
+        if not env_id:
+            raise ValueError("env_id is required (or use a per-id subclass such as HoverVectorEnv)")
+        try:
+            self.autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError as exc:
+            raise ValueError(f"unknown autoreset_mode {autoreset_mode!r}; valid: "
+                             f"{[m.value for m in AutoresetMode]}") from exc
+        if info_mode not in INFO_MODES:
+            raise ValueError(f"unknown info_mode {info_mode!r}; valid: {', '.join(INFO_MODES)}")
+        self.info_mode = info_mode
+        if max_episode_steps is not None and max_episode_steps != -1:
+            if isinstance(max_episode_steps, bool) or not isinstance(
+                    max_episode_steps, (int, np.integer)) or max_episode_steps < 1:
+                raise ValueError(f"max_episode_steps must be an integer >= 1, -1 or None, got "
+                                 f"{max_episode_steps!r}")
+            self.max_episode_steps: int | None = int(max_episode_steps)
+        else:
+            self.max_episode_steps = None
+        self.env_id = env_id
+        cls = _env_class(env_id)
+        self.num_envs = int(num_envs)
+        first = cls(**env_kwargs)
+        self.envs: list[SlungEnv] = [first] + [cls(**env_kwargs) for _ in range(self.num_envs - 1)]
+        # Planned tasks depend only on their seed and the env's arguments: one cache for all.
+        for env in self.envs[1:]:
+            env._task_cache = first._task_cache
+        self.metadata = dict(first.metadata)
+        self.metadata["autoreset_mode"] = self.autoreset_mode
+        self.render_mode = first.render_mode
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._dict_obs = isinstance(self.single_observation_space, gym.spaces.Dict)
+        self._steps = np.zeros(self.num_envs, dtype=np.int64)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._needs_reset = np.ones(self.num_envs, dtype=bool)
+
+    # ------------------------------------------------------------------ helpers
+    def _empty_obs(self) -> Any:
+        sp = self.single_observation_space
+        if self._dict_obs:
+            return {k: np.zeros((self.num_envs, *s.shape), dtype=s.dtype) for k, s in sp.items()}
+        return np.zeros((self.num_envs, *sp.shape), dtype=sp.dtype)
+
+    def _put(self, out: Any, i: int, obs: Any) -> None:
+        if self._dict_obs:
+            for k, v in obs.items():
+                out[k][i] = v
+        else:
+            out[i] = obs
+
+    def _obs_of(self, out: Any, i: int) -> Any:
+        if self._dict_obs:
+            return {k: v[i].copy() for k, v in out.items()}
+        return out[i].copy()
+
+    def _select(self, info: dict[str, Any]) -> dict[str, Any]:
+        """The keys of ``info_mode`` from one world's info."""
+        if self.info_mode == "full":
+            return info
+        small = {k: info[k] for k in _MINIMAL_KEYS if k in info}
+        for k, v in info.items():
+            if k.startswith("reward_") or k == "metrics":
+                small[k] = v
+        return small
+
+    def _add(self, infos: dict[str, Any], info: dict[str, Any], i: int) -> dict[str, Any]:
+        return self._add_info(infos, self._select(info), i)
+
+    def _seeds(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
+        if seed is None:
+            return [None] * self.num_envs
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            return [int(seed) + i for i in range(self.num_envs)]
+        seeds = list(seed)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"seed list must have num_envs={self.num_envs} entries, got "
+                             f"{len(seeds)}")
+        return seeds
+
+    def _actions(self, actions: Any) -> np.ndarray:
+        try:
+            a = np.asarray(actions, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"actions must be a ({self.num_envs}, 4) array, got {actions!r}") \
+                from exc
+        shape = (self.num_envs, *self.single_action_space.shape)
+        if a.shape != shape:
+            raise ValueError(f"actions must have shape {shape}, got {a.shape}")
+        return a
+
+    # ------------------------------------------------------------------ API
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        """Reset every world (or those of ``options["reset_mask"]``); see the module docstring."""
+        seeds = self._seeds(seed)
+        opts = dict(options or {})
+        mask = opts.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(self.num_envs, dtype=bool)
+        else:
+            mask = np.asarray(mask)
+            if mask.shape != (self.num_envs,) or mask.dtype != np.bool_ or not mask.any():
+                raise ValueError(f"options['reset_mask'] must be a bool array of shape "
+                                 f"({self.num_envs},) with a True entry, got {mask!r}")
+        if not hasattr(self, "_obs"):
+            self._obs = self._empty_obs()
+        infos: dict[str, Any] = {}
+        for i in np.flatnonzero(mask):
+            obs, info = self.envs[i].reset(seed=seeds[i], options=opts or None)
+            self._put(self._obs, i, obs)
+            infos = self._add(infos, info, i)
+        self._steps[mask] = 0
+        self._autoreset[mask] = False
+        self._needs_reset[mask] = False
+        return self._copy_obs(), infos
+
+    def _copy_obs(self) -> Any:
+        if self._dict_obs:
+            return {k: v.copy() for k, v in self._obs.items()}
+        return self._obs.copy()
+
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every world with its row of ``actions`` (module docstring for autoreset)."""
+        if not hasattr(self, "_obs"):
+            raise RuntimeError("call reset() before step()")
+        a = self._actions(actions)
+        n = self.num_envs
+        rewards = np.zeros(n, dtype=np.float64)
+        terms = np.zeros(n, dtype=bool)
+        truncs = np.zeros(n, dtype=bool)
+        infos: dict[str, Any] = {}
+        mode = self.autoreset_mode
+        limit = self.max_episode_steps
+        for i, env in enumerate(self.envs):
+            if mode is AutoresetMode.NEXT_STEP and self._autoreset[i]:
+                obs, info = env.reset()
+                self._steps[i] = 0
+                self._put(self._obs, i, obs)
+                infos = self._add(infos, info, i)
+                self._autoreset[i] = False
+                continue
+            if self._needs_reset[i]:
+                raise RuntimeError(f"world {i}: step() after its episode ended; with "
+                                   "autoreset_mode=DISABLED reset it with options['reset_mask']")
+            obs, r, te, tr, info = env.step(a[i])
+            self._steps[i] += 1
+            if limit is not None and self._steps[i] >= limit:
+                tr = True
+            rewards[i], terms[i], truncs[i] = r, te, tr
+            done = te or tr
+            if done and mode is AutoresetMode.SAME_STEP:
+                final_obs = obs
+                obs, reset_info = env.reset()
+                self._steps[i] = 0
+                infos = self._add(infos, reset_info, i)
+                infos = self._add_info(
+                    infos, {"final_obs": final_obs, "final_info": self._select(info)}, i)
+            else:
+                infos = self._add(infos, info, i)
+                if done:
+                    if mode is AutoresetMode.NEXT_STEP:
+                        self._autoreset[i] = True
+                    else:
+                        self._needs_reset[i] = True
+            self._put(self._obs, i, obs)
+        return self._copy_obs(), rewards, terms, truncs, infos
+
+    def render(self) -> tuple[Any, ...] | None:
+        """Every world's frame (``render_mode="rgb_array"``), as Gymnasium's vector envs do."""
+        if self.render_mode is None:
+            gym.logger.warn("render() without a render_mode; pass render_mode='rgb_array'")
+            return None
+        return tuple(env.render() for env in self.envs)
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """Call a method (or read an attribute) of every world; results in world order."""
+        out = []
+        for env in self.envs:
+            attr = getattr(env, name)
+            out.append(attr(*args, **kwargs) if callable(attr) else attr)
+        return tuple(out)
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        return tuple(getattr(env, name) for env in self.envs)
+
+    def set_attr(self, name: str, values: Any) -> None:
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"set_attr: {len(values)} values for {self.num_envs} worlds")
+        for env, v in zip(self.envs, values, strict=True):
+            setattr(env, name, v)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for env in self.envs:
+            env.close()
+
+
+class HoverVectorEnv(SlungVectorEnv):
+    """Vector env of ``slungenv/Hover-v0``."""
+
+    env_id = "slungenv/Hover-v0"
+
+
+class WaypointsVectorEnv(SlungVectorEnv):
+    """Vector env of ``slungenv/Waypoints-v0``."""
+
+    env_id = "slungenv/Waypoints-v0"
+
+
+class SwingVectorEnv(SlungVectorEnv):
+    """Vector env of ``slungenv/Swing-v0``."""
+
+    env_id = "slungenv/Swing-v0"
+
+
+class WindowVectorEnv(SlungVectorEnv):
+    """Vector env of ``slungenv/Window-v0``."""
+
+    env_id = "slungenv/Window-v0"
+
+
+# ---------------------------------------------------------------------- stable-baselines3
+def _unbatch(infos: dict[str, Any], i: int) -> dict[str, Any]:
+    """World ``i``'s entries of a Gymnasium vector info dict (masks dropped, nesting kept)."""
+    out: dict[str, Any] = {}
+    for k, v in infos.items():
+        if k.startswith("_"):
+            continue
+        mask = infos.get("_" + k)
+        if mask is not None and not mask[i]:
+            continue
+        item = _unbatch(v, i) if isinstance(v, dict) else v[i]
+        out[k] = item.item() if isinstance(item, np.generic) else item
+    return out
+
+
+def _sb3_class() -> type:
+    """Build :class:`SB3VecEnv` on first use (importing SB3 imports torch: seconds)."""
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv as SB3BaseVecEnv
+
+    class SB3VecEnv(SB3BaseVecEnv):
+        """A :class:`SlungVectorEnv` as a stable-baselines3 ``VecEnv``.
+
+        ``SB3VecEnv(SlungVectorEnv(...))`` or ``SB3VecEnv.make(env_id, num_envs, **env_kwargs)``;
+        the vector env must use ``autoreset_mode="same-step"`` (SB3's convention: an ended world
+        is reset in the same step and its last observation is ``info["terminal_observation"]``).
+        ``info["TimeLimit.truncated"]`` is True for a truncation that is not a termination, as
+        SB3's ``DummyVecEnv`` sets it. ``seed(s)`` seeds the next ``reset()`` with ``s + i``.
+        Infos per world are the vector env's (``info_mode``), one dict per world.
+
+        Example::
+
+            from stable_baselines3 import PPO
+            from slungenv.envs.vector import SB3VecEnv
+
+            venv = SB3VecEnv.make("slungenv/Hover-v0", 8, obs_mode="ekf")
+            PPO("MlpPolicy", venv).learn(100_000)
+        """
+
+        def __init__(self, venv: SlungVectorEnv) -> None:
+            if not isinstance(venv, SlungVectorEnv):
+                raise TypeError(f"venv must be a SlungVectorEnv, got {type(venv).__name__}")
+            if venv.autoreset_mode is not AutoresetMode.SAME_STEP:
+                raise ValueError("SB3VecEnv needs autoreset_mode='same-step', got "
+                                 f"{venv.autoreset_mode.value!r}")
+            self.venv = venv
+            super().__init__(venv.num_envs, venv.single_observation_space,
+                             venv.single_action_space)
+            self.render_mode = venv.render_mode
+            self.metadata = venv.metadata
+            self._actions: np.ndarray | None = None
+
+        @classmethod
+        def make(cls, env_id: str, num_envs: int, **kwargs: Any) -> SB3VecEnv:
+            """``gymnasium.make_vec(env_id, num_envs, "vector_entry_point",
+            autoreset_mode="same-step", **kwargs)`` wrapped for SB3."""
+            venv = gym.make_vec(env_id, num_envs=num_envs,
+                                vectorization_mode="vector_entry_point",
+                                autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
+            return cls(venv.unwrapped)
+
+        def reset(self) -> Any:
+            seeds = self._seeds if any(s is not None for s in self._seeds) else None
+            opts = self._options[0] if self._options and self._options[0] else None
+            obs, infos = self.venv.reset(seed=seeds, options=opts)
+            self.reset_infos = [_unbatch(infos, i) for i in range(self.num_envs)]
+            self._reset_seeds()
+            self._reset_options()
+            return obs
+
+        def step_async(self, actions: np.ndarray) -> None:
+            self._actions = actions
+
+        def step_wait(self) -> tuple[Any, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+            if self._actions is None:
+                raise RuntimeError("step_wait() without step_async()")
+            obs, rew, term, trunc, infos = self.venv.step(self._actions)
+            self._actions = None
+            dones = term | trunc
+            out = []
+            final = infos.get("final_info")
+            for i in range(self.num_envs):
+                if dones[i]:
+                    info = _unbatch(final, i) if final is not None else {}
+                    fo = infos["final_obs"][i]
+                    info["terminal_observation"] = fo
+                    self.reset_infos[i] = {k: v for k, v in _unbatch(infos, i).items()
+                                           if k not in ("final_obs", "final_info")}
+                else:
+                    info = _unbatch(infos, i)
+                info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+                out.append(info)
+            return obs, rew.astype(np.float32), dones, out
+
+        def close(self) -> None:
+            self.venv.close()
+
+        def get_images(self) -> list[Any]:
+            frames = self.venv.render()
+            return list(frames) if frames is not None else [None] * self.num_envs
+
+        def _targets(self, indices: Any) -> list[SlungEnv]:
+            return [self.venv.envs[i] for i in self._get_indices(indices)]
+
+        def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+            return [getattr(e, attr_name) for e in self._targets(indices)]
+
+        def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+            for e in self._targets(indices):
+                setattr(e, attr_name, value)
+
+        def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
+                       **method_kwargs: Any) -> list[Any]:
+            return [getattr(e, method_name)(*method_args, **method_kwargs)
+                    for e in self._targets(indices)]
+
+        def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+            return [isinstance(e, wrapper_class) for e in self._targets(indices)]
+
+    SB3VecEnv.__module__ = __name__
+    SB3VecEnv.__qualname__ = "SB3VecEnv"
+    return SB3VecEnv
+
+
+_SB3_CLASS: type | None = None
+
+
+def __getattr__(name: str) -> Any:
+    # PEP 562: SB3VecEnv is built on first access, so importing this module does not import torch.
+    global _SB3_CLASS
+    if name == "SB3VecEnv":
+        if _SB3_CLASS is None:
+            _SB3_CLASS = _sb3_class()
+        return _SB3_CLASS
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+VECTOR_ENTRY_POINTS: dict[str, str] = {
+    "slungenv/Hover-v0": "slungenv.envs.vector:HoverVectorEnv",
+    "slungenv/Waypoints-v0": "slungenv.envs.vector:WaypointsVectorEnv",
+    "slungenv/Swing-v0": "slungenv.envs.vector:SwingVectorEnv",
+    "slungenv/Window-v0": "slungenv.envs.vector:WindowVectorEnv",
+}
+"""``vector_entry_point`` of every registered id."""
+
+
+__all__ = ["INFO_MODES", "VECTOR_ENTRY_POINTS", "HoverVectorEnv", "SlungVectorEnv",
+           "SwingVectorEnv", "WaypointsVectorEnv", "WindowVectorEnv"]
