@@ -29,6 +29,15 @@ ENV_IDS: dict[str, str] = {
 }
 """Entry point of every registered id."""
 
+VECTOR_ENTRY_POINTS: dict[str, str] = {
+    "slungenv/Hover-v0": "slungenv.envs.vector:HoverVectorEnv",
+    "slungenv/Waypoints-v0": "slungenv.envs.vector:WaypointsVectorEnv",
+    "slungenv/Swing-v0": "slungenv.envs.vector:SwingVectorEnv",
+    "slungenv/Window-v0": "slungenv.envs.vector:WindowVectorEnv",
+}
+"""Native vector env of every id (:mod:`slungenv.envs.vector`), for
+``gymnasium.make_vec(id, num_envs, vectorization_mode="vector_entry_point")``."""
+
 
 def register_envs() -> None:
     """Register every slungenv id with Gymnasium (idempotent; builds nothing).
@@ -44,7 +53,8 @@ def register_envs() -> None:
     for env_id, entry_point in ENV_IDS.items():
         if env_id in registry:
             continue
-        register(id=env_id, entry_point=entry_point, max_episode_steps=EPISODE_STEPS[env_id])
+        register(id=env_id, entry_point=entry_point, max_episode_steps=EPISODE_STEPS[env_id],
+                 vector_entry_point=VECTOR_ENTRY_POINTS[env_id])
 
 
-__all__ = ["ENV_IDS", "register_envs"]
+__all__ = ["ENV_IDS", "VECTOR_ENTRY_POINTS", "register_envs"]
