@@ -133,6 +133,149 @@ def physics_limit_batch(
     }
 
 
+# ------------------------------------------------------------------------------------- (b, c)
+BENCH_ENV_ID = "slungenv/Hover-v0"
+"""The env of the env sections: a fixed task (no planning in resets), 5 s episodes."""
+
+
+def _hover_actions(env: Any, n: int, rng: np.random.Generator, lead: tuple[int, ...] = ()
+                   ) -> np.ndarray:
+    """``n`` actions near hover (plus 5 % noise) for the env's action mode, float32.
+
+    Random actions in [-1, 1] crash within a few steps, so a benchmark on them would time resets;
+    near-hover actions fly whole episodes (truncated at the episode length), resets included.
+    """
+    sc = env.unwrapped.action_scaling if hasattr(env, "unwrapped") else env.action_scaling
+    mode = env.unwrapped.action_mode if hasattr(env, "unwrapped") else env.action_mode
+    p = sc.params
+    if mode == "motors":
+        a0 = sc.from_thrusts(np.full(4, p.hover_thrust / 4))
+    elif mode == "wrench":
+        a0 = sc.from_wrench(p.hover_thrust, np.zeros(3))
+    elif mode == "ctbr":
+        a0 = sc.from_rates(p.hover_thrust, np.zeros(3))
+    else:  # residual: zero is the expert
+        a0 = np.zeros(4)
+    a = a0 + 0.05 * rng.standard_normal((*lead, n, 4))
+    return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+def single_env_rates(obs_modes: tuple[str, ...], action_modes: tuple[str, ...], steps: int,
+                     repeats: int, image_steps: int) -> dict[str, Any]:
+    """``env.step`` per second of ``gym.make(BENCH_ENV_ID, obs_mode, action_mode)`` at 100 Hz.
+
+    Pre-drawn near-hover actions; autoreset on episode end is counted in the time (its cost is
+    part of training). The image mode renders the camera (EGL) and gets ``image_steps`` steps.
+    """
+    import gymnasium as gym
+
+    from slungenv.envs import register_envs
+
+    register_envs()
+    out: dict[str, Any] = {}
+    for om in obs_modes:
+        for am in action_modes:
+            key = f"{om}/{am}"
+            try:
+                env = gym.make(BENCH_ENV_ID, obs_mode=om, action_mode=am)
+            except Exception as exc:  # a mode whose parts are missing here: say so, keep going
+                out[key] = {"error": f"{type(exc).__name__}: {exc}"}
+                continue
+            n = image_steps if om == "image" else steps
+            acts = _hover_actions(env, n, np.random.default_rng(0))
+            env.reset(seed=0)
+
+            def run(env: Any = env, acts: np.ndarray = acts) -> int:
+                for a in acts:
+                    _, _, term, trunc, _ = env.step(a)
+                    if term or trunc:
+                        env.reset()
+                return len(acts)
+
+            try:
+                run(acts=acts[: max(1, n // 10)])  # warm-up
+                rates = _rates(run, repeats)
+            except Exception as exc:
+                out[key] = {"error": f"{type(exc).__name__}: {exc}"}
+                continue
+            finally:
+                env.close()
+            out[key] = {"obs_mode": om, "action_mode": am, "control_hz": 100.0,
+                        "steps_per_s": _stats(rates)}
+    return out
+
+
+def vector_env_rates(sizes: tuple[int, ...], env_steps: int, repeats: int,
+                     obs_mode: str = "ekf", action_mode: str = "motors") -> dict[str, Any]:
+    """Env-steps per second of :class:`~slungenv.envs.vector.SlungVectorEnv` for each N.
+
+    Each repeat runs ``max(2, env_steps // N)`` vector steps (near-hover actions, autoreset on);
+    the construction and the first reset are not timed.
+    """
+    from slungenv.envs import register_envs
+    from slungenv.envs.vector import SlungVectorEnv
+
+    register_envs()
+    out: dict[str, Any] = {}
+    for n in sizes:
+        try:
+            venv = SlungVectorEnv(n, env_id=BENCH_ENV_ID, obs_mode=obs_mode,
+                                  action_mode=action_mode)
+        except Exception as exc:  # a mode whose parts are missing here: say so, keep going
+            out[str(n)] = {"num_envs": n, "error": f"{type(exc).__name__}: {exc}"}
+            continue
+        k = max(2, env_steps // n)
+        acts = _hover_actions(venv.envs[0], k, np.random.default_rng(0), lead=(n,))
+        acts = np.ascontiguousarray(np.swapaxes(acts, 0, 1))  # (k, n, 4)
+        venv.reset(seed=0)
+
+        def run(venv: Any = venv, acts: np.ndarray = acts) -> int:
+            for a in acts:
+                venv.step(a)
+            return acts.shape[0] * acts.shape[1]
+
+        run(acts=acts[:1])
+        rates = _rates(run, repeats)
+        venv.close()
+        out[str(n)] = {"num_envs": n, "obs_mode": obs_mode, "action_mode": action_mode,
+                       "vector_steps": k, "env_steps_per_s": _stats(rates)}
+    return out
+
+
+# ------------------------------------------------------------------------------------- (d)
+def expert_rtf(quick: bool, repeats: int, task_name: str = "waypoints",
+               state_source: str = "ekf") -> dict[str, Any]:
+    """Real-time factor of the expert closed loop (:func:`slungenv.flight.fly`, payload cascade).
+
+    The task is planned once, outside the timing (planning is section (e)); ``record=False``.
+    Real-time factor = simulated seconds / wall seconds.
+    """
+    from slungenv import flight
+    from slungenv.envs.base import SlungEnv
+    from slungenv.tasks import make_task
+
+    SlungEnv._ensure_sources()  # registers the estimator sources with slungenv.flight
+    task = make_task(task_name, seed=0)
+    if quick:
+        from dataclasses import replace
+
+        task = replace(task, duration=min(task.duration, 1.0))
+    rtfs = []
+    metrics: dict[str, Any] = {}
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = flight.fly(task, "payload", control_freq=100.0, seed=0, record=False,
+                         state_source=state_source, progress=False)
+        wall = time.perf_counter() - t0
+        flown = float(res.metrics.get("crash_time_s") or task.duration)
+        rtfs.append(flown / wall)
+        metrics = res.metrics
+    return {"task": task_name, "state_source": state_source, "control_hz": 100.0,
+            "duration_s": float(task.duration), "crashed": bool(metrics.get("crashed")),
+            "payload_rmse_m": metrics.get("payload_rmse_m"),
+            "real_time_factor": _stats(rtfs)}
+
+
 # ------------------------------------------------------------------------------------- (e)
 def planner_times(quick: bool, repeats: int) -> dict[str, Any]:
     """Planner solve times per segment count, from :func:`slungenv.planning.benchmark.run`."""
@@ -242,10 +385,64 @@ def run_bench(quick: bool = False, repeats: int | None = None) -> dict[str, Any]
     result["physics"]["batch"] = physics_limit_batch(
         sim.model, substeps, 64, 4 if quick else 50, reps, nthread=os.cpu_count() or 1
     )
+    from slungenv.envs.actions import ACTION_MODES
+    from slungenv.envs.base import OBS_MODES
+
+    result["single_env"] = single_env_rates(
+        OBS_MODES, ACTION_MODES, steps=60 if quick else 2000, repeats=1 if quick else reps,
+        image_steps=10 if quick else 200)
+    result["vector_env"] = vector_env_rates(
+        VECTOR_SIZES, env_steps=64 if quick else 4096, repeats=1 if quick else reps)
+    try:
+        result["expert"] = expert_rtf(quick, 1 if quick else reps)
+    except Exception as exc:
+        result["expert"] = {"error": f"{type(exc).__name__}: {exc}"}
     result["planner"] = planner_times(quick, reps)
     result["ekf"] = ekf_costs(quick, reps)
+    _add_ratios(result)
+    result["targets"] = _targets(result)
     result["meta"]["loadavg_after"] = _loadavg()
     return result
+
+
+def _add_ratios(result: dict[str, Any]) -> None:
+    """``ratio_to_physics`` of every env figure: its control steps/s over the physics limit's."""
+    limit = result["physics"]["control_steps_per_s"]["median"]
+    for row in result["single_env"].values():
+        if "steps_per_s" in row:
+            row["ratio_to_physics"] = row["steps_per_s"]["median"] / limit
+    for row in result["vector_env"].values():
+        if "env_steps_per_s" not in row:
+            continue
+        row["ratio_to_physics"] = row["env_steps_per_s"]["median"] / limit
+        row["ratio_to_batch_physics"] = (row["env_steps_per_s"]["median"]
+                                         / result["physics"]["batch"]["control_steps_per_s"]["median"])
+    ex = result["expert"]
+    if "real_time_factor" in ex:
+        # The physics limit as a real-time factor: control steps/s times the control period.
+        ex["physics_real_time_factor"] = limit / ex["control_hz"]
+        ex["ratio_to_physics"] = ex["real_time_factor"]["median"] / ex["physics_real_time_factor"]
+
+
+TARGETS = (
+    ("single env, ekf obs, motors, 100 Hz [steps/s]", ("single_env", "ekf/motors", "steps_per_s"),
+     5000.0),
+    ("vector env, N=256 [env-steps/s]", ("vector_env", "256", "env_steps_per_s"), 50000.0),
+    ("expert closed loop on the EKF [x real time]", ("expert", "real_time_factor"), 50.0),
+)
+"""The issue's throughput targets: (label, path into the result, threshold on the median)."""
+
+
+def _targets(result: dict[str, Any]) -> list[dict[str, Any]]:
+    rows = []
+    for label, path, threshold in TARGETS:
+        node: Any = result
+        for key in path:
+            node = node.get(key, {}) if isinstance(node, dict) else {}
+        med = node.get("median") if isinstance(node, dict) else None
+        rows.append({"target": label, "threshold": threshold, "measured": med,
+                     "met": None if med is None else bool(med >= threshold)})
+    return rows
 
 
 def format_table(result: dict[str, Any]) -> str:
@@ -268,6 +465,27 @@ def format_table(result: dict[str, Any]) -> str:
     b = ph["batch"]
     lines.append(f"    batch {b['nsim']} worlds x {b['nthread']} threads: control steps/s "
                  f"{rng(b['control_steps_per_s'])}")
+    lines.append("\n(b) single env (Hover-v0, 100 Hz)  steps/s median (min - max)   / physics")
+    for k, r in result["single_env"].items():
+        if "error" in r:
+            lines.append(f"    {k:<20} unavailable: {r['error']}")
+        else:
+            lines.append(f"    {k:<20} {rng(r['steps_per_s']):<32} {r['ratio_to_physics']:.2f}")
+    lines.append("\n(c) vector env (ekf/motors)  env-steps/s median (min - max)   / physics")
+    for k, r in result["vector_env"].items():
+        if "error" in r:
+            lines.append(f"    N={k:<4} unavailable: {r['error']}")
+            continue
+        lines.append(f"    N={k:<4}                   {rng(r['env_steps_per_s']):<32} "
+                     f"{r['ratio_to_physics']:.2f}")
+    ex = result["expert"]
+    if "error" in ex:
+        lines.append(f"\n(d) expert closed loop: unavailable: {ex['error']}")
+    else:
+        lines.append(f"\n(d) expert closed loop ({ex['task']}, {ex['state_source']}, "
+                     f"{ex['control_hz']:g} Hz): {rng(ex['real_time_factor'], '{:,.1f}')} x real "
+                     f"time; physics limit {ex['physics_real_time_factor']:.0f} x, ratio "
+                     f"{ex['ratio_to_physics']:.2f}")
     lines.append("\n(e) planner [ms]          osqp    refine  qp_total  plan(aggressive)")
     for k, r in result["planner"].items():
         lines.append(f"    {k:>2} segments           {r['osqp_ms']:6.2f}  {r['refine_ms']:6.2f}  "
@@ -278,6 +496,11 @@ def format_table(result: dict[str, Any]) -> str:
     lines.append(f"    predict                {rng(e['predict_us'], '{:,.1f}')}")
     lines.append(f"    update (replay)        {rng(e['update_replay_us'], '{:,.1f}')}")
     lines.append(f"    update (no latency)    {rng(e['update_current_us'], '{:,.1f}')}")
+    lines.append("\ntargets (medians)")
+    for t in result["targets"]:
+        verdict = "n/a" if t["met"] is None else ("met" if t["met"] else "NOT met")
+        val = "-" if t["measured"] is None else f"{t['measured']:,.1f}"
+        lines.append(f"    {t['target']:<48} >= {t['threshold']:>8,.0f}: {val:>10}  {verdict}")
     return "\n".join(lines)
 
 
@@ -301,5 +524,6 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_bench)
 
 
-__all__ = ["PLANNER_SEGMENTS", "VECTOR_SIZES", "add_cli", "ekf_costs", "format_table",
-           "physics_limit", "physics_limit_batch", "planner_times", "run_bench"]
+__all__ = ["BENCH_ENV_ID", "PLANNER_SEGMENTS", "TARGETS", "VECTOR_SIZES", "add_cli", "ekf_costs",
+           "expert_rtf", "format_table", "physics_limit", "physics_limit_batch", "planner_times",
+           "run_bench", "single_env_rates", "vector_env_rates"]

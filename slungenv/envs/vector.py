@@ -67,7 +67,8 @@ class SlungVectorEnv(VectorEnv):
 
     Args:
         num_envs: number of worlds N (>= 1).
-        env_id: the registered id (a subclass per id fixes it; see :data:`VECTOR_ENTRY_POINTS`).
+        env_id: the registered id (a subclass per id fixes it; they are the ids'
+            ``vector_entry_point``, :data:`slungenv.envs.VECTOR_ENTRY_POINTS`).
         autoreset_mode: :class:`gymnasium.vector.AutoresetMode` or its value string.
         info_mode: ``"minimal"`` or ``"full"`` (module docstring).
         max_episode_steps: truncate after this many steps, as ``gym.make``'s TimeLimit does
@@ -447,14 +448,7 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-VECTOR_ENTRY_POINTS: dict[str, str] = {
-    "slungenv/Hover-v0": "slungenv.envs.vector:HoverVectorEnv",
-    "slungenv/Waypoints-v0": "slungenv.envs.vector:WaypointsVectorEnv",
-    "slungenv/Swing-v0": "slungenv.envs.vector:SwingVectorEnv",
-    "slungenv/Window-v0": "slungenv.envs.vector:WindowVectorEnv",
-}
-"""``vector_entry_point`` of every registered id."""
 
 
-__all__ = ["INFO_MODES", "VECTOR_ENTRY_POINTS", "HoverVectorEnv", "SlungVectorEnv",
+__all__ = ["INFO_MODES", "HoverVectorEnv", "SlungVectorEnv",
            "SwingVectorEnv", "WaypointsVectorEnv", "WindowVectorEnv"]
