@@ -44,7 +44,9 @@ def ensure_registered(env_id: str) -> None:
     Needed in SubprocVecEnv workers, which start from a fresh interpreter.
     """
     if env_id.startswith("slungenv/"):
-        import slungenv  # noqa: F401
+        from slungenv.envs import register_envs
+
+        register_envs()  # idempotent
 
 
 def make_env(env_id: str, **env_kwargs: Any) -> Any:
