@@ -121,6 +121,23 @@ def segment_hits_box(a: np.ndarray, b: np.ndarray, box: Box) -> bool:
     return True
 
 
+def crash_reason(sim: Any, truth: SlungState | None = None,
+                 obstacles: tuple[Box, ...] = ()) -> str | None:
+    """Why the flight is over at this instant, or None: any MuJoCo contact (floor, obstacles,
+    vehicle-payload); with ``truth``: a non-finite state, leaving the arena, or the cable (the
+    segment quadrotor-payload, which has no collision geometry) crossing an obstacle. The
+    environments use the same test."""
+    if sim.data.ncon:
+        return _contact_name(sim)
+    if truth is not None:
+        if not np.all(np.isfinite(truth.x_L)) or np.abs(truth.x_L).max() > ARENA_HALF_SIZE:
+            return "left the arena"
+        for box in obstacles:
+            if truth.x_Q is not None and segment_hits_box(truth.x_Q, truth.x_L, box):
+                return f"cable through {box.name}"
+    return None
+
+
 # ---------------------------------------------------------------------------- result
 @dataclass
 class FlightResult:
@@ -145,10 +162,10 @@ def _completion_time(t: np.ndarray, err_goal: np.ndarray) -> float | None:
     """First time from which err_goal stays <= GOAL_TOLERANCE to the end (None if it ends out)."""
     out = np.flatnonzero(err_goal > GOAL_TOLERANCE)
     if out.size == 0:
-        return float(t[0])
+        return round(float(t[0]), 9)
     if out[-1] == len(t) - 1:
         return None
-    return float(t[out[-1] + 1])
+    return round(float(t[out[-1] + 1]), 9)
 
 
 def _metrics(task: Task, log: dict[str, np.ndarray], crash: tuple[str, float] | None,
@@ -295,20 +312,17 @@ def fly(task: Task | str, controller: str = "payload", *, control_freq: float = 
             try:
                 for _ in range(n_sub):
                     sim.step_motors(out.thrusts)
-                    if sim.data.ncon:
-                        crash = (_contact_name(sim), sim.time)
+                    reason = crash_reason(sim)
+                    if reason:
+                        crash = (reason, sim.time)
                         break
             except SimulationError as exc:
                 crash = (f"simulation error: {exc}", sim.time)
             if crash is None:
                 truth = sim.state
-                if not np.all(np.isfinite(truth.x_L)) or np.abs(truth.x_L).max() > ARENA_HALF_SIZE:
-                    crash = ("left the arena", sim.time)
-                else:
-                    for box in task.obstacles:
-                        if segment_hits_box(truth.x_Q, truth.x_L, box):
-                            crash = (f"cable through {box.name}", sim.time)
-                            break
+                reason = crash_reason(sim, truth, task.obstacles)
+                if reason:
+                    crash = (reason, sim.time)
             if bar is not None:
                 bar.update(1)
             if crash is not None:
@@ -340,8 +354,17 @@ def _contact_name(sim: Any) -> str:
     return "contact " + " / ".join(f"{b or 'world'}:{n}" for n, b in zip(names, bodies, strict=True))
 
 
+class VideoError(RuntimeError):
+    """Offscreen rendering failed (no OpenGL context: set MUJOCO_GL=egl or osmesa)."""
+
+
 def _render(sim: Any, size: tuple[int, int]) -> np.ndarray:
-    return sim.render("track", width=int(size[0]), height=int(size[1]))
+    try:
+        return sim.render("track", width=int(size[0]), height=int(size[1]))
+    except ValueError:
+        raise
+    except Exception as exc:  # GL context creation errors come in several types
+        raise VideoError(f"rendering the track camera failed: {exc}") from exc
 
 
 class _Bar:
@@ -466,7 +489,8 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
     c, r = pts.mean(axis=0), max(0.5, float(np.ptp(pts, axis=0).max()) / 2)
     ax.set_xlim(c[0] - r, c[0] + r)
     ax.set_ylim(c[1] - r, c[1] + r)
-    ax.set_zlim(max(0.0, c[2] - r), c[2] + r)
+    ax.set_zlim(c[2] - r, c[2] + r)
+    ax.set_box_aspect((1, 1, 1))
 
     ax = fig.add_subplot(2, 2, 2)
     ax.plot(t, np.degrees(log["cable_angle_ref"]), "k--", lw=1, label="plan")
@@ -561,7 +585,11 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    res = fly("swing", "payload", control_freq=100.0, video=not args.no_video)
+    try:
+        res = fly("swing", "payload", control_freq=100.0, video=not args.no_video)
+    except VideoError as exc:
+        print(f"slungenv demo: {exc}; writing the results without the video", file=sys.stderr)
+        res = fly("swing", "payload", control_freq=100.0)
     video = bool(res.frames)
     paths = save_results(res, args.out, video=video)
     print_summary(res, paths)
@@ -588,6 +616,7 @@ def add_cli(subparsers: Any) -> None:
     d.set_defaults(func=_cmd_demo)
 
 
-__all__ = ["STATE_SOURCES", "FlightResult", "StateSource", "TruthSource", "add_cli", "fly",
+__all__ = ["STATE_SOURCES", "FlightResult", "StateSource", "TruthSource", "VideoError", "add_cli",
+           "crash_reason", "fly",
            "plot_flight", "print_summary", "register_state_source", "save_results",
            "segment_hits_box", "write_video"]

@@ -351,3 +351,17 @@ def test_baseline_feed_forward_is_lumped_point_mass(plan):
         F_lumped = P.m_total * (ref.a_Q + P.g * E3)
         np.testing.assert_allclose(out.F, F_lumped, atol=1e-12)
         assert out.f_des == pytest.approx(float(F_lumped @ state.R[:, 2]), abs=1e-12)
+
+
+def test_applied_command_updates_the_motor_model():
+    """After applied(u) the predicted motor state is the exact motor response to u."""
+    dt = 0.01
+    inv = MotorLagInverse(P, 0.005)
+    T0 = np.full(4, 1.6)
+    inv.command(np.array([1.8, 1.5, 1.7, 1.6]), dt, T0)
+    u = np.array([2.0, 1.0, 1.2, 1.9])
+    inv.applied(u)
+    a = math.exp(-dt / P.motor_tau)
+    ref_next, _ = MotorLagInverse(P, 0.005).command(np.full(4, 1.7), dt, a * T0 + (1 - a) * u)
+    got, _ = inv.command(np.full(4, 1.7), dt, None)
+    np.testing.assert_allclose(got, ref_next, atol=1e-12)

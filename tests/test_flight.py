@@ -50,7 +50,7 @@ def test_hover_from_60_degrees_within_3_s():
     assert m["max_swing_deg"] == pytest.approx(60.0, abs=0.5)
 
 
-@pytest.mark.parametrize("seed", [1, 11, 14])
+@pytest.mark.parametrize("seed", [1, 10, 11])
 def test_random_waypoints_target(seed):
     """The three hardest of the 20 reported seeds (largest RMSE)."""
     m = fly(make_task("waypoints", seed=seed), "payload", progress=False).metrics

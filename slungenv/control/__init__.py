@@ -17,15 +17,16 @@ from slungenv.control.gains import AttitudeGains, PayloadGains, QuadrotorGains
 from slungenv.control.payload import PayloadController
 from slungenv.control.quadrotor import QuadrotorController
 from slungenv.control.reference import ReferencePoint, reference_at, yaw_from_rotation
+from slungenv.params import DEFAULT_PARAMS, SystemParams
 
 CONTROLLERS = {"payload": PayloadController, "quad": QuadrotorController}
 """Controller classes by the name the CLI and the envs use."""
 
 
-def make_controller(name: str, params=None, gains=None):  # noqa: ANN001, ANN201 - thin factory
-    """``PayloadController`` for ``"payload"``, ``QuadrotorController`` for ``"quad"``."""
-    from slungenv.params import DEFAULT_PARAMS
-
+def make_controller(name: str, params: SystemParams | None = None,
+                    gains: PayloadGains | QuadrotorGains | None = None) -> PayloadController | QuadrotorController:
+    """``PayloadController`` for ``"payload"``, ``QuadrotorController`` for ``"quad"`` (default
+    tuned gains when ``gains`` is None)."""
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; valid: {sorted(CONTROLLERS)}")
     return CONTROLLERS[name](DEFAULT_PARAMS if params is None else params, gains)

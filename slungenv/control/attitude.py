@@ -190,6 +190,8 @@ class MotorLagInverse:
     def reset(self) -> None:
         """Forget the predicted motor state."""
         self._T: np.ndarray | None = None
+        self._T_now: np.ndarray | None = None
+        self._a = 0.0
 
     def command(self, u_target: np.ndarray, dt: float,
                 measured: np.ndarray | None) -> tuple[np.ndarray, bool]:
@@ -209,8 +211,15 @@ class MotorLagInverse:
         W = W_T + kappa * (self._A @ u_target - W_T)
         u = allocate(self.params, float(W[0]), W[1:], self._Ainv)
         cut = bool(np.max(np.abs(self._A @ u - W)) > 1e-6)
+        self._T_now, self._a = T, a
         self._T = a * T + (1.0 - a) * u  # the motor state at the next control step
         return u, cut
+
+    def applied(self, u: np.ndarray) -> None:
+        """Tell the motor model that ``u`` was sent instead of the last command (e.g. the expert
+        plus an RL residual), so its prediction of the next motor state stays right."""
+        if self.active and getattr(self, "_T_now", None) is not None:
+            self._T = self._a * self._T_now + (1.0 - self._a) * np.asarray(u, dtype=float)
 
 
 def tilt_angle(R: np.ndarray) -> float:

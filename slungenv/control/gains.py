@@ -9,9 +9,12 @@ frequency) and transfers across vehicles to first order:
 - attitude:          M = J (-k_R e_R - k_Omega e_Omega) + ...       (Lee 2010's k_R = J k_R here).
 
 So with the loop closed each level behaves like ``e'' + k_d e' + k e = 0``: natural frequency
-``sqrt(k)``, damping ratio ``k_d / (2 sqrt(k))``. The defaults separate the loops by a factor of
-about 2.5 in bandwidth (attitude ~ 21 rad/s, cable ~ 8 rad/s, payload ~ 3 rad/s), the most the
-20 ms motor lag and a 100 Hz control rate allow for the attitude loop with some phase margin.
+``sqrt(k)``, damping ratio ``k_d / (2 sqrt(k))``. Defaults (default vehicle, 100 Hz control,
+20 ms motor lag driven to act as 5 ms): attitude 31 rad/s (zeta 0.7), cable 8.9 rad/s
+(zeta 0.64), payload 2 rad/s horizontally (through the cable swing, zeta 0.8) and 4 rad/s
+vertically (through the thrust directly). They were placed by maximising the slowest decay rate
+of the linearised planar closed loop (payload, cable angle, pitch, motor state, zero-order hold;
+damping ratio >= 0.45 on every mode: 4.6 1/s), then checked on the MuJoCo flights.
 """
 
 from __future__ import annotations
@@ -134,12 +137,15 @@ class PayloadGains:
             so a large cable error is closed at a bounded rate instead of overshooting).
         max_tilt_deg: largest commanded tilt of the thrust axis [deg]; only large errors reach it.
         pc_correction: True: the cable command rate p_c_dot adds the first-order effect of the
-            payload feedback on p_c = -A/||A|| (derivative of A from the model); False: pure
-            reference rate (MODEL.md form). Both are exact at zero tracking error.
-        lag_comp: fraction of the motor time constant compensated by leading the feed-forward
-            thrust and moment (u = w_ff + lag_comp tau dw_ff/dt); 0 disables it.
+            payload feedback on p_c = -A0/||A0||; False (default): the plan's rate projected on
+            T_{p_c} S^2 (MODEL.md form). Both are exact at zero tracking error; see
+            :mod:`slungenv.control.payload` for why False is the default.
+        lag_comp: the feed-forward thrust and moment lead by lag_comp (tau_eff + dt/2), the
+            delay left by the motors (after :class:`MotorLagInverse`) and the zero-order hold;
+            0 disables it.
         slack_margin: a cable shorter than l - slack_margin counts as slack [m].
-        tension_min: a tension estimate below this counts as slack [N].
+        tension_min: without x_Q in the state, a tension (given, or the taut model's at the
+            current thrust) at or below this counts as slack [N].
         taut_hold: time the cable must stay taut before the payload loop takes over again [s].
         attitude: the SO(3) loop.
         fallback: quadrotor-position loop used while the cable is slack.

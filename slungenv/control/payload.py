@@ -3,46 +3,55 @@
 The cascade of MODEL.md (Sreenath, Lee, Kumar 2013; Tang, Wuest, Kumar 2018), with the gains
 normalised as in :mod:`slungenv.control.gains`:
 
-    A    = (m_Q + m_L)(-k_x e_x - k_v e_v - k_i int e_x + a_L,ref + g e3) + m_Q l |p_dot|^2 p
-    p_c  = -A / ||A||
+    A0   = (m_Q + m_L)(-k_x e_x - k_v e_v - k_i int e_x + a_L,ref + g e3),   p_c = -A0 / ||A0||
+    A    = A0 + m_Q l |p_dot|^2 p
     e_p  = p x (p x p_c),   e_pd = p_dot - w_c x p,   w_c = p_c x p_c_dot,   dw_c = p_c x p_c_ddot
     F    = (A . p) p + m_Q l (k_p e_p + k_pd e_pd) - m_Q l (p . w_c)(p x p_dot) - m_Q l dw_c x p
-    f    = F . R e3,  R_c from b3c = F/||F|| and the plan's yaw,  M from the Lee SO(3) law.
+    f    = F . R e3,   R_c from b3c = F / ||F||,   M from the Lee SO(3) law.
 
-Why it works (each checked by a test on the analytic model): the cable's normal force balance
-gives (m_Q + m_L)(a_L + g e3) = (p . F - m_Q l |p_dot|^2) p, so with p = p_c the payload error
-obeys e'' + k_v e' + k_x e + k_i int e = 0; the cable obeys m_Q l p_ddot_perp = -F_perp, so the
-PD term pulls p to p_c and the last two terms make p_ddot = p_c_ddot when p = p_c.
+Why it works (each claim is a test on the analytic model, ``tests/test_control.py``): the
+payload only feels gravity and tension, (m_Q + m_L)(a_L + g e3) = (p . F - m_Q l |p_dot|^2) p,
+so with p = p_c the payload error obeys exactly e'' + k_v e' + k_x e + k_i int e = 0; the cable
+obeys m_Q l p_ddot_perp = -F_perp, so the P term pulls p towards p_c, the D term damps the
+swing, and the last two terms make p_ddot = p_c_ddot when p = p_c.
 
-Derivatives of the command (a design decision): p_c depends on the tracking error, so its exact
-rates need derivatives of A. Along the plan the flatness map gives them exactly (p_c = p_ref,
-w_c = p_ref x p_ref_dot, dw_c = p_ref x p_ref_ddot). Off the plan we use
+Design decisions (measured on MuJoCo, 100 Hz, motor lag on):
 
-- ``pc_correction=True`` (default): p_c_dot = -(I - p_c p_c^T) A_dot / ||A|| with A_dot from
-  the payload error rates, the reference jerk and the taut model's estimate of a_L and p_ddot at
-  the current thrust (first order in the error: the one derivative the loop needs most), and
-  dw_c = the reference's angular acceleration projected onto T_{p_c} S^2;
-- ``pc_correction=False``: the MODEL.md form, w_c and dw_c of the reference projected onto
-  T_{p_c} S^2.
-
-Both coincide with the flatness derivatives at zero error. R_c follows from F; Omega_c and
-Omega_c_dot are the plan's world angular rate and acceleration expressed in the commanded frame
-(exact along the plan, R_c = R_ref).
+- Direction from A0, not A. MODEL.md puts the centripetal term m_Q l |p_dot|^2 p into A before
+  normalising; that term is along p, so during a large transient (|p_dot| of several rad/s) it
+  swings p_c far from the commanded specific force, in the 60 deg hover recovery even above
+  the horizontal. Taking the direction from A0 and the term only in the normal force (A . p) p
+  is identical when p = p_c (the equilibrium and the feed-forward are unchanged).
+- Rates of the command. p_c depends on the tracking error, so its exact rates need derivatives
+  of A. ``pc_correction=False`` (default): w_c, dw_c are the plan's (p_ref x p_ref_dot,
+  p_ref x p_ref_ddot) projected onto T_{p_c} S^2, exact at zero error (MODEL.md's choice).
+  ``pc_correction=True`` adds the first-order rate of -A0/||A0|| from the error rates; it is
+  exact to first order but feeds k_pd k_v back into the cable loop (effective stiffness
+  k_p + k_pd k_v), and on the linearised planar model (payload, cable, pitch, motor lag, 100 Hz
+  hold) the best reachable decay rate drops from 4.6 to 2.7 1/s, so it is off by default.
+- Large errors. The P part of the cable loop is capped so it asks for at most
+  ``cable_rate_max`` of swing rate, then the total at ``p_acc_max`` (nested saturation keeps the
+  damping); the payload feedback is capped at ``a_fb_max``; the integral runs only within
+  ``i_zone`` and freezes while any limit is active.
+- Attitude. ``AttitudeGains.yaw_mode="thrust"`` (default) tracks the thrust axis exactly and
+  steers yaw slowly (see :func:`~slungenv.control.attitude.attitude_command`): the constant-yaw
+  construction of the plan asks for yaw moments beyond the rotors at the feasibility limits,
+  with full SO(3) tracking 14 of the 20 seeded waypoint flights failed (4 crashed); ``"track"`` gives
+  the exact flatness (f, M) at zero error.
+- Motor lag. :class:`~slungenv.control.attitude.MotorLagInverse` drives the 20 ms motors to act
+  like 5 ms ones (feedback on the measured or predicted motor state), which is what allows a
+  31 rad/s attitude loop at 100 Hz; the feed-forward wrench is further led by ``lag_comp``
+  (tau_eff + dt/2) (f_dot from the plan, M_dot by differencing the plan's M over steps).
 
 Singular and degenerate cases, handled explicitly:
 
-- ||A|| -> 0 (commanded free fall of the payload): the commanded specific force keeps
-  a_z + g >= min_lift g; if ||A|| still vanishes, p_c falls back to the plan's p.
-- Slack cable (tension estimate <= tension_min, cable shorter than l - slack_margin, or the
-  state says slack): a quadrotor-position loop tracks the plan's x_Q with the lumped mass until
-  the cable has been taut for ``taut_hold`` s.
-- Thrust, tilt and motor saturation: the wrench is allocated with
-  :func:`slungenv.control.allocation.allocate`; the integral freezes while any limit is active
-  and is clamped to ``i_limit``.
-
-Motor lag: with ``lag_comp`` > 0 the feed-forward wrench is led by ``lag_comp * motor_tau``
-(u = w + c tau w_dot_ff, w_dot_ff from the plan: f_dot exactly, M_dot by differencing the plan's
-M over control steps), so a first-order motor delivers the plan's wrench on time.
+- ||A0|| -> 0 (commanded free fall of the payload): the commanded specific force keeps
+  a_z + g >= min_lift g; if ||A0|| still vanishes, p_c falls back to the plan's p.
+- Slack cable (quadrotor-payload distance < l - slack_margin; without x_Q, the given or the
+  taut model's tension <= tension_min): a quadrotor-position loop tracks the plan's x_Q with
+  the lumped mass until the cable has been taut for ``taut_hold`` s.
+- ||F|| -> 0: the last attitude command is held. Thrust, tilt and rotor limits: the wrench is
+  allocated with :func:`slungenv.control.allocation.allocate` (yaw gives first).
 """
 
 from __future__ import annotations
@@ -110,6 +119,12 @@ class PayloadController:
         self._R_c_prev: np.ndarray | None = None
         self.fallback.reset()
         self.motors.reset()
+
+    def applied(self, thrusts: np.ndarray) -> None:
+        """Report the rotor commands actually sent after :meth:`compute` (when they differ from
+        ``ControlOutput.thrusts``, e.g. a residual policy on top); only needed when the state
+        carries no ``motor_thrusts``, for the motor-lag model."""
+        self.motors.applied(thrusts)
 
     # ------------------------------------------------------------------ cable state
     def _thrust_estimate(self, state: SlungState, ref: ReferencePoint) -> float:

@@ -137,6 +137,12 @@ class QuadrotorController:
         self.loop.reset()
         self.motors.reset()
 
+    def applied(self, thrusts: np.ndarray) -> None:
+        """Report the rotor commands actually sent after :meth:`compute` (when they differ from
+        ``ControlOutput.thrusts``, e.g. a residual policy on top); only needed when the state
+        carries no ``motor_thrusts``, for the motor-lag model."""
+        self.motors.applied(thrusts)
+
     def compute(self, state: SlungState, ref: ReferencePoint, dt: float) -> ControlOutput:
         """Motor commands for the (true or estimated) ``state`` tracking ``ref``; ``dt`` is the
         control period [s] (integral)."""
