@@ -72,8 +72,9 @@ class StateSource(Protocol):
 
     def reset(self, sim: Any, task: Task, rng: np.random.Generator) -> None: ...
 
-    def __call__(self, sim: Any, truth: SlungState, last: ControlOutput | None,
-                 t: float) -> SlungState: ...
+    def __call__(
+        self, sim: Any, truth: SlungState, last: ControlOutput | None, t: float
+    ) -> SlungState: ...
 
 
 class TruthSource:
@@ -84,8 +85,9 @@ class TruthSource:
     def reset(self, sim: Any, task: Task, rng: np.random.Generator) -> None:
         pass
 
-    def __call__(self, sim: Any, truth: SlungState, last: ControlOutput | None,
-                 t: float) -> SlungState:
+    def __call__(
+        self, sim: Any, truth: SlungState, last: ControlOutput | None, t: float
+    ) -> SlungState:
         return truth
 
 
@@ -121,8 +123,9 @@ def segment_hits_box(a: np.ndarray, b: np.ndarray, box: Box) -> bool:
     return True
 
 
-def crash_reason(sim: Any, truth: SlungState | None = None,
-                 obstacles: tuple[Box, ...] = ()) -> str | None:
+def crash_reason(
+    sim: Any, truth: SlungState | None = None, obstacles: tuple[Box, ...] = ()
+) -> str | None:
     """Why the flight is over at this instant, or None: any MuJoCo contact (floor, obstacles,
     vehicle-payload); with ``truth``: a non-finite state, leaving the arena, or the cable (the
     segment quadrotor-payload, which has no collision geometry) crossing an obstacle. The
@@ -168,9 +171,16 @@ def _completion_time(t: np.ndarray, err_goal: np.ndarray) -> float | None:
     return round(float(t[out[-1] + 1]), 9)
 
 
-def _metrics(task: Task, log: dict[str, np.ndarray], crash: tuple[str, float] | None,
-             controller: str, seed: int, control_freq: float, physics_dt: float,
-             source: str) -> dict[str, Any]:
+def _metrics(
+    task: Task,
+    log: dict[str, np.ndarray],
+    crash: tuple[str, float] | None,
+    controller: str,
+    seed: int,
+    control_freq: float,
+    physics_dt: float,
+    source: str,
+) -> dict[str, Any]:
     t = log["t"]
     err = np.linalg.norm(log["x_L"] - log["x_L_ref"], axis=1)
     wt, wp = task.waypoint_schedule
@@ -217,11 +227,21 @@ def _metrics(task: Task, log: dict[str, np.ndarray], crash: tuple[str, float] | 
 
 
 # ---------------------------------------------------------------------------- the loop
-def fly(task: Task | str, controller: str = "payload", *, control_freq: float = 100.0,
-        seed: int = 0, record: bool = True, video: bool = False, gains: Any = None,
-        state_source: str | StateSource = "truth", physics_dt: float = DEFAULT_TIMESTEP,
-        progress: bool | None = None, video_size: tuple[int, int] = (640, 480),
-        video_fps: float = 30.0) -> FlightResult:
+def fly(
+    task: Task | str,
+    controller: str = "payload",
+    *,
+    control_freq: float = 100.0,
+    seed: int = 0,
+    record: bool = True,
+    video: bool = False,
+    gains: Any = None,
+    state_source: str | StateSource = "truth",
+    physics_dt: float = DEFAULT_TIMESTEP,
+    progress: bool | None = None,
+    video_size: tuple[int, int] = (640, 480),
+    video_fps: float = 30.0,
+) -> FlightResult:
     """Fly ``task`` closed loop in MuJoCo and score it.
 
     Args:
@@ -245,12 +265,16 @@ def fly(task: Task | str, controller: str = "payload", *, control_freq: float = 
         task = make_task(task, seed=seed)
     if not isinstance(task, Task):
         raise TypeError(f"task must be a Task or a task name, got {type(task).__name__}")
-    if not (isinstance(control_freq, (int, float)) and math.isfinite(control_freq) and control_freq > 0):
+    if not (
+        isinstance(control_freq, (int, float)) and math.isfinite(control_freq) and control_freq > 0
+    ):
         raise ValueError(f"control_freq must be a positive number, got {control_freq!r}")
     ctrl = make_controller(controller, task.params, gains)
     if isinstance(state_source, str):
         if state_source not in STATE_SOURCES:
-            raise ValueError(f"unknown state source {state_source!r}; valid: {sorted(STATE_SOURCES)}")
+            raise ValueError(
+                f"unknown state source {state_source!r}; valid: {sorted(STATE_SOURCES)}"
+            )
         source = STATE_SOURCES[state_source]()
     else:
         source = state_source
@@ -258,8 +282,10 @@ def fly(task: Task | str, controller: str = "payload", *, control_freq: float = 
     sim = Simulator(task.params, timestep=physics_dt, obstacles=task.obstacles)
     n_sub = int(round(dt / sim.dt))
     if n_sub < 1 or abs(n_sub * sim.dt - dt) > 1e-9:
-        raise ValueError(f"the control period 1/{control_freq} s must be a whole number of physics "
-                         f"steps of {sim.dt} s")
+        raise ValueError(
+            f"the control period 1/{control_freq} s must be a whole number of physics "
+            f"steps of {sim.dt} s"
+        )
     rng = np.random.default_rng(seed)
     truth = sim.reset(task.start)
     source.reset(sim, task, rng)
@@ -269,9 +295,30 @@ def fly(task: Task | str, controller: str = "payload", *, control_freq: float = 
     l = task.params.l
     frame_every = max(1, int(round(control_freq / video_fps))) if video else 0
     frames: list[np.ndarray] = []
-    keys = ("t", "x_L", "x_L_ref", "v_L", "x_Q", "x_Q_ref", "p", "p_ref", "quat", "Omega",
-            "cable_angle", "cable_angle_ref", "tilt", "tension", "thrust_cmd", "thrust_actual",
-            "f_cmd", "M_cmd", "mode", "saturated", "slack", "x_L_est")
+    keys = (
+        "t",
+        "x_L",
+        "x_L_ref",
+        "v_L",
+        "x_Q",
+        "x_Q_ref",
+        "p",
+        "p_ref",
+        "quat",
+        "Omega",
+        "cable_angle",
+        "cable_angle_ref",
+        "tilt",
+        "tension",
+        "thrust_cmd",
+        "thrust_actual",
+        "f_cmd",
+        "M_cmd",
+        "mode",
+        "saturated",
+        "slack",
+        "x_L_est",
+    )
     rows: dict[str, list[Any]] = {k: [] for k in keys}
     crash: tuple[str, float] | None = None
     last: ControlOutput | None = None
@@ -335,23 +382,45 @@ def fly(task: Task | str, controller: str = "payload", *, control_freq: float = 
     log["mode"] = log["mode"].astype(np.int8)
     log["saturated"] = log["saturated"].astype(bool)
     log["slack"] = log["slack"].astype(bool)
-    metrics = _metrics(task, log, crash, controller, seed, control_freq, sim.dt,
-                       getattr(source, "name", type(source).__name__))
+    metrics = _metrics(
+        task,
+        log,
+        crash,
+        controller,
+        seed,
+        control_freq,
+        sim.dt,
+        getattr(source, "name", type(source).__name__),
+    )
     if not record:
         log = {k: log[k] for k in ("t", "x_L", "x_L_ref", "cable_angle")}
-    return FlightResult(task=task, controller=controller, seed=int(seed), control_freq=float(control_freq),
-                        metrics=metrics, log=log, frames=frames, video_fps=float(video_fps))
+    return FlightResult(
+        task=task,
+        controller=controller,
+        seed=int(seed),
+        control_freq=float(control_freq),
+        metrics=metrics,
+        log=log,
+        frames=frames,
+        video_fps=float(video_fps),
+    )
 
 
 def _contact_name(sim: Any) -> str:
     import mujoco
 
     c = sim.data.contact[0]
-    names = [mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_GEOM, int(g)) or f"geom{int(g)}"
-             for g in (c.geom1, c.geom2)]
-    bodies = [mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_BODY, int(sim.model.geom_bodyid[g]))
-              for g in (c.geom1, c.geom2)]
-    return "contact " + " / ".join(f"{b or 'world'}:{n}" for n, b in zip(names, bodies, strict=True))
+    names = [
+        mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_GEOM, int(g)) or f"geom{int(g)}"
+        for g in (c.geom1, c.geom2)
+    ]
+    bodies = [
+        mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_BODY, int(sim.model.geom_bodyid[g]))
+        for g in (c.geom1, c.geom2)
+    ]
+    return "contact " + " / ".join(
+        f"{b or 'world'}:{n}" for n, b in zip(names, bodies, strict=True)
+    )
 
 
 class VideoError(RuntimeError):
@@ -385,8 +454,13 @@ def _progress(total: int, label: str, show: bool | None) -> _Bar | None:
         return None
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    p = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                 TimeElapsedColumn(), transient=True)
+    p = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%"),
+        TimeElapsedColumn(),
+        transient=True,
+    )
     p.start()
     return _Bar(p, p.add_task(label, total=total))
 
@@ -427,13 +501,23 @@ def save_results(result: FlightResult, out_dir: str | Path, video: bool = False)
     into ``out_dir`` (created); each file is written atomically. Returns the paths by kind."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"metrics": out / "metrics.json", "trajectory": out / "trajectory.npz",
-             "plot": out / "flight.png"}
-    doc = {**_jsonable(result.metrics), "task_info": _jsonable(result.task.info),
-           "task_description": result.task.description}
+    paths = {
+        "metrics": out / "metrics.json",
+        "trajectory": out / "trajectory.npz",
+        "plot": out / "flight.png",
+    }
+    doc = {
+        **_jsonable(result.metrics),
+        "task_info": _jsonable(result.task.info),
+        "task_description": result.task.description,
+    }
     if result.task.trajectory is not None:
-        doc["plan"] = _jsonable({"waypoints": result.task.trajectory.waypoints,
-                                 "durations": result.task.trajectory.durations})
+        doc["plan"] = _jsonable(
+            {
+                "waypoints": result.task.trajectory.waypoints,
+                "durations": result.task.trajectory.durations,
+            }
+        )
     _atomic_write(paths["metrics"], lambda fh: json.dump(doc, fh, indent=2, allow_nan=False))
     _atomic_write(paths["trajectory"], lambda fh: np.savez_compressed(fh, **result.log), mode="wb")
     plot_flight(result, paths["plot"])
@@ -496,8 +580,16 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
     ax.plot(t, np.degrees(log["cable_angle_ref"]), "k--", lw=1, label="plan")
     ax.plot(t, np.degrees(log["cable_angle"]), "C0", label="flown")
     if "slack" in log and log["slack"].any():
-        ax.fill_between(t, 0, 1, where=log["slack"], transform=ax.get_xaxis_transform(),
-                        color="r", alpha=0.15, label="slack")
+        ax.fill_between(
+            t,
+            0,
+            1,
+            where=log["slack"],
+            transform=ax.get_xaxis_transform(),
+            color="r",
+            alpha=0.15,
+            label="slack",
+        )
     ax.set_ylabel("cable angle [deg]")
     ax.set_title(f"max {m['max_swing_deg']:.1f} deg (plan {m['plan_max_swing_deg']:.1f})")
     ax.legend(fontsize=8)
@@ -510,7 +602,9 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
     ax.plot(t, 100 * np.linalg.norm(e, axis=1), "k", lw=1.5, label="|e|")
     ax.set_ylabel("payload error [cm]")
     ax.set_xlabel("t [s]")
-    ax.set_title(f"RMSE {100 * m['payload_rmse_m']:.2f} cm, max {100 * m['payload_max_err_m']:.2f} cm")
+    ax.set_title(
+        f"RMSE {100 * m['payload_rmse_m']:.2f} cm, max {100 * m['payload_max_err_m']:.2f} cm"
+    )
     ax.legend(fontsize=8, ncol=4)
     ax.grid(alpha=0.3)
 
@@ -546,8 +640,17 @@ def _draw_box(ax: Any, box: Box) -> None:
 
 
 # ---------------------------------------------------------------------------- CLI
-SUMMARY_KEYS = ("success", "payload_rmse_m", "payload_max_err_m", "max_swing_deg", "completion_time_s",
-                "crashed", "slack_fraction", "max_tilt_deg", "time_scale_alpha")
+SUMMARY_KEYS = (
+    "success",
+    "payload_rmse_m",
+    "payload_max_err_m",
+    "max_swing_deg",
+    "completion_time_s",
+    "crashed",
+    "slack_fraction",
+    "max_tilt_deg",
+    "time_scale_alpha",
+)
 
 
 def print_summary(result: FlightResult, paths: dict[str, Path] | None = None) -> None:
@@ -556,7 +659,9 @@ def print_summary(result: FlightResult, paths: dict[str, Path] | None = None) ->
     from rich.table import Table
 
     m = result.metrics
-    tab = Table(title=f"{m['task']} / {m['controller']} @ {m['control_freq']:g} Hz, seed {m['seed']}")
+    tab = Table(
+        title=f"{m['task']} / {m['controller']} @ {m['control_freq']:g} Hz, seed {m['seed']}"
+    )
     tab.add_column("metric")
     tab.add_column("value", justify="right")
     for k in SUMMARY_KEYS:
@@ -576,8 +681,14 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if wp is not None and args.task != "waypoints":
         raise ValueError("--waypoints applies to --task waypoints")
     task = make_task(args.task, seed=args.seed, waypoints=wp, durations=dur)
-    res = fly(task, args.controller, control_freq=args.control_freq, seed=args.seed,
-              video=args.video, state_source=args.state_source)
+    res = fly(
+        task,
+        args.controller,
+        control_freq=args.control_freq,
+        seed=args.seed,
+        video=args.video,
+        state_source=args.state_source,
+    )
     out = args.out or Path("results") / "fly" / f"{args.task}_{args.controller}_s{args.seed}"
     paths = save_results(res, out, video=args.video)
     print_summary(res, paths)
@@ -601,8 +712,12 @@ def add_cli(subparsers: Any) -> None:
     """Register ``fly`` and ``demo`` (picked up by :mod:`slungenv.cli`)."""
     p = subparsers.add_parser("fly", help="fly a task closed loop and write metrics, plots, video")
     p.add_argument("--task", required=True, choices=TASK_NAMES)
-    p.add_argument("--waypoints", type=Path, default=None,
-                   help='JSON file {"waypoints": [[x,y,z],...], "durations": [...]} (waypoints task)')
+    p.add_argument(
+        "--waypoints",
+        type=Path,
+        default=None,
+        help='JSON file {"waypoints": [[x,y,z],...], "durations": [...]} (waypoints task)',
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--controller", choices=("payload", "quad"), default="payload")
     p.add_argument("--control-freq", type=float, default=100.0, help="controller rate [Hz]")
@@ -616,7 +731,19 @@ def add_cli(subparsers: Any) -> None:
     d.set_defaults(func=_cmd_demo)
 
 
-__all__ = ["STATE_SOURCES", "FlightResult", "StateSource", "TruthSource", "VideoError", "add_cli",
-           "crash_reason", "fly",
-           "plot_flight", "print_summary", "register_state_source", "save_results",
-           "segment_hits_box", "write_video"]
+__all__ = [
+    "STATE_SOURCES",
+    "FlightResult",
+    "StateSource",
+    "TruthSource",
+    "VideoError",
+    "add_cli",
+    "crash_reason",
+    "fly",
+    "plot_flight",
+    "print_summary",
+    "register_state_source",
+    "save_results",
+    "segment_hits_box",
+    "write_video",
+]

@@ -201,12 +201,16 @@ def _check_waypoints(w: Any, where: str) -> np.ndarray:
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{where}: waypoints must be a list of [x, y, z] numbers ({exc})") from exc
     if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{where}: waypoints must be a list of [x, y, z] triples, got shape {arr.shape}")
+        raise ValueError(
+            f"{where}: waypoints must be a list of [x, y, z] triples, got shape {arr.shape}"
+        )
     if arr.shape[0] < 2:
         raise ValueError(f"{where}: need at least 2 waypoints, got {arr.shape[0]}")
     bad = np.argwhere(~np.isfinite(arr))
     if bad.size:
-        raise ValueError(f"{where}: waypoint {int(bad[0, 0])} is not finite: {arr[bad[0, 0]].tolist()}")
+        raise ValueError(
+            f"{where}: waypoint {int(bad[0, 0])} is not finite: {arr[bad[0, 0]].tolist()}"
+        )
     return arr
 
 
@@ -219,7 +223,9 @@ def _check_durations(d: Any, n_seg: int, where: str) -> np.ndarray:
         raise ValueError(f"{where}: need one duration per segment ({n_seg}), got {arr.size}")
     bad = np.flatnonzero(~(np.isfinite(arr) & (arr > 0)))
     if bad.size:
-        raise ValueError(f"{where}: durations[{int(bad[0])}] = {arr[bad[0]]!r} must be a positive number")
+        raise ValueError(
+            f"{where}: durations[{int(bad[0])}] = {arr[bad[0]]!r} must be a positive number"
+        )
     return arr
 
 
@@ -235,10 +241,14 @@ def load_waypoints(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON ({exc})") from exc
     if not isinstance(doc, dict):
-        raise ValueError(f"{path}: expected an object with a 'waypoints' field, got {type(doc).__name__}")
+        raise ValueError(
+            f"{path}: expected an object with a 'waypoints' field, got {type(doc).__name__}"
+        )
     unknown = set(doc) - {"waypoints", "durations"}
     if unknown:
-        raise ValueError(f"{path}: unknown fields {sorted(unknown)} (allowed: waypoints, durations)")
+        raise ValueError(
+            f"{path}: unknown fields {sorted(unknown)} (allowed: waypoints, durations)"
+        )
     if "waypoints" not in doc:
         raise ValueError(f"{path}: missing the 'waypoints' field")
     w = _check_waypoints(doc["waypoints"], str(path))
@@ -247,26 +257,52 @@ def load_waypoints(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
 
 
 # ---------------------------------------------------------------------------- builders
-def _plan_task(name: str, seed: int, params: SystemParams, w: np.ndarray, d: np.ndarray | None,
-               criterion: SuccessCriterion, description: str, hold: float = 1.0,
-               **plan_kw: Any) -> Task:
+def _plan_task(
+    name: str,
+    seed: int,
+    params: SystemParams,
+    w: np.ndarray,
+    d: np.ndarray | None,
+    criterion: SuccessCriterion,
+    description: str,
+    hold: float = 1.0,
+    **plan_kw: Any,
+) -> Task:
     traj = plan_trajectory(w, d, params=params, **plan_kw)
     start = SlungState.from_payload(params, traj.waypoints[0])
-    return Task(name=name, seed=seed, params=params, start=start, duration=traj.duration + hold,
-                trajectory=traj, hover_target=None, obstacles=(), criterion=criterion,
-                description=description, yaw=traj.yaw)
+    return Task(
+        name=name,
+        seed=seed,
+        params=params,
+        start=start,
+        duration=traj.duration + hold,
+        trajectory=traj,
+        hover_target=None,
+        obstacles=(),
+        criterion=criterion,
+        description=description,
+        yaw=traj.yaw,
+    )
 
 
-def _hover(seed: int, params: SystemParams, cable_angle_deg: float = 60.0,
-           azimuth_deg: float | None = None, target: Any = (0.0, 0.0, 1.5),
-           duration: float = 5.0) -> Task:
+def _hover(
+    seed: int,
+    params: SystemParams,
+    cable_angle_deg: float = 60.0,
+    azimuth_deg: float | None = None,
+    target: Any = (0.0, 0.0, 1.5),
+    duration: float = 5.0,
+) -> Task:
     th = float(cable_angle_deg)
     if not (math.isfinite(th) and 0 <= th < 90):
         raise ValueError(f"cable_angle_deg must be in [0, 90), got {cable_angle_deg!r}")
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be > 0, got {duration!r}")
-    az = np.random.default_rng(seed).uniform(0, 2 * math.pi) if azimuth_deg is None \
+    az = (
+        np.random.default_rng(seed).uniform(0, 2 * math.pi)
+        if azimuth_deg is None
         else math.radians(float(azimuth_deg))
+    )
     target = np.asarray(target, dtype=float)
     if target.shape != (3,) or not np.all(np.isfinite(target)):
         raise ValueError(f"target must be 3 finite numbers, got {target!r}")
@@ -277,10 +313,19 @@ def _hover(seed: int, params: SystemParams, cable_angle_deg: float = 60.0,
     x_Q = target + params.l * E3  # the quadrotor where it hovers over the target
     start = SlungState.from_payload(params, x_Q + params.l * p, p=p)
     crit = SuccessCriterion(max_completion_s=3.0)
-    return Task(name="hover", seed=seed, params=params, start=start, duration=float(duration),
-                trajectory=None, hover_target=target, obstacles=(), criterion=crit,
-                description=f"recover from a {th:.0f} deg swing to hover at {target.tolist()}",
-                info={"cable_angle_deg": th, "azimuth_deg": math.degrees(az)})
+    return Task(
+        name="hover",
+        seed=seed,
+        params=params,
+        start=start,
+        duration=float(duration),
+        trajectory=None,
+        hover_target=target,
+        obstacles=(),
+        criterion=crit,
+        description=f"recover from a {th:.0f} deg swing to hover at {target.tolist()}",
+        info={"cable_angle_deg": th, "azimuth_deg": math.degrees(az)},
+    )
 
 
 def random_waypoints(seed: int, n: int | None = None) -> np.ndarray:
@@ -301,28 +346,56 @@ def random_waypoints(seed: int, n: int | None = None) -> np.ndarray:
     return np.array(w)
 
 
-def _waypoints(seed: int, params: SystemParams, waypoints: Any, durations: Any,
-               n_waypoints: int | None = None, aggressiveness: float = 1.0) -> Task:
+def _waypoints(
+    seed: int,
+    params: SystemParams,
+    waypoints: Any,
+    durations: Any,
+    n_waypoints: int | None = None,
+    aggressiveness: float = 1.0,
+) -> Task:
     crit = SuccessCriterion(max_rmse_m=0.03, max_waypoint_err_m=0.10)
     if waypoints is None:
         w = random_waypoints(seed, n_waypoints)
-        return _plan_task("waypoints", seed, params, w, None, crit,
-                          f"{len(w)} random waypoints (seed {seed}) at the limits",
-                          aggressiveness=aggressiveness, floor=0.3)
+        return _plan_task(
+            "waypoints",
+            seed,
+            params,
+            w,
+            None,
+            crit,
+            f"{len(w)} random waypoints (seed {seed}) at the limits",
+            aggressiveness=aggressiveness,
+            floor=0.3,
+        )
     w = _check_waypoints(waypoints, "waypoints")
     d = None if durations is None else _check_durations(durations, w.shape[0] - 1, "durations")
     return _plan_task("waypoints", seed, params, w, d, crit, f"{len(w)} given waypoints")
 
 
-SWING_WAYPOINTS = ((0.0, 0.0, 2.0), (1.0, 0.0, 1.7), (2.0, 0.0, 2.0), (1.0, 0.0, 1.7), (0.0, 0.0, 2.0))
+SWING_WAYPOINTS = (
+    (0.0, 0.0, 2.0),
+    (1.0, 0.0, 1.7),
+    (2.0, 0.0, 2.0),
+    (1.0, 0.0, 1.7),
+    (0.0, 0.0, 2.0),
+)
 """Out 2 m and back with a 0.3 m dip at each pass: planned at the limits, the cable angle peaks
 above 60 deg (the dips turn the payload's path so its acceleration tilts the cable further)."""
 
 
 def _swing(seed: int, params: SystemParams) -> Task:
     crit = SuccessCriterion(max_rmse_m=0.02, min_swing_deg=55.0, require_taut=True)
-    task = _plan_task("swing", seed, params, np.array(SWING_WAYPOINTS), None, crit,
-                      "out 2 m and back with dips, at the limits", aggressiveness=1.0)
+    task = _plan_task(
+        "swing",
+        seed,
+        params,
+        np.array(SWING_WAYPOINTS),
+        None,
+        crit,
+        "out 2 m and back with dips, at the limits",
+        aggressiveness=1.0,
+    )
     fo = task.flat(np.linspace(0, task.trajectory.duration, 2000))
     task.info["plan_max_swing_deg"] = float(np.degrees(fo.cable_angle().max()))
     return task
@@ -336,12 +409,15 @@ WINDOW_X = 0.528
 WINDOW_MARGIN = 0.04  # clearance above and below the swept band [m]
 
 
-def swept_band(params: SystemParams, flat: FlatOutputs, x_wall: float,
-               half_thickness: float) -> tuple[float, float, float]:
+def swept_band(
+    params: SystemParams, flat: FlatOutputs, x_wall: float, half_thickness: float
+) -> tuple[float, float, float]:
     """(z_lo, z_hi, |y|_max) swept by payload sphere, cable and frame box inside the wall slab
     |x - x_wall| <= half_thickness, over the samples of ``flat`` (taut, attachment at x_Q)."""
     r, fr, fh = params.payload_radius, params.frame_radius, params.frame_height
-    corners = np.array([[sx * fr, sy * fr, sz * fh] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    corners = np.array(
+        [[sx * fr, sy * fr, sz * fh] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    )
     xL, xQ, R = flat.x_L, flat.x_Q, flat.R
     lo, hi, ys = [], [], [0.0]
     m = np.abs(xL[:, 0] - x_wall) <= half_thickness + r
@@ -359,7 +435,9 @@ def swept_band(params: SystemParams, flat: FlatOutputs, x_wall: float,
     lo.append(np.minimum(z0, z1)[m])
     hi.append(np.maximum(z0, z1)[m])
     c = xQ[:, None, :] + np.einsum("ij,nkj->nik", corners, R)
-    m = (c[:, :, 0].min(axis=1) <= x_wall + half_thickness) & (c[:, :, 0].max(axis=1) >= x_wall - half_thickness)
+    m = (c[:, :, 0].min(axis=1) <= x_wall + half_thickness) & (
+        c[:, :, 0].max(axis=1) >= x_wall - half_thickness
+    )
     lo.append(c[m, :, 2].min(axis=1))
     hi.append(c[m, :, 2].max(axis=1))
     ys.extend(np.abs(c[m, :, 1]).max(axis=1))
@@ -376,33 +454,70 @@ def _window(seed: int, params: SystemParams) -> Task:
     task = _plan_task("window", seed, params, w, d, crit, "", floor=0.4)
     fo = task.flat(np.linspace(0, task.trajectory.duration, 4000))
     z_lo, z_hi, y_max = swept_band(params, fo, WINDOW_X, half_t)
-    win = Window(x=WINDOW_X, half_thickness=half_t, z_lo=z_lo - WINDOW_MARGIN,
-                 z_hi=z_hi + WINDOW_MARGIN, y_half=max(0.4, y_max + WINDOW_MARGIN))
+    win = Window(
+        x=WINDOW_X,
+        half_thickness=half_t,
+        z_lo=z_lo - WINDOW_MARGIN,
+        z_hi=z_hi + WINDOW_MARGIN,
+        y_half=max(0.4, y_max + WINDOW_MARGIN),
+    )
     hanging = params.l + params.payload_radius + params.frame_height
     if not win.height < min(params.l, hanging):
-        raise ValueError(f"window opening {win.height:.3f} m is not below the cable length "
-                         f"{params.l} m for these parameters: the swing would not be needed")
+        raise ValueError(
+            f"window opening {win.height:.3f} m is not below the cable length "
+            f"{params.l} m for these parameters: the swing would not be needed"
+        )
     top, half_w = win.z_hi + 1.5, win.y_half + 2.0
     x, ht = win.x, half_t
     boxes = (
         Box("wall_below", (x, 0.0, win.z_lo / 2), (ht, half_w, win.z_lo / 2)),
         Box("wall_above", (x, 0.0, (win.z_hi + top) / 2), (ht, half_w, (top - win.z_hi) / 2)),
-        Box("wall_left", (x, (win.y_half + half_w) / 2, (win.z_lo + win.z_hi) / 2),
-            ((ht, (half_w - win.y_half) / 2, win.height / 2))),
-        Box("wall_right", (x, -(win.y_half + half_w) / 2, (win.z_lo + win.z_hi) / 2),
-            ((ht, (half_w - win.y_half) / 2, win.height / 2))),
+        Box(
+            "wall_left",
+            (x, (win.y_half + half_w) / 2, (win.z_lo + win.z_hi) / 2),
+            ((ht, (half_w - win.y_half) / 2, win.height / 2)),
+        ),
+        Box(
+            "wall_right",
+            (x, -(win.y_half + half_w) / 2, (win.z_lo + win.z_hi) / 2),
+            ((ht, (half_w - win.y_half) / 2, win.height / 2)),
+        ),
     )
-    desc = (f"swing through a {win.height:.2f} m high window (cable {params.l} m; a hanging "
-            f"payload needs {hanging:.2f} m)")
-    info = {"window_height_m": win.height, "hanging_extent_m": hanging,
-            "swept_band_m": [z_lo, z_hi], "plan_max_swing_deg": float(np.degrees(fo.cable_angle().max()))}
-    return Task(name="window", seed=seed, params=params, start=task.start, duration=task.duration,
-                trajectory=task.trajectory, hover_target=None, obstacles=boxes,
-                criterion=crit, description=desc, yaw=task.yaw, window=win, info=info)
+    desc = (
+        f"swing through a {win.height:.2f} m high window (cable {params.l} m; a hanging "
+        f"payload needs {hanging:.2f} m)"
+    )
+    info = {
+        "window_height_m": win.height,
+        "hanging_extent_m": hanging,
+        "swept_band_m": [z_lo, z_hi],
+        "plan_max_swing_deg": float(np.degrees(fo.cable_angle().max())),
+    }
+    return Task(
+        name="window",
+        seed=seed,
+        params=params,
+        start=task.start,
+        duration=task.duration,
+        trajectory=task.trajectory,
+        hover_target=None,
+        obstacles=boxes,
+        criterion=crit,
+        description=desc,
+        yaw=task.yaw,
+        window=win,
+        info=info,
+    )
 
 
-def make_task(name: str, seed: int = 0, params: SystemParams = DEFAULT_PARAMS,
-              waypoints: Any = None, durations: Any = None, **options: Any) -> Task:
+def make_task(
+    name: str,
+    seed: int = 0,
+    params: SystemParams = DEFAULT_PARAMS,
+    waypoints: Any = None,
+    durations: Any = None,
+    **options: Any,
+) -> Task:
     """Build a task by name (module docstring).
 
     Args:
@@ -425,11 +540,15 @@ def make_task(name: str, seed: int = 0, params: SystemParams = DEFAULT_PARAMS,
         raise TypeError(f"params must be SystemParams, got {type(params).__name__}")
     if (waypoints is not None or durations is not None) and name != "waypoints":
         raise ValueError(f"waypoints/durations apply to the 'waypoints' task only, not {name!r}")
-    allowed = {"hover": {"cable_angle_deg", "azimuth_deg", "target", "duration"},
-               "waypoints": {"n_waypoints", "aggressiveness"}}.get(name, set())
+    allowed = {
+        "hover": {"cable_angle_deg", "azimuth_deg", "target", "duration"},
+        "waypoints": {"n_waypoints", "aggressiveness"},
+    }.get(name, set())
     unknown = set(options) - allowed
     if unknown:
-        raise ValueError(f"task {name!r} has no options {sorted(unknown)}; allowed: {sorted(allowed)}")
+        raise ValueError(
+            f"task {name!r} has no options {sorted(unknown)}; allowed: {sorted(allowed)}"
+        )
     seed = int(seed)
     if name == "hover":
         return _hover(seed, params, **options)
@@ -440,5 +559,15 @@ def make_task(name: str, seed: int = 0, params: SystemParams = DEFAULT_PARAMS,
     return _window(seed, params)
 
 
-__all__ = ["GOAL_TOLERANCE", "SWING_WAYPOINTS", "TASK_NAMES", "SuccessCriterion", "Task", "Window",
-           "load_waypoints", "make_task", "random_waypoints", "swept_band"]
+__all__ = [
+    "GOAL_TOLERANCE",
+    "SWING_WAYPOINTS",
+    "TASK_NAMES",
+    "SuccessCriterion",
+    "Task",
+    "Window",
+    "load_waypoints",
+    "make_task",
+    "random_waypoints",
+    "swept_band",
+]

@@ -59,14 +59,24 @@ def closed_loop_analytic(ctrl, state, ref_fn, T, dt_ctrl=0.01, h=0.001, motor_ta
 
 
 # ---------------------------------------------------------------------------- gains
-@pytest.mark.parametrize("cls, name, bad", [
-    (PayloadGains, "k_x", -1.0), (PayloadGains, "k_p", 0.0), (PayloadGains, "k_pd", float("nan")),
-    (PayloadGains, "k_i", -0.1), (PayloadGains, "a_fb_max", float("inf")),
-    (PayloadGains, "min_lift", 1.5), (PayloadGains, "max_tilt_deg", 95.0),
-    (QuadrotorGains, "k_v", 0.0), (QuadrotorGains, "i_limit", -1.0),
-    (AttitudeGains, "k_R", (1.0, -1.0, 1.0)), (AttitudeGains, "k_Omega", float("nan")),
-    (AttitudeGains, "motor_tau_eff", -0.01), (AttitudeGains, "yaw_mode", "spin"),
-])
+@pytest.mark.parametrize(
+    "cls, name, bad",
+    [
+        (PayloadGains, "k_x", -1.0),
+        (PayloadGains, "k_p", 0.0),
+        (PayloadGains, "k_pd", float("nan")),
+        (PayloadGains, "k_i", -0.1),
+        (PayloadGains, "a_fb_max", float("inf")),
+        (PayloadGains, "min_lift", 1.5),
+        (PayloadGains, "max_tilt_deg", 95.0),
+        (QuadrotorGains, "k_v", 0.0),
+        (QuadrotorGains, "i_limit", -1.0),
+        (AttitudeGains, "k_R", (1.0, -1.0, 1.0)),
+        (AttitudeGains, "k_Omega", float("nan")),
+        (AttitudeGains, "motor_tau_eff", -0.01),
+        (AttitudeGains, "yaw_mode", "spin"),
+    ],
+)
 def test_bad_gain_is_named(cls, name, bad):
     with pytest.raises(ValueError, match=name):
         cls(**{name: bad})
@@ -135,12 +145,18 @@ def test_feed_forward_lead_is_motor_lag_times_rate(plan):
 
 
 def _finite_diff_attitude(F_fn, t, yaw, h=1e-4):
-    R = [attitude_from_thrust(F_fn(t + k * h), np.zeros(3), np.zeros(3), yaw)[0] for k in (-1, 0, 1)]
+    R = [
+        attitude_from_thrust(F_fn(t + k * h), np.zeros(3), np.zeros(3), yaw)[0] for k in (-1, 0, 1)
+    ]
     Rd = (R[2] - R[0]) / (2 * h)
     Rdd = (R[2] - 2 * R[1] + R[0]) / h**2
-    Om = 0.5 * np.array([(R[1].T @ Rd)[2, 1] - (R[1].T @ Rd)[1, 2],
-                         (R[1].T @ Rd)[0, 2] - (R[1].T @ Rd)[2, 0],
-                         (R[1].T @ Rd)[1, 0] - (R[1].T @ Rd)[0, 1]])
+    Om = 0.5 * np.array(
+        [
+            (R[1].T @ Rd)[2, 1] - (R[1].T @ Rd)[1, 2],
+            (R[1].T @ Rd)[0, 2] - (R[1].T @ Rd)[2, 0],
+            (R[1].T @ Rd)[1, 0] - (R[1].T @ Rd)[0, 1],
+        ]
+    )
     S = R[1].T @ Rdd - hat(Om) @ hat(Om)
     Omd = 0.5 * np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
     return Om, Omd
@@ -171,7 +187,9 @@ def _ideal_attitude_response(ctrl, state, ref):
     out = ctrl.compute(state, ref, 0.01)
     b3 = out.F / np.linalg.norm(out.F)
     R = rotation_from_b3(b3, 0.0)
-    return out, accelerations(P, state.p, state.p_dot, R, state.Omega, float(np.linalg.norm(out.F)), np.zeros(3))
+    return out, accelerations(
+        P, state.p, state.p_dot, R, state.Omega, float(np.linalg.norm(out.F)), np.zeros(3)
+    )
 
 
 def test_payload_error_dynamics_are_the_pd_law():
@@ -213,7 +231,9 @@ def test_so3_law_converges_from_large_attitude_error():
     start value (no unwinding the long way round)."""
     g = AttitudeGains()
     R_c = rot_x(0.3) @ rot_y(-0.2)
-    R = R_c @ expm_so3(math.radians(170) * np.array([1.0, 1.0, 0.3]) / np.linalg.norm([1.0, 1.0, 0.3]))
+    R = R_c @ expm_so3(
+        math.radians(170) * np.array([1.0, 1.0, 0.3]) / np.linalg.norm([1.0, 1.0, 0.3])
+    )
     Om = np.zeros(3)
     h = 1e-4
     psi0 = 0.5 * np.trace(np.eye(3) - R_c.T @ R)
@@ -245,9 +265,13 @@ def test_tracking_on_the_analytic_model(plan):
     """The cascade tracks an aggressive plan on the analytic model (an oracle independent of
     MuJoCo) within 1 cm."""
     ctrl = PayloadController(P)
-    log = closed_loop_analytic(ctrl, plan.flat(0.0, P).state(P), lambda t: reference_at(plan, t, P),
-                               plan.duration)
-    err = [np.linalg.norm(s.x_L - reference_at(plan, (k + 1) * 0.01, P).x_L) for k, (s, _) in enumerate(log)]
+    log = closed_loop_analytic(
+        ctrl, plan.flat(0.0, P).state(P), lambda t: reference_at(plan, t, P), plan.duration
+    )
+    err = [
+        np.linalg.norm(s.x_L - reference_at(plan, (k + 1) * 0.01, P).x_L)
+        for k, (s, _) in enumerate(log)
+    ]
     assert max(err) < 0.01
 
 
@@ -255,15 +279,23 @@ def test_tracking_on_the_analytic_model(plan):
 def test_saturation_gives_finite_bounded_commands():
     ref = ReferencePoint.hover(P, [0.0, 0.0, 2.0])
     R = expm_so3(np.array([2.9, 0.5, 0.0]))
-    state = SlungState.from_payload(P, [40.0, -30.0, 25.0], v_L=[30.0, 0.0, -20.0],
-                                    p=[0.6, 0.0, -0.8], p_dot=[0.0, 9.0, 0.0], R=R,
-                                    Omega=[30.0, -20.0, 10.0])
+    state = SlungState.from_payload(
+        P,
+        [40.0, -30.0, 25.0],
+        v_L=[30.0, 0.0, -20.0],
+        p=[0.6, 0.0, -0.8],
+        p_dot=[0.0, 9.0, 0.0],
+        R=R,
+        Omega=[30.0, -20.0, 10.0],
+    )
     for ctrl in (PayloadController(P), QuadrotorController(P)):
         for _ in range(5):
             out = ctrl.compute(state, ref, 0.01)
             assert out.saturated
             assert np.all(np.isfinite(out.thrusts)) and np.all(np.isfinite(out.M))
-            assert np.all(out.thrusts >= P.thrust_min - 1e-12) and np.all(out.thrusts <= P.thrust_max + 1e-12)
+            assert np.all(out.thrusts >= P.thrust_min - 1e-12) and np.all(
+                out.thrusts <= P.thrust_max + 1e-12
+            )
         k_i = np.asarray(ctrl.gains.k_i)
         integral = ctrl.integral if isinstance(ctrl, PayloadController) else ctrl.loop.integral
         assert np.all(np.abs(k_i * integral) <= ctrl.gains.i_limit + 1e-12)
@@ -287,16 +319,30 @@ def test_integral_winds_only_near_the_reference_and_resets():
 def test_slack_cable_switches_to_quadrotor_mode_and_back():
     ref = ReferencePoint.hover(P, [0.0, 0.0, 2.0])
     ctrl = PayloadController(P)
-    slack = SlungState(x_L=[0.0, 0.0, 2.0], v_L=np.zeros(3), p=-E3, p_dot=np.zeros(3), R=np.eye(3),
-                       Omega=np.zeros(3), x_Q=[0.0, 0.0, 2.0 + P.l - 0.1], v_Q=np.zeros(3))
+    slack = SlungState(
+        x_L=[0.0, 0.0, 2.0],
+        v_L=np.zeros(3),
+        p=-E3,
+        p_dot=np.zeros(3),
+        R=np.eye(3),
+        Omega=np.zeros(3),
+        x_Q=[0.0, 0.0, 2.0 + P.l - 0.1],
+        v_Q=np.zeros(3),
+    )
     assert ctrl.compute(slack, ref, 0.01).mode == "quad"
     taut = SlungState.from_payload(P, [0.0, 0.0, 2.0])
     modes = [ctrl.compute(taut, ref, 0.01).mode for _ in range(8)]
     hold = int(round(ctrl.gains.taut_hold / 0.01))
-    assert modes[:hold - 1] == ["quad"] * (hold - 1) and modes[-1] == "payload"
+    assert modes[: hold - 1] == ["quad"] * (hold - 1) and modes[-1] == "payload"
     # Without x_Q the taut model's tension decides: zero thrust means a slack cable.
-    est = SlungState(x_L=[0.0, 0.0, 2.0], v_L=np.zeros(3), p=-E3, p_dot=np.zeros(3), R=np.eye(3),
-                     Omega=np.zeros(3))
+    est = SlungState(
+        x_L=[0.0, 0.0, 2.0],
+        v_L=np.zeros(3),
+        p=-E3,
+        p_dot=np.zeros(3),
+        R=np.eye(3),
+        Omega=np.zeros(3),
+    )
     est.motor_thrusts = np.zeros(4)
     assert PayloadController(P).compute(est, ref, 0.01).mode == "quad"
 
@@ -328,7 +374,9 @@ def test_motor_lag_inverse_gives_the_requested_time_constant():
         u, cut = inv.command(target, dt, T)
         assert not cut
         T_next = a * T + (1 - a) * u
-        np.testing.assert_allclose(T_next - target, math.exp(-dt / tau_eff) * (T - target), atol=1e-12)
+        np.testing.assert_allclose(
+            T_next - target, math.exp(-dt / tau_eff) * (T - target), atol=1e-12
+        )
         T = T_next
     # Without a measurement it predicts the motor state from its own commands.
     inv2 = MotorLagInverse(P, tau_eff)

@@ -17,9 +17,22 @@ from slungenv.flight import (
 )
 from slungenv.tasks import make_task
 
-METRIC_KEYS = {"payload_rmse_m", "payload_max_err_m", "max_swing_deg", "waypoint_errors_m",
-               "completion_time_s", "crashed", "slack_fraction", "max_tilt_deg", "time_scale_alpha",
-               "controller", "task", "seed", "success", "control_freq"}
+METRIC_KEYS = {
+    "payload_rmse_m",
+    "payload_max_err_m",
+    "max_swing_deg",
+    "waypoint_errors_m",
+    "completion_time_s",
+    "crashed",
+    "slack_fraction",
+    "max_tilt_deg",
+    "time_scale_alpha",
+    "controller",
+    "task",
+    "seed",
+    "success",
+    "control_freq",
+}
 
 
 @pytest.fixture(scope="module")
@@ -85,8 +98,12 @@ def test_state_source_hook_is_what_the_controller_sees():
         task = make_task("hover", cable_angle_deg=0.0, duration=4.0)
         res = fly(task, "payload", state_source="biased", progress=False)
         assert res.metrics["state_source"] == "biased"
-        np.testing.assert_allclose(res.log["x_L"][-1] - task.hover_target, [0.0, 0.0, -0.05], atol=5e-3)
-        np.testing.assert_allclose(res.log["x_L_est"][-1] - res.log["x_L"][-1], [0.0, 0.0, 0.05], atol=1e-12)
+        np.testing.assert_allclose(
+            res.log["x_L"][-1] - task.hover_target, [0.0, 0.0, -0.05], atol=5e-3
+        )
+        np.testing.assert_allclose(
+            res.log["x_L_est"][-1] - res.log["x_L"][-1], [0.0, 0.0, 0.05], atol=1e-12
+        )
     finally:
         STATE_SOURCES.pop("biased")
 
@@ -110,7 +127,9 @@ def test_save_results_writes_every_file(tmp_path, swing_flights):
     assert METRIC_KEYS <= set(doc)
     assert doc["payload_rmse_m"] == pytest.approx(res.metrics["payload_rmse_m"])
     with np.load(paths["trajectory"]) as npz:
-        assert {"t", "x_L", "x_L_ref", "thrust_cmd", "thrust_actual", "cable_angle"} <= set(npz.files)
+        assert {"t", "x_L", "x_L_ref", "thrust_cmd", "thrust_actual", "cable_angle"} <= set(
+            npz.files
+        )
         assert npz["x_L"].shape == (len(npz["t"]), 3)
     assert paths["plot"].stat().st_size > 10_000
     assert not list((tmp_path / "out").glob(".*"))  # no temporary files left behind
@@ -121,8 +140,13 @@ def test_save_results_writes_every_file(tmp_path, swing_flights):
 def test_video(tmp_path):
     import imageio.v2 as imageio
 
-    res = fly(make_task("hover", duration=0.5), video=True, video_size=(160, 120), video_fps=20,
-              progress=False)
+    res = fly(
+        make_task("hover", duration=0.5),
+        video=True,
+        video_size=(160, 120),
+        video_fps=20,
+        progress=False,
+    )
     assert len(res.frames) == 10 and res.frames[0].shape == (120, 160, 3)
     paths = save_results(res, tmp_path, video=True)
     frames = imageio.mimread(paths["video"])
@@ -135,8 +159,24 @@ def test_fly_cli_writes_every_file_with_every_metric(tmp_path, capsys):
     out = tmp_path / "cli"
     wp = tmp_path / "wp.json"
     wp.write_text(json.dumps({"waypoints": [[0, 0, 1.5], [0.5, 0, 1.5]], "durations": [1.5]}))
-    assert main(["fly", "--task", "waypoints", "--waypoints", str(wp), "--seed", "2",
-                 "--controller", "quad", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "fly",
+                "--task",
+                "waypoints",
+                "--waypoints",
+                str(wp),
+                "--seed",
+                "2",
+                "--controller",
+                "quad",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     for name in ("metrics.json", "trajectory.npz", "flight.png"):
         assert (out / name).is_file()
     doc = json.loads((out / "metrics.json").read_text())

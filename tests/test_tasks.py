@@ -26,12 +26,15 @@ def test_unknown_task_lists_valid_names():
         assert name in str(exc.value)
 
 
-@pytest.mark.parametrize("kw, match", [
-    ({"name": "swing", "waypoints": [[0, 0, 1], [1, 0, 1]]}, "waypoints"),
-    ({"name": "hover", "speed": 3}, "speed"),
-    ({"name": "hover", "cable_angle_deg": 95.0}, "cable_angle_deg"),
-    ({"name": "hover", "seed": 1.5}, "seed"),
-])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"name": "swing", "waypoints": [[0, 0, 1], [1, 0, 1]]}, "waypoints"),
+        ({"name": "hover", "speed": 3}, "speed"),
+        ({"name": "hover", "cable_angle_deg": 95.0}, "cable_angle_deg"),
+        ({"name": "hover", "seed": 1.5}, "seed"),
+    ],
+)
 def test_bad_task_options(kw, match):
     with pytest.raises(ValueError, match=match):
         make_task(**kw)
@@ -151,18 +154,21 @@ def test_load_waypoints(tmp_path):
         load_waypoints(tmp_path / "missing.json")
 
 
-@pytest.mark.parametrize("text, match", [
-    ("{not json", "JSON"),
-    ("[[0, 0, 1], [1, 0, 1]]", "object"),
-    ('{"points": [[0, 0, 1]]}', "unknown fields"),
-    ('{"durations": [1]}', "missing"),
-    ('{"waypoints": [[0, 0], [1, 0]]}', "triples"),
-    ('{"waypoints": [[0, 0, 1]]}', "at least 2"),
-    ('{"waypoints": [[0, 0, 1], [1, 0, "x"]]}', "numbers"),
-    ('{"waypoints": [[0, 0, 1], [1, 0, NaN]]}', "not finite"),
-    ('{"waypoints": [[0, 0, 1], [1, 0, 1]], "durations": [1, 2]}', "one duration per segment"),
-    ('{"waypoints": [[0, 0, 1], [1, 0, 1]], "durations": [-1]}', "positive"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("{not json", "JSON"),
+        ("[[0, 0, 1], [1, 0, 1]]", "object"),
+        ('{"points": [[0, 0, 1]]}', "unknown fields"),
+        ('{"durations": [1]}', "missing"),
+        ('{"waypoints": [[0, 0], [1, 0]]}', "triples"),
+        ('{"waypoints": [[0, 0, 1]]}', "at least 2"),
+        ('{"waypoints": [[0, 0, 1], [1, 0, "x"]]}', "numbers"),
+        ('{"waypoints": [[0, 0, 1], [1, 0, NaN]]}', "not finite"),
+        ('{"waypoints": [[0, 0, 1], [1, 0, 1]], "durations": [1, 2]}', "one duration per segment"),
+        ('{"waypoints": [[0, 0, 1], [1, 0, 1]], "durations": [-1]}', "positive"),
+    ],
+)
 def test_malformed_waypoint_files(tmp_path, text, match):
     f = tmp_path / "bad.json"
     f.write_text(text)
@@ -173,18 +179,34 @@ def test_malformed_waypoint_files(tmp_path, text, match):
 
 # ---------------------------------------------------------------------------- criteria
 def _metrics(**kw):
-    m = {"crashed": False, "completion_time_s": 2.0, "payload_rmse_m": 0.01, "max_swing_deg": 60.0,
-         "waypoint_errors_m": [0.0, 0.02], "slack_fraction": 0.0}
+    m = {
+        "crashed": False,
+        "completion_time_s": 2.0,
+        "payload_rmse_m": 0.01,
+        "max_swing_deg": 60.0,
+        "waypoint_errors_m": [0.0, 0.02],
+        "slack_fraction": 0.0,
+    }
     m.update(kw)
     return m
 
 
 def test_success_criterion():
-    c = SuccessCriterion(max_rmse_m=0.02, min_swing_deg=55.0, max_completion_s=3.0,
-                         max_waypoint_err_m=0.05, require_taut=True)
+    c = SuccessCriterion(
+        max_rmse_m=0.02,
+        min_swing_deg=55.0,
+        max_completion_s=3.0,
+        max_waypoint_err_m=0.05,
+        require_taut=True,
+    )
     assert c.failures(_metrics()) == []
     assert "crashed" in c.failures(_metrics(crashed=True, crash_reason="floor"))[0]
     assert c.failures(_metrics(completion_time_s=None)) == ["goal not reached"]
-    for kw in ({"payload_rmse_m": 0.03}, {"max_swing_deg": 50.0}, {"completion_time_s": 3.5},
-               {"waypoint_errors_m": [0.1]}, {"slack_fraction": 0.01}):
+    for kw in (
+        {"payload_rmse_m": 0.03},
+        {"max_swing_deg": 50.0},
+        {"completion_time_s": 3.5},
+        {"waypoint_errors_m": [0.1]},
+        {"slack_fraction": 0.01},
+    ):
         assert len(c.failures(_metrics(**kw))) == 1

@@ -23,8 +23,11 @@ CONTROLLERS = {"payload": PayloadController, "quad": QuadrotorController}
 """Controller classes by the name the CLI and the envs use."""
 
 
-def make_controller(name: str, params: SystemParams | None = None,
-                    gains: PayloadGains | QuadrotorGains | None = None) -> PayloadController | QuadrotorController:
+def make_controller(
+    name: str,
+    params: SystemParams | None = None,
+    gains: PayloadGains | QuadrotorGains | None = None,
+) -> PayloadController | QuadrotorController:
     """``PayloadController`` for ``"payload"``, ``QuadrotorController`` for ``"quad"`` (default
     tuned gains when ``gains`` is None)."""
     if name not in CONTROLLERS:

@@ -36,7 +36,9 @@ def limit_tilt(b3: np.ndarray, max_tilt: float) -> tuple[np.ndarray, bool]:
     h = b3[:2]
     nh = float(np.linalg.norm(h))
     d = np.array([1.0, 0.0]) if nh < 1e-12 else h / nh
-    return np.array([math.sin(max_tilt) * d[0], math.sin(max_tilt) * d[1], math.cos(max_tilt)]), True
+    return np.array(
+        [math.sin(max_tilt) * d[0], math.sin(max_tilt) * d[1], math.cos(max_tilt)]
+    ), True
 
 
 def rotation_from_b3(b3: np.ndarray, yaw: float) -> np.ndarray:
@@ -67,9 +69,15 @@ def heading_of(R: np.ndarray) -> float:
     return math.atan2(-float(b2[0]), float(b2[1]))
 
 
-def attitude_command(b3c: np.ndarray, R: np.ndarray, R_r: np.ndarray, Omega_r: np.ndarray,
-                     Omega_dot_r: np.ndarray, yaw_r: float,
-                     gains: AttitudeGains) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def attitude_command(
+    b3c: np.ndarray,
+    R: np.ndarray,
+    R_r: np.ndarray,
+    Omega_r: np.ndarray,
+    Omega_dot_r: np.ndarray,
+    yaw_r: float,
+    gains: AttitudeGains,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(R_c, Omega_c, Omega_c_dot) for the commanded thrust axis ``b3c``.
 
     ``R_r, Omega_r, Omega_dot_r, yaw_r`` are the reference's attitude, body rates and yaw (the
@@ -102,8 +110,9 @@ def attitude_command(b3c: np.ndarray, R: np.ndarray, R_r: np.ndarray, Omega_r: n
     return R_c, R_c.T @ w_perp, R_c.T @ np.cross(b3r, b3dd)
 
 
-def attitude_from_thrust(F: np.ndarray, F_dot: np.ndarray, F_ddot: np.ndarray,
-                         yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def attitude_from_thrust(
+    F: np.ndarray, F_dot: np.ndarray, F_ddot: np.ndarray, yaw: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(R, Omega, Omega_dot) of the attitude that points b3 along F(t) at constant yaw.
 
     The flatness step from a thrust-vector trajectory to the attitude: b3 = F/||F|| and its two
@@ -140,9 +149,15 @@ def attitude_from_thrust(F: np.ndarray, F_dot: np.ndarray, F_ddot: np.ndarray,
     return R, Om, Omd
 
 
-def so3_moment(J: np.ndarray, gains: AttitudeGains, R: np.ndarray, Omega: np.ndarray,
-               R_c: np.ndarray, Omega_c: np.ndarray,
-               Omega_c_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def so3_moment(
+    J: np.ndarray,
+    gains: AttitudeGains,
+    R: np.ndarray,
+    Omega: np.ndarray,
+    R_c: np.ndarray,
+    Omega_c: np.ndarray,
+    Omega_c_dot: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Lee (2010) attitude tracking law; returns (M, e_R, e_Omega)."""
     k_R = np.asarray(gains.k_R)
     k_W = np.asarray(gains.k_Omega)
@@ -150,8 +165,11 @@ def so3_moment(J: np.ndarray, gains: AttitudeGains, R: np.ndarray, Omega: np.nda
     e_R = 0.5 * vee(R_c.T @ R - R.T @ R_c)
     w_c = RtRc @ Omega_c
     e_W = Omega - w_c
-    M = J @ (-k_R * e_R - k_W * e_W) + np.cross(Omega, J @ Omega) \
+    M = (
+        J @ (-k_R * e_R - k_W * e_W)
+        + np.cross(Omega, J @ Omega)
         - J @ (np.cross(Omega, w_c) - RtRc @ Omega_c_dot)
+    )
     return M, e_R, e_W
 
 
@@ -193,8 +211,9 @@ class MotorLagInverse:
         self._T_now: np.ndarray | None = None
         self._a = 0.0
 
-    def command(self, u_target: np.ndarray, dt: float,
-                measured: np.ndarray | None) -> tuple[np.ndarray, bool]:
+    def command(
+        self, u_target: np.ndarray, dt: float, measured: np.ndarray | None
+    ) -> tuple[np.ndarray, bool]:
         """Rotor commands that bring the thrusts towards ``u_target`` (feasible rotor thrusts)
         with time constant tau_eff; and whether the lead was cut by the rotor limits."""
         from slungenv.control.allocation import allocate
@@ -206,7 +225,11 @@ class MotorLagInverse:
         a = math.exp(-dt / self.tau)
         T = measured if measured is not None else self._T
         T = u_target if T is None else np.asarray(T, dtype=float)  # first call: assume on target
-        kappa = (1.0 - math.exp(-dt / self.tau_eff)) / (1.0 - a) if self.tau_eff > 0 else 1.0 / (1.0 - a)
+        kappa = (
+            (1.0 - math.exp(-dt / self.tau_eff)) / (1.0 - a)
+            if self.tau_eff > 0
+            else 1.0 / (1.0 - a)
+        )
         W_T = self._A @ T
         W = W_T + kappa * (self._A @ u_target - W_T)
         u = allocate(self.params, float(W[0]), W[1:], self._Ainv)
@@ -275,5 +298,14 @@ def check_state(state: object) -> None:
             raise ValueError(f"state {name} is not finite: {a.tolist()}")
 
 
-__all__ = ["ControlOutput", "attitude_from_thrust", "check_state", "heading", "limit_tilt",
-           "rotation_from_b3", "so3_moment", "tilt_angle", "E3"]
+__all__ = [
+    "ControlOutput",
+    "attitude_from_thrust",
+    "check_state",
+    "heading",
+    "limit_tilt",
+    "rotation_from_b3",
+    "so3_moment",
+    "tilt_angle",
+    "E3",
+]

@@ -174,9 +174,24 @@ class PayloadGains:
     def __post_init__(self) -> None:
         for name in ("k_x", "k_v", "k_i"):
             _vec3(self, name)
-        _check(self, ("k_x", "k_v", "i_limit", "i_zone", "a_fb_max", "min_lift", "k_p", "k_pd", "p_acc_max", "cable_rate_max",
-                      "max_tilt_deg", "slack_margin"),
-               ("k_i", "lag_comp", "taut_hold", "tension_min"))
+        _check(
+            self,
+            (
+                "k_x",
+                "k_v",
+                "i_limit",
+                "i_zone",
+                "a_fb_max",
+                "min_lift",
+                "k_p",
+                "k_pd",
+                "p_acc_max",
+                "cable_rate_max",
+                "max_tilt_deg",
+                "slack_margin",
+            ),
+            ("k_i", "lag_comp", "taut_hold", "tension_min"),
+        )
         if not self.min_lift < 1:
             raise ValueError(f"gain min_lift must be < 1, got {self.min_lift!r}")
         if not self.max_tilt_deg < 90:
@@ -192,13 +207,27 @@ class PayloadGains:
         out: dict[str, Any] = {}
         for f in fields(self):
             v = getattr(self, f.name)
-            out[f.name] = {g.name: getattr(v, g.name) for g in fields(v)} if hasattr(v, "__dataclass_fields__") else v
+            out[f.name] = (
+                {g.name: getattr(v, g.name) for g in fields(v)}
+                if hasattr(v, "__dataclass_fields__")
+                else v
+            )
         return out
 
 
-def position_feedback(k_x: np.ndarray, k_v: np.ndarray, k_i: np.ndarray, i_limit: float,
-                      i_zone: float, a_max: float, e: np.ndarray, e_v: np.ndarray,
-                      integral: np.ndarray, dt: float, frozen: bool) -> tuple[np.ndarray, bool]:
+def position_feedback(
+    k_x: np.ndarray,
+    k_v: np.ndarray,
+    k_i: np.ndarray,
+    i_limit: float,
+    i_zone: float,
+    a_max: float,
+    e: np.ndarray,
+    e_v: np.ndarray,
+    integral: np.ndarray,
+    dt: float,
+    frozen: bool,
+) -> tuple[np.ndarray, bool]:
     """PID acceleration ``-k_x e - k_v e_v - k_i int e`` with anti-windup; updates ``integral``.
 
     The integral runs only while ``frozen`` is False (no limit was active at the last step) and
@@ -225,4 +254,10 @@ def loop_frequencies(k: float, k_d: float) -> tuple[float, float]:
     return w, k_d / (2 * w)
 
 
-__all__ = ["AttitudeGains", "PayloadGains", "QuadrotorGains", "loop_frequencies", "position_feedback"]
+__all__ = [
+    "AttitudeGains",
+    "PayloadGains",
+    "QuadrotorGains",
+    "loop_frequencies",
+    "position_feedback",
+]

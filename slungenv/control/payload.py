@@ -95,7 +95,9 @@ class PayloadController:
 
     name = "payload"
 
-    def __init__(self, params: SystemParams = DEFAULT_PARAMS, gains: PayloadGains | None = None) -> None:
+    def __init__(
+        self, params: SystemParams = DEFAULT_PARAMS, gains: PayloadGains | None = None
+    ) -> None:
         if not isinstance(params, SystemParams):
             raise TypeError(f"params must be SystemParams, got {type(params).__name__}")
         self.params = params
@@ -143,7 +145,11 @@ class PayloadController:
         T = float(getattr(state, "tension", float("nan")))
         if not math.isfinite(T):
             F = f_est * state.R[:, 2]
-            T = p.m_L / p.m_total * (p.m_Q * p.l * float(state.p_dot @ state.p_dot) - float(state.p @ F))
+            T = (
+                p.m_L
+                / p.m_total
+                * (p.m_Q * p.l * float(state.p_dot @ state.p_dot) - float(state.p @ F))
+            )
         return T <= g.tension_min
 
     # ------------------------------------------------------------------ main law
@@ -168,8 +174,9 @@ class PayloadController:
         out.thrusts, _ = self.motors.command(out.thrusts, dt, getattr(state, "motor_thrusts", None))
         return out
 
-    def _payload_law(self, state: SlungState, ref: ReferencePoint, dt: float,
-                     f_est: float) -> ControlOutput:
+    def _payload_law(
+        self, state: SlungState, ref: ReferencePoint, dt: float, f_est: float
+    ) -> ControlOutput:
         P, g = self.params, self.gains
         mQ, mT, l, grav = P.m_Q, P.m_total, P.l, P.g
         mQl = mQ * l
@@ -180,9 +187,19 @@ class PayloadController:
         # Payload position PID -> A.
         e_x = x_L - ref.x_L
         e_v = v_L - ref.v_L
-        a_fb, sat = position_feedback(np.asarray(g.k_x), np.asarray(g.k_v), np.asarray(g.k_i),
-                                      g.i_limit, g.i_zone, g.a_fb_max, e_x, e_v, self.integral,
-                                      dt, self._saturated)
+        a_fb, sat = position_feedback(
+            np.asarray(g.k_x),
+            np.asarray(g.k_v),
+            np.asarray(g.k_i),
+            g.i_limit,
+            g.i_zone,
+            g.a_fb_max,
+            e_x,
+            e_v,
+            self.integral,
+            dt,
+            self._saturated,
+        )
         a_c = a_fb + ref.a_L
         lift_min = (g.min_lift - 1.0) * grav
         if a_c[2] < lift_min:  # keep pulling up on the cable
@@ -210,8 +227,12 @@ class PayloadController:
                 # would close a fast positive loop around the attitude controller).
                 a_L_est = float(A0 @ p) * p / mT - grav * E3
                 e_a = a_L_est - ref.a_L
-                A0_dot = mT * (-np.asarray(g.k_x) * e_v - np.asarray(g.k_v) * e_a
-                              - np.asarray(g.k_i) * e_x + ref.j_L)
+                A0_dot = mT * (
+                    -np.asarray(g.k_x) * e_v
+                    - np.asarray(g.k_v) * e_a
+                    - np.asarray(g.k_i) * e_x
+                    + ref.j_L
+                )
                 pc_dot = -_perp(p_c, A0_dot) / nA
                 w_c = np.cross(p_c, pc_dot)
             else:
@@ -232,8 +253,12 @@ class PayloadController:
         if n_pd > g.p_acc_max:  # large cable errors: bounded swing-back effort
             pd_acc *= g.p_acc_max / n_pd
             sat = True
-        F = float(A @ p) * p + mQl * pd_acc \
-            - mQl * float(p @ w_c) * np.cross(p, pd) - mQl * np.cross(dw_c, p)
+        F = (
+            float(A @ p) * p
+            + mQl * pd_acc
+            - mQl * float(p @ w_c) * np.cross(p, pd)
+            - mQl * np.cross(dw_c, p)
+        )
 
         # Attitude command.
         nF = float(np.linalg.norm(F))
@@ -244,8 +269,9 @@ class PayloadController:
         else:
             b3c, tilted = limit_tilt(F / nF, self._max_tilt)
             sat |= tilted
-            R_c, Om_c, Omd_c = attitude_command(b3c, R, ref.R, ref.Omega, ref.Omega_dot, ref.yaw,
-                                                g.attitude)
+            R_c, Om_c, Omd_c = attitude_command(
+                b3c, R, ref.R, ref.Omega, ref.Omega_dot, ref.yaw, g.attitude
+            )
         self._R_c_prev = R_c
         f_des = float(F @ R[:, 2])
         M_des, e_R, _ = so3_moment(P.J, g.attitude, R, Om, R_c, Om_c, Omd_c)
@@ -268,10 +294,24 @@ class PayloadController:
         f_out, M_out, msat, u = _allocate(P, self._Ainv, f_des, M_des)
         self._saturated = sat or msat
         self._last_f = f_out
-        return ControlOutput(f=f_out, M=M_out, thrusts=u, f_des=f_des, M_des=M_des, F=F, R_c=R_c,
-                             Omega_c=Om_c, Omega_c_dot=Omd_c, e_x=e_x, e_R=e_R,
-                             saturated=self._saturated, mode="payload", p_c=p_c, e_p=e_p,
-                             extra={"norm_A": nA})
+        return ControlOutput(
+            f=f_out,
+            M=M_out,
+            thrusts=u,
+            f_des=f_des,
+            M_des=M_des,
+            F=F,
+            R_c=R_c,
+            Omega_c=Om_c,
+            Omega_c_dot=Omd_c,
+            e_x=e_x,
+            e_R=e_R,
+            saturated=self._saturated,
+            mode="payload",
+            p_c=p_c,
+            e_p=e_p,
+            extra={"norm_A": nA},
+        )
 
 
 __all__ = ["PayloadController"]

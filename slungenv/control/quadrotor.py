@@ -59,16 +59,27 @@ class QuadrotorPositionLoop:
         self._saturated = False
         self._R_c_prev: np.ndarray | None = None
 
-    def compute(self, state: SlungState, ref: ReferencePoint, dt: float, *,
-                mode: str = "quad") -> ControlOutput:
+    def compute(
+        self, state: SlungState, ref: ReferencePoint, dt: float, *, mode: str = "quad"
+    ) -> ControlOutput:
         g, p = self.gains, self.params
         x_Q = state.x_Q if state.x_Q is not None else state.x_L - p.l * state.p
         v_Q = state.v_Q if state.v_Q is not None else state.v_L - p.l * state.p_dot
         e = x_Q - ref.x_Q
         e_v = v_Q - ref.v_Q
-        a_fb, sat = position_feedback(np.asarray(g.k_x), np.asarray(g.k_v), np.asarray(g.k_i),
-                                      g.i_limit, g.i_zone, g.a_fb_max, e, e_v, self.integral,
-                                      dt, self._saturated)
+        a_fb, sat = position_feedback(
+            np.asarray(g.k_x),
+            np.asarray(g.k_v),
+            np.asarray(g.k_i),
+            g.i_limit,
+            g.i_zone,
+            g.a_fb_max,
+            e,
+            e_v,
+            self.integral,
+            dt,
+            self._saturated,
+        )
         m = self.mass
         F = m * (a_fb + ref.a_Q + p.g * E3)
         R_c, Om_c, Omd_c, tilted = self._attitude_command(F, ref, state.R, m)
@@ -78,12 +89,25 @@ class QuadrotorPositionLoop:
         M_des, e_R, _ = so3_moment(p.J, g.attitude, state.R, state.Omega, R_c, Om_c, Omd_c)
         out = _allocate(p, self._Ainv, f_des, M_des)
         self._saturated = sat or out[2]
-        return ControlOutput(f=out[0], M=out[1], thrusts=out[3], f_des=f_des, M_des=M_des, F=F,
-                             R_c=R_c, Omega_c=Om_c, Omega_c_dot=Omd_c, e_x=e, e_R=e_R,
-                             saturated=self._saturated, mode=mode)
+        return ControlOutput(
+            f=out[0],
+            M=out[1],
+            thrusts=out[3],
+            f_des=f_des,
+            M_des=M_des,
+            F=F,
+            R_c=R_c,
+            Omega_c=Om_c,
+            Omega_c_dot=Omd_c,
+            e_x=e,
+            e_R=e_R,
+            saturated=self._saturated,
+            mode=mode,
+        )
 
-    def _attitude_command(self, F: np.ndarray, ref: ReferencePoint, R: np.ndarray,
-                          m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    def _attitude_command(
+        self, F: np.ndarray, ref: ReferencePoint, R: np.ndarray, m: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
         nF = float(np.linalg.norm(F))
         if nF < 1e-6:  # commanded free fall: keep the last attitude command
             R_c = R.copy() if self._R_c_prev is None else self._R_c_prev
@@ -100,8 +124,9 @@ class QuadrotorPositionLoop:
         return R_c, Om_c, Omd_c, tilted
 
 
-def _allocate(params: SystemParams, Ainv: np.ndarray, f: float,
-              M: np.ndarray) -> tuple[float, np.ndarray, bool, np.ndarray]:
+def _allocate(
+    params: SystemParams, Ainv: np.ndarray, f: float, M: np.ndarray
+) -> tuple[float, np.ndarray, bool, np.ndarray]:
     """Motor thrusts for (f, M) and the wrench they give; flag when saturation changed it."""
     u = allocate(params, f, M, Ainv)
     w = wrench_from_thrusts(params, u)
@@ -121,15 +146,21 @@ class QuadrotorController:
 
     name = "quad"
 
-    def __init__(self, params: SystemParams = DEFAULT_PARAMS, gains: QuadrotorGains | None = None,
-                 mass: float | None = None) -> None:
+    def __init__(
+        self,
+        params: SystemParams = DEFAULT_PARAMS,
+        gains: QuadrotorGains | None = None,
+        mass: float | None = None,
+    ) -> None:
         if not isinstance(params, SystemParams):
             raise TypeError(f"params must be SystemParams, got {type(params).__name__}")
         self.params = params
         self.gains = QuadrotorGains() if gains is None else gains
         if not isinstance(self.gains, QuadrotorGains):
             raise TypeError(f"gains must be QuadrotorGains, got {type(self.gains).__name__}")
-        self.loop = QuadrotorPositionLoop(params, self.gains, params.m_total if mass is None else mass)
+        self.loop = QuadrotorPositionLoop(
+            params, self.gains, params.m_total if mass is None else mass
+        )
         self.motors = MotorLagInverse(params, self.gains.attitude.motor_tau_eff)
 
     def reset(self) -> None:

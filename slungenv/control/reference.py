@@ -19,8 +19,27 @@ import numpy as np
 from slungenv.geometry import E3
 from slungenv.params import SystemParams
 
-_VEC3 = ("x_L", "v_L", "a_L", "j_L", "s_L", "p", "p_dot", "p_ddot", "x_Q", "v_Q", "a_Q", "j_Q",
-         "s_Q", "F", "F_dot", "F_ddot", "Omega", "Omega_dot", "M")
+_VEC3 = (
+    "x_L",
+    "v_L",
+    "a_L",
+    "j_L",
+    "s_L",
+    "p",
+    "p_dot",
+    "p_ddot",
+    "x_Q",
+    "v_Q",
+    "a_Q",
+    "j_Q",
+    "s_Q",
+    "F",
+    "F_dot",
+    "F_ddot",
+    "Omega",
+    "Omega_dot",
+    "M",
+)
 
 
 def yaw_from_rotation(R: np.ndarray) -> float:
@@ -76,7 +95,9 @@ class ReferencePoint:
         for name in _VEC3:
             a = np.array(getattr(self, name), dtype=float).reshape(-1)
             if a.shape != (3,) or not np.all(np.isfinite(a)):
-                raise ValueError(f"reference {name} must be 3 finite numbers, got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"reference {name} must be 3 finite numbers, got {getattr(self, name)!r}"
+                )
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         R = np.array(self.R, dtype=float).reshape(3, 3)
@@ -91,8 +112,9 @@ class ReferencePoint:
             object.__setattr__(self, name, v)
 
     @classmethod
-    def from_flat(cls, flat: Any, index: int = 0, *, t: float | None = None,
-                  yaw: float | None = None) -> ReferencePoint:
+    def from_flat(
+        cls, flat: Any, index: int = 0, *, t: float | None = None, yaw: float | None = None
+    ) -> ReferencePoint:
         """One sample of a planner ``FlatOutputs`` (array fields with a leading axis N).
 
         Fields of shape (3,) / (3, 3) (a single sample) are accepted too. The yaw is read from a
@@ -122,26 +144,54 @@ class ReferencePoint:
         return cls(t=t, yaw=yaw, **kw)
 
     @classmethod
-    def hover(cls, params: SystemParams, x_L: Any, yaw: float = 0.0, t: float = 0.0) -> ReferencePoint:
+    def hover(
+        cls, params: SystemParams, x_L: Any, yaw: float = 0.0, t: float = 0.0
+    ) -> ReferencePoint:
         """Closed-form hover with the payload at ``x_L``: p = -e3, F = (m_Q + m_L) g e3."""
         x_L = np.asarray(x_L, dtype=float)
         z = np.zeros(3)
         c, s = math.cos(yaw), math.sin(yaw)
         R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         F = params.hover_thrust * E3
-        return cls(t=t, x_L=x_L, v_L=z, a_L=z, j_L=z, s_L=z, p=-E3, p_dot=z, p_ddot=z,
-                   x_Q=x_L + params.l * E3, v_Q=z, a_Q=z, j_Q=z, s_Q=z, F=F, F_dot=z, F_ddot=z,
-                   f=params.hover_thrust, R=R, Omega=z, Omega_dot=z, M=z,
-                   tension=params.m_L * params.g, yaw=yaw)
+        return cls(
+            t=t,
+            x_L=x_L,
+            v_L=z,
+            a_L=z,
+            j_L=z,
+            s_L=z,
+            p=-E3,
+            p_dot=z,
+            p_ddot=z,
+            x_Q=x_L + params.l * E3,
+            v_Q=z,
+            a_Q=z,
+            j_Q=z,
+            s_Q=z,
+            F=F,
+            F_dot=z,
+            F_ddot=z,
+            f=params.hover_thrust,
+            R=R,
+            Omega=z,
+            Omega_dot=z,
+            M=z,
+            tension=params.m_L * params.g,
+            yaw=yaw,
+        )
 
     def as_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-def reference_at(trajectory: Any, t: float, params: SystemParams, yaw: float = 0.0) -> ReferencePoint:
+def reference_at(
+    trajectory: Any, t: float, params: SystemParams, yaw: float = 0.0
+) -> ReferencePoint:
     """Evaluate a ``PayloadTrajectory`` at time ``t``; outside [0, duration] it hovers at its
     end points with all derivatives zero (PayloadTrajectory's convention)."""
-    return ReferencePoint.from_flat(trajectory.flat(float(t), params, yaw=yaw), 0, t=float(t), yaw=yaw)
+    return ReferencePoint.from_flat(
+        trajectory.flat(float(t), params, yaw=yaw), 0, t=float(t), yaw=yaw
+    )
 
 
 __all__ = ["ReferencePoint", "reference_at", "yaw_from_rotation"]
