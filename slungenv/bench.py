@@ -183,7 +183,6 @@ def single_env_rates(obs_modes: tuple[str, ...], action_modes: tuple[str, ...], 
                 continue
             n = image_steps if om == "image" else steps
             acts = _hover_actions(env, n, np.random.default_rng(0))
-            env.reset(seed=0)
 
             def run(env: Any = env, acts: np.ndarray = acts) -> int:
                 for a in acts:
@@ -193,6 +192,7 @@ def single_env_rates(obs_modes: tuple[str, ...], action_modes: tuple[str, ...], 
                 return len(acts)
 
             try:
+                env.reset(seed=0)
                 run(acts=acts[: max(1, n // 10)])  # warm-up
                 rates = _rates(run, repeats)
             except Exception as exc:
