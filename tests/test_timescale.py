@@ -203,3 +203,13 @@ def test_plan_that_stays_put() -> None:
         np.testing.assert_allclose(
             tr.eval(np.linspace(0, tr.duration, 50)), np.broadcast_to(W[0], (50, 3)), atol=1e-12
         )
+
+
+def test_allocation_with_closely_spaced_waypoints_stays_well_posed() -> None:
+    # Regression: unbounded allocation steps shrank the short middle segment until the QP was
+    # degenerate (ZeroDivisionError / "QP is degenerate").
+    W = [[-2.5, 0, 1.8], [-0.2745, 0, 2.1655], [-0.1282, 0, 2.1888], [2.5, 0, 1.8]]
+    traj = plan_trajectory(W, floor=0.4, aggressiveness=1.0)
+    assert np.all(traj.durations > 0)
+    np.testing.assert_allclose(traj.eval(traj.breaks), np.asarray(W), atol=1e-9)
+    assert check_feasibility(traj, DEFAULT_PARAMS).feasible

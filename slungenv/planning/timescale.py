@@ -375,16 +375,28 @@ def allocate_durations(
     def fun(theta: np.ndarray) -> tuple[float, np.ndarray]:
         w = np.exp(theta - theta.max())
         T = total_time * w / w.sum()
-        sol = qp.solve_direct(cons_eq, T)
+        try:
+            sol = qp.solve_direct(cons_eq, T)
+        except ValueError:
+            # Numerically degenerate split: report a poor, finite value that points back to the
+            # start so the line search backs off instead of failing.
+            d = theta - theta0
+            return J0_log + 50.0 + float(d @ d), 2.0 * d
         J = max(sol.cost, 1e-300)
         g = qp.cost_gradient(sol, T)
         # d log J / d theta = (1/J) (diag(T) - T T^T / T_tot) g
         grad = (T * g - T * float(T @ g) / total_time) / J
         return math.log(J), grad
 
-    J0 = math.exp(fun(theta0)[0])
+    J0_log = math.inf
+    J0_log = fun(theta0)[0]
+    J0 = math.exp(J0_log)
+    # Bound each segment's log-share to within a factor e^2 of its initial value
+    # (about 7x): unbounded steps can shrink a short segment until the QP is numerically degenerate.
+    bounds = [(th - 2.0, th + 2.0) for th in theta0]
     res = so.minimize(
-        fun, theta0, jac=True, method="L-BFGS-B", options={"maxiter": max_iter, "gtol": 1e-7}
+        fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds,
+        options={"maxiter": max_iter, "gtol": 1e-7},
     )
     w = np.exp(res.x - res.x.max())
     T = total_time * w / w.sum()
