@@ -358,6 +358,7 @@ class Simulator:
         height: int = 480,
         *,
         show_cable: bool | None = None,
+        shadows: bool = True,
     ) -> np.ndarray:
         """RGB image (height, width, 3) uint8 from a named camera.
 
@@ -369,6 +370,9 @@ class Simulator:
             show_cable: draw the cable. Default: yes, except for ``"downward"``: the detector's
                 view is idealised to the tag (with a camera offset from the attachment the cable
                 would cross the tag's centre, where it pierces the tag to reach the payload).
+            shadows: draw shadows and reflections. Without them a frame costs far less on a
+                software OpenGL (llvmpipe: about 5 ms instead of 90 ms at 64 x 64, 50 instead of
+                240 ms at 752 x 480, dominated by the 4096 px shadow map).
         """
         if mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
             raise ValueError(f"unknown camera {camera!r}")
@@ -388,6 +392,9 @@ class Simulator:
         opt = mujoco.MjvOption()
         opt.tendongroup[CABLE_TENDON_GROUP] = int(show_cable)
         renderer.update_scene(self.data, camera=camera, scene_option=opt)
+        flags = renderer.scene.flags  # persist in the cached renderer's scene: set every time
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(shadows)
+        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(shadows)
         return renderer.render()
 
     def close(self) -> None:

@@ -47,7 +47,9 @@ RENDER_MODES = ("human", "rgb_array")
 STATE_SOURCE_OF_MODE = {"state": "truth", "ekf": "ekf", "image": "image"}
 """Name of the :mod:`slungenv.flight` state source each observation mode reads."""
 
-_TASK_CACHE_SIZE = 16  # planned tasks kept per env (a waypoint plan costs 0.1-0.3 s)
+_TASK_CACHE_SIZE = 32  # planned tasks kept per process (a waypoint plan costs 0.1-0.3 s)
+_TASK_CACHE: OrderedDict[tuple[Any, ...], tuple[Task, Any]] = OrderedDict()
+"""Tasks and their reference grids, shared by the envs of a process (both are read-only)."""
 
 
 COMMON_DOC = """
@@ -179,6 +181,8 @@ class _Reference:
         self.cable_angle = np.arccos(np.clip(-self.p[:, 2], -1.0, 1.0))
         self.ahead_index = np.arange(1, ahead + 1) * ahead_stride
         self.yaw = task.yaw
+        for arr in (self.t, self.x, self.v, self.a, self.p, self.cable_angle, self.ahead_index):
+            arr.setflags(write=False)  # shared between envs through the task cache
 
     def point(self, k: int) -> ReferencePoint:
         return ReferencePoint.from_flat(self.flat, k, t=float(self.t[k]), yaw=self.yaw)
@@ -265,7 +269,7 @@ class SlungEnv(gym.Env):
         self._source_name = STATE_SOURCE_OF_MODE[self.obs_mode]
         self._make_source()  # fails early when the source is not available
         self.expert = PayloadController(params) if self.action_mode == "residual" else None
-        self._task_cache: OrderedDict[int, tuple[Task, _Reference]] = OrderedDict()
+        self._task_cache = _TASK_CACHE  # the process-wide cache (keys hold the env's arguments)
         self.task: Task | None = None
         self._ref: _Reference | None = None
         self.sim: Any = None
@@ -290,17 +294,19 @@ class SlungEnv(gym.Env):
         return replace(task, duration=self.episode_seconds)
 
     def _task_for(self, seed: int) -> tuple[Task, _Reference]:
-        key = seed if self.seeded_task else 0
-        hit = self._task_cache.get(key)
+        key = (type(self), seed if self.seeded_task else 0, self.nominal_params,
+               self.control_dt, self.max_episode_steps, self.ref_samples, self._ref_stride)
+        cache = self._task_cache
+        hit = cache.get(key)
         if hit is not None:
-            self._task_cache.move_to_end(key)
+            cache.move_to_end(key)
             return hit
         task = self._build_task(seed)
         ref = _Reference(task, self.control_dt, self.max_episode_steps, self.ref_samples,
                          self._ref_stride)
-        self._task_cache[key] = (task, ref)
-        while len(self._task_cache) > _TASK_CACHE_SIZE:
-            self._task_cache.popitem(last=False)
+        cache[key] = (task, ref)
+        while len(cache) > _TASK_CACHE_SIZE:
+            cache.popitem(last=False)
         return task, ref
 
     def _make_source(self) -> Any:
@@ -319,12 +325,7 @@ class SlungEnv(gym.Env):
         """Import the modules that register the estimator state sources with slungenv.flight."""
         import importlib
 
-        for mod in ("slungenv.estimation.source",):
-            try:
-                importlib.import_module(mod)
-            except ModuleNotFoundError as exc:
-                if exc.name != mod:
-                    raise
+        importlib.import_module("slungenv.envs.sensing")
 
     def _world(self, task: Task, params: SystemParams) -> Any:
         """The simulator for this task and vehicle (rebuilt only when either changes)."""
@@ -433,7 +434,7 @@ class SlungEnv(gym.Env):
 
         if self._obs_image is None or t + 1e-9 >= self._next_frame:
             n = self.image_size
-            self._obs_image = self.sim.render(DOWNWARD_CAMERA, width=n, height=n)
+            self._obs_image = self.sim.render(DOWNWARD_CAMERA, width=n, height=n, shadows=False)
             period = 1.0 / DEFAULT_CALIBRATION.rate_hz
             self._next_frame = (math.floor((t + 1e-9) / period) + 1) * period
         return self._obs_image.copy()

@@ -15,7 +15,7 @@ class WaypointsEnv(SlungEnv):
     minimum-6th-derivative plan through them, time-scaled to the feasibility limits, then a
     hold at the last waypoint. Episode: 10 s. Task success: no crash, payload RMSE <= 3 cm,
     every waypoint passed within 10 cm at its scheduled time, goal reached.
-    ``task_seed=None`` plans a new course at every reset (0.1-0.3 s; the last 16 are cached).
+    ``task_seed=None`` plans a new course at every reset (0.1-0.3 s; the last 32 are cached per process).
     """ + COMMON_DOC
 
     env_id = "slungenv/Waypoints-v0"
