@@ -1,0 +1,115 @@
+"""``python -m slungenv bench --quick``: every section runs and the JSON has every key.
+
+No timing thresholds here (speed is the benchmark's business, not the suite's); the checks are
+on structure and on relations that hold whatever the machine: mj_step/s = control steps/s x
+substeps, every ratio = its figure over the physics limit of the same run, min <= median <= max.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slungenv import bench
+from slungenv.envs.actions import ACTION_MODES
+from slungenv.envs.base import OBS_MODES
+
+
+def _check_stats(s: dict) -> None:
+    assert set(s) == {"median", "min", "max", "repeats"}
+    assert s["repeats"] >= 1
+    assert 0 < s["min"] <= s["median"] <= s["max"] and math.isfinite(s["max"])
+
+
+@pytest.fixture(scope="module")
+def quick_result(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    out = tmp_path_factory.mktemp("bench") / "bench.json"
+    proc = subprocess.run([sys.executable, "-m", "slungenv", "bench", "--quick", "--out", str(out)],
+                          capture_output=True, text=True, timeout=600, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert "(a) physics only" in proc.stdout and "targets" in proc.stdout
+    return json.loads(Path(out).read_text())
+
+
+def test_quick_bench_has_every_key(quick_result: dict) -> None:
+    r = quick_result
+    assert set(r) == {"meta", "physics", "single_env", "vector_env", "expert", "planner", "ekf",
+                      "targets"}
+    assert r["meta"]["quick"] is True
+
+    ph = r["physics"]
+    for key in ("mj_steps_per_s", "control_steps_per_s"):
+        _check_stats(ph[key])
+        _check_stats(ph["batch"][key])
+    assert ph["substeps"] == 10 and ph["timestep_s"] == 0.001
+    assert ph["mj_steps_per_s"]["median"] == pytest.approx(
+        ph["control_steps_per_s"]["median"] * ph["substeps"], rel=1e-12)
+    limit = ph["control_steps_per_s"]["median"]
+
+    assert set(r["single_env"]) == {f"{o}/{a}" for o in OBS_MODES for a in ACTION_MODES}
+    for key, row in r["single_env"].items():
+        assert "error" not in row, f"{key}: {row.get('error')}"
+        _check_stats(row["steps_per_s"])
+        assert row["ratio_to_physics"] == pytest.approx(row["steps_per_s"]["median"] / limit)
+
+    assert set(r["vector_env"]) == {str(n) for n in bench.VECTOR_SIZES}
+    for key, row in r["vector_env"].items():
+        assert "error" not in row, f"N={key}: {row.get('error')}"
+        assert row["num_envs"] == int(key)
+        _check_stats(row["env_steps_per_s"])
+        assert row["ratio_to_physics"] == pytest.approx(row["env_steps_per_s"]["median"] / limit)
+
+    ex = r["expert"]
+    assert "error" not in ex, ex.get("error")
+    _check_stats(ex["real_time_factor"])
+    assert ex["physics_real_time_factor"] == pytest.approx(limit / ex["control_hz"])
+    assert ex["ratio_to_physics"] == pytest.approx(
+        ex["real_time_factor"]["median"] / ex["physics_real_time_factor"])
+
+    assert set(r["planner"]) == {str(m) for m in bench.PLANNER_SEGMENTS}
+    for key, row in r["planner"].items():
+        assert row["segments"] == int(key)
+        assert row["qp_total_ms"] > 0 and row["plan_aggressive_ms"] > 0
+
+    for key in ("predict_us", "update_replay_us", "update_current_us"):
+        _check_stats(r["ekf"][key])
+
+    assert [t["target"] for t in r["targets"]] == [t[0] for t in bench.TARGETS]
+    for t in r["targets"]:
+        assert t["measured"] is not None
+        assert t["met"] == (t["measured"] >= t["threshold"])
+
+
+def test_stats_and_repeat_validation() -> None:
+    assert bench._stats([3.0, 1.0, 2.0]) == {"median": 2.0, "min": 1.0, "max": 3.0, "repeats": 3}
+    with pytest.raises(ValueError, match="samples"):
+        bench._stats([])
+    with pytest.raises(ValueError, match="repeats"):
+        bench.run_bench(quick=True, repeats=0)
+
+
+@pytest.mark.parametrize("action_mode", ACTION_MODES)
+def test_benchmark_actions_command_hover(action_mode: str) -> None:
+    """The bench flies near hover: its mean action maps back to the hover thrust (params)."""
+    import gymnasium as gym
+
+    env = gym.make(bench.BENCH_ENV_ID, obs_mode="state", action_mode=action_mode)
+    a = bench._hover_actions(env, 4000, np.random.default_rng(0))
+    assert a.dtype == np.float32 and a.shape == (4000, 4) and np.all(np.abs(a) <= 1)
+    sc = env.unwrapped.action_scaling
+    mean = a.mean(axis=0).astype(float)
+    hover = sc.params.hover_thrust
+    if action_mode == "motors":
+        assert sc.thrusts(mean).sum() == pytest.approx(hover, rel=0.01)
+    elif action_mode == "residual":
+        assert np.abs(mean).max() < 0.01
+    else:
+        f, rest = sc.wrench(mean) if action_mode == "wrench" else sc.rates(mean)
+        assert f == pytest.approx(hover, rel=0.01) and np.abs(rest).max() < 0.05 * np.abs(
+            sc.M_max if action_mode == "wrench" else sc.rate_max).max()
