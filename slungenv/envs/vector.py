@@ -7,8 +7,8 @@ reward and termination are the single env's code: for the same seeds and actions
 gives exactly (bitwise) the single env's observations, rewards, terminations and truncations
 (tested). What the vector env removes is the per-world overhead of a generic vector env around
 it: the wrapper stack of ``gym.make`` (checker, order enforcing, time limit), per-key info
-merging of every nested info dict, repeated task planning (the planned tasks are cached once for
-all worlds) and the observation copies; actions are validated once for the batch.
+merging of every nested info dict and the observation copies; actions are checked once for the
+batch. (Planned tasks are cached process-wide by the single env, so worlds share them.)
 
 Seeding (as Gymnasium's ``SyncVectorEnv``): ``reset(seed=s)`` resets world ``i`` with
 ``seed=s + i``; a list gives one seed per world; None leaves each world's generator as it is.
@@ -111,9 +111,6 @@ class SlungVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         first = cls(**env_kwargs)
         self.envs: list[SlungEnv] = [first] + [cls(**env_kwargs) for _ in range(self.num_envs - 1)]
-        # Planned tasks depend only on their seed and the env's arguments: one cache for all.
-        for env in self.envs[1:]:
-            env._task_cache = first._task_cache
         self.metadata = dict(first.metadata)
         self.metadata["autoreset_mode"] = self.autoreset_mode
         self.render_mode = first.render_mode
