@@ -44,6 +44,7 @@ at the newest sample as if it were current.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -131,11 +132,17 @@ def tangent_basis(x: np.ndarray) -> np.ndarray:
 
 def _sphere_basis(u: np.ndarray) -> np.ndarray:
     """Orthonormal basis (3 x 2) of the plane orthogonal to the nonzero vector ``u``."""
-    u = u / np.linalg.norm(u)
-    a = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    b1 = np.cross(u, a)
-    b1 /= np.linalg.norm(b1)
-    return np.column_stack([b1, np.cross(u, b1)])
+    u0, u1, u2 = (float(c) for c in u)  # on floats: np.cross costs ~10 us a call
+    n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    u0, u1, u2 = u0 / n, u1 / n, u2 / n
+    if abs(u0) < 0.9:  # b1 = u x e1
+        b0, b1, b2 = 0.0, u2, -u1
+    else:  # b1 = u x e2
+        b0, b1, b2 = -u2, 0.0, u0
+    m = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    b0, b1, b2 = b0 / m, b1 / m, b2 / m
+    c0, c1, c2 = u1 * b2 - u2 * b1, u2 * b0 - u0 * b2, u0 * b1 - u1 * b0  # u x b1
+    return np.array([[b0, c0], [b1, c1], [b2, c2]])
 
 
 def nees(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray) -> float:
@@ -146,6 +153,13 @@ def nees(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray) -> float:
 
 
 # ------------------------------------------------------------------------------------- noise
+@functools.lru_cache(maxsize=64)
+def _chi2_gate(probability: float, dim: int) -> float:
+    """``chi2.ppf(probability, dim)``, cached: scipy's ppf costs ~100 us a call, once per update."""
+    return math.inf if probability >= 1 else float(chi2.ppf(probability, dim))
+
+
+
 @dataclass(frozen=True)
 class EkfNoise:
     """Noise model and settings of the payload EKF. Frozen and validated (ValueError).
@@ -201,13 +215,17 @@ class EkfNoise:
 
     def gate(self, dim: int) -> float:
         """Gate on the NIS for a measurement of dimension ``dim`` (inf when disabled)."""
-        return math.inf if self.gate_probability >= 1 else float(chi2.ppf(self.gate_probability, dim))
+        return _chi2_gate(self.gate_probability, int(dim))
 
     def replace(self, **changes: Any) -> EkfNoise:
         return replace(self, **changes)
 
 
 DEFAULT_EKF_NOISE = EkfNoise()
+
+
+_I6 = np.eye(6)
+_I6.setflags(write=False)
 
 
 # ------------------------------------------------------------------------------------- filter
@@ -424,37 +442,84 @@ class PayloadEKF:
 
     def _propagate(self, x: np.ndarray, P: np.ndarray, a: _Node, b: _Node, t0: float,
                    t1: float) -> tuple[np.ndarray, np.ndarray]:
-        """Propagate over ``[t0, t1]`` inside the interval ``[a.t, b.t]`` (thrust ``b.f``)."""
+        """Propagate over ``[t0, t1]`` inside the interval ``[a.t, b.t]`` (thrust ``b.f``).
+
+        The mean is integrated on Python floats (the 6-vector arithmetic of :func:`process_rhs`,
+        :func:`retract` written out: numpy's per-call overhead on 3-vectors is most of the cost);
+        the covariance uses numpy on 6 x 6 matrices.
+        """
         if t1 <= t0:
             return x, P
-        mQ, l = self.params.m_Q, self.params.l
-        b3a, db3 = a.R[:, 2], b.R[:, 2] - a.R[:, 2]
-        span = b.t - a.t
+        mQl = self.params.m_Q * self.params.l
+        ra, rb = a.R, b.R
+        ax, ay, az = float(ra[0, 2]), float(ra[1, 2]), float(ra[2, 2])
+        dx, dy, dz = float(rb[0, 2]) - ax, float(rb[1, 2]) - ay, float(rb[2, 2]) - az
+        ta, span, f = a.t, b.t - a.t, b.f
 
-        def F_at(t: float) -> np.ndarray:
-            d = b3a + ((t - a.t) / span) * db3  # thrust direction interpolated in time
-            return (b.f / math.sqrt(float(d @ d))) * d
+        def F_at(t: float) -> tuple[float, float, float]:
+            s = (t - ta) / span  # thrust direction interpolated in time
+            ex, ey, ez = ax + s * dx, ay + s * dy, az + s * dz
+            c = f / math.sqrt(ex * ex + ey * ey + ez * ez)
+            return c * ex, c * ey, c * ez
+
+        def rhs(p0: float, p1: float, p2: float, v0: float, v1: float, v2: float,
+                F: tuple[float, float, float]) -> tuple[float, ...]:
+            F0, F1, F2 = F
+            pF = p0 * F0 + p1 * F1 + p2 * F2
+            pp = p0 * p0 + p1 * p1 + p2 * p2
+            vv = v0 * v0 + v1 * v1 + v2 * v2
+            return (v0, v1, v2, (p0 * pF - F0 * pp) / mQl - vv * p0,
+                    (p1 * pF - F1 * pp) / mQl - vv * p1, (p2 * pF - F2 * pp) / mQl - vv * p2)
 
         n = max(1, math.ceil((t1 - t0) / self.noise.max_step_s - 1e-9))
         h = (t1 - t0) / n
+        h2, h6 = h / 2, h / 6
         Q = self._process_noise(h)
-        I6 = np.eye(6)
+        I6 = _I6
+        A = np.zeros((6, 6))
+        A[0, 3] = A[1, 4] = A[2, 5] = 1.0
+        Pi = np.zeros((6, 6))
+        X = [float(v) for v in x]
         tc = t0
         for _ in range(n):
-            F0, Fm, F1 = F_at(tc), F_at(tc + h / 2), F_at(tc + h)
-            k1 = process_rhs(x, F0, mQ, l)
-            k2 = process_rhs(x + h / 2 * k1, Fm, mQ, l)
-            k3 = process_rhs(x + h / 2 * k2, Fm, mQ, l)
-            k4 = process_rhs(x + h * k3, F1, mQ, l)
-            Ah = process_jacobian(x, F0, mQ, l) * h
+            Fs, Fm, Fe = F_at(tc), F_at(tc + h2), F_at(tc + h)
+            k1 = rhs(*X, Fs)
+            k2 = rhs(*[X[i] + h2 * k1[i] for i in range(6)], Fm)
+            k3 = rhs(*[X[i] + h2 * k2[i] for i in range(6)], Fm)
+            k4 = rhs(*[X[i] + h * k3[i] for i in range(6)], Fe)
+            # Jacobian at the start of the step (process_jacobian, written into A).
+            p0, p1, p2, v0, v1, v2 = X
+            F0, F1, F2 = Fs
+            pF = (p0 * F0 + p1 * F1 + p2 * F2) / mQl
+            vv = v0 * v0 + v1 * v1 + v2 * v2
+            p, F, v = (p0, p1, p2), (F0 / mQl, F1 / mQl, F2 / mQl), (v0, v1, v2)
+            for i in range(3):
+                for j in range(3):
+                    A[3 + i, j] = p[i] * F[j] - 2.0 * F[i] * p[j]
+                    A[3 + i, 3 + j] = -2.0 * p[i] * v[j]
+                A[3 + i, i] += pF - vv
+            Ah = A * h
             Ah2 = Ah @ Ah
             Phi = I6 + Ah + Ah2 / 2 + Ah2 @ Ah / 6
-            x = retract(x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
-            Pi = retraction_jacobian(x)
-            P = Pi @ (Phi @ P @ Phi.T + Q) @ Pi.T
+            X = [X[i] + h6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(6)]
+            # retract: unit p, p_dot tangent; then its Jacobian (retraction_jacobian) into Pi.
+            p0, p1, p2, v0, v1, v2 = X
+            nrm = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+            p0, p1, p2 = p0 / nrm, p1 / nrm, p2 / nrm
+            pv = p0 * v0 + p1 * v1 + p2 * v2
+            v0, v1, v2 = v0 - pv * p0, v1 - pv * p1, v2 - pv * p2
+            X = [p0, p1, p2, v0, v1, v2]
+            p, v = (p0, p1, p2), (v0, v1, v2)
+            for i in range(3):
+                for j in range(3):
+                    T = (1.0 if i == j else 0.0) - p[i] * p[j]
+                    Pi[i, j] = Pi[3 + i, 3 + j] = T
+                    Pi[3 + i, j] = -p[i] * v[j]
+            M = Pi @ Phi
+            P = M @ P @ M.T + Pi @ Q @ Pi.T
             P = 0.5 * (P + P.T)
             tc += h
-        return x, P
+        return np.array(X), P
 
     # ------------------------------------------------------------------ update
     def update(self, t: float, z: np.ndarray, S: np.ndarray) -> UpdateResult:

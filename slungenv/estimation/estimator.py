@@ -101,8 +101,13 @@ class PayloadEstimate:
 
     def as_state(self) -> SlungState:
         """A :class:`SlungState` (taut) for the controller."""
-        return SlungState(x_L=self.x_L, v_L=self.v_L, p=self.p, p_dot=self.p_dot, R=self.R,
-                          Omega=self.Omega, x_Q=self.x_Q, v_Q=self.v_Q, taut=True, t=self.t)
+        # The fields are valid by construction (p unit, R a rotation, float arrays): skip
+        # SlungState's re-validation, which costs more than the estimate itself (as Simulator.state).
+        s = object.__new__(SlungState)
+        s.__dict__.update(x_L=self.x_L, v_L=self.v_L, p=self.p, p_dot=self.p_dot, R=self.R,
+                          Omega=self.Omega, x_Q=self.x_Q, v_Q=self.v_Q,
+                          tension=float("nan"), taut=True, t=float(self.t), motor_thrusts=None)
+        return s
 
 
 @dataclass
@@ -282,9 +287,13 @@ class PayloadEstimator:
             p, pd = np.array([0.0, 0.0, -1.0]), np.zeros(3)
             Pi = retraction_jacobian(np.concatenate([p, pd]))
             P = Pi @ np.diag([1.0, 1.0, 1.0, 10.0, 10.0, 10.0]) @ Pi.T
-        a = np.asarray(self.params.attach_offset)
-        x_L = x_Q + R @ a + l * p
-        v_L = v_Q + R @ np.cross(Om, a) + l * pd
+        a = np.asarray(self.params.attach_offset, dtype=float)
+        if a.any():
+            x_L = x_Q + R @ a + l * p
+            v_L = v_Q + R @ np.cross(Om, a) + l * pd
+        else:  # the default centred attachment: skip the zero terms (np.cross is slow)
+            x_L = x_Q + l * p
+            v_L = v_Q + l * pd
         return PayloadEstimate(t=self.ekf.t, initialized=self.ekf.initialized, p=p, p_dot=pd, P=P,
                                x_L=x_L, v_L=v_L, x_Q=x_Q.copy(), v_Q=v_Q.copy(), R=R.copy(),
                                Omega=Om.copy(), cable_length=l, last_update=self._last_update)
