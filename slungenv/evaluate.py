@@ -157,7 +157,37 @@ def make_env(env_id: str, **env_kwargs: Any) -> Any:
     env = gym.make(env_id, **env_kwargs)
     if ranges is not None:
         env.unwrapped.randomization_ranges = randomization_ranges(ranges)
+    if env_kwargs.get("randomize"):
+        _start_on_drawn_cable(env.unwrapped)
     return env
+
+
+def _start_on_drawn_cable(u: Any) -> None:
+    """Put the quadrotor of the task's start state at the *drawn* cable length.
+
+    The task (start state included) is built for the nominal vehicle; with a randomised cable
+    length its quadrotor would sit ``l_nominal`` from the payload, which the simulator rejects
+    for a shorter cable (and starts slack for a longer one). The payload keeps its start; the
+    quadrotor moves along the cable. A no-op when the start already fits the drawn length.
+    """
+    from dataclasses import replace
+
+    from slungenv.state import SlungState
+
+    build = u._world
+
+    def world(task: Any, params: Any) -> Any:
+        sim = build(task, params)
+        s = task.start
+        if s.x_Q is not None and abs(float(np.linalg.norm(s.x_L - s.x_Q))
+                                     - params.cable_length) > 1e-9:
+            fixed = SlungState.from_payload(params, s.x_L, s.v_L, s.p, s.p_dot, s.R, s.Omega,
+                                            s.t)
+            fixed.motor_thrusts = s.motor_thrusts
+            u.task = replace(task, start=fixed)
+        return sim
+
+    u._world = world
 
 
 # ---------------------------------------------------------------------------- policies
@@ -448,8 +478,11 @@ def plot_comparison(summaries: Mapping[str, Mapping[str, Mapping[str, Mapping[st
                 ch = s.get("ci_high")
                 xs.append(i + (j - (len(policies) - 1) / 2) * width)
                 ys.append(m)
-                lo.append(m - float(cl) * k if cl is not None and math.isfinite(cl) else 0.0)
-                hi.append(float(ch) * k - m if ch is not None and math.isfinite(ch) else 0.0)
+                # max(0, .): rounding can put a zero-width interval a hair past the mean.
+                lo.append(max(0.0, m - float(cl) * k) if cl is not None and math.isfinite(cl)
+                          else 0.0)
+                hi.append(max(0.0, float(ch) * k - m) if ch is not None and math.isfinite(ch)
+                          else 0.0)
             if xs:
                 ax.bar(xs, ys, width, yerr=[lo, hi], capsize=2, color=f"C{j}",
                        label=pol if a == 0 else None)

@@ -38,23 +38,13 @@ EVAL_SEED_OFFSET = 100_000
 """Offset of the evaluation env's seed from the run's seed."""
 
 
-def ensure_registered(env_id: str) -> None:
-    """Import slungenv before ``gym.make`` of one of its ids (registration is by import).
-
-    Needed in SubprocVecEnv workers, which start from a fresh interpreter.
-    """
-    if env_id.startswith("slungenv/"):
-        from slungenv.envs import register_envs
-
-        register_envs()  # idempotent
-
-
 def make_env(env_id: str, **env_kwargs: Any) -> Any:
-    """``gym.make(env_id, **env_kwargs)`` after registering slungenv's ids."""
-    import gymnasium as gym
+    """``gym.make`` after registering slungenv's ids (also in SubprocVecEnv workers, which
+    start from a fresh interpreter); ``randomization={quantity: [lo, hi]}`` randomises only
+    those quantities (:func:`slungenv.evaluate.make_env`)."""
+    from slungenv.evaluate import make_env as _make
 
-    ensure_registered(env_id)
-    return gym.make(env_id, **env_kwargs)
+    return _make(env_id, **env_kwargs)
 
 
 def linear_schedule(initial: float) -> Callable[[float], float]:
@@ -351,5 +341,5 @@ def _summary(out: Path, model: Any, wall: float, start_step: int,
     return summary
 
 
-__all__ = ["EVAL_SEED_OFFSET", "build_vec_env", "ensure_registered", "linear_schedule",
+__all__ = ["EVAL_SEED_OFFSET", "build_vec_env", "linear_schedule",
            "make_env", "read_config", "sb3_kwargs", "train", "write_config"]

@@ -1,0 +1,174 @@
+"""Evaluation CLI: statistics, seeded episodes shared by policies, mismatch draws, files,
+committed checkpoints and the README results table."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slungenv.evaluate import (
+    MISMATCH_RANGES,
+    evaluate,
+    make_env,
+    mean_ci,
+    randomization_ranges,
+    run_suite,
+    wilson_ci,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+CHECKPOINTS = ROOT / "baselines" / "checkpoints"
+SUITE = ROOT / "docs" / "results" / "suite.yml"
+HOVER = "slungenv/Hover-v0"
+
+
+# ---------------------------------------------------------------------------- statistics
+def test_mean_ci_matches_the_t_table():
+    # n = 4, mean 2.5, s = sqrt(5/3); t_{0.975, 3} = 3.182446 (tables).
+    got = mean_ci([1.0, 2.0, 3.0, 4.0])
+    half = 3.182446 * math.sqrt(5.0 / 3.0) / 2.0
+    assert got["n"] == 4 and got["mean"] == 2.5
+    assert got["ci_low"] == pytest.approx(2.5 - half, abs=1e-5)
+    assert got["ci_high"] == pytest.approx(2.5 + half, abs=1e-5)
+    one = mean_ci([3.0])
+    assert one["mean"] == 3.0 and math.isnan(one["ci_low"])
+    with pytest.raises(ValueError, match="non-finite"):
+        mean_ci([1.0, float("nan")])
+
+
+@pytest.mark.parametrize(("k", "n", "lo", "hi"), [
+    (9, 10, 0.5958, 0.9821),   # Wilson score interval at z = 1.96, evaluated by hand
+    (0, 10, 0.0, 0.2775),
+    (10, 10, 0.7225, 1.0),
+    (45, 50, 0.7864, 0.9565),
+])
+def test_wilson_interval_matches_published_values(k, n, lo, hi):
+    got = wilson_ci(k, n)
+    assert got["mean"] == k / n
+    assert got["ci_low"] == pytest.approx(lo, abs=1e-4)
+    assert got["ci_high"] == pytest.approx(hi, abs=1e-4)
+    with pytest.raises(ValueError):
+        wilson_ci(n + 1, n)
+
+
+# ---------------------------------------------------------------------------- mismatch
+def test_mismatch_randomizes_only_payload_mass_and_cable_length():
+    env = make_env(HOVER, obs_mode="state",
+                   randomization={k: list(v) for k, v in MISMATCH_RANGES.items()})
+    u = env.unwrapped
+    nom = u.nominal_params
+    mass, length = [], []
+    for s in range(40):
+        _, info = env.reset(seed=s)
+        p = u.params
+        mass.append(p.m_L / nom.m_L)
+        length.append(p.cable_length / nom.cable_length)
+        assert info["randomization"]["payload_mass"] == pytest.approx(mass[-1])
+        for name in ("m_Q", "thrust_max", "yaw_torque_coeff", "motor_tau"):
+            assert getattr(p, name) == getattr(nom, name), name
+        np.testing.assert_array_equal(np.asarray(p.inertia), np.asarray(nom.inertia))
+    assert 0.5 <= min(mass) < 0.65 and 1.35 < max(mass) <= 1.5
+    assert 0.8 <= min(length) < 0.87 and 1.13 < max(length) <= 1.2
+    # The controller side keeps the nominal model.
+    assert u.action_scaling.params is nom
+    with pytest.raises(ValueError, match="unknown randomization quantities"):
+        randomization_ranges({"gravity": (0.9, 1.1)})
+
+
+# ---------------------------------------------------------------------------- evaluate
+def test_policies_share_seeded_episodes_and_files_are_consistent(tmp_path):
+    doc = evaluate([(None, "expert"), ("unaware", "quad")], HOVER, {"obs_mode": "state"},
+                   episodes=3, seed=7, mismatch=True, out=tmp_path, progress=False)
+    rows = doc["episodes"]
+    assert [r["policy"] for r in rows] == ["expert"] * 3 + ["unaware"] * 3
+    by = {(r["policy"], r["episode"]): r for r in rows}
+    for i in range(3):
+        e, q = by["expert", i], by["unaware", i]
+        assert e["seed"] == q["seed"] == 7 + i
+        assert e["task_seed"] == q["task_seed"]
+        assert e["payload_mass_factor"] == q["payload_mass_factor"]
+        assert e["cable_length_factor"] == q["cable_length_factor"]
+    assert len({by["expert", i]["payload_mass_factor"] for i in range(3)}) == 3
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["config"]["mismatch"] is True and len(saved["episodes"]) == 6
+    s = saved["summary"]["expert"]["payload_rmse_m"]
+    vals = [by["expert", i]["payload_rmse_m"] for i in range(3)]
+    assert s["mean"] == pytest.approx(np.mean(vals)) and s["n"] == 3
+    with open(tmp_path / "results.csv") as fh:
+        table = list(csv.DictReader(fh))
+    assert len(table) == 6
+    assert float(table[4]["payload_rmse_m"]) == pytest.approx(by["unaware", 1]["payload_rmse_m"],
+                                                              rel=1e-5)
+    assert (tmp_path / "comparison.png").stat().st_size > 5000
+
+
+def test_expert_episode_scores_like_the_flight_loop(tmp_path):
+    """The evaluation's expert row equals ``fly`` on the same task (independent loop)."""
+    from slungenv.flight import fly
+
+    doc = evaluate([(None, "expert")], HOVER, {"obs_mode": "state", "action_mode": "residual"},
+                   episodes=1, seed=11, progress=False)
+    row = doc["episodes"][0]
+    env = make_env(HOVER, obs_mode="state")
+    env.reset(seed=11)
+    ref = fly(env.unwrapped.task, "payload", seed=11, progress=False).metrics
+    assert row["payload_rmse_m"] == ref["payload_rmse_m"]
+    assert row["success"] == ref["success"] and row["length"] == 500
+
+
+def test_bad_policy_and_arguments_are_named(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no/such.zip"):
+        evaluate([(None, "no/such.zip")], HOVER, episodes=1)
+    with pytest.raises(ValueError, match="episodes"):
+        evaluate([(None, "expert")], HOVER, episodes=0)
+    with pytest.raises(ValueError, match="unique"):
+        evaluate([("a", "expert"), ("a", "quad")], HOVER, episodes=1)
+
+
+def _committed() -> list[Path]:
+    return sorted(p for p in CHECKPOINTS.glob("*/model.zip"))
+
+
+def test_committed_checkpoints_are_small_and_complete():
+    models = _committed()
+    assert len(models) >= 5, "PPO and SAC on Hover and Waypoints, residual SAC on Waypoints"
+    total = sum(f.stat().st_size for f in CHECKPOINTS.rglob("*") if f.is_file())
+    assert total < 5 * 1024 * 1024
+    for m in models:
+        assert (m.parent / "config.yml").is_file(), m
+
+
+def test_evaluate_cli_on_a_committed_checkpoint_writes_the_files(tmp_path):
+    from slungenv.cli import main
+
+    ckpt = CHECKPOINTS / "sac_hover"
+    rc = main(["evaluate", "--policy", "expert", "--policy", f"SAC={ckpt}", "--env", HOVER,
+               "--env-kwargs", "obs_mode=state", "--episodes", "2", "--seed", "3",
+               "--out", str(tmp_path), "--videos", "1", "--no-progress"])
+    assert rc == 0
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert set(doc["summary"]) == {"expert", "SAC"}
+    # The checkpoint's interface (action mode, control rate) comes from its training config.
+    sac = doc["config"]["policies"]["SAC"]["env_kwargs"]
+    assert sac["action_mode"] == "ctbr"
+    for name in ("results.csv", "comparison.png", "expert_ep0.mp4", "SAC_ep0.mp4"):
+        assert (tmp_path / name).stat().st_size > 0, name
+
+
+def test_readme_table_command_on_a_short_episode_count(tmp_path):
+    import yaml
+
+    suite = yaml.safe_load(SUITE.read_text())
+    full = run_suite(SUITE, tmp_path, episodes=1, progress=False)
+    table = (tmp_path / "table.md").read_text()
+    for task, t in suite["tasks"].items():
+        assert set(full["tasks"][task]["summary"]) == set(t["policies"])
+        for label in t["policies"]:
+            assert f"| {task} | {label} |" in table
+    assert "python -m slungenv evaluate --suite" in table
+    assert (tmp_path / "results.csv").is_file() and (tmp_path / "comparison.png").is_file()

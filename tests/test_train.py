@@ -1,0 +1,264 @@
+"""Training CLI: configuration, smoke runs per algorithm and action mode, save/load, resume.
+
+The runs are a few hundred steps on ``slungenv/Hover-v0`` (ground-truth observations, short
+episodes through ``max_episode_steps``), one torch thread, DummyVecEnv except where the
+SubprocVecEnv path itself is tested.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("stable_baselines3")
+import torch  # noqa: E402
+from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
+
+from baselines.sb3 import SB3Policy, init_residual_policy, vecnormalize_path  # noqa: E402
+from train.__main__ import main as train_main  # noqa: E402
+from train.config import (  # noqa: E402
+    TrainConfig,
+    build_config,
+    load_hyperparams,
+    parse_overrides,
+    parse_value,
+)
+from train.trainer import build_vec_env, read_config, train  # noqa: E402
+
+HOVER = "slungenv/Hover-v0"
+SHORT = {"obs_mode": "state", "max_episode_steps": 100}
+
+# Tiny, fast settings per algorithm (the YAML defaults are for real runs).
+SMOKE = {
+    "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 2, "policy_kwargs": {"net_arch": [16]}},
+    "sac": {"learning_starts": 100, "batch_size": 32, "buffer_size": 2000,
+            "policy_kwargs": {"net_arch": [16]}},
+    "td3": {"learning_starts": 100, "batch_size": 32, "buffer_size": 2000,
+            "policy_kwargs": {"net_arch": [16]}},
+}
+
+
+def smoke_config(tmp_path: Path, algo: str, mode: str = "motors", timesteps: int = 300,
+                 **kw) -> TrainConfig:
+    residual = mode == "residual"
+    env_kw = dict(SHORT)
+    if not residual:
+        env_kw["action_mode"] = mode
+    trainer = {"n_envs": 1, "vec_env": "dummy", "eval_freq": 0, "progress_bar": False,
+               "threads": 1, **kw}
+    return build_config(algo, HOVER, str(tmp_path / f"{algo}_{mode}"), timesteps=timesteps,
+                        seed=3, residual=residual, env_kwargs=env_kw,
+                        hyperparams=SMOKE[algo], **trainer)
+
+
+# ---------------------------------------------------------------------------- config
+def test_parse_overrides_nests_dotted_keys_and_reads_yaml_values():
+    got = parse_overrides(["a=3", "b.c=1e-3", "b.d=[64, 64]", "e=true", "f=state",
+                           "g={x: 1}", "h=lin_3e-4"])
+    assert got == {"a": 3, "b": {"c": 1e-3, "d": [64, 64]}, "e": True, "f": "state",
+                   "g": {"x": 1}, "h": "lin_3e-4"}
+    assert isinstance(parse_value("1e-3"), float) and parse_value("7") == 7
+    for bad in (["novalue"], ["=3"], ["a..b=1"]):
+        with pytest.raises(ValueError):
+            parse_overrides(bad)
+    with pytest.raises(ValueError, match="already a value"):
+        parse_overrides(["a=1", "a.b=2"])
+
+
+def test_hyperparams_entry_by_env_id_residual_block_and_default(tmp_path):
+    f = tmp_path / "sac.yml"
+    f.write_text(yaml.safe_dump({
+        "default": {"learning_rate": 1.0e-3},
+        "my/Env-v0": {"learning_rate": 3.0e-4, "batch_size": 64,
+                      "residual": {"learning_rate": 1.0e-4, "residual_log_std": -4.0}},
+    }))
+    assert load_hyperparams("sac", "my/Env-v0", path=f) == {"learning_rate": 3e-4,
+                                                             "batch_size": 64}
+    assert load_hyperparams("sac", "my/Env-v0", residual=True, path=f) == {
+        "learning_rate": 1e-4, "batch_size": 64, "residual_log_std": -4.0}
+    assert load_hyperparams("sac", "other/Env-v0", path=f) == {"learning_rate": 1e-3}
+    f.write_text(yaml.safe_dump({"my/Env-v0": {}}))
+    with pytest.raises(ValueError, match="no entry for 'other/Env-v0'"):
+        load_hyperparams("sac", "other/Env-v0", path=f)
+    with pytest.raises(ValueError, match="algo must be one of"):
+        load_hyperparams("a2c", "my/Env-v0", path=f)
+
+
+def test_packaged_yaml_has_every_published_entry():
+    for algo, env in (("ppo", HOVER), ("sac", HOVER), ("ppo", "slungenv/Waypoints-v0"),
+                      ("sac", "slungenv/Waypoints-v0")):
+        cfg = build_config(algo, env, "unused")
+        assert cfg.timesteps >= 1000 and cfg.env_kwargs.get("obs_mode") in ("state", "ekf")
+    res = build_config("sac", "slungenv/Waypoints-v0", "unused", residual=True)
+    assert res.env_kwargs["action_mode"] == "residual"
+
+
+def test_config_validation_names_the_bad_value():
+    with pytest.raises(ValueError, match="timesteps"):
+        TrainConfig(algo="sac", env_id=HOVER, out="x", timesteps=0)
+    with pytest.raises(ValueError, match="action_mode='motors'"):
+        TrainConfig(algo="sac", env_id=HOVER, out="x", timesteps=10, residual=True,
+                    env_kwargs={"action_mode": "motors"})
+    with pytest.raises(ValueError, match="vec_env"):
+        TrainConfig(algo="sac", env_id=HOVER, out="x", timesteps=10, vec_env="ray")
+    with pytest.raises(ValueError, match="unknown config keys"):
+        TrainConfig.from_dict({"algo": "sac", "env_id": HOVER, "out": "x", "timesteps": 1,
+                               "bogus": 1})
+
+
+def test_cli_rejects_unknown_hyperparameter_before_writing(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = train_main(["--algo", "ppo", "--env", HOVER, "--timesteps", "10", "--out", str(out),
+                     "--hyperparams", "bogus=1", "--no-progress"])
+    assert rc == 2 and "bogus" in capsys.readouterr().err
+    assert not out.exists()
+
+
+# ---------------------------------------------------------------------------- smoke runs
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+@pytest.mark.parametrize("mode", ["motors", "ctbr", "wrench", "residual"])
+def test_smoke_run_per_algorithm_and_action_mode(tmp_path, algo, mode):
+    cfg = smoke_config(tmp_path, algo, mode, timesteps=200)
+    summary = train(cfg)
+    out = Path(cfg.out)
+    assert summary["timesteps"] >= 200 and not summary["interrupted"]
+    for name in ("model.zip", "config.yml", "summary.json", "checkpoints/last.zip",
+                 "monitor/0.monitor.csv", "logs/progress.csv"):
+        assert (out / name).is_file(), name
+    assert read_config(out) == cfg  # the saved config is the whole configuration
+    pol = SB3Policy.load(out)
+    assert pol.env_kwargs["action_mode"] == mode
+    obs = np.zeros(pol.observation_space.shape, np.float32)
+    a, _ = pol.predict(obs)
+    assert a.shape == (4,) and np.all(np.abs(a) <= 1.0)
+
+
+def test_subproc_vec_env_with_normalization_and_periodic_evaluation(tmp_path):
+    cfg = build_config("ppo", HOVER, str(tmp_path / "ppo"), timesteps=256, seed=1,
+                       env_kwargs={**SHORT, "action_mode": "ctbr"},
+                       hyperparams={**SMOKE["ppo"], "normalize": True}, n_envs=2,
+                       vec_env="subproc", eval_freq=128, eval_episodes=1, checkpoint_freq=128,
+                       progress_bar=False)
+    train(cfg)
+    out = Path(cfg.out)
+    with np.load(out / "eval" / "evaluations.npz") as d:
+        assert list(d["timesteps"]) == [128, 256]
+        assert d["results"].shape == (2, 1)
+    for name in ("best_model.zip", "best_model_vecnormalize.pkl", "model_vecnormalize.pkl",
+                 "monitor/1.monitor.csv", "checkpoints/last_vecnormalize.pkl",
+                 "checkpoints/model_128_steps.zip"):
+        assert (out / name).is_file(), name
+    assert any(p.name.startswith("events.out.tfevents") for p in (out / "logs").iterdir())
+
+
+# ---------------------------------------------------------------------------- save / load
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_save_load_round_trip_gives_identical_deterministic_actions(tmp_path, algo):
+    """SB3Policy.load(dir).predict(raw obs) == the in-memory model on VecNormalize'd obs."""
+    from baselines.sb3 import _algo_class
+    from train.trainer import sb3_kwargs
+
+    cfg = smoke_config(tmp_path, algo, "ctbr", timesteps=300, normalize={})
+    venv = build_vec_env(cfg, 1, cfg.seed, None, normalize_training=True, subproc=False)
+    model = _algo_class(algo)(cfg.policy, venv, seed=cfg.seed, **sb3_kwargs(cfg, 4))
+    model.learn(300)
+    out = Path(cfg.out)
+    out.mkdir(parents=True)
+    model.save(out / "model.zip")
+    venv.save(str(vecnormalize_path(out / "model.zip")))
+    (out / "config.yml").write_text(yaml.safe_dump(cfg.to_dict()))
+    assert isinstance(venv, VecNormalize) and venv.obs_rms.count > 300  # statistics moved
+    rng = np.random.default_rng(0)
+    raw = rng.uniform(-1, 1, size=(20,) + venv.observation_space.shape).astype(np.float32)
+    want, _ = model.predict(venv.normalize_obs(raw), deterministic=True)
+    loaded = SB3Policy.load(out)
+    got, _ = loaded.predict(raw, deterministic=True)
+    np.testing.assert_array_equal(got, want)
+    # One observation (not a batch) against the model on that one (BLAS sums a batch of 1
+    # in another order than a batch of 20, so compare like with like).
+    one, _ = loaded.predict(raw[3])
+    want1, _ = model.predict(venv.normalize_obs(raw[3]), deterministic=True)
+    assert one.shape == (4,)
+    np.testing.assert_array_equal(one, want1)
+    with pytest.raises(ValueError, match="shape"):
+        loaded.predict(raw[:, :5])
+
+
+def test_seeded_runs_reproduce_bit_for_bit(tmp_path):
+    a = train(smoke_config(tmp_path / "a", "sac", "wrench", timesteps=250))
+    b = train(smoke_config(tmp_path / "b", "sac", "wrench", timesteps=250))
+    assert a["timesteps"] == b["timesteps"]
+    pa = SB3Policy.load(tmp_path / "a" / "sac_wrench").model.policy.state_dict()
+    pb = SB3Policy.load(tmp_path / "b" / "sac_wrench").model.policy.state_dict()
+    assert pa.keys() == pb.keys()
+    for k in pa:
+        assert torch.equal(pa[k], pb[k]), k
+
+
+# ---------------------------------------------------------------------------- residual
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
+def test_residual_policy_starts_as_the_expert(tmp_path, algo):
+    """Zero mean action (the expert unchanged) and exploration std exp(log_std)."""
+    from baselines.sb3 import _algo_class
+    from train.trainer import sb3_kwargs
+
+    cfg = smoke_config(tmp_path, algo, "residual")
+    venv = build_vec_env(cfg, 1, 0, None, normalize_training=True, subproc=False)
+    model = _algo_class(algo)(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
+    init_residual_policy(model, log_std=-3.0)
+    obs = np.random.default_rng(1).uniform(-1, 1, (64,) + venv.observation_space.shape)
+    a, _ = model.predict(obs.astype(np.float32), deterministic=True)
+    np.testing.assert_array_equal(a, np.zeros_like(a))
+    if algo != "td3":  # TD3 explores with external noise, not a policy std
+        samples = np.stack([model.predict(obs[:1].astype(np.float32), deterministic=False)[0]
+                            for _ in range(400)])
+        # SAC squashes with tanh, which at std 0.05 changes the spread by < 0.3 %.
+        np.testing.assert_allclose(samples.std(axis=0).ravel(), np.exp(-3.0), rtol=0.15)
+        np.testing.assert_allclose(samples.mean(axis=0).ravel(), 0.0, atol=0.015)
+
+
+def test_residual_training_env_at_zero_action_flies_exactly_like_the_expert():
+    """What a freshly initialised residual policy sends (zeros) reproduces the flight loop
+    ``fly(task, "payload")``, an independent implementation of the expert's closed loop."""
+    from slungenv.evaluate import make_env
+    from slungenv.flight import fly
+
+    env = make_env(HOVER, obs_mode="state", action_mode="residual")
+    _, info = env.reset(seed=5)
+    xs = [info["truth"]["x_L"]]
+    while True:
+        _, _, term, trunc, info = env.step(np.zeros(4))
+        xs.append(info["truth"]["x_L"])
+        if term or trunc:
+            break
+    ref = fly(env.unwrapped.task, "payload", seed=5, progress=False)
+    n = len(ref.log["x_L"])
+    assert len(xs) == n + 1  # plus the state after the last step
+    np.testing.assert_array_equal(np.asarray(xs[:n]), ref.log["x_L"])
+    assert info["metrics"]["payload_rmse_m"] == ref.metrics["payload_rmse_m"]
+
+
+# ---------------------------------------------------------------------------- resume
+def test_resume_continues_steps_evaluations_and_replay_buffer(tmp_path):
+    cfg = smoke_config(tmp_path, "sac", "ctbr", timesteps=300, eval_freq=150, eval_episodes=1,
+                       checkpoint_freq=150)
+    train(cfg)
+    out = Path(cfg.out)
+    assert train_main(["--resume", "--out", str(out), "--timesteps", "450",
+                       "--no-progress"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["timesteps"] == 450
+    assert [(g["from_step"], g["to_step"]) for g in s["segments"]] == [(0, 300), (300, 450)]
+    with np.load(out / "eval" / "evaluations.npz") as d:
+        assert list(d["timesteps"]) == [150, 300, 450]
+    from stable_baselines3 import SAC
+
+    m = SAC.load(out / "checkpoints" / "last.zip")
+    m.load_replay_buffer(out / "checkpoints" / "last_replay_buffer.pkl")
+    assert m.replay_buffer.size() == 450  # the first segment's transitions were kept
+    with pytest.raises(ValueError, match="already holds a run"):
+        train(cfg)
