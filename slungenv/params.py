@@ -13,6 +13,7 @@ Units are SI throughout. Quaternions are MuJoCo's (w, x, y, z).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
@@ -202,12 +203,17 @@ class SystemParams:
         """
         return np.array([1.0, -1.0, 1.0, -1.0])
 
-    @property
+    @functools.cached_property
     def allocation_matrix(self) -> np.ndarray:
-        """Maps the 4 rotor thrusts to [f, Mx, My, Mz] (collective thrust, body moments)."""
+        """Maps the 4 rotor thrusts to [f, Mx, My, Mz] (collective thrust, body moments).
+
+        Read-only and computed once per instance (control loops read it at every step).
+        """
         r = self.rotor_positions
         c = self.yaw_torque_coeff
-        return np.vstack([np.ones(4), r[:, 1], -r[:, 0], -c * self.rotor_spin])
+        A = np.vstack([np.ones(4), r[:, 1], -r[:, 0], -c * self.rotor_spin])
+        A.setflags(write=False)
+        return A
 
     def replace(self, **changes: Any) -> SystemParams:
         """A validated copy with some fields changed."""
