@@ -243,12 +243,12 @@ def vector_env_rates(sizes: tuple[int, ...], env_steps: int, repeats: int,
 
 
 # ------------------------------------------------------------------------------------- (d)
-def expert_rtf(quick: bool, repeats: int, task_name: str = "waypoints",
+def expert_rtf(quick: bool, repeats: int, task_name: str = "hover",
                state_source: str = "ekf") -> dict[str, Any]:
     """Real-time factor of the expert closed loop (:func:`slungenv.flight.fly`, payload cascade).
 
-    The task is planned once, outside the timing (planning is section (e)); ``record=False``.
-    Real-time factor = simulated seconds / wall seconds.
+    The task is built once, outside the timing (planning is section (e)); ``record=False``.
+    Real-time factor = simulated seconds / wall seconds (up to a crash, if any: ``crashed``).
     """
     from slungenv import flight
     from slungenv.envs.base import SlungEnv
