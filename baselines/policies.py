@@ -40,6 +40,19 @@ from slungenv.control.attitude import ControlOutput
 from slungenv.envs.observation import rotation_from_6d
 from slungenv.state import SlungState
 
+_ENV_ATTRIBUTES = ("nominal_params", "control_dt", "action_mode", "action_scaling", "obs_layout",
+                   "reference_point", "elapsed_steps")
+
+
+def _slung_env(env: Any, who: str) -> Any:
+    """The unwrapped slungenv env, or TypeError naming the missing attribute."""
+    u = getattr(env, "unwrapped", env)
+    for name in _ENV_ATTRIBUTES:
+        if not hasattr(u, name):
+            raise TypeError(f"{who} needs a slungenv env; {type(u).__name__} has no attribute "
+                            f"{name!r}")
+    return u
+
 
 class _ControllerPolicy:
     """A controller behind the SB3 ``predict`` interface (module docstring)."""
@@ -47,12 +60,7 @@ class _ControllerPolicy:
     supports_residual = False
 
     def __init__(self, env: Any, controller: Any) -> None:
-        u = getattr(env, "unwrapped", env)
-        for name in ("nominal_params", "control_dt", "action_mode", "action_scaling",
-                     "obs_layout", "reference_point", "elapsed_steps"):
-            if not hasattr(u, name):
-                raise TypeError(f"{type(self).__name__} needs a slungenv env; "
-                                f"{type(u).__name__} has no attribute {name!r}")
+        u = _slung_env(env, type(self).__name__)
         if u.action_mode == "residual" and not self.supports_residual:
             raise ValueError(f"{type(self).__name__} has no residual form: it is not a correction "
                              "of the expert; use action_mode 'motors', 'ctbr' or 'wrench'")
@@ -154,7 +162,7 @@ class ExpertPolicy(_ControllerPolicy):
     supports_residual = True
 
     def __init__(self, env: Any, gains: Any = None) -> None:
-        u = getattr(env, "unwrapped", env)
+        u = _slung_env(env, type(self).__name__)
         super().__init__(env, PayloadController(u.nominal_params, gains))
 
     def _action(self, vec: np.ndarray) -> np.ndarray:
@@ -173,7 +181,7 @@ class QuadBaselinePolicy(_ControllerPolicy):
     """
 
     def __init__(self, env: Any, gains: Any = None) -> None:
-        u = getattr(env, "unwrapped", env)
+        u = _slung_env(env, type(self).__name__)
         super().__init__(env, QuadrotorController(u.nominal_params, gains))
 
 

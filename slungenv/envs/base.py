@@ -15,6 +15,8 @@ end and arguments.
 from __future__ import annotations
 
 import math
+import os
+import sys
 from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import replace
@@ -138,9 +140,12 @@ COMMON_DOC = """
     * ``reward_weights``: overrides of :class:`slungenv.envs.reward.RewardWeights` fields.
     * ``params``: the nominal vehicle (:class:`slungenv.params.SystemParams`).
 
-    Documented attributes (what :mod:`baselines.policies` may read): ``nominal_params``,
-    ``task``, ``control_dt``, ``time``, ``elapsed_steps``, ``action_scaling``,
-    ``obs_layout``, ``reference_point()``, and ``expert_output`` (residual mode).
+    Documented attributes: ``nominal_params`` (what controllers, estimator and action scaling
+    assume), ``params`` (this episode's physics), ``task``, ``control_dt``, ``time``,
+    ``elapsed_steps``, ``action_scaling``, ``obs_layout``, ``reference_point()``,
+    ``expert_output`` (residual mode), ``state_source`` (the flight state source),
+    ``sensor_seed``, ``draw`` (the randomisation), ``sim`` (the simulator), and
+    ``episode_metrics()``. :mod:`baselines.policies` reads only the first few (its docstring).
 
     ## Version History
 
@@ -267,7 +272,7 @@ class SlungEnv(gym.Env):
             self.observation_space = vec_space
 
         self._source_name = STATE_SOURCE_OF_MODE[self.obs_mode]
-        self._make_source()  # fails early when the source is not available
+        self.state_source = self._make_source()  # fails early when it is not available
         self.expert = PayloadController(params) if self.action_mode == "residual" else None
         self._task_cache = _TASK_CACHE  # the process-wide cache (keys hold the env's arguments)
         self.task: Task | None = None
@@ -372,10 +377,9 @@ class SlungEnv(gym.Env):
             self.draw, self.params = None, self.nominal_params
         self.sensor_seed = int(seed) if seed is not None else int(self.np_random.integers(2**63))
         sim = self._world(self.task, self.params)
-        self._truth = sim.reset(self.task.start)
-        self._source = self._make_source()
-        self._configure_source(self._source)
-        self._source.reset(sim, self.task, np.random.default_rng(self.sensor_seed))
+        self._truth = sim.reset(self._start_state())
+        self._configure_source(self.state_source)
+        self.state_source.reset(sim, self.task, np.random.default_rng(self.sensor_seed))
         if self.expert is not None:
             self.expert.reset()
         self.rate_loop.reset()
@@ -394,6 +398,15 @@ class SlungEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return obs, info
+
+    def _start_state(self) -> SlungState:
+        """The task's start; with a randomised cable the same payload state and cable
+        direction, the quadrotor moved to keep the cable taut at the drawn length."""
+        s = self.task.start
+        if self.params is self.nominal_params:
+            return s
+        return SlungState.from_payload(self.params, s.x_L, s.v_L, s.p, s.p_dot, s.R, s.Omega,
+                                       t=s.t)
 
     def _configure_source(self, source: Any) -> None:
         """Hook for sources with options (image size, noise scale under randomisation)."""
@@ -414,7 +427,7 @@ class SlungEnv(gym.Env):
         k = self.elapsed_steps
         t = k * self.control_dt
         truth = self._truth
-        est = self._source(self.sim, truth, self._last, t)
+        est = self.state_source(self.sim, truth, self._last, t)
         self._est = est
         ref = self._ref
         if self.expert is not None:
@@ -669,11 +682,16 @@ class SlungEnv(gym.Env):
         if self._viewer is None:
             import mujoco.viewer
 
+            # Without a display GLFW cannot start and MuJoCo then ends the process: check first.
+            if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                         or os.environ.get("WAYLAND_DISPLAY")):
+                raise RuntimeError("render_mode='human' needs a display for mujoco.viewer (no "
+                                   "DISPLAY or WAYLAND_DISPLAY set); use render_mode='rgb_array'")
             try:
                 self._viewer = mujoco.viewer.launch_passive(self.sim.model, self.sim.data)
-            except Exception as exc:  # no display, no GLFW: say so instead of a bare GL error
-                raise RuntimeError(f"render_mode='human' needs a display for mujoco.viewer "
-                                   f"({exc}); use render_mode='rgb_array' instead") from exc
+            except Exception as exc:  # e.g. macOS outside mjpython
+                raise RuntimeError(f"render_mode='human' could not open mujoco.viewer ({exc}); "
+                                   "use render_mode='rgb_array' instead") from exc
         self._viewer.sync()
         return None
 

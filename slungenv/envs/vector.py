@@ -27,6 +27,15 @@ Infos (``info_mode``): ``"minimal"`` (default) gives, per world, ``t``, ``task_s
 (with its ``_metrics`` mask); ``"full"`` merges every key of the single env's info the way
 Gymnasium's vector envs do (nested dicts become dicts of arrays), at a cost per key and world.
 
+Processes (``workers=W``): the worlds are split into W contiguous blocks, each stepped by an
+in-process vector env in its own process (``spawn``), the parent sending the actions and merging
+the results, so a step runs the blocks in parallel on W cores. Every world still runs the single
+env's code with its own seed, so the results are the same (bitwise) for any W. The per-world
+Python work (sensors, estimator, controllers) is what a step costs, so this is the way to use
+more cores; with ``workers=1`` (default) everything stays in the calling process. As with any
+``spawn`` multiprocessing, a script creating one with ``workers > 1`` needs the
+``if __name__ == "__main__":`` guard.
+
 stable-baselines3: :class:`SB3VecEnv` adapts a :class:`SlungVectorEnv` to SB3's ``VecEnv``
 interface (``terminal_observation`` in the infos, ``TimeLimit.truncated``), see its docstring.
 """
@@ -73,8 +82,13 @@ class SlungVectorEnv(VectorEnv):
         info_mode: ``"minimal"`` or ``"full"`` (module docstring).
         max_episode_steps: truncate after this many steps, as ``gym.make``'s TimeLimit does
             (``make_vec`` passes the registered value; None or -1: the env's own duration only).
+        workers: number of processes the worlds are split over (contiguous blocks, module
+            docstring); 1 steps them in this process.
         **env_kwargs: the single env's arguments (``obs_mode``, ``action_mode``, ...), the same
             for every world.
+
+    Attributes:
+        envs: the worlds (the single env's class), in this process only (``workers=1``).
     """
 
     env_id: ClassVar[str] = ""
@@ -82,7 +96,7 @@ class SlungVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, *, env_id: str | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  info_mode: str = "minimal", max_episode_steps: int | None = None,
-                 **env_kwargs: Any) -> None:
+                 workers: int = 1, **env_kwargs: Any) -> None:
         super().__init__()
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
                 or num_envs < 1:
@@ -106,11 +120,26 @@ class SlungVectorEnv(VectorEnv):
             self.max_episode_steps: int | None = int(max_episode_steps)
         else:
             self.max_episode_steps = None
+        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) \
+                or not 1 <= workers <= num_envs:
+            raise ValueError(f"workers must be an integer in [1, num_envs={num_envs}], got "
+                             f"{workers!r}")
         self.env_id = env_id
+        self.workers = int(workers)
         cls = _env_class(env_id)
         self.num_envs = int(num_envs)
-        first = cls(**env_kwargs)
-        self.envs: list[SlungEnv] = [first] + [cls(**env_kwargs) for _ in range(self.num_envs - 1)]
+        self._shards: list[_Shard] = []
+        if self.workers > 1:
+            sizes = [len(b) for b in np.array_split(np.arange(self.num_envs), self.workers)]
+            common = dict(env_id=env_id, autoreset_mode=self.autoreset_mode, info_mode=info_mode,
+                          max_episode_steps=self.max_episode_steps, **env_kwargs)
+            self._shards = [_Shard(k, common) for k in sizes]
+            self._bounds = np.cumsum([0, *sizes])
+            self.envs = []
+            first = cls(**env_kwargs)  # spaces and metadata (never stepped)
+        else:
+            first = cls(**env_kwargs)
+            self.envs = [first] + [cls(**env_kwargs) for _ in range(self.num_envs - 1)]
         self.metadata = dict(first.metadata)
         self.metadata["autoreset_mode"] = self.autoreset_mode
         self.render_mode = first.render_mode
@@ -119,6 +148,8 @@ class SlungVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._dict_obs = isinstance(self.single_observation_space, gym.spaces.Dict)
+        if self._shards:
+            first.close()
         self._steps = np.zeros(self.num_envs, dtype=np.int64)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._needs_reset = np.ones(self.num_envs, dtype=bool)
@@ -191,6 +222,8 @@ class SlungVectorEnv(VectorEnv):
             if mask.shape != (self.num_envs,) or mask.dtype != np.bool_ or not mask.any():
                 raise ValueError(f"options['reset_mask'] must be a bool array of shape "
                                  f"({self.num_envs},) with a True entry, got {mask!r}")
+        if self._shards:
+            return self._reset_shards(seeds, mask, opts)
         if not hasattr(self, "_obs"):
             self._obs = self._empty_obs()
         infos: dict[str, Any] = {}
@@ -213,6 +246,8 @@ class SlungVectorEnv(VectorEnv):
         if not hasattr(self, "_obs"):
             raise RuntimeError("call reset() before step()")
         a = self._actions(actions)
+        if self._shards:
+            return self._step_shards(a)
         n = self.num_envs
         rewards = np.zeros(n, dtype=np.float64)
         terms = np.zeros(n, dtype=bool)
@@ -259,30 +294,240 @@ class SlungVectorEnv(VectorEnv):
         if self.render_mode is None:
             gym.logger.warn("render() without a render_mode; pass render_mode='rgb_array'")
             return None
+        if self._shards:
+            return tuple(f for part in self._gather("render") for f in part)
         return tuple(env.render() for env in self.envs)
 
     def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
         """Call a method (or read an attribute) of every world; results in world order."""
-        out = []
-        for env in self.envs:
-            attr = getattr(env, name)
-            out.append(attr(*args, **kwargs) if callable(attr) else attr)
-        return tuple(out)
+        return tuple(self.call_worlds(None, name, *args, **kwargs))
 
     def get_attr(self, name: str) -> tuple[Any, ...]:
-        return tuple(getattr(env, name) for env in self.envs)
+        return tuple(self.call_worlds(None, "__getattribute__", name))
 
     def set_attr(self, name: str, values: Any) -> None:
         if not isinstance(values, (list, tuple)):
             values = [values] * self.num_envs
         if len(values) != self.num_envs:
             raise ValueError(f"set_attr: {len(values)} values for {self.num_envs} worlds")
-        for env, v in zip(self.envs, values, strict=True):
-            setattr(env, name, v)
+        self.set_worlds(range(self.num_envs), name, list(values))
+
+    def call_worlds(self, indices: Sequence[int] | None, name: str, *args: Any,
+                    **kwargs: Any) -> list[Any]:
+        """:meth:`call` on the worlds ``indices`` (None: all), results in that order."""
+        idx = list(range(self.num_envs)) if indices is None else [int(i) for i in indices]
+        if not self._shards:
+            out = []
+            for i in idx:
+                attr = getattr(self.envs[i], name)
+                out.append(attr(*args, **kwargs) if callable(attr) else attr)
+            return out
+        by_shard = self._split(idx)
+        for shard, local in zip(self._shards, by_shard, strict=True):
+            if local:
+                shard.send("call", local, name, args, kwargs)
+        used = [k for k, local in enumerate(by_shard) if local]
+        parts = dict(zip(used, _results([self._shards[k].recv_raw() for k in used]),
+                         strict=True))
+        pos = {k: 0 for k in parts}
+        out = []
+        for i in idx:  # back into the caller's order
+            k = int(np.searchsorted(self._bounds, i, side="right")) - 1
+            out.append(parts[k][pos[k]])
+            pos[k] += 1
+        return out
+
+    def set_worlds(self, indices: Sequence[int], name: str, values: Sequence[Any]) -> None:
+        """Set attribute ``name`` of world ``indices[j]`` to ``values[j]``."""
+        idx = [int(i) for i in indices]
+        if not self._shards:
+            for i, v in zip(idx, values, strict=True):
+                setattr(self.envs[i], name, v)
+            return
+        val = dict(zip(idx, values, strict=True))
+        by_shard = self._split(idx)
+        for shard, local, lo in zip(self._shards, by_shard, self._bounds, strict=False):
+            if local:
+                shard.send("set", local, name, [val[lo + j] for j in local])
+        _results([shard.recv_raw() for shard, local in zip(self._shards, by_shard, strict=True)
+                  if local])
 
     def close_extras(self, **kwargs: Any) -> None:
+        for shard in self._shards:
+            shard.close()
         for env in self.envs:
             env.close()
+
+    # ------------------------------------------------------------------ worker processes
+    def _split(self, idx: list[int]) -> list[list[int]]:
+        """World indices -> per-shard local indices."""
+        out: list[list[int]] = [[] for _ in self._shards]
+        for i in idx:
+            if not 0 <= i < self.num_envs:
+                raise IndexError(f"world index {i} out of range for {self.num_envs} worlds")
+            k = int(np.searchsorted(self._bounds, i, side="right")) - 1
+            out[k].append(i - int(self._bounds[k]))
+        return out
+
+    def _gather(self, cmd: str, per_shard: list[tuple] | None = None) -> list[Any]:
+        for k, shard in enumerate(self._shards):
+            shard.send(cmd, *(per_shard[k] if per_shard is not None else ()))
+        return _results([shard.recv_raw() for shard in self._shards])
+
+    def _merge(self, parts: list[tuple[Any, dict[str, Any]]]) -> tuple[Any, dict[str, Any]]:
+        """Concatenate the shards' observations, merge their vector infos (world offsets)."""
+        if self._dict_obs:
+            obs = {k: np.concatenate([p[0][k] for p in parts]) for k in parts[0][0]}
+        else:
+            obs = np.concatenate([p[0] for p in parts])
+        infos: dict[str, Any] = {}
+        for (_, info), lo in zip(parts, self._bounds, strict=False):
+            _merge_info(infos, info, int(lo), self.num_envs)
+        return obs, infos
+
+    def _reset_shards(self, seeds: list[int | None], mask: np.ndarray,
+                      opts: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+        args = []
+        for k in range(len(self._shards)):
+            lo, hi = int(self._bounds[k]), int(self._bounds[k + 1])
+            m = mask[lo:hi]
+            o = dict(opts, reset_mask=m) if m.any() and not m.all() else (opts or None)
+            args.append((seeds[lo:hi], o if m.any() else "skip"))
+        parts = self._gather("reset", args)
+        obs, infos = self._merge(parts)
+        self._obs = obs
+        return obs, infos
+
+    def _step_shards(self, a: np.ndarray) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray,
+                                                   dict[str, Any]]:
+        b = self._bounds
+        parts = self._gather("step", [(a[b[k]:b[k + 1]],) for k in range(len(self._shards))])
+        obs, infos = self._merge([(p[0], p[4]) for p in parts])
+        self._obs = obs
+        r = np.concatenate([p[1] for p in parts])
+        te = np.concatenate([p[2] for p in parts])
+        tr = np.concatenate([p[3] for p in parts])
+        return obs, r, te, tr, infos
+
+
+def _merge_info(out: dict[str, Any], part: dict[str, Any], lo: int, n: int) -> None:
+    """Write a shard's vector info (its worlds from ``lo``) into the full vector info ``out``.
+
+    Same layout as Gymnasium's ``VectorEnv._add_info``: each key an array over all worlds with
+    its ``_key`` mask, nested dicts merged key by key.
+    """
+    for k, v in part.items():
+        if k.startswith("_"):
+            continue
+        mask = np.asarray(part.get("_" + k, True), dtype=bool)
+        if isinstance(v, dict):
+            m = len(mask) if mask.ndim else 0
+            _merge_info(out.setdefault(k, {}), v, lo, n)
+        else:
+            v = np.asarray(v)
+            m = len(v)
+            if k not in out:
+                out[k] = np.zeros((n, *v.shape[1:]), dtype=v.dtype)
+            elif out[k].dtype != v.dtype:
+                kinds = (out[k].dtype, v.dtype)
+                out[k] = out[k].astype(object if np.dtype(object) in kinds
+                                       else np.result_type(*kinds))
+            out[k][lo:lo + m] = v
+        if "_" + k not in out:
+            out["_" + k] = np.zeros(n, dtype=bool)
+        out["_" + k][lo:lo + m] = mask
+
+
+def _worker_main(conn: Any, num_envs: int, kwargs: dict[str, Any]) -> None:
+    """A worker process: an in-process :class:`SlungVectorEnv` driven over a pipe."""
+    try:
+        venv = SlungVectorEnv(num_envs, workers=1, **kwargs)
+    except BaseException as exc:  # report construction errors to the parent
+        conn.send(("error", exc))
+        return
+    conn.send(("ok", None))
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            break
+        cmd, args = msg[0], msg[1:]
+        try:
+            if cmd == "close":
+                venv.close()
+                conn.send(("ok", None))
+                break
+            if cmd == "step":
+                out: Any = venv.step(args[0])
+            elif cmd == "reset":
+                seeds, opts = args
+                out = (venv._copy_obs(), {}) if isinstance(opts, str) else \
+                    venv.reset(seed=list(seeds), options=opts)
+            elif cmd == "call":
+                local, name, cargs, ckw = args
+                out = venv.call_worlds(local, name, *cargs, **ckw)
+            elif cmd == "set":
+                local, name, values = args
+                venv.set_worlds(local, name, values)
+                out = None
+            elif cmd == "render":
+                out = venv.render()
+            else:
+                raise ValueError(f"unknown worker command {cmd!r}")
+            conn.send(("ok", out))
+        except BaseException as exc:
+            conn.send(("error", exc))
+
+
+def _results(replies: list[tuple[str, Any]]) -> list[Any]:
+    """Payloads of the workers' replies; the first error is raised once all were read (so no
+    reply is left in a pipe to be taken for the next command's)."""
+    for status, payload in replies:
+        if status == "error":
+            raise payload
+    return [payload for _, payload in replies]
+
+
+class _Shard:
+    """One worker process holding a contiguous block of worlds."""
+
+    def __init__(self, num_envs: int, kwargs: dict[str, Any]) -> None:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")  # fork is unsafe with MuJoCo's GL contexts and threads
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker_main, args=(child, num_envs, kwargs), daemon=True)
+        self.proc.start()
+        child.close()
+        try:
+            self.recv()  # construction finished (or its error raised here)
+        except EOFError as exc:
+            self.proc.join(timeout=10)
+            raise RuntimeError(
+                "a SlungVectorEnv worker process exited during start-up (see its error above); "
+                "a script that creates one with workers > 1 needs the multiprocessing guard "
+                "`if __name__ == '__main__':`") from exc
+
+    def send(self, cmd: str, *args: Any) -> None:
+        self.conn.send((cmd, *args))
+
+    def recv_raw(self) -> tuple[str, Any]:
+        return self.conn.recv()
+
+    def recv(self) -> Any:
+        return _results([self.recv_raw()])[0]
+
+    def close(self) -> None:
+        if self.proc.is_alive():
+            try:
+                self.send("close")
+                self.recv()
+            except (EOFError, BrokenPipeError, OSError):
+                pass
+            self.proc.join(timeout=10)
+            if self.proc.is_alive():
+                self.proc.terminate()
+        self.conn.close()
 
 
 class HoverVectorEnv(SlungVectorEnv):
@@ -409,23 +654,22 @@ def _sb3_class() -> type:
             frames = self.venv.render()
             return list(frames) if frames is not None else [None] * self.num_envs
 
-        def _targets(self, indices: Any) -> list[SlungEnv]:
-            return [self.venv.envs[i] for i in self._get_indices(indices)]
-
         def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-            return [getattr(e, attr_name) for e in self._targets(indices)]
+            return self.venv.call_worlds(list(self._get_indices(indices)), "__getattribute__",
+                                         attr_name)
 
         def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-            for e in self._targets(indices):
-                setattr(e, attr_name, value)
+            idx = list(self._get_indices(indices))
+            self.venv.set_worlds(idx, attr_name, [value] * len(idx))
 
         def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
                        **method_kwargs: Any) -> list[Any]:
-            return [getattr(e, method_name)(*method_args, **method_kwargs)
-                    for e in self._targets(indices)]
+            return self.venv.call_worlds(list(self._get_indices(indices)), method_name,
+                                         *method_args, **method_kwargs)
 
         def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-            return [isinstance(e, wrapper_class) for e in self._targets(indices)]
+            # The worlds are the env classes themselves: no wrappers.
+            return [False for _ in self._get_indices(indices)]
 
     SB3VecEnv.__module__ = __name__
     SB3VecEnv.__qualname__ = "SB3VecEnv"

@@ -1,0 +1,545 @@
+"""The Gymnasium environments: registration, episode ends, determinism, reward bookkeeping,
+observation bounds and content, action maps, the fly-identical loop, vectorisation."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from dataclasses import fields
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import slungenv
+from slungenv.control.allocation import allocation_inverse
+from slungenv.envs import ENV_IDS, register_envs
+from slungenv.envs.actions import ACTION_MODES, CTBR_MAX_RATE, moment_limits
+from slungenv.envs.base import OBS_MODES
+from slungenv.envs.episode import EPISODE_SECONDS, EPISODE_STEPS, MIN_HOLD_S
+from slungenv.envs.observation import ObsLayout, build_observation
+from slungenv.envs.randomization import RandomizationRanges
+from slungenv.envs.reward import REWARD_TERMS, RewardWeights
+from slungenv.flight import fly
+from slungenv.model import PAYLOAD_BODY, QUAD_BODY
+from slungenv.params import DEFAULT_PARAMS
+from slungenv.sim import Simulator
+from slungenv.state import SlungState
+from slungenv.tasks import make_task
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _run(code: str) -> str:
+    """Run ``code`` in a fresh interpreter (nothing imported yet) and return its stdout."""
+    env = {**os.environ, "PYTHONPATH": ROOT, "MUJOCO_GL": "egl"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         timeout=120, check=True)
+    return out.stdout
+
+
+def _make(env_id: str = "slungenv/Hover-v0", **kw):
+    kw.setdefault("obs_mode", "state")
+    return gym.make(env_id, **kw)
+
+
+def _rollout(env, actions, seed: int):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    rewards = []
+    for a in actions:
+        obs, r, term, trunc, _ = env.step(a)
+        out.append(obs)
+        rewards.append(r)
+        if term or trunc:
+            break
+    return out, rewards
+
+
+# ------------------------------------------------------------------------------ registration
+def test_registered_on_import_without_building_models() -> None:
+    res = json.loads(_run(
+        "import sys, json, gymnasium as gym, slungenv\n"
+        "ids = sorted(k for k in gym.registry if k.startswith('slungenv/'))\n"
+        "steps = {k: gym.registry[k].max_episode_steps for k in ids}\n"
+        "print(json.dumps({'ids': ids, 'steps': steps, 'mujoco': 'mujoco' in sys.modules}))"))
+    assert res["ids"] == sorted(ENV_IDS)
+    assert res["steps"] == EPISODE_STEPS
+    assert not res["mujoco"], "import slungenv must stay cheap (no MuJoCo, no model)"
+
+
+def test_gymnasium_ignores_entry_points_and_module_prefix_works() -> None:
+    """Gymnasium 1.4 does not load the ``gymnasium.envs`` entry-point group (plugins were removed
+    in 1.0), so the ids exist only after importing slungenv, or via ``"slungenv:<id>"``."""
+    res = json.loads(_run(
+        "import json, importlib.metadata as md, gymnasium as gym\n"
+        "before = [k for k in gym.registry if k.startswith('slungenv/')]\n"
+        "eps = [e.value for e in md.entry_points(group='gymnasium.envs') if e.name == 'slungenv']\n"
+        "env = gym.make('slungenv:slungenv/Hover-v0', obs_mode='state')\n"
+        "obs, _ = env.reset(seed=0)\n"
+        "print(json.dumps({'before': before, 'eps': eps, 'n': int(obs.shape[0])}))"))
+    assert res["before"] == []
+    assert res["eps"] == ["slungenv.envs:register_envs"]
+    assert res["n"] == ObsLayout(5, 4).size
+
+
+def test_register_envs_is_idempotent(recwarn: pytest.WarningsRecorder) -> None:
+    register_envs()
+    register_envs()
+    assert not [w for w in recwarn if "Overriding" in str(w.message)]
+    for env_id, entry in ENV_IDS.items():
+        assert gym.registry[env_id].entry_point == entry
+
+
+def test_episode_lengths_fit_the_tasks() -> None:
+    for env_id, seconds in EPISODE_SECONDS.items():
+        assert EPISODE_STEPS[env_id] == round(100 * seconds)
+    for name, env_id in (("swing", "slungenv/Swing-v0"), ("window", "slungenv/Window-v0")):
+        plan = make_task(name).trajectory.duration
+        assert plan + MIN_HOLD_S <= EPISODE_SECONDS[env_id]
+    assert make_task("hover").duration <= EPISODE_SECONDS["slungenv/Hover-v0"]
+
+
+# ------------------------------------------------------------------------------ episode ends
+def test_time_limit_truncates_with_metrics() -> None:
+    env = _make(action_mode="residual")
+    env.reset(seed=0)
+    n = 0
+    while True:
+        _, _, term, trunc, info = env.step(np.zeros(4))
+        n += 1
+        if term or trunc:
+            break
+    assert (n, term, trunc) == (EPISODE_STEPS["slungenv/Hover-v0"], False, True)
+    m = info["metrics"]
+    assert m["crashed"] is False and m["success"] is True
+    assert math.isclose(m["flown_s"], EPISODE_SECONDS["slungenv/Hover-v0"], abs_tol=1e-9)
+
+
+def test_other_control_rate_truncates_itself_at_the_same_time() -> None:
+    env = _make(action_mode="residual", control_freq=50.0, max_episode_steps=-1)
+    env.reset(seed=0)
+    n = 0
+    while True:
+        _, _, term, trunc, info = env.step(np.zeros(4))
+        n += 1
+        if term or trunc:
+            break
+    assert (n, trunc) == (250, True)
+    assert info["metrics"]["control_freq"] == 50.0
+
+
+def test_crash_terminates_with_reason_and_penalty() -> None:
+    env = _make(action_mode="motors")
+    env.reset(seed=0)
+    low = -np.ones(4)  # every rotor at thrust_min: it falls
+    for _ in range(200):
+        _, r, term, trunc, info = env.step(low)
+        if term or trunc:
+            break
+    assert term and not trunc
+    assert info["crash_reason"].startswith("contact") and "floor" in info["crash_reason"]
+    assert info["reward_crash"] == -RewardWeights().crash
+    assert info["metrics"]["crashed"] and info["metrics"]["crash_reason"] == info["crash_reason"]
+    with pytest.raises(RuntimeError, match="reset"):
+        env.unwrapped.step(low)
+
+
+# ------------------------------------------------------------------------------ determinism
+@pytest.mark.parametrize("obs_mode,randomize", [("state", False), ("ekf", False), ("ekf", True)])
+def test_same_seed_same_actions_bitwise_equal(obs_mode: str, randomize: bool) -> None:
+    rng = np.random.default_rng(7)
+    actions = rng.uniform(-0.3, 0.3, size=(150, 4)).astype(np.float32)
+    kw = dict(obs_mode=obs_mode, action_mode="residual", randomize=randomize)
+    a, ra = _rollout(_make(**kw), actions, seed=11)
+    b, rb = _rollout(_make(**kw), actions, seed=11)
+    assert len(a) == len(b) > 50
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x, y)
+    assert ra == rb
+    env = _make(**kw)  # the same env re-seeded reproduces itself too
+    c, rc = _rollout(env, actions, seed=11)
+    _rollout(env, actions[:20], seed=3)
+    d, rd = _rollout(env, actions, seed=11)
+    assert rc == rd == ra
+    assert all(np.array_equal(x, y) for x, y in zip(c, d, strict=True))
+
+
+def test_different_seeds_give_different_episodes() -> None:
+    env = _make()
+    o1, i1 = env.reset(seed=1)
+    o2, i2 = env.reset(seed=2)
+    assert i1["task_seed"] != i2["task_seed"]  # task_seed=None: drawn from np_random
+    assert not np.array_equal(o1, o2)  # another swing direction
+    env = _make(task_seed=5)
+    _, i3 = env.reset(seed=1)
+    _, i4 = env.reset(seed=2)
+    assert i3["task_seed"] == i4["task_seed"] == 5
+
+
+def test_construction_does_not_depend_on_a_seed() -> None:
+    a, b = _make().unwrapped, _make().unwrapped
+    assert a.observation_space == b.observation_space and a.action_space == b.action_space
+    assert a.task is None  # nothing random happens before reset(seed=...)
+
+
+# ------------------------------------------------------------------------------ reward
+def test_reward_is_the_sum_of_its_terms() -> None:
+    env = _make("slungenv/Swing-v0", action_mode="residual")
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    seen = {name: 0.0 for name in REWARD_TERMS}
+    for _ in range(300):
+        _, r, term, trunc, info = env.step(rng.uniform(-1, 1, 4))
+        terms = [info[f"reward_{name}"] for name in REWARD_TERMS]
+        total = 0.0
+        for v in terms:
+            total += v
+        assert r == total
+        assert math.isclose(r, math.fsum(terms), rel_tol=0, abs_tol=1e-12)
+        assert info["reward_tracking"] >= 0 and info["reward_waypoint"] >= 0
+        for name in ("effort", "smoothness", "swing", "slack", "crash"):
+            assert info[f"reward_{name}"] <= 0
+        for name in REWARD_TERMS:
+            seen[name] = max(seen[name], abs(info[f"reward_{name}"]))
+        if term or trunc:
+            env.reset()
+    assert seen["tracking"] > 0 and seen["effort"] > 0 and seen["smoothness"] > 0
+
+
+def test_waypoint_bonus_once_per_waypoint_in_order() -> None:
+    env = _make("slungenv/Swing-v0", action_mode="residual")
+    env.reset(seed=0)
+    bonus, n_wp = 0.0, len(env.unwrapped.task.trajectory.waypoints) - 1
+    while True:
+        _, _, term, trunc, info = env.step(np.zeros(4))
+        bonus += info["reward_waypoint"]
+        if term or trunc:
+            break
+    assert bonus == pytest.approx(n_wp * RewardWeights().waypoint)  # the expert passes them all
+
+
+def test_reward_weights_validation() -> None:
+    with pytest.raises(ValueError, match="unknown reward weights.*valid"):
+        _make(reward_weights={"trackng": 1.0})
+    with pytest.raises(ValueError, match="tracking_scale"):
+        RewardWeights(tracking_scale=0.0)
+    env = _make(reward_weights={"effort": 0.0, "smoothness": 0.0}, action_mode="motors")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.ones(4))
+    assert info["reward_effort"] == 0.0 and info["reward_smoothness"] == 0.0
+
+
+# ------------------------------------------------------------------------------ observation
+@pytest.mark.parametrize("action_mode", ACTION_MODES)
+def test_observations_stay_in_the_space_over_random_rollouts(action_mode: str) -> None:
+    env = _make("slungenv/Swing-v0", action_mode=action_mode)
+    space = env.observation_space
+    rng = np.random.default_rng(1)
+    obs, _ = env.reset(seed=0)
+    episodes = 0
+    for _ in range(1500):
+        a = rng.uniform(-1.2, 1.2, 4)  # beyond the bounds: clipped
+        obs, _, term, trunc, _ = env.step(a)
+        assert obs.dtype == np.float32 and space.contains(obs), obs
+        if term or trunc:
+            episodes += 1
+            obs, _ = env.reset()
+            assert space.contains(obs)
+    assert episodes >= 2 or action_mode == "residual"
+
+
+def test_observation_builder_clips_to_the_declared_bounds() -> None:
+    L = ObsLayout(3, 4)
+    big = np.full(3, 1e6)
+    R = np.full((3, 3), 5.0)
+    obs = build_observation(L, big, -big, big, R, big, big, big, np.zeros(3),
+                            np.zeros(3), -big, np.zeros((3, 3)), np.full(4, 7.0))
+    assert np.all(obs <= L.high) and np.all(obs >= L.low)
+    assert np.all(np.abs(obs) == L.high)  # every entry was out of bounds and now sits on one
+    # batched call gives the row-wise result
+    B = build_observation(L, np.stack([big, big]), np.stack([-big, -big]), np.stack([big, big]),
+                          np.stack([R] * 2), np.stack([big] * 2), np.stack([big] * 2),
+                          np.stack([big] * 2), np.zeros((2, 3)), np.zeros((2, 3)),
+                          np.stack([-big] * 2), np.zeros((2, 3, 3)), np.full((2, 4), 7.0))
+    assert np.array_equal(B[0], obs) and np.array_equal(B[1], obs)
+
+
+def test_state_observation_is_the_truth_in_the_documented_layout() -> None:
+    env = _make("slungenv/Swing-v0", action_mode="residual", ref_samples=3, ref_spacing=0.05)
+    u = env.unwrapped
+    L = u.obs_layout
+    env.reset(seed=0)
+    prev = np.zeros(4)
+    for k in range(120):
+        a = np.full(4, 0.01 * (k % 5))
+        obs, _, _, _, info = env.step(a)
+        T, ref = info["truth"], info["reference"]
+        k1 = u.elapsed_steps
+        ahead = np.array([u.task.flat(min((k1 + j * 5) * u.control_dt, u.task.duration)).x_L
+                          for j in (1, 2, 3)])
+        expect = {
+            "payload_pos_error": T["x_L"] - ref["x_L"], "payload_vel_error": T["v_L"] - ref["v_L"],
+            "ref_acc": ref["a_L"], "quad_vel": T["v_Q"], "rot_col1": T["R"][:, 0],
+            "rot_col2": T["R"][:, 1], "body_rate": T["Omega"], "cable_dir": T["p"],
+            "cable_rate": T["p_dot"], "ref_ahead": (ahead - T["x_L"]).reshape(-1),
+            "prev_action": a,
+        }
+        for name, v in expect.items():
+            np.testing.assert_allclose(obs[L[name].slice], v, rtol=1e-6, atol=2e-6, err_msg=name)
+        assert np.allclose(ref["x_L"], u.task.flat(k1 * u.control_dt).x_L, atol=1e-12)
+        prev = a
+    del prev
+
+
+def test_documented_table_matches_the_layout() -> None:
+    doc = type(_make().unwrapped).__doc__
+    L = ObsLayout(5, 4)
+    for f in L.fields:
+        assert f.name in doc
+    start = {f.name: f.start for f in L.fields}
+    assert start["payload_pos_error"] == 0 and start["ref_ahead"] == 27
+    assert start["prev_action"] == 27 + 15 and L.size == 31 + 3 * 5
+    for section in ("## Action Space", "## Observation Space", "## Rewards", "## Starting State",
+                    "## Episode End", "## Arguments", "## Version History"):
+        assert section in doc
+
+
+# ------------------------------------------------------------------------------ actions
+@pytest.mark.parametrize("bad", [[np.nan, 0, 0, 0], [0, np.inf, 0, 0], [0, 0, 0], np.zeros((2, 4)),
+                                 "x"])
+def test_bad_actions_raise(bad: object) -> None:
+    env = _make().unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(bad)
+
+
+def test_motor_and_wrench_maps() -> None:
+    P = DEFAULT_PARAMS
+    env = _make(action_mode="motors").unwrapped
+    env.reset(seed=0)
+    env.step(np.array([-1.0, 1.0, 0.0, 1.5]))
+    np.testing.assert_allclose(env.sim.data.ctrl,
+                               [P.thrust_min, P.thrust_max, 0.5 * (P.thrust_min + P.thrust_max),
+                                P.thrust_max], atol=1e-12)
+    env = _make(action_mode="wrench").unwrapped
+    env.reset(seed=0)
+    M_max = moment_limits(P)
+    # independent check of M_max: the best rotor pattern for +Mx is left rotors full, right off
+    u = np.array([P.thrust_max, P.thrust_max, P.thrust_min, P.thrust_min])
+    assert M_max[0] == pytest.approx((P.allocation_matrix @ u)[1])
+    a = np.array([0.0, 0.05, -0.04, 0.1])
+    env.step(a)
+    f = P.f_min + 0.5 * (a[0] + 1) * (P.f_max - P.f_min)
+    w = P.allocation_matrix @ env.sim.data.ctrl
+    np.testing.assert_allclose(w, [f, *(a[1:] * M_max)], atol=1e-9)
+
+
+def test_ctbr_rate_loop_tracks_the_commanded_rate() -> None:
+    env = _make(action_mode="ctbr").unwrapped
+    env.reset(seed=0)
+    sc = env.action_scaling
+    cmd = np.array([0.8, -0.6, 0.5])
+    a = sc.from_rates(DEFAULT_PARAMS.hover_thrust, cmd)
+    np.testing.assert_allclose(a[1:] * np.asarray(CTBR_MAX_RATE), cmd)
+    err = []
+    for _ in range(40):
+        _, _, term, _, info = env.step(a)
+        assert not term
+        err.append(np.abs(info["truth"]["Omega"] - cmd))
+    err = np.array(err)
+    # Rate loops of bandwidth k_Omega (30, 30, 20) 1/s behind the motors: roll and pitch settle
+    # within 150 ms, yaw (less control authority per unit moment) within 400 ms; no overshoot.
+    assert np.all(err[14, :2] < 0.01) and np.all(err[-1] < 0.01)
+    assert np.all(np.diff(err[:, 2]) <= 1e-6)
+
+
+def test_residual_zero_flies_the_expert_exactly_as_fly() -> None:
+    env = _make("slungenv/Swing-v0", action_mode="residual")
+    env.reset(seed=4)
+    while True:
+        _, _, term, trunc, info = env.step(np.zeros(4, np.float32))
+        if term or trunc:
+            break
+    ref = fly(env.unwrapped.task, "payload", seed=4).metrics
+    m = info["metrics"]
+    assert m.keys() == ref.keys()
+    diff = {k: (m[k], ref[k]) for k in m if k != "controller" and m[k] != ref[k]}
+    assert not diff
+    assert ref["success"]
+
+
+def test_residual_zero_with_the_estimator_equals_fly_with_it() -> None:
+    env = _make("slungenv/Hover-v0", obs_mode="ekf", action_mode="residual")
+    env.reset(seed=2)
+    while True:
+        _, _, term, trunc, info = env.step(np.zeros(4))
+        if term or trunc:
+            break
+    ref = fly(env.unwrapped.task, "payload", seed=2, state_source="ekf").metrics
+    m = info["metrics"]
+    assert {k: m[k] for k in m if k != "controller"} == {k: ref[k] for k in ref if k != "controller"}
+    assert m["state_source"] == "ekf"
+
+
+def test_residual_correction_is_the_scaled_wrench() -> None:
+    P = DEFAULT_PARAMS
+    env = _make(action_mode="residual", residual_scale=0.1).unwrapped
+    env.reset(seed=0)
+    u_exp = env.expert_output.thrusts.copy()
+    a = np.array([0.2, 0.1, -0.1, 0.05])
+    env.step(a)
+    dw = P.allocation_matrix @ (env.sim.data.ctrl - u_exp)
+    scale = 0.1 * np.concatenate([[0.5 * (P.f_max - P.f_min)], moment_limits(P)])
+    np.testing.assert_allclose(dw, scale * a, atol=1e-9)
+    np.testing.assert_allclose(env.action_scaling.residual_matrix,
+                               allocation_inverse(P) * scale[None, :])
+
+
+# ------------------------------------------------------------------------------ arguments
+@pytest.mark.filterwarnings("ignore:.*not in the possible render_modes:UserWarning")
+@pytest.mark.parametrize("kw,valid", [
+    ({"obs_mode": "pixels"}, OBS_MODES), ({"action_mode": "thrust"}, ACTION_MODES),
+    ({"render_mode": "video"}, ("human", "rgb_array"))])
+def test_unknown_modes_list_the_valid_ones(kw: dict, valid: tuple) -> None:
+    with pytest.raises(ValueError) as exc:
+        gym.make("slungenv/Hover-v0", **kw)
+    msg = str(exc.value)
+    assert repr(next(iter(kw.values()))) in msg
+    assert all(v in msg for v in valid)
+
+
+@pytest.mark.parametrize("kw", [{"control_freq": 300.0}, {"control_freq": -1}, {"image_size": 2},
+                                {"ref_samples": 0}, {"ref_spacing": 0.015},
+                                {"residual_scale": 0.0}, {"task_seed": -1},
+                                {"render_size": "big"}])
+def test_bad_arguments_raise(kw: dict) -> None:
+    with pytest.raises(ValueError):
+        gym.make("slungenv/Hover-v0", **kw)
+
+
+def test_reset_options() -> None:
+    env = _make().unwrapped
+    _, info = env.reset(seed=0, options={"task_seed": 3})
+    assert info["task_seed"] == 3
+    with pytest.raises(ValueError, match="unknown reset options.*task_seed"):
+        env.reset(options={"start": 1})
+
+
+# ------------------------------------------------------------------------------ randomisation
+def test_randomization_draws_a_consistent_vehicle() -> None:
+    env = _make(randomize=True, action_mode="residual").unwrapped
+    ranges = RandomizationRanges()
+    _, i1 = env.reset(seed=5)
+    f1, p1 = dict(i1["randomization"]), env.params
+    for f in fields(ranges):
+        lo, hi = getattr(ranges, f.name)
+        keys = [k for k in f1 if k.startswith(f.name)] if f.name == "inertia_axis" else [f.name]
+        for k in keys:
+            assert lo <= f1[k] <= hi
+    nom = DEFAULT_PARAMS
+    assert p1.m_L == pytest.approx(nom.m_L * f1["payload_mass"])
+    assert p1.cable_length == pytest.approx(nom.cable_length * f1["cable_length"])
+    assert p1.motor_tau == pytest.approx(nom.motor_tau * f1["motor_tau"])
+    # the physics uses the drawn vehicle, the controllers the nominal one
+    m = env.sim.model
+    load = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, PAYLOAD_BODY)
+    quad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, QUAD_BODY)
+    assert m.body_mass[load] == pytest.approx(p1.m_L) and m.body_mass[quad] == pytest.approx(p1.m_Q)
+    assert m.tendon_range[0, 1] == pytest.approx(p1.cable_length)
+    assert env.expert.params is nom and env.nominal_params is nom
+    assert env.sim.cable_length_now == pytest.approx(p1.cable_length, abs=1e-4)  # taut start
+    np.testing.assert_allclose(env.sim.state.x_L, env.task.start.x_L, atol=1e-12)
+    _, i2 = env.reset(seed=6)
+    assert i2["randomization"] != f1
+    _, i3 = env.reset(seed=5)
+    assert i3["randomization"] == f1 and env.params == p1
+
+
+def test_randomization_off_keeps_the_nominal_vehicle() -> None:
+    env = _make().unwrapped
+    _, info = env.reset(seed=0)
+    assert env.params is DEFAULT_PARAMS and "randomization" not in info and env.draw is None
+
+
+# ------------------------------------------------------------------------------ simulator
+def test_step_motors_stop_on_contact_equals_single_steps() -> None:
+    P = DEFAULT_PARAMS
+    start = SlungState.from_payload(P, x_L=[0.0, 0.0, 0.06])  # payload 3 cm above the floor
+    a, b = Simulator(P), Simulator(P)
+    a.reset(start)
+    b.reset(start)
+    u = np.full(4, P.thrust_min)
+    n_a = 0
+    for _ in range(200):
+        a.step_motors(u)
+        n_a += 1
+        if a.data.ncon:
+            break
+    n_b = b.step_motors(u, 200, stop_on_contact=True)
+    assert 1 < n_b == n_a < 200
+    assert np.array_equal(a.data.qpos, b.data.qpos) and np.array_equal(a.data.qvel, b.data.qvel)
+    assert b.step_motors(u, 5) == 5  # without the flag it never stops early
+
+
+# ------------------------------------------------------------------------------ vectorisation
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_make_vec(mode: str) -> None:
+    venv = gym.make_vec("slungenv/Hover-v0", num_envs=2, vectorization_mode=mode,
+                        obs_mode="state", action_mode="motors")
+    try:
+        obs, info = venv.reset(seed=0)
+        assert obs.shape == (2, ObsLayout(5, 4).size) and obs.dtype == np.float32
+        ended = np.zeros(2, bool)
+        for _ in range(150):
+            obs, r, term, trunc, info = venv.step(-np.ones((2, 4), np.float32))
+            assert r.shape == (2,) and np.all(np.isfinite(r))
+            assert venv.single_observation_space.contains(obs[0])
+            ended |= term
+            if ended.all():
+                break
+        assert ended.all()  # both fell and crashed
+        assert "reward_tracking" in info
+    finally:
+        venv.close()
+
+
+# ------------------------------------------------------------------------------ rendering
+def test_render_rgb_array_and_human_without_display() -> None:
+    env = _make(render_mode="rgb_array", render_size=(160, 120))
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8 and frame.std() > 5
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        pytest.skip("a display exists: the human viewer would open")
+    env = _make(render_mode="human")
+    with pytest.raises(RuntimeError, match="display|rgb_array"):
+        env.reset(seed=0)
+
+
+def test_image_observation() -> None:
+    env = _make("slungenv/Hover-v0", obs_mode="image", image_size=40, action_mode="residual")
+    obs, _ = env.reset(seed=0)
+    assert set(obs) == {"state", "image"} and obs["image"].shape == (40, 40, 3)
+    assert env.observation_space.contains(obs)
+    frames = [obs["image"]]
+    for _ in range(12):
+        obs, *_ = env.step(np.zeros(4))
+        assert env.observation_space.contains(obs)
+        frames.append(obs["image"])
+    # a new frame every 1/30 s: ticks 0-3 share one (t = 0..0.03 s), tick 4 (0.04 s) has the next
+    assert all(np.array_equal(frames[0], f) for f in frames[1:4])
+    assert not np.array_equal(frames[3], frames[4])
+    stats = env.unwrapped.state_source.estimator.stats
+    assert stats.accepted >= 2  # the rendered images went through the detector into the EKF
+
+
+def test_slungenv_import_is_cheap_and_lazy() -> None:
+    assert slungenv.__version__
+    assert "slungenv.envs.base" not in json.loads(_run(
+        "import sys, json, slungenv; print(json.dumps(sorted(sys.modules)))"))
