@@ -8,7 +8,9 @@ One run measures, on this machine and under its current load:
     vector env could reach);
 (b) ``single_env``: ``env.step`` throughput of one environment per observation mode and action
     mode (random actions from a seeded action space, autoreset included);
-(c) ``vector_env``: the native vector env (:mod:`slungenv.envs.vector`) for N in 1, 8, 64, 256;
+(c) ``vector_env``: the native vector env (:mod:`slungenv.envs.vector`) for N in 1, 8, 64, 256,
+    in one process; ``vector_env_workers``: N = 256 split over ``max(2, os.cpu_count())``
+    processes;
 (d) ``expert``: the expert closed loop on the EKF estimate, as a real-time factor;
 (e) ``planner``: planner solve times for 5, 10 and 20 segments (:mod:`slungenv.planning.benchmark`);
 (f) ``ekf``: the EKF's predict and update cost.
@@ -138,22 +140,21 @@ BENCH_ENV_ID = "slungenv/Hover-v0"
 """The env of the env sections: a fixed task (no planning in resets), 5 s episodes."""
 
 
-def _hover_actions(env: Any, n: int, rng: np.random.Generator, lead: tuple[int, ...] = ()
-                   ) -> np.ndarray:
-    """``n`` actions near hover (plus 5 % noise) for the env's action mode, float32.
+def _hover_actions(scaling: Any, action_mode: str, n: int, rng: np.random.Generator,
+                   lead: tuple[int, ...] = ()) -> np.ndarray:
+    """``n`` actions near hover (plus 5 % noise) for ``action_mode``, float32, shape lead + (n, 4).
 
-    Random actions in [-1, 1] crash within a few steps, so a benchmark on them would time resets;
-    near-hover actions fly whole episodes (truncated at the episode length), resets included.
+    ``scaling`` is the env's :class:`~slungenv.envs.actions.ActionScaling`. Random actions in
+    [-1, 1] crash within a few steps, so a benchmark on them would time resets; near-hover
+    actions fly whole episodes (truncated at the episode length), resets included.
     """
-    sc = env.unwrapped.action_scaling if hasattr(env, "unwrapped") else env.action_scaling
-    mode = env.unwrapped.action_mode if hasattr(env, "unwrapped") else env.action_mode
-    p = sc.params
-    if mode == "motors":
-        a0 = sc.from_thrusts(np.full(4, p.hover_thrust / 4))
-    elif mode == "wrench":
-        a0 = sc.from_wrench(p.hover_thrust, np.zeros(3))
-    elif mode == "ctbr":
-        a0 = sc.from_rates(p.hover_thrust, np.zeros(3))
+    p = scaling.params
+    if action_mode == "motors":
+        a0 = scaling.from_thrusts(np.full(4, p.hover_thrust / 4))
+    elif action_mode == "wrench":
+        a0 = scaling.from_wrench(p.hover_thrust, np.zeros(3))
+    elif action_mode == "ctbr":
+        a0 = scaling.from_rates(p.hover_thrust, np.zeros(3))
     else:  # residual: zero is the expert
         a0 = np.zeros(4)
     a = a0 + 0.05 * rng.standard_normal((*lead, n, 4))
@@ -182,7 +183,7 @@ def single_env_rates(obs_modes: tuple[str, ...], action_modes: tuple[str, ...], 
                 out[key] = {"error": f"{type(exc).__name__}: {exc}"}
                 continue
             n = image_steps if om == "image" else steps
-            acts = _hover_actions(env, n, np.random.default_rng(0))
+            acts = _hover_actions(env.unwrapped.action_scaling, am, n, np.random.default_rng(0))
 
             def run(env: Any = env, acts: np.ndarray = acts) -> int:
                 for a in acts:
@@ -206,11 +207,13 @@ def single_env_rates(obs_modes: tuple[str, ...], action_modes: tuple[str, ...], 
 
 
 def vector_env_rates(sizes: tuple[int, ...], env_steps: int, repeats: int,
-                     obs_mode: str = "ekf", action_mode: str = "motors") -> dict[str, Any]:
+                     obs_mode: str = "ekf", action_mode: str = "motors",
+                     workers: int = 1) -> dict[str, Any]:
     """Env-steps per second of :class:`~slungenv.envs.vector.SlungVectorEnv` for each N.
 
     Each repeat runs ``max(2, env_steps // N)`` vector steps (near-hover actions, autoreset on);
-    the construction and the first reset are not timed.
+    the construction and the first reset are not timed. ``workers`` processes (module
+    docstring of :mod:`slungenv.envs.vector`).
     """
     from slungenv.envs import register_envs
     from slungenv.envs.vector import SlungVectorEnv
@@ -220,12 +223,13 @@ def vector_env_rates(sizes: tuple[int, ...], env_steps: int, repeats: int,
     for n in sizes:
         try:
             venv = SlungVectorEnv(n, env_id=BENCH_ENV_ID, obs_mode=obs_mode,
-                                  action_mode=action_mode)
+                                  action_mode=action_mode, workers=min(workers, n))
         except Exception as exc:  # a mode whose parts are missing here: say so, keep going
             out[str(n)] = {"num_envs": n, "error": f"{type(exc).__name__}: {exc}"}
             continue
         k = max(2, env_steps // n)
-        acts = _hover_actions(venv.envs[0], k, np.random.default_rng(0), lead=(n,))
+        scaling = venv.call_worlds([0], "action_scaling")[0]
+        acts = _hover_actions(scaling, action_mode, k, np.random.default_rng(0), lead=(n,))
         acts = np.ascontiguousarray(np.swapaxes(acts, 0, 1))  # (k, n, 4)
         venv.reset(seed=0)
 
@@ -238,7 +242,8 @@ def vector_env_rates(sizes: tuple[int, ...], env_steps: int, repeats: int,
         rates = _rates(run, repeats)
         venv.close()
         out[str(n)] = {"num_envs": n, "obs_mode": obs_mode, "action_mode": action_mode,
-                       "vector_steps": k, "env_steps_per_s": _stats(rates)}
+                       "workers": venv.workers, "vector_steps": k,
+                       "env_steps_per_s": _stats(rates)}
     return out
 
 
@@ -393,6 +398,10 @@ def run_bench(quick: bool = False, repeats: int | None = None) -> dict[str, Any]
         image_steps=10 if quick else 200)
     result["vector_env"] = vector_env_rates(
         VECTOR_SIZES, env_steps=64 if quick else 4096, repeats=1 if quick else reps)
+    ncpu = os.cpu_count() or 1
+    result["vector_env_workers"] = vector_env_rates(
+        (VECTOR_SIZES[-1],), env_steps=64 if quick else 4096, repeats=1 if quick else reps,
+        workers=max(2, ncpu))
     try:
         result["expert"] = expert_rtf(quick, 1 if quick else reps)
     except Exception as exc:
@@ -411,7 +420,7 @@ def _add_ratios(result: dict[str, Any]) -> None:
     for row in result["single_env"].values():
         if "steps_per_s" in row:
             row["ratio_to_physics"] = row["steps_per_s"]["median"] / limit
-    for row in result["vector_env"].values():
+    for row in [*result["vector_env"].values(), *result["vector_env_workers"].values()]:
         if "env_steps_per_s" not in row:
             continue
         row["ratio_to_physics"] = row["env_steps_per_s"]["median"] / limit
@@ -477,6 +486,12 @@ def format_table(result: dict[str, Any]) -> str:
             lines.append(f"    N={k:<4} unavailable: {r['error']}")
             continue
         lines.append(f"    N={k:<4}                   {rng(r['env_steps_per_s']):<32} "
+                     f"{r['ratio_to_physics']:.2f}")
+    for k, r in result["vector_env_workers"].items():
+        if "error" in r:
+            lines.append(f"    N={k:<4} processes: unavailable: {r['error']}")
+            continue
+        lines.append(f"    N={k:<4} {r['workers']} processes      {rng(r['env_steps_per_s']):<32} "
                      f"{r['ratio_to_physics']:.2f}")
     ex = result["expert"]
     if "error" in ex:

@@ -39,8 +39,8 @@ def quick_result(tmp_path_factory: pytest.TempPathFactory) -> dict:
 
 def test_quick_bench_has_every_key(quick_result: dict) -> None:
     r = quick_result
-    assert set(r) == {"meta", "physics", "single_env", "vector_env", "expert", "planner", "ekf",
-                      "targets"}
+    assert set(r) == {"meta", "physics", "single_env", "vector_env", "vector_env_workers",
+                      "expert", "planner", "ekf", "targets"}
     assert r["meta"]["quick"] is True
 
     ph = r["physics"]
@@ -59,7 +59,8 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
         assert row["ratio_to_physics"] == pytest.approx(row["steps_per_s"]["median"] / limit)
 
     assert set(r["vector_env"]) == {str(n) for n in bench.VECTOR_SIZES}
-    for key, row in r["vector_env"].items():
+    assert set(r["vector_env_workers"]) == {str(bench.VECTOR_SIZES[-1])}
+    for key, row in [*r["vector_env"].items(), *r["vector_env_workers"].items()]:
         assert "error" not in row, f"N={key}: {row.get('error')}"
         assert row["num_envs"] == int(key)
         _check_stats(row["env_steps_per_s"])
@@ -100,9 +101,9 @@ def test_benchmark_actions_command_hover(action_mode: str) -> None:
     import gymnasium as gym
 
     env = gym.make(bench.BENCH_ENV_ID, obs_mode="state", action_mode=action_mode)
-    a = bench._hover_actions(env, 4000, np.random.default_rng(0))
-    assert a.dtype == np.float32 and a.shape == (4000, 4) and np.all(np.abs(a) <= 1)
     sc = env.unwrapped.action_scaling
+    a = bench._hover_actions(sc, action_mode, 4000, np.random.default_rng(0))
+    assert a.dtype == np.float32 and a.shape == (4000, 4) and np.all(np.abs(a) <= 1)
     mean = a.mean(axis=0).astype(float)
     hover = sc.params.hover_thrust
     if action_mode == "motors":

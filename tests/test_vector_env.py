@@ -203,6 +203,36 @@ def test_full_info_mode_has_the_single_env_keys() -> None:
     assert np.array_equal(info["truth"]["x_L"][0], sinfo["truth"]["x_L"])
 
 
+def test_worker_processes_give_the_same_results() -> None:
+    """workers=2 splits the worlds over two processes: same results as one process, bitwise."""
+    kw = dict(obs_mode="ekf", action_mode="motors", max_episode_steps=LIMIT)
+    n, steps = 3, 100
+    acts = _actions(np.random.default_rng(8), steps, n, "motors")
+    one, two = _make_vec(n, **kw), _make_vec(n, workers=2, **kw)
+    o1, i1 = one.reset(seed=21)
+    o2, i2 = two.reset(seed=21)
+    assert np.array_equal(o1, o2) and np.array_equal(i1["task_seed"], i2["task_seed"])
+    for a in acts:
+        r1, r2 = one.step(a), two.step(a)
+        for x, y in zip(r1[:4], r2[:4], strict=True):
+            assert np.array_equal(x, y)
+        assert set(r1[4]) == set(r2[4])
+        for key in ("reward_tracking", "_reward_tracking", "t", "_t", "_metrics"):
+            if key in r1[4]:
+                assert np.array_equal(r1[4][key], r2[4][key]), key
+    assert two.get_attr("task_seed") == one.get_attr("task_seed")
+    assert two.call_worlds([2, 0], "reference_point", 0)[0].t == 0.0
+    two.set_attr("ref_spacing", [0.1, 0.2, 0.3])
+    assert two.get_attr("ref_spacing") == (0.1, 0.2, 0.3)
+    with pytest.raises(ValueError, match="finite"):  # an error in a worker reaches the caller
+        two.step(np.full((n, 4), np.nan))
+    with pytest.raises(ValueError, match="workers"):
+        SlungVectorEnv(2, env_id=ENV_ID, workers=3)
+    one.close()
+    two.close()
+    assert not any(s.proc.is_alive() for s in two._shards)
+
+
 def test_rejects_bad_arguments() -> None:
     with pytest.raises(ValueError, match="num_envs"):
         SlungVectorEnv(0, env_id=ENV_ID)
