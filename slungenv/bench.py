@@ -365,7 +365,7 @@ def ekf_costs(quick: bool, repeats: int, control_hz: float = 100.0) -> dict[str,
 # ------------------------------------------------------------------------------------- driver
 def run_bench(quick: bool = False, repeats: int | None = None) -> dict[str, Any]:
     """Run every section and return the JSON-ready result (see the module docstring)."""
-    reps = (2 if quick else 5) if repeats is None else int(repeats)
+    reps = (2 if quick else 3) if repeats is None else int(repeats)
     if reps < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats!r}")
     from slungenv.sim import Simulator
@@ -394,8 +394,8 @@ def run_bench(quick: bool = False, repeats: int | None = None) -> dict[str, Any]
     from slungenv.envs.base import OBS_MODES
 
     result["single_env"] = single_env_rates(
-        OBS_MODES, ACTION_MODES, steps=60 if quick else 2000, repeats=1 if quick else reps,
-        image_steps=10 if quick else 200)
+        OBS_MODES, ACTION_MODES, steps=60 if quick else 1000, repeats=1 if quick else reps,
+        image_steps=10 if quick else 100)
     result["vector_env"] = vector_env_rates(
         VECTOR_SIZES, env_steps=64 if quick else 4096, repeats=1 if quick else reps)
     ncpu = os.cpu_count() or 1
@@ -535,7 +535,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("bench", help="throughput benchmark against the physics limit")
     p.add_argument("--out", metavar="FILE.json", help="also write the full result as JSON")
     p.add_argument("--quick", action="store_true", help="few steps and repeats (rough numbers)")
-    p.add_argument("--repeats", type=int, default=None, help="repeats per figure (default 5, quick 2)")
+    p.add_argument("--repeats", type=int, default=None, help="repeats per figure (default 3, quick 2)")
     p.set_defaults(func=_cmd_bench)
 
 
