@@ -29,7 +29,6 @@ import math
 import numpy as np
 
 from slungenv.control.allocation import allocate, allocation_inverse
-from slungenv.control.attitude import MotorLagInverse
 from slungenv.control.gains import AttitudeGains
 from slungenv.params import SystemParams
 
@@ -122,11 +121,16 @@ class RateLoop:
     ``M = J k_Omega (Omega_c - Omega) + Omega x J Omega``: the damping part of the expert's
     SO(3) law (:class:`~slungenv.control.gains.AttitudeGains` ``k_Omega``, normalised by J) with
     the gyroscopic term cancelled, so the rate error decays at ``k_Omega`` per axis. The wrench
-    is allocated with :func:`~slungenv.control.allocation.allocate` and sent through the same
-    motor-lag inverse as the expert's (:class:`~slungenv.control.attitude.MotorLagInverse`,
-    ``motor_tau_eff``, on its own prediction of the motor states). The loop reads the true body
+    is allocated with :func:`~slungenv.control.allocation.allocate` and led through the motor
+    lag as the expert's :class:`~slungenv.control.attitude.MotorLagInverse` does (time constant
+    ``motor_tau_eff``, on its own prediction of the motor states): ``u = T + kappa (u_target -
+    T)`` in rotor space when that fits the rotor limits (it equals the wrench-space lead then,
+    all rotors sharing one lag), else the led wrench re-allocated. The loop reads the true body
     rate (an onboard rate loop uses the gyro at a kHz rate; its noise is negligible at this
-    bandwidth). Args: ``params`` (nominal vehicle), ``dt`` (physics step [s]), ``gains``.
+    bandwidth).
+
+    Args:
+        params: the nominal vehicle. dt: the physics step [s]. gains: attitude gains.
     """
 
     def __init__(self, params: SystemParams, dt: float, gains: AttitudeGains | None = None) -> None:
@@ -134,25 +138,44 @@ class RateLoop:
         g = AttitudeGains() if gains is None else gains
         self.k = np.asarray(g.k_Omega, dtype=float)
         self.J = params.J
+        self.A = params.allocation_matrix
         self.Ainv = allocation_inverse(params)
         self.dt = float(dt)
-        self.motors = MotorLagInverse(params, g.motor_tau_eff)
+        self.lo, self.hi = params.thrust_min, params.thrust_max
+        tau, tau_eff = params.motor_tau, g.motor_tau_eff
+        self.active = tau > 0 and tau_eff < tau
+        if self.active:
+            self.a = math.exp(-self.dt / tau)
+            self.kappa = ((1.0 - math.exp(-self.dt / tau_eff)) / (1.0 - self.a) if tau_eff > 0
+                          else 1.0 / (1.0 - self.a))
+        self.reset()
 
     def reset(self) -> None:
-        self.motors.reset()
+        """Forget the predicted motor states (the first call assumes they are on target)."""
+        self._T: np.ndarray | None = None
 
     def thrusts(self, f: float, Omega_c: np.ndarray, Omega: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Rotor commands for the collective ``f`` and rate command; True when they saturate."""
-        JW = self.J @ Omega
-        M = self.J @ (self.k * (Omega_c - Omega)) + np.cross(Omega, JW)
-        A = self.Ainv
+        """Rotor commands for the collective ``f`` and rate command; True when a limit cut in."""
+        J = self.J
+        w0, w1, w2 = float(Omega[0]), float(Omega[1]), float(Omega[2])
+        h0, h1, h2 = J @ Omega  # Omega x J Omega written out: np.cross costs ~10x on 3-vectors
+        M = J @ (self.k * (Omega_c - Omega)) + np.array(
+            [w1 * h2 - w2 * h1, w2 * h0 - w0 * h2, w0 * h1 - w1 * h0])
+        A, lo, hi = self.Ainv, self.lo, self.hi
         u = A[:, 0] * f + A[:, 1:] @ M
-        p = self.params
-        sat = not (np.all(u >= p.thrust_min) and np.all(u <= p.thrust_max))
+        sat = bool(u.min() < lo or u.max() > hi)
         if sat:
-            u = allocate(p, f, M, A)
-        u, cut = self.motors.command(u, self.dt, None)
-        return u, sat or cut
+            u = allocate(self.params, f, M, A)
+        if not self.active:
+            return u, sat
+        T = u if self._T is None else self._T
+        cmd = T + self.kappa * (u - T)
+        if cmd.min() < lo or cmd.max() > hi:
+            W = self.A @ cmd
+            cmd = allocate(self.params, float(W[0]), W[1:], A)
+            sat = True
+        self._T = self.a * T + (1.0 - self.a) * cmd
+        return cmd, sat
 
 
 __all__ = ["ACTION_MODES", "CTBR_MAX_RATE", "ActionScaling", "RateLoop", "check_action",

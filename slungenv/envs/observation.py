@@ -127,7 +127,8 @@ def build_observation(layout: ObsLayout, x_L: np.ndarray, v_L: np.ndarray, v_Q: 
         x_L - ref_x, v_L - ref_v, ref_a, v_Q, R[..., :, 0], R[..., :, 1], Omega, p, p_dot,
         rel_ahead, prev_action,
     ], axis=-1).astype(np.float32)
-    np.clip(obs, layout.low, layout.high, out=obs)
+    np.minimum(obs, layout.high, out=obs)  # = np.clip, with less per-call overhead
+    np.maximum(obs, layout.low, out=obs)
     return obs
 
 

@@ -110,14 +110,18 @@ def reward_terms(w: RewardWeights, dt: float, e_x: np.ndarray, p: np.ndarray, p_
         waypoints_passed: number of waypoints passed this step, ``B``.
         crashed: the step ended in a crash, ``B``.
     """
-    dist2 = np.sum(np.square(e_x), axis=-1)
-    cosang = np.clip(np.sum(p * p_ref, axis=-1), -1.0, 1.0)
+    # sum(...) * (1 / n) instead of mean and minimum/maximum instead of clip: same values, a
+    # fraction of numpy's per-call overhead on the tiny arrays of a single env.
+    dist2 = np.sum(e_x * e_x, axis=-1)
+    cosang = np.minimum(np.maximum(np.sum(p * p_ref, axis=-1), -1.0), 1.0)
     excess = np.maximum(np.arccos(cosang) - w.swing_tolerance, 0.0)
+    da = action - prev_action
     return {
         "tracking": w.tracking * np.exp(-dist2 / w.tracking_scale**2) * dt,
         "waypoint": w.waypoint * np.asarray(waypoints_passed, dtype=float),
-        "effort": -w.effort * np.mean(np.square(thrust_dev), axis=-1) * dt,
-        "smoothness": -w.smoothness * np.mean(np.square(action - prev_action), axis=-1) * 0.25 * dt,
+        "effort": -w.effort * np.sum(thrust_dev * thrust_dev, axis=-1)
+        * (dt / thrust_dev.shape[-1]),
+        "smoothness": -w.smoothness * np.sum(da * da, axis=-1) * (0.25 * dt / da.shape[-1]),
         "swing": -w.swing * excess * dt,
         "slack": -w.slack * np.asarray(slack, dtype=float) * dt,
         "crash": -w.crash * np.asarray(crashed, dtype=float),

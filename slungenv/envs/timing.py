@@ -52,7 +52,7 @@ def steps_per_second(env_id: str, steps: int, **kwargs: Any) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--env", default="slungenv/Hover-v0")
+    ap.add_argument("--env", default="slungenv/Swing-v0")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--obs-modes", nargs="+", default=["state", "ekf"])
     ap.add_argument("--action-modes", nargs="+", default=["motors", "ctbr", "wrench", "residual"])
