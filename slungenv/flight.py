@@ -6,11 +6,19 @@ simulator's 1 ms step in between, motor lag on), and returns a :class:`FlightRes
 metrics and the time series. ``save_results`` writes ``metrics.json``, ``trajectory.npz``,
 ``flight.png`` and optionally ``flight.mp4``.
 
-The controller sees the state through a *state source* (``state_source="truth"`` here: the
-simulator's exact state). An estimator plugs in with :func:`register_state_source` (a factory
-returning an object with ``reset(sim, task, rng)`` and ``__call__(sim, truth, last, t) ->
-SlungState``, ``last`` being the previous :class:`~slungenv.control.ControlOutput` or None); the
-metrics always score the true state.
+The controller sees the state through a *state source*: ``"truth"`` (the simulator's exact
+state), ``"ekf"`` (IMU, motion-capture pose and the fisheye camera's projected tag centre with
+noise, outliers, dropouts and latency -> cable constraint -> payload EKF) or ``"image"`` (the
+same with MuJoCo renders of the downward camera through the tag detector); the last two are
+:class:`slungenv.estimation.loop.EstimatorSource` (its docstring gives the sensor schedule).
+Others plug in with :func:`register_state_source` (a factory returning an object with
+``reset(sim, task, rng)`` and ``__call__(sim, truth, last, t) -> SlungState``, ``last`` being the
+previous :class:`~slungenv.control.ControlOutput` or None). Optional hooks of a source:
+``sense(sim)``, called after every physics step (sensors at their own rates); ``estimate``, a
+:class:`~slungenv.estimation.PayloadEstimate` after each call (then the estimate is logged and
+scored against the truth); ``diagnostics()``, counters merged into the metrics; a
+``latency_compensation`` attribute (``fly(latency_compensation=False)``). The task metrics always
+score the true state.
 
 Metrics (``FlightResult.metrics``; lengths in m, angles in deg, times in s):
 
@@ -33,6 +41,25 @@ min_tension_N             smallest cable tension
 time_scale_alpha          the planner's time scale (1 for hover)
 success, failures         the task's criterion and why it failed
 ========================  ===========================================================
+
+With an estimator (samples from the filter's first detection on; ``p`` the cable direction):
+
+========================  ===========================================================
+est_angle_rmse_deg        RMS angle between the estimated and the true ``p``
+est_angle_max_deg         its maximum
+est_pos_rmse_m            RMS error of the payload position relative to the quadrotor,
+                          ``x_L - x_Q`` (what the camera measures)
+est_vel_rmse_mps          RMS error of ``v_L - v_Q``
+est_abs_pos_rmse_m,       RMS error of ``x_L`` and ``v_L`` themselves (what the controller
+est_abs_vel_rmse_mps      sees: the relative estimate plus the vehicle filter's error)
+est_nees_mean             mean NEES of ``[p, p_dot]`` on the 4-D tangent space of TS^2,
+                          from ``NEES_BURN_IN_S`` after the first detection
+est_nees_band95           the two-sided 95 % chi-square band of one 4-dof NEES sample
+est_nees_in_band          fraction of those samples inside that band
+est_initialized_s         time of the filter's first detection
+est_updates, ...          the source's counters (accepted and rejected detections,
+camera_dropouts           exposures, detections, outliers, dropped frames by reason)
+========================  ===========================================================
 """
 
 from __future__ import annotations
@@ -52,6 +79,7 @@ import numpy as np
 
 from slungenv.control import ControlOutput, make_controller
 from slungenv.control.reference import ReferencePoint
+from slungenv.estimation.estimator import PayloadEstimate
 from slungenv.geometry import rotmat_to_quat
 from slungenv.model import DEFAULT_TIMESTEP, Box
 from slungenv.state import SlungState
@@ -91,7 +119,23 @@ class TruthSource:
         return truth
 
 
-STATE_SOURCES: dict[str, Callable[[], StateSource]] = {"truth": TruthSource}
+def _ekf_source() -> StateSource:
+    from slungenv.estimation.loop import EstimatorSource
+
+    return EstimatorSource("geometry")
+
+
+def _image_source() -> StateSource:
+    from slungenv.estimation.loop import EstimatorSource
+
+    return EstimatorSource("image")
+
+
+STATE_SOURCES: dict[str, Callable[[], StateSource]] = {
+    "truth": TruthSource,
+    "ekf": _ekf_source,
+    "image": _image_source,
+}
 """State-source factories by name (``fly(state_source=name)``)."""
 
 
@@ -226,6 +270,92 @@ def _metrics(
     return m
 
 
+# ---------------------------------------------------------------------------- estimation
+EST_LOG_KEYS = (
+    "t_est",
+    "est_initialized",
+    "p_est",
+    "p_dot_est",
+    "v_L_est",
+    "x_Q_est",
+    "v_Q_est",
+    "est_P",
+    "est_nees",
+    "est_update_age",
+    "p_dot",
+    "v_Q",
+)
+"""Time series logged when the source exposes a :class:`PayloadEstimate` (``p_dot`` and ``v_Q``
+are the truth, for the errors; ``est_P`` the 6 x 6 covariance of ``[p, p_dot]``)."""
+
+NEES_DOF = 4
+"""Degrees of freedom of the payload NEES (the tangent space of TS^2)."""
+
+NEES_BURN_IN_S = 0.5
+"""The NEES metrics skip this long after the filter's first detection [s]: the start-up prior
+(``p_dot`` unknown to 1 rad/s, the payload at rest) is deliberately wide."""
+
+
+def _log_estimate(rows: dict[str, list[Any]], pe: Any, truth: SlungState, t: float) -> None:
+    rows["t_est"].append(t)
+    rows["est_initialized"].append(pe.initialized)
+    rows["p_est"].append(pe.p)
+    rows["p_dot_est"].append(pe.p_dot)
+    rows["v_L_est"].append(pe.v_L)
+    rows["x_Q_est"].append(pe.x_Q)
+    rows["v_Q_est"].append(pe.v_Q)
+    rows["est_P"].append(pe.P)
+    rows["est_nees"].append(pe.nees(truth.p, truth.p_dot) if pe.initialized else math.nan)
+    rows["est_update_age"].append(math.nan if pe.last_update is None else t - pe.last_update)
+    rows["p_dot"].append(truth.p_dot)
+    rows["v_Q"].append(truth.v_Q)
+
+
+def nees_band(dof: int, runs: int = 1, probability: float = 0.95) -> tuple[float, float]:
+    """Two-sided band of the mean of ``runs`` independent NEES samples of ``dof`` degrees of
+    freedom: ``chi2.ppf((1 -/+ probability) / 2, runs * dof) / runs``."""
+    from scipy.stats import chi2
+
+    if runs < 1 or dof < 1:
+        raise ValueError(f"dof and runs must be >= 1, got {dof!r}, {runs!r}")
+    a = (1.0 - probability) / 2.0
+    lo, hi = chi2.ppf([a, 1.0 - a], runs * dof) / runs
+    return float(lo), float(hi)
+
+
+def estimation_metrics(log: dict[str, np.ndarray], est: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The ``est_*`` metrics (module docstring) from a flight log and its estimate series."""
+    ok = est["est_initialized"]
+    out: dict[str, Any] = {"est_initialized_s": None}
+    keys = ("est_angle_rmse_deg", "est_angle_max_deg", "est_pos_rmse_m", "est_vel_rmse_mps",
+            "est_abs_pos_rmse_m", "est_abs_vel_rmse_mps", "est_nees_mean", "est_nees_in_band")
+    out.update({k: None for k in keys})
+    lo, hi = nees_band(NEES_DOF)
+    out["est_nees_band95"] = [lo, hi]
+    if not ok.any():
+        return out
+    out["est_initialized_s"] = float(est["t_est"][np.argmax(ok)])
+
+    def rms(e: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(np.sum(e[ok] ** 2, axis=1))))
+
+    cosang = np.clip(np.sum(est["p_est"] * log["p"], axis=1), -1.0, 1.0)
+    ang = np.degrees(np.arccos(cosang))[ok]
+    settled = ok & (est["t_est"] >= out["est_initialized_s"] + NEES_BURN_IN_S)
+    nees = est["est_nees"][settled] if settled.any() else np.array([np.nan])
+    out.update(
+        est_angle_rmse_deg=float(np.sqrt(np.mean(ang**2))),
+        est_angle_max_deg=float(ang.max()),
+        est_pos_rmse_m=rms((log["x_L_est"] - est["x_Q_est"]) - (log["x_L"] - log["x_Q"])),
+        est_vel_rmse_mps=rms((est["v_L_est"] - est["v_Q_est"]) - (log["v_L"] - est["v_Q"])),
+        est_abs_pos_rmse_m=rms(log["x_L_est"] - log["x_L"]),
+        est_abs_vel_rmse_mps=rms(est["v_L_est"] - log["v_L"]),
+        est_nees_mean=float(np.mean(nees)),
+        est_nees_in_band=float(np.mean((nees >= lo) & (nees <= hi))),
+    )
+    return out
+
+
 # ---------------------------------------------------------------------------- the loop
 def fly(
     task: Task | str,
@@ -241,6 +371,7 @@ def fly(
     progress: bool | None = None,
     video_size: tuple[int, int] = (640, 480),
     video_fps: float = 30.0,
+    latency_compensation: bool = True,
 ) -> FlightResult:
     """Fly ``task`` closed loop in MuJoCo and score it.
 
@@ -258,6 +389,9 @@ def fly(
         state_source: ``"truth"`` or a registered name or a :class:`StateSource` instance.
         physics_dt: simulator timestep [s].
         progress: show a progress bar (default: when stderr is a terminal).
+        latency_compensation: for an estimator source (one with a ``latency_compensation``
+            attribute): replay late camera detections at their exposure time; False applies them
+            on arrival as if current. ValueError for False with a source without it.
     """
     from slungenv.sim import SimulationError, Simulator
 
@@ -278,6 +412,16 @@ def fly(
         source = STATE_SOURCES[state_source]()
     else:
         source = state_source
+    if not isinstance(latency_compensation, (bool, np.bool_)):
+        raise TypeError(f"latency_compensation must be a bool, got {latency_compensation!r}")
+    if hasattr(source, "latency_compensation"):
+        source.latency_compensation = bool(latency_compensation)
+    elif not latency_compensation:
+        raise ValueError(
+            f"latency_compensation=False needs an estimator state source; "
+            f"{getattr(source, 'name', type(source).__name__)!r} has none"
+        )
+    sense = getattr(source, "sense", None)  # optional per-physics-step sensing hook
     dt = 1.0 / control_freq
     sim = Simulator(task.params, timestep=physics_dt, obstacles=task.obstacles)
     n_sub = int(round(dt / sim.dt))
@@ -320,6 +464,7 @@ def fly(
         "x_L_est",
     )
     rows: dict[str, list[Any]] = {k: [] for k in keys}
+    est_rows: dict[str, list[Any]] = {k: [] for k in EST_LOG_KEYS}
     crash: tuple[str, float] | None = None
     last: ControlOutput | None = None
     bar = _progress(n, f"{task.name}/{controller}", progress)
@@ -354,6 +499,9 @@ def fly(
             rows["saturated"].append(out.saturated)
             rows["slack"].append(length < l - SLACK_TOLERANCE)
             rows["x_L_est"].append(est.x_L)
+            pe = getattr(source, "estimate", None)
+            if isinstance(pe, PayloadEstimate):
+                _log_estimate(est_rows, pe, truth, t)
             if frame_every and k % frame_every == 0:
                 frames.append(_render(sim, video_size))
             try:
@@ -363,6 +511,8 @@ def fly(
                     if reason:
                         crash = (reason, sim.time)
                         break
+                    if sense is not None:
+                        sense(sim)
             except SimulationError as exc:
                 crash = (f"simulation error: {exc}", sim.time)
             if crash is None:
@@ -392,8 +542,17 @@ def fly(
         sim.dt,
         getattr(source, "name", type(source).__name__),
     )
+    if est_rows["t_est"]:
+        est_log = {k: np.asarray(v, dtype=float) for k, v in est_rows.items()}
+        est_log["est_initialized"] = est_log["est_initialized"].astype(bool)
+        metrics.update(estimation_metrics(log, est_log))
+        log.update(est_log)
+    diag = getattr(source, "diagnostics", None)
+    if callable(diag):
+        metrics.update(diag())
     if not record:
-        log = {k: log[k] for k in ("t", "x_L", "x_L_ref", "cable_angle")}
+        keep = ("t", "x_L", "x_L_ref", "cable_angle")
+        log = {k: log[k] for k in keep}
     return FlightResult(
         task=task,
         controller=controller,
@@ -554,10 +713,15 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
 
     log, m, task = result.log, result.metrics, result.task
     t = log["t"]
-    fig = plt.figure(figsize=(13, 9))
-    ax = fig.add_subplot(2, 2, 1, projection="3d")
+    with_est = "p_est" in log
+    rows = 3 if with_est else 2
+    fig = plt.figure(figsize=(13, 13 if with_est else 9))
+    grid = fig.add_gridspec(rows, 6)
+    ax = fig.add_subplot(grid[0, :3], projection="3d")
     ax.plot(*log["x_L_ref"].T, "k--", lw=1, label="payload plan")
     ax.plot(*log["x_L"].T, "C0", lw=1.5, label="payload")
+    if with_est:
+        ax.plot(*log["x_L_est"].T, "C2", lw=0.8, alpha=0.8, label="payload estimate")
     if "x_Q" in log:
         ax.plot(*log["x_Q"].T, "C1", lw=1, alpha=0.7, label="quadrotor")
     for box in task.obstacles:
@@ -576,7 +740,7 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
     ax.set_zlim(c[2] - r, c[2] + r)
     ax.set_box_aspect((1, 1, 1))
 
-    ax = fig.add_subplot(2, 2, 2)
+    ax = fig.add_subplot(grid[0, 3:])
     ax.plot(t, np.degrees(log["cable_angle_ref"]), "k--", lw=1, label="plan")
     ax.plot(t, np.degrees(log["cable_angle"]), "C0", label="flown")
     if "slack" in log and log["slack"].any():
@@ -595,7 +759,7 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
 
-    ax = fig.add_subplot(2, 2, 3)
+    ax = fig.add_subplot(grid[1, :3])
     e = log["x_L"] - log["x_L_ref"]
     for i, a in enumerate("xyz"):
         ax.plot(t, 100 * e[:, i], lw=1, label=f"e_{a}")
@@ -608,7 +772,7 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
     ax.legend(fontsize=8, ncol=4)
     ax.grid(alpha=0.3)
 
-    ax = fig.add_subplot(2, 2, 4)
+    ax = fig.add_subplot(grid[1, 3:])
     if "thrust_cmd" in log:
         for i in range(4):
             ax.plot(t, log["thrust_actual"][:, i], f"C{i}", lw=1.2, label=f"rotor {i}")
@@ -622,12 +786,71 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
     ax.set_title(ok, fontsize=9, color="g" if m["success"] else "r")
     ax.legend(fontsize=8, ncol=4)
     ax.grid(alpha=0.3)
+    if with_est:
+        _plot_estimate(fig, grid, log, m)
     fig.tight_layout()
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     fig.savefig(tmp, dpi=110)
     plt.close(fig)
     os.replace(tmp, path)
+
+
+def _plot_estimate(fig: Any, grid: Any, log: dict[str, np.ndarray], m: dict[str, Any]) -> None:
+    """Third row of flight.png: cable angle, relative position error and NEES vs time."""
+    t = log["t_est"]
+    ok = log["est_initialized"]
+    if m.get("est_angle_rmse_deg") is None:
+        ax = fig.add_subplot(grid[2, :])
+        ax.text(0.5, 0.5, "the estimator never received a detection", ha="center", va="center")
+        ax.set_axis_off()
+        return
+    stale = np.nan_to_num(log["est_update_age"], nan=np.inf) > 0.1  # no detection for > 0.1 s
+
+    def shade(ax: Any) -> None:
+        if stale.any():
+            ax.fill_between(t, 0, 1, where=stale, transform=ax.get_xaxis_transform(),
+                            color="0.6", alpha=0.25, lw=0, label="no update > 0.1 s")
+
+    ax = fig.add_subplot(grid[2, :2])
+    ax.plot(log["t"], np.degrees(log["cable_angle"]), "C0", lw=1.2, label="truth")
+    est_ang = np.degrees(np.arccos(np.clip(-log["p_est"][:, 2], -1.0, 1.0)))
+    ax.plot(t, np.where(ok, est_ang, np.nan), "C2", lw=1, label="estimate")
+    shade(ax)
+    ax.set_ylabel("cable angle [deg]")
+    ax.set_xlabel("t [s]")
+    ax.set_title(f"direction RMSE {m['est_angle_rmse_deg']:.2f} deg", fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+    ax = fig.add_subplot(grid[2, 2:4])
+    rel_err = (log["x_L_est"] - log["x_Q_est"]) - (log["x_L"] - log["x_Q"])
+    err = np.where(ok, 100 * np.linalg.norm(rel_err, axis=1), np.nan)
+    l = float(np.median(np.linalg.norm(log["x_L"] - log["x_Q"], axis=1)))
+    sig = 100 * l * np.sqrt(np.maximum(np.trace(log["est_P"][:, :3, :3], axis1=1, axis2=2), 0.0))
+    ax.plot(t, err, "C3", lw=1, label="|error|")
+    ax.plot(t, np.where(ok, 2 * sig, np.nan), "k", lw=0.8, alpha=0.6, label="2 sigma")
+    shade(ax)
+    ax.set_yscale("log")
+    ax.set_ylabel("relative position error [cm]")
+    ax.set_xlabel("t [s]")
+    ax.set_title(f"RMSE {100 * m['est_pos_rmse_m']:.2f} cm (x_L - x_Q)", fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+
+    ax = fig.add_subplot(grid[2, 4:])
+    lo, hi = m["est_nees_band95"]
+    ax.semilogy(t, np.where(ok, log["est_nees"], np.nan), "C4", lw=0.7, label="NEES")
+    ax.axhspan(lo, hi, color="g", alpha=0.12, label=f"95 % chi2({NEES_DOF})")
+    ax.axhline(NEES_DOF, color="g", lw=0.8)
+    if m["est_nees_mean"] is not None:
+        ax.axhline(m["est_nees_mean"], color="C4", lw=1, ls="--", label="mean")
+    shade(ax)
+    ax.set_xlabel("t [s]")
+    ax.set_title(f"NEES mean {m['est_nees_mean']:.2f}, {100 * m['est_nees_in_band']:.0f} % in band",
+                 fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3, which="both")
 
 
 def _draw_box(ax: Any, box: Box) -> None:
@@ -652,6 +875,19 @@ SUMMARY_KEYS = (
     "time_scale_alpha",
 )
 
+EST_SUMMARY_KEYS = (
+    "est_angle_rmse_deg",
+    "est_pos_rmse_m",
+    "est_vel_rmse_mps",
+    "est_abs_pos_rmse_m",
+    "est_nees_mean",
+    "est_updates",
+    "est_rejected",
+    "camera_dropouts_total",
+    "latency_compensation",
+)
+"""Summary rows added for an estimator flight (those present in the metrics)."""
+
 
 def print_summary(result: FlightResult, paths: dict[str, Path] | None = None) -> None:
     """A short rich table of the headline metrics (and where the files are)."""
@@ -660,11 +896,13 @@ def print_summary(result: FlightResult, paths: dict[str, Path] | None = None) ->
 
     m = result.metrics
     tab = Table(
-        title=f"{m['task']} / {m['controller']} @ {m['control_freq']:g} Hz, seed {m['seed']}"
+        title=f"{m['task']} / {m['controller']} @ {m['control_freq']:g} Hz, seed {m['seed']}, "
+        f"obs {m['state_source']}"
     )
     tab.add_column("metric")
     tab.add_column("value", justify="right")
-    for k in SUMMARY_KEYS:
+    keys = SUMMARY_KEYS + tuple(k for k in EST_SUMMARY_KEYS if k in m)
+    for k in keys:
         v = m[k]
         tab.add_row(k, "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v)))
     if m["failures"]:
@@ -681,15 +919,32 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if wp is not None and args.task != "waypoints":
         raise ValueError("--waypoints applies to --task waypoints")
     task = make_task(args.task, seed=args.seed, waypoints=wp, durations=dur)
+    if args.state_source not in STATE_SOURCES:
+        raise ValueError(
+            f"unknown --obs {args.state_source!r}; valid: {', '.join(sorted(STATE_SOURCES))}"
+        )
+    source: str | StateSource = args.state_source
+    if args.camera_dropout:
+        src = STATE_SOURCES[args.state_source]()
+        if not hasattr(src, "dropouts"):
+            raise ValueError(f"--camera-dropout needs a camera-based --obs, not {args.state_source!r}")
+        from slungenv.sensors.measurement import check_windows
+
+        src.dropouts = check_windows(args.camera_dropout, "--camera-dropout")
+        source = src
     res = fly(
         task,
         args.controller,
         control_freq=args.control_freq,
         seed=args.seed,
         video=args.video,
-        state_source=args.state_source,
+        state_source=source,
+        latency_compensation=not args.no_latency_compensation,
     )
-    out = args.out or Path("results") / "fly" / f"{args.task}_{args.controller}_s{args.seed}"
+    name = f"{args.task}_{args.controller}_s{args.seed}"
+    if args.state_source != "truth":
+        name += f"_{args.state_source}"
+    out = args.out or Path("results") / "fly" / name
     paths = save_results(res, out, video=args.video)
     print_summary(res, paths)
     return 0
@@ -708,6 +963,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _window_arg(text: str) -> tuple[float, float]:
+    try:
+        t0, t1 = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected T0:T1 in seconds, got {text!r}") from None
+    if not (math.isfinite(t0) and math.isfinite(t1) and t0 < t1):
+        raise argparse.ArgumentTypeError(f"need finite T0 < T1, got {text!r}")
+    return t0, t1
+
+
 def add_cli(subparsers: Any) -> None:
     """Register ``fly`` and ``demo`` (picked up by :mod:`slungenv.cli`)."""
     p = subparsers.add_parser("fly", help="fly a task closed loop and write metrics, plots, video")
@@ -721,7 +986,28 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--controller", choices=("payload", "quad"), default="payload")
     p.add_argument("--control-freq", type=float, default=100.0, help="controller rate [Hz]")
-    p.add_argument("--state-source", default="truth", help=f"one of {sorted(STATE_SOURCES)}")
+    p.add_argument(
+        "--obs",
+        "--state-source",
+        dest="state_source",
+        default="truth",
+        help="what the controller sees: truth (the simulator's state), ekf (sensors + "
+        "geometric fisheye camera + payload EKF), image (rendered camera + tag detector + EKF), "
+        "or another registered state source",
+    )
+    p.add_argument(
+        "--no-latency-compensation",
+        action="store_true",
+        help="apply late camera detections on arrival, as if current (estimator sources)",
+    )
+    p.add_argument(
+        "--camera-dropout",
+        type=_window_arg,
+        action="append",
+        default=[],
+        metavar="T0:T1",
+        help="force a camera dropout over [T0, T1) seconds (repeatable)",
+    )
     p.add_argument("--out", type=Path, default=None, help="output folder")
     p.add_argument("--video", action="store_true", help="also write flight.mp4 (track camera)")
     p.set_defaults(func=_cmd_fly)
@@ -732,6 +1018,9 @@ def add_cli(subparsers: Any) -> None:
 
 
 __all__ = [
+    "EST_LOG_KEYS",
+    "NEES_BURN_IN_S",
+    "NEES_DOF",
     "STATE_SOURCES",
     "FlightResult",
     "StateSource",
@@ -739,7 +1028,9 @@ __all__ = [
     "VideoError",
     "add_cli",
     "crash_reason",
+    "estimation_metrics",
     "fly",
+    "nees_band",
     "plot_flight",
     "print_summary",
     "register_state_source",

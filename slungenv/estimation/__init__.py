@@ -1,4 +1,5 @@
-"""Payload estimation: cable constraint, EKF with latency replay, flight-loop estimator."""
+"""Payload estimation: cable constraint, EKF with latency replay, flight-loop estimator, vehicle
+filter and the sensing loop of a flight (:class:`EstimatorSource`)."""
 
 from slungenv.estimation.cable import (
     CableDifferentiator,
@@ -10,7 +11,9 @@ from slungenv.estimation.cable import (
 )
 from slungenv.estimation.ekf import EkfNoise, PayloadEKF, UpdateResult
 from slungenv.estimation.estimator import PayloadEstimate, PayloadEstimator
+from slungenv.estimation.loop import EstimatorSource
+from slungenv.estimation.vehicle import VehicleFilter, VehicleFilterNoise
 
 __all__ = ["CableDifferentiator", "CableMeasurement", "CableSolution", "CableVelocity",
-           "EkfNoise", "PayloadEKF", "PayloadEstimate", "PayloadEstimator", "UpdateResult",
-           "pixel_to_cable", "solve_cable"]
+           "EkfNoise", "EstimatorSource", "PayloadEKF", "PayloadEstimate", "PayloadEstimator",
+           "UpdateResult", "VehicleFilter", "VehicleFilterNoise", "pixel_to_cable", "solve_cable"]

@@ -111,6 +111,8 @@ class CameraCalibration:
         latency_s: time from exposure to the detection being available (transfer + processing) [s].
         pixel_sigma: standard deviation of the detected tag centre per axis [px].
         outlier_prob: probability that a detection is a gross outlier (uniform over the view).
+        dropout_prob: probability that the detector misses a frame in which the tag is visible
+            (motion blur, glare; independent per frame).
         max_incidence_deg: the tag is only detected when the angle between its normal and the
             line of sight is below this [deg] (a flat tag seen edge-on is not detectable).
     """
@@ -126,6 +128,7 @@ class CameraCalibration:
     latency_s: float = 0.030
     pixel_sigma: float = 0.5
     outlier_prob: float = 0.01
+    dropout_prob: float = 0.0
     max_incidence_deg: float = 80.0
     _rho_max: float = field(init=False, repr=False, compare=False)
     _A: Any = field(init=False, repr=False, compare=False)
@@ -163,7 +166,7 @@ class CameraCalibration:
             raise ValueError(f"fov_deg must be in (0, 360), got {self.fov_deg!r}")
         object.__setattr__(self, "fov_deg", fov)
         for name in ("rate_hz", "latency_s", "exposure_offset_s", "pixel_sigma", "outlier_prob",
-                     "max_incidence_deg"):
+                     "dropout_prob", "max_incidence_deg"):
             object.__setattr__(self, name, float(_finite(name, getattr(self, name))))
         if not self.rate_hz > 0:
             raise ValueError(f"rate_hz must be > 0, got {self.rate_hz!r}")
@@ -175,6 +178,8 @@ class CameraCalibration:
             raise ValueError(f"pixel_sigma must be >= 0, got {self.pixel_sigma!r}")
         if not 0 <= self.outlier_prob < 1:
             raise ValueError(f"outlier_prob must be in [0, 1), got {self.outlier_prob!r}")
+        if not 0 <= self.dropout_prob < 1:
+            raise ValueError(f"dropout_prob must be in [0, 1), got {self.dropout_prob!r}")
         if not 0 < self.max_incidence_deg <= 90:
             raise ValueError(f"max_incidence_deg must be in (0, 90], got {self.max_incidence_deg!r}")
         A = np.array([[c, d], [e, 1.0]])

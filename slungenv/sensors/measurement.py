@@ -17,6 +17,11 @@ Tag model: the tag lies on top of the payload sphere, its centre at ``x_L + payl
 with ``n = R_L e3`` the payload's up axis. In the simulator the cable and gravity act through the
 payload's centre, so the payload never rotates (``R_L = I``, ``n = e3``) unless it hits something.
 
+Dropouts on both paths: a frame is lost inside a forced window (``dropouts``, e.g. to test
+recovery; reason ``"forced"``) or, with ``calib.dropout_prob``, at random (reason ``"missed"``:
+one draw per frame with the tag in view on the geometry path, per frame reaching the detector on
+the image path; ``dropout_prob = 0`` draws nothing, so the noise streams are unchanged).
+
 Exposures happen at ``exposure_offset_s + k / rate_hz``; a loop running at a finite rate takes the
 exposure at its first tick at or after that time and stamps it with the tick time (the time of the
 state it images), skipping frames it missed.
@@ -25,6 +30,7 @@ state it images), skipping frames it missed.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -145,6 +151,20 @@ def view_tag(params: SystemParams, calib: CameraCalibration, x_Q: np.ndarray, R:
     return TagView(pix, True, "visible")
 
 
+def check_windows(windows: Sequence[tuple[float, float]], name: str) -> tuple[tuple[float, float], ...]:
+    """Validated time windows ``((t0, t1), ...)`` with finite ``t0 < t1`` (ValueError otherwise)."""
+    out = []
+    for w in windows:
+        try:
+            t0, t1 = (float(v) for v in w)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name}: each window must be (t0, t1), got {w!r}") from exc
+        if not (math.isfinite(t0) and math.isfinite(t1) and t0 < t1):
+            raise ValueError(f"{name}: window {w!r} must have finite t0 < t1")
+        out.append((t0, t1))
+    return tuple(out)
+
+
 @dataclass
 class CameraStats:
     """Counters of a :class:`CameraSensor` (diagnostics; the estimator never sees them)."""
@@ -161,12 +181,16 @@ class CameraSensor:
     Args:
         params: system parameters (camera pose, tag geometry, frame box).
         calib: calibration, timing and noise model.
-        rng: the numpy Generator for pixel noise and outliers (required: no hidden randomness).
+        rng: the numpy Generator for pixel noise, outliers and random dropouts (required: no
+            hidden randomness).
         detector: tag detector for the image path (default: one for ``params``' tag).
+        dropouts: forced dropout windows ``[(t0, t1), ...]``: no detection from exposures with
+            ``t0 <= t < t1`` [s].
     """
 
     def __init__(self, params: SystemParams, calib: CameraCalibration = DEFAULT_CALIBRATION, *,
-                 rng: np.random.Generator, detector: TagDetector | None = None) -> None:
+                 rng: np.random.Generator, detector: TagDetector | None = None,
+                 dropouts: Sequence[tuple[float, float]] = ()) -> None:
         if not isinstance(params, SystemParams):
             raise TypeError(f"params must be SystemParams, got {type(params).__name__}")
         if not isinstance(calib, CameraCalibration):
@@ -177,6 +201,7 @@ class CameraSensor:
         self.calib = calib
         self.rng = rng
         self.detector = detector if detector is not None else TagDetector.from_params(params)
+        self.dropouts = check_windows(dropouts, "dropouts")
         self.stats = CameraStats()
         self._next = calib.exposure_offset_s
         self._queue: list[CameraMeasurement] = []
@@ -202,6 +227,21 @@ class CameraSensor:
         self.stats.exposures += 1
         return True
 
+    def forced_dropout(self, t: float) -> bool:
+        """Whether ``t`` falls in a forced dropout window (the loop may skip rendering)."""
+        return any(t0 <= t < t1 for t0, t1 in self.dropouts)
+
+    def _lost(self, t: float) -> bool:
+        """Forced window or random miss (counted); the random draw only with dropout_prob > 0."""
+        if self.forced_dropout(t):
+            self._drop("forced")
+            return True
+        p = self.calib.dropout_prob
+        if p > 0 and self.rng.random() < p:
+            self._drop("missed")
+            return True
+        return False
+
     def _drop(self, reason: str) -> None:
         self.stats.dropped[reason] = self.stats.dropped.get(reason, 0) + 1
 
@@ -220,6 +260,8 @@ class CameraSensor:
         if not view.visible:
             self._drop(view.reason)
             return None
+        if self._lost(t):
+            return None
         cal = self.calib
         if cal.outlier_prob > 0 and self.rng.random() < cal.outlier_prob:
             self.stats.outliers += 1
@@ -237,8 +279,16 @@ class CameraSensor:
             if cal.in_view(pix):
                 return pix
 
-    def capture_image(self, t: float, image: np.ndarray) -> CameraMeasurement | None:
-        """Expose at ``t`` with a rendered image: run the detector; returns (and queues) or None."""
+    def capture_image(self, t: float, image: np.ndarray | None) -> CameraMeasurement | None:
+        """Expose at ``t`` with a rendered image: run the detector; returns (and queues) or None.
+
+        A forced or random dropout discards the frame before the detector (which is not run);
+        inside a forced window (:meth:`forced_dropout`) ``image`` may be None (not rendered).
+        """
+        if image is None and not self.forced_dropout(t):
+            raise ValueError(f"capture_image at t = {t!r}: image is None outside a forced dropout")
+        if self._lost(t):
+            return None
         det = self.detector.detect(image)
         if det is None:
             self._drop("not_detected")
@@ -262,4 +312,4 @@ class CameraSensor:
 
 
 __all__ = ["SOURCES", "CameraMeasurement", "CameraSensor", "CameraStats", "TagView",
-           "frame_occludes", "tag_center_world", "view_tag"]
+           "check_windows", "frame_occludes", "tag_center_world", "view_tag"]

@@ -1,0 +1,398 @@
+"""The sensing loop of a flight: sensors at their own rates -> filters -> the controller's state.
+
+:class:`EstimatorSource` is a :class:`slungenv.flight.StateSource` (``fly(state_source="ekf")``
+or ``"image"``): IMU, motion-capture pose and the downward camera, a
+:class:`~slungenv.estimation.vehicle.VehicleFilter` for the quadrotor's position and velocity and
+the :class:`~slungenv.estimation.PayloadEstimator` (cable constraint + EKF) for the payload. The
+controller gets :meth:`~slungenv.estimation.PayloadEstimate.as_state`; the flight's metrics
+always score the true state.
+
+Camera paths:
+
+* ``"geometry"`` (``ekf``): the true tag centre projected through the default fisheye calibration,
+  with pixel noise, outliers, random and forced dropouts and latency
+  (:meth:`~slungenv.sensors.CameraSensor.capture_geometry`);
+* ``"image"``: MuJoCo renders of the ``downward`` camera (752 x 480 px by default) through the
+  real :class:`~slungenv.sensors.TagDetector`, and the pinhole calibration of that camera built
+  from the simulator's own field of view (``sim.model.cam_fovy``, i.e. the ``camera_fovy`` the
+  :class:`~slungenv.sim.Simulator` was created with), so the two always agree.
+
+Schedule (defaults: physics 1 kHz, IMU 500 Hz, pose 200 Hz, camera 30 Hz + 30 ms, control 100 Hz).
+:func:`slungenv.flight.fly` calls :meth:`EstimatorSource.sense` after every physics step; a
+sensor samples at the first physics step at or after each of its sample times (IMU every 2 ms,
+pose every 5 ms, camera exposures at k/30 s rounded up to the 1 ms step, stamped with that step's
+time, the time of the state imaged). Samples are buffered; at each control tick ``t`` the source
+replays them in time order:
+
+1. IMU sample at ``t_i``: the attitude is the latest pose attitude propagated with the gyro
+   (trapezoidal rate) to ``t_i``; the vehicle filter predicts with the accelerometer (trapezoidal
+   world acceleration);
+2. pose sample at ``t_i``: vehicle-filter update with its position and velocity; the attitude
+   is reset to the measured one;
+3. at each IMU sample the payload estimator is stepped: the EKF predicts to ``t_i`` (so it
+   predicts at the IMU rate) with the collective of the rotor commands sent at the previous tick
+   (through the motor-lag model), the attitude and gyro rate above, and fuses the camera
+   detections that have *arrived* by ``t_i`` (latency compensation replays them at their
+   exposure time; without it they are applied at ``t_i`` as if current).
+
+A loop that does not call :meth:`~EstimatorSource.sense` (the Gymnasium envs step the physics of
+a control period in one call) gets every sensor sampled at the control ticks only, so at most at
+the control rate: same filters, coarser inputs.
+
+What is simplified, honestly: the attitude comes from the pose sensor (its noise is white per
+sample, :mod:`slungenv.sensors.pose`), not from an attitude filter; the thrust the EKF sees is the
+commanded collective through a first-order lag model (not measured rotor speeds); the camera's
+exposure is instantaneous (no rolling shutter or motion blur) and the rendered image sees a tag
+without shadows by default (``shadows=False``, 5x cheaper on software OpenGL); the detector runs
+inside the loop (its computing time does not delay anything beyond the fixed ``latency_s``).
+
+Randomness: ``reset`` receives the flight's Generator and spawns one child stream per sensor
+(camera, IMU, pose), so the noise each sensor draws is independent of the others' schedules and
+of the estimator's settings (e.g. latency compensation on and off see the same noise streams).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from slungenv.estimation.ekf import EkfNoise
+from slungenv.estimation.estimator import PayloadEstimate, PayloadEstimator
+from slungenv.estimation.vehicle import VehicleFilter, VehicleFilterNoise
+from slungenv.geometry import E3, expm_so3
+from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
+from slungenv.sensors.imu import Imu, ImuNoise
+from slungenv.sensors.measurement import CameraSensor, check_windows
+from slungenv.sensors.pose import PoseMeasurement, PoseNoise, PoseSensor
+from slungenv.state import SlungState
+
+CAMERA_PATHS = ("geometry", "image")
+"""Valid ``camera`` values of :class:`EstimatorSource`."""
+
+IMAGE_SIZE = (752, 480)
+"""Rendered image size of the ``"image"`` path [px] (the default sensor's size)."""
+
+FLIGHT_EKF_NOISE = EkfNoise(accel_psd=3e-5, position_floor=1e-4)
+"""The payload EKF's noise model in flights with the default sensors. The process model is
+nearly exact here (same taut-cable dynamics, thrust through the known motor lag, attitude at the
+IMU rate), so the white-acceleration PSD only has to cover the attitude noise entering the thrust
+direction and closed-loop effects: 3e-5 1/s^3 gives a mean NEES of 3.5 over 20 seeded swing
+flights (95 % band of the 20-run mean [2.86, 5.33]); 1e-5 gives 5.3, 1e-4 2.8 and 0.5 (the
+EKF's default, tuned on open-loop flights with tick-rate inputs) about 1.1, with the closed-loop
+payload error insensitive to it (1.66-1.71 mm mean over 20 seeds for 1e-5 ... 1e-4, 14 mm at
+0.5 on seed 0). ``position_floor`` 0.1 mm: the geometric camera path has no detector bias."""
+
+IMAGE_EKF_NOISE = EkfNoise(accel_psd=3e-5, position_floor=1e-3)
+"""The same for the image path, with a 1 mm floor for the detector's sub-pixel error."""
+
+
+class EstimatorSource:
+    """Sensors, vehicle filter and payload estimator as a flight state source (module docstring).
+
+    Args:
+        camera: ``"geometry"`` (projected tag centre, fisheye) or ``"image"`` (renders + detector).
+        calibration: camera calibration (timing, noise); default the fisheye
+            :data:`~slungenv.sensors.DEFAULT_CALIBRATION`, or for ``"image"`` the pinhole of the
+            simulator's downward camera at ``image_size`` (an explicit one must describe that
+            camera).
+        imu_noise, pose_noise: sensor models (defaults: the sensors' defaults).
+        ekf_noise: the payload EKF's noise model (default :data:`FLIGHT_EKF_NOISE`, or
+            :data:`IMAGE_EKF_NOISE` for ``"image"``).
+        vehicle_noise: the vehicle filter's noise (default matched to the sensors); ignored
+            without ``vehicle_filter``.
+        latency_compensation: replay late camera detections at their exposure time.
+        vehicle_filter: filter x_Q, v_Q with the accelerometer (else the raw pose sample).
+        image_size: rendered image size of the ``"image"`` path [px].
+        dropouts: forced camera dropout windows ``[(t0, t1), ...]`` [s].
+        shadows: render shadows on the ``"image"`` path.
+    """
+
+    def __init__(
+        self,
+        camera: str = "geometry",
+        *,
+        calibration: CameraCalibration | None = None,
+        imu_noise: ImuNoise | None = None,
+        pose_noise: PoseNoise | None = None,
+        ekf_noise: EkfNoise | None = None,
+        vehicle_noise: VehicleFilterNoise | None = None,
+        latency_compensation: bool = True,
+        vehicle_filter: bool = True,
+        image_size: tuple[int, int] = IMAGE_SIZE,
+        dropouts: Sequence[tuple[float, float]] = (),
+        shadows: bool = False,
+    ) -> None:
+        if camera not in CAMERA_PATHS:
+            raise ValueError(f"unknown camera path {camera!r}; valid: {', '.join(CAMERA_PATHS)}")
+        if calibration is not None and not isinstance(calibration, CameraCalibration):
+            raise TypeError(f"calibration must be CameraCalibration, got {type(calibration).__name__}")
+        self.camera = camera
+        self.name = "ekf" if camera == "geometry" else "image"
+        self.calibration = calibration
+        self.imu_noise = ImuNoise() if imu_noise is None else imu_noise
+        self.pose_noise = PoseNoise() if pose_noise is None else pose_noise
+        default_ekf = FLIGHT_EKF_NOISE if camera == "geometry" else IMAGE_EKF_NOISE
+        self.ekf_noise = default_ekf if ekf_noise is None else ekf_noise
+        for name, v, cls in (("imu_noise", self.imu_noise, ImuNoise),
+                             ("pose_noise", self.pose_noise, PoseNoise),
+                             ("ekf_noise", self.ekf_noise, EkfNoise)):
+            if not isinstance(v, cls):
+                raise TypeError(f"{name} must be {cls.__name__}, got {type(v).__name__}")
+        self.vehicle_noise = vehicle_noise
+        self.latency_compensation = bool(latency_compensation)
+        self.vehicle_filter = bool(vehicle_filter)
+        try:
+            w, h = (int(v) for v in image_size)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"image_size must be (width, height), got {image_size!r}") from exc
+        if w <= 0 or h <= 0:
+            raise ValueError(f"image_size must be positive, got {image_size!r}")
+        self.image_size = (w, h)
+        self.dropouts = check_windows(dropouts, "dropouts")
+        self.shadows = bool(shadows)
+        self.noise_scale = 1.0
+        self.latency_scale = 1.0
+        self.estimator: PayloadEstimator | None = None
+        self.estimate: PayloadEstimate | None = None
+
+    # ------------------------------------------------------------------ configuration
+    def set_randomization(self, noise_scale: float = 1.0, latency_scale: float = 1.0) -> None:
+        """Scale the sensors' noise standard deviations and the camera latency from the next
+        reset; the filters keep their nominal models (the mismatch domain randomisation is for)."""
+        for name, v in (("noise_scale", noise_scale), ("latency_scale", latency_scale)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        self.noise_scale, self.latency_scale = float(noise_scale), float(latency_scale)
+
+    def _calibration(self, sim: Any) -> CameraCalibration:
+        if self.calibration is not None:
+            return self.calibration
+        if self.camera == "geometry":
+            return DEFAULT_CALIBRATION
+        import mujoco
+
+        from slungenv.model import DOWNWARD_CAMERA
+
+        cam = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_CAMERA, DOWNWARD_CAMERA)
+        fovy = float(sim.model.cam_fovy[cam])
+        return CameraCalibration.pinhole(self.image_size[0], self.image_size[1], fovy)
+
+    @staticmethod
+    def _tag_height(sim: Any) -> float:
+        """Height of the rendered tag's white top face above the payload centre [m]: the model
+        stacks two thin disks on the sphere, 2 mm above ``payload_radius`` (the geometric path's
+        tag centre, which :func:`~slungenv.sensors.measurement.tag_center_world` uses)."""
+        import mujoco
+
+        from slungenv.model import TAG_INNER_GEOM
+
+        g = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, TAG_INNER_GEOM)
+        return float(sim.model.geom_pos[g][2] + sim.model.geom_size[g][1])
+
+    def _scaled_sensors(self, calib: CameraCalibration) -> tuple[CameraCalibration, ImuNoise, PoseNoise]:
+        s, ls = self.noise_scale, self.latency_scale
+        if s == 1.0 and ls == 1.0:
+            return calib, self.imu_noise, self.pose_noise
+        n, pn = self.imu_noise, self.pose_noise
+        cal = replace(calib, pixel_sigma=calib.pixel_sigma * s, latency_s=calib.latency_s * ls)
+        imu = n.replace(
+            gyro_noise_density=n.gyro_noise_density * s,
+            gyro_bias_random_walk=n.gyro_bias_random_walk * s,
+            accel_noise_density=n.accel_noise_density * s,
+            accel_bias_random_walk=n.accel_bias_random_walk * s,
+            gyro_bias_init=n.gyro_bias_init * s,
+            accel_bias_init=n.accel_bias_init * s,
+        )
+        pose = pn.replace(
+            position_sigma=pn.position_sigma * s,
+            velocity_sigma=pn.velocity_sigma * s,
+            attitude_sigma=min(0.5, pn.attitude_sigma * s),
+        )
+        return cal, imu, pose
+
+    # ------------------------------------------------------------------ StateSource
+    def reset(self, sim: Any, task: Any, rng: np.random.Generator) -> None:
+        """New sensors (child streams of ``rng``), fresh filters, on the task's vehicle."""
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
+        params = task.params
+        self.params = params
+        calib = self._calibration(sim)
+        cam_cal, imu_noise, pose_noise = self._scaled_sensors(calib)
+        cam_rng, imu_rng, pose_rng = rng.spawn(3)
+        self.cam = CameraSensor(params, cam_cal, rng=cam_rng, dropouts=self.dropouts)
+        self.imu = Imu(imu_noise, rng=imu_rng)
+        self.pose = PoseSensor(pose_noise, rng=pose_rng)
+        t0 = float(sim.time)
+        self.cam.reset(t0)
+        self.imu.reset(t0)
+        self.pose.reset(t0)
+        self.estimator = PayloadEstimator(
+            params,
+            calib,
+            self.ekf_noise,
+            latency_compensation=self.latency_compensation,
+            tag_height=self._tag_height(sim) if self.camera == "image" else None,
+        )
+        vn = self.vehicle_noise or VehicleFilterNoise.from_sensors(
+            self.imu_noise, self.pose_noise, g=params.g
+        )
+        self.vehicle = VehicleFilter(vn)
+        self._imu_r = np.asarray(params.imu_pos, dtype=float)
+        self._g = params.g
+        self._hover = params.hover_thrust
+        self._pending: list[tuple[float, str, Any]] = []
+        self._R: np.ndarray | None = None  # attitude estimate and its time
+        self._t_att = t0
+        self._gyro: np.ndarray | None = None
+        self._acc_w: np.ndarray | None = None  # world acceleration at the last IMU sample
+        self._pose: PoseMeasurement | None = None
+        self._t_est: float | None = None
+        self.estimate = None
+
+    def sense(self, sim: Any) -> None:
+        """Sample the sensors due at the simulator's current time (call after each physics step)."""
+        if self.estimator is None:
+            raise RuntimeError("call reset() first")
+        # Nanosecond grid: sim.time accumulates rounding (k * dt summed), while the sensor
+        # schedules and dropout windows are exact decimal times.
+        self._sample(sim, round(float(sim.time), 9), None)
+
+    def _sample(self, sim: Any, t: float, truth: SlungState | None) -> None:
+        imu_due = self.imu.due(t)
+        pose_due = self.pose.due(t)
+        cam_due = self.cam.exposure_due(t)
+        if imu_due:
+            gyro, acc = sim.imu()
+            s = self.imu.measure(t, gyro, acc)
+            self._pending.append((t, "imu", s))
+        if (pose_due or cam_due) and truth is None:
+            truth = sim.state
+        if pose_due:
+            self._pending.append((t, "pose", self.pose.measure(t, truth.x_Q, truth.v_Q, truth.R)))
+        if cam_due:
+            if self.camera == "geometry":
+                self.cam.capture_geometry(t, truth.x_Q, truth.R, truth.x_L)
+            else:
+                image = None
+                if not self.cam.forced_dropout(t):  # nothing to render in a forced window
+                    w, h = self.image_size
+                    try:
+                        image = sim.render("downward", width=w, height=h, shadows=self.shadows)
+                    except ValueError:
+                        raise
+                    except Exception as exc:  # GL context errors come in several types
+                        raise RuntimeError(
+                            f"rendering the downward camera failed ({exc}); offscreen rendering "
+                            "needs MUJOCO_GL=egl (or osmesa) set before mujoco is imported"
+                        ) from exc
+                self.cam.capture_image(t, image)
+
+    def __call__(
+        self, sim: Any, truth: SlungState, last: Any, t: float
+    ) -> SlungState:
+        """Replay the samples since the last tick and return the estimate at ``t``."""
+        if self.estimator is None:
+            raise RuntimeError("call reset() first")
+        t = float(t)
+        self._sample(sim, t, truth)  # what is due at the tick itself (loops without sense())
+        # The collective of the rotor commands sent at the previous tick, held since then.
+        f_cmd = self._hover if last is None else float(np.sum(last.thrusts))
+        pend, self._pending = self._pending, []
+        i = 0
+        while i < len(pend):  # groups of samples taken at the same physics step
+            t0, j = pend[i][0], i
+            while j < len(pend) and pend[j][0] - t0 < 1e-9:
+                j += 1
+            self._process(t if abs(t0 - t) < 1e-9 else min(t0, t), pend[i:j], f_cmd)
+            i = j
+        if self._t_est is None or self._t_est < t - 1e-9:
+            self._advance(t)
+            self._step(t, f_cmd)
+        return self.estimate.as_state()
+
+    # ------------------------------------------------------------------ internals
+    def _advance(self, t: float) -> None:
+        """Attitude (gyro) and vehicle filter (last acceleration) forward to ``t``."""
+        if self._R is not None and self._gyro is not None and t > self._t_att:
+            self._R = self._R @ expm_so3(self._gyro * (t - self._t_att))
+            self._t_att = t
+        if self._acc_w is not None:
+            self.vehicle.predict(t, self._acc_w)
+
+    def _process(self, t: float, group: list[tuple[float, str, Any]], f_cmd: float) -> None:
+        imu = next((s for _, k, s in group if k == "imu"), None)
+        pose = next((s for _, k, s in group if k == "pose"), None)
+        if imu is not None:
+            if self._R is not None:
+                w = imu.gyro if self._gyro is None else 0.5 * (imu.gyro + self._gyro)
+                if t > self._t_att:
+                    self._R = self._R @ expm_so3(w * (t - self._t_att))
+                    self._t_att = t
+                a = self._world_accel(imu.accel, imu.gyro, self._R)
+                self.vehicle.predict(t, a if self._acc_w is None else 0.5 * (a + self._acc_w))
+                self._acc_w = a
+            self._gyro = imu.gyro
+        if pose is not None:
+            self._advance(t)
+            self._pose = pose
+            self._R, self._t_att = pose.R, t
+            if self.vehicle_filter:
+                self.vehicle.update(t, pose.x_Q, pose.v_Q)
+            if self._acc_w is None and self._gyro is not None and imu is not None:
+                self._acc_w = self._world_accel(imu.accel, imu.gyro, self._R)
+        if imu is not None and self._R is not None:
+            self._step(t, f_cmd)
+
+    def _world_accel(self, acc: np.ndarray, gyro: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """Centre-of-mass acceleration from the specific force at the IMU site."""
+        r = self._imu_r
+        f = acc - np.cross(gyro, np.cross(gyro, r)) if r.any() else acc
+        return R @ f - self._g * E3
+
+    def _step(self, t: float, f_cmd: float) -> None:
+        if self._R is None or self._gyro is None or self._pose is None:
+            # Before the first pose and IMU samples (only if their rates are below the control
+            # rate and the first tick is off their schedules): the pose sensor reads now.
+            raise RuntimeError("the sensing loop has no pose or IMU sample yet")
+        if self.vehicle_filter and self.vehicle.initialized:
+            x_Q, v_Q = self.vehicle.x, self.vehicle.v
+        else:
+            x_Q, v_Q = self._pose.x_Q, self._pose.v_Q
+        self.estimate = self.estimator.step(
+            t, f_cmd, self._R, self._gyro, x_Q, v_Q, self.cam.arrived(t)
+        )
+        self._t_est = t
+
+    # ------------------------------------------------------------------ diagnostics
+    def diagnostics(self) -> dict[str, Any]:
+        """Counters of the flight so far: estimator updates, rejections, camera dropouts."""
+        if self.estimator is None:
+            raise RuntimeError("call reset() first")
+        es, cs = self.estimator.stats, self.cam.stats
+        return {
+            "est_updates": es.accepted,
+            "est_rejected": es.rejected,
+            "est_no_solution": es.no_solution,
+            "est_too_old": es.too_old,
+            "est_initializations": es.initializations,
+            "camera_exposures": cs.exposures,
+            "camera_detections": cs.detections,
+            "camera_outliers": cs.outliers,
+            "camera_dropouts": dict(sorted(cs.dropped.items())),
+            "camera_dropouts_total": int(sum(cs.dropped.values())),
+            "latency_compensation": self.latency_compensation,
+        }
+
+
+__all__ = [
+    "CAMERA_PATHS",
+    "FLIGHT_EKF_NOISE",
+    "IMAGE_EKF_NOISE",
+    "IMAGE_SIZE",
+    "EstimatorSource",
+]

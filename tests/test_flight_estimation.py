@@ -1,0 +1,331 @@
+"""Flights on estimates: the sensing loop, the vehicle filter, est_* metrics, latency
+compensation, camera dropouts, NEES consistency, the image path and the CLI.
+
+References are independent of the code under test: the true state of the simulator, the
+ground-truth expert flown on the same task, chi-square bands, the discrete Riccati equation."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.linalg import solve_discrete_are
+from scipy.stats import chi2
+
+from slungenv.estimation.loop import EstimatorSource
+from slungenv.estimation.vehicle import VehicleFilter, VehicleFilterNoise
+from slungenv.flight import STATE_SOURCES, fly, nees_band, save_results
+from slungenv.params import DEFAULT_PARAMS
+from slungenv.sensors.camera import DEFAULT_CALIBRATION
+from slungenv.sensors.measurement import CameraSensor
+from slungenv.state import SlungState
+from slungenv.tasks import make_task
+
+P = DEFAULT_PARAMS
+EST_KEYS = {
+    "est_angle_rmse_deg",
+    "est_pos_rmse_m",
+    "est_vel_rmse_mps",
+    "est_nees_mean",
+    "est_updates",
+    "est_rejected",
+    "camera_dropouts",
+}
+
+
+@pytest.fixture(scope="module")
+def swing():
+    return make_task("swing")
+
+
+@pytest.fixture(scope="module")
+def flights(swing):
+    """The swing on the truth and on the EKF (seed 0), and on the EKF without latency
+    compensation (same seed: the same sensor noise streams)."""
+    return {
+        "truth": fly(swing, progress=False),
+        "ekf": fly(swing, state_source="ekf", seed=0, progress=False),
+        "no_lc": fly(swing, state_source="ekf", seed=0, latency_compensation=False,
+                     progress=False),
+    }
+
+
+# ------------------------------------------------------------------------------ closed loop
+def test_swing_on_the_ekf_meets_the_targets(flights):
+    m, ref = flights["ekf"].metrics, flights["truth"].metrics
+    assert m["success"], m["failures"]
+    assert m["max_swing_deg"] >= 55.0 and not m["crashed"] and m["slack_fraction"] == 0.0
+    assert m["est_angle_rmse_deg"] <= 1.0
+    assert m["est_pos_rmse_m"] <= 0.02
+    # Measured 1.33 mm against 0.72 mm on the truth (seed 0); 20 seeds: 1.7 mm on average.
+    assert m["payload_rmse_m"] <= 3.0 * ref["payload_rmse_m"]
+    assert m["est_updates"] >= 100 and m["camera_exposures"] == math.ceil(m["duration_s"] * 30)
+    assert m["latency_compensation"] is True and m["state_source"] == "ekf"
+    # The errors are against the simulator's state, which the metrics recompute from the log.
+    log = flights["ekf"].log
+    ok = log["est_initialized"]
+    ang = np.degrees(np.arccos(np.clip(np.sum(log["p_est"] * log["p"], axis=1), -1, 1)))[ok]
+    assert m["est_angle_rmse_deg"] == pytest.approx(float(np.sqrt(np.mean(ang**2))))
+
+
+def test_truth_flights_have_no_estimation_output(flights):
+    m = flights["truth"].metrics
+    assert not any(k.startswith(("est_", "camera_")) for k in m)
+    assert "p_est" not in flights["truth"].log
+
+
+def test_latency_compensation_is_measurably_better(flights):
+    on, off = flights["ekf"].metrics, flights["no_lc"].metrics
+    assert off["latency_compensation"] is False
+    assert off["est_pos_rmse_m"] > 2.0 * on["est_pos_rmse_m"]
+    assert off["est_angle_rmse_deg"] > 2.0 * on["est_angle_rmse_deg"]
+    assert off["payload_rmse_m"] > on["payload_rmse_m"]
+
+
+def test_sensing_runs_at_the_sensor_rates_not_the_control_rate(flights):
+    """fly() calls sense() after each physics step: the EKF predicts at the IMU's 500 Hz while
+    the controller runs at 100 Hz; without the hook (a loop calling the source at its ticks only)
+    the samples are the ticks."""
+    src = EstimatorSource()
+    fly(replace(make_task("hover", cable_angle_deg=20.0), duration=0.3), state_source=src,
+        progress=False)
+    steps = np.diff([n.t for n in src.estimator.ekf._nodes])
+    assert np.allclose(steps, 1.0 / src.imu.noise.rate_hz, atol=1e-9)
+    # Camera exposures at k / 30 s rounded up to the 1 ms physics step, not to the 10 ms tick.
+    stamps = [m.t for m in src.estimator.ekf._meas]
+    # (the exposure at 0 starts the filter; the one at 0.267 s arrives after the last tick)
+    expected = [math.ceil(k / 30 * 1000 - 1e-6) / 1000 for k in range(1, 8)]
+    assert stamps == pytest.approx(expected, abs=1e-12)
+    # A loop without the hook (the source called at the ticks only): inputs at the ticks.
+    task = replace(make_task("hover", cable_angle_deg=20.0), duration=0.3)
+    tick = EstimatorSource()
+    tick.sense = None  # fly() then calls the source at its ticks only
+    fly(task, state_source=tick, progress=False)
+    assert np.allclose(np.diff([n.t for n in tick.estimator.ekf._nodes]), 0.01, atol=1e-9)
+    assert [m.t for m in tick.estimator.ekf._meas] == pytest.approx(
+        [0.04, 0.07, 0.1, 0.14, 0.17, 0.2, 0.24])
+
+
+def test_reproducible_from_the_seed():
+    task = replace(make_task("hover", cable_angle_deg=30.0), duration=0.6)
+    a = fly(task, state_source="ekf", seed=3, progress=False)
+    b = fly(task, state_source="ekf", seed=3, progress=False)
+    c = fly(task, state_source="ekf", seed=4, progress=False)
+    assert np.array_equal(a.log["x_L_est"], b.log["x_L_est"])
+    assert not np.array_equal(a.log["x_L_est"], c.log["x_L_est"])
+
+
+def test_dropout_recovery_in_closed_loop(swing):
+    """0.5 s without the tag (forced camera dropout during the swing): the estimate keeps
+    predicting with a growing covariance, the flight goes on, and within 0.5 s of the first
+    detection after the window the error is back to the level of the same flight without it."""
+    t0, t1 = 1.5, 2.0
+    src = EstimatorSource(dropouts=[(t0, t1)])
+    res = fly(swing, state_source=src, seed=0, progress=False)
+    m, log = res.metrics, res.log
+    assert not m["crashed"] and m["max_swing_deg"] >= 55.0
+    assert m["camera_dropouts"].get("forced") == 15  # the exposures at 1.5, ..., 1.967 s
+    t = log["t_est"]
+    # Last update before the window is the exposure just before t0, applied one latency later.
+    lat = DEFAULT_CALIBRATION.latency_s
+    during = (t >= t0 + lat) & (t < t1 + lat)
+    spread = np.trace(log["est_P"][:, :3, :3], axis1=1, axis2=2)
+    w = P.swing_frequency
+    energy = spread + np.trace(log["est_P"][:, 3:, 3:], axis1=1, axis2=2) / w**2
+    # It only grows (the pendulum dynamics exchange uncertainty between p and p_dot, the
+    # process noise adds to it), by a third over the window with the flight's small PSD.
+    e = energy[during]
+    assert np.all(np.diff(e) > -1e-3 * e[0]) and e[-1] > 1.25 * e[0]
+    assert np.all(np.isfinite(log["x_L_est"][during]))
+    assert np.all(log["est_update_age"][during] > 0.0)
+    rel = np.linalg.norm(
+        (log["x_L_est"] - log["x_Q_est"]) - (log["x_L"] - log["x_Q"]), axis=1
+    )
+    nominal = m["est_pos_rmse_m"]
+    reacq = t1 + lat  # the first detection after the window arrives then
+    after = (t >= reacq + 0.5) & (t < reacq + 1.0)
+    assert np.sqrt(np.mean(rel[after] ** 2)) < 2.0 * nominal
+    assert m["est_pos_rmse_m"] <= 0.02
+
+
+def test_nees_is_consistent_over_seeded_runs():
+    """Mean NEES of 4 seeded swing flights (shortened to the aggressive part) inside the 95 %
+    band of the mean of 4 chi-square(4) samples, chi2.ppf((0.025, 0.975), 16) / 4."""
+    task = replace(make_task("swing"), duration=2.6)
+    runs = 4
+    means = []
+    for seed in range(runs):
+        m = fly(task, state_source="ekf", seed=seed, progress=False).metrics
+        assert m["est_angle_rmse_deg"] <= 1.0
+        means.append(m["est_nees_mean"])
+    lo, hi = nees_band(4, runs)
+    assert (lo, hi) == pytest.approx(tuple(chi2.ppf([0.025, 0.975], 4 * runs) / runs))
+    assert lo < float(np.mean(means)) < hi
+
+
+# ------------------------------------------------------------------------------ image path
+def test_image_path_short_flight():
+    """Rendered downward images -> tag detector -> the same EKF, on a short hover recovery; the
+    pinhole calibration is built from the simulator's own camera field of view."""
+    import mujoco
+
+    task = replace(make_task("hover", cable_angle_deg=25.0, azimuth_deg=40.0), duration=0.6)
+    src = STATE_SOURCES["image"]()
+    res = fly(task, state_source=src, seed=1, progress=False)
+    m = res.metrics
+    assert m["state_source"] == "image" and not m["crashed"]
+    assert m["camera_detections"] >= 17 and m["est_updates"] >= 14
+    assert m["est_angle_rmse_deg"] <= 1.0 and m["est_pos_rmse_m"] <= 0.02
+    cal = src.estimator.calib
+    assert (cal.width, cal.height) == src.image_size
+    # The pinhole's vertical field of view equals the model camera's.
+    fovy = math.degrees(2 * math.atan(cal.height / 2 / cal.poly[0]))
+    sim_fovy = None
+    from slungenv.sim import Simulator
+
+    with Simulator(P) as sim:
+        cam = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_CAMERA, "downward")
+        sim_fovy = float(sim.model.cam_fovy[cam])
+    assert fovy == pytest.approx(sim_fovy, abs=1e-9)
+
+
+# ------------------------------------------------------------------------------ interfaces
+def test_bad_obs_name_lists_the_valid_ones():
+    task = replace(make_task("hover"), duration=0.05)
+    with pytest.raises(ValueError, match=r"unknown state source 'lidar'.*'ekf'.*'image'.*'truth'"):
+        fly(task, state_source="lidar")
+    with pytest.raises(ValueError, match="latency_compensation"):
+        fly(task, latency_compensation=False)  # the truth has no latency to compensate
+    with pytest.raises(ValueError, match="camera path"):
+        EstimatorSource("lidar")
+    with pytest.raises(ValueError, match="dropouts"):
+        EstimatorSource(dropouts=[(1.0, 0.5)])
+
+
+def test_cli_obs_ekf_writes_the_estimation_outputs(tmp_path, capsys):
+    import matplotlib.image as mpimg
+
+    from slungenv.cli import main
+
+    wp = tmp_path / "wp.json"
+    wp.write_text(json.dumps({"waypoints": [[0, 0, 1.5], [0.6, 0, 1.5]], "durations": [1.2]}))
+    out = tmp_path / "ekf"
+    argv = ["fly", "--task", "waypoints", "--waypoints", str(wp), "--obs", "ekf", "--out", str(out),
+            "--camera-dropout", "0.5:0.7"]
+    assert main(argv) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert EST_KEYS <= set(doc) and doc["state_source"] == "ekf"
+    assert doc["camera_dropouts"]["forced"] == 6 and doc["latency_compensation"] is True
+    with np.load(out / "trajectory.npz") as npz:
+        assert {"p_est", "p_dot_est", "est_nees", "est_P", "x_L_est"} <= set(npz.files)
+        assert npz["est_P"].shape == (len(npz["t"]), 6, 6)
+    h_est = mpimg.imread(out / "flight.png").shape[0]
+    assert "est_angle_rmse_deg" in capsys.readouterr().out
+    truth = tmp_path / "truth"
+    assert main(["fly", "--task", "waypoints", "--waypoints", str(wp), "--out", str(truth)]) == 0
+    assert h_est > 1.3 * mpimg.imread(truth / "flight.png").shape[0]  # the estimate panels
+    capsys.readouterr()
+    off = tmp_path / "off"
+    assert main(argv[:-2] + ["--no-latency-compensation", "--out", str(off)]) == 0
+    assert json.loads((off / "metrics.json").read_text())["latency_compensation"] is False
+    assert main(["fly", "--task", "hover", "--obs", "sonar"]) == 2
+    err = capsys.readouterr().err
+    assert "sonar" in err and "ekf" in err and "image" in err and "truth" in err
+
+
+def test_save_results_with_estimates(tmp_path, flights):
+    paths = save_results(flights["ekf"], tmp_path)
+    doc = json.loads(paths["metrics"].read_text())
+    assert doc["est_nees_band95"] == pytest.approx(list(chi2.ppf([0.025, 0.975], 4)))
+
+
+# ------------------------------------------------------------------------------ sensors
+def test_camera_forced_and_random_dropouts():
+    s = SlungState.from_payload(P, x_L=[0, 0, 1.0])
+    cal = DEFAULT_CALIBRATION.replace(outlier_prob=0.0, dropout_prob=0.2)
+    cam = CameraSensor(P, cal, rng=np.random.default_rng(0), dropouts=[(1.0, 2.0)])
+    got = [cam.capture_geometry(k / 30, s.x_Q, s.R, s.x_L) is not None for k in range(3000)]
+    forced = sum(1.0 <= k / 30 < 2.0 for k in range(3000))
+    assert cam.stats.dropped["forced"] == forced
+    missed = cam.stats.dropped["missed"]
+    n = 3000 - forced
+    # Binomial(n, 0.2): 99.9 % two-sided bounds from the normal approximation.
+    assert abs(missed - 0.2 * n) < 3.3 * math.sqrt(n * 0.2 * 0.8)
+    assert sum(got) == n - missed
+    assert cam.capture_image(1.5, None) is None  # nothing to render in a forced window
+    with pytest.raises(ValueError, match="image is None"):
+        cam.capture_image(0.0, None)
+    with pytest.raises(ValueError, match="dropout_prob"):
+        DEFAULT_CALIBRATION.replace(dropout_prob=1.0)
+    with pytest.raises(ValueError, match="window"):
+        CameraSensor(P, cal, rng=np.random.default_rng(0), dropouts=[(0.0, float("nan"))])
+
+
+def test_zero_dropout_probability_leaves_the_noise_stream_unchanged():
+    """dropout_prob = 0 draws nothing, so the pixel noise is what it was before the option."""
+    s = SlungState.from_payload(P, x_L=[0, 0, 1.0], p=[0.3, 0.0, -math.sqrt(0.91)])
+    cal = DEFAULT_CALIBRATION.replace(outlier_prob=0.0)
+    a = CameraSensor(P, cal, rng=np.random.default_rng(5))
+    pix = [a.capture_geometry(0.0, s.x_Q, s.R, s.x_L).pixel for _ in range(5)]
+    rng = np.random.default_rng(5)
+    from slungenv.sensors.measurement import tag_center_world, view_tag
+
+    view = view_tag(P, cal, s.x_Q, s.R, *tag_center_world(P, s.x_L))
+    expected = [view.pixel + cal.pixel_sigma * rng.standard_normal(2) for _ in range(5)]
+    assert np.allclose(pix, expected, atol=1e-12)
+
+
+# ------------------------------------------------------------------------------ vehicle filter
+def test_vehicle_filter_covariance_solves_the_riccati_equation_and_is_consistent():
+    """IMU-rate prediction and pose-rate updates of a double integrator driven by white
+    acceleration: the steady-state covariance is the discrete Riccati solution, and the error
+    of the filter on a simulated truth matches it (NEES of [x, v] per axis ~ chi2(2))."""
+    q, sx, sv = 4e-4, 1e-3, 1e-2
+    noise = VehicleFilterNoise(accel_psd=q, position_sigma=sx, velocity_sigma=sv)
+    h, per = 0.002, 5  # IMU 500 Hz, pose every 5th sample (100 Hz)
+    H = h * per
+    F = np.array([[1.0, H], [0.0, 1.0]])
+    Qd = q * np.array([[H**3 / 3, H**2 / 2], [H**2 / 2, H]])
+    Rm = np.diag([sx**2, sv**2])
+    prior = solve_discrete_are(F.T, np.eye(2), Qd, Rm)  # a-priori steady state
+    post = prior - prior @ np.linalg.solve(prior + Rm, prior)
+    rng = np.random.default_rng(0)
+    vf = VehicleFilter(noise)
+    x, v = np.zeros(3), np.zeros(3)
+    L = np.linalg.cholesky(q * np.array([[h**3 / 3, h**2 / 2], [h**2 / 2, h]]))
+    nees = []
+    for k in range(6001):  # ends with an update: P is then the a-posteriori one
+        t = k * h
+        if k:
+            w = L @ rng.standard_normal((2, 3))  # exact discretisation of white acceleration
+            x, v = x + h * v + w[0], v + w[1]
+            vf.predict(t, np.zeros(3))
+        if k % per == 0:
+            vf.update(t, x + sx * rng.standard_normal(3), v + sv * rng.standard_normal(3))
+            if k > 500:
+                e = np.stack([x - vf.x, v - vf.v])  # (2, 3)
+                nees.extend(np.einsum("ia,ij,ja->a", e, np.linalg.inv(vf.P), e))
+    assert np.allclose(vf.P, post, rtol=1e-6)
+    n = len(nees)
+    lo, hi = chi2.ppf([0.0005, 0.9995], 2 * n) / n
+    # Consecutive samples are correlated: allow a factor on the band's half width.
+    mid = 2.0
+    assert mid - 3 * (mid - lo) < np.mean(nees) < mid + 3 * (hi - mid)
+
+
+def test_vehicle_filter_follows_a_constant_acceleration_exactly():
+    vf = VehicleFilter(VehicleFilterNoise(accel_psd=1e-6, position_sigma=1e-3))
+    a = np.array([0.5, -1.0, 2.0])
+    vf.update(0.0, np.zeros(3), np.zeros(3))
+    for k in range(1, 101):
+        vf.predict(k * 0.01, a)
+    assert np.allclose(vf.x, 0.5 * a * 1.0**2, atol=1e-12) and np.allclose(vf.v, a, atol=1e-12)
+    with pytest.raises(ValueError, match="precedes"):
+        vf.predict(0.5, a)
+    with pytest.raises(ValueError, match="predict to it first"):
+        vf.update(2.0, np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match="accel_psd"):
+        VehicleFilterNoise(accel_psd=0.0, position_sigma=1e-3)
