@@ -62,14 +62,22 @@ def _stats(samples: list[float]) -> dict[str, float]:
     }
 
 
-def _rates(fn: Callable[[], int], repeats: int) -> list[float]:
-    """Run ``fn`` ``repeats`` times; each call returns the units it did; units per second each."""
-    out = []
+def _rates(fn: Callable[[], int], repeats: int) -> tuple[list[float], list[float]]:
+    """Run ``fn`` ``repeats`` times (it returns the units it did): units per wall second and per
+    CPU second of this process, each repeat.
+
+    The CPU-time rate is what the code costs when it has a core to itself; on a machine shared
+    with other work the wall rate is lower by the share it did not get. (Worker processes'
+    CPU time is not this process's: the CPU rate of a multi-process figure is not comparable.)
+    """
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         units = fn()
-        out.append(units / (time.perf_counter() - t0))
-    return out
+        t1, c1 = time.perf_counter(), time.process_time()
+        wall.append(units / (t1 - t0))
+        cpu.append(units / max(c1 - c0, 1e-9))
+    return wall, cpu
 
 
 def _loadavg() -> list[float] | None:
@@ -100,13 +108,14 @@ def physics_limit(
         return control_steps
 
     run()  # warm-up (caches, lazy allocations)
-    ctrl = _rates(run, repeats)
+    ctrl, cpu = _rates(run, repeats)
     return {
         "substeps": int(substeps),
         "timestep_s": float(model.opt.timestep),
         "integrator": mujoco.mjtIntegrator(model.opt.integrator).name,
         "mj_steps_per_s": _stats([r * substeps for r in ctrl]),
         "control_steps_per_s": _stats(ctrl),
+        "control_steps_per_cpu_s": _stats(cpu),
     }
 
 
@@ -126,7 +135,7 @@ def physics_limit_batch(
         return control_steps * nsim
 
     run()
-    ctrl = _rates(run, repeats)
+    ctrl, _ = _rates(run, repeats)  # threads: CPU time is summed over them, not comparable
     return {
         "nsim": int(nsim),
         "nthread": int(b.nthread),
@@ -195,14 +204,14 @@ def single_env_rates(obs_modes: tuple[str, ...], action_modes: tuple[str, ...], 
             try:
                 env.reset(seed=0)
                 run(acts=acts[: max(1, n // 10)])  # warm-up
-                rates = _rates(run, repeats)
+                rates, cpu = _rates(run, repeats)
             except Exception as exc:
                 out[key] = {"error": f"{type(exc).__name__}: {exc}"}
                 continue
             finally:
                 env.close()
             out[key] = {"obs_mode": om, "action_mode": am, "control_hz": 100.0,
-                        "steps_per_s": _stats(rates)}
+                        "steps_per_s": _stats(rates), "steps_per_cpu_s": _stats(cpu)}
     return out
 
 
@@ -239,11 +248,12 @@ def vector_env_rates(sizes: tuple[int, ...], env_steps: int, repeats: int,
             return acts.shape[0] * acts.shape[1]
 
         run(acts=acts[:1])
-        rates = _rates(run, repeats)
+        rates, cpu = _rates(run, repeats)
         venv.close()
         out[str(n)] = {"num_envs": n, "obs_mode": obs_mode, "action_mode": action_mode,
                        "workers": venv.workers, "vector_steps": k,
-                       "env_steps_per_s": _stats(rates)}
+                       "env_steps_per_s": _stats(rates),
+                       "env_steps_per_cpu_s": _stats(cpu) if venv.workers == 1 else None}
     return out
 
 
@@ -255,30 +265,30 @@ def expert_rtf(quick: bool, repeats: int, task_name: str = "hover",
     The task is built once, outside the timing (planning is section (e)); ``record=False``.
     Real-time factor = simulated seconds / wall seconds (up to a crash, if any: ``crashed``).
     """
+    import slungenv.envs.sensing  # noqa: F401  (registers the estimator sources with flight)
     from slungenv import flight
-    from slungenv.envs.base import SlungEnv
     from slungenv.tasks import make_task
 
-    SlungEnv._ensure_sources()  # registers the estimator sources with slungenv.flight
     task = make_task(task_name, seed=0)
     if quick:
         from dataclasses import replace
 
         task = replace(task, duration=min(task.duration, 1.0))
-    rtfs = []
+    rtfs, rtfs_cpu = [], []
     metrics: dict[str, Any] = {}
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = flight.fly(task, "payload", control_freq=100.0, seed=0, record=False,
                          state_source=state_source, progress=False)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         flown = float(res.metrics.get("crash_time_s") or task.duration)
         rtfs.append(flown / wall)
+        rtfs_cpu.append(flown / max(cpu, 1e-9))
         metrics = res.metrics
     return {"task": task_name, "state_source": state_source, "control_hz": 100.0,
             "duration_s": float(task.duration), "crashed": bool(metrics.get("crashed")),
             "payload_rmse_m": metrics.get("payload_rmse_m"),
-            "real_time_factor": _stats(rtfs)}
+            "real_time_factor": _stats(rtfs), "real_time_factor_cpu": _stats(rtfs_cpu)}
 
 
 # ------------------------------------------------------------------------------------- (e)
@@ -415,22 +425,30 @@ def run_bench(quick: bool = False, repeats: int | None = None) -> dict[str, Any]
 
 
 def _add_ratios(result: dict[str, Any]) -> None:
-    """``ratio_to_physics`` of every env figure: its control steps/s over the physics limit's."""
-    limit = result["physics"]["control_steps_per_s"]["median"]
+    """``ratio_to_physics`` of every env figure: its control steps/s over the physics limit's
+    (wall clock), and ``ratio_to_physics_cpu`` on CPU time (both from this run)."""
+    ph = result["physics"]
+    limit = ph["control_steps_per_s"]["median"]
+    limit_cpu = ph["control_steps_per_cpu_s"]["median"]
     for row in result["single_env"].values():
         if "steps_per_s" in row:
             row["ratio_to_physics"] = row["steps_per_s"]["median"] / limit
+            row["ratio_to_physics_cpu"] = row["steps_per_cpu_s"]["median"] / limit_cpu
     for row in [*result["vector_env"].values(), *result["vector_env_workers"].values()]:
         if "env_steps_per_s" not in row:
             continue
         row["ratio_to_physics"] = row["env_steps_per_s"]["median"] / limit
         row["ratio_to_batch_physics"] = (row["env_steps_per_s"]["median"]
-                                         / result["physics"]["batch"]["control_steps_per_s"]["median"])
+                                         / ph["batch"]["control_steps_per_s"]["median"])
+        cpu = row.get("env_steps_per_cpu_s")
+        row["ratio_to_physics_cpu"] = None if cpu is None else cpu["median"] / limit_cpu
     ex = result["expert"]
     if "real_time_factor" in ex:
         # The physics limit as a real-time factor: control steps/s times the control period.
         ex["physics_real_time_factor"] = limit / ex["control_hz"]
         ex["ratio_to_physics"] = ex["real_time_factor"]["median"] / ex["physics_real_time_factor"]
+        ex["ratio_to_physics_cpu"] = (ex["real_time_factor_cpu"]["median"]
+                                      / (limit_cpu / ex["control_hz"]))
 
 
 TARGETS = (
@@ -439,17 +457,26 @@ TARGETS = (
     ("vector env, N=256 [env-steps/s]", ("vector_env", "256", "env_steps_per_s"), 50000.0),
     ("expert closed loop on the EKF [x real time]", ("expert", "real_time_factor"), 50.0),
 )
-"""The issue's throughput targets: (label, path into the result, threshold on the median)."""
+"""The issue's throughput targets: (label, path into the result to a wall-clock figure,
+threshold on its median). ``measured_cpu`` is the same figure on CPU time."""
+
+_CPU_KEY = {"steps_per_s": "steps_per_cpu_s", "env_steps_per_s": "env_steps_per_cpu_s",
+            "real_time_factor": "real_time_factor_cpu"}
+
+
+def _median_at(result: dict[str, Any], path: tuple[str, ...]) -> float | None:
+    node: Any = result
+    for key in path:
+        node = node.get(key) if isinstance(node, dict) else None
+    return node.get("median") if isinstance(node, dict) else None
 
 
 def _targets(result: dict[str, Any]) -> list[dict[str, Any]]:
     rows = []
     for label, path, threshold in TARGETS:
-        node: Any = result
-        for key in path:
-            node = node.get(key, {}) if isinstance(node, dict) else {}
-        med = node.get("median") if isinstance(node, dict) else None
+        med = _median_at(result, path)
         rows.append({"target": label, "threshold": threshold, "measured": med,
+                     "measured_cpu": _median_at(result, (*path[:-1], _CPU_KEY[path[-1]])),
                      "met": None if med is None else bool(med >= threshold)})
     return rows
 
@@ -470,37 +497,41 @@ def format_table(result: dict[str, Any]) -> str:
     lines.append(f"\n(a) physics only, {ph['integrator']} dt={ph['timestep_s'] * 1e3:g} ms, "
                  f"{ph['substeps']} substeps/control step")
     lines.append(f"    mj_step/s              {rng(ph['mj_steps_per_s'])}")
-    lines.append(f"    control steps/s        {rng(ph['control_steps_per_s'])}")
+    lines.append(f"    control steps/s        {rng(ph['control_steps_per_s'])}   per CPU s "
+                 f"{ph['control_steps_per_cpu_s']['median']:,.0f}")
     b = ph["batch"]
     lines.append(f"    batch {b['nsim']} worlds x {b['nthread']} threads: control steps/s "
                  f"{rng(b['control_steps_per_s'])}")
-    lines.append("\n(b) single env (Hover-v0, 100 Hz)  steps/s median (min - max)   / physics")
+    head = "wall: median (min - max)          / physics   per CPU s  / physics"
+    lines.append(f"\n(b) single env (Hover-v0, 100 Hz) steps/s, {head}")
     for k, r in result["single_env"].items():
         if "error" in r:
             lines.append(f"    {k:<20} unavailable: {r['error']}")
         else:
-            lines.append(f"    {k:<20} {rng(r['steps_per_s']):<32} {r['ratio_to_physics']:.2f}")
-    lines.append("\n(c) vector env (ekf/motors)  env-steps/s median (min - max)   / physics")
-    for k, r in result["vector_env"].items():
+            lines.append(f"    {k:<20} {rng(r['steps_per_s']):<32} {r['ratio_to_physics']:6.3f}"
+                         f"   {r['steps_per_cpu_s']['median']:>9,.0f}  {r['ratio_to_physics_cpu']:6.3f}")
+    lines.append(f"\n(c) vector env (ekf/motors) env-steps/s, {head}")
+    for k, r in [*result["vector_env"].items(),
+                 *((f"{k} x{r.get('workers', '?')} proc", r)
+                   for k, r in result["vector_env_workers"].items())]:
+        label = f"N={k}"
         if "error" in r:
-            lines.append(f"    N={k:<4} unavailable: {r['error']}")
+            lines.append(f"    {label:<20} unavailable: {r['error']}")
             continue
-        lines.append(f"    N={k:<4}                   {rng(r['env_steps_per_s']):<32} "
-                     f"{r['ratio_to_physics']:.2f}")
-    for k, r in result["vector_env_workers"].items():
-        if "error" in r:
-            lines.append(f"    N={k:<4} processes: unavailable: {r['error']}")
-            continue
-        lines.append(f"    N={k:<4} {r['workers']} processes      {rng(r['env_steps_per_s']):<32} "
-                     f"{r['ratio_to_physics']:.2f}")
+        cpu = r["env_steps_per_cpu_s"]
+        tail = (f"   {cpu['median']:>9,.0f}  {r['ratio_to_physics_cpu']:6.3f}" if cpu
+                else "   (CPU time is in the workers)")
+        lines.append(f"    {label:<20} {rng(r['env_steps_per_s']):<32} "
+                     f"{r['ratio_to_physics']:6.3f}{tail}")
     ex = result["expert"]
     if "error" in ex:
         lines.append(f"\n(d) expert closed loop: unavailable: {ex['error']}")
     else:
         lines.append(f"\n(d) expert closed loop ({ex['task']}, {ex['state_source']}, "
                      f"{ex['control_hz']:g} Hz): {rng(ex['real_time_factor'], '{:,.1f}')} x real "
-                     f"time; physics limit {ex['physics_real_time_factor']:.0f} x, ratio "
-                     f"{ex['ratio_to_physics']:.2f}")
+                     f"time (per CPU s {ex['real_time_factor_cpu']['median']:,.1f} x); physics "
+                     f"limit {ex['physics_real_time_factor']:.0f} x, ratio "
+                     f"{ex['ratio_to_physics']:.3f} (CPU {ex['ratio_to_physics_cpu']:.3f})")
     lines.append("\n(e) planner [ms]          osqp    refine  qp_total  plan(aggressive)")
     for k, r in result["planner"].items():
         lines.append(f"    {k:>2} segments           {r['osqp_ms']:6.2f}  {r['refine_ms']:6.2f}  "
@@ -511,11 +542,13 @@ def format_table(result: dict[str, Any]) -> str:
     lines.append(f"    predict                {rng(e['predict_us'], '{:,.1f}')}")
     lines.append(f"    update (replay)        {rng(e['update_replay_us'], '{:,.1f}')}")
     lines.append(f"    update (no latency)    {rng(e['update_current_us'], '{:,.1f}')}")
-    lines.append("\ntargets (medians)")
+    lines.append("\ntargets (medians; wall clock, CPU time in brackets)")
     for t in result["targets"]:
         verdict = "n/a" if t["met"] is None else ("met" if t["met"] else "NOT met")
         val = "-" if t["measured"] is None else f"{t['measured']:,.1f}"
-        lines.append(f"    {t['target']:<48} >= {t['threshold']:>8,.0f}: {val:>10}  {verdict}")
+        cpu = "-" if t["measured_cpu"] is None else f"{t['measured_cpu']:,.1f}"
+        lines.append(f"    {t['target']:<48} >= {t['threshold']:>8,.0f}: {val:>10} "
+                     f"({cpu})  {verdict}")
     return "\n".join(lines)
 
 

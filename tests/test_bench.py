@@ -47,6 +47,8 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
     for key in ("mj_steps_per_s", "control_steps_per_s"):
         _check_stats(ph[key])
         _check_stats(ph["batch"][key])
+    _check_stats(ph["control_steps_per_cpu_s"])
+    limit_cpu = ph["control_steps_per_cpu_s"]["median"]
     assert ph["substeps"] == 10 and ph["timestep_s"] == 0.001
     assert ph["mj_steps_per_s"]["median"] == pytest.approx(
         ph["control_steps_per_s"]["median"] * ph["substeps"], rel=1e-12)
@@ -56,7 +58,10 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
     for key, row in r["single_env"].items():
         assert "error" not in row, f"{key}: {row.get('error')}"
         _check_stats(row["steps_per_s"])
+        _check_stats(row["steps_per_cpu_s"])
         assert row["ratio_to_physics"] == pytest.approx(row["steps_per_s"]["median"] / limit)
+        assert row["ratio_to_physics_cpu"] == pytest.approx(
+            row["steps_per_cpu_s"]["median"] / limit_cpu)
 
     assert set(r["vector_env"]) == {str(n) for n in bench.VECTOR_SIZES}
     assert set(r["vector_env_workers"]) == {str(bench.VECTOR_SIZES[-1])}
@@ -65,10 +70,16 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
         assert row["num_envs"] == int(key)
         _check_stats(row["env_steps_per_s"])
         assert row["ratio_to_physics"] == pytest.approx(row["env_steps_per_s"]["median"] / limit)
+        if row["workers"] == 1:
+            _check_stats(row["env_steps_per_cpu_s"])
+        else:  # the parent's CPU time does not include the workers'
+            assert row["env_steps_per_cpu_s"] is None and row["ratio_to_physics_cpu"] is None
+    assert r["vector_env_workers"]["256"]["workers"] >= 2
 
     ex = r["expert"]
     assert "error" not in ex, ex.get("error")
     _check_stats(ex["real_time_factor"])
+    _check_stats(ex["real_time_factor_cpu"])
     assert ex["physics_real_time_factor"] == pytest.approx(limit / ex["control_hz"])
     assert ex["ratio_to_physics"] == pytest.approx(
         ex["real_time_factor"]["median"] / ex["physics_real_time_factor"])
@@ -83,7 +94,7 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
 
     assert [t["target"] for t in r["targets"]] == [t[0] for t in bench.TARGETS]
     for t in r["targets"]:
-        assert t["measured"] is not None
+        assert t["measured"] is not None and t["measured_cpu"] is not None
         assert t["met"] == (t["measured"] >= t["threshold"])
 
 
