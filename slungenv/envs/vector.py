@@ -1,4 +1,4 @@
-"""Native vector env: N slungenv worlds in one process, ``gymnasium.make_vec(..., "vector_entry_point")``.
+"""Native vector env: N slungenv worlds, ``gymnasium.make_vec(..., "vector_entry_point")``.
 
 ``gymnasium.make_vec("slungenv/Hover-v0", num_envs=N, vectorization_mode="vector_entry_point",
 **env_kwargs)`` returns a :class:`SlungVectorEnv`. Each world is the single env's own class
@@ -9,6 +9,13 @@ gives exactly (bitwise) the single env's observations, rewards, terminations and
 it: the wrapper stack of ``gym.make`` (checker, order enforcing, time limit), per-key info
 merging of every nested info dict and the observation copies; actions are checked once for the
 batch. (Planned tasks are cached process-wide by the single env, so worlds share them.)
+
+The worlds are stepped one after the other, not as batched numpy arrays: the sensors and the
+payload EKF are event-driven per world (camera exposures, dropouts and outliers drawn from each
+world's generator, latency replay over a per-world buffer), and re-implementing them in batched
+form would duplicate that code and its numerics. Running the single env's code keeps the
+equivalence exact by construction; the price is per-world Python cost, which
+``python -m slungenv bench`` reports against the physics-only limit.
 
 Seeding (as Gymnasium's ``SyncVectorEnv``): ``reset(seed=s)`` resets world ``i`` with
 ``seed=s + i``; a list gives one seed per world; None leaves each world's generator as it is.
