@@ -13,7 +13,8 @@ One run measures, on this machine and under its current load:
     processes;
 (d) ``expert``: the expert closed loop on the EKF estimate, as a real-time factor;
 (e) ``planner``: planner solve times for 5, 10 and 20 segments (:mod:`slungenv.planning.benchmark`);
-(f) ``ekf``: the EKF's predict and update cost.
+(f) ``ekf``: the EKF's predict and update cost, with inputs at 100 Hz and (``at_imu_rate``) at
+    the IMU rate the flight loop's estimator runs at.
 
 Every env figure is also given as ``ratio_to_physics``: its control steps per second divided by
 the physics-only limit (a) in control steps per second, measured in the same run. That ratio is the
@@ -417,7 +418,11 @@ def run_bench(quick: bool = False, repeats: int | None = None) -> dict[str, Any]
     except Exception as exc:
         result["expert"] = {"error": f"{type(exc).__name__}: {exc}"}
     result["planner"] = planner_times(quick, reps)
+    from slungenv.sensors.imu import ImuNoise
+
     result["ekf"] = ekf_costs(quick, reps)
+    # The flight loop's estimator predicts at every IMU sample (slungenv.estimation.loop).
+    result["ekf"]["at_imu_rate"] = ekf_costs(quick, reps, control_hz=ImuNoise().rate_hz)
     _add_ratios(result)
     result["targets"] = _targets(result)
     result["meta"]["loadavg_after"] = _loadavg()
@@ -542,6 +547,11 @@ def format_table(result: dict[str, Any]) -> str:
     lines.append(f"    predict                {rng(e['predict_us'], '{:,.1f}')}")
     lines.append(f"    update (replay)        {rng(e['update_replay_us'], '{:,.1f}')}")
     lines.append(f"    update (no latency)    {rng(e['update_current_us'], '{:,.1f}')}")
+    ei = e["at_imu_rate"]
+    lines.append(f"    at the IMU rate ({ei['control_hz']:g} Hz): predict "
+                 f"{ei['predict_us']['median']:,.1f}, update (replay) "
+                 f"{ei['update_replay_us']['median']:,.1f}, (no latency) "
+                 f"{ei['update_current_us']['median']:,.1f}")
     lines.append("\ntargets (medians; wall clock, CPU time in brackets)")
     for t in result["targets"]:
         verdict = "n/a" if t["met"] is None else ("met" if t["met"] else "NOT met")

@@ -91,6 +91,8 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
 
     for key in ("predict_us", "update_replay_us", "update_current_us"):
         _check_stats(r["ekf"][key])
+        _check_stats(r["ekf"]["at_imu_rate"][key])
+    assert r["ekf"]["at_imu_rate"]["control_hz"] > r["ekf"]["control_hz"]
 
     assert [t["target"] for t in r["targets"]] == [t[0] for t in bench.TARGETS]
     for t in r["targets"]:
