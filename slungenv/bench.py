@@ -266,8 +266,7 @@ def expert_rtf(quick: bool, repeats: int, task_name: str = "hover",
     The task is built once, outside the timing (planning is section (e)); ``record=False``.
     Real-time factor = simulated seconds / wall seconds (up to a crash, if any: ``crashed``).
     """
-    import slungenv.envs.sensing  # noqa: F401  (registers the estimator sources with flight)
-    from slungenv import flight
+    from slungenv import flight  # registers the "ekf" and "image" sources itself
     from slungenv.tasks import make_task
 
     task = make_task(task_name, seed=0)

@@ -35,6 +35,15 @@ from slungenv.envs.actions import ACTION_MODES, ActionScaling, RateLoop, check_a
 from slungenv.envs.observation import ObsLayout, build_observation
 from slungenv.envs.randomization import Draw, RandomizationRanges, sample
 from slungenv.envs.reward import REWARD_TERMS, RewardWeights, reward_terms, total_reward
+from slungenv.estimation.estimator import PayloadEstimate
+from slungenv.flight import (
+    EST_LOG_KEYS,
+    SLACK_TOLERANCE,
+    _log_estimate,
+    _metrics,
+    crash_reason,
+    estimation_metrics,
+)
 from slungenv.model import DEFAULT_TIMESTEP, DOWNWARD_CAMERA, QUAD_BODY, TRACK_CAMERA
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
@@ -127,8 +136,10 @@ COMMON_DOC = """
     * ``obs_mode``: ``"ekf"`` | ``"state"`` | ``"image"``.
     * ``action_mode``: ``"motors"`` | ``"ctbr"`` | ``"wrench"`` | ``"residual"``.
     * ``control_freq``: policy rate [Hz]; the period must be a whole number of physics steps
-      (1 ms). Physics 1000 Hz, pose sensor and IMU at their own rates, camera 30 Hz with 30 ms
-      latency (:mod:`slungenv.sensors`), independent of this.
+      (1 ms). Independent of it: physics 1000 Hz; with ``obs_mode`` ``"ekf"``/``"image"`` the
+      sensors sample between the ticks at their own rates (IMU 500 Hz, pose 200 Hz, camera 30 Hz
+      with 30 ms latency; :mod:`slungenv.estimation.loop`), exactly as in ``fly``; the
+      ``"image"`` observation holds the camera's latest 30 Hz frame.
     * ``randomize``: domain randomisation at every reset (:mod:`slungenv.envs.randomization`).
     * ``render_mode``: ``"rgb_array"`` (tracking camera, ``render_size``) or ``"human"``
       (``mujoco.viewer``, needs a display).
@@ -317,20 +328,12 @@ class SlungEnv(gym.Env):
     def _make_source(self) -> Any:
         from slungenv import flight
 
-        self._ensure_sources()
         factory = flight.STATE_SOURCES.get(self._source_name)
         if factory is None:
             raise ValueError(f"obs_mode={self.obs_mode!r} needs the state source "
                              f"{self._source_name!r}, which is not registered; available: "
                              f"{sorted(flight.STATE_SOURCES)}")
         return factory()
-
-    @staticmethod
-    def _ensure_sources() -> None:
-        """Import the modules that register the estimator state sources with slungenv.flight."""
-        import importlib
-
-        importlib.import_module("slungenv.envs.sensing")
 
     def _world(self, task: Task, params: SystemParams) -> Any:
         """The simulator for this task and vehicle (rebuilt only when either changes)."""
@@ -390,6 +393,8 @@ class SlungEnv(gym.Env):
         self._prev_action = np.zeros(4)
         self._wp_next = 0
         self._log: dict[str, list[Any]] = {k: [] for k in _LOG_KEYS}
+        self._est_log: dict[str, list[Any]] = {k: [] for k in EST_LOG_KEYS}
+        self._sense = getattr(self.state_source, "sense", None)
         self._wp_times, self._wp_points = self._waypoint_targets(self.task)
         self._next_frame = 0.0
         self._obs_image = None
@@ -432,7 +437,7 @@ class SlungEnv(gym.Env):
         ref = self._ref
         if self.expert is not None:
             self.expert_output = self.expert.compute(est, ref.point(k), self.control_dt)
-        self._log_tick(k, t, truth)
+        self._log_tick(k, t, truth, est)
         obs = build_observation(
             self.obs_layout, est.x_L, est.v_L, est.v_Q, est.R, est.Omega, est.p, est.p_dot,
             ref.x[k], ref.v[k], ref.a[k], ref.x[k + ref.ahead_index], self._prev_action)
@@ -452,14 +457,16 @@ class SlungEnv(gym.Env):
             self._next_frame = (math.floor((t + 1e-9) / period) + 1) * period
         return self._obs_image.copy()
 
-    def _log_tick(self, k: int, t: float, truth: SlungState) -> None:
-        from slungenv.flight import SLACK_TOLERANCE
-
+    def _log_tick(self, k: int, t: float, truth: SlungState, est: SlungState) -> None:
         ref = self._ref
         rows = self._log
         rows["t"].append(t)
         rows["x_L"].append(truth.x_L)
         rows["x_L_ref"].append(ref.x[k])
+        rows["v_L"].append(truth.v_L)
+        rows["x_Q"].append(truth.x_Q)
+        rows["p"].append(truth.p)
+        rows["x_L_est"].append(est.x_L)
         rows["cable_angle"].append(truth.cable_angle)
         rows["cable_angle_ref"].append(ref.cable_angle[k])
         rows["tilt"].append(tilt_angle(truth.R))
@@ -467,6 +474,9 @@ class SlungEnv(gym.Env):
         rows["slack"].append(self.sim.cable_length_now < self.params.l - SLACK_TOLERANCE)
         rows["saturated"].append(False)  # set by step() once the command of this tick is known
         rows["mode"].append(1)
+        pe = getattr(self.state_source, "estimate", None)
+        if isinstance(pe, PayloadEstimate):  # the estimator's series, for fly's est_* metrics
+            _log_estimate(self._est_log, pe, truth, t)
 
     # ------------------------------------------------------------------ step
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -500,12 +510,23 @@ class SlungEnv(gym.Env):
         from slungenv.sim import SimulationError
 
         crash: tuple[str, float] | None = None
+        sense = self._sense  # the source's per-physics-step hook, as fly calls it (or None)
         try:
             if u is not None:
                 sat = sat or bool(np.any(u < lo - 1e-12) or np.any(u > hi + 1e-12))
-                sim.step_motors(u, self.n_substeps, stop_on_contact=True)
-                if sim.data.ncon:
-                    crash = (_contact_name(sim), sim.time)
+                if sense is None:
+                    sim.step_motors(u, self.n_substeps, stop_on_contact=True)
+                    reason = crash_reason(sim)
+                    if reason:
+                        crash = (reason, sim.time)
+                else:
+                    for _ in range(self.n_substeps):
+                        sim.step_motors(u)
+                        reason = crash_reason(sim)
+                        if reason:
+                            crash = (reason, sim.time)
+                            break
+                        sense(sim)
             else:
                 W = sim.data.qvel
                 iw = self._omega_index
@@ -513,9 +534,12 @@ class SlungEnv(gym.Env):
                     u, s = self.rate_loop.thrusts(f, rates, W[iw:iw + 3])
                     sat = sat or s
                     sim.step_motors(u)
-                    if sim.data.ncon:
-                        crash = (_contact_name(sim), sim.time)
+                    reason = crash_reason(sim)
+                    if reason:
+                        crash = (reason, sim.time)
                         break
+                    if sense is not None:
+                        sense(sim)
         except SimulationError as exc:
             crash = (f"simulation error: {exc}", sim.time)
         rows["saturated"][k] = sat
@@ -529,7 +553,9 @@ class SlungEnv(gym.Env):
         truth = None
         if crash is None:
             truth = sim.state
-            crash = self._check_world(truth)
+            reason = crash_reason(sim, truth, self.task.obstacles)
+            if reason:
+                crash = (reason, sim.time)
         finite = truth is not None and bool(np.all(np.isfinite(truth.x_L)))
         if finite:
             self._truth = truth
@@ -543,7 +569,7 @@ class SlungEnv(gym.Env):
         terms = reward_terms(
             self.reward_weights, self.control_dt, T.x_L - self._ref.x[k1], T.p, self._ref.p[k1],
             thrust_dev, a, self._prev_action,
-            sim.cable_length_now < self.params.l - _slack_tol() if finite else False,
+            sim.cable_length_now < self.params.l - SLACK_TOLERANCE if finite else False,
             passed, terminated)
         if not finite:
             for name in ("tracking", "swing", "slack"):
@@ -580,17 +606,6 @@ class SlungEnv(gym.Env):
                              F=z, R_c=np.eye(3), Omega_c=z, Omega_c_dot=z, e_x=z, e_R=z,
                              saturated=saturated, mode="payload" if mode else "quad")
 
-    def _check_world(self, truth: SlungState) -> tuple[str, float] | None:
-        """Crash checks of ``fly`` that are not contacts: arena, non-finite, cable through a box."""
-        from slungenv.flight import ARENA_HALF_SIZE, segment_hits_box
-
-        if not np.all(np.isfinite(truth.x_L)) or np.abs(truth.x_L).max() > ARENA_HALF_SIZE:
-            return ("left the arena", self.sim.time)
-        for box in self.task.obstacles:
-            if segment_hits_box(truth.x_Q, truth.x_L, box):
-                return (f"cable through {box.name}", self.sim.time)
-        return None
-
     def _waypoints_passed(self, x_L: np.ndarray) -> int:
         n = 0
         pts = self._wp_points
@@ -625,14 +640,16 @@ class SlungEnv(gym.Env):
         k = min(self.elapsed_steps, len(ref.x) - 1)
         info: dict[str, Any] = {
             "t": self.elapsed_steps * self.control_dt,
-            "truth": {"x_L": T.x_L.copy(), "v_L": T.v_L.copy(), "x_Q": T.x_Q.copy(),
-                      "v_Q": T.v_Q.copy(), "p": T.p.copy(), "p_dot": T.p_dot.copy(),
-                      "R": T.R.copy(), "Omega": T.Omega.copy(), "tension": float(T.tension),
+            # The truth's arrays are fresh from Simulator.state: no copies needed. The estimate
+            # may share the filter's storage and the reference rows are views of the shared
+            # grid: copies, so no two infos share memory (Gymnasium's checker tests that).
+            "truth": {"x_L": T.x_L, "v_L": T.v_L, "x_Q": T.x_Q, "v_Q": T.v_Q, "p": T.p,
+                      "p_dot": T.p_dot, "R": T.R, "Omega": T.Omega, "tension": float(T.tension),
                       "cable_angle_deg": math.degrees(T.cable_angle)},
             "estimate": {"x_L": np.array(est.x_L), "v_L": np.array(est.v_L),
                          "p": np.array(est.p), "p_dot": np.array(est.p_dot)},
-            "reference": {"x_L": ref.x[k].copy(), "v_L": ref.v[k].copy(), "a_L": ref.a[k].copy(),
-                          "p": ref.p[k].copy()},
+            "reference": {"x_L": ref.x[k].copy(), "v_L": ref.v[k].copy(),
+                          "a_L": ref.a[k].copy(), "p": ref.p[k].copy()},
             "task_seed": self.task.seed,
             "crash_reason": None if self._crash is None else self._crash[0],
         }
@@ -644,16 +661,24 @@ class SlungEnv(gym.Env):
         return info
 
     def episode_metrics(self) -> dict[str, Any]:
-        """The metrics of :func:`slungenv.flight.fly` for the episode so far (same keys)."""
-        from slungenv.flight import _metrics
-
+        """The metrics of :func:`slungenv.flight.fly` for the episode so far (same keys, same
+        functions: the task metrics, the estimator's ``est_*`` metrics and the source's
+        diagnostics)."""
         log = {k: np.asarray(v, dtype=float) for k, v in self._log.items()}
         log["mode"] = log["mode"].astype(np.int8)
         log["saturated"] = log["saturated"].astype(bool)
         log["slack"] = log["slack"].astype(bool)
-        return _metrics(self.task, log, self._crash, f"policy:{self.action_mode}",
-                        int(self.sensor_seed), self.control_freq, self.physics_dt,
-                        self._source_name)
+        m = _metrics(self.task, log, self._crash, f"policy:{self.action_mode}",
+                     int(self.sensor_seed), self.control_freq, self.physics_dt,
+                     getattr(self.state_source, "name", self._source_name))
+        if self._est_log["t_est"]:
+            est = {k: np.asarray(v, dtype=float) for k, v in self._est_log.items()}
+            est["est_initialized"] = est["est_initialized"].astype(bool)
+            m.update(estimation_metrics(log, est))
+        diag = getattr(self.state_source, "diagnostics", None)
+        if callable(diag):
+            m.update(diag())
+        return m
 
     # ------------------------------------------------------------------ for policies
     @property
@@ -707,20 +732,9 @@ class SlungEnv(gym.Env):
         super().close()
 
 
-def _slack_tol() -> float:
-    from slungenv.flight import SLACK_TOLERANCE
-
-    return SLACK_TOLERANCE
-
-
-def _contact_name(sim: Any) -> str:
-    from slungenv.flight import _contact_name as name
-
-    return name(sim)
-
-
-_LOG_KEYS = ("t", "x_L", "x_L_ref", "cable_angle", "cable_angle_ref", "tilt", "tension", "slack",
-             "saturated", "mode")
+_LOG_KEYS = ("t", "x_L", "x_L_ref", "v_L", "x_Q", "p", "cable_angle", "cable_angle_ref", "tilt",
+             "tension", "slack", "saturated", "mode", "x_L_est")
+"""The per-tick series of ``fly``'s log that its metrics read (same names)."""
 
 
 __all__ = ["COMMON_DOC", "OBS_MODES", "RENDER_MODES", "SlungEnv"]
