@@ -36,7 +36,11 @@ def test_env_checkers(env_id: str, obs_mode: str, action_mode: str) -> None:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         gym_check_env(env.unwrapped, skip_render_check=True)
-        sb3_check_env(env.unwrapped, warn=True)
+        # SB3's checker repeats Gymnasium's on a slow image pipeline (every reset renders and
+        # detects); its image-specific checks (Dict of channel-last uint8 images) do not depend
+        # on the action mode, so two action modes suffice there.
+        if obs_mode != "image" or action_mode in ("motors", "residual"):
+            sb3_check_env(env.unwrapped, warn=True)
     assert not [str(w.message) for w in caught], [str(w.message) for w in caught]
     # a few steps through the full wrapper stack of gym.make (checker, order, time limit)
     obs, info = env.reset(seed=0)
