@@ -279,6 +279,7 @@ EST_LOG_KEYS = (
     "v_L_est",
     "x_Q_est",
     "v_Q_est",
+    "R_est",
     "est_P",
     "est_nees",
     "est_update_age",
@@ -304,6 +305,7 @@ def _log_estimate(rows: dict[str, list[Any]], pe: Any, truth: SlungState, t: flo
     rows["v_L_est"].append(pe.v_L)
     rows["x_Q_est"].append(pe.x_Q)
     rows["v_Q_est"].append(pe.v_Q)
+    rows["R_est"].append(pe.R)
     rows["est_P"].append(pe.P)
     rows["est_nees"].append(pe.nees(truth.p, truth.p_dot) if pe.initialized else math.nan)
     rows["est_update_age"].append(math.nan if pe.last_update is None else t - pe.last_update)
@@ -732,7 +734,9 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     ax.legend(loc="upper left", fontsize=8)
-    ax.set_title(f"{task.name} / {result.controller} @ {result.control_freq:g} Hz")
+    src = m.get("state_source", "truth")
+    ax.set_title(f"{task.name} / {result.controller} @ {result.control_freq:g} Hz"
+                 + ("" if src == "truth" else f", obs {src}"))
     pts = np.vstack([log["x_L"], log["x_L_ref"]] + ([log["x_Q"]] if "x_Q" in log else []))
     c, r = pts.mean(axis=0), max(0.5, float(np.ptp(pts, axis=0).max()) / 2)
     ax.set_xlim(c[0] - r, c[0] + r)
@@ -805,7 +809,7 @@ def _plot_estimate(fig: Any, grid: Any, log: dict[str, np.ndarray], m: dict[str,
         ax.text(0.5, 0.5, "the estimator never received a detection", ha="center", va="center")
         ax.set_axis_off()
         return
-    stale = np.nan_to_num(log["est_update_age"], nan=np.inf) > 0.1  # no detection for > 0.1 s
+    stale = ok & (np.nan_to_num(log["est_update_age"], nan=np.inf) > 0.1)  # no detection
 
     def shade(ax: Any) -> None:
         if stale.any():

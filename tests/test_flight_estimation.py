@@ -166,6 +166,40 @@ def test_nees_is_consistent_over_seeded_runs():
     assert lo < float(np.mean(means)) < hi
 
 
+@pytest.mark.parametrize("gain", [1.0, 0.05])
+def test_attitude_error_matches_its_model(gain):
+    """The attitude the EKF and the controller get (mocap, optionally filtered with the gyro)
+    against the simulator's: per-axis error std equal to EstimatorSource.attitude_sigma()."""
+    from slungenv.geometry import logm_so3, quat_to_rotmat
+
+    src = EstimatorSource(attitude_gain=gain)
+    res = fly(replace(make_task("hover", cable_angle_deg=30.0), duration=3.0), state_source=src,
+              seed=2, progress=False)
+    log = res.log
+    e = np.array([logm_so3(quat_to_rotmat(q).T @ R) for q, R in zip(log["quat"], log["R_est"],
+                                                                     strict=True)])[50:]
+    sigma = src.attitude_sigma()
+    assert sigma == pytest.approx(math.radians(0.2) if gain == 1.0 else 5.6e-4, rel=0.05)
+    # Filtered errors are correlated over ~0.1 s: a loose bound on the sample std.
+    assert np.std(e) == pytest.approx(sigma, rel=0.25)
+    assert src.estimator.noise.attitude_sigma == pytest.approx(sigma)
+
+
+def test_randomised_sensors_switch_to_the_robust_filter():
+    from slungenv.estimation.loop import FLIGHT_EKF_NOISE, ROBUST_EKF_NOISE
+
+    src = EstimatorSource()
+    assert src.ekf_noise == FLIGHT_EKF_NOISE
+    src.set_randomization(noise_scale=1.5, latency_scale=0.8)
+    assert src.ekf_noise == ROBUST_EKF_NOISE
+    mine = FLIGHT_EKF_NOISE.replace(accel_psd=1e-3)
+    given = EstimatorSource(ekf_noise=mine)
+    given.set_randomization(noise_scale=1.5)
+    assert given.ekf_noise == mine
+    with pytest.raises(ValueError, match="noise_scale"):
+        src.set_randomization(noise_scale=0.0)
+
+
 # ------------------------------------------------------------------------------ image path
 def test_image_path_short_flight():
     """Rendered downward images -> tag detector -> the same EKF, on a short hover recovery; the

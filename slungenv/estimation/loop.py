@@ -28,7 +28,7 @@ replays them in time order:
    (trapezoidal rate) to ``t_i``; the vehicle filter predicts with the accelerometer (trapezoidal
    world acceleration);
 2. pose sample at ``t_i``: vehicle-filter update with its position and velocity; the attitude
-   is reset to the measured one;
+   is reset to the measured one (or moved towards it, with ``attitude_gain < 1``);
 3. at each IMU sample the payload estimator is stepped: the EKF predicts to ``t_i`` (so it
    predicts at the IMU rate) with the collective of the rotor commands sent at the previous tick
    (through the motor-lag model), the attitude and gyro rate above, and fuses the camera
@@ -40,7 +40,8 @@ a control period in one call) gets every sensor sampled at the control ticks onl
 the control rate: same filters, coarser inputs.
 
 What is simplified, honestly: the attitude comes from the pose sensor (its noise is white per
-sample, :mod:`slungenv.sensors.pose`), not from an attitude filter; the thrust the EKF sees is the
+sample, :mod:`slungenv.sensors.pose`; an optional complementary filter with the gyro,
+``attitude_gain``, is off by default, see :data:`ATTITUDE_GAIN`); the thrust the EKF sees is the
 commanded collective through a first-order lag model (not measured rotor speeds); the camera's
 exposure is instantaneous (no rolling shutter or motion blur) and the rendered image sees a tag
 without shadows by default (``shadows=False``, 5x cheaper on software OpenGL); the detector runs
@@ -63,12 +64,21 @@ import numpy as np
 from slungenv.estimation.ekf import EkfNoise
 from slungenv.estimation.estimator import PayloadEstimate, PayloadEstimator
 from slungenv.estimation.vehicle import VehicleFilter, VehicleFilterNoise
-from slungenv.geometry import E3, expm_so3
+from slungenv.geometry import E3, expm_so3, logm_so3
 from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
 from slungenv.sensors.imu import Imu, ImuNoise
 from slungenv.sensors.measurement import CameraSensor, check_windows
 from slungenv.sensors.pose import PoseMeasurement, PoseNoise, PoseSensor
 from slungenv.state import SlungState
+
+ATTITUDE_GAIN = 1.0
+"""Default complementary-filter gain per pose sample: 1, the mocap attitude as it comes.
+
+Filtering it with the gyro (gain 0.1 ... 0.02, time constants 50-250 ms) makes the *estimate*
+better (cable-direction error 0.150 -> 0.114-0.123 deg, relative position 1.57 -> 1.20-1.29 mm,
+mean of 4 swing seeds) but the *closed loop* worse (payload error 1.46 -> 1.63-2.09 mm): the
+filter turns the white attitude error into a slow one, which the payload loop follows instead of
+averaging it out; the low-frequency error is what the tracking error is made of."""
 
 CAMERA_PATHS = ("geometry", "image")
 """Valid ``camera`` values of :class:`EstimatorSource`."""
@@ -89,6 +99,12 @@ payload error insensitive to it (1.66-1.71 mm mean over 20 seeds for 1e-5 ... 1e
 IMAGE_EKF_NOISE = EkfNoise(accel_psd=3e-5, position_floor=1e-3)
 """The same for the image path, with a 1 mm floor for the detector's sub-pixel error."""
 
+ROBUST_EKF_NOISE = EkfNoise(accel_psd=0.1, position_floor=1e-3)
+"""For a vehicle that differs from the estimator's model (domain randomisation, real hardware).
+The small PSD above trusts the model: with the EKF's ``m_Q`` 10 % off, the swing on seed 0 loses
+track (payload error 24-48 cm) at 1e-3 and below; at 0.1 it flies with 11 mm (2.1 mm with the
+exact model, NEES 1.4: pessimistic there)."""
+
 
 class EstimatorSource:
     """Sensors, vehicle filter and payload estimator as a flight state source (module docstring).
@@ -101,7 +117,8 @@ class EstimatorSource:
             camera).
         imu_noise, pose_noise: sensor models (defaults: the sensors' defaults).
         ekf_noise: the payload EKF's noise model (default :data:`FLIGHT_EKF_NOISE`, or
-            :data:`IMAGE_EKF_NOISE` for ``"image"``).
+            :data:`IMAGE_EKF_NOISE` for ``"image"``; :data:`ROBUST_EKF_NOISE` after
+            :meth:`set_randomization`).
         vehicle_noise: the vehicle filter's noise (default matched to the sensors); ignored
             without ``vehicle_filter``.
         latency_compensation: replay late camera detections at their exposure time.
@@ -109,6 +126,10 @@ class EstimatorSource:
         image_size: rendered image size of the ``"image"`` path [px].
         dropouts: forced camera dropout windows ``[(t0, t1), ...]`` [s].
         shadows: render shadows on the ``"image"`` path.
+        attitude_gain: complementary-filter gain per pose sample, in (0, 1]: the attitude is the
+            gyro-propagated one moved this fraction of the way to each mocap attitude (1: the raw
+            mocap attitude). Unless ``ekf_noise`` is given, the EKF's ``attitude_sigma`` is set
+            to the filter's steady-state error (:meth:`attitude_sigma`).
     """
 
     def __init__(
@@ -125,6 +146,7 @@ class EstimatorSource:
         image_size: tuple[int, int] = IMAGE_SIZE,
         dropouts: Sequence[tuple[float, float]] = (),
         shadows: bool = False,
+        attitude_gain: float = ATTITUDE_GAIN,
     ) -> None:
         if camera not in CAMERA_PATHS:
             raise ValueError(f"unknown camera path {camera!r}; valid: {', '.join(CAMERA_PATHS)}")
@@ -136,6 +158,7 @@ class EstimatorSource:
         self.imu_noise = ImuNoise() if imu_noise is None else imu_noise
         self.pose_noise = PoseNoise() if pose_noise is None else pose_noise
         default_ekf = FLIGHT_EKF_NOISE if camera == "geometry" else IMAGE_EKF_NOISE
+        self._ekf_given = ekf_noise is not None
         self.ekf_noise = default_ekf if ekf_noise is None else ekf_noise
         for name, v, cls in (("imu_noise", self.imu_noise, ImuNoise),
                              ("pose_noise", self.pose_noise, PoseNoise),
@@ -154,6 +177,11 @@ class EstimatorSource:
         self.image_size = (w, h)
         self.dropouts = check_windows(dropouts, "dropouts")
         self.shadows = bool(shadows)
+        if isinstance(attitude_gain, bool) or not (
+            isinstance(attitude_gain, (int, float)) and 0 < attitude_gain <= 1
+        ):
+            raise ValueError(f"attitude_gain must be in (0, 1], got {attitude_gain!r}")
+        self.attitude_gain = float(attitude_gain)
         self.noise_scale = 1.0
         self.latency_scale = 1.0
         self.estimator: PayloadEstimator | None = None
@@ -162,11 +190,17 @@ class EstimatorSource:
     # ------------------------------------------------------------------ configuration
     def set_randomization(self, noise_scale: float = 1.0, latency_scale: float = 1.0) -> None:
         """Scale the sensors' noise standard deviations and the camera latency from the next
-        reset; the filters keep their nominal models (the mismatch domain randomisation is for)."""
+        reset; the filters keep their nominal models (the mismatch domain randomisation is for).
+
+        A randomised vehicle differs from the nominal model the estimator is built on, so unless
+        an ``ekf_noise`` was given the EKF switches to :data:`ROBUST_EKF_NOISE`.
+        """
         for name, v in (("noise_scale", noise_scale), ("latency_scale", latency_scale)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
         self.noise_scale, self.latency_scale = float(noise_scale), float(latency_scale)
+        if not self._ekf_given:
+            self.ekf_noise = ROBUST_EKF_NOISE
 
     def _calibration(self, sim: Any) -> CameraCalibration:
         if self.calibration is not None:
@@ -180,6 +214,25 @@ class EstimatorSource:
         cam = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_CAMERA, DOWNWARD_CAMERA)
         fovy = float(sim.model.cam_fovy[cam])
         return CameraCalibration.pinhole(self.image_size[0], self.image_size[1], fovy)
+
+    def attitude_sigma(self, imu: ImuNoise | None = None, pose: PoseNoise | None = None) -> float:
+        """Steady-state per-axis error of the attitude given to the EKF and the controller [rad].
+
+        Per pose sample the error obeys ``e' = (1 - k) (e + g) + k w`` with ``w`` the mocap
+        noise (``sigma_a``) and ``g`` the gyro's integrated noise over a pose period
+        (``sigma_g dt sqrt(m)``, ``m`` IMU samples per pose sample), hence
+        ``var = (k^2 sigma_a^2 + (1 - k)^2 m (sigma_g dt)^2) / (1 - (1 - k)^2)``.
+        Gyro bias is not modelled (the default IMU starts unbiased and drifts ~1e-4 rad/s).
+        """
+        imu = self.imu_noise if imu is None else imu
+        pose = self.pose_noise if pose is None else pose
+        k = self.attitude_gain
+        if k >= 1.0:
+            return pose.attitude_sigma
+        m = imu.rate_hz / pose.rate_hz
+        g2 = m * (imu.gyro_sigma * imu.dt) ** 2
+        var = (k * k * pose.attitude_sigma**2 + (1 - k) ** 2 * g2) / (1 - (1 - k) ** 2)
+        return float(math.sqrt(var))
 
     @staticmethod
     def _tag_height(sim: Any) -> float:
@@ -231,10 +284,13 @@ class EstimatorSource:
         self.cam.reset(t0)
         self.imu.reset(t0)
         self.pose.reset(t0)
+        ekf_noise = self.ekf_noise
+        if not self._ekf_given:
+            ekf_noise = ekf_noise.replace(attitude_sigma=self.attitude_sigma(imu_noise, pose_noise))
         self.estimator = PayloadEstimator(
             params,
             calib,
-            self.ekf_noise,
+            ekf_noise,
             latency_compensation=self.latency_compensation,
             tag_height=self._tag_height(sim) if self.camera == "image" else None,
         )
@@ -340,7 +396,12 @@ class EstimatorSource:
         if pose is not None:
             self._advance(t)
             self._pose = pose
-            self._R, self._t_att = pose.R, t
+            k = self.attitude_gain
+            if self._R is None or k >= 1.0:
+                self._R = pose.R
+            else:  # complementary filter: gyro-propagated attitude pulled towards the mocap's
+                self._R = self._R @ expm_so3(k * logm_so3(self._R.T @ pose.R))
+            self._t_att = t
             if self.vehicle_filter:
                 self.vehicle.update(t, pose.x_Q, pose.v_Q)
             if self._acc_w is None and self._gyro is not None and imu is not None:
@@ -394,5 +455,6 @@ __all__ = [
     "FLIGHT_EKF_NOISE",
     "IMAGE_EKF_NOISE",
     "IMAGE_SIZE",
+    "ROBUST_EKF_NOISE",
     "EstimatorSource",
 ]
