@@ -21,7 +21,8 @@ camera latency           [0.5, 1.5]      the camera's detection latency
 
 The physics gets the drawn vehicle: ``SystemParams.replace(...)`` (validated) and a new
 :class:`~slungenv.sim.Simulator` built from it, so the MuJoCo model, its hover keyframe and the
-motor dynamics stay consistent (about 7 ms per reset). The controllers, the estimator, the
+motor dynamics stay consistent (about 7 ms per reset; with ``obs_mode="image"`` the new model
+also needs new renderers, about 0.5 s per reset on software OpenGL). The controllers, the estimator, the
 planner and the action scaling keep the *nominal* vehicle: that is the model error the
 randomisation is for. The same seed gives the same draws (they use only ``np_random``).
 """

@@ -2,7 +2,9 @@
 
 Each run steps one ``gym.make`` env (all wrappers on) for ``--steps`` steps with a hover action
 (motors at hover thrust, ctbr/wrench hover collective and zero rates/moments, residual zeros, so
-the expert flies), resetting when an episode ends, and prints steps per second of wall time.
+the expert flies), resetting when an episode ends, and prints steps per second of wall time
+and per CPU second of the process (rendering in ``obs_mode="image"`` is mostly CPU here:
+software OpenGL).
 The residual mode includes its expert; no policy is evaluated otherwise.
 """
 
@@ -28,8 +30,9 @@ def hover_action(env: Any) -> np.ndarray:
     return np.zeros(4, dtype=np.float32)
 
 
-def steps_per_second(env_id: str, steps: int, **kwargs: Any) -> float:
-    """Wall-clock step rate of ``gym.make(env_id, **kwargs)`` over ``steps`` steps."""
+def steps_per_second(env_id: str, steps: int, **kwargs: Any) -> tuple[float, float]:
+    """Step rate of ``gym.make(env_id, **kwargs)`` over ``steps`` steps, per wall-clock second
+    and per CPU second of this process (the latter is robust to a shared machine)."""
     import gymnasium as gym
 
     import slungenv  # noqa: F401  (registers the ids)
@@ -40,14 +43,14 @@ def steps_per_second(env_id: str, steps: int, **kwargs: Any) -> float:
     for _ in range(20):  # warm-up (caches, renderers)
         env.step(a)
     env.reset(seed=1)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
-    dt = time.perf_counter() - t0
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
     env.close()
-    return steps / dt
+    return steps / dt, steps / dc
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,10 +65,11 @@ def main(argv: list[str] | None = None) -> int:
     for om in args.obs_modes:
         for am in args.action_modes:
             n = args.image_steps if om == "image" else args.steps
-            rate = steps_per_second(args.env, n, obs_mode=om, action_mode=am)
+            wall, cpu = steps_per_second(args.env, n, obs_mode=om, action_mode=am)
             rows.append({"env": args.env, "obs_mode": om, "action_mode": am, "steps": n,
-                         "steps_per_s": round(rate, 1)})
-            print(f"{args.env:24s} {om:6s} {am:9s} {rate:9.1f} steps/s", flush=True)
+                         "steps_per_s": round(wall, 1), "steps_per_cpu_s": round(cpu, 1)})
+            print(f"{args.env:24s} {om:6s} {am:9s} {wall:9.1f} steps/s  {cpu:9.1f} "
+                  "steps/CPU-s", flush=True)
     print(json.dumps(rows))
     return 0
 
