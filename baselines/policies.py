@@ -40,8 +40,15 @@ from slungenv.control.attitude import ControlOutput
 from slungenv.envs.observation import rotation_from_6d
 from slungenv.state import SlungState
 
-_ENV_ATTRIBUTES = ("nominal_params", "control_dt", "action_mode", "action_scaling", "obs_layout",
-                   "reference_point", "elapsed_steps")
+_ENV_ATTRIBUTES = (
+    "nominal_params",
+    "control_dt",
+    "action_mode",
+    "action_scaling",
+    "obs_layout",
+    "reference_point",
+    "elapsed_steps",
+)
 
 
 def _slung_env(env: Any, who: str) -> Any:
@@ -49,8 +56,9 @@ def _slung_env(env: Any, who: str) -> Any:
     u = getattr(env, "unwrapped", env)
     for name in _ENV_ATTRIBUTES:
         if not hasattr(u, name):
-            raise TypeError(f"{who} needs a slungenv env; {type(u).__name__} has no attribute "
-                            f"{name!r}")
+            raise TypeError(
+                f"{who} needs a slungenv env; {type(u).__name__} has no attribute {name!r}"
+            )
     return u
 
 
@@ -62,8 +70,10 @@ class _ControllerPolicy:
     def __init__(self, env: Any, controller: Any) -> None:
         u = _slung_env(env, type(self).__name__)
         if u.action_mode == "residual" and not self.supports_residual:
-            raise ValueError(f"{type(self).__name__} has no residual form: it is not a correction "
-                             "of the expert; use action_mode 'motors', 'ctbr' or 'wrench'")
+            raise ValueError(
+                f"{type(self).__name__} has no residual form: it is not a correction "
+                "of the expert; use action_mode 'motors', 'ctbr' or 'wrench'"
+            )
         self.env = u
         self.params = u.nominal_params
         self.controller = controller
@@ -72,9 +82,19 @@ class _ControllerPolicy:
         self._k_omega = np.asarray(att.k_Omega, dtype=float)
         self._k_ratio = np.asarray(att.k_R, dtype=float) / self._k_omega
         L = u.obs_layout
-        self._sl = {name: L[name].slice for name in (
-            "payload_pos_error", "payload_vel_error", "quad_vel", "rot_col1", "rot_col2",
-            "body_rate", "cable_dir", "cable_rate")}
+        self._sl = {
+            name: L[name].slice
+            for name in (
+                "payload_pos_error",
+                "payload_vel_error",
+                "quad_vel",
+                "rot_col1",
+                "rot_col2",
+                "body_rate",
+                "cable_dir",
+                "cable_rate",
+            )
+        }
 
     def reset(self) -> None:
         """Clear the controller's state (done automatically at the first step of an episode)."""
@@ -94,19 +114,32 @@ class _ControllerPolicy:
         v_L = ref.v_L + o[s["payload_vel_error"]]
         R = rotation_from_6d(o[s["rot_col1"]], o[s["rot_col2"]])
         l = self.params.l
-        return SlungState(x_L=x_L, v_L=v_L, p=p, p_dot=pd, R=R, Omega=o[s["body_rate"]],
-                          x_Q=x_L - l * p, v_Q=o[s["quad_vel"]], taut=True, t=ref.t)
+        return SlungState(
+            x_L=x_L,
+            v_L=v_L,
+            p=p,
+            p_dot=pd,
+            R=R,
+            Omega=o[s["body_rate"]],
+            x_Q=x_L - l * p,
+            v_Q=o[s["quad_vel"]],
+            taut=True,
+            t=ref.t,
+        )
 
-    def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+    def predict(
+        self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
         """The controller's action for one observation (or a batch of one)."""
         vec = obs["state"] if isinstance(obs, dict) else obs
         vec = np.asarray(vec)
         n = self.env.obs_layout.size
         batched = vec.ndim == 2
         if vec.shape not in ((n,), (1, n)):
-            raise ValueError(f"observation must have shape ({n},) or (1, {n}) (one env per "
-                             f"policy), got {vec.shape}")
+            raise ValueError(
+                f"observation must have shape ({n},) or (1, {n}) (one env per "
+                f"policy), got {vec.shape}"
+            )
         if not np.all(np.isfinite(vec)):
             raise ValueError("observation has non-finite entries")
         vec = vec.reshape(n)
@@ -134,7 +167,6 @@ class _ControllerPolicy:
             return sc.from_rates(out.f, self._rate_command(est, out))  # the rate loop leads itself
         raise ValueError(f"unsupported action_mode {mode!r}")
 
-
     def _rate_command(self, est: SlungState, out: ControlOutput) -> np.ndarray:
         """Body rate whose rate loop ``J k_W (w - Omega) + Omega x J Omega`` equals the SO(3)
         law ``J(-k_R e_R - k_W e_W) + Omega x J Omega - J(Omega x w_c - R^T R_c dOmega_c)`` at
@@ -143,6 +175,7 @@ class _ControllerPolicy:
         w_c = RtRc @ out.Omega_c
         ff = np.cross(est.Omega, w_c) - RtRc @ out.Omega_c_dot
         return w_c - self._k_ratio * out.e_R - ff / self._k_omega
+
 
 def controller_attitude_gains(controller: Any) -> Any:
     """The attitude gains of a payload or quadrotor controller."""

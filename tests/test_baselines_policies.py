@@ -11,8 +11,15 @@ from baselines import ExpertPolicy, QuadBaselinePolicy
 from slungenv.flight import fly
 
 # Metrics compared between a policy flight and fly (the rest are labels or identical by design).
-NUMERIC = ("payload_rmse_m", "payload_max_err_m", "max_swing_deg", "final_err_m",
-           "max_tilt_deg", "min_tension_N", "slack_fraction")
+NUMERIC = (
+    "payload_rmse_m",
+    "payload_max_err_m",
+    "max_swing_deg",
+    "final_err_m",
+    "max_tilt_deg",
+    "min_tension_N",
+    "slack_fraction",
+)
 
 
 class ObservedTruth:
@@ -48,11 +55,14 @@ def _close(m: dict, ref: dict, rtol: float, atol: float) -> None:
     assert m["waypoint_errors_m"] == pytest.approx(ref["waypoint_errors_m"], rel=rtol, abs=atol)
 
 
-@pytest.mark.parametrize("env_id,controller,policy_cls", [
-    ("slungenv/Swing-v0", "payload", ExpertPolicy),
-    ("slungenv/Hover-v0", "payload", ExpertPolicy),
-    ("slungenv/Swing-v0", "quad", QuadBaselinePolicy),
-])
+@pytest.mark.parametrize(
+    "env_id,controller,policy_cls",
+    [
+        ("slungenv/Swing-v0", "payload", ExpertPolicy),
+        ("slungenv/Hover-v0", "payload", ExpertPolicy),
+        ("slungenv/Swing-v0", "quad", QuadBaselinePolicy),
+    ],
+)
 def test_policy_through_the_env_reproduces_fly(env_id: str, controller: str, policy_cls) -> None:
     env = gym.make(env_id, obs_mode="state", action_mode="motors")
     m = _fly_policy(env, policy_cls(env), seed=1)
@@ -91,8 +101,15 @@ def test_state_from_observation_is_the_truth_to_float32() -> None:
         obs, _, _, _, info = env.step(np.zeros(4))
     s = pol.state_from_observation(obs)
     T = info["truth"]
-    for name, tol in (("x_L", 2e-6), ("v_L", 4e-6), ("p", 1e-6), ("p_dot", 4e-6), ("R", 1e-6),
-                      ("Omega", 4e-6), ("v_Q", 4e-6)):
+    for name, tol in (
+        ("x_L", 2e-6),
+        ("v_L", 4e-6),
+        ("p", 1e-6),
+        ("p_dot", 4e-6),
+        ("R", 1e-6),
+        ("Omega", 4e-6),
+        ("v_Q", 4e-6),
+    ):
         np.testing.assert_allclose(getattr(s, name), T[name], atol=tol, err_msg=name)
     np.testing.assert_allclose(s.R.T @ s.R, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(s.x_Q, T["x_Q"], atol=1e-4)  # taut: x_L - l p (stretch < 0.1 mm)

@@ -37,8 +37,14 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def _run(code: str) -> str:
     """Run ``code`` in a fresh interpreter (nothing imported yet) and return its stdout."""
     env = {**os.environ, "PYTHONPATH": ROOT, "MUJOCO_GL": "egl"}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                         timeout=120, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=True,
+    )
     return out.stdout
 
 
@@ -62,11 +68,14 @@ def _rollout(env, actions, seed: int):
 
 # ------------------------------------------------------------------------------ registration
 def test_registered_on_import_without_building_models() -> None:
-    res = json.loads(_run(
-        "import sys, json, gymnasium as gym, slungenv\n"
-        "ids = sorted(k for k in gym.registry if k.startswith('slungenv/'))\n"
-        "steps = {k: gym.registry[k].max_episode_steps for k in ids}\n"
-        "print(json.dumps({'ids': ids, 'steps': steps, 'mujoco': 'mujoco' in sys.modules}))"))
+    res = json.loads(
+        _run(
+            "import sys, json, gymnasium as gym, slungenv\n"
+            "ids = sorted(k for k in gym.registry if k.startswith('slungenv/'))\n"
+            "steps = {k: gym.registry[k].max_episode_steps for k in ids}\n"
+            "print(json.dumps({'ids': ids, 'steps': steps, 'mujoco': 'mujoco' in sys.modules}))"
+        )
+    )
     assert res["ids"] == sorted(ENV_IDS)
     assert res["steps"] == EPISODE_STEPS
     assert not res["mujoco"], "import slungenv must stay cheap (no MuJoCo, no model)"
@@ -75,13 +84,16 @@ def test_registered_on_import_without_building_models() -> None:
 def test_gymnasium_ignores_entry_points_and_module_prefix_works() -> None:
     """Gymnasium 1.4 does not load the ``gymnasium.envs`` entry-point group (plugins were removed
     in 1.0), so the ids exist only after importing slungenv, or via ``"slungenv:<id>"``."""
-    res = json.loads(_run(
-        "import json, importlib.metadata as md, gymnasium as gym\n"
-        "before = [k for k in gym.registry if k.startswith('slungenv/')]\n"
-        "eps = [e.value for e in md.entry_points(group='gymnasium.envs') if e.name == 'slungenv']\n"
-        "env = gym.make('slungenv:slungenv/Hover-v0', obs_mode='state')\n"
-        "obs, _ = env.reset(seed=0)\n"
-        "print(json.dumps({'before': before, 'eps': eps, 'n': int(obs.shape[0])}))"))
+    res = json.loads(
+        _run(
+            "import json, importlib.metadata as md, gymnasium as gym\n"
+            "before = [k for k in gym.registry if k.startswith('slungenv/')]\n"
+            "eps = [e.value for e in md.entry_points(group='gymnasium.envs') if e.name == 'slungenv']\n"
+            "env = gym.make('slungenv:slungenv/Hover-v0', obs_mode='state')\n"
+            "obs, _ = env.reset(seed=0)\n"
+            "print(json.dumps({'before': before, 'eps': eps, 'n': int(obs.shape[0])}))"
+        )
+    )
     assert res["before"] == []
     assert res["eps"] == ["slungenv.envs:register_envs"]
     assert res["n"] == ObsLayout(5, 4).size
@@ -257,15 +269,39 @@ def test_observation_builder_clips_to_the_declared_bounds() -> None:
     L = ObsLayout(3, 4)
     big = np.full(3, 1e6)
     R = np.full((3, 3), 5.0)
-    obs = build_observation(L, big, -big, big, R, big, big, big, np.zeros(3),
-                            np.zeros(3), -big, np.zeros((3, 3)), np.full(4, 7.0))
+    obs = build_observation(
+        L,
+        big,
+        -big,
+        big,
+        R,
+        big,
+        big,
+        big,
+        np.zeros(3),
+        np.zeros(3),
+        -big,
+        np.zeros((3, 3)),
+        np.full(4, 7.0),
+    )
     assert np.all(obs <= L.high) and np.all(obs >= L.low)
     assert np.all(np.abs(obs) == L.high)  # every entry was out of bounds and now sits on one
     # batched call gives the row-wise result
-    B = build_observation(L, np.stack([big, big]), np.stack([-big, -big]), np.stack([big, big]),
-                          np.stack([R] * 2), np.stack([big] * 2), np.stack([big] * 2),
-                          np.stack([big] * 2), np.zeros((2, 3)), np.zeros((2, 3)),
-                          np.stack([-big] * 2), np.zeros((2, 3, 3)), np.full((2, 4), 7.0))
+    B = build_observation(
+        L,
+        np.stack([big, big]),
+        np.stack([-big, -big]),
+        np.stack([big, big]),
+        np.stack([R] * 2),
+        np.stack([big] * 2),
+        np.stack([big] * 2),
+        np.stack([big] * 2),
+        np.zeros((2, 3)),
+        np.zeros((2, 3)),
+        np.stack([-big] * 2),
+        np.zeros((2, 3, 3)),
+        np.full((2, 4), 7.0),
+    )
     assert np.array_equal(B[0], obs) and np.array_equal(B[1], obs)
 
 
@@ -280,13 +316,20 @@ def test_state_observation_is_the_truth_in_the_documented_layout() -> None:
         obs, _, _, _, info = env.step(a)
         T, ref = info["truth"], info["reference"]
         k1 = u.elapsed_steps
-        ahead = np.array([u.task.flat(min((k1 + j * 5) * u.control_dt, u.task.duration)).x_L
-                          for j in (1, 2, 3)])
+        ahead = np.array(
+            [u.task.flat(min((k1 + j * 5) * u.control_dt, u.task.duration)).x_L for j in (1, 2, 3)]
+        )
         expect = {
-            "payload_pos_error": T["x_L"] - ref["x_L"], "payload_vel_error": T["v_L"] - ref["v_L"],
-            "ref_acc": ref["a_L"], "quad_vel": T["v_Q"], "rot_col1": T["R"][:, 0],
-            "rot_col2": T["R"][:, 1], "body_rate": T["Omega"], "cable_dir": T["p"],
-            "cable_rate": T["p_dot"], "ref_ahead": (ahead - T["x_L"]).reshape(-1),
+            "payload_pos_error": T["x_L"] - ref["x_L"],
+            "payload_vel_error": T["v_L"] - ref["v_L"],
+            "ref_acc": ref["a_L"],
+            "quad_vel": T["v_Q"],
+            "rot_col1": T["R"][:, 0],
+            "rot_col2": T["R"][:, 1],
+            "body_rate": T["Omega"],
+            "cable_dir": T["p"],
+            "cable_rate": T["p_dot"],
+            "ref_ahead": (ahead - T["x_L"]).reshape(-1),
             "prev_action": a,
         }
         for name, v in expect.items():
@@ -304,14 +347,22 @@ def test_documented_table_matches_the_layout() -> None:
     start = {f.name: f.start for f in L.fields}
     assert start["payload_pos_error"] == 0 and start["ref_ahead"] == 27
     assert start["prev_action"] == 27 + 15 and L.size == 31 + 3 * 5
-    for section in ("## Action Space", "## Observation Space", "## Rewards", "## Starting State",
-                    "## Episode End", "## Arguments", "## Version History"):
+    for section in (
+        "## Action Space",
+        "## Observation Space",
+        "## Rewards",
+        "## Starting State",
+        "## Episode End",
+        "## Arguments",
+        "## Version History",
+    ):
         assert section in doc
 
 
 # ------------------------------------------------------------------------------ actions
-@pytest.mark.parametrize("bad", [[np.nan, 0, 0, 0], [0, np.inf, 0, 0], [0, 0, 0], np.zeros((2, 4)),
-                                 "x"])
+@pytest.mark.parametrize(
+    "bad", [[np.nan, 0, 0, 0], [0, np.inf, 0, 0], [0, 0, 0], np.zeros((2, 4)), "x"]
+)
 def test_bad_actions_raise(bad: object) -> None:
     env = _make().unwrapped
     env.reset(seed=0)
@@ -324,9 +375,11 @@ def test_motor_and_wrench_maps() -> None:
     env = _make(action_mode="motors").unwrapped
     env.reset(seed=0)
     env.step(np.array([-1.0, 1.0, 0.0, 1.5]))
-    np.testing.assert_allclose(env.sim.data.ctrl,
-                               [P.thrust_min, P.thrust_max, 0.5 * (P.thrust_min + P.thrust_max),
-                                P.thrust_max], atol=1e-12)
+    np.testing.assert_allclose(
+        env.sim.data.ctrl,
+        [P.thrust_min, P.thrust_max, 0.5 * (P.thrust_min + P.thrust_max), P.thrust_max],
+        atol=1e-12,
+    )
     env = _make(action_mode="wrench").unwrapped
     env.reset(seed=0)
     M_max = moment_limits(P)
@@ -383,7 +436,9 @@ def test_residual_zero_with_the_estimator_equals_fly_with_it() -> None:
             break
     ref = fly(env.unwrapped.task, "payload", seed=2, state_source="ekf").metrics
     m = info["metrics"]
-    assert {k: m[k] for k in m if k != "controller"} == {k: ref[k] for k in ref if k != "controller"}
+    assert {k: m[k] for k in m if k != "controller"} == {
+        k: ref[k] for k in ref if k != "controller"
+    }
     assert m["state_source"] == "ekf"
 
 
@@ -397,15 +452,21 @@ def test_residual_correction_is_the_scaled_wrench() -> None:
     dw = P.allocation_matrix @ (env.sim.data.ctrl - u_exp)
     scale = 0.1 * np.concatenate([[0.5 * (P.f_max - P.f_min)], moment_limits(P)])
     np.testing.assert_allclose(dw, scale * a, atol=1e-9)
-    np.testing.assert_allclose(env.action_scaling.residual_matrix,
-                               allocation_inverse(P) * scale[None, :])
+    np.testing.assert_allclose(
+        env.action_scaling.residual_matrix, allocation_inverse(P) * scale[None, :]
+    )
 
 
 # ------------------------------------------------------------------------------ arguments
 @pytest.mark.filterwarnings("ignore:.*not in the possible render_modes:UserWarning")
-@pytest.mark.parametrize("kw,valid", [
-    ({"obs_mode": "pixels"}, OBS_MODES), ({"action_mode": "thrust"}, ACTION_MODES),
-    ({"render_mode": "video"}, ("human", "rgb_array"))])
+@pytest.mark.parametrize(
+    "kw,valid",
+    [
+        ({"obs_mode": "pixels"}, OBS_MODES),
+        ({"action_mode": "thrust"}, ACTION_MODES),
+        ({"render_mode": "video"}, ("human", "rgb_array")),
+    ],
+)
 def test_unknown_modes_list_the_valid_ones(kw: dict, valid: tuple) -> None:
     with pytest.raises(ValueError) as exc:
         gym.make("slungenv/Hover-v0", **kw)
@@ -414,10 +475,19 @@ def test_unknown_modes_list_the_valid_ones(kw: dict, valid: tuple) -> None:
     assert all(v in msg for v in valid)
 
 
-@pytest.mark.parametrize("kw", [{"control_freq": 300.0}, {"control_freq": -1}, {"image_size": 2},
-                                {"ref_samples": 0}, {"ref_spacing": 0.015},
-                                {"residual_scale": 0.0}, {"task_seed": -1},
-                                {"render_size": "big"}])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"control_freq": 300.0},
+        {"control_freq": -1},
+        {"image_size": 2},
+        {"ref_samples": 0},
+        {"ref_spacing": 0.015},
+        {"residual_scale": 0.0},
+        {"task_seed": -1},
+        {"render_size": "big"},
+    ],
+)
 def test_bad_arguments_raise(kw: dict) -> None:
     with pytest.raises(ValueError):
         gym.make("slungenv/Hover-v0", **kw)
@@ -490,8 +560,13 @@ def test_step_motors_stop_on_contact_equals_single_steps() -> None:
 # ------------------------------------------------------------------------------ vectorisation
 @pytest.mark.parametrize("mode", ["sync", "async"])
 def test_make_vec(mode: str) -> None:
-    venv = gym.make_vec("slungenv/Hover-v0", num_envs=2, vectorization_mode=mode,
-                        obs_mode="state", action_mode="motors")
+    venv = gym.make_vec(
+        "slungenv/Hover-v0",
+        num_envs=2,
+        vectorization_mode=mode,
+        obs_mode="state",
+        action_mode="motors",
+    )
     try:
         obs, info = venv.reset(seed=0)
         assert obs.shape == (2, ObsLayout(5, 4).size) and obs.dtype == np.float32
@@ -541,5 +616,6 @@ def test_image_observation() -> None:
 
 def test_slungenv_import_is_cheap_and_lazy() -> None:
     assert slungenv.__version__
-    assert "slungenv.envs.base" not in json.loads(_run(
-        "import sys, json, slungenv; print(json.dumps(sorted(sys.modules)))"))
+    assert "slungenv.envs.base" not in json.loads(
+        _run("import sys, json, slungenv; print(json.dumps(sorted(sys.modules)))")
+    )

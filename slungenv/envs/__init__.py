@@ -53,8 +53,12 @@ def register_envs() -> None:
     for env_id, entry_point in ENV_IDS.items():
         if env_id in registry:
             continue
-        register(id=env_id, entry_point=entry_point, max_episode_steps=EPISODE_STEPS[env_id],
-                 vector_entry_point=VECTOR_ENTRY_POINTS[env_id])
+        register(
+            id=env_id,
+            entry_point=entry_point,
+            max_episode_steps=EPISODE_STEPS[env_id],
+            vector_entry_point=VECTOR_ENTRY_POINTS[env_id],
+        )
 
 
 __all__ = ["ENV_IDS", "VECTOR_ENTRY_POINTS", "register_envs"]

@@ -69,8 +69,11 @@ class ActionScaling:
     """Normalised <-> physical maps of the action modes, for one (nominal) vehicle."""
 
     def __init__(self, params: SystemParams, residual_scale: float) -> None:
-        if not (isinstance(residual_scale, (int, float)) and math.isfinite(residual_scale)
-                and residual_scale > 0):
+        if not (
+            isinstance(residual_scale, (int, float))
+            and math.isfinite(residual_scale)
+            and residual_scale > 0
+        ):
             raise ValueError(f"residual_scale must be a finite number > 0, got {residual_scale!r}")
         self.params = params
         self.u_lo, self.u_hi = params.thrust_min, params.thrust_max
@@ -146,8 +149,11 @@ class RateLoop:
         self.active = tau > 0 and tau_eff < tau
         if self.active:
             self.a = math.exp(-self.dt / tau)
-            self.kappa = ((1.0 - math.exp(-self.dt / tau_eff)) / (1.0 - self.a) if tau_eff > 0
-                          else 1.0 / (1.0 - self.a))
+            self.kappa = (
+                (1.0 - math.exp(-self.dt / tau_eff)) / (1.0 - self.a)
+                if tau_eff > 0
+                else 1.0 / (1.0 - self.a)
+            )
         self.reset()
 
     def reset(self) -> None:
@@ -160,7 +166,8 @@ class RateLoop:
         w0, w1, w2 = float(Omega[0]), float(Omega[1]), float(Omega[2])
         h0, h1, h2 = J @ Omega  # Omega x J Omega written out: np.cross costs ~10x on 3-vectors
         M = J @ (self.k * (Omega_c - Omega)) + np.array(
-            [w1 * h2 - w2 * h1, w2 * h0 - w0 * h2, w0 * h1 - w1 * h0])
+            [w1 * h2 - w2 * h1, w2 * h0 - w0 * h2, w0 * h1 - w1 * h0]
+        )
         A, lo, hi = self.Ainv, self.lo, self.hi
         u = A[:, 0] * f + A[:, 1:] @ M
         sat = bool(u.min() < lo or u.max() > hi)
@@ -178,5 +185,11 @@ class RateLoop:
         return cmd, sat
 
 
-__all__ = ["ACTION_MODES", "CTBR_MAX_RATE", "ActionScaling", "RateLoop", "check_action",
-           "moment_limits"]
+__all__ = [
+    "ACTION_MODES",
+    "CTBR_MAX_RATE",
+    "ActionScaling",
+    "RateLoop",
+    "check_action",
+    "moment_limits",
+]

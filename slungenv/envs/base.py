@@ -177,8 +177,12 @@ def _check_int(name: str, value: object, lo: int) -> int:
 
 
 def _check_positive(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(float(value)) or not float(value) > 0:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float, np.integer, np.floating))
+        or not math.isfinite(float(value))
+        or not float(value) > 0
+    ):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
     return float(value)
 
@@ -217,14 +221,22 @@ class SlungEnv(gym.Env):
     task_options: ClassVar[dict[str, Any]] = {}
     seeded_task: ClassVar[bool] = True  # False: the task does not depend on its seed
 
-    def __init__(self, obs_mode: str = "ekf", action_mode: str = "motors",
-                 control_freq: float = episode.DEFAULT_CONTROL_FREQ, randomize: bool = False,
-                 render_mode: str | None = None, task_seed: int | None = None,
-                 image_size: int = 64, ref_samples: int = 5, ref_spacing: float = 0.1,
-                 residual_scale: float = 0.2,
-                 reward_weights: Mapping[str, float] | RewardWeights | None = None,
-                 params: SystemParams | None = None,
-                 render_size: tuple[int, int] = (640, 480)) -> None:
+    def __init__(
+        self,
+        obs_mode: str = "ekf",
+        action_mode: str = "motors",
+        control_freq: float = episode.DEFAULT_CONTROL_FREQ,
+        randomize: bool = False,
+        render_mode: str | None = None,
+        task_seed: int | None = None,
+        image_size: int = 64,
+        ref_samples: int = 5,
+        ref_spacing: float = 0.1,
+        residual_scale: float = 0.2,
+        reward_weights: Mapping[str, float] | RewardWeights | None = None,
+        params: SystemParams | None = None,
+        render_size: tuple[int, int] = (640, 480),
+    ) -> None:
         super().__init__()
         self.obs_mode = _check_choice("obs_mode", obs_mode, OBS_MODES)
         self.action_mode = _check_choice("action_mode", action_mode, ACTION_MODES)
@@ -239,8 +251,10 @@ class SlungEnv(gym.Env):
         self.physics_dt = DEFAULT_TIMESTEP
         n_sub = int(round(self.control_dt / self.physics_dt))
         if n_sub < 1 or abs(n_sub * self.physics_dt - self.control_dt) > 1e-9:
-            raise ValueError(f"control_freq={control_freq!r}: the control period must be a whole "
-                             f"number of physics steps of {self.physics_dt} s")
+            raise ValueError(
+                f"control_freq={control_freq!r}: the control period must be a whole "
+                f"number of physics steps of {self.physics_dt} s"
+            )
         self.n_substeps = n_sub
         if task_seed is not None:
             _check_int("task_seed", task_seed, 0)
@@ -251,8 +265,10 @@ class SlungEnv(gym.Env):
         stride = self.ref_spacing / self.control_dt
         self._ref_stride = int(round(stride))
         if self._ref_stride < 1 or abs(self._ref_stride - stride) > 1e-6:
-            raise ValueError(f"ref_spacing={ref_spacing!r} must be a whole number (>= 1) of "
-                             f"control periods of {self.control_dt} s")
+            raise ValueError(
+                f"ref_spacing={ref_spacing!r} must be a whole number (>= 1) of "
+                f"control periods of {self.control_dt} s"
+            )
         self.reward_weights = RewardWeights.from_overrides(reward_weights)
         if params is None:
             params = DEFAULT_PARAMS
@@ -305,21 +321,31 @@ class SlungEnv(gym.Env):
         task = make_task(self.task_name, seed=seed, params=self.nominal_params, **self.task_options)
         plan = 0.0 if task.trajectory is None else task.trajectory.duration
         if plan + episode.MIN_HOLD_S > self.episode_seconds:
-            raise ValueError(f"{self.env_id}: the plan of task seed {seed} lasts {plan:.2f} s, more "
-                             f"than the {self.episode_seconds} s episode allows")
+            raise ValueError(
+                f"{self.env_id}: the plan of task seed {seed} lasts {plan:.2f} s, more "
+                f"than the {self.episode_seconds} s episode allows"
+            )
         return replace(task, duration=self.episode_seconds)
 
     def _task_for(self, seed: int) -> tuple[Task, _Reference]:
-        key = (type(self), seed if self.seeded_task else 0, self.nominal_params,
-               self.control_dt, self.max_episode_steps, self.ref_samples, self._ref_stride)
+        key = (
+            type(self),
+            seed if self.seeded_task else 0,
+            self.nominal_params,
+            self.control_dt,
+            self.max_episode_steps,
+            self.ref_samples,
+            self._ref_stride,
+        )
         cache = self._task_cache
         hit = cache.get(key)
         if hit is not None:
             cache.move_to_end(key)
             return hit
         task = self._build_task(seed)
-        ref = _Reference(task, self.control_dt, self.max_episode_steps, self.ref_samples,
-                         self._ref_stride)
+        ref = _Reference(
+            task, self.control_dt, self.max_episode_steps, self.ref_samples, self._ref_stride
+        )
         cache[key] = (task, ref)
         while len(cache) > _TASK_CACHE_SIZE:
             cache.popitem(last=False)
@@ -330,9 +356,11 @@ class SlungEnv(gym.Env):
 
         factory = flight.STATE_SOURCES.get(self._source_name)
         if factory is None:
-            raise ValueError(f"obs_mode={self.obs_mode!r} needs the state source "
-                             f"{self._source_name!r}, which is not registered; available: "
-                             f"{sorted(flight.STATE_SOURCES)}")
+            raise ValueError(
+                f"obs_mode={self.obs_mode!r} needs the state source "
+                f"{self._source_name!r}, which is not registered; available: "
+                f"{sorted(flight.STATE_SOURCES)}"
+            )
         return factory()
 
     def _world(self, task: Task, params: SystemParams) -> Any:
@@ -353,8 +381,9 @@ class SlungEnv(gym.Env):
         return self.sim
 
     # ------------------------------------------------------------------ reset
-    def reset(self, *, seed: int | None = None,
-              options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
         """Start an episode. ``options`` may hold ``task_seed`` (overrides the constructor's).
 
         Seeding: ``reset(seed=s)`` seeds ``np_random`` (task and randomisation draws, through a
@@ -410,14 +439,14 @@ class SlungEnv(gym.Env):
         s = self.task.start
         if self.params is self.nominal_params:
             return s
-        return SlungState.from_payload(self.params, s.x_L, s.v_L, s.p, s.p_dot, s.R, s.Omega,
-                                       t=s.t)
+        return SlungState.from_payload(self.params, s.x_L, s.v_L, s.p, s.p_dot, s.R, s.Omega, t=s.t)
 
     def _configure_source(self, source: Any) -> None:
         """Hook for sources with options (image size, noise scale under randomisation)."""
         if self.draw is not None and hasattr(source, "set_randomization"):
-            source.set_randomization(noise_scale=self.draw.noise_scale,
-                                     latency_scale=self.draw.latency_scale)
+            source.set_randomization(
+                noise_scale=self.draw.noise_scale, latency_scale=self.draw.latency_scale
+            )
 
     @staticmethod
     def _waypoint_targets(task: Task) -> tuple[np.ndarray, np.ndarray]:
@@ -439,8 +468,20 @@ class SlungEnv(gym.Env):
             self.expert_output = self.expert.compute(est, ref.point(k), self.control_dt)
         self._log_tick(k, t, truth, est)
         obs = build_observation(
-            self.obs_layout, est.x_L, est.v_L, est.v_Q, est.R, est.Omega, est.p, est.p_dot,
-            ref.x[k], ref.v[k], ref.a[k], ref.x[k + ref.ahead_index], self._prev_action)
+            self.obs_layout,
+            est.x_L,
+            est.v_L,
+            est.v_Q,
+            est.R,
+            est.Omega,
+            est.p,
+            est.p_dot,
+            ref.x[k],
+            ref.v[k],
+            ref.a[k],
+            ref.x[k + ref.ahead_index],
+            self._prev_action,
+        )
         self._obs_vec = obs
         if self.obs_mode == "image":
             return {"state": obs, "image": self._camera_image(t)}
@@ -531,7 +572,7 @@ class SlungEnv(gym.Env):
                 W = sim.data.qvel
                 iw = self._omega_index
                 for _ in range(self.n_substeps):
-                    u, s = self.rate_loop.thrusts(f, rates, W[iw:iw + 3])
+                    u, s = self.rate_loop.thrusts(f, rates, W[iw : iw + 3])
                     sat = sat or s
                     sim.step_motors(u)
                     reason = crash_reason(sim)
@@ -567,10 +608,18 @@ class SlungEnv(gym.Env):
         k1 = min(self.elapsed_steps, len(self._ref.x) - 1)
         T = self._truth
         terms = reward_terms(
-            self.reward_weights, self.control_dt, T.x_L - self._ref.x[k1], T.p, self._ref.p[k1],
-            thrust_dev, a, self._prev_action,
+            self.reward_weights,
+            self.control_dt,
+            T.x_L - self._ref.x[k1],
+            T.p,
+            self._ref.p[k1],
+            thrust_dev,
+            a,
+            self._prev_action,
             sim.cable_length_now < self.params.l - SLACK_TOLERANCE if finite else False,
-            passed, terminated)
+            passed,
+            terminated,
+        )
         if not finite:
             for name in ("tracking", "swing", "slack"):
                 terms[name] = 0.0
@@ -602,14 +651,26 @@ class SlungEnv(gym.Env):
         """What the state source is told was commanded (it reads the collective thrust)."""
         w = self.nominal_params.allocation_matrix @ u
         z = np.zeros(3)
-        return ControlOutput(f=float(w[0]), M=w[1:], thrusts=u, f_des=float(w[0]), M_des=w[1:],
-                             F=z, R_c=np.eye(3), Omega_c=z, Omega_c_dot=z, e_x=z, e_R=z,
-                             saturated=saturated, mode="payload" if mode else "quad")
+        return ControlOutput(
+            f=float(w[0]),
+            M=w[1:],
+            thrusts=u,
+            f_des=float(w[0]),
+            M_des=w[1:],
+            F=z,
+            R_c=np.eye(3),
+            Omega_c=z,
+            Omega_c_dot=z,
+            e_x=z,
+            e_R=z,
+            saturated=saturated,
+            mode="payload" if mode else "quad",
+        )
 
     def _waypoints_passed(self, x_L: np.ndarray) -> int:
         n = 0
         pts = self._wp_points
-        r2 = self.reward_weights.waypoint_radius ** 2
+        r2 = self.reward_weights.waypoint_radius**2
         while self._wp_next < len(pts):
             d = x_L - pts[self._wp_next]
             if float(d @ d) > r2:
@@ -625,12 +686,27 @@ class SlungEnv(gym.Env):
         ref = self._ref
         k = min(self.elapsed_steps, len(ref.x) - 1 - ref.ahead_index[-1])
         obs = build_observation(
-            self.obs_layout, T.x_L, T.v_L, T.v_Q, T.R, T.Omega, T.p, T.p_dot,
-            ref.x[k], ref.v[k], ref.a[k], ref.x[k + ref.ahead_index], a)
+            self.obs_layout,
+            T.x_L,
+            T.v_L,
+            T.v_Q,
+            T.R,
+            T.Omega,
+            T.p,
+            T.p_dot,
+            ref.x[k],
+            ref.v[k],
+            ref.a[k],
+            ref.x[k + ref.ahead_index],
+            a,
+        )
         self._obs_vec = obs
         if self.obs_mode == "image":
-            img = self._obs_image if self._obs_image is not None else np.zeros(
-                (self.image_size, self.image_size, 3), np.uint8)
+            img = (
+                self._obs_image
+                if self._obs_image is not None
+                else np.zeros((self.image_size, self.image_size, 3), np.uint8)
+            )
             return {"state": obs, "image": img.copy()}
         return obs
 
@@ -643,13 +719,30 @@ class SlungEnv(gym.Env):
             # The truth's arrays are fresh from Simulator.state: no copies needed. The estimate
             # may share the filter's storage and the reference rows are views of the shared
             # grid: copies, so no two infos share memory (Gymnasium's checker tests that).
-            "truth": {"x_L": T.x_L, "v_L": T.v_L, "x_Q": T.x_Q, "v_Q": T.v_Q, "p": T.p,
-                      "p_dot": T.p_dot, "R": T.R, "Omega": T.Omega, "tension": float(T.tension),
-                      "cable_angle_deg": math.degrees(T.cable_angle)},
-            "estimate": {"x_L": np.array(est.x_L), "v_L": np.array(est.v_L),
-                         "p": np.array(est.p), "p_dot": np.array(est.p_dot)},
-            "reference": {"x_L": ref.x[k].copy(), "v_L": ref.v[k].copy(),
-                          "a_L": ref.a[k].copy(), "p": ref.p[k].copy()},
+            "truth": {
+                "x_L": T.x_L,
+                "v_L": T.v_L,
+                "x_Q": T.x_Q,
+                "v_Q": T.v_Q,
+                "p": T.p,
+                "p_dot": T.p_dot,
+                "R": T.R,
+                "Omega": T.Omega,
+                "tension": float(T.tension),
+                "cable_angle_deg": math.degrees(T.cable_angle),
+            },
+            "estimate": {
+                "x_L": np.array(est.x_L),
+                "v_L": np.array(est.v_L),
+                "p": np.array(est.p),
+                "p_dot": np.array(est.p_dot),
+            },
+            "reference": {
+                "x_L": ref.x[k].copy(),
+                "v_L": ref.v[k].copy(),
+                "a_L": ref.a[k].copy(),
+                "p": ref.p[k].copy(),
+            },
             "task_seed": self.task.seed,
             "crash_reason": None if self._crash is None else self._crash[0],
         }
@@ -668,9 +761,16 @@ class SlungEnv(gym.Env):
         log["mode"] = log["mode"].astype(np.int8)
         log["saturated"] = log["saturated"].astype(bool)
         log["slack"] = log["slack"].astype(bool)
-        m = _metrics(self.task, log, self._crash, f"policy:{self.action_mode}",
-                     int(self.sensor_seed), self.control_freq, self.physics_dt,
-                     getattr(self.state_source, "name", self._source_name))
+        m = _metrics(
+            self.task,
+            log,
+            self._crash,
+            f"policy:{self.action_mode}",
+            int(self.sensor_seed),
+            self.control_freq,
+            self.physics_dt,
+            getattr(self.state_source, "name", self._source_name),
+        )
         if self._est_log["t_est"]:
             est = {k: np.asarray(v, dtype=float) for k, v in self._est_log.items()}
             est["est_initialized"] = est["est_initialized"].astype(bool)
@@ -702,21 +802,27 @@ class SlungEnv(gym.Env):
         if self.sim is None:
             raise RuntimeError("call reset() before render()")
         if self.render_mode == "rgb_array":
-            return self.sim.render(TRACK_CAMERA, width=self.render_size[0],
-                                   height=self.render_size[1])
+            return self.sim.render(
+                TRACK_CAMERA, width=self.render_size[0], height=self.render_size[1]
+            )
         if self._viewer is None:
             import mujoco.viewer
 
             # Without a display GLFW cannot start and MuJoCo then ends the process: check first.
-            if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
-                                                         or os.environ.get("WAYLAND_DISPLAY")):
-                raise RuntimeError("render_mode='human' needs a display for mujoco.viewer (no "
-                                   "DISPLAY or WAYLAND_DISPLAY set); use render_mode='rgb_array'")
+            if sys.platform.startswith("linux") and not (
+                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+            ):
+                raise RuntimeError(
+                    "render_mode='human' needs a display for mujoco.viewer (no "
+                    "DISPLAY or WAYLAND_DISPLAY set); use render_mode='rgb_array'"
+                )
             try:
                 self._viewer = mujoco.viewer.launch_passive(self.sim.model, self.sim.data)
             except Exception as exc:  # e.g. macOS outside mjpython
-                raise RuntimeError(f"render_mode='human' could not open mujoco.viewer ({exc}); "
-                                   "use render_mode='rgb_array' instead") from exc
+                raise RuntimeError(
+                    f"render_mode='human' could not open mujoco.viewer ({exc}); "
+                    "use render_mode='rgb_array' instead"
+                ) from exc
         self._viewer.sync()
         return None
 
@@ -732,8 +838,22 @@ class SlungEnv(gym.Env):
         super().close()
 
 
-_LOG_KEYS = ("t", "x_L", "x_L_ref", "v_L", "x_Q", "p", "cable_angle", "cable_angle_ref", "tilt",
-             "tension", "slack", "saturated", "mode", "x_L_est")
+_LOG_KEYS = (
+    "t",
+    "x_L",
+    "x_L_ref",
+    "v_L",
+    "x_Q",
+    "p",
+    "cable_angle",
+    "cable_angle_ref",
+    "tilt",
+    "tension",
+    "slack",
+    "saturated",
+    "mode",
+    "x_L_est",
+)
 """The per-tick series of ``fly``'s log that its metrics read (same names)."""
 
 

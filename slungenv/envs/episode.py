@@ -22,8 +22,9 @@ EPISODE_SECONDS: dict[str, float] = {
 }
 """Episode duration per id [s]."""
 
-EPISODE_STEPS: dict[str, int] = {k: int(round(v * DEFAULT_CONTROL_FREQ))
-                                 for k, v in EPISODE_SECONDS.items()}
+EPISODE_STEPS: dict[str, int] = {
+    k: int(round(v * DEFAULT_CONTROL_FREQ)) for k, v in EPISODE_SECONDS.items()
+}
 """``max_episode_steps`` per id (the duration at :data:`DEFAULT_CONTROL_FREQ`)."""
 
 __all__ = ["DEFAULT_CONTROL_FREQ", "EPISODE_SECONDS", "EPISODE_STEPS", "MIN_HOLD_S"]

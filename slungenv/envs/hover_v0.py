@@ -6,7 +6,8 @@ from slungenv.envs.base import COMMON_DOC, SlungEnv
 
 
 class HoverEnv(SlungEnv):
-    __doc__ = """Hold the payload still at a hover point after releasing it from a swing.
+    __doc__ = (
+        """Hold the payload still at a hover point after releasing it from a swing.
 
     ## Description
 
@@ -16,7 +17,9 @@ class HoverEnv(SlungEnv):
     the policy has to damp the swing and settle the payload there. Episode: 5 s. Task success
     (``info["metrics"]["success"]``): payload within 5 cm of the target by 3 s and staying
     there, no crash.
-    """ + COMMON_DOC
+    """
+        + COMMON_DOC
+    )
 
     env_id = "slungenv/Hover-v0"
     task_name = "hover"

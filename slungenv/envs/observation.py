@@ -60,19 +60,35 @@ class ObsLayout:
     """
 
     def __init__(self, ref_samples: int, action_dim: int) -> None:
-        if isinstance(ref_samples, bool) or not isinstance(ref_samples, (int, np.integer)) \
-                or ref_samples < 1:
+        if (
+            isinstance(ref_samples, bool)
+            or not isinstance(ref_samples, (int, np.integer))
+            or ref_samples < 1
+        ):
             raise ValueError(f"ref_samples must be an integer >= 1, got {ref_samples!r}")
-        if isinstance(action_dim, bool) or not isinstance(action_dim, (int, np.integer)) \
-                or action_dim < 1:
+        if (
+            isinstance(action_dim, bool)
+            or not isinstance(action_dim, (int, np.integer))
+            or action_dim < 1
+        ):
             raise ValueError(f"action_dim must be an integer >= 1, got {action_dim!r}")
         self.ref_samples = int(ref_samples)
         self.action_dim = int(action_dim)
         spec = [
-            ("payload_pos_error", 3, "m", POS_BOUND,
-             "payload position minus the reference now, x_L - x_L,ref(t)"),
-            ("payload_vel_error", 3, "m/s", VEL_BOUND,
-             "payload velocity minus the reference now, v_L - v_L,ref(t)"),
+            (
+                "payload_pos_error",
+                3,
+                "m",
+                POS_BOUND,
+                "payload position minus the reference now, x_L - x_L,ref(t)",
+            ),
+            (
+                "payload_vel_error",
+                3,
+                "m/s",
+                VEL_BOUND,
+                "payload velocity minus the reference now, v_L - v_L,ref(t)",
+            ),
             ("ref_acc", 3, "m/s^2", ACC_BOUND, "reference payload acceleration now, a_L,ref(t)"),
             ("quad_vel", 3, "m/s", VEL_BOUND, "quadrotor velocity v_Q (world frame)"),
             ("rot_col1", 3, "-", 1.0, "first column of R (body x axis in the world frame)"),
@@ -80,8 +96,13 @@ class ObsLayout:
             ("body_rate", 3, "rad/s", RATE_BOUND, "body angular velocity Omega (body frame)"),
             ("cable_dir", 3, "-", 1.0, "unit cable direction p, quadrotor to payload (world)"),
             ("cable_rate", 3, "1/s", CABLE_RATE_BOUND, "rate of the cable direction p_dot"),
-            ("ref_ahead", 3 * self.ref_samples, "m", POS_BOUND,
-             "x_L,ref(t + k h) - x_L for k = 1..K (K rows of 3)"),
+            (
+                "ref_ahead",
+                3 * self.ref_samples,
+                "m",
+                POS_BOUND,
+                "x_L,ref(t + k h) - x_L for k = 1..K (K rows of 3)",
+            ),
             ("prev_action", self.action_dim, "-", 1.0, "the action of the previous step"),
         ]
         fields: list[ObsField] = []
@@ -91,7 +112,9 @@ class ObsLayout:
             start += size
         self.fields: tuple[ObsField, ...] = tuple(fields)
         self.size = start
-        self.high = np.concatenate([np.full(f.size, f.bound) for f in self.fields]).astype(np.float32)
+        self.high = np.concatenate([np.full(f.size, f.bound) for f in self.fields]).astype(
+            np.float32
+        )
         self.low = -self.high
         self.high.setflags(write=False)
         self.low.setflags(write=False)
@@ -111,10 +134,21 @@ class ObsLayout:
         return "\n".join(rows)
 
 
-def build_observation(layout: ObsLayout, x_L: np.ndarray, v_L: np.ndarray, v_Q: np.ndarray,
-                      R: np.ndarray, Omega: np.ndarray, p: np.ndarray, p_dot: np.ndarray,
-                      ref_x: np.ndarray, ref_v: np.ndarray, ref_a: np.ndarray,
-                      ref_ahead: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
+def build_observation(
+    layout: ObsLayout,
+    x_L: np.ndarray,
+    v_L: np.ndarray,
+    v_Q: np.ndarray,
+    R: np.ndarray,
+    Omega: np.ndarray,
+    p: np.ndarray,
+    p_dot: np.ndarray,
+    ref_x: np.ndarray,
+    ref_v: np.ndarray,
+    ref_a: np.ndarray,
+    ref_ahead: np.ndarray,
+    prev_action: np.ndarray,
+) -> np.ndarray:
     """The float32 observation, clipped to the layout's bounds.
 
     Shapes (any leading batch shape ``B``): vectors ``B + (3,)``, ``R`` ``B + (3, 3)``,
@@ -123,10 +157,22 @@ def build_observation(layout: ObsLayout, x_L: np.ndarray, v_L: np.ndarray, v_Q: 
     """
     bshape = np.shape(x_L)[:-1]
     rel_ahead = (ref_ahead - x_L[..., None, :]).reshape(bshape + (3 * layout.ref_samples,))
-    obs = np.concatenate([
-        x_L - ref_x, v_L - ref_v, ref_a, v_Q, R[..., :, 0], R[..., :, 1], Omega, p, p_dot,
-        rel_ahead, prev_action,
-    ], axis=-1).astype(np.float32)
+    obs = np.concatenate(
+        [
+            x_L - ref_x,
+            v_L - ref_v,
+            ref_a,
+            v_Q,
+            R[..., :, 0],
+            R[..., :, 1],
+            Omega,
+            p,
+            p_dot,
+            rel_ahead,
+            prev_action,
+        ],
+        axis=-1,
+    ).astype(np.float32)
     np.minimum(obs, layout.high, out=obs)  # = np.clip, with less per-call overhead
     np.maximum(obs, layout.low, out=obs)
     return obs
@@ -147,5 +193,14 @@ def rotation_from_6d(c1: np.ndarray, c2: np.ndarray) -> np.ndarray:
     return np.stack([b1, b2, b3], axis=-1)
 
 
-__all__ = ["ACC_BOUND", "CABLE_RATE_BOUND", "POS_BOUND", "RATE_BOUND", "VEL_BOUND", "ObsField",
-           "ObsLayout", "build_observation", "rotation_from_6d"]
+__all__ = [
+    "ACC_BOUND",
+    "CABLE_RATE_BOUND",
+    "POS_BOUND",
+    "RATE_BOUND",
+    "VEL_BOUND",
+    "ObsField",
+    "ObsLayout",
+    "build_observation",
+    "rotation_from_6d",
+]

@@ -56,8 +56,10 @@ class RandomizationRanges:
         for f in fields(self):
             lo, hi = (float(v) for v in getattr(self, f.name))
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
-                raise ValueError(f"randomization range {f.name} must satisfy 0 < low <= high, "
-                                 f"got {getattr(self, f.name)!r}")
+                raise ValueError(
+                    f"randomization range {f.name} must satisfy 0 < low <= high, "
+                    f"got {getattr(self, f.name)!r}"
+                )
             object.__setattr__(self, f.name, (lo, hi))
 
 
@@ -77,8 +79,11 @@ class Draw:
         return self.factors.get("camera_latency", 1.0)
 
 
-def sample(nominal: SystemParams, rng: np.random.Generator,
-           ranges: RandomizationRanges = RandomizationRanges()) -> Draw:
+def sample(
+    nominal: SystemParams,
+    rng: np.random.Generator,
+    ranges: RandomizationRanges = RandomizationRanges(),
+) -> Draw:
     """Draw one episode's factors (fixed order, one uniform each) and the randomised vehicle."""
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")

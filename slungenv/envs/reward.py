@@ -84,8 +84,9 @@ class RewardWeights:
         if isinstance(overrides, RewardWeights):
             return overrides
         if not isinstance(overrides, Mapping):
-            raise TypeError(f"reward_weights must be a mapping or RewardWeights, got "
-                            f"{type(overrides).__name__}")
+            raise TypeError(
+                f"reward_weights must be a mapping or RewardWeights, got {type(overrides).__name__}"
+            )
         valid = [f.name for f in fields(cls)]
         unknown = sorted(set(overrides) - set(valid))
         if unknown:
@@ -93,10 +94,19 @@ class RewardWeights:
         return replace(cls(), **dict(overrides))
 
 
-def reward_terms(w: RewardWeights, dt: float, e_x: np.ndarray, p: np.ndarray, p_ref: np.ndarray,
-                 thrust_dev: np.ndarray, action: np.ndarray, prev_action: np.ndarray,
-                 slack: np.ndarray | bool, waypoints_passed: np.ndarray | int,
-                 crashed: np.ndarray | bool) -> dict[str, np.ndarray]:
+def reward_terms(
+    w: RewardWeights,
+    dt: float,
+    e_x: np.ndarray,
+    p: np.ndarray,
+    p_ref: np.ndarray,
+    thrust_dev: np.ndarray,
+    action: np.ndarray,
+    prev_action: np.ndarray,
+    slack: np.ndarray | bool,
+    waypoints_passed: np.ndarray | int,
+    crashed: np.ndarray | bool,
+) -> dict[str, np.ndarray]:
     """Every term of the module docstring (batched over leading axes).
 
     Args:
@@ -119,7 +129,8 @@ def reward_terms(w: RewardWeights, dt: float, e_x: np.ndarray, p: np.ndarray, p_
     return {
         "tracking": w.tracking * np.exp(-dist2 / w.tracking_scale**2) * dt,
         "waypoint": w.waypoint * np.asarray(waypoints_passed, dtype=float),
-        "effort": -w.effort * np.sum(thrust_dev * thrust_dev, axis=-1)
+        "effort": -w.effort
+        * np.sum(thrust_dev * thrust_dev, axis=-1)
         * (dt / thrust_dev.shape[-1]),
         "smoothness": -w.smoothness * np.sum(da * da, axis=-1) * (0.25 * dt / da.shape[-1]),
         "swing": -w.swing * excess * dt,

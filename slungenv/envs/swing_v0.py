@@ -6,7 +6,8 @@ from slungenv.envs.base import COMMON_DOC, SlungEnv
 
 
 class SwingEnv(SlungEnv):
-    __doc__ = """Track an aggressive out-and-back payload plan with a cable angle above 60 deg.
+    __doc__ = (
+        """Track an aggressive out-and-back payload plan with a cable angle above 60 deg.
 
     ## Description
 
@@ -14,7 +15,9 @@ class SwingEnv(SlungEnv):
     planned at the limits, so the planned cable angle peaks above 60 deg. The task has no
     random part (``task_seed`` is ignored). Episode: 6 s. Task success: no crash, flown cable
     angle >= 55 deg, payload RMSE <= 2 cm, cable taut throughout.
-    """ + COMMON_DOC
+    """
+        + COMMON_DOC
+    )
 
     env_id = "slungenv/Swing-v0"
     task_name = "swing"

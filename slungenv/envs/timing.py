@@ -66,10 +66,20 @@ def main(argv: list[str] | None = None) -> int:
         for am in args.action_modes:
             n = args.image_steps if om == "image" else args.steps
             wall, cpu = steps_per_second(args.env, n, obs_mode=om, action_mode=am)
-            rows.append({"env": args.env, "obs_mode": om, "action_mode": am, "steps": n,
-                         "steps_per_s": round(wall, 1), "steps_per_cpu_s": round(cpu, 1)})
-            print(f"{args.env:24s} {om:6s} {am:9s} {wall:9.1f} steps/s  {cpu:9.1f} "
-                  "steps/CPU-s", flush=True)
+            rows.append(
+                {
+                    "env": args.env,
+                    "obs_mode": om,
+                    "action_mode": am,
+                    "steps": n,
+                    "steps_per_s": round(wall, 1),
+                    "steps_per_cpu_s": round(cpu, 1),
+                }
+            )
+            print(
+                f"{args.env:24s} {om:6s} {am:9s} {wall:9.1f} steps/s  {cpu:9.1f} steps/CPU-s",
+                flush=True,
+            )
     print(json.dumps(rows))
     return 0
 

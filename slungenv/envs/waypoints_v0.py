@@ -6,7 +6,8 @@ from slungenv.envs.base import COMMON_DOC, SlungEnv
 
 
 class WaypointsEnv(SlungEnv):
-    __doc__ = """Fly the payload through 4-6 random waypoints along a plan at the vehicle's limits.
+    __doc__ = (
+        """Fly the payload through 4-6 random waypoints along a plan at the vehicle's limits.
 
     ## Description
 
@@ -16,7 +17,9 @@ class WaypointsEnv(SlungEnv):
     hold at the last waypoint. Episode: 10 s. Task success: no crash, payload RMSE <= 3 cm,
     every waypoint passed within 10 cm at its scheduled time, goal reached.
     ``task_seed=None`` plans a new course at every reset (0.1-0.3 s; the last 32 are cached per process).
-    """ + COMMON_DOC
+    """
+        + COMMON_DOC
+    )
 
     env_id = "slungenv/Waypoints-v0"
     task_name = "waypoints"

@@ -6,7 +6,8 @@ from slungenv.envs.base import COMMON_DOC, SlungEnv
 
 
 class WindowEnv(SlungEnv):
-    __doc__ = """Pass a wall through a window whose opening is lower than the cable length.
+    __doc__ = (
+        """Pass a wall through a window whose opening is lower than the cable length.
 
     ## Description
 
@@ -15,7 +16,9 @@ class WindowEnv(SlungEnv):
     ``"window"``). Any contact with the wall (vehicle or payload) or the cable crossing it ends
     the episode. No random part (``task_seed`` is ignored). Episode: 6 s. Task success: no
     contact, goal reached.
-    """ + COMMON_DOC
+    """
+        + COMMON_DOC
+    )
 
     env_id = "slungenv/Window-v0"
     task_name = "window"
