@@ -226,6 +226,52 @@ def test_image_path_short_flight():
     assert fovy == pytest.approx(sim_fovy, abs=1e-9)
 
 
+def test_detector_on_swing_frames_is_within_a_pixel(flights):
+    """Rendered frames of the flown swing (every 0.5 s, through the 63 deg peak) through the
+    detector vs the pinhole projection of the true tag centre (the white disk's top face, read
+    from the model): <= 1 px; with the tag painted over, no detection at all."""
+    import mujoco
+
+    from slungenv.geometry import quat_to_rotmat
+    from slungenv.model import PAYLOAD_BODY, TAG_INNER_GEOM, TAG_OUTER_GEOM
+    from slungenv.sensors.camera import CameraCalibration, world_to_camera
+    from slungenv.sensors.detector import TagDetector
+    from slungenv.sim import Simulator
+
+    log = flights["truth"].log
+    W, H = 752, 480
+    det = TagDetector.from_params(P)
+    ticks = range(0, len(log["t"]), 50)
+    with Simulator(P) as sim:
+        cam = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_CAMERA, "downward")
+        cal = CameraCalibration.pinhole(W, H, float(sim.model.cam_fovy[cam]))
+        gi = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, TAG_INNER_GEOM)
+
+        def frame(k: int) -> np.ndarray:
+            R = quat_to_rotmat(log["quat"][k])
+            sim.reset(SlungState.from_payload(P, x_L=log["x_L"][k], p=log["p"][k], R=R))
+            return sim.render("downward", W, H, shadows=False)
+
+        errors = []
+        for k in ticks:
+            img = frame(k)
+            top = sim.data.geom_xpos[gi] + sim.data.geom_xmat[gi].reshape(3, 3)[:, 2] * \
+                sim.model.geom_size[gi][1]
+            pix, ok = cal.project(world_to_camera(P, log["x_Q"][k], sim.state.R, top))
+            assert ok
+            d = det.detect(img)
+            assert d is not None
+            errors.append(float(np.linalg.norm(d.center - pix)))
+        assert max(np.degrees(log["cable_angle"][list(ticks)])) > 55.0
+        assert max(errors) <= 1.0
+        ball = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, f"{PAYLOAD_BODY}_sphere")
+        for name in (TAG_INNER_GEOM, TAG_OUTER_GEOM):  # the tag painted like the payload
+            g = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, name)
+            sim.model.geom_matid[g] = -1
+            sim.model.geom_rgba[g] = sim.model.geom_rgba[ball]
+        assert all(det.detect(frame(k)) is None for k in ticks)
+
+
 # ------------------------------------------------------------------------------ interfaces
 def test_bad_obs_name_lists_the_valid_ones():
     task = replace(make_task("hover"), duration=0.05)
