@@ -81,21 +81,19 @@ def test_registered_on_import_without_building_models() -> None:
     assert not res["mujoco"], "import slungenv must stay cheap (no MuJoCo, no model)"
 
 
-def test_gymnasium_ignores_entry_points_and_module_prefix_works() -> None:
-    """Gymnasium 1.4 does not load the ``gymnasium.envs`` entry-point group (plugins were removed
-    in 1.0), so the ids exist only after importing slungenv, or via ``"slungenv:<id>"``."""
+def test_ids_need_slungenv_import_or_module_prefix() -> None:
+    """Gymnasium 1.x has no entry-point plugin loading (removed in 1.0), so the ids exist only
+    after importing slungenv, or via ``"slungenv:<id>"`` (which imports it)."""
     res = json.loads(
         _run(
-            "import json, importlib.metadata as md, gymnasium as gym\n"
+            "import json, gymnasium as gym\n"
             "before = [k for k in gym.registry if k.startswith('slungenv/')]\n"
-            "eps = [e.value for e in md.entry_points(group='gymnasium.envs') if e.name == 'slungenv']\n"
             "env = gym.make('slungenv:slungenv/Hover-v0', obs_mode='state')\n"
             "obs, _ = env.reset(seed=0)\n"
-            "print(json.dumps({'before': before, 'eps': eps, 'n': int(obs.shape[0])}))"
+            "print(json.dumps({'before': before, 'n': int(obs.shape[0])}))"
         )
     )
     assert res["before"] == []
-    assert res["eps"] == ["slungenv.envs:register_envs"]
     assert res["n"] == ObsLayout(5, 4).size
 
 
