@@ -6,10 +6,40 @@ numpy broadcasting over a leading axis works where documented.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 E3 = np.array([0.0, 0.0, 1.0])
 E3.setflags(write=False)
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two float64 3-vectors in scalar arithmetic (bitwise equal to it).
+
+    ``np.cross`` spends ~10 us in axis handling for a 3-vector; the per-step controllers and
+    filters call it dozens of times a step. Other dtypes or shapes go to ``np.cross``.
+    """
+    if (
+        type(a) is np.ndarray
+        and type(b) is np.ndarray
+        and a.shape == (3,)
+        and b.shape == (3,)
+        and a.dtype == np.float64
+        and b.dtype == np.float64
+    ):
+        a0, a1, a2 = a.tolist()
+        b0, b1, b2 = b.tolist()
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    return np.cross(a, b)
+
+
+def norm3(v: np.ndarray) -> float:
+    """``float(np.linalg.norm(v))`` of a 1-D float vector without its dispatch overhead
+    (the same ``sqrt(v.dot(v))``, so bitwise equal); other dtypes go to ``np.linalg.norm``."""
+    if type(v) is np.ndarray and v.ndim == 1 and v.dtype == np.float64:
+        return math.sqrt(v.dot(v))
+    return float(np.linalg.norm(v))
 
 
 def hat(v: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from slungenv.control.gains import AttitudeGains
-from slungenv.geometry import E3, hat, vee
+from slungenv.geometry import E3, cross3, hat, norm3, vee
 from slungenv.params import SystemParams
 
 _EPS_F = 1e-6  # N: a thrust vector this small has no direction
@@ -34,7 +34,7 @@ def limit_tilt(b3: np.ndarray, max_tilt: float) -> tuple[np.ndarray, bool]:
     if c >= math.cos(max_tilt):
         return b3, False
     h = b3[:2]
-    nh = float(np.linalg.norm(h))
+    nh = norm3(h)
     d = np.array([1.0, 0.0]) if nh < 1e-12 else h / nh
     return np.array(
         [math.sin(max_tilt) * d[0], math.sin(max_tilt) * d[1], math.cos(max_tilt)]
@@ -49,13 +49,13 @@ def rotation_from_b3(b3: np.ndarray, yaw: float) -> np.ndarray:
     case that the tilt limit excludes in normal operation.
     """
     c1 = heading(yaw)
-    b2 = np.cross(b3, c1)
-    n = float(np.linalg.norm(b2))
+    b2 = cross3(b3, c1)
+    n = norm3(b2)
     if n < 1e-9:
-        b2 = np.cross(b3, heading(yaw + math.pi / 2))
-        n = float(np.linalg.norm(b2))
+        b2 = cross3(b3, heading(yaw + math.pi / 2))
+        n = norm3(b2)
     b2 = b2 / n
-    b1 = np.cross(b2, b3)
+    b1 = cross3(b2, b3)
     return np.column_stack([b1, b2, b3])
 
 
@@ -106,8 +106,8 @@ def attitude_command(
     b3r = R_r[:, 2]
     w = R_r @ Omega_r
     w_perp = w - float(w @ b3r) * b3r
-    b3dd = R_r @ (np.cross(Omega_r, np.cross(Omega_r, E3)) + np.cross(Omega_dot_r, E3))
-    return R_c, R_c.T @ w_perp, R_c.T @ np.cross(b3r, b3dd)
+    b3dd = R_r @ (cross3(Omega_r, cross3(Omega_r, E3)) + cross3(Omega_dot_r, E3))
+    return R_c, R_c.T @ w_perp, R_c.T @ cross3(b3r, b3dd)
 
 
 def attitude_from_thrust(
@@ -120,7 +120,7 @@ def attitude_from_thrust(
     hat(Omega_dot) = R^T R_ddot - hat(Omega)^2. Needs ||F|| > 0 and F not parallel to c1.
     """
     F, Fd, Fdd = (np.asarray(v, dtype=float) for v in (F, F_dot, F_ddot))
-    n = float(np.linalg.norm(F))
+    n = norm3(F)
     if not n > _EPS_F:
         raise ValueError(f"thrust vector has no direction: ||F|| = {n:.3g} N")
     b3 = F / n
@@ -129,8 +129,8 @@ def attitude_from_thrust(
     ndd = float(b3d @ Fd + b3 @ Fdd)
     b3dd = (Fdd - ndd * b3 - 2 * nd * b3d) / n
     c1 = heading(yaw)
-    w, wd, wdd = np.cross(b3, c1), np.cross(b3d, c1), np.cross(b3dd, c1)
-    m = float(np.linalg.norm(w))
+    w, wd, wdd = cross3(b3, c1), cross3(b3d, c1), cross3(b3dd, c1)
+    m = norm3(w)
     if not m > 1e-9:
         raise ValueError("thrust vector parallel to the heading: yaw undefined")
     b2 = w / m
@@ -138,9 +138,9 @@ def attitude_from_thrust(
     b2d = (wd - md * b2) / m
     mdd = float(b2d @ wd + b2 @ wdd)
     b2dd = (wdd - mdd * b2 - 2 * md * b2d) / m
-    b1 = np.cross(b2, b3)
-    b1d = np.cross(b2d, b3) + np.cross(b2, b3d)
-    b1dd = np.cross(b2dd, b3) + 2 * np.cross(b2d, b3d) + np.cross(b2, b3dd)
+    b1 = cross3(b2, b3)
+    b1d = cross3(b2d, b3) + cross3(b2, b3d)
+    b1dd = cross3(b2dd, b3) + 2 * cross3(b2d, b3d) + cross3(b2, b3dd)
     R = np.column_stack([b1, b2, b3])
     Rd = np.column_stack([b1d, b2d, b3d])
     Rdd = np.column_stack([b1dd, b2dd, b3dd])
@@ -167,8 +167,8 @@ def so3_moment(
     e_W = Omega - w_c
     M = (
         J @ (-k_R * e_R - k_W * e_W)
-        + np.cross(Omega, J @ Omega)
-        - J @ (np.cross(Omega, w_c) - RtRc @ Omega_c_dot)
+        + cross3(Omega, J @ Omega)
+        - J @ (cross3(Omega, w_c) - RtRc @ Omega_c_dot)
     )
     return M, e_R, e_W
 

@@ -72,7 +72,7 @@ from slungenv.control.attitude import (
 from slungenv.control.gains import PayloadGains, position_feedback
 from slungenv.control.quadrotor import QuadrotorPositionLoop, _allocate, _check_dt
 from slungenv.control.reference import ReferencePoint
-from slungenv.geometry import E3
+from slungenv.geometry import E3, cross3, norm3
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
 
@@ -141,7 +141,7 @@ class PayloadController:
         tension (given, or the taut model's at the current thrust) is <= tension_min."""
         p, g = self.params, self.gains
         if state.x_Q is not None:
-            return float(np.linalg.norm(state.x_L - state.x_Q)) < p.l - g.slack_margin
+            return norm3(state.x_L - state.x_Q) < p.l - g.slack_margin
         T = float(getattr(state, "tension", float("nan")))
         if not math.isfinite(T):
             F = f_est * state.R[:, 2]
@@ -209,11 +209,11 @@ class PayloadController:
         # is along p and only enters the normal force (identical to MODEL.md when p = p_c).
         A0 = mT * (a_c + grav * E3)
         A = A0 + mQl * pd2 * p
-        nA = float(np.linalg.norm(A0))
+        nA = norm3(A0)
 
         # Cable command and its rates.
-        w_ref = np.cross(ref.p, ref.p_dot)
-        dw_ref = np.cross(ref.p, ref.p_ddot)
+        w_ref = cross3(ref.p, ref.p_dot)
+        dw_ref = cross3(ref.p, ref.p_ddot)
         if nA < 1e-6 * mT * grav:
             p_c = ref.p.copy()
             w_c, dw_c = w_ref, dw_ref
@@ -234,34 +234,34 @@ class PayloadController:
                     + ref.j_L
                 )
                 pc_dot = -_perp(p_c, A0_dot) / nA
-                w_c = np.cross(p_c, pc_dot)
+                w_c = cross3(p_c, pc_dot)
             else:
                 w_c = _perp(p_c, w_ref)
             dw_c = _perp(p_c, dw_ref)
 
-        e_p = np.cross(p, np.cross(p, p_c))
-        e_pd = pd - np.cross(w_c, p)
+        e_p = cross3(p, cross3(p, p_c))
+        e_pd = pd - cross3(w_c, p)
         # Nested saturation: the P part is capped so it never asks the cable to swing faster
         # than cable_rate_max (a saturated PD sum would lose its damping), then the total.
         u_p = g.k_p * e_p
-        n_p = float(np.linalg.norm(u_p))
+        n_p = norm3(u_p)
         if n_p > g.k_pd * g.cable_rate_max:
             u_p *= g.k_pd * g.cable_rate_max / n_p
             sat = True
         pd_acc = u_p + g.k_pd * e_pd
-        n_pd = float(np.linalg.norm(pd_acc))
+        n_pd = norm3(pd_acc)
         if n_pd > g.p_acc_max:  # large cable errors: bounded swing-back effort
             pd_acc *= g.p_acc_max / n_pd
             sat = True
         F = (
             float(A @ p) * p
             + mQl * pd_acc
-            - mQl * float(p @ w_c) * np.cross(p, pd)
-            - mQl * np.cross(dw_c, p)
+            - mQl * float(p @ w_c) * cross3(p, pd)
+            - mQl * cross3(dw_c, p)
         )
 
         # Attitude command.
-        nF = float(np.linalg.norm(F))
+        nF = norm3(F)
         if nF < 1e-6:  # no thrust direction: hold the last attitude command
             R_c = R.copy() if self._R_c_prev is None else self._R_c_prev
             Om_c, Omd_c = np.zeros(3), np.zeros(3)
@@ -279,7 +279,7 @@ class PayloadController:
         # Lead the feed-forward by the motor lag.
         if g.lag_comp > 0:
             lead = g.lag_comp * (self.motors.effective_tau + 0.5 * dt)
-            nFr = float(np.linalg.norm(ref.F))
+            nFr = norm3(ref.F)
             f_dot_ff = float(ref.F @ ref.F_dot) / nFr if nFr > 0 else 0.0
             M_dot_ff = np.zeros(3)
             if self._prev_ref is not None:
