@@ -41,6 +41,10 @@ _VEC3 = (
     "M",
 )
 
+_EYE3 = np.eye(3)
+# np.allclose(R^T R, I, atol=1e-6) with its default rtol=1e-5: |a - b| <= atol + rtol |b|.
+_ORTHO_TOL = 1e-6 + 1e-5 * np.abs(_EYE3)
+
 
 def yaw_from_rotation(R: np.ndarray) -> float:
     """Yaw angle psi whose heading c1 = [cos psi, sin psi, 0] builds R (Lee 2010 construction).
@@ -92,16 +96,18 @@ class ReferencePoint:
     yaw: float
 
     def __post_init__(self) -> None:
+        # Built once per control step: ndarray methods instead of the np.all/np.allclose
+        # wrappers (same tests, a fifth of the time).
         for name in _VEC3:
             a = np.array(getattr(self, name), dtype=float).reshape(-1)
-            if a.shape != (3,) or not np.all(np.isfinite(a)):
+            if a.shape != (3,) or not np.isfinite(a).all():
                 raise ValueError(
                     f"reference {name} must be 3 finite numbers, got {getattr(self, name)!r}"
                 )
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         R = np.array(self.R, dtype=float).reshape(3, 3)
-        if not np.all(np.isfinite(R)) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
+        if not np.isfinite(R).all() or not (np.abs(R.T @ R - _EYE3) <= _ORTHO_TOL).all():
             raise ValueError("reference R must be a finite rotation matrix")
         R.setflags(write=False)
         object.__setattr__(self, "R", R)
