@@ -307,10 +307,19 @@ def _log_estimate(rows: dict[str, list[Any]], pe: Any, truth: SlungState, t: flo
     rows["v_Q_est"].append(pe.v_Q)
     rows["R_est"].append(pe.R)
     rows["est_P"].append(pe.P)
-    rows["est_nees"].append(pe.nees(truth.p, truth.p_dot) if pe.initialized else math.nan)
+    # Logging only: keep the operands and compute the NEES in estimate_arrays (~0.2 ms a step).
+    rows["est_nees"].append((pe, truth.p, truth.p_dot) if pe.initialized else math.nan)
     rows["est_update_age"].append(math.nan if pe.last_update is None else t - pe.last_update)
     rows["p_dot"].append(truth.p_dot)
     rows["v_Q"].append(truth.v_Q)
+
+
+def estimate_arrays(rows: dict[str, list[Any]]) -> dict[str, np.ndarray]:
+    """The estimate series logged by :func:`_log_estimate` as arrays (NEES evaluated here)."""
+    nees = [v if isinstance(v, float) else v[0].nees(v[1], v[2]) for v in rows["est_nees"]]
+    out = {k: np.asarray(nees if k == "est_nees" else v, dtype=float) for k, v in rows.items()}
+    out["est_initialized"] = out["est_initialized"].astype(bool)
+    return out
 
 
 def nees_band(dof: int, runs: int = 1, probability: float = 0.95) -> tuple[float, float]:
@@ -545,8 +554,7 @@ def fly(
         getattr(source, "name", type(source).__name__),
     )
     if est_rows["t_est"]:
-        est_log = {k: np.asarray(v, dtype=float) for k, v in est_rows.items()}
-        est_log["est_initialized"] = est_log["est_initialized"].astype(bool)
+        est_log = estimate_arrays(est_rows)
         metrics.update(estimation_metrics(log, est_log))
         log.update(est_log)
     diag = getattr(source, "diagnostics", None)

@@ -42,6 +42,7 @@ from slungenv.flight import (
     _log_estimate,
     _metrics,
     crash_reason,
+    estimate_arrays,
     estimation_metrics,
 )
 from slungenv.model import DEFAULT_TIMESTEP, DOWNWARD_CAMERA, QUAD_BODY, TRACK_CAMERA
@@ -772,8 +773,7 @@ class SlungEnv(gym.Env):
             getattr(self.state_source, "name", self._source_name),
         )
         if self._est_log["t_est"]:
-            est = {k: np.asarray(v, dtype=float) for k, v in self._est_log.items()}
-            est["est_initialized"] = est["est_initialized"].astype(bool)
+            est = estimate_arrays(self._est_log)
             m.update(estimation_metrics(log, est))
         diag = getattr(self.state_source, "diagnostics", None)
         if callable(diag):
