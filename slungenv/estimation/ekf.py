@@ -97,6 +97,11 @@ def measurement_jacobian(R: np.ndarray, Omega: np.ndarray, l: float, with_veloci
     return H
 
 
+_A_TOP0 = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0]  # rows of the process Jacobian: p' = p_dot
+_A_TOP1 = [0.0, 0.0, 0.0, 0.0, 1.0, 0.0]
+_A_TOP2 = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+
+
 def retract(x: np.ndarray) -> np.ndarray:
     """Closest point of ``TS^2``: normalise ``p``, remove the radial part of ``p_dot``."""
     p = x[:3] / np.linalg.norm(x[:3])
@@ -476,9 +481,6 @@ class PayloadEKF:
         h2, h6 = h / 2, h / 6
         Q = self._process_noise(h)
         I6 = _I6
-        A = np.zeros((6, 6))
-        A[0, 3] = A[1, 4] = A[2, 5] = 1.0
-        Pi = np.zeros((6, 6))
         X = [float(v) for v in x]
         tc = t0
         for _ in range(n):
@@ -492,12 +494,18 @@ class PayloadEKF:
             F0, F1, F2 = Fs
             pF = (p0 * F0 + p1 * F1 + p2 * F2) / mQl
             vv = v0 * v0 + v1 * v1 + v2 * v2
-            p, F, v = (p0, p1, p2), (F0 / mQl, F1 / mQl, F2 / mQl), (v0, v1, v2)
-            for i in range(3):
-                for j in range(3):
-                    A[3 + i, j] = p[i] * F[j] - 2.0 * F[i] * p[j]
-                    A[3 + i, 3 + j] = -2.0 * p[i] * v[j]
-                A[3 + i, i] += pF - vv
+            F0, F1, F2 = F0 / mQl, F1 / mQl, F2 / mQl
+            d = pF - vv
+            # Built from nested lists: one np.array call instead of 27 element writes.
+            A = np.array([
+                _A_TOP0, _A_TOP1, _A_TOP2,
+                [p0 * F0 - 2.0 * F0 * p0 + d, p0 * F1 - 2.0 * F0 * p1, p0 * F2 - 2.0 * F0 * p2,
+                 -2.0 * p0 * v0, -2.0 * p0 * v1, -2.0 * p0 * v2],
+                [p1 * F0 - 2.0 * F1 * p0, p1 * F1 - 2.0 * F1 * p1 + d, p1 * F2 - 2.0 * F1 * p2,
+                 -2.0 * p1 * v0, -2.0 * p1 * v1, -2.0 * p1 * v2],
+                [p2 * F0 - 2.0 * F2 * p0, p2 * F1 - 2.0 * F2 * p1, p2 * F2 - 2.0 * F2 * p2 + d,
+                 -2.0 * p2 * v0, -2.0 * p2 * v1, -2.0 * p2 * v2],
+            ])
             Ah = A * h
             Ah2 = Ah @ Ah
             Phi = I6 + Ah + Ah2 / 2 + Ah2 @ Ah / 6
@@ -509,12 +517,17 @@ class PayloadEKF:
             pv = p0 * v0 + p1 * v1 + p2 * v2
             v0, v1, v2 = v0 - pv * p0, v1 - pv * p1, v2 - pv * p2
             X = [p0, p1, p2, v0, v1, v2]
-            p, v = (p0, p1, p2), (v0, v1, v2)
-            for i in range(3):
-                for j in range(3):
-                    T = (1.0 if i == j else 0.0) - p[i] * p[j]
-                    Pi[i, j] = Pi[3 + i, 3 + j] = T
-                    Pi[3 + i, j] = -p[i] * v[j]
+            t00, t01, t02 = 1.0 - p0 * p0, 0.0 - p0 * p1, 0.0 - p0 * p2
+            t10, t11, t12 = 0.0 - p1 * p0, 1.0 - p1 * p1, 0.0 - p1 * p2
+            t20, t21, t22 = 0.0 - p2 * p0, 0.0 - p2 * p1, 1.0 - p2 * p2
+            Pi = np.array([
+                [t00, t01, t02, 0.0, 0.0, 0.0],
+                [t10, t11, t12, 0.0, 0.0, 0.0],
+                [t20, t21, t22, 0.0, 0.0, 0.0],
+                [-p0 * v0, -p0 * v1, -p0 * v2, t00, t01, t02],
+                [-p1 * v0, -p1 * v1, -p1 * v2, t10, t11, t12],
+                [-p2 * v0, -p2 * v1, -p2 * v2, t20, t21, t22],
+            ])
             M = Pi @ Phi
             P = M @ P @ M.T + Pi @ Q @ Pi.T
             P = 0.5 * (P + P.T)
