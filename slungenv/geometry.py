@@ -12,6 +12,8 @@ import numpy as np
 
 E3 = np.array([0.0, 0.0, 1.0])
 E3.setflags(write=False)
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -45,6 +47,9 @@ def norm3(v: np.ndarray) -> float:
 def hat(v: np.ndarray) -> np.ndarray:
     """Skew matrix with hat(v) @ w == cross(v, w). Broadcasts over leading axes."""
     v = np.asarray(v, dtype=float)
+    if v.shape == (3,):  # the common case, in one array construction (same values)
+        v0, v1, v2 = v.tolist()
+        return np.array([[0.0, -v2, v1], [v2, 0.0, -v0], [-v1, v0, 0.0]])
     out = np.zeros(v.shape[:-1] + (3, 3))
     out[..., 0, 1] = -v[..., 2]
     out[..., 0, 2] = v[..., 1]
@@ -105,11 +110,11 @@ def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
 def expm_so3(w: np.ndarray) -> np.ndarray:
     """Rodrigues: exp(hat(w)) for a rotation vector w."""
     w = np.asarray(w, dtype=float)
-    th = np.linalg.norm(w)
+    th = np.float64(norm3(w))  # np.sin/np.cos of a numpy scalar, as before (not math.sin)
     K = hat(w)
     if th < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+        return _EYE3 + K + 0.5 * K @ K
+    return _EYE3 + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
 
 
 def logm_so3(R: np.ndarray) -> np.ndarray:
