@@ -405,8 +405,8 @@ class PayloadEKF:
         t = float(t)
         R = np.asarray(R, dtype=float)
         Omega = np.asarray(Omega, dtype=float)
-        if not (math.isfinite(t) and math.isfinite(f) and np.all(np.isfinite(R))
-                and np.all(np.isfinite(Omega))):
+        if not (math.isfinite(t) and math.isfinite(f) and np.isfinite(R).all()
+                and np.isfinite(Omega).all()):
             raise ValueError("predict: t, f, R and Omega must be finite")
         if R.shape != (3, 3) or Omega.shape != (3,):
             raise ValueError(f"predict: R must be 3x3 and Omega (3,), got {R.shape}, {Omega.shape}")

@@ -97,6 +97,7 @@ class VehicleFilter:
         if not isinstance(noise, VehicleFilterNoise):
             raise TypeError(f"noise must be VehicleFilterNoise, got {type(noise).__name__}")
         self.noise = noise
+        self._q_cache: dict[float, np.ndarray] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -122,8 +123,13 @@ class VehicleFilter:
         self.x = self.x + h * self.v + 0.5 * h * h * a
         self.v = self.v + h * a
         F = np.array([[1.0, h], [0.0, 1.0]])
-        q = self.noise.accel_psd
-        Q = q * np.array([[h**3 / 3, h**2 / 2], [h**2 / 2, h]])
+        Q = self._q_cache.get(h)
+        if Q is None:  # a handful of step lengths (IMU and control periods): cache them
+            q = self.noise.accel_psd
+            Q = q * np.array([[h**3 / 3, h**2 / 2], [h**2 / 2, h]])
+            if len(self._q_cache) > 64:
+                self._q_cache.clear()
+            self._q_cache[h] = Q
         self.P = F @ self.P @ F.T + Q
         self.t = float(t)
 
