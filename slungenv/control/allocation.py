@@ -32,7 +32,7 @@ def allocate(params: SystemParams, f: float, M: np.ndarray, Ainv: np.ndarray | N
     Raises ValueError for non-finite input. See the module docstring for the saturation policy.
     """
     M = np.asarray(M, dtype=float)
-    if not (np.isfinite(f) and M.shape == (3,) and np.all(np.isfinite(M))):
+    if not (np.isfinite(f) and M.shape == (3,) and np.isfinite(M).all()):
         raise ValueError(f"allocate needs finite f and M of shape (3,), got f={f!r}, M={M!r}")
     if Ainv is None:
         Ainv = allocation_inverse(params)
@@ -41,8 +41,8 @@ def allocate(params: SystemParams, f: float, M: np.ndarray, Ainv: np.ndarray | N
     u_rp = Ainv[:, 1:3] @ M[:2]
     u_y = Ainv[:, 3] * M[2]
     u = u_f + u_rp + u_y
-    if np.all(u >= lo - 1e-12) and np.all(u <= hi + 1e-12):
-        return np.clip(u, lo, hi)
+    if (u >= lo - 1e-12).all() and (u <= hi + 1e-12).all():  # ndarray methods: per-step path
+        return u.clip(lo, hi)
     # Collective per rotor (u_f is f/4 on each rotor for the X layout).
     c = f / 4.0
     base = u_rp

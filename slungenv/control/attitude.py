@@ -233,7 +233,7 @@ class MotorLagInverse:
         W_T = self._A @ T
         W = W_T + kappa * (self._A @ u_target - W_T)
         u = allocate(self.params, float(W[0]), W[1:], self._Ainv)
-        cut = bool(np.max(np.abs(self._A @ u - W)) > 1e-6)
+        cut = bool(np.abs(self._A @ u - W).max() > 1e-6)
         self._T_now, self._a = T, a
         self._T = a * T + (1.0 - a) * u  # the motor state at the next control step
         return u, cut
@@ -294,7 +294,7 @@ def check_state(state: object) -> None:
         if v is None:
             continue
         a = np.asarray(v, dtype=float)
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():  # the method: np.all's dispatch costs more than the test
             raise ValueError(f"state {name} is not finite: {a.tolist()}")
 
 

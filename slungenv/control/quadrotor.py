@@ -130,7 +130,7 @@ def _allocate(
     """Motor thrusts for (f, M) and the wrench they give; flag when saturation changed it."""
     u = allocate(params, f, M, Ainv)
     w = wrench_from_thrusts(params, u)
-    sat = bool(abs(w[0] - f) > 1e-6 * max(1.0, abs(f)) or np.any(np.abs(w[1:] - M) > 1e-7))
+    sat = bool(abs(w[0] - f) > 1e-6 * max(1.0, abs(f)) or (np.abs(w[1:] - M) > 1e-7).any())
     return float(w[0]), w[1:].copy(), sat, u
 
 
