@@ -210,12 +210,18 @@ class LoadedPolicy:
         return (ExpertPolicy if self.kind == "expert" else QuadBaselinePolicy)(env)
 
 
-def load_policy(spec: str, label: str | None = None) -> LoadedPolicy:
-    """``expert``, ``quad`` or the path of an SB3 checkpoint (zip or run directory)."""
+def load_policy(spec: str, label: str | None = None,
+                env_kwargs: Mapping[str, Any] | None = None) -> LoadedPolicy:
+    """``expert``, ``quad`` or the path of an SB3 checkpoint (zip or run directory).
+
+    ``env_kwargs`` are this policy's own env arguments (over the common ones); a checkpoint's
+    interface keys (:data:`POLICY_ENV_KEYS`) from its training config come on top of both.
+    """
+    extra = dict(env_kwargs or {})
     if not isinstance(spec, str) or not spec:
         raise ValueError(f"policy must be 'expert', 'quad' or a checkpoint path, got {spec!r}")
     if spec in ("expert", "quad"):
-        return LoadedPolicy(label or spec, spec, spec)
+        return LoadedPolicy(label or spec, spec, spec, extra)
     path = Path(spec)
     if not path.exists():
         raise FileNotFoundError(f"policy {spec!r} is neither 'expert', 'quad' nor an existing "
@@ -223,7 +229,7 @@ def load_policy(spec: str, label: str | None = None) -> LoadedPolicy:
     from baselines.sb3 import SB3Policy
 
     pol = SB3Policy.load(path)
-    env_kw = {k: v for k, v in pol.env_kwargs.items() if k in POLICY_ENV_KEYS}
+    env_kw = {**extra, **{k: v for k, v in pol.env_kwargs.items() if k in POLICY_ENV_KEYS}}
     return LoadedPolicy(label or _default_label(path), spec, "sb3", env_kw, pol)
 
 
@@ -323,14 +329,16 @@ def _episode(policy: LoadedPolicy, env: Any, seed: int, index: int, record: bool
 
 
 # ---------------------------------------------------------------------------- evaluate + files
-def evaluate(policies: Sequence[tuple[str | None, str]], env_id: str,
+def evaluate(policies: Sequence[tuple[str | None, str] | tuple[str | None, str, Mapping]],
+             env_id: str,
              env_kwargs: Mapping[str, Any] | None = None, episodes: int = 50, seed: int = 0,
              mismatch: bool = False, out: str | Path | None = None, videos: int = 0,
              progress: bool | None = None) -> dict[str, Any]:
     """Evaluate every policy on the same seeded episodes; write the files if ``out`` is given.
 
     Args:
-        policies: ``(label or None, spec)`` pairs (spec: ``expert``, ``quad``, a checkpoint).
+        policies: ``(label or None, spec)`` pairs (spec: ``expert``, ``quad``, a checkpoint),
+            or triples with the policy's own env arguments last.
         env_id: Gymnasium id.
         env_kwargs: env arguments for every policy (a checkpoint's interface keys override).
         episodes, seed: episodes ``seed .. seed + episodes - 1``.
@@ -349,7 +357,7 @@ def evaluate(policies: Sequence[tuple[str | None, str]], env_id: str,
             raise ValueError("--mismatch sets the randomisation itself; drop randomize/"
                              "randomization from the env kwargs")
         kw["randomization"] = {k: list(v) for k, v in MISMATCH_RANGES.items()}
-    loaded = [load_policy(spec, label) for label, spec in policies]
+    loaded = [load_policy(p[1], p[0], p[2] if len(p) > 2 else None) for p in policies]
     labels = [p.label for p in loaded]
     if len(set(labels)) != len(labels):
         raise ValueError(f"policy labels must be unique, got {labels}; name them LABEL=SPEC")
@@ -532,7 +540,7 @@ def run_suite(suite: str | Path | Mapping[str, Any], out: str | Path,
         if not isinstance(t, dict) or "env" not in t or not t.get("policies"):
             raise ValueError(f"suite task {task!r} needs 'env' and 'policies'")
         kw = {**common, **dict(t.get("env_kwargs") or {})}
-        pols = [(label, str(spec)) for label, spec in t["policies"].items()]
+        pols = [_suite_policy(task, label, spec) for label, spec in t["policies"].items()]
         res = evaluate(pols, t["env"], kw, episodes=n, seed=s0,
                        mismatch=bool(t.get("mismatch", False)), out=None, progress=progress)
         results[task] = res
@@ -553,6 +561,19 @@ def run_suite(suite: str | Path | Mapping[str, Any], out: str | Path,
                     outdir / "comparison.png")
     (outdir / "table.md").write_text(results_table(results, columns, n, s0, command))
     return full
+
+
+def _suite_policy(task: str, label: str, spec: Any) -> tuple[str, str, dict[str, Any]]:
+    """A suite entry: ``label: spec`` or ``label: {spec: ..., env_kwargs: {...}}``."""
+    if isinstance(spec, str):
+        return label, spec, {}
+    if isinstance(spec, dict) and isinstance(spec.get("spec"), str):
+        unknown = sorted(set(spec) - {"spec", "env_kwargs"})
+        if unknown:
+            raise ValueError(f"suite task {task!r}, policy {label!r}: unknown keys {unknown}")
+        return label, spec["spec"], dict(spec.get("env_kwargs") or {})
+    raise ValueError(f"suite task {task!r}, policy {label!r}: want a spec string or "
+                     f"{{spec, env_kwargs}}, got {spec!r}")
 
 
 def _fmt_ci(s: Mapping[str, Any], scale: float, digits: int) -> str:

@@ -148,7 +148,8 @@ def test_evaluate_cli_on_a_committed_checkpoint_writes_the_files(tmp_path):
 
     ckpt = CHECKPOINTS / "sac_hover"
     rc = main(["evaluate", "--policy", "expert", "--policy", f"SAC={ckpt}", "--env", HOVER,
-               "--env-kwargs", "obs_mode=state", "--episodes", "2", "--seed", "3",
+               "--env-kwargs", "obs_mode=state", "render_size=[96,72]", "--episodes", "1",
+               "--seed", "3",
                "--out", str(tmp_path), "--videos", "1", "--no-progress"])
     assert rc == 0
     doc = json.loads((tmp_path / "results.json").read_text())

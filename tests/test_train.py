@@ -146,8 +146,8 @@ def test_subproc_vec_env_with_normalization_and_periodic_evaluation(tmp_path):
     train(cfg)
     out = Path(cfg.out)
     with np.load(out / "eval" / "evaluations.npz") as d:
-        assert list(d["timesteps"]) == [128, 256]
-        assert d["results"].shape == (2, 1)
+        assert list(d["timesteps"]) == [0, 128, 256]  # a first evaluation before training
+        assert d["results"].shape == (3, 1)
     for name in ("best_model.zip", "best_model_vecnormalize.pkl", "model_vecnormalize.pkl",
                  "monitor/1.monitor.csv", "checkpoints/last_vecnormalize.pkl",
                  "checkpoints/model_128_steps.zip"):
@@ -254,7 +254,7 @@ def test_resume_continues_steps_evaluations_and_replay_buffer(tmp_path):
     assert s["timesteps"] == 450
     assert [(g["from_step"], g["to_step"]) for g in s["segments"]] == [(0, 300), (300, 450)]
     with np.load(out / "eval" / "evaluations.npz") as d:
-        assert list(d["timesteps"]) == [150, 300, 450]
+        assert list(d["timesteps"]) == [0, 150, 300, 450]
     from stable_baselines3 import SAC
 
     m = SAC.load(out / "checkpoints" / "last.zip")
@@ -262,3 +262,52 @@ def test_resume_continues_steps_evaluations_and_replay_buffer(tmp_path):
     assert m.replay_buffer.size() == 450  # the first segment's transitions were kept
     with pytest.raises(ValueError, match="already holds a run"):
         train(cfg)
+
+
+def test_publish_keeps_the_policy_and_drops_optimizer_state(tmp_path):
+    """The published copy acts exactly like the run's best model and is smaller."""
+    from stable_baselines3 import SAC
+
+    from train.publish import publish
+
+    cfg = smoke_config(tmp_path, "sac", "ctbr", timesteps=300, eval_freq=150, eval_episodes=1,
+                       normalize={})
+    train(cfg)
+    run = Path(cfg.out)
+    info = publish(run, tmp_path / "pub")
+    assert info["model"] == "best_model.zip"
+    best = SAC.load(run / "best_model.zip")
+    with open(run / "best_model_vecnormalize.pkl", "rb") as fh:
+        import pickle
+
+        vn = pickle.load(fh)
+    raw = np.random.default_rng(2).uniform(-1, 1, (16,) + best.observation_space.shape)
+    raw = raw.astype(np.float32)
+    want, _ = best.predict(vn.normalize_obs(raw), deterministic=True)
+    got, _ = SB3Policy.load(tmp_path / "pub").predict(raw)
+    np.testing.assert_array_equal(got, want)
+    assert (tmp_path / "pub" / "model.zip").stat().st_size < \
+        0.8 * (run / "best_model.zip").stat().st_size
+    pub_cfg = yaml.safe_load((tmp_path / "pub" / "config.yml").read_text())
+    assert pub_cfg["published"]["model"] == "best_model.zip"
+    assert (tmp_path / "pub" / "eval" / "evaluations.npz").is_file()
+
+
+def test_actor_warmup_trains_the_critic_only(tmp_path):
+    """During ``actor_warmup`` the actor keeps its initial weights; the critic moves."""
+    from baselines.sb3 import _algo_class
+    from train.callbacks import FreezeActor
+    from train.trainer import sb3_kwargs
+
+    cfg = smoke_config(tmp_path, "sac", "residual", timesteps=300)
+    venv = build_vec_env(cfg, 1, 0, None, normalize_training=True, subproc=False)
+    model = _algo_class("sac")(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
+    actor0 = {k: v.clone() for k, v in model.actor.state_dict().items()}
+    critic0 = {k: v.clone() for k, v in model.critic.state_dict().items()}
+    model.learn(300, callback=FreezeActor(300))
+    for k, v in model.actor.state_dict().items():
+        assert torch.equal(v, actor0[k]), k
+    assert any(not torch.equal(v, critic0[k]) for k, v in model.critic.state_dict().items())
+    assert all(p.requires_grad for p in model.actor.parameters())  # released at the end
+    model.learn(150, reset_num_timesteps=False)
+    assert any(not torch.equal(v, actor0[k]) for k, v in model.actor.state_dict().items())

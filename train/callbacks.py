@@ -53,6 +53,41 @@ class LastCheckpoint(BaseCallback):
         return True
 
 
+class FreezeActor(BaseCallback):
+    """Keep the actor's weights fixed for the first ``steps`` env steps (critic warm-up).
+
+    A residual policy starts as "no correction"; updating it against a critic that has not
+    yet learned anything moves it away from the expert at random. With ``requires_grad``
+    off, the actor loss produces no gradients and Adam leaves the weights alone, while the
+    critic (and the entropy coefficient) train as usual.
+    """
+
+    def __init__(self, steps: int) -> None:
+        super().__init__(0)
+        self.steps = int(steps)
+        self.frozen = False
+
+    def _set(self, frozen: bool) -> None:
+        for p in self.model.actor.parameters():
+            p.requires_grad_(not frozen)
+        self.frozen = frozen
+
+    def _on_training_start(self) -> None:
+        if self.num_timesteps < self.steps:
+            self._set(True)
+
+    def _on_step(self) -> bool:
+        # The update that follows env step N comes after this call: release after step
+        # ``steps`` so that ``steps`` updates are critic-only.
+        if self.frozen and self.num_timesteps > self.steps:
+            self._set(False)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.frozen:
+            self._set(False)
+
+
 class _SaveBestStats(BaseCallback):
     """Called by :class:`RunEval` on a new best: saves the statistics beside ``best_model``."""
 
@@ -72,11 +107,14 @@ class RunEval(EvalCallback):
 
     Results go to ``out/eval/evaluations.npz`` and the best model to ``out/best_model.zip``
     with ``best_model_vecnormalize.pkl`` beside it. On resume the earlier evaluations are read
-    back so the learning curve and the best-so-far carry on.
+    back so the learning curve and the best-so-far carry on. With ``seed``, every evaluation
+    runs the same episodes (the env is reseeded before each).
     """
 
-    def __init__(self, eval_env: Any, out: Path, n_eval_episodes: int, eval_freq: int) -> None:
+    def __init__(self, eval_env: Any, out: Path, n_eval_episodes: int, eval_freq: int,
+                 seed: int | None = None) -> None:
         out = Path(out)
+        self.eval_seed = seed
         super().__init__(eval_env, callback_on_new_best=_SaveBestStats(out),
                          n_eval_episodes=n_eval_episodes, eval_freq=eval_freq,
                          log_path=str(out / "eval"), best_model_save_path=str(out),
@@ -92,5 +130,32 @@ class RunEval(EvalCallback):
             if self.evaluations_results:
                 self.best_mean_reward = float(max(np.mean(r) for r in self.evaluations_results))
 
+    def _on_step(self) -> bool:
+        # Same episodes at every evaluation (reseeded), so the curve compares like with like.
+        if self.eval_seed is not None and self.eval_freq > 0 \
+                and self.n_calls % self.eval_freq == 0:
+            self.eval_env.seed(self.eval_seed)
+        return super()._on_step()
 
-__all__ = ["LastCheckpoint", "RunEval", "save_run_state"]
+    def _on_training_start(self) -> None:
+        # A first evaluation before any update: where the curve starts (for a residual
+        # policy, the expert's own performance).
+        super()._on_training_start()
+        if self.num_timesteps == 0 and self.eval_freq > 0:
+            n_calls, self.n_calls = self.n_calls, 0
+            self._on_step()
+            self.n_calls = n_calls
+
+    def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+        """Success of each evaluation episode: ``info["is_success"]`` if the env sets it, else
+        the slungenv task criterion ``info["metrics"]["success"]`` of the last step."""
+        info = locals_["info"]
+        if not locals_["done"]:
+            return
+        if info.get("is_success") is not None:
+            self._is_success_buffer.append(bool(info["is_success"]))
+        elif isinstance(info.get("metrics"), dict) and "success" in info["metrics"]:
+            self._is_success_buffer.append(bool(info["metrics"]["success"]))
+
+
+__all__ = ["FreezeActor", "LastCheckpoint", "RunEval", "save_run_state"]

@@ -33,8 +33,8 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 """Where ``<algo>.yml`` lives."""
 
 TRAINER_KEYS = ("n_timesteps", "n_envs", "normalize", "policy", "env_kwargs", "eval_freq",
-                "eval_episodes", "checkpoint_freq", "residual_log_std", "noise_type",
-                "noise_std")
+                "eval_episodes", "checkpoint_freq", "residual_log_std", "actor_warmup",
+                "noise_type", "noise_std")
 """Entry keys the trainer consumes; every other key goes to the algorithm's constructor.
 
 ``n_timesteps`` default budget; ``n_envs`` parallel envs; ``normalize`` false, true, or
@@ -42,6 +42,8 @@ VecNormalize keyword arguments; ``policy`` SB3 policy name; ``env_kwargs`` defau
 arguments (the command line adds to them); ``eval_freq`` / ``checkpoint_freq`` in total env
 steps; ``eval_episodes`` per evaluation; ``residual_log_std`` initial log std of a residual
 policy (its mean starts at zero: see :func:`baselines.sb3.init_residual_policy`);
+``actor_warmup`` env steps during which only the critic learns (SAC/TD3; the actor stays as
+initialised, see :class:`train.callbacks.FreezeActor`);
 ``noise_type`` (``normal`` or ``ornstein-uhlenbeck``) and ``noise_std``: TD3 action noise.
 """
 
@@ -178,6 +180,7 @@ class TrainConfig:
         eval_episodes: episodes per evaluation.
         checkpoint_freq: env steps between checkpoints (0: only at the end).
         residual_log_std: initial log std of the residual policy.
+        actor_warmup: env steps before the actor's first update (off-policy algorithms).
         noise_type, noise_std: TD3 exploration noise (None: none).
         threads: torch threads.
         device: torch device.
@@ -200,6 +203,7 @@ class TrainConfig:
     eval_episodes: int = 5
     checkpoint_freq: int = 0
     residual_log_std: float = -3.0
+    actor_warmup: int = 0
     noise_type: str | None = None
     noise_std: float | None = None
     threads: int = 1
@@ -218,6 +222,9 @@ class TrainConfig:
         self.eval_episodes = _positive_int("eval_episodes", self.eval_episodes)
         self.checkpoint_freq = _nonneg_int("checkpoint_freq", self.checkpoint_freq)
         self.threads = _positive_int("threads", self.threads)
+        self.actor_warmup = _nonneg_int("actor_warmup", self.actor_warmup)
+        if self.actor_warmup and self.algo == "ppo":
+            raise ValueError("actor_warmup needs an off-policy algorithm (sac, td3), not ppo")
         if self.vec_env not in ("subproc", "dummy"):
             raise ValueError(f"vec_env must be 'subproc' or 'dummy', got {self.vec_env!r}")
         if not isinstance(self.env_kwargs, dict):
@@ -286,7 +293,10 @@ def build_config(algo: str, env_id: str, out: str, timesteps: int | None = None,
     entry = load_hyperparams(algo, env_id, residual=residual, path=hyperparams_file)
     entry = deep_merge(entry, dict(hyperparams or {}))
     kw: dict[str, Any] = {}
-    env_kw = deep_merge(entry.pop("env_kwargs", None) or {}, dict(env_kwargs or {}))
+    entry_env = dict(entry.pop("env_kwargs", None) or {})
+    if residual:  # the entry's action mode is for learning from scratch; --residual sets its own
+        entry_env.pop("action_mode", None)
+    env_kw = deep_merge(entry_env, dict(env_kwargs or {}))
     n_timesteps = entry.pop("n_timesteps", None)
     if timesteps is None:
         if n_timesteps is None:

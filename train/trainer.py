@@ -13,7 +13,8 @@ A run directory (``--out``) ends up holding::
     summary.json                    steps, wall time, steps/s, best evaluation
 
 Seeds: the algorithm gets ``seed``, training env ``i`` gets ``seed + i`` and the evaluation
-env ``seed + EVAL_SEED_OFFSET``, so evaluation episodes never repeat training ones.
+env ``seed + EVAL_SEED_OFFSET`` (reseeded before every evaluation, so each evaluation runs the
+same episodes), so evaluation episodes never repeat training ones.
 """
 
 from __future__ import annotations
@@ -184,13 +185,16 @@ def read_config(run_dir: str | Path) -> TrainConfig:
 
 
 def _make_callbacks(cfg: TrainConfig, out: Path, train_env: Any, eval_env: Any | None) -> list:
-    from train.callbacks import LastCheckpoint, RunEval
+    from train.callbacks import FreezeActor, LastCheckpoint, RunEval
 
     cbs: list = [LastCheckpoint(out / "checkpoints", every=cfg.checkpoint_freq,
                                 n_envs=cfg.n_envs)]
+    if cfg.actor_warmup > 0:
+        cbs.append(FreezeActor(cfg.actor_warmup))
     if eval_env is not None:
         cbs.append(RunEval(eval_env, out, n_eval_episodes=cfg.eval_episodes,
-                           eval_freq=max(cfg.eval_freq // cfg.n_envs, 1)))
+                           eval_freq=max(cfg.eval_freq // cfg.n_envs, 1),
+                           seed=cfg.seed + EVAL_SEED_OFFSET))
     return cbs
 
 
@@ -264,6 +268,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     remaining = cfg.timesteps - done
     t0 = time.perf_counter()
     interrupted = False
+    _sigterm_as_interrupt()
     if remaining > 0:
         try:
             model.learn(total_timesteps=remaining, callback=_make_callbacks(cfg, out, train_env,
@@ -286,6 +291,20 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     if eval_env is not None:
         eval_env.close()
     return summary
+
+
+def _sigterm_as_interrupt() -> None:
+    """Let ``kill PID`` stop a run like Ctrl-C: last checkpoint and summary still written."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
 
 
 def _check_algo_kwargs(cls: type, kwargs: dict[str, Any]) -> None:

@@ -1,7 +1,8 @@
 # SAC hyperparameters keyed by env id (rl-baselines3-zoo style; see train/config.py).
 # Trainer keys: n_timesteps n_envs normalize policy env_kwargs eval_freq eval_episodes
 # checkpoint_freq residual_log_std; everything else goes to stable_baselines3.SAC.
-# Budgets are sized for a 2-core machine (one env, one torch thread: ~60-80 steps/s).
+# Budgets are sized for a 2-core machine: one env, one torch thread, one gradient step per env
+# step runs at ~60-80 steps/s, so 50k steps take ~12 min.
 
 default:
   n_timesteps: 50000
@@ -18,13 +19,19 @@ default:
 
 # From scratch on ground-truth state, collective thrust + body rates at 50 Hz (a 2 s horizon
 # at gamma 0.99). The per-step reward is ~0.01 (rate terms are scaled by dt), so the entropy
-# coefficient starts at 0.01 instead of SB3's 1.0, which would swamp it for ~15k updates.
+# coefficient starts at 0.01 instead of SB3's 1.0, which would swamp it for ~15k updates. The
+# tracking reward is widened to 0.5 m (default 0.2 m: ~0 beyond 0.5 m, no way back to the
+# target for a policy that drifts off).
 slungenv/Hover-v0:
-  n_timesteps: 60000
+  n_timesteps: 40000
   n_envs: 1
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: false}
-  env_kwargs: {obs_mode: state, action_mode: ctbr, control_freq: 50.0}
+  env_kwargs:
+    obs_mode: state
+    action_mode: ctbr
+    control_freq: 50.0
+    reward_weights: {tracking_scale: 0.5}
   learning_rate: 3.0e-4
   buffer_size: 100000
   learning_starts: 2000
@@ -37,3 +44,51 @@ slungenv/Hover-v0:
   checkpoint_freq: 10000
   policy_kwargs:
     net_arch: [128, 128]
+
+# From scratch: as Hover-v0 (10 s episodes, a new random course per reset).
+# Residual (--residual): a correction to the expert at the expert's 100 Hz, trained under the
+# mismatch the evaluation uses (payload mass +-50 %, cable length +-20 %; the expert keeps the
+# nominal model). The mean layer starts at zero and the std at e^-3 (residual_log_std), so the
+# policy starts as the expert, and only the critic learns for the first 5000 steps
+# (actor_warmup): updating the actor against an untrained critic drove it from the expert's
+# return ~10 to ~3 within 4000 steps. Residual range 0.1 of the wrench range (a full action
+# is +-0.9 N collective, about the weight error of a +-60 % payload). The entropy target -6
+# (std ~0.05) keeps exploration small, the entropy coefficient starts at 1e-3 (the reward is
+# ~0.01 per step); one random warm-up episode (learning_starts) shows the critic what large
+# corrections do.
+slungenv/Waypoints-v0:
+  n_timesteps: 20000
+  n_envs: 1
+  policy: MlpPolicy
+  normalize: {norm_obs: true, norm_reward: false}
+  env_kwargs:
+    obs_mode: state
+    action_mode: ctbr
+    control_freq: 50.0
+    reward_weights: {tracking_scale: 0.5}
+  learning_rate: 3.0e-4
+  buffer_size: 100000
+  learning_starts: 2000
+  batch_size: 256
+  gamma: 0.99
+  ent_coef: auto_0.01
+  eval_freq: 5000
+  eval_episodes: 5
+  checkpoint_freq: 10000
+  policy_kwargs:
+    net_arch: [128, 128]
+  residual:
+    n_timesteps: 45000
+    env_kwargs:
+      action_mode: residual
+      residual_scale: 0.1
+      control_freq: 100.0
+      reward_weights: {tracking_scale: 0.2}
+      randomization: {payload_mass: [0.5, 1.5], cable_length: [0.8, 1.2]}
+    learning_starts: 1000
+    ent_coef: auto_0.001
+    target_entropy: -6.0
+    residual_log_std: -3.0
+    actor_warmup: 5000
+    eval_freq: 5000
+    eval_episodes: 10

@@ -1,0 +1,33 @@
+# Published results: every policy on the same seeded episodes of each task.
+# Regenerate (from the repository root):
+#   python -m slungenv evaluate --suite docs/results/suite.yml --out docs/results
+# Policies: "expert" is the payload cascade run as the residual env's base with zero
+# correction (bit-identical to `slungenv fly`), "payload-unaware" the SE(3) baseline on the
+# lumped mass; the RL checkpoints bring their own observation/action mode and control rate.
+# Observations are the ground truth (obs_mode: state) for every policy.
+seed: 1000
+episodes: 50
+env_kwargs: {obs_mode: state}
+columns: [expert, payload-unaware, PPO, SAC, residual SAC]
+tasks:
+  Hover:
+    env: slungenv/Hover-v0
+    policies:
+      expert: {spec: expert, env_kwargs: {action_mode: residual}}
+      payload-unaware: quad
+      PPO: baselines/checkpoints/ppo_hover
+      SAC: baselines/checkpoints/sac_hover
+  Waypoints:
+    env: slungenv/Waypoints-v0
+    policies:
+      expert: {spec: expert, env_kwargs: {action_mode: residual}}
+      payload-unaware: quad
+      PPO: baselines/checkpoints/ppo_waypoints
+      SAC: baselines/checkpoints/sac_waypoints
+  Waypoints, mismatch:
+    env: slungenv/Waypoints-v0
+    mismatch: true
+    policies:
+      expert: {spec: expert, env_kwargs: {action_mode: residual}}
+      payload-unaware: quad
+      residual SAC: baselines/checkpoints/rsac_waypoints_mismatch
