@@ -164,7 +164,8 @@ class RateLoop:
         """Rotor commands for the collective ``f`` and rate command; True when a limit cut in."""
         J = self.J
         w0, w1, w2 = float(Omega[0]), float(Omega[1]), float(Omega[2])
-        h0, h1, h2 = J @ Omega  # Omega x J Omega written out: np.cross costs ~10x on 3-vectors
+        # Omega x J Omega written out (np.cross costs ~10x on 3-vectors), on Python floats.
+        h0, h1, h2 = (J @ Omega).tolist()
         M = J @ (self.k * (Omega_c - Omega)) + np.array(
             [w1 * h2 - w2 * h1, w2 * h0 - w0 * h2, w0 * h1 - w1 * h0]
         )
