@@ -494,8 +494,11 @@ def plot_comparison(summaries: Mapping[str, Mapping[str, Mapping[str, Mapping[st
             if xs:
                 ax.bar(xs, ys, width, yerr=[lo, hi], capsize=2, color=f"C{j}",
                        label=pol if a == 0 else None)
+        if metric == "payload_rmse_m":  # failed policies are metres off, the expert mm
+            ax.set_yscale("log")
         ax.set_xticks(range(len(tasks)))
-        ax.set_xticklabels([t.replace("slungenv/", "") for t in tasks], fontsize=8)
+        ax.set_xticklabels([t.replace("slungenv/", "").replace(", ", "\n") for t in tasks],
+                           fontsize=8)
         ax.set_title(PLOT_LABELS.get(metric, metric), fontsize=9)
         ax.grid(axis="y", alpha=0.3)
     fig.legend(loc="upper center", ncol=min(len(policies), 6), fontsize=8,
@@ -517,8 +520,8 @@ def run_suite(suite: str | Path | Mapping[str, Any], out: str | Path,
     The suite names a ``seed``, ``episodes``, common ``env_kwargs``, the table's ``columns``
     (policy labels, in order) and ``tasks``: ``{task label: {env, env_kwargs, mismatch,
     policies: {label: spec}}}``. ``episodes`` / ``seed`` override the suite's. Writes into
-    ``out``: ``results.json`` (every task's results document), ``results.csv`` (all episodes,
-    with a ``task`` column), ``comparison.png`` and ``table.md``. Relative checkpoint paths are
+    ``out``: ``results.json`` (every task's configuration and summary, and all episodes with a
+    ``task`` key), ``results.csv`` (the episodes), ``comparison.png`` and ``table.md``. Relative checkpoint paths are
     resolved against the current directory (run it from the repository root).
     """
     import yaml
@@ -553,10 +556,12 @@ def run_suite(suite: str | Path | Mapping[str, Any], out: str | Path,
     command = (f"python -m slungenv evaluate --suite {suite_path} --out {out}"
                + (f" --episodes {n}" if episodes is not None else "")
                + (f" --seed {s0}" if seed is not None else "")) if suite_path else None
-    full = {"suite": str(suite_path) if suite_path else None, "episodes": n, "seed": s0,
+    full = {"suite": str(suite_path) if suite_path else None, "episodes_per_task": n, "seed": s0,
             "command": command, "wall_s": round(time.perf_counter() - t0, 1), "tasks": results}
     outdir = Path(out)
-    write_results({**full, "episodes": rows}, outdir)
+    # Per-task configuration and summary; the episodes once, at the top, with a task column.
+    slim = {task: {k: v for k, v in r.items() if k != "episodes"} for task, r in results.items()}
+    write_results({**full, "tasks": slim, "episodes": rows}, outdir)
     plot_comparison({task: r["summary"] for task, r in results.items()},
                     outdir / "comparison.png")
     (outdir / "table.md").write_text(results_table(results, columns, n, s0, command))
