@@ -48,8 +48,11 @@ def _detect_algo(path: Path) -> str:
 
     with zipfile.ZipFile(path) as zf:
         data = json.loads(zf.read("data").decode())
-    policy = str(data.get("policy_class", {}).get(":type:", "")) + " " + \
-        str(data.get("policy_class", {}).get("__module__", ""))
+    policy = (
+        str(data.get("policy_class", {}).get(":type:", ""))
+        + " "
+        + str(data.get("policy_class", {}).get("__module__", ""))
+    )
     for name in ("sac", "td3"):
         if f"stable_baselines3.{name}." in policy:
             return name
@@ -73,9 +76,15 @@ class SB3Policy:
         path: the model file.
     """
 
-    def __init__(self, model: Any, obs_rms: Any | None = None, clip_obs: float = 10.0,
-                 epsilon: float = 1e-8, config: dict[str, Any] | None = None,
-                 path: Path | None = None) -> None:
+    def __init__(
+        self,
+        model: Any,
+        obs_rms: Any | None = None,
+        clip_obs: float = 10.0,
+        epsilon: float = 1e-8,
+        config: dict[str, Any] | None = None,
+        path: Path | None = None,
+    ) -> None:
         self.model = model
         self.obs_rms = obs_rms
         self.clip_obs = float(clip_obs)
@@ -133,18 +142,29 @@ class SB3Policy:
         z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
         return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
 
-    def predict(self, obs: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+    def predict(
+        self,
+        obs: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
         """Action(s) for an observation or a batch of them (SB3 signature)."""
         obs = np.asarray(obs)
         shape = self.observation_space.shape
         if obs.shape != shape and obs.shape[1:] != shape:
-            raise ValueError(f"observation shape {obs.shape} does not match the model's "
-                             f"{shape} (or a batch of it)")
+            raise ValueError(
+                f"observation shape {obs.shape} does not match the model's "
+                f"{shape} (or a batch of it)"
+            )
         if not np.all(np.isfinite(obs)):
             raise ValueError("observation has non-finite entries")
-        return self.model.predict(self.normalize(obs), state=state, episode_start=episode_start,
-                                  deterministic=deterministic)
+        return self.model.predict(
+            self.normalize(obs),
+            state=state,
+            episode_start=episode_start,
+            deterministic=deterministic,
+        )
 
     def __repr__(self) -> str:
         return f"SB3Policy({self.config.get('algo', '?')}, {self.path})"
@@ -167,8 +187,11 @@ def init_residual_policy(model: Any, log_std: float = -3.0) -> None:
         raise ValueError(f"log_std must be finite, got {log_std!r}")
     policy = model.policy
     with th.no_grad():
-        if hasattr(policy, "actor") and hasattr(policy.actor, "log_std") \
-                and isinstance(policy.actor.mu, nn.Linear):  # SAC (no gSDE)
+        if (
+            hasattr(policy, "actor")
+            and hasattr(policy.actor, "log_std")
+            and isinstance(policy.actor.mu, nn.Linear)
+        ):  # SAC (no gSDE)
             policy.actor.mu.weight.zero_()
             policy.actor.mu.bias.zero_()
             ls = policy.actor.log_std
@@ -177,8 +200,9 @@ def init_residual_policy(model: Any, log_std: float = -3.0) -> None:
                 ls.bias.fill_(log_std)
             else:
                 ls.fill_(log_std)
-        elif hasattr(policy, "actor") and isinstance(getattr(policy.actor, "mu", None),
-                                                     nn.Sequential):  # TD3
+        elif hasattr(policy, "actor") and isinstance(
+            getattr(policy.actor, "mu", None), nn.Sequential
+        ):  # TD3
             linears = [m for m in policy.actor.mu if isinstance(m, nn.Linear)]
             linears[-1].weight.zero_()
             linears[-1].bias.zero_()

@@ -121,7 +121,11 @@ def physics_limit(
 
 
 def physics_limit_batch(
-    model: mujoco.MjModel, substeps: int, nsim: int, control_steps: int, repeats: int,
+    model: mujoco.MjModel,
+    substeps: int,
+    nsim: int,
+    control_steps: int,
+    repeats: int,
     nthread: int,
 ) -> dict[str, Any]:
     """The same limit for ``nsim`` worlds on ``mujoco.batch.Batch`` with ``nthread`` threads."""
@@ -150,8 +154,9 @@ BENCH_ENV_ID = "slungenv/Hover-v0"
 """The env of the env sections: a fixed task (no planning in resets), 5 s episodes."""
 
 
-def _hover_actions(scaling: Any, action_mode: str, n: int, rng: np.random.Generator,
-                   lead: tuple[int, ...] = ()) -> np.ndarray:
+def _hover_actions(
+    scaling: Any, action_mode: str, n: int, rng: np.random.Generator, lead: tuple[int, ...] = ()
+) -> np.ndarray:
     """``n`` actions near hover (plus 5 % noise) for ``action_mode``, float32, shape lead + (n, 4).
 
     ``scaling`` is the env's :class:`~slungenv.envs.actions.ActionScaling`. Random actions in
@@ -171,8 +176,13 @@ def _hover_actions(scaling: Any, action_mode: str, n: int, rng: np.random.Genera
     return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
-def single_env_rates(obs_modes: tuple[str, ...], action_modes: tuple[str, ...], steps: int,
-                     repeats: int, image_steps: int) -> dict[str, Any]:
+def single_env_rates(
+    obs_modes: tuple[str, ...],
+    action_modes: tuple[str, ...],
+    steps: int,
+    repeats: int,
+    image_steps: int,
+) -> dict[str, Any]:
     """``env.step`` per second of ``gym.make(BENCH_ENV_ID, obs_mode, action_mode)`` at 100 Hz.
 
     Pre-drawn near-hover actions; autoreset on episode end is counted in the time (its cost is
@@ -211,14 +221,24 @@ def single_env_rates(obs_modes: tuple[str, ...], action_modes: tuple[str, ...], 
                 continue
             finally:
                 env.close()
-            out[key] = {"obs_mode": om, "action_mode": am, "control_hz": 100.0,
-                        "steps_per_s": _stats(rates), "steps_per_cpu_s": _stats(cpu)}
+            out[key] = {
+                "obs_mode": om,
+                "action_mode": am,
+                "control_hz": 100.0,
+                "steps_per_s": _stats(rates),
+                "steps_per_cpu_s": _stats(cpu),
+            }
     return out
 
 
-def vector_env_rates(sizes: tuple[int, ...], env_steps: int, repeats: int,
-                     obs_mode: str = "ekf", action_mode: str = "motors",
-                     workers: int = 1) -> dict[str, Any]:
+def vector_env_rates(
+    sizes: tuple[int, ...],
+    env_steps: int,
+    repeats: int,
+    obs_mode: str = "ekf",
+    action_mode: str = "motors",
+    workers: int = 1,
+) -> dict[str, Any]:
     """Env-steps per second of :class:`~slungenv.envs.vector.SlungVectorEnv` for each N.
 
     Each repeat runs ``max(2, env_steps // N)`` vector steps (near-hover actions, autoreset on);
@@ -232,8 +252,13 @@ def vector_env_rates(sizes: tuple[int, ...], env_steps: int, repeats: int,
     out: dict[str, Any] = {}
     for n in sizes:
         try:
-            venv = SlungVectorEnv(n, env_id=BENCH_ENV_ID, obs_mode=obs_mode,
-                                  action_mode=action_mode, workers=min(workers, n))
+            venv = SlungVectorEnv(
+                n,
+                env_id=BENCH_ENV_ID,
+                obs_mode=obs_mode,
+                action_mode=action_mode,
+                workers=min(workers, n),
+            )
         except Exception as exc:  # a mode whose parts are missing here: say so, keep going
             out[str(n)] = {"num_envs": n, "error": f"{type(exc).__name__}: {exc}"}
             continue
@@ -251,16 +276,22 @@ def vector_env_rates(sizes: tuple[int, ...], env_steps: int, repeats: int,
         run(acts=acts[:1])
         rates, cpu = _rates(run, repeats)
         venv.close()
-        out[str(n)] = {"num_envs": n, "obs_mode": obs_mode, "action_mode": action_mode,
-                       "workers": venv.workers, "vector_steps": k,
-                       "env_steps_per_s": _stats(rates),
-                       "env_steps_per_cpu_s": _stats(cpu) if venv.workers == 1 else None}
+        out[str(n)] = {
+            "num_envs": n,
+            "obs_mode": obs_mode,
+            "action_mode": action_mode,
+            "workers": venv.workers,
+            "vector_steps": k,
+            "env_steps_per_s": _stats(rates),
+            "env_steps_per_cpu_s": _stats(cpu) if venv.workers == 1 else None,
+        }
     return out
 
 
 # ------------------------------------------------------------------------------------- (d)
-def expert_rtf(quick: bool, repeats: int, task_name: str = "hover",
-               state_source: str = "ekf") -> dict[str, Any]:
+def expert_rtf(
+    quick: bool, repeats: int, task_name: str = "hover", state_source: str = "ekf"
+) -> dict[str, Any]:
     """Real-time factor of the expert closed loop (:func:`slungenv.flight.fly`, payload cascade).
 
     The task is built once, outside the timing (planning is section (e)); ``record=False``.
@@ -278,17 +309,30 @@ def expert_rtf(quick: bool, repeats: int, task_name: str = "hover",
     metrics: dict[str, Any] = {}
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
-        res = flight.fly(task, "payload", control_freq=100.0, seed=0, record=False,
-                         state_source=state_source, progress=False)
+        res = flight.fly(
+            task,
+            "payload",
+            control_freq=100.0,
+            seed=0,
+            record=False,
+            state_source=state_source,
+            progress=False,
+        )
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         flown = float(res.metrics.get("crash_time_s") or task.duration)
         rtfs.append(flown / wall)
         rtfs_cpu.append(flown / max(cpu, 1e-9))
         metrics = res.metrics
-    return {"task": task_name, "state_source": state_source, "control_hz": 100.0,
-            "duration_s": float(task.duration), "crashed": bool(metrics.get("crashed")),
-            "payload_rmse_m": metrics.get("payload_rmse_m"),
-            "real_time_factor": _stats(rtfs), "real_time_factor_cpu": _stats(rtfs_cpu)}
+    return {
+        "task": task_name,
+        "state_source": state_source,
+        "control_hz": 100.0,
+        "duration_s": float(task.duration),
+        "crashed": bool(metrics.get("crashed")),
+        "payload_rmse_m": metrics.get("payload_rmse_m"),
+        "real_time_factor": _stats(rtfs),
+        "real_time_factor_cpu": _stats(rtfs_cpu),
+    }
 
 
 # ------------------------------------------------------------------------------------- (e)
@@ -326,7 +370,9 @@ def ekf_costs(quick: bool, repeats: int, control_hz: float = 100.0) -> dict[str,
 
     def attitude(t: float) -> tuple[np.ndarray, np.ndarray]:
         a, b = 0.05 * math.sin(3.0 * t), 0.05 * math.cos(2.0 * t)
-        return rot_x(a) @ rot_y(b), np.array([0.15 * math.cos(3.0 * t), -0.1 * math.sin(2.0 * t), 0.0])
+        return rot_x(a) @ rot_y(b), np.array(
+            [0.15 * math.cos(3.0 * t), -0.1 * math.sin(2.0 * t), 0.0]
+        )
 
     def p_true(t: float) -> np.ndarray:
         v = np.array([0.1 * math.sin(2.5 * t), 0.08 * math.cos(2.5 * t), -1.0])
@@ -404,14 +450,22 @@ def run_bench(quick: bool = False, repeats: int | None = None) -> dict[str, Any]
     from slungenv.envs.base import OBS_MODES
 
     result["single_env"] = single_env_rates(
-        OBS_MODES, ACTION_MODES, steps=60 if quick else 1000, repeats=1 if quick else reps,
-        image_steps=10 if quick else 100)
+        OBS_MODES,
+        ACTION_MODES,
+        steps=60 if quick else 1000,
+        repeats=1 if quick else reps,
+        image_steps=10 if quick else 100,
+    )
     result["vector_env"] = vector_env_rates(
-        VECTOR_SIZES, env_steps=64 if quick else 4096, repeats=1 if quick else reps)
+        VECTOR_SIZES, env_steps=64 if quick else 4096, repeats=1 if quick else reps
+    )
     ncpu = os.cpu_count() or 1
     result["vector_env_workers"] = vector_env_rates(
-        (VECTOR_SIZES[-1],), env_steps=64 if quick else 4096, repeats=1 if quick else reps,
-        workers=max(2, ncpu))
+        (VECTOR_SIZES[-1],),
+        env_steps=64 if quick else 4096,
+        repeats=1 if quick else reps,
+        workers=max(2, ncpu),
+    )
     try:
         result["expert"] = expert_rtf(quick, 1 if quick else reps)
     except Exception as exc:
@@ -442,8 +496,9 @@ def _add_ratios(result: dict[str, Any]) -> None:
         if "env_steps_per_s" not in row:
             continue
         row["ratio_to_physics"] = row["env_steps_per_s"]["median"] / limit
-        row["ratio_to_batch_physics"] = (row["env_steps_per_s"]["median"]
-                                         / ph["batch"]["control_steps_per_s"]["median"])
+        row["ratio_to_batch_physics"] = (
+            row["env_steps_per_s"]["median"] / ph["batch"]["control_steps_per_s"]["median"]
+        )
         cpu = row.get("env_steps_per_cpu_s")
         row["ratio_to_physics_cpu"] = None if cpu is None else cpu["median"] / limit_cpu
     ex = result["expert"]
@@ -451,21 +506,28 @@ def _add_ratios(result: dict[str, Any]) -> None:
         # The physics limit as a real-time factor: control steps/s times the control period.
         ex["physics_real_time_factor"] = limit / ex["control_hz"]
         ex["ratio_to_physics"] = ex["real_time_factor"]["median"] / ex["physics_real_time_factor"]
-        ex["ratio_to_physics_cpu"] = (ex["real_time_factor_cpu"]["median"]
-                                      / (limit_cpu / ex["control_hz"]))
+        ex["ratio_to_physics_cpu"] = ex["real_time_factor_cpu"]["median"] / (
+            limit_cpu / ex["control_hz"]
+        )
 
 
 TARGETS = (
-    ("single env, ekf obs, motors, 100 Hz [steps/s]", ("single_env", "ekf/motors", "steps_per_s"),
-     5000.0),
+    (
+        "single env, ekf obs, motors, 100 Hz [steps/s]",
+        ("single_env", "ekf/motors", "steps_per_s"),
+        5000.0,
+    ),
     ("vector env, N=256 [env-steps/s]", ("vector_env", "256", "env_steps_per_s"), 50000.0),
     ("expert closed loop on the EKF [x real time]", ("expert", "real_time_factor"), 50.0),
 )
 """The issue's throughput targets: (label, path into the result to a wall-clock figure,
 threshold on its median). ``measured_cpu`` is the same figure on CPU time."""
 
-_CPU_KEY = {"steps_per_s": "steps_per_cpu_s", "env_steps_per_s": "env_steps_per_cpu_s",
-            "real_time_factor": "real_time_factor_cpu"}
+_CPU_KEY = {
+    "steps_per_s": "steps_per_cpu_s",
+    "env_steps_per_s": "env_steps_per_cpu_s",
+    "real_time_factor": "real_time_factor_cpu",
+}
 
 
 def _median_at(result: dict[str, Any], path: tuple[str, ...]) -> float | None:
@@ -479,9 +541,15 @@ def _targets(result: dict[str, Any]) -> list[dict[str, Any]]:
     rows = []
     for label, path, threshold in TARGETS:
         med = _median_at(result, path)
-        rows.append({"target": label, "threshold": threshold, "measured": med,
-                     "measured_cpu": _median_at(result, (*path[:-1], _CPU_KEY[path[-1]])),
-                     "met": None if med is None else bool(med >= threshold)})
+        rows.append(
+            {
+                "target": label,
+                "threshold": threshold,
+                "measured": med,
+                "measured_cpu": _median_at(result, (*path[:-1], _CPU_KEY[path[-1]])),
+                "met": None if med is None else bool(med >= threshold),
+            }
+        )
     return rows
 
 
@@ -498,66 +566,91 @@ def format_table(result: dict[str, Any]) -> str:
         f"{m['numpy']}, {m['cpu_count']} CPUs, load {m['loadavg_before']} -> {m['loadavg_after']}"
     )
     ph = result["physics"]
-    lines.append(f"\n(a) physics only, {ph['integrator']} dt={ph['timestep_s'] * 1e3:g} ms, "
-                 f"{ph['substeps']} substeps/control step")
+    lines.append(
+        f"\n(a) physics only, {ph['integrator']} dt={ph['timestep_s'] * 1e3:g} ms, "
+        f"{ph['substeps']} substeps/control step"
+    )
     lines.append(f"    mj_step/s              {rng(ph['mj_steps_per_s'])}")
-    lines.append(f"    control steps/s        {rng(ph['control_steps_per_s'])}   per CPU s "
-                 f"{ph['control_steps_per_cpu_s']['median']:,.0f}")
+    lines.append(
+        f"    control steps/s        {rng(ph['control_steps_per_s'])}   per CPU s "
+        f"{ph['control_steps_per_cpu_s']['median']:,.0f}"
+    )
     b = ph["batch"]
-    lines.append(f"    batch {b['nsim']} worlds x {b['nthread']} threads: control steps/s "
-                 f"{rng(b['control_steps_per_s'])}")
+    lines.append(
+        f"    batch {b['nsim']} worlds x {b['nthread']} threads: control steps/s "
+        f"{rng(b['control_steps_per_s'])}"
+    )
     head = "wall: median (min - max)          / physics   per CPU s  / physics"
     lines.append(f"\n(b) single env (Hover-v0, 100 Hz) steps/s, {head}")
     for k, r in result["single_env"].items():
         if "error" in r:
             lines.append(f"    {k:<20} unavailable: {r['error']}")
         else:
-            lines.append(f"    {k:<20} {rng(r['steps_per_s']):<32} {r['ratio_to_physics']:6.3f}"
-                         f"   {r['steps_per_cpu_s']['median']:>9,.0f}  {r['ratio_to_physics_cpu']:6.3f}")
+            lines.append(
+                f"    {k:<20} {rng(r['steps_per_s']):<32} {r['ratio_to_physics']:6.3f}"
+                f"   {r['steps_per_cpu_s']['median']:>9,.0f}  {r['ratio_to_physics_cpu']:6.3f}"
+            )
     lines.append(f"\n(c) vector env (ekf/motors) env-steps/s, {head}")
-    for k, r in [*result["vector_env"].items(),
-                 *((f"{k} x{r.get('workers', '?')} proc", r)
-                   for k, r in result["vector_env_workers"].items())]:
+    for k, r in [
+        *result["vector_env"].items(),
+        *(
+            (f"{k} x{r.get('workers', '?')} proc", r)
+            for k, r in result["vector_env_workers"].items()
+        ),
+    ]:
         label = f"N={k}"
         if "error" in r:
             lines.append(f"    {label:<20} unavailable: {r['error']}")
             continue
         cpu = r["env_steps_per_cpu_s"]
-        tail = (f"   {cpu['median']:>9,.0f}  {r['ratio_to_physics_cpu']:6.3f}" if cpu
-                else "   (CPU time is in the workers)")
-        lines.append(f"    {label:<20} {rng(r['env_steps_per_s']):<32} "
-                     f"{r['ratio_to_physics']:6.3f}{tail}")
+        tail = (
+            f"   {cpu['median']:>9,.0f}  {r['ratio_to_physics_cpu']:6.3f}"
+            if cpu
+            else "   (CPU time is in the workers)"
+        )
+        lines.append(
+            f"    {label:<20} {rng(r['env_steps_per_s']):<32} {r['ratio_to_physics']:6.3f}{tail}"
+        )
     ex = result["expert"]
     if "error" in ex:
         lines.append(f"\n(d) expert closed loop: unavailable: {ex['error']}")
     else:
-        lines.append(f"\n(d) expert closed loop ({ex['task']}, {ex['state_source']}, "
-                     f"{ex['control_hz']:g} Hz): {rng(ex['real_time_factor'], '{:,.1f}')} x real "
-                     f"time (per CPU s {ex['real_time_factor_cpu']['median']:,.1f} x); physics "
-                     f"limit {ex['physics_real_time_factor']:.0f} x, ratio "
-                     f"{ex['ratio_to_physics']:.3f} (CPU {ex['ratio_to_physics_cpu']:.3f})")
+        lines.append(
+            f"\n(d) expert closed loop ({ex['task']}, {ex['state_source']}, "
+            f"{ex['control_hz']:g} Hz): {rng(ex['real_time_factor'], '{:,.1f}')} x real "
+            f"time (per CPU s {ex['real_time_factor_cpu']['median']:,.1f} x); physics "
+            f"limit {ex['physics_real_time_factor']:.0f} x, ratio "
+            f"{ex['ratio_to_physics']:.3f} (CPU {ex['ratio_to_physics_cpu']:.3f})"
+        )
     lines.append("\n(e) planner [ms]          osqp    refine  qp_total  plan(aggressive)")
     for k, r in result["planner"].items():
-        lines.append(f"    {k:>2} segments           {r['osqp_ms']:6.2f}  {r['refine_ms']:6.2f}  "
-                     f"{r['qp_total_ms']:8.2f}  {r['plan_aggressive_ms']:8.1f}")
+        lines.append(
+            f"    {k:>2} segments           {r['osqp_ms']:6.2f}  {r['refine_ms']:6.2f}  "
+            f"{r['qp_total_ms']:8.2f}  {r['plan_aggressive_ms']:8.1f}"
+        )
     e = result["ekf"]
-    lines.append(f"\n(f) EKF [us/call] at {e['control_hz']:g} Hz, camera {e['camera_hz']:g} Hz, "
-                 f"latency {e['latency_s'] * 1e3:g} ms")
+    lines.append(
+        f"\n(f) EKF [us/call] at {e['control_hz']:g} Hz, camera {e['camera_hz']:g} Hz, "
+        f"latency {e['latency_s'] * 1e3:g} ms"
+    )
     lines.append(f"    predict                {rng(e['predict_us'], '{:,.1f}')}")
     lines.append(f"    update (replay)        {rng(e['update_replay_us'], '{:,.1f}')}")
     lines.append(f"    update (no latency)    {rng(e['update_current_us'], '{:,.1f}')}")
     ei = e["at_imu_rate"]
-    lines.append(f"    at the IMU rate ({ei['control_hz']:g} Hz): predict "
-                 f"{ei['predict_us']['median']:,.1f}, update (replay) "
-                 f"{ei['update_replay_us']['median']:,.1f}, (no latency) "
-                 f"{ei['update_current_us']['median']:,.1f}")
+    lines.append(
+        f"    at the IMU rate ({ei['control_hz']:g} Hz): predict "
+        f"{ei['predict_us']['median']:,.1f}, update (replay) "
+        f"{ei['update_replay_us']['median']:,.1f}, (no latency) "
+        f"{ei['update_current_us']['median']:,.1f}"
+    )
     lines.append("\ntargets (medians; wall clock, CPU time in brackets)")
     for t in result["targets"]:
         verdict = "n/a" if t["met"] is None else ("met" if t["met"] else "NOT met")
         val = "-" if t["measured"] is None else f"{t['measured']:,.1f}"
         cpu = "-" if t["measured_cpu"] is None else f"{t['measured_cpu']:,.1f}"
-        lines.append(f"    {t['target']:<48} >= {t['threshold']:>8,.0f}: {val:>10} "
-                     f"({cpu})  {verdict}")
+        lines.append(
+            f"    {t['target']:<48} >= {t['threshold']:>8,.0f}: {val:>10} ({cpu})  {verdict}"
+        )
     return "\n".join(lines)
 
 
@@ -577,10 +670,25 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("bench", help="throughput benchmark against the physics limit")
     p.add_argument("--out", metavar="FILE.json", help="also write the full result as JSON")
     p.add_argument("--quick", action="store_true", help="few steps and repeats (rough numbers)")
-    p.add_argument("--repeats", type=int, default=None, help="repeats per figure (default 3, quick 2)")
+    p.add_argument(
+        "--repeats", type=int, default=None, help="repeats per figure (default 3, quick 2)"
+    )
     p.set_defaults(func=_cmd_bench)
 
 
-__all__ = ["BENCH_ENV_ID", "PLANNER_SEGMENTS", "TARGETS", "VECTOR_SIZES", "add_cli", "ekf_costs",
-           "expert_rtf", "format_table", "physics_limit", "physics_limit_batch", "planner_times",
-           "run_bench", "single_env_rates", "vector_env_rates"]
+__all__ = [
+    "BENCH_ENV_ID",
+    "PLANNER_SEGMENTS",
+    "TARGETS",
+    "VECTOR_SIZES",
+    "add_cli",
+    "ekf_costs",
+    "expert_rtf",
+    "format_table",
+    "physics_limit",
+    "physics_limit_batch",
+    "planner_times",
+    "run_bench",
+    "single_env_rates",
+    "vector_env_rates",
+]

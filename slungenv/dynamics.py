@@ -29,8 +29,15 @@ class Derivatives:
     tension: float
 
 
-def accelerations(params: SystemParams, p: np.ndarray, p_dot: np.ndarray, R: np.ndarray,
-                  Omega: np.ndarray, f: float, M: np.ndarray) -> Derivatives:
+def accelerations(
+    params: SystemParams,
+    p: np.ndarray,
+    p_dot: np.ndarray,
+    R: np.ndarray,
+    Omega: np.ndarray,
+    f: float,
+    M: np.ndarray,
+) -> Derivatives:
     """Right-hand side of the taut model."""
     mQ, mL, l, g = params.m_Q, params.m_L, params.cable_length, params.g
     F = f * R[:, 2]
@@ -52,7 +59,9 @@ def _pack(s: SlungState) -> tuple[np.ndarray, ...]:
     return s.x_L, s.v_L, s.p, s.p_dot, s.R, s.Omega
 
 
-def rk4_step(params: SystemParams, state: SlungState, f: float, M: np.ndarray, dt: float) -> SlungState:
+def rk4_step(
+    params: SystemParams, state: SlungState, f: float, M: np.ndarray, dt: float
+) -> SlungState:
     """One classical RK4 step of the taut model with (f, M) held constant.
 
     R is integrated as 9 numbers (R_dot = R hat(Omega)) with the rest of the state, then
@@ -81,8 +90,14 @@ def rk4_step(params: SystemParams, state: SlungState, f: float, M: np.ndarray, d
     return out
 
 
-def simulate(params: SystemParams, state: SlungState, f_seq: np.ndarray, M_seq: np.ndarray,
-             dt: float, substeps: int = 1) -> list[SlungState]:
+def simulate(
+    params: SystemParams,
+    state: SlungState,
+    f_seq: np.ndarray,
+    M_seq: np.ndarray,
+    dt: float,
+    substeps: int = 1,
+) -> list[SlungState]:
     """Integrate a sequence of held inputs; returns the states after each input (len = len(f_seq))."""
     out = []
     s = state.with_quadrotor(params)

@@ -45,8 +45,14 @@ MISMATCH_RANGES = {"payload_mass": (0.5, 1.5), "cable_length": (0.8, 1.2)}
 RATE_METRICS = ("success", "crashed")
 """Boolean metrics, summarised as rates with Wilson intervals."""
 
-VALUE_METRICS = ("payload_rmse_m", "payload_max_err_m", "max_swing_deg", "final_err_m",
-                 "return", "length")
+VALUE_METRICS = (
+    "payload_rmse_m",
+    "payload_max_err_m",
+    "max_swing_deg",
+    "final_err_m",
+    "return",
+    "length",
+)
 """Continuous metrics, summarised as means with t intervals."""
 
 PLOT_METRICS = ("success", "crashed", "payload_rmse_m", "max_swing_deg")
@@ -90,8 +96,12 @@ def wilson_ci(successes: int, n: int, confidence: float = CONFIDENCE) -> dict[st
     denom = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return {"mean": p, "ci_low": max(0.0, centre - half), "ci_high": min(1.0, centre + half),
-            "n": n}
+    return {
+        "mean": p,
+        "ci_low": max(0.0, centre - half),
+        "ci_high": min(1.0, centre + half),
+        "n": n,
+    }
 
 
 def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, float | int]]:
@@ -106,8 +116,15 @@ def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, floa
 
 
 # ---------------------------------------------------------------------------- envs
-POLICY_ENV_KEYS = ("obs_mode", "action_mode", "control_freq", "ref_samples", "ref_spacing",
-                   "residual_scale", "image_size")
+POLICY_ENV_KEYS = (
+    "obs_mode",
+    "action_mode",
+    "control_freq",
+    "ref_samples",
+    "ref_spacing",
+    "residual_scale",
+    "image_size",
+)
 """Env arguments that define a trained policy's interface; evaluation takes these from the
 checkpoint's training config (the task conditions come from the command line)."""
 
@@ -130,8 +147,7 @@ def randomization_ranges(ranges: Mapping[str, Sequence[float]]) -> Any:
         try:
             lo, hi = (float(v) for v in r)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"randomization range {name} must be [low, high], got {r!r}") \
-                from exc
+            raise ValueError(f"randomization range {name} must be [low, high], got {r!r}") from exc
         kw[name] = (lo, hi)
     return RandomizationRanges(**kw)
 
@@ -179,10 +195,11 @@ def _start_on_drawn_cable(u: Any) -> None:
     def world(task: Any, params: Any) -> Any:
         sim = build(task, params)
         s = task.start
-        if s.x_Q is not None and abs(float(np.linalg.norm(s.x_L - s.x_Q))
-                                     - params.cable_length) > 1e-9:
-            fixed = SlungState.from_payload(params, s.x_L, s.v_L, s.p, s.p_dot, s.R, s.Omega,
-                                            s.t)
+        if (
+            s.x_Q is not None
+            and abs(float(np.linalg.norm(s.x_L - s.x_Q)) - params.cable_length) > 1e-9
+        ):
+            fixed = SlungState.from_payload(params, s.x_L, s.v_L, s.p, s.p_dot, s.R, s.Omega, s.t)
             fixed.motor_thrusts = s.motor_thrusts
             u.task = replace(task, start=fixed)
         return sim
@@ -210,8 +227,9 @@ class LoadedPolicy:
         return (ExpertPolicy if self.kind == "expert" else QuadBaselinePolicy)(env)
 
 
-def load_policy(spec: str, label: str | None = None,
-                env_kwargs: Mapping[str, Any] | None = None) -> LoadedPolicy:
+def load_policy(
+    spec: str, label: str | None = None, env_kwargs: Mapping[str, Any] | None = None
+) -> LoadedPolicy:
     """``expert``, ``quad`` or the path of an SB3 checkpoint (zip or run directory).
 
     ``env_kwargs`` are this policy's own env arguments (over the common ones); a checkpoint's
@@ -224,8 +242,9 @@ def load_policy(spec: str, label: str | None = None,
         return LoadedPolicy(label or spec, spec, spec, extra)
     path = Path(spec)
     if not path.exists():
-        raise FileNotFoundError(f"policy {spec!r} is neither 'expert', 'quad' nor an existing "
-                                "checkpoint path")
+        raise FileNotFoundError(
+            f"policy {spec!r} is neither 'expert', 'quad' nor an existing checkpoint path"
+        )
     from baselines.sb3 import SB3Policy
 
     pol = SB3Policy.load(path)
@@ -255,15 +274,33 @@ def parse_policy_args(items: Sequence[str]) -> list[tuple[str | None, str]]:
 
 
 # ---------------------------------------------------------------------------- rollouts
-EPISODE_KEYS = ("success", "crashed", "crash_reason", "payload_rmse_m", "payload_max_err_m",
-                "max_swing_deg", "final_err_m", "completion_time_s", "slack_fraction",
-                "max_tilt_deg", "saturation_fraction")
+EPISODE_KEYS = (
+    "success",
+    "crashed",
+    "crash_reason",
+    "payload_rmse_m",
+    "payload_max_err_m",
+    "max_swing_deg",
+    "final_err_m",
+    "completion_time_s",
+    "slack_fraction",
+    "max_tilt_deg",
+    "saturation_fraction",
+)
 """Flight metrics (``info["metrics"]``) kept per episode."""
 
 
-def run_episodes(policy: LoadedPolicy, env_id: str, env_kwargs: Mapping[str, Any],
-                 episodes: int, seed: int, videos: int = 0, video_dir: Path | None = None,
-                 video_fps: float = 25.0, progress: Any = None) -> list[dict[str, Any]]:
+def run_episodes(
+    policy: LoadedPolicy,
+    env_id: str,
+    env_kwargs: Mapping[str, Any],
+    episodes: int,
+    seed: int,
+    videos: int = 0,
+    video_dir: Path | None = None,
+    video_fps: float = 25.0,
+    progress: Any = None,
+) -> list[dict[str, Any]]:
     """Roll ``policy`` out on episodes ``seed + 0 .. seed + episodes - 1`` (deterministic
     actions); one dict of metrics per episode. The first ``videos`` episodes are rendered
     (tracking camera) to ``video_dir/<label>_ep<i>.mp4``."""
@@ -288,8 +325,15 @@ def run_episodes(policy: LoadedPolicy, env_id: str, env_kwargs: Mapping[str, Any
     return rows
 
 
-def _episode(policy: LoadedPolicy, env: Any, seed: int, index: int, record: bool,
-             video_dir: Path | None, video_fps: float) -> dict[str, Any]:
+def _episode(
+    policy: LoadedPolicy,
+    env: Any,
+    seed: int,
+    index: int,
+    record: bool,
+    video_dir: Path | None,
+    video_fps: float,
+) -> dict[str, Any]:
     pol = policy.bind(env)
     obs, info = env.reset(seed=seed)
     u = env.unwrapped
@@ -298,8 +342,9 @@ def _episode(policy: LoadedPolicy, env: Any, seed: int, index: int, record: bool
     frames = [env.render()] if record else []
     ret, n, state, start = 0.0, 0, None, True
     while True:
-        action, state = pol.predict(obs, state=state, episode_start=np.array([start]),
-                                    deterministic=True)
+        action, state = pol.predict(
+            obs, state=state, episode_start=np.array([start]), deterministic=True
+        )
         start = False
         obs, r, term, trunc, info = env.step(action)
         ret += float(r)
@@ -317,10 +362,17 @@ def _episode(policy: LoadedPolicy, env: Any, seed: int, index: int, record: bool
         write_video(frames, video_dir / f"{safe}_ep{index}.mp4", u.control_freq / every)
     m = info.get("metrics")
     if m is None:
-        raise RuntimeError(f"{u.env_id or type(u).__name__} gave no info['metrics'] on the "
-                           "last step")
-    row: dict[str, Any] = {"policy": policy.label, "episode": index, "seed": seed,
-                           "task_seed": info.get("task_seed"), "return": ret, "length": n}
+        raise RuntimeError(
+            f"{u.env_id or type(u).__name__} gave no info['metrics'] on the last step"
+        )
+    row: dict[str, Any] = {
+        "policy": policy.label,
+        "episode": index,
+        "seed": seed,
+        "task_seed": info.get("task_seed"),
+        "return": ret,
+        "length": n,
+    }
     row.update({k: m.get(k) for k in EPISODE_KEYS})
     if factors:
         row["payload_mass_factor"] = factors.get("payload_mass")
@@ -329,11 +381,17 @@ def _episode(policy: LoadedPolicy, env: Any, seed: int, index: int, record: bool
 
 
 # ---------------------------------------------------------------------------- evaluate + files
-def evaluate(policies: Sequence[tuple[str | None, str] | tuple[str | None, str, Mapping]],
-             env_id: str,
-             env_kwargs: Mapping[str, Any] | None = None, episodes: int = 50, seed: int = 0,
-             mismatch: bool = False, out: str | Path | None = None, videos: int = 0,
-             progress: bool | None = None) -> dict[str, Any]:
+def evaluate(
+    policies: Sequence[tuple[str | None, str] | tuple[str | None, str, Mapping]],
+    env_id: str,
+    env_kwargs: Mapping[str, Any] | None = None,
+    episodes: int = 50,
+    seed: int = 0,
+    mismatch: bool = False,
+    out: str | Path | None = None,
+    videos: int = 0,
+    progress: bool | None = None,
+) -> dict[str, Any]:
     """Evaluate every policy on the same seeded episodes; write the files if ``out`` is given.
 
     Args:
@@ -354,8 +412,10 @@ def evaluate(policies: Sequence[tuple[str | None, str] | tuple[str | None, str, 
     kw = dict(env_kwargs or {})
     if mismatch:
         if "randomization" in kw or kw.get("randomize"):
-            raise ValueError("--mismatch sets the randomisation itself; drop randomize/"
-                             "randomization from the env kwargs")
+            raise ValueError(
+                "--mismatch sets the randomisation itself; drop randomize/"
+                "randomization from the env kwargs"
+            )
         kw["randomization"] = {k: list(v) for k, v in MISMATCH_RANGES.items()}
     loaded = [load_policy(p[1], p[0], p[2] if len(p) > 2 else None) for p in policies]
     labels = [p.label for p in loaded]
@@ -371,16 +431,25 @@ def evaluate(policies: Sequence[tuple[str | None, str] | tuple[str | None, str, 
     finally:
         _close_bar(bar)
     doc = {
-        "config": {"env_id": env_id, "env_kwargs": kw, "episodes": episodes, "seed": seed,
-                   "mismatch": mismatch, "confidence": CONFIDENCE,
-                   "policies": {p.label: {"spec": p.spec, "kind": p.kind,
-                                          "env_kwargs": {**kw, **p.env_kwargs}}
-                                for p in loaded},
-                   "command": " ".join(["python -m slungenv", *sys.argv[1:]])
-                   if Path(sys.argv[0]).name in ("__main__.py", "slungenv") else None,
-                   "wall_s": round(time.perf_counter() - t0, 2)},
-        "summary": {p.label: summarize([r for r in rows if r["policy"] == p.label])
-                    for p in loaded},
+        "config": {
+            "env_id": env_id,
+            "env_kwargs": kw,
+            "episodes": episodes,
+            "seed": seed,
+            "mismatch": mismatch,
+            "confidence": CONFIDENCE,
+            "policies": {
+                p.label: {"spec": p.spec, "kind": p.kind, "env_kwargs": {**kw, **p.env_kwargs}}
+                for p in loaded
+            },
+            "command": " ".join(["python -m slungenv", *sys.argv[1:]])
+            if Path(sys.argv[0]).name in ("__main__.py", "slungenv")
+            else None,
+            "wall_s": round(time.perf_counter() - t0, 2),
+        },
+        "summary": {
+            p.label: summarize([r for r in rows if r["policy"] == p.label]) for p in loaded
+        },
         "episodes": rows,
     }
     if outdir is not None:
@@ -453,17 +522,25 @@ def _csv_cell(v: Any) -> Any:
     return v
 
 
-PLOT_LABELS = {"success": "success [%]", "crashed": "crashes [%]",
-               "payload_rmse_m": "payload RMSE [cm]", "max_swing_deg": "max cable angle [deg]"}
+PLOT_LABELS = {
+    "success": "success [%]",
+    "crashed": "crashes [%]",
+    "payload_rmse_m": "payload RMSE [cm]",
+    "max_swing_deg": "max cable angle [deg]",
+}
 
 
-def plot_comparison(summaries: Mapping[str, Mapping[str, Mapping[str, Mapping[str, float]]]],
-                    path: str | Path, metrics: Sequence[str] = PLOT_METRICS) -> Path:
+def plot_comparison(
+    summaries: Mapping[str, Mapping[str, Mapping[str, Mapping[str, float]]]],
+    path: str | Path,
+    metrics: Sequence[str] = PLOT_METRICS,
+) -> Path:
     """Bar chart: one panel per metric, groups = tasks, bars = policies, whiskers = 95 % CI.
 
     ``summaries`` maps a task label to ``{policy: summarize(...)}``.
     """
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -487,22 +564,33 @@ def plot_comparison(summaries: Mapping[str, Mapping[str, Mapping[str, Mapping[st
                 xs.append(i + (j - (len(policies) - 1) / 2) * width)
                 ys.append(m)
                 # max(0, .): rounding can put a zero-width interval a hair past the mean.
-                lo.append(max(0.0, m - float(cl) * k) if cl is not None and math.isfinite(cl)
-                          else 0.0)
-                hi.append(max(0.0, float(ch) * k - m) if ch is not None and math.isfinite(ch)
-                          else 0.0)
+                lo.append(
+                    max(0.0, m - float(cl) * k) if cl is not None and math.isfinite(cl) else 0.0
+                )
+                hi.append(
+                    max(0.0, float(ch) * k - m) if ch is not None and math.isfinite(ch) else 0.0
+                )
             if xs:
-                ax.bar(xs, ys, width, yerr=[lo, hi], capsize=2, color=f"C{j}",
-                       label=pol if a == 0 else None)
+                ax.bar(
+                    xs,
+                    ys,
+                    width,
+                    yerr=[lo, hi],
+                    capsize=2,
+                    color=f"C{j}",
+                    label=pol if a == 0 else None,
+                )
         if metric == "payload_rmse_m":  # failed policies are metres off, the expert mm
             ax.set_yscale("log")
         ax.set_xticks(range(len(tasks)))
-        ax.set_xticklabels([t.replace("slungenv/", "").replace(", ", "\n") for t in tasks],
-                           fontsize=8)
+        ax.set_xticklabels(
+            [t.replace("slungenv/", "").replace(", ", "\n") for t in tasks], fontsize=8
+        )
         ax.set_title(PLOT_LABELS.get(metric, metric), fontsize=9)
         ax.grid(axis="y", alpha=0.3)
-    fig.legend(loc="upper center", ncol=min(len(policies), 6), fontsize=8,
-               bbox_to_anchor=(0.5, 1.02))
+    fig.legend(
+        loc="upper center", ncol=min(len(policies), 6), fontsize=8, bbox_to_anchor=(0.5, 1.02)
+    )
     fig.tight_layout(rect=(0, 0, 1, 0.9))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -512,9 +600,13 @@ def plot_comparison(summaries: Mapping[str, Mapping[str, Mapping[str, Mapping[st
 
 
 # ---------------------------------------------------------------------------- suites, table
-def run_suite(suite: str | Path | Mapping[str, Any], out: str | Path,
-              episodes: int | None = None, seed: int | None = None,
-              progress: bool | None = None) -> dict[str, Any]:
+def run_suite(
+    suite: str | Path | Mapping[str, Any],
+    out: str | Path,
+    episodes: int | None = None,
+    seed: int | None = None,
+    progress: bool | None = None,
+) -> dict[str, Any]:
     """Evaluate a results suite (YAML file or mapping) and write the published files.
 
     The suite names a ``seed``, ``episodes``, common ``env_kwargs``, the table's ``columns``
@@ -544,26 +636,51 @@ def run_suite(suite: str | Path | Mapping[str, Any], out: str | Path,
             raise ValueError(f"suite task {task!r} needs 'env' and 'policies'")
         kw = {**common, **dict(t.get("env_kwargs") or {})}
         pols = [_suite_policy(task, label, spec) for label, spec in t["policies"].items()]
-        res = evaluate(pols, t["env"], kw, episodes=n, seed=s0,
-                       mismatch=bool(t.get("mismatch", False)), out=None, progress=progress)
+        res = evaluate(
+            pols,
+            t["env"],
+            kw,
+            episodes=n,
+            seed=s0,
+            mismatch=bool(t.get("mismatch", False)),
+            out=None,
+            progress=progress,
+        )
         results[task] = res
         rows += [{"task": task, **r} for r in res["episodes"]]
-        print(f"{task}: " + ", ".join(
-            f"{p} {100 * sm['success']['mean']:.0f}% / {100 * sm['payload_rmse_m']['mean']:.1f} cm"
-            for p, sm in res["summary"].items()), file=sys.stderr)
-    columns = list(doc.get("columns") or dict.fromkeys(
-        p for r in results.values() for p in r["summary"]))
-    command = (f"python -m slungenv evaluate --suite {suite_path} --out {out}"
-               + (f" --episodes {n}" if episodes is not None else "")
-               + (f" --seed {s0}" if seed is not None else "")) if suite_path else None
-    full = {"suite": str(suite_path) if suite_path else None, "episodes_per_task": n, "seed": s0,
-            "command": command, "wall_s": round(time.perf_counter() - t0, 1), "tasks": results}
+        print(
+            f"{task}: "
+            + ", ".join(
+                f"{p} {100 * sm['success']['mean']:.0f}% / {100 * sm['payload_rmse_m']['mean']:.1f} cm"
+                for p, sm in res["summary"].items()
+            ),
+            file=sys.stderr,
+        )
+    columns = list(
+        doc.get("columns") or dict.fromkeys(p for r in results.values() for p in r["summary"])
+    )
+    command = (
+        (
+            f"python -m slungenv evaluate --suite {suite_path} --out {out}"
+            + (f" --episodes {n}" if episodes is not None else "")
+            + (f" --seed {s0}" if seed is not None else "")
+        )
+        if suite_path
+        else None
+    )
+    full = {
+        "suite": str(suite_path) if suite_path else None,
+        "episodes_per_task": n,
+        "seed": s0,
+        "command": command,
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "tasks": results,
+    }
     outdir = Path(out)
     # Per-task configuration and summary; the episodes once, at the top, with a task column.
     slim = {task: {k: v for k, v in r.items() if k != "episodes"} for task, r in results.items()}
     write_results({**full, "tasks": slim, "episodes": rows}, outdir)
-    plot_comparison({task: r["summary"] for task, r in results.items()},
-                    outdir / "comparison.png")
+    plot_comparison({task: r["summary"] for task, r in results.items()}, outdir / "comparison.png")
     (outdir / "table.md").write_text(results_table(results, columns, n, s0, command))
     return full
 
@@ -577,8 +694,10 @@ def _suite_policy(task: str, label: str, spec: Any) -> tuple[str, str, dict[str,
         if unknown:
             raise ValueError(f"suite task {task!r}, policy {label!r}: unknown keys {unknown}")
         return label, spec["spec"], dict(spec.get("env_kwargs") or {})
-    raise ValueError(f"suite task {task!r}, policy {label!r}: want a spec string or "
-                     f"{{spec, env_kwargs}}, got {spec!r}")
+    raise ValueError(
+        f"suite task {task!r}, policy {label!r}: want a spec string or "
+        f"{{spec, env_kwargs}}, got {spec!r}"
+    )
 
 
 def _fmt_ci(s: Mapping[str, Any], scale: float, digits: int) -> str:
@@ -587,14 +706,18 @@ def _fmt_ci(s: Mapping[str, Any], scale: float, digits: int) -> str:
         return "-"
     lo, hi = s.get("ci_low"), s.get("ci_high")
     txt = f"{float(m) * scale:.{digits}f}"
-    if lo is not None and hi is not None and math.isfinite(float(lo)) \
-            and math.isfinite(float(hi)):
+    if lo is not None and hi is not None and math.isfinite(float(lo)) and math.isfinite(float(hi)):
         txt += f" [{float(lo) * scale:.{digits}f}, {float(hi) * scale:.{digits}f}]"
     return txt
 
 
-def results_table(results: Mapping[str, Mapping[str, Any]], columns: Sequence[str],
-                  episodes: int, seed: int, command: str | None = None) -> str:
+def results_table(
+    results: Mapping[str, Mapping[str, Any]],
+    columns: Sequence[str],
+    episodes: int,
+    seed: int,
+    command: str | None = None,
+) -> str:
     """Markdown table: one row per task and policy (in ``columns`` order), means with 95 %
     intervals in brackets (Wilson for rates, Student-t for means)."""
     lines = [
@@ -614,7 +737,8 @@ def results_table(results: Mapping[str, Mapping[str, Any]], columns: Sequence[st
                 f"| {task} | {pol} | {_fmt_ci(sm['success'], 100, 0)} | "
                 f"{_fmt_ci(sm['payload_rmse_m'], 100, 1)} | "
                 f"{_fmt_ci(sm['max_swing_deg'], 1, 1)} | {_fmt_ci(sm['crashed'], 100, 0)} | "
-                f"{_fmt_ci(sm['return'], 1, 2)} |")
+                f"{_fmt_ci(sm['return'], 1, 2)} |"
+            )
     if command:
         lines += ["", f"Reproduce: `{command}`"]
     return "\n".join(lines) + "\n"
@@ -627,22 +751,37 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     kw = parse_overrides(args.env_kwargs)
     if args.suite:
         if args.policy or args.env_id:
-            raise ValueError("--suite takes its policies and envs from the suite file; drop "
-                             "--policy/--env")
-        run_suite(args.suite, args.out, episodes=args.episodes, seed=args.seed,
-                  progress=None if not args.no_progress else False)
+            raise ValueError(
+                "--suite takes its policies and envs from the suite file; drop --policy/--env"
+            )
+        run_suite(
+            args.suite,
+            args.out,
+            episodes=args.episodes,
+            seed=args.seed,
+            progress=None if not args.no_progress else False,
+        )
         print(Path(args.out) / "table.md")
         return 0
     if not args.policy or not args.env_id:
         raise ValueError("give --policy (one or more) and --env, or --suite FILE")
-    doc = evaluate(parse_policy_args(args.policy), args.env_id, kw,
-                   episodes=args.episodes or 50, seed=args.seed or 0, mismatch=args.mismatch,
-                   out=args.out, videos=args.videos,
-                   progress=None if not args.no_progress else False)
+    doc = evaluate(
+        parse_policy_args(args.policy),
+        args.env_id,
+        kw,
+        episodes=args.episodes or 50,
+        seed=args.seed or 0,
+        mismatch=args.mismatch,
+        out=args.out,
+        videos=args.videos,
+        progress=None if not args.no_progress else False,
+    )
     for label, sm in doc["summary"].items():
-        print(f"{label:>16s}: success {_fmt_ci(sm['success'], 100, 0)} %, payload RMSE "
-              f"{_fmt_ci(sm['payload_rmse_m'], 100, 1)} cm, crashes "
-              f"{_fmt_ci(sm['crashed'], 100, 0)} %, return {_fmt_ci(sm['return'], 1, 2)}")
+        print(
+            f"{label:>16s}: success {_fmt_ci(sm['success'], 100, 0)} %, payload RMSE "
+            f"{_fmt_ci(sm['payload_rmse_m'], 100, 1)} cm, crashes "
+            f"{_fmt_ci(sm['crashed'], 100, 0)} %, return {_fmt_ci(sm['return'], 1, 2)}"
+        )
     print(f"-> {args.out}/results.json, results.csv, comparison.png")
     return 0
 
@@ -650,26 +789,61 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 def add_cli(subparsers: Any) -> None:
     """Register ``evaluate`` with the ``python -m slungenv`` parser."""
     p = subparsers.add_parser(
-        "evaluate", help="evaluate policies on seeded episodes (results.json/.csv, plot)",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policy", action="append", default=[], metavar="[LABEL=]SPEC",
-                   help="expert | quad | PATH.zip | run directory (repeatable)")
+        "evaluate",
+        help="evaluate policies on seeded episodes (results.json/.csv, plot)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--policy",
+        action="append",
+        default=[],
+        metavar="[LABEL=]SPEC",
+        help="expert | quad | PATH.zip | run directory (repeatable)",
+    )
     p.add_argument("--env", dest="env_id", help="env id, e.g. slungenv/Waypoints-v0")
-    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="env arguments for every policy, e.g. obs_mode=state")
+    p.add_argument(
+        "--env-kwargs",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="env arguments for every policy, e.g. obs_mode=state",
+    )
     p.add_argument("--episodes", type=int, help="episodes per policy (default 50)")
     p.add_argument("--seed", type=int, help="first episode seed (default 0)")
-    p.add_argument("--mismatch", action="store_true",
-                   help="randomise payload mass +-50 %% and cable length +-20 %% per episode; "
-                        "controllers keep the nominal model")
-    p.add_argument("--videos", type=int, default=0, metavar="K",
-                   help="MP4 of the first K episodes of every policy")
+    p.add_argument(
+        "--mismatch",
+        action="store_true",
+        help="randomise payload mass +-50 %% and cable length +-20 %% per episode; "
+        "controllers keep the nominal model",
+    )
+    p.add_argument(
+        "--videos",
+        type=int,
+        default=0,
+        metavar="K",
+        help="MP4 of the first K episodes of every policy",
+    )
     p.add_argument("--suite", help="YAML results suite (see run_suite); writes table.md too")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_evaluate)
 
 
-__all__ = ["MISMATCH_RANGES", "LoadedPolicy", "add_cli", "evaluate", "load_policy", "make_env",
-           "mean_ci", "plot_comparison", "randomization_ranges", "results_table", "run_episodes",
-           "run_suite", "summarize", "wilson_ci", "write_results"]
+__all__ = [
+    "MISMATCH_RANGES",
+    "LoadedPolicy",
+    "add_cli",
+    "evaluate",
+    "load_policy",
+    "make_env",
+    "mean_ci",
+    "plot_comparison",
+    "randomization_ranges",
+    "results_table",
+    "run_episodes",
+    "run_suite",
+    "summarize",
+    "wilson_ci",
+    "write_results",
+]

@@ -338,8 +338,16 @@ def estimation_metrics(log: dict[str, np.ndarray], est: dict[str, np.ndarray]) -
     """The ``est_*`` metrics (module docstring) from a flight log and its estimate series."""
     ok = est["est_initialized"]
     out: dict[str, Any] = {"est_initialized_s": None}
-    keys = ("est_angle_rmse_deg", "est_angle_max_deg", "est_pos_rmse_m", "est_vel_rmse_mps",
-            "est_abs_pos_rmse_m", "est_abs_vel_rmse_mps", "est_nees_mean", "est_nees_in_band")
+    keys = (
+        "est_angle_rmse_deg",
+        "est_angle_max_deg",
+        "est_pos_rmse_m",
+        "est_vel_rmse_mps",
+        "est_abs_pos_rmse_m",
+        "est_abs_vel_rmse_mps",
+        "est_nees_mean",
+        "est_nees_in_band",
+    )
     out.update({k: None for k in keys})
     lo, hi = nees_band(NEES_DOF)
     out["est_nees_band95"] = [lo, hi]
@@ -750,8 +758,10 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
     ax.set_zlabel("z [m]")
     ax.legend(loc="upper left", fontsize=8)
     src = m.get("state_source", "truth")
-    ax.set_title(f"{task.name} / {result.controller} @ {result.control_freq:g} Hz"
-                 + ("" if src == "truth" else f", obs {src}"))
+    ax.set_title(
+        f"{task.name} / {result.controller} @ {result.control_freq:g} Hz"
+        + ("" if src == "truth" else f", obs {src}")
+    )
     pts = np.vstack([log["x_L"], log["x_L_ref"]] + ([log["x_Q"]] if "x_Q" in log else []))
     c, r = pts.mean(axis=0), max(0.5, float(np.ptp(pts, axis=0).max()) / 2)
     ax.set_xlim(c[0] - r, c[0] + r)
@@ -828,8 +838,17 @@ def _plot_estimate(fig: Any, grid: Any, log: dict[str, np.ndarray], m: dict[str,
 
     def shade(ax: Any) -> None:
         if stale.any():
-            ax.fill_between(t, 0, 1, where=stale, transform=ax.get_xaxis_transform(),
-                            color="0.6", alpha=0.25, lw=0, label="no update > 0.1 s")
+            ax.fill_between(
+                t,
+                0,
+                1,
+                where=stale,
+                transform=ax.get_xaxis_transform(),
+                color="0.6",
+                alpha=0.25,
+                lw=0,
+                label="no update > 0.1 s",
+            )
 
     ax = fig.add_subplot(grid[2, :2])
     ax.plot(log["t"], np.degrees(log["cable_angle"]), "C0", lw=1.2, label="truth")
@@ -866,8 +885,10 @@ def _plot_estimate(fig: Any, grid: Any, log: dict[str, np.ndarray], m: dict[str,
         ax.axhline(m["est_nees_mean"], color="C4", lw=1, ls="--", label="mean")
     shade(ax)
     ax.set_xlabel("t [s]")
-    ax.set_title(f"NEES mean {m['est_nees_mean']:.2f}, {100 * m['est_nees_in_band']:.0f} % in band",
-                 fontsize=9)
+    ax.set_title(
+        f"NEES mean {m['est_nees_mean']:.2f}, {100 * m['est_nees_in_band']:.0f} % in band",
+        fontsize=9,
+    )
     ax.legend(fontsize=7, loc="lower right")
     ax.grid(alpha=0.3, which="both")
 
@@ -946,7 +967,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if args.camera_dropout:
         src = STATE_SOURCES[args.state_source]()
         if not hasattr(src, "dropouts"):
-            raise ValueError(f"--camera-dropout needs a camera-based --obs, not {args.state_source!r}")
+            raise ValueError(
+                f"--camera-dropout needs a camera-based --obs, not {args.state_source!r}"
+            )
         from slungenv.sensors.measurement import check_windows
 
         src.dropouts = check_windows(args.camera_dropout, "--camera-dropout")

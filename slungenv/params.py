@@ -95,8 +95,18 @@ class SystemParams:
     _J: Any = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        for name in ("m_Q", "arm_length", "thrust_max", "m_L", "cable_length", "payload_radius",
-                     "tag_radius", "g", "frame_radius", "frame_height"):
+        for name in (
+            "m_Q",
+            "arm_length",
+            "thrust_max",
+            "m_L",
+            "cable_length",
+            "payload_radius",
+            "tag_radius",
+            "g",
+            "frame_radius",
+            "frame_height",
+        ):
             _check_positive(name, getattr(self, name))
         for name in ("thrust_min", "yaw_torque_coeff", "motor_tau"):
             _check_finite(name, getattr(self, name))
@@ -116,7 +126,9 @@ class SystemParams:
             object.__setattr__(self, name, _check_vec(name, getattr(self, name), 3))
         q = np.asarray(_check_vec("camera_quat", self.camera_quat, 4))
         if not abs(np.linalg.norm(q) - 1.0) < 1e-6:
-            raise ValueError(f"camera_quat must be a unit quaternion (w, x, y, z), got {self.camera_quat!r}")
+            raise ValueError(
+                f"camera_quat must be a unit quaternion (w, x, y, z), got {self.camera_quat!r}"
+            )
         object.__setattr__(self, "camera_quat", tuple(float(v) for v in q))
         # Inertia: 3 diagonal entries or a full symmetric 3x3.
         try:
@@ -137,7 +149,9 @@ class SystemParams:
             raise ValueError(f"inertia must be positive definite, eigenvalues {eig.tolist()}")
         # Principal moments must satisfy the triangle inequality of a physical rigid body.
         if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
-            raise ValueError(f"inertia violates the triangle inequality, eigenvalues {eig.tolist()}")
+            raise ValueError(
+                f"inertia violates the triangle inequality, eigenvalues {eig.tolist()}"
+            )
         object.__setattr__(self, "inertia", tuple(float(v) for v in inertia))
         J.setflags(write=False)
         object.__setattr__(self, "_J", J)

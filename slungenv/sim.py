@@ -202,8 +202,13 @@ class Simulator:
             raise ValueError(f"nsteps must be an integer >= 1, got {nsteps!r}")
         return int(nsteps)
 
-    def step_motors(self, thrusts: Sequence[float] | np.ndarray, nsteps: int = 1, *,
-                    stop_on_contact: bool = False) -> int:
+    def step_motors(
+        self,
+        thrusts: Sequence[float] | np.ndarray,
+        nsteps: int = 1,
+        *,
+        stop_on_contact: bool = False,
+    ) -> int:
         """Command rotor thrusts [N] (clipped to the limits) and hold them for ``nsteps`` steps.
 
         With ``motor_tau > 0`` the actual thrusts follow the command through the first-order lag.

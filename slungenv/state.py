@@ -80,8 +80,9 @@ class SlungState:
         t: float = 0.0,
     ) -> SlungState:
         """A taut state: the quadrotor sits at ``x_L - l p`` moving at ``v_L - l p_dot``."""
-        s = cls(x_L=x_L, v_L=v_L, p=p, p_dot=p_dot, R=np.eye(3) if R is None else R,
-                Omega=Omega, t=t)
+        s = cls(
+            x_L=x_L, v_L=v_L, p=p, p_dot=p_dot, R=np.eye(3) if R is None else R, Omega=Omega, t=t
+        )
         s.p_dot = s.p_dot - np.dot(s.p_dot, s.p) * s.p  # keep p_dot tangent to S^2
         s.x_Q = s.x_L - params.cable_length * s.p
         s.v_Q = s.v_L - params.cable_length * s.p_dot
@@ -90,8 +91,9 @@ class SlungState:
     def with_quadrotor(self, params: SystemParams) -> SlungState:
         """Fill x_Q, v_Q from the cable if they are missing."""
         if self.x_Q is None or self.v_Q is None:
-            return SlungState.from_payload(params, self.x_L, self.v_L, self.p, self.p_dot,
-                                           self.R, self.Omega, self.t)
+            return SlungState.from_payload(
+                params, self.x_L, self.v_L, self.p, self.p_dot, self.R, self.Omega, self.t
+            )
         return self
 
     @property
@@ -101,10 +103,16 @@ class SlungState:
 
     def copy(self) -> SlungState:
         return SlungState(
-            x_L=self.x_L.copy(), v_L=self.v_L.copy(), p=self.p.copy(), p_dot=self.p_dot.copy(),
-            R=self.R.copy(), Omega=self.Omega.copy(),
+            x_L=self.x_L.copy(),
+            v_L=self.v_L.copy(),
+            p=self.p.copy(),
+            p_dot=self.p_dot.copy(),
+            R=self.R.copy(),
+            Omega=self.Omega.copy(),
             x_Q=None if self.x_Q is None else self.x_Q.copy(),
             v_Q=None if self.v_Q is None else self.v_Q.copy(),
-            tension=self.tension, taut=self.taut, t=self.t,
+            tension=self.tension,
+            taut=self.taut,
+            t=self.t,
             motor_thrusts=None if self.motor_thrusts is None else self.motor_thrusts.copy(),
         )

@@ -30,8 +30,13 @@ def _check_stats(s: dict) -> None:
 @pytest.fixture(scope="module")
 def quick_result(tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp("bench") / "bench.json"
-    proc = subprocess.run([sys.executable, "-m", "slungenv", "bench", "--quick", "--out", str(out)],
-                          capture_output=True, text=True, timeout=600, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-m", "slungenv", "bench", "--quick", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "(a) physics only" in proc.stdout and "targets" in proc.stdout
     return json.loads(Path(out).read_text())
@@ -39,8 +44,17 @@ def quick_result(tmp_path_factory: pytest.TempPathFactory) -> dict:
 
 def test_quick_bench_has_every_key(quick_result: dict) -> None:
     r = quick_result
-    assert set(r) == {"meta", "physics", "single_env", "vector_env", "vector_env_workers",
-                      "expert", "planner", "ekf", "targets"}
+    assert set(r) == {
+        "meta",
+        "physics",
+        "single_env",
+        "vector_env",
+        "vector_env_workers",
+        "expert",
+        "planner",
+        "ekf",
+        "targets",
+    }
     assert r["meta"]["quick"] is True
 
     ph = r["physics"]
@@ -51,7 +65,8 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
     limit_cpu = ph["control_steps_per_cpu_s"]["median"]
     assert ph["substeps"] == 10 and ph["timestep_s"] == 0.001
     assert ph["mj_steps_per_s"]["median"] == pytest.approx(
-        ph["control_steps_per_s"]["median"] * ph["substeps"], rel=1e-12)
+        ph["control_steps_per_s"]["median"] * ph["substeps"], rel=1e-12
+    )
     limit = ph["control_steps_per_s"]["median"]
 
     assert set(r["single_env"]) == {f"{o}/{a}" for o in OBS_MODES for a in ACTION_MODES}
@@ -61,7 +76,8 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
         _check_stats(row["steps_per_cpu_s"])
         assert row["ratio_to_physics"] == pytest.approx(row["steps_per_s"]["median"] / limit)
         assert row["ratio_to_physics_cpu"] == pytest.approx(
-            row["steps_per_cpu_s"]["median"] / limit_cpu)
+            row["steps_per_cpu_s"]["median"] / limit_cpu
+        )
 
     assert set(r["vector_env"]) == {str(n) for n in bench.VECTOR_SIZES}
     assert set(r["vector_env_workers"]) == {str(bench.VECTOR_SIZES[-1])}
@@ -82,7 +98,8 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
     _check_stats(ex["real_time_factor_cpu"])
     assert ex["physics_real_time_factor"] == pytest.approx(limit / ex["control_hz"])
     assert ex["ratio_to_physics"] == pytest.approx(
-        ex["real_time_factor"]["median"] / ex["physics_real_time_factor"])
+        ex["real_time_factor"]["median"] / ex["physics_real_time_factor"]
+    )
 
     assert set(r["planner"]) == {str(m) for m in bench.PLANNER_SEGMENTS}
     for key, row in r["planner"].items():
@@ -125,5 +142,8 @@ def test_benchmark_actions_command_hover(action_mode: str) -> None:
         assert np.abs(mean).max() < 0.01
     else:
         f, rest = sc.wrench(mean) if action_mode == "wrench" else sc.rates(mean)
-        assert f == pytest.approx(hover, rel=0.01) and np.abs(rest).max() < 0.05 * np.abs(
-            sc.M_max if action_mode == "wrench" else sc.rate_max).max()
+        assert (
+            f == pytest.approx(hover, rel=0.01)
+            and np.abs(rest).max()
+            < 0.05 * np.abs(sc.M_max if action_mode == "wrench" else sc.rate_max).max()
+        )

@@ -102,8 +102,12 @@ def test_pixel_to_cable_end_to_end_and_covariance() -> None:
     cm = pixel_to_cable(P, cal, view.pixel, R)
     assert np.allclose(cm.z, L * R.T @ p, atol=1e-9)
     rng = np.random.default_rng(3)
-    zs = np.array([pixel_to_cable(P, cal, view.pixel + cal.pixel_sigma * rng.standard_normal(2), R).z
-                   for _ in range(3000)])
+    zs = np.array(
+        [
+            pixel_to_cable(P, cal, view.pixel + cal.pixel_sigma * rng.standard_normal(2), R).z
+            for _ in range(3000)
+        ]
+    )
     emp = np.cov(zs.T)
     # Compare on the two tangential directions (the radial variance is zero).
     B = np.linalg.svd(cm.z[None, :])[2][1:].T

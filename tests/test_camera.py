@@ -20,8 +20,14 @@ from slungenv.sensors.camera import (
 )
 
 # A deliberately non-ideal calibration: off-centre, sheared, a1 != 0, 5th order, 200 deg.
-SKEWED = CameraCalibration(width=640, height=640, center=(331.0, 305.5), stretch=(1.02, 0.01, -0.015),
-                           poly=(160.0, -0.02, -2.6e-3, 1.0e-6, -1.0e-8, 1.0e-11), fov_deg=200.0)
+SKEWED = CameraCalibration(
+    width=640,
+    height=640,
+    center=(331.0, 305.5),
+    stretch=(1.02, 0.01, -0.015),
+    poly=(160.0, -0.02, -2.6e-3, 1.0e-6, -1.0e-8, 1.0e-11),
+    fov_deg=200.0,
+)
 CALIBRATIONS = {
     "default": DEFAULT_CALIBRATION,
     "skewed": SKEWED,
@@ -58,8 +64,9 @@ def test_project_back_project_round_trip(name: str) -> None:
 @pytest.mark.parametrize("name", list(CALIBRATIONS))
 def test_pixel_grid_round_trip(name: str) -> None:
     cal = CALIBRATIONS[name]
-    u, v = np.meshgrid(np.linspace(-0.499, cal.width - 0.501, 97),
-                       np.linspace(-0.499, cal.height - 0.501, 61))
+    u, v = np.meshgrid(
+        np.linspace(-0.499, cal.width - 0.501, 97), np.linspace(-0.499, cal.height - 0.501, 61)
+    )
     pix = np.stack([u.ravel(), v.ravel()], axis=1)
     pix = pix[cal.in_view(pix)]
     back, ok = cal.project(cal.back_project(pix) * 3.0)
@@ -144,27 +151,61 @@ def test_ray_jacobian_matches_finite_differences() -> None:
     rng = np.random.default_rng(4)
     for cal in CALIBRATIONS.values():
         for _ in range(20):
-            pix = np.array(cal.center) + rng.uniform(-0.6, 0.6, 2) * min(cal.rho_max, cal.height / 2)
+            pix = np.array(cal.center) + rng.uniform(-0.6, 0.6, 2) * min(
+                cal.rho_max, cal.height / 2
+            )
             J = cal.ray_jacobian(pix)
             h = 1e-5
-            num = np.column_stack([(cal.back_project(pix + h * e) - cal.back_project(pix - h * e)) / (2 * h)
-                                   for e in np.eye(2)])
+            num = np.column_stack(
+                [
+                    (cal.back_project(pix + h * e) - cal.back_project(pix - h * e)) / (2 * h)
+                    for e in np.eye(2)
+                ]
+            )
             assert np.allclose(J, num, rtol=0, atol=1e-9)
-        assert np.allclose(cal.ray_jacobian(np.array(cal.center)),
-                           np.column_stack([(cal.back_project(np.array(cal.center) + 1e-5 * e)
-                                             - cal.back_project(np.array(cal.center) - 1e-5 * e)) / 2e-5
-                                            for e in np.eye(2)]), atol=1e-8)
+        assert np.allclose(
+            cal.ray_jacobian(np.array(cal.center)),
+            np.column_stack(
+                [
+                    (
+                        cal.back_project(np.array(cal.center) + 1e-5 * e)
+                        - cal.back_project(np.array(cal.center) - 1e-5 * e)
+                    )
+                    / 2e-5
+                    for e in np.eye(2)
+                ]
+            ),
+            atol=1e-8,
+        )
 
 
-@pytest.mark.parametrize("changes", [
-    {"width": 0}, {"height": 12.5}, {"width": True}, {"center": (900.0, 10.0)}, {"center": (1.0,)},
-    {"stretch": (1.0, 1.0, 1.0)}, {"stretch": (-1.0, 0.0, 0.0)}, {"poly": (-100.0, 0.0, 0.001)},
-    {"poly": (100.0, 0.0, float("nan"))}, {"poly": ()}, {"poly": (100.0, 0.0, 0.01)},
-    {"fov_deg": 0.0}, {"fov_deg": 360.0}, {"rate_hz": 0.0}, {"latency_s": -0.01},
-    {"exposure_offset_s": -1.0}, {"pixel_sigma": -0.1}, {"outlier_prob": 1.0},
-    {"outlier_prob": -0.01}, {"max_incidence_deg": 0.0}, {"max_incidence_deg": 91.0},
-    {"rate_hz": float("inf")},
-])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"width": 0},
+        {"height": 12.5},
+        {"width": True},
+        {"center": (900.0, 10.0)},
+        {"center": (1.0,)},
+        {"stretch": (1.0, 1.0, 1.0)},
+        {"stretch": (-1.0, 0.0, 0.0)},
+        {"poly": (-100.0, 0.0, 0.001)},
+        {"poly": (100.0, 0.0, float("nan"))},
+        {"poly": ()},
+        {"poly": (100.0, 0.0, 0.01)},
+        {"fov_deg": 0.0},
+        {"fov_deg": 360.0},
+        {"rate_hz": 0.0},
+        {"latency_s": -0.01},
+        {"exposure_offset_s": -1.0},
+        {"pixel_sigma": -0.1},
+        {"outlier_prob": 1.0},
+        {"outlier_prob": -0.01},
+        {"max_incidence_deg": 0.0},
+        {"max_incidence_deg": 91.0},
+        {"rate_hz": float("inf")},
+    ],
+)
 def test_invalid_calibration_raises(changes: dict) -> None:
     with pytest.raises(ValueError):
         DEFAULT_CALIBRATION.replace(**changes)
@@ -189,11 +230,14 @@ def test_default_extrinsics_axes() -> None:
     assert np.allclose(R_MC @ R_MC, np.eye(3)) and np.linalg.det(R_BC) == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("camera_tilt, quad_rot", [
-    (0.0, np.eye(3)),
-    (math.radians(25.0), rot_z(0.7) @ rot_x(0.3)),
-    (math.radians(-15.0), rot_y(-0.4) @ rot_z(-2.0)),
-])
+@pytest.mark.parametrize(
+    "camera_tilt, quad_rot",
+    [
+        (0.0, np.eye(3)),
+        (math.radians(25.0), rot_z(0.7) @ rot_x(0.3)),
+        (math.radians(-15.0), rot_y(-0.4) @ rot_z(-2.0)),
+    ],
+)
 def test_mujoco_render_matches_projection(camera_tilt: float, quad_rot: np.ndarray) -> None:
     """Render a red marker with MuJoCo's downward camera; its pixel = our pinhole projection.
 

@@ -18,8 +18,9 @@ from slungenv.state import SlungState
 DET = TagDetector.from_params(DEFAULT_PARAMS)
 
 
-def _coverage(shape: tuple[int, int], center: tuple[float, float], A: np.ndarray, r: float,
-              ss: int = 8) -> np.ndarray:
+def _coverage(
+    shape: tuple[int, int], center: tuple[float, float], A: np.ndarray, r: float, ss: int = 8
+) -> np.ndarray:
     """Anti-aliased coverage (supersampled ss x ss) of the ellipse |A^-1 (x - c)| < r."""
     H, W = shape
     off = (np.arange(ss) + 0.5) / ss - 0.5
@@ -30,8 +31,16 @@ def _coverage(shape: tuple[int, int], center: tuple[float, float], A: np.ndarray
     return inside.reshape(H, ss, W, ss).mean(axis=(1, 3))
 
 
-def _draw(shape: tuple[int, int], center: tuple[float, float], A: np.ndarray, r_out: float,
-          r_in: float, background: np.ndarray, black: float = 20.0, white: float = 235.0) -> np.ndarray:
+def _draw(
+    shape: tuple[int, int],
+    center: tuple[float, float],
+    A: np.ndarray,
+    r_out: float,
+    r_in: float,
+    background: np.ndarray,
+    black: float = 20.0,
+    white: float = 235.0,
+) -> np.ndarray:
     """A tag (black disk r_out, white disk r_in) painted over the background, anti-aliased."""
     c_out = _coverage(shape, center, A, r_out)
     c_in = _coverage(shape, center, A, r_in) if r_in > 0 else 0.0
@@ -87,8 +96,10 @@ def _no_tag_images() -> dict[str, np.ndarray]:
         "flat": bg,
         "cut_by_border": _draw(shape, (4, 60), np.eye(2), 12.0, 6.0, bg),
         # Right area ratio, but the white disk is off-centre by 0.4 outer radii.
-        "offset_hole": (_draw(shape, (80, 60), np.eye(2), 12.0, 0.0, bg)
-                        + 215.0 * _coverage(shape, (84.8, 60), np.eye(2), 6.0)),
+        "offset_hole": (
+            _draw(shape, (80, 60), np.eye(2), 12.0, 0.0, bg)
+            + 215.0 * _coverage(shape, (84.8, 60), np.eye(2), 6.0)
+        ),
     }
 
 
@@ -119,12 +130,22 @@ def test_otsu_separates_two_levels() -> None:
         to_gray(np.full((3, 3), np.nan))
 
 
-@pytest.mark.parametrize("changes", [
-    {"inner_ratio": 1.0}, {"inner_ratio": 0.0}, {"threshold_fractions": (0.0,)},
-    {"min_outer_area": 1.0}, {"max_outer_area_fraction": 0.0}, {"area_ratio_tolerance": 1.0},
-    {"max_center_offset": 0.0}, {"min_axis_ratio": 0.0}, {"fill_tolerance": float("nan")},
-    {"min_contrast": 0.0}, {"inner_ratio": True},
-])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"inner_ratio": 1.0},
+        {"inner_ratio": 0.0},
+        {"threshold_fractions": (0.0,)},
+        {"min_outer_area": 1.0},
+        {"max_outer_area_fraction": 0.0},
+        {"area_ratio_tolerance": 1.0},
+        {"max_center_offset": 0.0},
+        {"min_axis_ratio": 0.0},
+        {"fill_tolerance": float("nan")},
+        {"min_contrast": 0.0},
+        {"inner_ratio": True},
+    ],
+)
 def test_invalid_detector_config_raises(changes: dict) -> None:
     with pytest.raises(ValueError):
         TagDetector(**changes)
@@ -146,7 +167,10 @@ def sim():
 def _tag_top(sim) -> np.ndarray:
     """Centre of the white disk's top face in the world (from the MuJoCo model)."""
     g = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, TAG_INNER_GEOM)
-    return sim.data.geom_xpos[g] + sim.data.geom_xmat[g].reshape(3, 3)[:, 2] * sim.model.geom_size[g][1]
+    return (
+        sim.data.geom_xpos[g]
+        + sim.data.geom_xmat[g].reshape(3, 3)[:, 2] * sim.model.geom_size[g][1]
+    )
 
 
 def test_rendered_tag_matches_geometric_projection(sim) -> None:
@@ -157,7 +181,11 @@ def test_rendered_tag_matches_geometric_projection(sim) -> None:
     for _ in range(12):
         ang, az = rng.uniform(0, math.radians(55)), rng.uniform(0, 2 * np.pi)
         p = np.array([math.sin(ang) * math.cos(az), math.sin(ang) * math.sin(az), -math.cos(ang)])
-        R = rot_z(rng.uniform(-3, 3)) @ rot_x(rng.uniform(-0.4, 0.4)) @ rot_y(rng.uniform(-0.4, 0.4))
+        R = (
+            rot_z(rng.uniform(-3, 3))
+            @ rot_x(rng.uniform(-0.4, 0.4))
+            @ rot_y(rng.uniform(-0.4, 0.4))
+        )
         sim.reset(SlungState.from_payload(DEFAULT_PARAMS, x_L=[0.3, -0.2, 1.0], p=p, R=R))
         s = sim.state
         pix, ok = cal.project(world_to_camera(DEFAULT_PARAMS, s.x_Q, s.R, _tag_top(sim)))

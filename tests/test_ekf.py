@@ -69,8 +69,13 @@ def test_process_jacobian_matches_finite_differences() -> None:
         x = _tangent_state(rng) if k % 2 else rng.normal(size=6)  # on and off the manifold
         F = rng.normal(size=3) * 5
         A = process_jacobian(x, F, P.m_Q, P.l)
-        num = np.column_stack([(process_rhs(x + h * e, F, P.m_Q, P.l) - process_rhs(x - h * e, F, P.m_Q, P.l))
-                               / (2 * h) for e in np.eye(6)])
+        num = np.column_stack(
+            [
+                (process_rhs(x + h * e, F, P.m_Q, P.l) - process_rhs(x - h * e, F, P.m_Q, P.l))
+                / (2 * h)
+                for e in np.eye(6)
+            ]
+        )
         assert np.allclose(A, num, atol=1e-6 * max(1.0, np.abs(num).max()))
 
 
@@ -83,16 +88,29 @@ def test_measurement_jacobian_matches_finite_differences(with_velocity: bool) ->
         R = expm_so3(rng.normal(size=3))
         Om = rng.normal(size=3)
         H = measurement_jacobian(R, Om, P.l, with_velocity)
-        num = np.column_stack([(measurement_model(x + h * e, R, Om, P.l, with_velocity)
-                                - measurement_model(x - h * e, R, Om, P.l, with_velocity)) / (2 * h)
-                               for e in np.eye(6)])
+        num = np.column_stack(
+            [
+                (
+                    measurement_model(x + h * e, R, Om, P.l, with_velocity)
+                    - measurement_model(x - h * e, R, Om, P.l, with_velocity)
+                )
+                / (2 * h)
+                for e in np.eye(6)
+            ]
+        )
         assert np.allclose(H, num, atol=1e-8)
     # The velocity measurement is the time derivative of the position one along a rotation.
     x = _tangent_state(rng)
     R0, Om = expm_so3(rng.normal(size=3)), rng.normal(size=3)
+
     def z_at(t: float) -> np.ndarray:
-        p_t = math.cos(t * np.linalg.norm(x[3:])) * x[:3] + math.sin(t * np.linalg.norm(x[3:])) * x[3:] / np.linalg.norm(x[3:])
-        return measurement_model(np.concatenate([p_t, np.zeros(3)]), R0 @ expm_so3(Om * t), Om, P.l, False)
+        p_t = math.cos(t * np.linalg.norm(x[3:])) * x[:3] + math.sin(t * np.linalg.norm(x[3:])) * x[
+            3:
+        ] / np.linalg.norm(x[3:])
+        return measurement_model(
+            np.concatenate([p_t, np.zeros(3)]), R0 @ expm_so3(Om * t), Om, P.l, False
+        )
+
     zd = (z_at(1e-6) - z_at(-1e-6)) / 2e-6
     assert np.allclose(measurement_model(x, R0, Om, P.l, True)[3:], zd, atol=1e-6)
 
@@ -104,7 +122,9 @@ def test_retraction_and_tangent_space() -> None:
         C = np.zeros((2, 6))
         C[0, :3], C[1, :3], C[1, 3:] = x[:3], x[3:], x[:3]
         Pi = retraction_jacobian(x)
-        num = np.column_stack([(retract(x + 1e-6 * e) - retract(x - 1e-6 * e)) / 2e-6 for e in np.eye(6)])
+        num = np.column_stack(
+            [(retract(x + 1e-6 * e) - retract(x - 1e-6 * e)) / 2e-6 for e in np.eye(6)]
+        )
         assert np.allclose(Pi, num, atol=1e-8)
         assert np.allclose(Pi @ Pi, Pi) and np.allclose(C @ Pi, 0, atol=1e-12)
         B = tangent_basis(x)
@@ -116,8 +136,14 @@ def test_retraction_and_tangent_space() -> None:
 def test_prediction_follows_the_analytic_model() -> None:
     """No noise: 1 s of prediction at 500 Hz tracks rk4_step's truth to 1e-5 (thrust direction
     interpolated between attitude samples), and the state stays on TS^2, P tangent to it."""
-    s = SlungState.from_payload(P, x_L=[0, 0, 1], p=[0.5, 0.0, -math.sqrt(0.75)], p_dot=[0, 0.8, 0],
-                                R=rot_x(0.1), Omega=[0.3, -0.2, 0.5])
+    s = SlungState.from_payload(
+        P,
+        x_L=[0, 0, 1],
+        p=[0.5, 0.0, -math.sqrt(0.75)],
+        p_dot=[0, 0.8, 0],
+        R=rot_x(0.1),
+        Omega=[0.3, -0.2, 0.5],
+    )
     ekf = PayloadEKF(P, EkfNoise(accel_psd=1e-3))
     ekf.predict(0.0, 0.0, s.R, s.Omega)
     ekf.initialize(0.0, s.p, s.p_dot, np.eye(6) * 1e-4)
@@ -143,7 +169,9 @@ def _truth(seed: int) -> Truth:
     rng = np.random.default_rng(seed)
     ang, az = math.radians(rng.uniform(10, 35)), rng.uniform(0, 2 * np.pi)
     p0 = np.array([math.sin(ang) * math.cos(az), math.sin(ang) * math.sin(az), -math.cos(ang)])
-    s = SlungState.from_payload(P, x_L=[0, 0, 1.0], p=p0, p_dot=np.cross(p0, rng.normal(size=3)) * 0.5)
+    s = SlungState.from_payload(
+        P, x_L=[0, 0, 1.0], p=p0, p_dot=np.cross(p0, rng.normal(size=3)) * 0.5
+    )
     ph = rng.uniform(0, 2 * np.pi, 3)
     amp = np.radians(rng.uniform(3, 12, 2))
     w = 15.0  # attitude loop bandwidth [rad/s]
@@ -151,7 +179,9 @@ def _truth(seed: int) -> Truth:
     states, fs = [s], []
     for k in range(int(round(T_RUN / DT))):
         t = k * DT
-        Rd = rot_x(amp[0] * math.sin(2 * np.pi * 0.25 * t + ph[0])) @ rot_y(amp[1] * math.sin(2 * np.pi * 0.35 * t + ph[1]))
+        Rd = rot_x(amp[0] * math.sin(2 * np.pi * 0.25 * t + ph[0])) @ rot_y(
+            amp[1] * math.sin(2 * np.pi * 0.35 * t + ph[1])
+        )
         M = -kR * 0.5 * vee(Rd.T @ s.R - s.R.T @ Rd) - kW * s.Omega
         f = P.hover_thrust * (1 + 0.1 * math.sin(2 * np.pi * 0.3 * t + ph[2])) / max(s.R[2, 2], 0.5)
         s = rk4_step(P, s, f, M, DT)
@@ -175,9 +205,19 @@ class Run:
     est: PayloadEstimator
 
 
-def _run(tr: Truth, seed: int, *, att_sigma: float = math.radians(0.5), gyro_sigma: float = 5e-3,
-         outlier_prob: float = 0.0, latency: float = 0.03, dropout: tuple[float, float] | None = None,
-         noise: EkfNoise | None = None, thrust_scale: float = 1.0, **kwargs: object) -> Run:
+def _run(
+    tr: Truth,
+    seed: int,
+    *,
+    att_sigma: float = math.radians(0.5),
+    gyro_sigma: float = 5e-3,
+    outlier_prob: float = 0.0,
+    latency: float = 0.03,
+    dropout: tuple[float, float] | None = None,
+    noise: EkfNoise | None = None,
+    thrust_scale: float = 1.0,
+    **kwargs: object,
+) -> Run:
     rng = np.random.default_rng(1000 + seed)
     cal = DEFAULT_CALIBRATION.replace(outlier_prob=outlier_prob, latency_s=latency)
     cam = CameraSensor(P, cal, rng=rng)
@@ -185,8 +225,9 @@ def _run(tr: Truth, seed: int, *, att_sigma: float = math.radians(0.5), gyro_sig
         # Matched to the truth: the attitude noise moves the thrust direction by att_sigma per
         # sample, i.e. white noise on p_ddot of PSD (att_sigma f / (m_Q l))^2 dt.
         q = (att_sigma * P.hover_thrust / (P.m_Q * P.l)) ** 2 * DT
-        noise = EkfNoise(accel_psd=q, attitude_sigma=att_sigma, gyro_sigma=gyro_sigma,
-                         position_floor=1e-5)
+        noise = EkfNoise(
+            accel_psd=q, attitude_sigma=att_sigma, gyro_sigma=gyro_sigma, position_floor=1e-5
+        )
     est = PayloadEstimator(P, cal, noise, thrust_tau=0.0, **kwargs)
     rows = []
     for k, s in enumerate(tr.states):
@@ -198,9 +239,15 @@ def _run(tr: Truth, seed: int, *, att_sigma: float = math.radians(0.5), gyro_sig
         f = thrust_scale * (tr.f[k - 1] if k else tr.f[0])
         e = est.step(t, f, R_s, Om_s, s.x_Q, s.v_Q, cam.arrived(t))
         if e.initialized:
-            rows.append((t, e.nees(s.p, s.p_dot), np.linalg.norm(e.x_L - s.x_L),
-                         np.linalg.norm(e.v_L - s.v_L),
-                         np.trace(e.P[:3, :3]) + np.trace(e.P[3:, 3:]) / P.swing_frequency**2))
+            rows.append(
+                (
+                    t,
+                    e.nees(s.p, s.p_dot),
+                    np.linalg.norm(e.x_L - s.x_L),
+                    np.linalg.norm(e.v_L - s.v_L),
+                    np.trace(e.P[:3, :3]) + np.trace(e.P[3:, 3:]) / P.swing_frequency**2,
+                )
+            )
     a = np.array(rows)
     return Run(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], est)
 
@@ -213,7 +260,9 @@ def _rms(runs: list[Run], t0: float = 0.5) -> tuple[float, float]:
 
 def test_truth_is_an_interesting_swing(truths: list[Truth]) -> None:
     angles = [max(s.cable_angle for s in tr.states) for tr in truths]
-    assert max(angles) > math.radians(45) and all(s.tension > 0 for tr in truths for s in tr.states[1:])
+    assert max(angles) > math.radians(45) and all(
+        s.tension > 0 for tr in truths for s in tr.states[1:]
+    )
 
 
 def test_accuracy_and_nees_consistency(truths: list[Truth]) -> None:
@@ -240,9 +289,16 @@ def test_outliers_are_gated(truths: list[Truth]) -> None:
     clean = [_run(tr, i) for i, tr in enumerate(truths[:4])]
     gated = [_run(tr, i, outlier_prob=0.05) for i, tr in enumerate(truths[:4])]
     q = (math.radians(0.5) * P.hover_thrust / (P.m_Q * P.l)) ** 2 * DT
-    ungated_noise = EkfNoise(accel_psd=q, attitude_sigma=math.radians(0.5), gyro_sigma=5e-3,
-                             position_floor=1e-5, gate_probability=1.0)
-    ungated = [_run(tr, i, outlier_prob=0.05, noise=ungated_noise) for i, tr in enumerate(truths[:4])]
+    ungated_noise = EkfNoise(
+        accel_psd=q,
+        attitude_sigma=math.radians(0.5),
+        gyro_sigma=5e-3,
+        position_floor=1e-5,
+        gate_probability=1.0,
+    )
+    ungated = [
+        _run(tr, i, outlier_prob=0.05, noise=ungated_noise) for i, tr in enumerate(truths[:4])
+    ]
     assert sum(r.est.stats.rejected for r in gated) >= 3
     assert _rms(gated)[0] < 1.5 * _rms(clean)[0]
     assert _rms(ungated)[0] > 3 * _rms(gated)[0]
@@ -294,8 +350,10 @@ def test_replayed_late_updates_equal_immediate_updates() -> None:
     f, R, Om = _inputs(n, 4)
     rng = np.random.default_rng(5)
     exposures = list(range(10, n - 40, 9))  # at input samples
-    meas = {k: (rng.normal(size=3) * 0.01 + P.l * R[k].T @ [0.1, 0.0, -0.995], np.eye(3) * 1e-6)
-            for k in exposures}
+    meas = {
+        k: (rng.normal(size=3) * 0.01 + P.l * R[k].T @ [0.1, 0.0, -0.995], np.eye(3) * 1e-6)
+        for k in exposures
+    }
     delay = {k: int(rng.integers(15, 31)) for k in exposures}  # 30-60 ms, so arrivals reorder
     noise = EkfNoise(accel_psd=0.5, gate_probability=1.0)  # synthetic z: no gating here
     now = PayloadEKF(P, noise, latency_compensation=False)
@@ -339,11 +397,21 @@ def test_replay_between_samples_matches_a_split_interval() -> None:
 
 
 # ------------------------------------------------------------------------------- interfaces
-@pytest.mark.parametrize("changes", [
-    {"accel_psd": 0.0}, {"rate_psd": -1.0}, {"attitude_sigma": float("nan")}, {"position_floor": 0.0},
-    {"gate_probability": 0.0}, {"gate_probability": 1.5}, {"history_s": 0.0}, {"max_step_s": -1.0},
-    {"init_pdot_sigma": True}, {"velocity_floor": "big"},
-])
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"accel_psd": 0.0},
+        {"rate_psd": -1.0},
+        {"attitude_sigma": float("nan")},
+        {"position_floor": 0.0},
+        {"gate_probability": 0.0},
+        {"gate_probability": 1.5},
+        {"history_s": 0.0},
+        {"max_step_s": -1.0},
+        {"init_pdot_sigma": True},
+        {"velocity_floor": "big"},
+    ],
+)
 def test_invalid_noise_raises(changes: dict) -> None:
     with pytest.raises(ValueError):
         EkfNoise(**changes)
@@ -375,17 +443,23 @@ def test_ekf_misuse_raises() -> None:
 def test_estimator_outputs_and_start_up() -> None:
     cal = DEFAULT_CALIBRATION
     est = PayloadEstimator(P, cal, thrust_tau=0.0)
-    s = SlungState.from_payload(P, x_L=[1.0, 2.0, 3.0], p=[0.3, 0.0, -math.sqrt(0.91)], R=rot_z(0.5))
+    s = SlungState.from_payload(
+        P, x_L=[1.0, 2.0, 3.0], p=[0.3, 0.0, -math.sqrt(0.91)], R=rot_z(0.5)
+    )
     e = est.step(0.0, P.hover_thrust, s.R, s.Omega, s.x_Q, s.v_Q)
     assert not e.initialized and np.allclose(e.p, [0, 0, -1])
-    cam = CameraSensor(P, cal.replace(outlier_prob=0.0, pixel_sigma=0.0), rng=np.random.default_rng(0))
+    cam = CameraSensor(
+        P, cal.replace(outlier_prob=0.0, pixel_sigma=0.0), rng=np.random.default_rng(0)
+    )
     m = cam.capture_geometry(0.0, s.x_Q, s.R, s.x_L)
     with pytest.raises(ValueError):
         est.step(0.01, P.hover_thrust, s.R, s.Omega, s.x_Q, s.v_Q, [m])  # not arrived yet
     s_now = s
     for _ in range(15):
         s_now = rk4_step(P, s_now, P.hover_thrust, np.zeros(3), DT)
-    e = est.step(0.03, P.hover_thrust, s_now.R, s_now.Omega, s_now.x_Q, s_now.v_Q, cam.arrived(0.03))
+    e = est.step(
+        0.03, P.hover_thrust, s_now.R, s_now.Omega, s_now.x_Q, s_now.v_Q, cam.arrived(0.03)
+    )
     assert e.initialized and e.last_update == 0.0
     # From one noise-free pixel at t = 0 (payload at rest) and 30 ms of prediction.
     assert np.linalg.norm(e.p - s_now.p) < 1e-4 and np.linalg.norm(e.p_dot - s_now.p_dot) < 1e-3
@@ -399,7 +473,9 @@ def test_estimator_restarts_after_consecutive_rejections() -> None:
     payload (released at rest at 30 deg): rejected, then after ``reinit_after`` rejections the
     filter restarts from a detection and tracks the new one."""
     est = PayloadEstimator(P, DEFAULT_CALIBRATION, thrust_tau=0.0, reinit_after=3)
-    cam = CameraSensor(P, DEFAULT_CALIBRATION.replace(outlier_prob=0.0), rng=np.random.default_rng(1))
+    cam = CameraSensor(
+        P, DEFAULT_CALIBRATION.replace(outlier_prob=0.0), rng=np.random.default_rng(1)
+    )
     a = SlungState.from_payload(P, x_L=[0, 0, 1.0])
     b = SlungState.from_payload(P, x_L=[0, 0, 1.0], p=[math.sin(0.5), 0.0, -math.cos(0.5)])
     f = P.hover_thrust
@@ -439,12 +515,16 @@ def test_nees_function_is_chi_square_for_sampled_errors() -> None:
     B = tangent_basis(x)
     C4 = np.diag([1e-3, 2e-3, 5e-2, 1e-2])
     Pm = B @ C4 @ B.T
-    vals = [nees(x, Pm, x + B @ (np.sqrt(np.diag(C4)) * rng.standard_normal(4))) for _ in range(4000)]
+    vals = [
+        nees(x, Pm, x + B @ (np.sqrt(np.diag(C4)) * rng.standard_normal(4))) for _ in range(4000)
+    ]
     assert np.mean(vals) == pytest.approx(4.0, rel=0.05)
 
 
 def test_camera_measurement_type_is_what_the_estimator_takes() -> None:
-    m = CameraMeasurement(t_exposure=0.0, t_arrival=0.03, pixel=np.array([376.0, 240.0]), source="image")
+    m = CameraMeasurement(
+        t_exposure=0.0, t_arrival=0.03, pixel=np.array([376.0, 240.0]), source="image"
+    )
     est = PayloadEstimator(P, DEFAULT_CALIBRATION, thrust_tau=0.0)
     e = est.step(0.03, P.hover_thrust, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3), [m])
     assert e.initialized and e.p[2] < -0.99  # the image centre is straight down
@@ -487,9 +567,15 @@ def _mujoco_flight(seed: int, source: str, T: float) -> tuple[float, float, Payl
             if e.initialized and t >= 0.5:
                 assert s.taut
                 errs.append((np.linalg.norm(e.x_L - s.x_L), np.linalg.norm(e.v_L - s.v_L)))
-            Rd = rot_x(amp[0] * math.sin(2 * np.pi * 0.25 * t + ph[0])) @ rot_y(amp[1] * math.sin(2 * np.pi * 0.35 * t + ph[1]))
+            Rd = rot_x(amp[0] * math.sin(2 * np.pi * 0.25 * t + ph[0])) @ rot_y(
+                amp[1] * math.sin(2 * np.pi * 0.35 * t + ph[1])
+            )
             M = -kR * 0.5 * vee(Rd.T @ s.R - s.R.T @ Rd) - kW * s.Omega
-            f = P.hover_thrust * (1 + 0.1 * math.sin(2 * np.pi * 0.3 * t + ph[2])) / max(s.R[2, 2], 0.5)
+            f = (
+                P.hover_thrust
+                * (1 + 0.1 * math.sin(2 * np.pi * 0.3 * t + ph[2]))
+                / max(s.R[2, 2], 0.5)
+            )
             f_cmd = float(np.sum(sim.step_wrench(f, M, int(round(DT / sim.dt)))))
     a = np.array(errs)
     return float(np.sqrt(np.mean(a[:, 0] ** 2))), float(np.sqrt(np.mean(a[:, 1] ** 2))), est

@@ -41,12 +41,15 @@ def test_mean_ci_matches_the_t_table():
         mean_ci([1.0, float("nan")])
 
 
-@pytest.mark.parametrize(("k", "n", "lo", "hi"), [
-    (9, 10, 0.5958, 0.9821),   # Wilson score interval at z = 1.96, evaluated by hand
-    (0, 10, 0.0, 0.2775),
-    (10, 10, 0.7225, 1.0),
-    (45, 50, 0.7864, 0.9565),
-])
+@pytest.mark.parametrize(
+    ("k", "n", "lo", "hi"),
+    [
+        (9, 10, 0.5958, 0.9821),  # Wilson score interval at z = 1.96, evaluated by hand
+        (0, 10, 0.0, 0.2775),
+        (10, 10, 0.7225, 1.0),
+        (45, 50, 0.7864, 0.9565),
+    ],
+)
 def test_wilson_interval_matches_published_values(k, n, lo, hi):
     got = wilson_ci(k, n)
     assert got["mean"] == k / n
@@ -58,8 +61,9 @@ def test_wilson_interval_matches_published_values(k, n, lo, hi):
 
 # ---------------------------------------------------------------------------- mismatch
 def test_mismatch_randomizes_only_payload_mass_and_cable_length():
-    env = make_env(HOVER, obs_mode="state",
-                   randomization={k: list(v) for k, v in MISMATCH_RANGES.items()})
+    env = make_env(
+        HOVER, obs_mode="state", randomization={k: list(v) for k, v in MISMATCH_RANGES.items()}
+    )
     u = env.unwrapped
     nom = u.nominal_params
     mass, length = [], []
@@ -82,8 +86,16 @@ def test_mismatch_randomizes_only_payload_mass_and_cable_length():
 
 # ---------------------------------------------------------------------------- evaluate
 def test_policies_share_seeded_episodes_and_files_are_consistent(tmp_path):
-    doc = evaluate([(None, "expert"), ("unaware", "quad")], HOVER, {"obs_mode": "state"},
-                   episodes=3, seed=7, mismatch=True, out=tmp_path, progress=False)
+    doc = evaluate(
+        [(None, "expert"), ("unaware", "quad")],
+        HOVER,
+        {"obs_mode": "state"},
+        episodes=3,
+        seed=7,
+        mismatch=True,
+        out=tmp_path,
+        progress=False,
+    )
     rows = doc["episodes"]
     assert [r["policy"] for r in rows] == ["expert"] * 3 + ["unaware"] * 3
     by = {(r["policy"], r["episode"]): r for r in rows}
@@ -102,8 +114,9 @@ def test_policies_share_seeded_episodes_and_files_are_consistent(tmp_path):
     with open(tmp_path / "results.csv") as fh:
         table = list(csv.DictReader(fh))
     assert len(table) == 6
-    assert float(table[4]["payload_rmse_m"]) == pytest.approx(by["unaware", 1]["payload_rmse_m"],
-                                                              rel=1e-5)
+    assert float(table[4]["payload_rmse_m"]) == pytest.approx(
+        by["unaware", 1]["payload_rmse_m"], rel=1e-5
+    )
     assert (tmp_path / "comparison.png").stat().st_size > 5000
 
 
@@ -111,8 +124,14 @@ def test_expert_episode_scores_like_the_flight_loop(tmp_path):
     """The evaluation's expert row equals ``fly`` on the same task (independent loop)."""
     from slungenv.flight import fly
 
-    doc = evaluate([(None, "expert")], HOVER, {"obs_mode": "state", "action_mode": "residual"},
-                   episodes=1, seed=11, progress=False)
+    doc = evaluate(
+        [(None, "expert")],
+        HOVER,
+        {"obs_mode": "state", "action_mode": "residual"},
+        episodes=1,
+        seed=11,
+        progress=False,
+    )
     row = doc["episodes"][0]
     env = make_env(HOVER, obs_mode="state")
     env.reset(seed=11)
@@ -147,10 +166,29 @@ def test_evaluate_cli_on_a_committed_checkpoint_writes_the_files(tmp_path):
     from slungenv.cli import main
 
     ckpt = CHECKPOINTS / "sac_hover"
-    rc = main(["evaluate", "--policy", "expert", "--policy", f"SAC={ckpt}", "--env", HOVER,
-               "--env-kwargs", "obs_mode=state", "render_size=[96,72]", "--episodes", "1",
-               "--seed", "3",
-               "--out", str(tmp_path), "--videos", "1", "--no-progress"])
+    rc = main(
+        [
+            "evaluate",
+            "--policy",
+            "expert",
+            "--policy",
+            f"SAC={ckpt}",
+            "--env",
+            HOVER,
+            "--env-kwargs",
+            "obs_mode=state",
+            "render_size=[96,72]",
+            "--episodes",
+            "1",
+            "--seed",
+            "3",
+            "--out",
+            str(tmp_path),
+            "--videos",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     doc = json.loads((tmp_path / "results.json").read_text())
     assert set(doc["summary"]) == {"expert", "SAC"}

@@ -48,8 +48,7 @@ def flights(swing):
     return {
         "truth": fly(swing, progress=False),
         "ekf": fly(swing, state_source="ekf", seed=0, progress=False),
-        "no_lc": fly(swing, state_source="ekf", seed=0, latency_compensation=False,
-                     progress=False),
+        "no_lc": fly(swing, state_source="ekf", seed=0, latency_compensation=False, progress=False),
     }
 
 
@@ -90,8 +89,11 @@ def test_sensing_runs_at_the_sensor_rates_not_the_control_rate(flights):
     the controller runs at 100 Hz; without the hook (a loop calling the source at its ticks only)
     the samples are the ticks."""
     src = EstimatorSource()
-    fly(replace(make_task("hover", cable_angle_deg=20.0), duration=0.3), state_source=src,
-        progress=False)
+    fly(
+        replace(make_task("hover", cable_angle_deg=20.0), duration=0.3),
+        state_source=src,
+        progress=False,
+    )
     steps = np.diff([n.t for n in src.estimator.ekf._nodes])
     assert np.allclose(steps, 1.0 / src.imu.noise.rate_hz, atol=1e-9)
     # Camera exposures at k / 30 s rounded up to the 1 ms physics step, not to the 10 ms tick.
@@ -106,7 +108,8 @@ def test_sensing_runs_at_the_sensor_rates_not_the_control_rate(flights):
     fly(task, state_source=tick, progress=False)
     assert np.allclose(np.diff([n.t for n in tick.estimator.ekf._nodes]), 0.01, atol=1e-9)
     assert [m.t for m in tick.estimator.ekf._meas] == pytest.approx(
-        [0.04, 0.07, 0.1, 0.14, 0.17, 0.2, 0.24])
+        [0.04, 0.07, 0.1, 0.14, 0.17, 0.2, 0.24]
+    )
 
 
 def test_reproducible_from_the_seed():
@@ -141,9 +144,7 @@ def test_dropout_recovery_in_closed_loop(swing):
     assert np.all(np.diff(e) > -1e-3 * e[0]) and e[-1] > 1.25 * e[0]
     assert np.all(np.isfinite(log["x_L_est"][during]))
     assert np.all(log["est_update_age"][during] > 0.0)
-    rel = np.linalg.norm(
-        (log["x_L_est"] - log["x_Q_est"]) - (log["x_L"] - log["x_Q"]), axis=1
-    )
+    rel = np.linalg.norm((log["x_L_est"] - log["x_Q_est"]) - (log["x_L"] - log["x_Q"]), axis=1)
     nominal = m["est_pos_rmse_m"]
     reacq = t1 + lat  # the first detection after the window arrives then
     after = (t >= reacq + 0.5) & (t < reacq + 1.0)
@@ -173,11 +174,16 @@ def test_attitude_error_matches_its_model(gain):
     from slungenv.geometry import logm_so3, quat_to_rotmat
 
     src = EstimatorSource(attitude_gain=gain)
-    res = fly(replace(make_task("hover", cable_angle_deg=30.0), duration=3.0), state_source=src,
-              seed=2, progress=False)
+    res = fly(
+        replace(make_task("hover", cable_angle_deg=30.0), duration=3.0),
+        state_source=src,
+        seed=2,
+        progress=False,
+    )
     log = res.log
-    e = np.array([logm_so3(quat_to_rotmat(q).T @ R) for q, R in zip(log["quat"], log["R_est"],
-                                                                     strict=True)])[50:]
+    e = np.array(
+        [logm_so3(quat_to_rotmat(q).T @ R) for q, R in zip(log["quat"], log["R_est"], strict=True)]
+    )[50:]
     sigma = src.attitude_sigma()
     assert sigma == pytest.approx(math.radians(0.2) if gain == 1.0 else 5.6e-4, rel=0.05)
     # Filtered errors are correlated over ~0.1 s: a loose bound on the sample std.
@@ -255,8 +261,10 @@ def test_detector_on_swing_frames_is_within_a_pixel(flights):
         errors = []
         for k in ticks:
             img = frame(k)
-            top = sim.data.geom_xpos[gi] + sim.data.geom_xmat[gi].reshape(3, 3)[:, 2] * \
-                sim.model.geom_size[gi][1]
+            top = (
+                sim.data.geom_xpos[gi]
+                + sim.data.geom_xmat[gi].reshape(3, 3)[:, 2] * sim.model.geom_size[gi][1]
+            )
             pix, ok = cal.project(world_to_camera(P, log["x_Q"][k], sim.state.R, top))
             assert ok
             d = det.detect(img)
@@ -293,8 +301,19 @@ def test_cli_obs_ekf_writes_the_estimation_outputs(tmp_path, capsys):
     wp = tmp_path / "wp.json"
     wp.write_text(json.dumps({"waypoints": [[0, 0, 1.5], [0.6, 0, 1.5]], "durations": [1.2]}))
     out = tmp_path / "ekf"
-    argv = ["fly", "--task", "waypoints", "--waypoints", str(wp), "--obs", "ekf", "--out", str(out),
-            "--camera-dropout", "0.5:0.7"]
+    argv = [
+        "fly",
+        "--task",
+        "waypoints",
+        "--waypoints",
+        str(wp),
+        "--obs",
+        "ekf",
+        "--out",
+        str(out),
+        "--camera-dropout",
+        "0.5:0.7",
+    ]
     assert main(argv) == 0
     doc = json.loads((out / "metrics.json").read_text())
     assert EST_KEYS <= set(doc) and doc["state_source"] == "ekf"

@@ -35,8 +35,10 @@ def test_imu_white_noise_matches_density() -> None:
     imu.reset()
     a = np.array([imu.measure(k * noise.dt, np.zeros(3), np.zeros(3)).accel for k in range(n)])
     # Sample variance of 3n normal draws: chi-square bounds (99.9 %).
-    for x, sigma in ((g, noise.gyro_noise_density * math.sqrt(noise.rate_hz)),
-                     (a, noise.accel_noise_density * math.sqrt(noise.rate_hz))):
+    for x, sigma in (
+        (g, noise.gyro_noise_density * math.sqrt(noise.rate_hz)),
+        (a, noise.accel_noise_density * math.sqrt(noise.rate_hz)),
+    ):
         dof = x.size
         lo, hi = chi2.ppf([0.0005, 0.9995], dof) / dof
         assert lo < np.mean(x**2) / sigma**2 < hi
@@ -67,8 +69,14 @@ def test_imu_truth_at_rest_and_against_finite_differences() -> None:
     # A moving, rotating vehicle with the IMU off the centre of mass: the accelerometer equals
     # R^T (second difference of the IMU site position + g e3).
     params = P.replace(imu_pos=(0.05, -0.03, 0.02))
-    s = SlungState.from_payload(params, x_L=[0, 0, 1.0], p=[0.3, 0.0, -math.sqrt(1 - 0.09)],
-                                p_dot=[0.0, 0.4, 0.0], R=rot_x(0.2) @ rot_z(0.5), Omega=[0.5, -0.3, 1.0])
+    s = SlungState.from_payload(
+        params,
+        x_L=[0, 0, 1.0],
+        p=[0.3, 0.0, -math.sqrt(1 - 0.09)],
+        p_dot=[0.0, 0.4, 0.0],
+        R=rot_x(0.2) @ rot_z(0.5),
+        Omega=[0.5, -0.3, 1.0],
+    )
     f, M = 7.0, np.array([0.002, -0.001, 0.0005])
     h = 1e-3
     r = np.asarray(params.imu_pos)
@@ -84,8 +92,12 @@ def test_imu_schedule_and_validation() -> None:
     imu = Imu(ImuNoise(rate_hz=500.0), rng=np.random.default_rng(2))
     ticks = [k * 1e-3 for k in range(1000)]
     assert sum(imu.due(t) for t in ticks) == 500
-    for bad in ({"rate_hz": 0.0}, {"gyro_noise_density": -1.0}, {"accel_bias_init": float("nan")},
-                {"accel_noise_density": True}):
+    for bad in (
+        {"rate_hz": 0.0},
+        {"gyro_noise_density": -1.0},
+        {"accel_bias_init": float("nan")},
+        {"accel_noise_density": True},
+    ):
         with pytest.raises(ValueError):
             ImuNoise(**bad)
     with pytest.raises(TypeError):
@@ -115,8 +127,9 @@ def test_pose_noise_statistics_and_yaw() -> None:
 
 # --------------------------------------------------------------------------------- camera
 def _hover(p: np.ndarray | None = None, R: np.ndarray | None = None) -> SlungState:
-    return SlungState.from_payload(P, x_L=[0, 0, 1.0], p=[0, 0, -1.0] if p is None else p,
-                                   R=np.eye(3) if R is None else R)
+    return SlungState.from_payload(
+        P, x_L=[0, 0, 1.0], p=[0, 0, -1.0] if p is None else p, R=np.eye(3) if R is None else R
+    )
 
 
 def test_camera_schedule_latency_and_arrival() -> None:
@@ -176,8 +189,10 @@ def test_camera_dropouts() -> None:
     assert view_tag(P, cal, s.x_Q, s.R, x_tag, n_tag).reason == "incidence"
     assert view_tag(P, cal.replace(max_incidence_deg=85.0), s.x_Q, s.R, x_tag, n_tag).visible
     # A tilted payload whose tag faces away from the camera.
-    assert view_tag(P, cal, *_hover_pose(), *tag_center_world(P, [0, 0, 1.0], rot_x(math.pi))).reason \
+    assert (
+        view_tag(P, cal, *_hover_pose(), *tag_center_world(P, [0, 0, 1.0], rot_x(math.pi))).reason
         == "facing_away"
+    )
     # A narrow pinhole (half-FOV 25.9 deg horizontally, 31.2 deg to the corners): at 27 deg along
     # the image rows (cable at 24 deg) the tag is inside the field of view but off the sensor.
     pin = CameraCalibration.pinhole(320, 240, 40.0)
@@ -217,7 +232,9 @@ def test_image_path_uses_the_detector() -> None:
     cam = CameraSensor(P, cal, rng=np.random.default_rng(7))
     img = _u8(_draw((120, 160), (70.4, 50.7), np.eye(2), 9.0, 4.5, np.full((120, 160), 140.0)))
     m = cam.capture_image(0.1, img)
-    assert m is not None and m.source == "image" and m.t_arrival == pytest.approx(0.1 + cal.latency_s)
+    assert (
+        m is not None and m.source == "image" and m.t_arrival == pytest.approx(0.1 + cal.latency_s)
+    )
     assert np.linalg.norm(m.pixel - [70.4, 50.7]) < 0.1
     assert cam.capture_image(0.2, np.full((120, 160), 140, dtype=np.uint8)) is None
     assert cam.stats.dropped == {"not_detected": 1}

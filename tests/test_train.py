@@ -35,32 +35,62 @@ SHORT = {"obs_mode": "state", "max_episode_steps": 100}
 # Tiny, fast settings per algorithm (the YAML defaults are for real runs).
 SMOKE = {
     "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 2, "policy_kwargs": {"net_arch": [16]}},
-    "sac": {"learning_starts": 100, "batch_size": 32, "buffer_size": 2000,
-            "policy_kwargs": {"net_arch": [16]}},
-    "td3": {"learning_starts": 100, "batch_size": 32, "buffer_size": 2000,
-            "policy_kwargs": {"net_arch": [16]}},
+    "sac": {
+        "learning_starts": 100,
+        "batch_size": 32,
+        "buffer_size": 2000,
+        "policy_kwargs": {"net_arch": [16]},
+    },
+    "td3": {
+        "learning_starts": 100,
+        "batch_size": 32,
+        "buffer_size": 2000,
+        "policy_kwargs": {"net_arch": [16]},
+    },
 }
 
 
-def smoke_config(tmp_path: Path, algo: str, mode: str = "motors", timesteps: int = 300,
-                 **kw) -> TrainConfig:
+def smoke_config(
+    tmp_path: Path, algo: str, mode: str = "motors", timesteps: int = 300, **kw
+) -> TrainConfig:
     residual = mode == "residual"
     env_kw = dict(SHORT)
     if not residual:
         env_kw["action_mode"] = mode
-    trainer = {"n_envs": 1, "vec_env": "dummy", "eval_freq": 0, "progress_bar": False,
-               "threads": 1, **kw}
-    return build_config(algo, HOVER, str(tmp_path / f"{algo}_{mode}"), timesteps=timesteps,
-                        seed=3, residual=residual, env_kwargs=env_kw,
-                        hyperparams=SMOKE[algo], **trainer)
+    trainer = {
+        "n_envs": 1,
+        "vec_env": "dummy",
+        "eval_freq": 0,
+        "progress_bar": False,
+        "threads": 1,
+        **kw,
+    }
+    return build_config(
+        algo,
+        HOVER,
+        str(tmp_path / f"{algo}_{mode}"),
+        timesteps=timesteps,
+        seed=3,
+        residual=residual,
+        env_kwargs=env_kw,
+        hyperparams=SMOKE[algo],
+        **trainer,
+    )
 
 
 # ---------------------------------------------------------------------------- config
 def test_parse_overrides_nests_dotted_keys_and_reads_yaml_values():
-    got = parse_overrides(["a=3", "b.c=1e-3", "b.d=[64, 64]", "e=true", "f=state",
-                           "g={x: 1}", "h=lin_3e-4"])
-    assert got == {"a": 3, "b": {"c": 1e-3, "d": [64, 64]}, "e": True, "f": "state",
-                   "g": {"x": 1}, "h": "lin_3e-4"}
+    got = parse_overrides(
+        ["a=3", "b.c=1e-3", "b.d=[64, 64]", "e=true", "f=state", "g={x: 1}", "h=lin_3e-4"]
+    )
+    assert got == {
+        "a": 3,
+        "b": {"c": 1e-3, "d": [64, 64]},
+        "e": True,
+        "f": "state",
+        "g": {"x": 1},
+        "h": "lin_3e-4",
+    }
     assert isinstance(parse_value("1e-3"), float) and parse_value("7") == 7
     for bad in (["novalue"], ["=3"], ["a..b=1"]):
         with pytest.raises(ValueError):
@@ -71,15 +101,24 @@ def test_parse_overrides_nests_dotted_keys_and_reads_yaml_values():
 
 def test_hyperparams_entry_by_env_id_residual_block_and_default(tmp_path):
     f = tmp_path / "sac.yml"
-    f.write_text(yaml.safe_dump({
-        "default": {"learning_rate": 1.0e-3},
-        "my/Env-v0": {"learning_rate": 3.0e-4, "batch_size": 64,
-                      "residual": {"learning_rate": 1.0e-4, "residual_log_std": -4.0}},
-    }))
-    assert load_hyperparams("sac", "my/Env-v0", path=f) == {"learning_rate": 3e-4,
-                                                             "batch_size": 64}
+    f.write_text(
+        yaml.safe_dump(
+            {
+                "default": {"learning_rate": 1.0e-3},
+                "my/Env-v0": {
+                    "learning_rate": 3.0e-4,
+                    "batch_size": 64,
+                    "residual": {"learning_rate": 1.0e-4, "residual_log_std": -4.0},
+                },
+            }
+        )
+    )
+    assert load_hyperparams("sac", "my/Env-v0", path=f) == {"learning_rate": 3e-4, "batch_size": 64}
     assert load_hyperparams("sac", "my/Env-v0", residual=True, path=f) == {
-        "learning_rate": 1e-4, "batch_size": 64, "residual_log_std": -4.0}
+        "learning_rate": 1e-4,
+        "batch_size": 64,
+        "residual_log_std": -4.0,
+    }
     assert load_hyperparams("sac", "other/Env-v0", path=f) == {"learning_rate": 1e-3}
     f.write_text(yaml.safe_dump({"my/Env-v0": {}}))
     with pytest.raises(ValueError, match="no entry for 'other/Env-v0'"):
@@ -89,8 +128,12 @@ def test_hyperparams_entry_by_env_id_residual_block_and_default(tmp_path):
 
 
 def test_packaged_yaml_has_every_published_entry():
-    for algo, env in (("ppo", HOVER), ("sac", HOVER), ("ppo", "slungenv/Waypoints-v0"),
-                      ("sac", "slungenv/Waypoints-v0")):
+    for algo, env in (
+        ("ppo", HOVER),
+        ("sac", HOVER),
+        ("ppo", "slungenv/Waypoints-v0"),
+        ("sac", "slungenv/Waypoints-v0"),
+    ):
         cfg = build_config(algo, env, "unused")
         assert cfg.timesteps >= 1000 and cfg.env_kwargs.get("obs_mode") in ("state", "ekf")
     res = build_config("sac", "slungenv/Waypoints-v0", "unused", residual=True)
@@ -101,19 +144,39 @@ def test_config_validation_names_the_bad_value():
     with pytest.raises(ValueError, match="timesteps"):
         TrainConfig(algo="sac", env_id=HOVER, out="x", timesteps=0)
     with pytest.raises(ValueError, match="action_mode='motors'"):
-        TrainConfig(algo="sac", env_id=HOVER, out="x", timesteps=10, residual=True,
-                    env_kwargs={"action_mode": "motors"})
+        TrainConfig(
+            algo="sac",
+            env_id=HOVER,
+            out="x",
+            timesteps=10,
+            residual=True,
+            env_kwargs={"action_mode": "motors"},
+        )
     with pytest.raises(ValueError, match="vec_env"):
         TrainConfig(algo="sac", env_id=HOVER, out="x", timesteps=10, vec_env="ray")
     with pytest.raises(ValueError, match="unknown config keys"):
-        TrainConfig.from_dict({"algo": "sac", "env_id": HOVER, "out": "x", "timesteps": 1,
-                               "bogus": 1})
+        TrainConfig.from_dict(
+            {"algo": "sac", "env_id": HOVER, "out": "x", "timesteps": 1, "bogus": 1}
+        )
 
 
 def test_cli_rejects_unknown_hyperparameter_before_writing(tmp_path, capsys):
     out = tmp_path / "run"
-    rc = train_main(["--algo", "ppo", "--env", HOVER, "--timesteps", "10", "--out", str(out),
-                     "--hyperparams", "bogus=1", "--no-progress"])
+    rc = train_main(
+        [
+            "--algo",
+            "ppo",
+            "--env",
+            HOVER,
+            "--timesteps",
+            "10",
+            "--out",
+            str(out),
+            "--hyperparams",
+            "bogus=1",
+            "--no-progress",
+        ]
+    )
     assert rc == 2 and "bogus" in capsys.readouterr().err
     assert not out.exists()
 
@@ -126,8 +189,14 @@ def test_smoke_run_per_algorithm_and_action_mode(tmp_path, algo, mode):
     summary = train(cfg)
     out = Path(cfg.out)
     assert summary["timesteps"] >= 200 and not summary["interrupted"]
-    for name in ("model.zip", "config.yml", "summary.json", "checkpoints/last.zip",
-                 "monitor/0.monitor.csv", "logs/progress.csv"):
+    for name in (
+        "model.zip",
+        "config.yml",
+        "summary.json",
+        "checkpoints/last.zip",
+        "monitor/0.monitor.csv",
+        "logs/progress.csv",
+    ):
         assert (out / name).is_file(), name
     assert read_config(out) == cfg  # the saved config is the whole configuration
     pol = SB3Policy.load(out)
@@ -138,19 +207,34 @@ def test_smoke_run_per_algorithm_and_action_mode(tmp_path, algo, mode):
 
 
 def test_subproc_vec_env_with_normalization_and_periodic_evaluation(tmp_path):
-    cfg = build_config("ppo", HOVER, str(tmp_path / "ppo"), timesteps=256, seed=1,
-                       env_kwargs={**SHORT, "action_mode": "ctbr"},
-                       hyperparams={**SMOKE["ppo"], "normalize": True}, n_envs=2,
-                       vec_env="subproc", eval_freq=128, eval_episodes=1, checkpoint_freq=128,
-                       progress_bar=False)
+    cfg = build_config(
+        "ppo",
+        HOVER,
+        str(tmp_path / "ppo"),
+        timesteps=256,
+        seed=1,
+        env_kwargs={**SHORT, "action_mode": "ctbr"},
+        hyperparams={**SMOKE["ppo"], "normalize": True},
+        n_envs=2,
+        vec_env="subproc",
+        eval_freq=128,
+        eval_episodes=1,
+        checkpoint_freq=128,
+        progress_bar=False,
+    )
     train(cfg)
     out = Path(cfg.out)
     with np.load(out / "eval" / "evaluations.npz") as d:
         assert list(d["timesteps"]) == [0, 128, 256]  # a first evaluation before training
         assert d["results"].shape == (3, 1)
-    for name in ("best_model.zip", "best_model_vecnormalize.pkl", "model_vecnormalize.pkl",
-                 "monitor/1.monitor.csv", "checkpoints/last_vecnormalize.pkl",
-                 "checkpoints/model_128_steps.zip"):
+    for name in (
+        "best_model.zip",
+        "best_model_vecnormalize.pkl",
+        "model_vecnormalize.pkl",
+        "monitor/1.monitor.csv",
+        "checkpoints/last_vecnormalize.pkl",
+        "checkpoints/model_128_steps.zip",
+    ):
         assert (out / name).is_file(), name
     assert any(p.name.startswith("events.out.tfevents") for p in (out / "logs").iterdir())
 
@@ -214,8 +298,9 @@ def test_residual_policy_starts_as_the_expert(tmp_path, algo):
     a, _ = model.predict(obs.astype(np.float32), deterministic=True)
     np.testing.assert_array_equal(a, np.zeros_like(a))
     if algo != "td3":  # TD3 explores with external noise, not a policy std
-        samples = np.stack([model.predict(obs[:1].astype(np.float32), deterministic=False)[0]
-                            for _ in range(400)])
+        samples = np.stack(
+            [model.predict(obs[:1].astype(np.float32), deterministic=False)[0] for _ in range(400)]
+        )
         # SAC squashes with tanh, which at std 0.05 changes the spread by < 0.3 %.
         np.testing.assert_allclose(samples.std(axis=0).ravel(), np.exp(-3.0), rtol=0.15)
         np.testing.assert_allclose(samples.mean(axis=0).ravel(), 0.0, atol=0.015)
@@ -244,12 +329,12 @@ def test_residual_training_env_at_zero_action_flies_exactly_like_the_expert():
 
 # ---------------------------------------------------------------------------- resume
 def test_resume_continues_steps_evaluations_and_replay_buffer(tmp_path):
-    cfg = smoke_config(tmp_path, "sac", "ctbr", timesteps=300, eval_freq=150, eval_episodes=1,
-                       checkpoint_freq=150)
+    cfg = smoke_config(
+        tmp_path, "sac", "ctbr", timesteps=300, eval_freq=150, eval_episodes=1, checkpoint_freq=150
+    )
     train(cfg)
     out = Path(cfg.out)
-    assert train_main(["--resume", "--out", str(out), "--timesteps", "450",
-                       "--no-progress"]) == 0
+    assert train_main(["--resume", "--out", str(out), "--timesteps", "450", "--no-progress"]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["timesteps"] == 450
     assert [(g["from_step"], g["to_step"]) for g in s["segments"]] == [(0, 300), (300, 450)]
@@ -270,8 +355,9 @@ def test_publish_keeps_the_policy_and_drops_optimizer_state(tmp_path):
 
     from train.publish import publish
 
-    cfg = smoke_config(tmp_path, "sac", "ctbr", timesteps=300, eval_freq=150, eval_episodes=1,
-                       normalize={})
+    cfg = smoke_config(
+        tmp_path, "sac", "ctbr", timesteps=300, eval_freq=150, eval_episodes=1, normalize={}
+    )
     train(cfg)
     run = Path(cfg.out)
     info = publish(run, tmp_path / "pub")
@@ -286,8 +372,9 @@ def test_publish_keeps_the_policy_and_drops_optimizer_state(tmp_path):
     want, _ = best.predict(vn.normalize_obs(raw), deterministic=True)
     got, _ = SB3Policy.load(tmp_path / "pub").predict(raw)
     np.testing.assert_array_equal(got, want)
-    assert (tmp_path / "pub" / "model.zip").stat().st_size < \
-        0.8 * (run / "best_model.zip").stat().st_size
+    assert (tmp_path / "pub" / "model.zip").stat().st_size < 0.8 * (
+        run / "best_model.zip"
+    ).stat().st_size
     pub_cfg = yaml.safe_load((tmp_path / "pub" / "config.yml").read_text())
     assert pub_cfg["published"]["model"] == "best_model.zip"
     assert (tmp_path / "pub" / "eval" / "evaluations.npz").is_file()

@@ -22,8 +22,7 @@ ENV_ID = "slungenv/Hover-v0"
 LIMIT = 80  # short episodes (0.8 s), so the runs cross several autoresets
 
 
-def _actions(rng: np.random.Generator, n_steps: int, n_envs: int, action_mode: str
-             ) -> np.ndarray:
+def _actions(rng: np.random.Generator, n_steps: int, n_envs: int, action_mode: str) -> np.ndarray:
     """Near-hover actions; world 0 cuts the thrust, so it hits the floor (termination) early."""
     base = {"motors": 0.1, "wrench": 0.1, "ctbr": 0.1, "residual": 0.0}[action_mode]
     a = base + 0.1 * rng.standard_normal((n_steps, n_envs, 4))
@@ -57,8 +56,13 @@ def _single_run(kw: dict, seed: int, acts: np.ndarray) -> list[tuple]:
 
 @pytest.mark.parametrize(
     ("obs_mode", "action_mode", "randomize"),
-    [("ekf", "motors", False), ("state", "ctbr", False), ("ekf", "residual", False),
-     ("state", "wrench", True), ("ekf", "motors", True)],
+    [
+        ("ekf", "motors", False),
+        ("state", "ctbr", False),
+        ("ekf", "residual", False),
+        ("state", "wrench", True),
+        ("ekf", "motors", True),
+    ],
 )
 def test_matches_single_env_bitwise(obs_mode: str, action_mode: str, randomize: bool) -> None:
     kw = dict(obs_mode=obs_mode, action_mode=action_mode, randomize=randomize)
@@ -90,8 +94,7 @@ def test_matches_sync_vector_env() -> None:
     kw = dict(obs_mode="ekf", action_mode="motors")
     n, steps = 4, 170
     acts = _actions(np.random.default_rng(2), steps, n, "motors")
-    ref = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="sync", max_episode_steps=LIMIT,
-                       **kw)
+    ref = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="sync", max_episode_steps=LIMIT, **kw)
     venv = _make_vec(n, max_episode_steps=LIMIT, **kw)
     o1, i1 = ref.reset(seed=3)
     o2, i2 = venv.reset(seed=3)
@@ -136,8 +139,9 @@ def test_next_step_autoreset_ignores_the_action_and_resets() -> None:
 
 
 def test_same_step_autoreset_gives_final_obs_and_reset_obs() -> None:
-    venv = _make_vec(2, obs_mode="state", max_episode_steps=4,
-                     autoreset_mode=AutoresetMode.SAME_STEP)
+    venv = _make_vec(
+        2, obs_mode="state", max_episode_steps=4, autoreset_mode=AutoresetMode.SAME_STEP
+    )
     single = gym.make(ENV_ID, obs_mode="state", max_episode_steps=4)
     venv.reset(seed=1)
     single.reset(seed=1)
@@ -155,8 +159,9 @@ def test_same_step_autoreset_gives_final_obs_and_reset_obs() -> None:
 
 
 def test_disabled_autoreset_needs_reset_mask() -> None:
-    venv = _make_vec(2, obs_mode="state", max_episode_steps=3,
-                     autoreset_mode=AutoresetMode.DISABLED)
+    venv = _make_vec(
+        2, obs_mode="state", max_episode_steps=3, autoreset_mode=AutoresetMode.DISABLED
+    )
     venv.reset(seed=0)
     a = np.zeros((2, 4), dtype=np.float32)
     for _ in range(3):
@@ -263,8 +268,9 @@ def test_sb3_adapter() -> None:
     with pytest.raises(ValueError, match="same-step"):
         SB3VecEnv(_make_vec(2, obs_mode="state"))
     venv = SB3VecEnv.make(ENV_ID, 2, obs_mode="state", max_episode_steps=4)
-    ref = _make_vec(2, obs_mode="state", max_episode_steps=4,
-                    autoreset_mode=AutoresetMode.SAME_STEP)
+    ref = _make_vec(
+        2, obs_mode="state", max_episode_steps=4, autoreset_mode=AutoresetMode.SAME_STEP
+    )
     venv.seed(9)
     obs = venv.reset()
     robs, _ = ref.reset(seed=9)

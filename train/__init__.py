@@ -10,5 +10,12 @@ evaluations, checkpoints, logs, ``config.yml``). Trained models load as policies
 from train.config import ALGOS, TrainConfig, build_config, load_hyperparams, parse_overrides
 from train.trainer import read_config, train
 
-__all__ = ["ALGOS", "TrainConfig", "build_config", "load_hyperparams", "parse_overrides",
-           "read_config", "train"]
+__all__ = [
+    "ALGOS",
+    "TrainConfig",
+    "build_config",
+    "load_hyperparams",
+    "parse_overrides",
+    "read_config",
+    "train",
+]

@@ -23,26 +23,48 @@ from train.trainer import read_config, train
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m train", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m train",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--algo", choices=ALGOS, help="algorithm (required unless --resume)")
     p.add_argument("--env", dest="env_id", help="Gymnasium env id (required unless --resume)")
-    p.add_argument("--residual", action="store_true",
-                   help="learn a correction to the expert (action_mode=residual)")
-    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="arguments of gym.make, e.g. obs_mode=state randomize=true")
-    p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="override YAML entry keys, e.g. learning_rate=1e-3 n_envs=1")
+    p.add_argument(
+        "--residual",
+        action="store_true",
+        help="learn a correction to the expert (action_mode=residual)",
+    )
+    p.add_argument(
+        "--env-kwargs",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="arguments of gym.make, e.g. obs_mode=state randomize=true",
+    )
+    p.add_argument(
+        "--hyperparams",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override YAML entry keys, e.g. learning_rate=1e-3 n_envs=1",
+    )
     p.add_argument("--hyperparams-file", help="YAML file instead of train/hyperparams/<algo>.yml")
     p.add_argument("--timesteps", type=int, help="total env steps (default: the entry's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="run directory, e.g. runs/sac_hover")
-    p.add_argument("--resume", action="store_true",
-                   help="continue the run in --out from its last checkpoint (its config.yml "
-                        "is used; only --timesteps, --threads and --no-progress apply)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last checkpoint (its config.yml "
+        "is used; only --timesteps, --threads and --no-progress apply)",
+    )
     p.add_argument("--n-envs", type=int, help="parallel envs (default: the entry's)")
-    p.add_argument("--vec-env", choices=("subproc", "dummy"),
-                   help="SubprocVecEnv (one process per env, default) or DummyVecEnv")
+    p.add_argument(
+        "--vec-env",
+        choices=("subproc", "dummy"),
+        help="SubprocVecEnv (one process per env, default) or DummyVecEnv",
+    )
     p.add_argument("--eval-freq", type=int, help="env steps between evaluations (0: none)")
     p.add_argument("--eval-episodes", type=int, help="episodes per evaluation")
     p.add_argument("--checkpoint-freq", type=int, help="env steps between checkpoints")
@@ -66,22 +88,35 @@ def main(argv: list[str] | None = None) -> int:
             if args.algo is None or args.env_id is None:
                 raise ValueError("--algo and --env are required for a new run")
             cfg = build_config(
-                args.algo, args.env_id, args.out, timesteps=args.timesteps, seed=args.seed,
-                residual=args.residual, env_kwargs=parse_overrides(args.env_kwargs),
+                args.algo,
+                args.env_id,
+                args.out,
+                timesteps=args.timesteps,
+                seed=args.seed,
+                residual=args.residual,
+                env_kwargs=parse_overrides(args.env_kwargs),
                 hyperparams=parse_overrides(args.hyperparams),
-                hyperparams_file=args.hyperparams_file, n_envs=args.n_envs,
-                vec_env=args.vec_env, eval_freq=args.eval_freq,
-                eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
-                threads=args.threads, device=args.device, progress_bar=not args.no_progress)
+                hyperparams_file=args.hyperparams_file,
+                n_envs=args.n_envs,
+                vec_env=args.vec_env,
+                eval_freq=args.eval_freq,
+                eval_episodes=args.eval_episodes,
+                checkpoint_freq=args.checkpoint_freq,
+                threads=args.threads,
+                device=args.device,
+                progress_bar=not args.no_progress,
+            )
         summary = train(cfg, resume=args.resume)
     except (ValueError, TypeError, FileNotFoundError) as exc:
         print(f"python -m train: error: {exc}", file=sys.stderr)
         return 2
     best = summary["best_eval"]
-    print(f"trained {summary['timesteps']} steps in {summary['wall_s']:.0f} s "
-          f"({summary['steps_per_s']} steps/s)"
-          + (f"; best eval return {best['mean_return']:.2f} at step {best['step']}" if best else "")
-          + f" -> {cfg.out}")
+    print(
+        f"trained {summary['timesteps']} steps in {summary['wall_s']:.0f} s "
+        f"({summary['steps_per_s']} steps/s)"
+        + (f"; best eval return {best['mean_return']:.2f} at step {best['step']}" if best else "")
+        + f" -> {cfg.out}"
+    )
     return 1 if summary["interrupted"] else 0
 
 

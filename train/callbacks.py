@@ -111,14 +111,27 @@ class RunEval(EvalCallback):
     runs the same episodes (the env is reseeded before each).
     """
 
-    def __init__(self, eval_env: Any, out: Path, n_eval_episodes: int, eval_freq: int,
-                 seed: int | None = None) -> None:
+    def __init__(
+        self,
+        eval_env: Any,
+        out: Path,
+        n_eval_episodes: int,
+        eval_freq: int,
+        seed: int | None = None,
+    ) -> None:
         out = Path(out)
         self.eval_seed = seed
-        super().__init__(eval_env, callback_on_new_best=_SaveBestStats(out),
-                         n_eval_episodes=n_eval_episodes, eval_freq=eval_freq,
-                         log_path=str(out / "eval"), best_model_save_path=str(out),
-                         deterministic=True, verbose=1, warn=False)
+        super().__init__(
+            eval_env,
+            callback_on_new_best=_SaveBestStats(out),
+            n_eval_episodes=n_eval_episodes,
+            eval_freq=eval_freq,
+            log_path=str(out / "eval"),
+            best_model_save_path=str(out),
+            deterministic=True,
+            verbose=1,
+            warn=False,
+        )
         npz = out / "eval" / "evaluations.npz"
         if npz.is_file():
             with np.load(npz) as d:
@@ -132,8 +145,7 @@ class RunEval(EvalCallback):
 
     def _on_step(self) -> bool:
         # Same episodes at every evaluation (reseeded), so the curve compares like with like.
-        if self.eval_seed is not None and self.eval_freq > 0 \
-                and self.n_calls % self.eval_freq == 0:
+        if self.eval_seed is not None and self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
             self.eval_env.seed(self.eval_seed)
         return super()._on_step()
 

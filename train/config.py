@@ -32,9 +32,20 @@ ALGOS = ("ppo", "sac", "td3")
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 """Where ``<algo>.yml`` lives."""
 
-TRAINER_KEYS = ("n_timesteps", "n_envs", "normalize", "policy", "env_kwargs", "eval_freq",
-                "eval_episodes", "checkpoint_freq", "residual_log_std", "actor_warmup",
-                "noise_type", "noise_std")
+TRAINER_KEYS = (
+    "n_timesteps",
+    "n_envs",
+    "normalize",
+    "policy",
+    "env_kwargs",
+    "eval_freq",
+    "eval_episodes",
+    "checkpoint_freq",
+    "residual_log_std",
+    "actor_warmup",
+    "noise_type",
+    "noise_std",
+)
 """Entry keys the trainer consumes; every other key goes to the algorithm's constructor.
 
 ``n_timesteps`` default budget; ``n_envs`` parallel envs; ``normalize`` false, true, or
@@ -102,8 +113,9 @@ def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, 
     return out
 
 
-def load_hyperparams(algo: str, env_id: str, residual: bool = False,
-                     path: str | Path | None = None) -> dict[str, Any]:
+def load_hyperparams(
+    algo: str, env_id: str, residual: bool = False, path: str | Path | None = None
+) -> dict[str, Any]:
     """The YAML entry for ``env_id`` (or ``default``), with its ``residual`` block applied.
 
     Args:
@@ -125,8 +137,9 @@ def load_hyperparams(algo: str, env_id: str, residual: bool = False,
     elif "default" in table:
         entry = table["default"]
     else:
-        raise ValueError(f"{file} has no entry for {env_id!r} and no 'default'; entries: "
-                         f"{sorted(table)}")
+        raise ValueError(
+            f"{file} has no entry for {env_id!r} and no 'default'; entries: {sorted(table)}"
+        )
     entry = copy.deepcopy(entry or {})
     if not isinstance(entry, dict):
         raise ValueError(f"{file}: entry {env_id!r} must be a mapping, got {entry!r}")
@@ -145,15 +158,13 @@ def check_algo(algo: str) -> str:
 
 
 def _positive_int(name: str, v: Any) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not float(v).is_integer() \
-            or v < 1:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not float(v).is_integer() or v < 1:
         raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
     return int(v)
 
 
 def _nonneg_int(name: str, v: Any) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not float(v).is_integer() \
-            or v < 0:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not float(v).is_integer() or v < 0:
         raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
     return int(v)
 
@@ -232,24 +243,34 @@ class TrainConfig:
         if not isinstance(self.algo_kwargs, dict):
             raise TypeError(f"algo_kwargs must be a dict, got {type(self.algo_kwargs).__name__}")
         if self.normalize is not None and not isinstance(self.normalize, dict):
-            raise TypeError(f"normalize must be a dict of VecNormalize arguments or None, got "
-                            f"{self.normalize!r}")
-        if not (isinstance(self.residual_log_std, (int, float))
-                and math.isfinite(self.residual_log_std)):
-            raise ValueError(f"residual_log_std must be a finite number, got "
-                             f"{self.residual_log_std!r}")
+            raise TypeError(
+                f"normalize must be a dict of VecNormalize arguments or None, got "
+                f"{self.normalize!r}"
+            )
+        if not (
+            isinstance(self.residual_log_std, (int, float)) and math.isfinite(self.residual_log_std)
+        ):
+            raise ValueError(
+                f"residual_log_std must be a finite number, got {self.residual_log_std!r}"
+            )
         if self.noise_type not in (None, "normal", "ornstein-uhlenbeck"):
-            raise ValueError(f"noise_type must be 'normal', 'ornstein-uhlenbeck' or None, got "
-                             f"{self.noise_type!r}")
+            raise ValueError(
+                f"noise_type must be 'normal', 'ornstein-uhlenbeck' or None, got "
+                f"{self.noise_type!r}"
+            )
         if self.noise_type is not None and not (
-                isinstance(self.noise_std, (int, float)) and self.noise_std > 0):
-            raise ValueError(f"noise_std must be > 0 with noise_type {self.noise_type!r}, got "
-                             f"{self.noise_std!r}")
+            isinstance(self.noise_std, (int, float)) and self.noise_std > 0
+        ):
+            raise ValueError(
+                f"noise_std must be > 0 with noise_type {self.noise_type!r}, got {self.noise_std!r}"
+            )
         if self.residual:
             mode = self.env_kwargs.get("action_mode", "residual")
             if mode != "residual":
-                raise ValueError(f"--residual trains action_mode='residual', but env_kwargs "
-                                 f"asks for action_mode={mode!r}")
+                raise ValueError(
+                    f"--residual trains action_mode='residual', but env_kwargs "
+                    f"asks for action_mode={mode!r}"
+                )
             self.env_kwargs["action_mode"] = "residual"
 
     def to_dict(self) -> dict[str, Any]:
@@ -271,14 +292,23 @@ def _normalize_arg(v: Any) -> dict[str, Any] | None:
         return {}
     if isinstance(v, dict):
         return dict(v)
-    raise ValueError(f"normalize must be true, false or a mapping of VecNormalize arguments, "
-                     f"got {v!r}")
+    raise ValueError(
+        f"normalize must be true, false or a mapping of VecNormalize arguments, got {v!r}"
+    )
 
 
-def build_config(algo: str, env_id: str, out: str, timesteps: int | None = None, seed: int = 0,
-                 residual: bool = False, env_kwargs: Mapping[str, Any] | None = None,
-                 hyperparams: Mapping[str, Any] | None = None,
-                 hyperparams_file: str | Path | None = None, **trainer: Any) -> TrainConfig:
+def build_config(
+    algo: str,
+    env_id: str,
+    out: str,
+    timesteps: int | None = None,
+    seed: int = 0,
+    residual: bool = False,
+    env_kwargs: Mapping[str, Any] | None = None,
+    hyperparams: Mapping[str, Any] | None = None,
+    hyperparams_file: str | Path | None = None,
+    **trainer: Any,
+) -> TrainConfig:
     """Resolve YAML entry + command-line overrides into a :class:`TrainConfig`.
 
     Args:
@@ -300,8 +330,9 @@ def build_config(algo: str, env_id: str, out: str, timesteps: int | None = None,
     n_timesteps = entry.pop("n_timesteps", None)
     if timesteps is None:
         if n_timesteps is None:
-            raise ValueError(f"no --timesteps given and the {algo} entry for {env_id!r} has no "
-                             "n_timesteps")
+            raise ValueError(
+                f"no --timesteps given and the {algo} entry for {env_id!r} has no n_timesteps"
+            )
         timesteps = int(float(n_timesteps))
     if "normalize" in entry:
         kw["normalize"] = _normalize_arg(entry.pop("normalize"))
@@ -311,9 +342,28 @@ def build_config(algo: str, env_id: str, out: str, timesteps: int | None = None,
     for k, v in trainer.items():
         if v is not None:
             kw[k] = v
-    return TrainConfig(algo=algo, env_id=env_id, out=str(out), timesteps=int(timesteps),
-                       seed=seed, residual=residual, env_kwargs=env_kw, algo_kwargs=entry, **kw)
+    return TrainConfig(
+        algo=algo,
+        env_id=env_id,
+        out=str(out),
+        timesteps=int(timesteps),
+        seed=seed,
+        residual=residual,
+        env_kwargs=env_kw,
+        algo_kwargs=entry,
+        **kw,
+    )
 
 
-__all__ = ["ACTIVATIONS", "ALGOS", "HYPERPARAMS_DIR", "TRAINER_KEYS", "TrainConfig",
-           "build_config", "deep_merge", "load_hyperparams", "parse_overrides", "parse_value"]
+__all__ = [
+    "ACTIVATIONS",
+    "ALGOS",
+    "HYPERPARAMS_DIR",
+    "TRAINER_KEYS",
+    "TrainConfig",
+    "build_config",
+    "deep_merge",
+    "load_hyperparams",
+    "parse_overrides",
+    "parse_value",
+]

@@ -34,8 +34,14 @@ def load_curve(run_dir: str | Path) -> dict[str, Any]:
     summary = run / "summary.json"
     if summary.is_file():
         wall = json.loads(summary.read_text()).get("wall_s")
-    return {"steps": steps, "mean": res.mean(axis=1), "low": res.min(axis=1),
-            "high": res.max(axis=1), "success": succ, "wall_s": wall}
+    return {
+        "steps": steps,
+        "mean": res.mean(axis=1),
+        "low": res.min(axis=1),
+        "high": res.max(axis=1),
+        "success": succ,
+        "wall_s": wall,
+    }
 
 
 def _parse_pairs(items: Sequence[str], what: str) -> dict[str, str]:
@@ -48,8 +54,12 @@ def _parse_pairs(items: Sequence[str], what: str) -> dict[str, str]:
     return out
 
 
-def plot_curves(runs: Mapping[str, str | Path], out: str | Path,
-                refs: Mapping[str, float] | None = None, title: str | None = None) -> Path:
+def plot_curves(
+    runs: Mapping[str, str | Path],
+    out: str | Path,
+    refs: Mapping[str, float] | None = None,
+    title: str | None = None,
+) -> Path:
     """Plot the runs' curves: one row per env id (from each run's ``config.yml``), columns
     evaluation return and (if any run logs it) evaluation success rate.
 
@@ -57,6 +67,7 @@ def plot_curves(runs: Mapping[str, str | Path], out: str | Path,
     horizontal line.
     """
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import yaml
@@ -65,13 +76,13 @@ def plot_curves(runs: Mapping[str, str | Path], out: str | Path,
     env_of: dict[str, str] = {}
     for label, d in runs.items():
         cfg = Path(d) / "config.yml"
-        env_of[label] = (yaml.safe_load(cfg.read_text()) or {}).get("env_id", "?") \
-            if cfg.is_file() else "?"
+        env_of[label] = (
+            (yaml.safe_load(cfg.read_text()) or {}).get("env_id", "?") if cfg.is_file() else "?"
+        )
     envs = list(dict.fromkeys(env_of.values()))
     has_succ = any(c["success"] is not None for c in curves.values())
     ncol = 2 if has_succ else 1
-    fig, axes = plt.subplots(len(envs), ncol, figsize=(5.5 * ncol, 3.6 * len(envs)),
-                             squeeze=False)
+    fig, axes = plt.subplots(len(envs), ncol, figsize=(5.5 * ncol, 3.6 * len(envs)), squeeze=False)
     for r, env in enumerate(envs):
         ax = axes[r, 0]
         for i, (label, c) in enumerate(curves.items()):
@@ -112,11 +123,19 @@ def plot_curves(runs: Mapping[str, str | Path], out: str | Path,
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m train.curves", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m train.curves",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--run", action="append", required=True, metavar="LABEL=DIR")
-    p.add_argument("--ref", action="append", default=[], metavar="LABEL[@ENV_ID]=RETURN",
-                   help="horizontal reference line (e.g. the expert's return)")
+    p.add_argument(
+        "--ref",
+        action="append",
+        default=[],
+        metavar="LABEL[@ENV_ID]=RETURN",
+        help="horizontal reference line (e.g. the expert's return)",
+    )
     p.add_argument("--title")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)

@@ -33,12 +33,14 @@ def _fresh_optimizers(model: Any) -> None:
             continue
         groups = [{k: v for k, v in g.items() if k != "params"} for g in opt.param_groups]
         params = [g["params"] for g in opt.param_groups]
-        owner.optimizer = type(opt)([{"params": p, **g} for p, g in zip(params, groups,
-                                                                       strict=True)])
+        owner.optimizer = type(opt)(
+            [{"params": p, **g} for p, g in zip(params, groups, strict=True)]
+        )
     ent = getattr(model, "ent_coef_optimizer", None)
     if ent is not None:
-        model.ent_coef_optimizer = type(ent)(ent.param_groups[0]["params"],
-                                             lr=ent.param_groups[0]["lr"])
+        model.ent_coef_optimizer = type(ent)(
+            ent.param_groups[0]["params"], lr=ent.param_groups[0]["lr"]
+        )
 
 
 def publish(run: str | Path, dest: str | Path, which: str = "best") -> dict[str, Any]:
@@ -46,8 +48,11 @@ def publish(run: str | Path, dest: str | Path, which: str = "best") -> dict[str,
     from baselines.sb3 import _algo_class, vecnormalize_path
 
     run, dest = Path(run), Path(dest)
-    files = {"best": run / "best_model.zip", "final": run / "model.zip",
-             "last": run / "checkpoints" / "last.zip"}
+    files = {
+        "best": run / "best_model.zip",
+        "final": run / "model.zip",
+        "last": run / "checkpoints" / "last.zip",
+    }
     if which not in files:
         raise ValueError(f"which must be one of {sorted(files)}, got {which!r}")
     src = files[which]
@@ -61,10 +66,15 @@ def publish(run: str | Path, dest: str | Path, which: str = "best") -> dict[str,
     stats = vecnormalize_path(src)  # last.zip -> last_vecnormalize.pkl, as the trainer names it
     if stats.is_file():
         shutil.copyfile(stats, dest / "model_vecnormalize.pkl")
-    summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() \
-        else {}
-    note = {"from_run": str(run), "model": src.name, "step": int(model.num_timesteps),
-            "best_eval": summary.get("best_eval")}
+    summary = (
+        json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
+    )
+    note = {
+        "from_run": str(run),
+        "model": src.name,
+        "step": int(model.num_timesteps),
+        "best_eval": summary.get("best_eval"),
+    }
     cfg["published"] = note
     cfg["out"] = str(dest)
     (dest / "config.yml").write_text(yaml.safe_dump(cfg, sort_keys=False))
@@ -79,13 +89,20 @@ def publish(run: str | Path, dest: str | Path, which: str = "best") -> dict[str,
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m train.publish", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m train.publish",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("run")
     p.add_argument("dest")
-    p.add_argument("--which", choices=("best", "final", "last"), default="best",
-                   help="best by evaluation, the final model, or the last checkpoint (a run "
-                        "stopped early has no final model)")
+    p.add_argument(
+        "--which",
+        choices=("best", "final", "last"),
+        default="best",
+        help="best by evaluation, the final model, or the last checkpoint (a run "
+        "stopped early has no final model)",
+    )
     args = p.parse_args(argv)
     info = publish(args.run, args.dest, args.which)
     print(json.dumps(info))

@@ -50,8 +50,10 @@ def make_env(env_id: str, **env_kwargs: Any) -> Any:
 
 def linear_schedule(initial: float) -> Callable[[float], float]:
     """``progress_remaining -> progress_remaining * initial`` (1 at the start, 0 at the end)."""
+
     def schedule(progress_remaining: float) -> float:
         return progress_remaining * initial
+
     schedule.initial = initial  # type: ignore[attr-defined]
     return schedule
 
@@ -77,11 +79,17 @@ def sb3_kwargs(cfg: TrainConfig, action_dim: int) -> dict[str, Any]:
     if "activation_fn" in pk:
         act = pk["activation_fn"]
         if act not in ACTIVATIONS:
-            raise ValueError(f"policy_kwargs.activation_fn must be one of {ACTIVATIONS}, got "
-                             f"{act!r}")
-        pk["activation_fn"] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU,
-                               "leaky_relu": nn.LeakyReLU, "gelu": nn.GELU,
-                               "silu": nn.SiLU}[act]
+            raise ValueError(
+                f"policy_kwargs.activation_fn must be one of {ACTIVATIONS}, got {act!r}"
+            )
+        pk["activation_fn"] = {
+            "relu": nn.ReLU,
+            "tanh": nn.Tanh,
+            "elu": nn.ELU,
+            "leaky_relu": nn.LeakyReLU,
+            "gelu": nn.GELU,
+            "silu": nn.SiLU,
+        }[act]
     if pk:
         kw["policy_kwargs"] = pk
     if isinstance(kw.get("train_freq"), list):
@@ -90,14 +98,22 @@ def sb3_kwargs(cfg: TrainConfig, action_dim: int) -> dict[str, Any]:
         from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 
         cls = NormalActionNoise if cfg.noise_type == "normal" else OrnsteinUhlenbeckActionNoise
-        kw["action_noise"] = cls(mean=np.zeros(action_dim),
-                                 sigma=float(cfg.noise_std) * np.ones(action_dim))
+        kw["action_noise"] = cls(
+            mean=np.zeros(action_dim), sigma=float(cfg.noise_std) * np.ones(action_dim)
+        )
     return kw
 
 
-def build_vec_env(cfg: TrainConfig, n_envs: int, seed: int, monitor_dir: str | None,
-                  normalize_training: bool, subproc: bool, wrap_normalize: bool = True,
-                  append_monitor: bool = False) -> Any:
+def build_vec_env(
+    cfg: TrainConfig,
+    n_envs: int,
+    seed: int,
+    monitor_dir: str | None,
+    normalize_training: bool,
+    subproc: bool,
+    wrap_normalize: bool = True,
+    append_monitor: bool = False,
+) -> Any:
     """Monitored vector env (SubprocVecEnv or DummyVecEnv), VecNormalize-wrapped if configured.
 
     ``normalize_training=False`` makes an evaluation env: statistics frozen (the training env's
@@ -112,11 +128,16 @@ def build_vec_env(cfg: TrainConfig, n_envs: int, seed: int, monitor_dir: str | N
         return make_env(cfg.env_id, **kwargs)
 
     use_subproc = subproc and n_envs > 1
-    venv = make_vec_env(factory, n_envs=n_envs, seed=seed, monitor_dir=monitor_dir,
-                        env_kwargs=dict(cfg.env_kwargs),
-                        vec_env_cls=SubprocVecEnv if use_subproc else DummyVecEnv,
-                        vec_env_kwargs={"start_method": "forkserver"} if use_subproc else None,
-                        monitor_kwargs={"override_existing": not append_monitor})
+    venv = make_vec_env(
+        factory,
+        n_envs=n_envs,
+        seed=seed,
+        monitor_dir=monitor_dir,
+        env_kwargs=dict(cfg.env_kwargs),
+        vec_env_cls=SubprocVecEnv if use_subproc else DummyVecEnv,
+        vec_env_kwargs={"start_method": "forkserver"} if use_subproc else None,
+        monitor_kwargs={"override_existing": not append_monitor},
+    )
     if cfg.normalize is not None and wrap_normalize:
         nkw = {"gamma": cfg.algo_kwargs.get("gamma", 0.99), **cfg.normalize}
         if not normalize_training:
@@ -127,8 +148,14 @@ def build_vec_env(cfg: TrainConfig, n_envs: int, seed: int, monitor_dir: str | N
 
 def _git_commit() -> str | None:
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                             cwd=Path(__file__).resolve().parent, timeout=5, check=False)
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=Path(__file__).resolve().parent,
+            timeout=5,
+            check=False,
+        )
     except (OSError, subprocess.SubprocessError):
         return None
     return out.stdout.strip() or None
@@ -139,13 +166,18 @@ def _versions() -> dict[str, str]:
     import stable_baselines3
     import torch
 
-    v = {"python": platform.python_version(), "numpy": np.__version__,
-         "gymnasium": gymnasium.__version__, "stable_baselines3": stable_baselines3.__version__,
-         "torch": str(torch.__version__)}
+    v = {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "gymnasium": gymnasium.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": str(torch.__version__),
+    }
     try:
         import mujoco
 
         import slungenv
+
         v["mujoco"] = mujoco.__version__
         v["slungenv"] = getattr(slungenv, "__version__", "?")
     except ImportError:
@@ -163,10 +195,14 @@ def _command_line() -> str:
 def write_config(cfg: TrainConfig, out: Path, extra: dict[str, Any] | None = None) -> Path:
     """Write ``config.yml``: the configuration plus provenance (versions, command, git)."""
     doc = cfg.to_dict()
-    doc["meta"] = {"written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                   "command": _command_line(),
-                   "git_commit": _git_commit(), "versions": _versions(),
-                   "cpu_count": os.cpu_count(), **(extra or {})}
+    doc["meta"] = {
+        "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "command": _command_line(),
+        "git_commit": _git_commit(),
+        "versions": _versions(),
+        "cpu_count": os.cpu_count(),
+        **(extra or {}),
+    }
     path = out / "config.yml"
     with open(path, "w") as fh:
         yaml.safe_dump(doc, fh, sort_keys=False)
@@ -187,14 +223,19 @@ def read_config(run_dir: str | Path) -> TrainConfig:
 def _make_callbacks(cfg: TrainConfig, out: Path, train_env: Any, eval_env: Any | None) -> list:
     from train.callbacks import FreezeActor, LastCheckpoint, RunEval
 
-    cbs: list = [LastCheckpoint(out / "checkpoints", every=cfg.checkpoint_freq,
-                                n_envs=cfg.n_envs)]
+    cbs: list = [LastCheckpoint(out / "checkpoints", every=cfg.checkpoint_freq, n_envs=cfg.n_envs)]
     if cfg.actor_warmup > 0:
         cbs.append(FreezeActor(cfg.actor_warmup))
     if eval_env is not None:
-        cbs.append(RunEval(eval_env, out, n_eval_episodes=cfg.eval_episodes,
-                           eval_freq=max(cfg.eval_freq // cfg.n_envs, 1),
-                           seed=cfg.seed + EVAL_SEED_OFFSET))
+        cbs.append(
+            RunEval(
+                eval_env,
+                out,
+                n_eval_episodes=cfg.eval_episodes,
+                eval_freq=max(cfg.eval_freq // cfg.n_envs, 1),
+                seed=cfg.seed + EVAL_SEED_OFFSET,
+            )
+        )
     return cbs
 
 
@@ -204,10 +245,13 @@ def _logger(out: Path) -> Any:
     formats = ["csv", "log"]
     try:
         import tensorboard  # noqa: F401
+
         formats.append("tensorboard")
     except ImportError:
-        print("train: tensorboard is not installed, logging CSV only "
-              "(pip install tensorboard)", file=sys.stderr)
+        print(
+            "train: tensorboard is not installed, logging CSV only (pip install tensorboard)",
+            file=sys.stderr,
+        )
     return configure(str(out / "logs"), formats)
 
 
@@ -239,27 +283,42 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     subproc = cfg.vec_env == "subproc"
     done = _checkpoint_step(out) if resume else 0
     # A resumed run seeds its envs past the steps done, so it does not replay the first episodes.
-    train_env = build_vec_env(cfg, cfg.n_envs, cfg.seed + done, str(out / "monitor"),
-                              normalize_training=True, subproc=subproc,
-                              wrap_normalize=not resume, append_monitor=resume)
+    train_env = build_vec_env(
+        cfg,
+        cfg.n_envs,
+        cfg.seed + done,
+        str(out / "monitor"),
+        normalize_training=True,
+        subproc=subproc,
+        wrap_normalize=not resume,
+        append_monitor=resume,
+    )
     eval_env = None
     if cfg.eval_freq > 0:
-        eval_env = build_vec_env(cfg, 1, cfg.seed + EVAL_SEED_OFFSET, None,
-                                 normalize_training=False, subproc=False)
+        eval_env = build_vec_env(
+            cfg, 1, cfg.seed + EVAL_SEED_OFFSET, None, normalize_training=False, subproc=False
+        )
     action_dim = int(np.prod(train_env.action_space.shape))
     if resume:
         if cfg.normalize is not None:
             stats = out / "checkpoints" / "last_vecnormalize.pkl"
             train_env = VecNormalize.load(str(stats), train_env)
             train_env.training = True
-        model = cls.load(str(ckpt), env=train_env, device=cfg.device,
-                         custom_objects=_custom_objects(cfg))
+        model = cls.load(
+            str(ckpt), env=train_env, device=cfg.device, custom_objects=_custom_objects(cfg)
+        )
         buf = out / "checkpoints" / "last_replay_buffer.pkl"
         if hasattr(model, "load_replay_buffer") and buf.exists():
             model.load_replay_buffer(str(buf))
     else:
-        model = cls(cfg.policy, train_env, seed=cfg.seed, device=cfg.device, verbose=0,
-                    **sb3_kwargs(cfg, action_dim))
+        model = cls(
+            cfg.policy,
+            train_env,
+            seed=cfg.seed,
+            device=cfg.device,
+            verbose=0,
+            **sb3_kwargs(cfg, action_dim),
+        )
         if cfg.residual:
             init_residual_policy(model, cfg.residual_log_std)
     model.set_logger(_logger(out))
@@ -271,10 +330,13 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     _sigterm_as_interrupt()
     if remaining > 0:
         try:
-            model.learn(total_timesteps=remaining, callback=_make_callbacks(cfg, out, train_env,
-                                                                              eval_env),
-                        progress_bar=cfg.progress_bar, reset_num_timesteps=not resume,
-                        tb_log_name="run")
+            model.learn(
+                total_timesteps=remaining,
+                callback=_make_callbacks(cfg, out, train_env, eval_env),
+                progress_bar=cfg.progress_bar,
+                reset_num_timesteps=not resume,
+                tb_log_name="run",
+            )
         except KeyboardInterrupt:
             interrupted = True
     wall = time.perf_counter() - t0
@@ -313,11 +375,20 @@ def _check_algo_kwargs(cls: type, kwargs: dict[str, Any]) -> None:
 
     # seed, device and verbosity come from the run config, not the YAML entry.
     valid = set(inspect.signature(cls.__init__).parameters) - {
-        "self", "policy", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model"}
+        "self",
+        "policy",
+        "env",
+        "seed",
+        "device",
+        "verbose",
+        "tensorboard_log",
+        "_init_setup_model",
+    }
     unknown = sorted(set(kwargs) - valid)
     if unknown:
-        raise ValueError(f"unknown {cls.__name__} hyperparameters {unknown}; valid: "
-                         f"{sorted(valid)}")
+        raise ValueError(
+            f"unknown {cls.__name__} hyperparameters {unknown}; valid: {sorted(valid)}"
+        )
 
 
 def _checkpoint_step(out: Path) -> int:
@@ -334,16 +405,22 @@ def _custom_objects(cfg: TrainConfig) -> dict[str, Any]:
     return {k: kw[k] for k in ("learning_rate", "clip_range") if k in kw}
 
 
-def _summary(out: Path, model: Any, wall: float, start_step: int,
-             interrupted: bool) -> dict[str, Any]:
+def _summary(
+    out: Path, model: Any, wall: float, start_step: int, interrupted: bool
+) -> dict[str, Any]:
     path = out / "summary.json"
     prev: dict[str, Any] = {}
     if path.is_file():
         prev = json.loads(path.read_text())
     steps = int(model.num_timesteps)
-    segments = prev.get("segments", []) + [{"from_step": start_step, "to_step": steps,
-                                             "wall_s": round(wall, 2),
-                                             "interrupted": interrupted}]
+    segments = prev.get("segments", []) + [
+        {
+            "from_step": start_step,
+            "to_step": steps,
+            "wall_s": round(wall, 2),
+            "interrupted": interrupted,
+        }
+    ]
     total_wall = sum(s["wall_s"] for s in segments)
     best = None
     npz = out / "eval" / "evaluations.npz"
@@ -353,12 +430,25 @@ def _summary(out: Path, model: Any, wall: float, start_step: int,
                 means = d["results"].mean(axis=1)
                 i = int(np.argmax(means))
                 best = {"step": int(d["timesteps"][i]), "mean_return": float(means[i])}
-    summary = {"timesteps": steps, "wall_s": round(total_wall, 2),
-               "steps_per_s": round(steps / total_wall, 1) if total_wall > 0 else None,
-               "best_eval": best, "interrupted": interrupted, "segments": segments}
+    summary = {
+        "timesteps": steps,
+        "wall_s": round(total_wall, 2),
+        "steps_per_s": round(steps / total_wall, 1) if total_wall > 0 else None,
+        "best_eval": best,
+        "interrupted": interrupted,
+        "segments": segments,
+    }
     path.write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
 
-__all__ = ["EVAL_SEED_OFFSET", "build_vec_env", "linear_schedule",
-           "make_env", "read_config", "sb3_kwargs", "train", "write_config"]
+__all__ = [
+    "EVAL_SEED_OFFSET",
+    "build_vec_env",
+    "linear_schedule",
+    "make_env",
+    "read_config",
+    "sb3_kwargs",
+    "train",
+    "write_config",
+]

@@ -26,7 +26,9 @@ def wrench_from_thrusts(params: SystemParams, thrusts: np.ndarray) -> np.ndarray
     return params.allocation_matrix @ np.asarray(thrusts, dtype=float)
 
 
-def allocate(params: SystemParams, f: float, M: np.ndarray, Ainv: np.ndarray | None = None) -> np.ndarray:
+def allocate(
+    params: SystemParams, f: float, M: np.ndarray, Ainv: np.ndarray | None = None
+) -> np.ndarray:
     """Rotor thrusts [N] for collective thrust ``f`` [N] and body moment ``M`` [N m].
 
     Raises ValueError for non-finite input. See the module docstring for the saturation policy.

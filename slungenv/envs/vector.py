@@ -100,13 +100,23 @@ class SlungVectorEnv(VectorEnv):
 
     env_id: ClassVar[str] = ""
 
-    def __init__(self, num_envs: int = 1, *, env_id: str | None = None,
-                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 info_mode: str = "minimal", max_episode_steps: int | None = None,
-                 workers: int = 1, **env_kwargs: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        env_id: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        info_mode: str = "minimal",
+        max_episode_steps: int | None = None,
+        workers: int = 1,
+        **env_kwargs: Any,
+    ) -> None:
         super().__init__()
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
-                or num_envs < 1:
+        if (
+            isinstance(num_envs, bool)
+            or not isinstance(num_envs, (int, np.integer))
+            or num_envs < 1
+        ):
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         env_id = env_id or self.env_id
         if not env_id:
@@ -114,23 +124,34 @@ class SlungVectorEnv(VectorEnv):
         try:
             self.autoreset_mode = AutoresetMode(autoreset_mode)
         except ValueError as exc:
-            raise ValueError(f"unknown autoreset_mode {autoreset_mode!r}; valid: "
-                             f"{[m.value for m in AutoresetMode]}") from exc
+            raise ValueError(
+                f"unknown autoreset_mode {autoreset_mode!r}; valid: "
+                f"{[m.value for m in AutoresetMode]}"
+            ) from exc
         if info_mode not in INFO_MODES:
             raise ValueError(f"unknown info_mode {info_mode!r}; valid: {', '.join(INFO_MODES)}")
         self.info_mode = info_mode
         if max_episode_steps is not None and max_episode_steps != -1:
-            if isinstance(max_episode_steps, bool) or not isinstance(
-                    max_episode_steps, (int, np.integer)) or max_episode_steps < 1:
-                raise ValueError(f"max_episode_steps must be an integer >= 1, -1 or None, got "
-                                 f"{max_episode_steps!r}")
+            if (
+                isinstance(max_episode_steps, bool)
+                or not isinstance(max_episode_steps, (int, np.integer))
+                or max_episode_steps < 1
+            ):
+                raise ValueError(
+                    f"max_episode_steps must be an integer >= 1, -1 or None, got "
+                    f"{max_episode_steps!r}"
+                )
             self.max_episode_steps: int | None = int(max_episode_steps)
         else:
             self.max_episode_steps = None
-        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) \
-                or not 1 <= workers <= num_envs:
-            raise ValueError(f"workers must be an integer in [1, num_envs={num_envs}], got "
-                             f"{workers!r}")
+        if (
+            isinstance(workers, bool)
+            or not isinstance(workers, (int, np.integer))
+            or not 1 <= workers <= num_envs
+        ):
+            raise ValueError(
+                f"workers must be an integer in [1, num_envs={num_envs}], got {workers!r}"
+            )
         self.env_id = env_id
         self.workers = int(workers)
         cls = _env_class(env_id)
@@ -138,8 +159,13 @@ class SlungVectorEnv(VectorEnv):
         self._shards: list[_Shard] = []
         if self.workers > 1:
             sizes = [len(b) for b in np.array_split(np.arange(self.num_envs), self.workers)]
-            common = dict(env_id=env_id, autoreset_mode=self.autoreset_mode, info_mode=info_mode,
-                          max_episode_steps=self.max_episode_steps, **env_kwargs)
+            common = dict(
+                env_id=env_id,
+                autoreset_mode=self.autoreset_mode,
+                info_mode=info_mode,
+                max_episode_steps=self.max_episode_steps,
+                **env_kwargs,
+            )
             self._shards = [_Shard(k, common) for k in sizes]
             self._bounds = np.cumsum([0, *sizes])
             self.envs = []
@@ -200,24 +226,30 @@ class SlungVectorEnv(VectorEnv):
             return [int(seed) + i for i in range(self.num_envs)]
         seeds = list(seed)
         if len(seeds) != self.num_envs:
-            raise ValueError(f"seed list must have num_envs={self.num_envs} entries, got "
-                             f"{len(seeds)}")
+            raise ValueError(
+                f"seed list must have num_envs={self.num_envs} entries, got {len(seeds)}"
+            )
         return seeds
 
     def _actions(self, actions: Any) -> np.ndarray:
         try:
             a = np.asarray(actions, dtype=float)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"actions must be a ({self.num_envs}, 4) array, got {actions!r}") \
-                from exc
+            raise ValueError(
+                f"actions must be a ({self.num_envs}, 4) array, got {actions!r}"
+            ) from exc
         shape = (self.num_envs, *self.single_action_space.shape)
         if a.shape != shape:
             raise ValueError(f"actions must have shape {shape}, got {a.shape}")
         return a
 
     # ------------------------------------------------------------------ API
-    def reset(self, *, seed: int | Sequence[int | None] | None = None,
-              options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+    def reset(
+        self,
+        *,
+        seed: int | Sequence[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[Any, dict[str, Any]]:
         """Reset every world (or those of ``options["reset_mask"]``); see the module docstring."""
         seeds = self._seeds(seed)
         opts = dict(options or {})
@@ -227,8 +259,10 @@ class SlungVectorEnv(VectorEnv):
         else:
             mask = np.asarray(mask)
             if mask.shape != (self.num_envs,) or mask.dtype != np.bool_ or not mask.any():
-                raise ValueError(f"options['reset_mask'] must be a bool array of shape "
-                                 f"({self.num_envs},) with a True entry, got {mask!r}")
+                raise ValueError(
+                    f"options['reset_mask'] must be a bool array of shape "
+                    f"({self.num_envs},) with a True entry, got {mask!r}"
+                )
         if self._shards:
             return self._reset_shards(seeds, mask, opts)
         if not hasattr(self, "_obs"):
@@ -271,8 +305,10 @@ class SlungVectorEnv(VectorEnv):
                 self._autoreset[i] = False
                 continue
             if self._needs_reset[i]:
-                raise RuntimeError(f"world {i}: step() after its episode ended; with "
-                                   "autoreset_mode=DISABLED reset it with options['reset_mask']")
+                raise RuntimeError(
+                    f"world {i}: step() after its episode ended; with "
+                    "autoreset_mode=DISABLED reset it with options['reset_mask']"
+                )
             obs, r, te, tr, info = env.step(a[i])
             self._steps[i] += 1
             if limit is not None and self._steps[i] >= limit:
@@ -285,7 +321,8 @@ class SlungVectorEnv(VectorEnv):
                 self._steps[i] = 0
                 infos = self._add(infos, reset_info, i)
                 infos = self._add_info(
-                    infos, {"final_obs": final_obs, "final_info": self._select(info)}, i)
+                    infos, {"final_obs": final_obs, "final_info": self._select(info)}, i
+                )
             else:
                 infos = self._add(infos, info, i)
                 if done:
@@ -319,8 +356,9 @@ class SlungVectorEnv(VectorEnv):
             raise ValueError(f"set_attr: {len(values)} values for {self.num_envs} worlds")
         self.set_worlds(range(self.num_envs), name, list(values))
 
-    def call_worlds(self, indices: Sequence[int] | None, name: str, *args: Any,
-                    **kwargs: Any) -> list[Any]:
+    def call_worlds(
+        self, indices: Sequence[int] | None, name: str, *args: Any, **kwargs: Any
+    ) -> list[Any]:
         """:meth:`call` on the worlds ``indices`` (None: all), results in that order."""
         idx = list(range(self.num_envs)) if indices is None else [int(i) for i in indices]
         if not self._shards:
@@ -334,8 +372,7 @@ class SlungVectorEnv(VectorEnv):
             if local:
                 shard.send("call", local, name, args, kwargs)
         used = [k for k, local in enumerate(by_shard) if local]
-        parts = dict(zip(used, _results([self._shards[k].recv_raw() for k in used]),
-                         strict=True))
+        parts = dict(zip(used, _results([self._shards[k].recv_raw() for k in used]), strict=True))
         pos = {k: 0 for k in parts}
         out = []
         for i in idx:  # back into the caller's order
@@ -356,8 +393,9 @@ class SlungVectorEnv(VectorEnv):
         for shard, local, lo in zip(self._shards, by_shard, self._bounds, strict=False):
             if local:
                 shard.send("set", local, name, [val[lo + j] for j in local])
-        _results([shard.recv_raw() for shard, local in zip(self._shards, by_shard, strict=True)
-                  if local])
+        _results(
+            [shard.recv_raw() for shard, local in zip(self._shards, by_shard, strict=True) if local]
+        )
 
     def close_extras(self, **kwargs: Any) -> None:
         for shard in self._shards:
@@ -392,8 +430,9 @@ class SlungVectorEnv(VectorEnv):
             _merge_info(infos, info, int(lo), self.num_envs)
         return obs, infos
 
-    def _reset_shards(self, seeds: list[int | None], mask: np.ndarray,
-                      opts: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    def _reset_shards(
+        self, seeds: list[int | None], mask: np.ndarray, opts: dict[str, Any]
+    ) -> tuple[Any, dict[str, Any]]:
         args = []
         for k in range(len(self._shards)):
             lo, hi = int(self._bounds[k]), int(self._bounds[k + 1])
@@ -405,10 +444,11 @@ class SlungVectorEnv(VectorEnv):
         self._obs = obs
         return obs, infos
 
-    def _step_shards(self, a: np.ndarray) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray,
-                                                   dict[str, Any]]:
+    def _step_shards(
+        self, a: np.ndarray
+    ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         b = self._bounds
-        parts = self._gather("step", [(a[b[k]:b[k + 1]],) for k in range(len(self._shards))])
+        parts = self._gather("step", [(a[b[k] : b[k + 1]],) for k in range(len(self._shards))])
         obs, infos = self._merge([(p[0], p[4]) for p in parts])
         self._obs = obs
         r = np.concatenate([p[1] for p in parts])
@@ -437,12 +477,13 @@ def _merge_info(out: dict[str, Any], part: dict[str, Any], lo: int, n: int) -> N
                 out[k] = np.zeros((n, *v.shape[1:]), dtype=v.dtype)
             elif out[k].dtype != v.dtype:
                 kinds = (out[k].dtype, v.dtype)
-                out[k] = out[k].astype(object if np.dtype(object) in kinds
-                                       else np.result_type(*kinds))
-            out[k][lo:lo + m] = v
+                out[k] = out[k].astype(
+                    object if np.dtype(object) in kinds else np.result_type(*kinds)
+                )
+            out[k][lo : lo + m] = v
         if "_" + k not in out:
             out["_" + k] = np.zeros(n, dtype=bool)
-        out["_" + k][lo:lo + m] = mask
+        out["_" + k][lo : lo + m] = mask
 
 
 def _worker_main(conn: Any, num_envs: int, kwargs: dict[str, Any]) -> None:
@@ -468,8 +509,11 @@ def _worker_main(conn: Any, num_envs: int, kwargs: dict[str, Any]) -> None:
                 out: Any = venv.step(args[0])
             elif cmd == "reset":
                 seeds, opts = args
-                out = (venv._copy_obs(), {}) if isinstance(opts, str) else \
-                    venv.reset(seed=list(seeds), options=opts)
+                out = (
+                    (venv._copy_obs(), {})
+                    if isinstance(opts, str)
+                    else venv.reset(seed=list(seeds), options=opts)
+                )
             elif cmd == "call":
                 local, name, cargs, ckw = args
                 out = venv.call_worlds(local, name, *cargs, **ckw)
@@ -513,7 +557,8 @@ class _Shard:
             raise RuntimeError(
                 "a SlungVectorEnv worker process exited during start-up (see its error above); "
                 "a script that creates one with workers > 1 needs the multiprocessing guard "
-                "`if __name__ == '__main__':`") from exc
+                "`if __name__ == '__main__':`"
+            ) from exc
 
     def send(self, cmd: str, *args: Any) -> None:
         self.conn.send((cmd, *args))
@@ -603,11 +648,11 @@ def _sb3_class() -> type:
             if not isinstance(venv, SlungVectorEnv):
                 raise TypeError(f"venv must be a SlungVectorEnv, got {type(venv).__name__}")
             if venv.autoreset_mode is not AutoresetMode.SAME_STEP:
-                raise ValueError("SB3VecEnv needs autoreset_mode='same-step', got "
-                                 f"{venv.autoreset_mode.value!r}")
+                raise ValueError(
+                    f"SB3VecEnv needs autoreset_mode='same-step', got {venv.autoreset_mode.value!r}"
+                )
             self.venv = venv
-            super().__init__(venv.num_envs, venv.single_observation_space,
-                             venv.single_action_space)
+            super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
             self.render_mode = venv.render_mode
             self.metadata = venv.metadata
             self._actions: np.ndarray | None = None
@@ -616,9 +661,13 @@ def _sb3_class() -> type:
         def make(cls, env_id: str, num_envs: int, **kwargs: Any) -> SB3VecEnv:
             """``gymnasium.make_vec(env_id, num_envs, "vector_entry_point",
             autoreset_mode="same-step", **kwargs)`` wrapped for SB3."""
-            venv = gym.make_vec(env_id, num_envs=num_envs,
-                                vectorization_mode="vector_entry_point",
-                                autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
+            venv = gym.make_vec(
+                env_id,
+                num_envs=num_envs,
+                vectorization_mode="vector_entry_point",
+                autoreset_mode=AutoresetMode.SAME_STEP,
+                **kwargs,
+            )
             return cls(venv.unwrapped)
 
         def reset(self) -> Any:
@@ -646,8 +695,11 @@ def _sb3_class() -> type:
                     info = _unbatch(final, i) if final is not None else {}
                     fo = infos["final_obs"][i]
                     info["terminal_observation"] = fo
-                    self.reset_infos[i] = {k: v for k, v in _unbatch(infos, i).items()
-                                           if k not in ("final_obs", "final_info")}
+                    self.reset_infos[i] = {
+                        k: v
+                        for k, v in _unbatch(infos, i).items()
+                        if k not in ("final_obs", "final_info")
+                    }
                 else:
                     info = _unbatch(infos, i)
                 info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
@@ -662,17 +714,20 @@ def _sb3_class() -> type:
             return list(frames) if frames is not None else [None] * self.num_envs
 
         def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-            return self.venv.call_worlds(list(self._get_indices(indices)), "__getattribute__",
-                                         attr_name)
+            return self.venv.call_worlds(
+                list(self._get_indices(indices)), "__getattribute__", attr_name
+            )
 
         def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
             idx = list(self._get_indices(indices))
             self.venv.set_worlds(idx, attr_name, [value] * len(idx))
 
-        def env_method(self, method_name: str, *method_args: Any, indices: Any = None,
-                       **method_kwargs: Any) -> list[Any]:
-            return self.venv.call_worlds(list(self._get_indices(indices)), method_name,
-                                         *method_args, **method_kwargs)
+        def env_method(
+            self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any
+        ) -> list[Any]:
+            return self.venv.call_worlds(
+                list(self._get_indices(indices)), method_name, *method_args, **method_kwargs
+            )
 
         def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
             # The worlds are the env classes themselves: no wrappers.
@@ -696,7 +751,11 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-
-
-__all__ = ["INFO_MODES", "HoverVectorEnv", "SlungVectorEnv",
-           "SwingVectorEnv", "WaypointsVectorEnv", "WindowVectorEnv"]
+__all__ = [
+    "INFO_MODES",
+    "HoverVectorEnv",
+    "SlungVectorEnv",
+    "SwingVectorEnv",
+    "WaypointsVectorEnv",
+    "WindowVectorEnv",
+]

@@ -14,6 +14,19 @@ from slungenv.estimation.estimator import PayloadEstimate, PayloadEstimator
 from slungenv.estimation.loop import EstimatorSource
 from slungenv.estimation.vehicle import VehicleFilter, VehicleFilterNoise
 
-__all__ = ["CableDifferentiator", "CableMeasurement", "CableSolution", "CableVelocity",
-           "EkfNoise", "EstimatorSource", "PayloadEKF", "PayloadEstimate", "PayloadEstimator",
-           "UpdateResult", "VehicleFilter", "VehicleFilterNoise", "pixel_to_cable", "solve_cable"]
+__all__ = [
+    "CableDifferentiator",
+    "CableMeasurement",
+    "CableSolution",
+    "CableVelocity",
+    "EkfNoise",
+    "EstimatorSource",
+    "PayloadEKF",
+    "PayloadEstimate",
+    "PayloadEstimator",
+    "UpdateResult",
+    "VehicleFilter",
+    "VehicleFilterNoise",
+    "pixel_to_cable",
+    "solve_cable",
+]

@@ -53,9 +53,14 @@ class CableSolution:
     dz_dn: np.ndarray
 
 
-def solve_cable(ray_B: np.ndarray, camera_pos_B: np.ndarray, length: float, *,
-                attach_B: np.ndarray | None = None,
-                tag_offset_B: np.ndarray | None = None) -> CableSolution | None:
+def solve_cable(
+    ray_B: np.ndarray,
+    camera_pos_B: np.ndarray,
+    length: float,
+    *,
+    attach_B: np.ndarray | None = None,
+    tag_offset_B: np.ndarray | None = None,
+) -> CableSolution | None:
     """Intersect the camera ray with the cable sphere (see the module docstring).
 
     Args:
@@ -110,10 +115,16 @@ class CableMeasurement:
     solution: CableSolution
 
 
-def pixel_to_cable(params: SystemParams, calib: CameraCalibration, pixel: np.ndarray,
-                   R: np.ndarray, *, pixel_sigma: float | None = None,
-                   tag_height: float | None = None,
-                   n_tag: np.ndarray = E3) -> CableMeasurement | None:
+def pixel_to_cable(
+    params: SystemParams,
+    calib: CameraCalibration,
+    pixel: np.ndarray,
+    R: np.ndarray,
+    *,
+    pixel_sigma: float | None = None,
+    tag_height: float | None = None,
+    n_tag: np.ndarray = E3,
+) -> CableMeasurement | None:
     """Pixel of the tag centre -> ``x_L^B`` and its covariance (None when there is no solution).
 
     Args:
@@ -132,8 +143,9 @@ def pixel_to_cable(params: SystemParams, calib: CameraCalibration, pixel: np.nda
     pix = np.asarray(pixel, dtype=float).reshape(2)
     n_B = R_BC @ calib.back_project(pix)
     o_B = h * (np.asarray(R, dtype=float).T @ np.asarray(n_tag, dtype=float))
-    sol = solve_cable(n_B, c_B, params.l, attach_B=np.asarray(params.attach_offset),
-                      tag_offset_B=o_B)
+    sol = solve_cable(
+        n_B, c_B, params.l, attach_B=np.asarray(params.attach_offset), tag_offset_B=o_B
+    )
     if sol is None:
         return None
     J = sol.dz_dn @ R_BC @ calib.ray_jacobian(pix)  # d z / d pixel, 3 x 2
@@ -189,12 +201,17 @@ class CableDifferentiator:
             return None
         z = np.asarray(z, dtype=float)
         cov = np.asarray(cov, dtype=float)
-        return CableVelocity(zdot=(z - last[1]) / dt, cov=(cov + last[2]) / dt**2,
-                             cross=cov / dt, dt=dt)
+        return CableVelocity(
+            zdot=(z - last[1]) / dt, cov=(cov + last[2]) / dt**2, cross=cov / dt, dt=dt
+        )
 
     def push(self, t: float, z: np.ndarray, cov: np.ndarray) -> None:
         """Make the measurement at ``t`` the predecessor of the next one (e.g. once accepted)."""
-        self._last = (float(t), np.asarray(z, dtype=float).copy(), np.asarray(cov, dtype=float).copy())
+        self._last = (
+            float(t),
+            np.asarray(z, dtype=float).copy(),
+            np.asarray(cov, dtype=float).copy(),
+        )
 
     def update(self, t: float, z: np.ndarray, cov: np.ndarray) -> CableVelocity | None:
         """:meth:`estimate` then :meth:`push`."""
@@ -203,5 +220,11 @@ class CableDifferentiator:
         return v
 
 
-__all__ = ["CableDifferentiator", "CableMeasurement", "CableSolution", "CableVelocity",
-           "pixel_to_cable", "solve_cable"]
+__all__ = [
+    "CableDifferentiator",
+    "CableMeasurement",
+    "CableSolution",
+    "CableVelocity",
+    "pixel_to_cable",
+    "solve_cable",
+]

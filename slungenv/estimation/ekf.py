@@ -71,14 +71,16 @@ def process_jacobian(x: np.ndarray, F: np.ndarray, m_Q: float, l: float) -> np.n
     p, v = x[:3], x[3:]
     A = np.zeros((6, 6))
     A[:3, 3:] = np.eye(3)
-    A[3:, :3] = (float(p @ F) * np.eye(3) + np.outer(p, F) - 2.0 * np.outer(F, p)) / (m_Q * l) \
-        - float(v @ v) * np.eye(3)
+    A[3:, :3] = (float(p @ F) * np.eye(3) + np.outer(p, F) - 2.0 * np.outer(F, p)) / (
+        m_Q * l
+    ) - float(v @ v) * np.eye(3)
     A[3:, 3:] = -2.0 * np.outer(p, v)
     return A
 
 
-def measurement_model(x: np.ndarray, R: np.ndarray, Omega: np.ndarray, l: float,
-                      with_velocity: bool) -> np.ndarray:
+def measurement_model(
+    x: np.ndarray, R: np.ndarray, Omega: np.ndarray, l: float, with_velocity: bool
+) -> np.ndarray:
     """``[l R^T p]`` or ``[l R^T p, l (R^T p_dot - Omega x R^T p)]``."""
     pb = R.T @ x[:3]
     z = l * pb
@@ -87,7 +89,9 @@ def measurement_model(x: np.ndarray, R: np.ndarray, Omega: np.ndarray, l: float,
     return np.concatenate([z, l * (R.T @ x[3:] - np.cross(Omega, pb))])
 
 
-def measurement_jacobian(R: np.ndarray, Omega: np.ndarray, l: float, with_velocity: bool) -> np.ndarray:
+def measurement_jacobian(
+    R: np.ndarray, Omega: np.ndarray, l: float, with_velocity: bool
+) -> np.ndarray:
     """``d measurement_model / d x`` (3 x 6 or 6 x 6; the model is linear in x)."""
     H = np.zeros((6 if with_velocity else 3, 6))
     H[:3, :3] = l * R.T
@@ -164,7 +168,6 @@ def _chi2_gate(probability: float, dim: int) -> float:
     return math.inf if probability >= 1 else float(chi2.ppf(probability, dim))
 
 
-
 @dataclass(frozen=True)
 class EkfNoise:
     """Noise model and settings of the payload EKF. Frozen and validated (ValueError).
@@ -201,18 +204,37 @@ class EkfNoise:
     max_step_s: float = 0.005
 
     def __post_init__(self) -> None:
-        for name in ("accel_psd", "rate_psd", "attitude_sigma", "gyro_sigma", "position_floor",
-                     "velocity_floor", "gate_probability", "init_pdot_sigma", "history_s",
-                     "max_step_s"):
+        for name in (
+            "accel_psd",
+            "rate_psd",
+            "attitude_sigma",
+            "gyro_sigma",
+            "position_floor",
+            "velocity_floor",
+            "gate_probability",
+            "init_pdot_sigma",
+            "history_s",
+            "max_step_s",
+        ):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float, np.floating))
+                or not math.isfinite(v)
+            ):
                 raise ValueError(f"{name} must be a finite number, got {v!r}")
             object.__setattr__(self, name, float(v))
         for name in ("rate_psd", "attitude_sigma", "gyro_sigma"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("accel_psd", "position_floor", "velocity_floor", "init_pdot_sigma",
-                     "history_s", "max_step_s"):
+        for name in (
+            "accel_psd",
+            "position_floor",
+            "velocity_floor",
+            "init_pdot_sigma",
+            "history_s",
+            "max_step_s",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 < self.gate_probability <= 1:
@@ -300,8 +322,13 @@ class PayloadEKF:
             they are applied at the newest sample as if current.
     """
 
-    def __init__(self, params: SystemParams, noise: EkfNoise = DEFAULT_EKF_NOISE, *,
-                 latency_compensation: bool = True) -> None:
+    def __init__(
+        self,
+        params: SystemParams,
+        noise: EkfNoise = DEFAULT_EKF_NOISE,
+        *,
+        latency_compensation: bool = True,
+    ) -> None:
         if not isinstance(params, SystemParams):
             raise TypeError(f"params must be SystemParams, got {type(params).__name__}")
         if not isinstance(noise, EkfNoise):
@@ -405,8 +432,12 @@ class PayloadEKF:
         t = float(t)
         R = np.asarray(R, dtype=float)
         Omega = np.asarray(Omega, dtype=float)
-        if not (math.isfinite(t) and math.isfinite(f) and np.isfinite(R).all()
-                and np.isfinite(Omega).all()):
+        if not (
+            math.isfinite(t)
+            and math.isfinite(f)
+            and np.isfinite(R).all()
+            and np.isfinite(Omega).all()
+        ):
             raise ValueError("predict: t, f, R and Omega must be finite")
         if R.shape != (3, 3) or Omega.shape != (3,):
             raise ValueError(f"predict: R must be 3x3 and Omega (3,), got {R.shape}, {Omega.shape}")
@@ -445,8 +476,9 @@ class PayloadEKF:
             self._q_cache[h] = Q
         return Q
 
-    def _propagate(self, x: np.ndarray, P: np.ndarray, a: _Node, b: _Node, t0: float,
-                   t1: float) -> tuple[np.ndarray, np.ndarray]:
+    def _propagate(
+        self, x: np.ndarray, P: np.ndarray, a: _Node, b: _Node, t0: float, t1: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Propagate over ``[t0, t1]`` inside the interval ``[a.t, b.t]`` (thrust ``b.f``).
 
         The mean is integrated on Python floats (the 6-vector arithmetic of :func:`process_rhs`,
@@ -467,14 +499,27 @@ class PayloadEKF:
             c = f / math.sqrt(ex * ex + ey * ey + ez * ez)
             return c * ex, c * ey, c * ez
 
-        def rhs(p0: float, p1: float, p2: float, v0: float, v1: float, v2: float,
-                F: tuple[float, float, float]) -> tuple[float, ...]:
+        def rhs(
+            p0: float,
+            p1: float,
+            p2: float,
+            v0: float,
+            v1: float,
+            v2: float,
+            F: tuple[float, float, float],
+        ) -> tuple[float, ...]:
             F0, F1, F2 = F
             pF = p0 * F0 + p1 * F1 + p2 * F2
             pp = p0 * p0 + p1 * p1 + p2 * p2
             vv = v0 * v0 + v1 * v1 + v2 * v2
-            return (v0, v1, v2, (p0 * pF - F0 * pp) / mQl - vv * p0,
-                    (p1 * pF - F1 * pp) / mQl - vv * p1, (p2 * pF - F2 * pp) / mQl - vv * p2)
+            return (
+                v0,
+                v1,
+                v2,
+                (p0 * pF - F0 * pp) / mQl - vv * p0,
+                (p1 * pF - F1 * pp) / mQl - vv * p1,
+                (p2 * pF - F2 * pp) / mQl - vv * p2,
+            )
 
         n = max(1, math.ceil((t1 - t0) / self.noise.max_step_s - 1e-9))
         h = (t1 - t0) / n
@@ -497,15 +542,37 @@ class PayloadEKF:
             F0, F1, F2 = F0 / mQl, F1 / mQl, F2 / mQl
             d = pF - vv
             # Built from nested lists: one np.array call instead of 27 element writes.
-            A = np.array([
-                _A_TOP0, _A_TOP1, _A_TOP2,
-                [p0 * F0 - 2.0 * F0 * p0 + d, p0 * F1 - 2.0 * F0 * p1, p0 * F2 - 2.0 * F0 * p2,
-                 -2.0 * p0 * v0, -2.0 * p0 * v1, -2.0 * p0 * v2],
-                [p1 * F0 - 2.0 * F1 * p0, p1 * F1 - 2.0 * F1 * p1 + d, p1 * F2 - 2.0 * F1 * p2,
-                 -2.0 * p1 * v0, -2.0 * p1 * v1, -2.0 * p1 * v2],
-                [p2 * F0 - 2.0 * F2 * p0, p2 * F1 - 2.0 * F2 * p1, p2 * F2 - 2.0 * F2 * p2 + d,
-                 -2.0 * p2 * v0, -2.0 * p2 * v1, -2.0 * p2 * v2],
-            ])
+            A = np.array(
+                [
+                    _A_TOP0,
+                    _A_TOP1,
+                    _A_TOP2,
+                    [
+                        p0 * F0 - 2.0 * F0 * p0 + d,
+                        p0 * F1 - 2.0 * F0 * p1,
+                        p0 * F2 - 2.0 * F0 * p2,
+                        -2.0 * p0 * v0,
+                        -2.0 * p0 * v1,
+                        -2.0 * p0 * v2,
+                    ],
+                    [
+                        p1 * F0 - 2.0 * F1 * p0,
+                        p1 * F1 - 2.0 * F1 * p1 + d,
+                        p1 * F2 - 2.0 * F1 * p2,
+                        -2.0 * p1 * v0,
+                        -2.0 * p1 * v1,
+                        -2.0 * p1 * v2,
+                    ],
+                    [
+                        p2 * F0 - 2.0 * F2 * p0,
+                        p2 * F1 - 2.0 * F2 * p1,
+                        p2 * F2 - 2.0 * F2 * p2 + d,
+                        -2.0 * p2 * v0,
+                        -2.0 * p2 * v1,
+                        -2.0 * p2 * v2,
+                    ],
+                ]
+            )
             Ah = A * h
             Ah2 = Ah @ Ah
             Phi = I6 + Ah + Ah2 / 2 + Ah2 @ Ah / 6
@@ -520,14 +587,16 @@ class PayloadEKF:
             t00, t01, t02 = 1.0 - p0 * p0, 0.0 - p0 * p1, 0.0 - p0 * p2
             t10, t11, t12 = 0.0 - p1 * p0, 1.0 - p1 * p1, 0.0 - p1 * p2
             t20, t21, t22 = 0.0 - p2 * p0, 0.0 - p2 * p1, 1.0 - p2 * p2
-            Pi = np.array([
-                [t00, t01, t02, 0.0, 0.0, 0.0],
-                [t10, t11, t12, 0.0, 0.0, 0.0],
-                [t20, t21, t22, 0.0, 0.0, 0.0],
-                [-p0 * v0, -p0 * v1, -p0 * v2, t00, t01, t02],
-                [-p1 * v0, -p1 * v1, -p1 * v2, t10, t11, t12],
-                [-p2 * v0, -p2 * v1, -p2 * v2, t20, t21, t22],
-            ])
+            Pi = np.array(
+                [
+                    [t00, t01, t02, 0.0, 0.0, 0.0],
+                    [t10, t11, t12, 0.0, 0.0, 0.0],
+                    [t20, t21, t22, 0.0, 0.0, 0.0],
+                    [-p0 * v0, -p0 * v1, -p0 * v2, t00, t01, t02],
+                    [-p1 * v0, -p1 * v1, -p1 * v2, t10, t11, t12],
+                    [-p2 * v0, -p2 * v1, -p2 * v2, t20, t21, t22],
+                ]
+            )
             M = Pi @ Phi
             P = M @ P @ M.T + Pi @ Q @ Pi.T
             P = 0.5 * (P + P.T)
@@ -547,14 +616,18 @@ class PayloadEKF:
         z = np.asarray(z, dtype=float).reshape(-1)
         S = np.asarray(S, dtype=float)
         if z.shape not in ((3,), (6,)) or S.shape != (z.size, z.size):
-            raise ValueError(f"update: z must have 3 or 6 entries and S matching, got {z.shape}, {S.shape}")
+            raise ValueError(
+                f"update: z must have 3 or 6 entries and S matching, got {z.shape}, {S.shape}"
+            )
         if not (np.all(np.isfinite(z)) and np.all(np.isfinite(S)) and math.isfinite(t)):
             raise ValueError("update: t, z and S must be finite")
         if not self.initialized:
             return UpdateResult("not_initialized", dim=z.size)
         nodes = self._nodes
         if t > nodes[-1].t + 1e-9:
-            raise ValueError(f"update: exposure time {t!r} is after the newest sample {nodes[-1].t!r}")
+            raise ValueError(
+                f"update: exposure time {t!r} is after the newest sample {nodes[-1].t!r}"
+            )
         if not self.latency_compensation:
             last = nodes[-1]
             last.x, last.P, res = self._apply(last.x, last.P, z, S, last.R, last.Omega)
@@ -589,8 +662,9 @@ class PayloadEKF:
             x, P = self._propagate(x, P, a, b, tc, b.t)
             b.x, b.P = x, P
 
-    def measurement_cov(self, x: np.ndarray, S: np.ndarray, R: np.ndarray,
-                         Omega: np.ndarray) -> np.ndarray:
+    def measurement_cov(
+        self, x: np.ndarray, S: np.ndarray, R: np.ndarray, Omega: np.ndarray
+    ) -> np.ndarray:
         """``S`` plus the attitude, gyro and floor terms at the state ``x``."""
         nz = self.noise
         l = self.params.l
@@ -600,12 +674,22 @@ class PayloadEKF:
         S[:3, :3] += nz.attitude_sigma**2 * Hz @ Hz.T + nz.position_floor**2 * np.eye(3)
         if S.shape[0] == 6:
             Hv = hat(l * (R.T @ x[3:]))
-            S[3:, 3:] += (nz.gyro_sigma**2 * Hz @ Hz.T + nz.attitude_sigma**2 * Hv @ Hv.T
-                          + nz.velocity_floor**2 * np.eye(3))
+            S[3:, 3:] += (
+                nz.gyro_sigma**2 * Hz @ Hz.T
+                + nz.attitude_sigma**2 * Hv @ Hv.T
+                + nz.velocity_floor**2 * np.eye(3)
+            )
         return S
 
-    def _apply(self, x: np.ndarray, P: np.ndarray, z: np.ndarray, S: np.ndarray, R: np.ndarray,
-               Omega: np.ndarray) -> tuple[np.ndarray, np.ndarray, UpdateResult]:
+    def _apply(
+        self,
+        x: np.ndarray,
+        P: np.ndarray,
+        z: np.ndarray,
+        S: np.ndarray,
+        R: np.ndarray,
+        Omega: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, UpdateResult]:
         l = self.params.l
         vel = z.size == 6
         # x_L^B lies on the sphere |x_L^B| = l by construction, so its radial component carries
@@ -632,6 +716,17 @@ class PayloadEKF:
         return x_new, 0.5 * (P_new + P_new.T), UpdateResult("accepted", nis, dim)
 
 
-__all__ = ["DEFAULT_EKF_NOISE", "EkfNoise", "PayloadEKF", "UpdateResult", "measurement_jacobian", "measurement_model",
-           "nees", "process_jacobian", "process_rhs", "retract", "retraction_jacobian",
-           "tangent_basis"]
+__all__ = [
+    "DEFAULT_EKF_NOISE",
+    "EkfNoise",
+    "PayloadEKF",
+    "UpdateResult",
+    "measurement_jacobian",
+    "measurement_model",
+    "nees",
+    "process_jacobian",
+    "process_rhs",
+    "retract",
+    "retraction_jacobian",
+    "tangent_basis",
+]

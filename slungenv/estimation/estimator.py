@@ -96,17 +96,31 @@ class PayloadEstimate:
 
     def nees(self, p_true: np.ndarray, p_dot_true: np.ndarray) -> float:
         """NEES of ``[p, p_dot]`` against the truth (4 degrees of freedom)."""
-        return nees(np.concatenate([self.p, self.p_dot]), self.P,
-                    np.concatenate([np.asarray(p_true, dtype=float), np.asarray(p_dot_true, dtype=float)]))
+        return nees(
+            np.concatenate([self.p, self.p_dot]),
+            self.P,
+            np.concatenate([np.asarray(p_true, dtype=float), np.asarray(p_dot_true, dtype=float)]),
+        )
 
     def as_state(self) -> SlungState:
         """A :class:`SlungState` (taut) for the controller."""
         # The fields are valid by construction (p unit, R a rotation, float arrays): skip
         # SlungState's re-validation, which costs more than the estimate itself (as Simulator.state).
         s = object.__new__(SlungState)
-        s.__dict__.update(x_L=self.x_L, v_L=self.v_L, p=self.p, p_dot=self.p_dot, R=self.R,
-                          Omega=self.Omega, x_Q=self.x_Q, v_Q=self.v_Q,
-                          tension=float("nan"), taut=True, t=float(self.t), motor_thrusts=None)
+        s.__dict__.update(
+            x_L=self.x_L,
+            v_L=self.v_L,
+            p=self.p,
+            p_dot=self.p_dot,
+            R=self.R,
+            Omega=self.Omega,
+            x_Q=self.x_Q,
+            v_Q=self.v_Q,
+            tension=float("nan"),
+            taut=True,
+            t=float(self.t),
+            motor_thrusts=None,
+        )
         return s
 
 
@@ -142,11 +156,19 @@ class PayloadEstimator:
         prior: optional ``(p, p_dot, P)`` to start from at the first call instead of waiting.
     """
 
-    def __init__(self, params: SystemParams, calib: CameraCalibration = DEFAULT_CALIBRATION,
-                 noise: EkfNoise = DEFAULT_EKF_NOISE, *, latency_compensation: bool = True,
-                 use_velocity: bool = False, thrust_tau: float | None = None,
-                 tag_height: float | None = None, reinit_after: int = 10,
-                 prior: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
+    def __init__(
+        self,
+        params: SystemParams,
+        calib: CameraCalibration = DEFAULT_CALIBRATION,
+        noise: EkfNoise = DEFAULT_EKF_NOISE,
+        *,
+        latency_compensation: bool = True,
+        use_velocity: bool = False,
+        thrust_tau: float | None = None,
+        tag_height: float | None = None,
+        reinit_after: int = 10,
+        prior: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    ) -> None:
         if not isinstance(calib, CameraCalibration):
             raise TypeError(f"calib must be CameraCalibration, got {type(calib).__name__}")
         self.params = params
@@ -199,9 +221,17 @@ class PayloadEstimator:
         self._f_act = f_cmd + (self._f_act - f_cmd) * e
         return mean
 
-    def step(self, t: float, f_cmd: float, R: np.ndarray, Omega: np.ndarray, x_Q: np.ndarray,
-             v_Q: np.ndarray, measurements: Iterable[CameraMeasurement] = (),
-             yaw: float | None = None) -> PayloadEstimate:
+    def step(
+        self,
+        t: float,
+        f_cmd: float,
+        R: np.ndarray,
+        Omega: np.ndarray,
+        x_Q: np.ndarray,
+        v_Q: np.ndarray,
+        measurements: Iterable[CameraMeasurement] = (),
+        yaw: float | None = None,
+    ) -> PayloadEstimate:
         """Advance to ``t`` with the inputs, fuse the arrived detections, return the estimate."""
         t = float(t)
         R = np.asarray(R, dtype=float)
@@ -294,9 +324,21 @@ class PayloadEstimator:
         else:  # the default centred attachment: skip the zero terms (np.cross is slow)
             x_L = x_Q + l * p
             v_L = v_Q + l * pd
-        return PayloadEstimate(t=self.ekf.t, initialized=self.ekf.initialized, p=p, p_dot=pd, P=P,
-                               x_L=x_L, v_L=v_L, x_Q=x_Q.copy(), v_Q=v_Q.copy(), R=R.copy(),
-                               Omega=Om.copy(), cable_length=l, last_update=self._last_update)
+        return PayloadEstimate(
+            t=self.ekf.t,
+            initialized=self.ekf.initialized,
+            p=p,
+            p_dot=pd,
+            P=P,
+            x_L=x_L,
+            v_L=v_L,
+            x_Q=x_Q.copy(),
+            v_Q=v_Q.copy(),
+            R=R.copy(),
+            Omega=Om.copy(),
+            cable_length=l,
+            last_update=self._last_update,
+        )
 
 
 __all__ = ["EstimatorStats", "PayloadEstimate", "PayloadEstimator", "with_yaw"]

@@ -151,7 +151,9 @@ class EstimatorSource:
         if camera not in CAMERA_PATHS:
             raise ValueError(f"unknown camera path {camera!r}; valid: {', '.join(CAMERA_PATHS)}")
         if calibration is not None and not isinstance(calibration, CameraCalibration):
-            raise TypeError(f"calibration must be CameraCalibration, got {type(calibration).__name__}")
+            raise TypeError(
+                f"calibration must be CameraCalibration, got {type(calibration).__name__}"
+            )
         self.camera = camera
         self.name = "ekf" if camera == "geometry" else "image"
         self.calibration = calibration
@@ -160,9 +162,11 @@ class EstimatorSource:
         default_ekf = FLIGHT_EKF_NOISE if camera == "geometry" else IMAGE_EKF_NOISE
         self._ekf_given = ekf_noise is not None
         self.ekf_noise = default_ekf if ekf_noise is None else ekf_noise
-        for name, v, cls in (("imu_noise", self.imu_noise, ImuNoise),
-                             ("pose_noise", self.pose_noise, PoseNoise),
-                             ("ekf_noise", self.ekf_noise, EkfNoise)):
+        for name, v, cls in (
+            ("imu_noise", self.imu_noise, ImuNoise),
+            ("pose_noise", self.pose_noise, PoseNoise),
+            ("ekf_noise", self.ekf_noise, EkfNoise),
+        ):
             if not isinstance(v, cls):
                 raise TypeError(f"{name} must be {cls.__name__}, got {type(v).__name__}")
         self.vehicle_noise = vehicle_noise
@@ -246,7 +250,9 @@ class EstimatorSource:
         g = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, TAG_INNER_GEOM)
         return float(sim.model.geom_pos[g][2] + sim.model.geom_size[g][1])
 
-    def _scaled_sensors(self, calib: CameraCalibration) -> tuple[CameraCalibration, ImuNoise, PoseNoise]:
+    def _scaled_sensors(
+        self, calib: CameraCalibration
+    ) -> tuple[CameraCalibration, ImuNoise, PoseNoise]:
         s, ls = self.noise_scale, self.latency_scale
         if s == 1.0 and ls == 1.0:
             return calib, self.imu_noise, self.pose_noise
@@ -348,9 +354,7 @@ class EstimatorSource:
                         ) from exc
                 self.cam.capture_image(t, image)
 
-    def __call__(
-        self, sim: Any, truth: SlungState, last: Any, t: float
-    ) -> SlungState:
+    def __call__(self, sim: Any, truth: SlungState, last: Any, t: float) -> SlungState:
         """Replay the samples since the last tick and return the estimate at ``t``."""
         if self.estimator is None:
             raise RuntimeError("call reset() first")

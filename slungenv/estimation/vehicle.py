@@ -54,8 +54,10 @@ class VehicleFilterNoise:
             v = getattr(self, name)
             if v is None and name == "velocity_sigma":
                 continue
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not (
-                math.isfinite(v) and v > 0
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float, np.floating))
+                or not (math.isfinite(v) and v > 0)
             ):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
             object.__setattr__(self, name, float(v))

@@ -395,7 +395,11 @@ def allocate_durations(
     # (about 7x): unbounded steps can shrink a short segment until the QP is numerically degenerate.
     bounds = [(th - 2.0, th + 2.0) for th in theta0]
     res = so.minimize(
-        fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds,
+        fun,
+        theta0,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=bounds,
         options={"maxiter": max_iter, "gtol": 1e-7},
     )
     w = np.exp(res.x - res.x.max())

@@ -12,7 +12,23 @@ from slungenv.sensors.imu import Imu, ImuNoise, ImuSample, imu_truth
 from slungenv.sensors.measurement import CameraMeasurement, CameraSensor, tag_center_world, view_tag
 from slungenv.sensors.pose import PoseMeasurement, PoseNoise, PoseSensor
 
-__all__ = ["DEFAULT_CALIBRATION", "R_MC", "CameraCalibration", "CameraMeasurement",
-           "CameraSensor", "Imu", "ImuNoise", "ImuSample", "PoseMeasurement", "PoseNoise",
-           "PoseSensor", "TagDetection", "TagDetector", "camera_extrinsics", "imu_truth",
-           "tag_center_world", "view_tag", "world_to_camera"]
+__all__ = [
+    "DEFAULT_CALIBRATION",
+    "R_MC",
+    "CameraCalibration",
+    "CameraMeasurement",
+    "CameraSensor",
+    "Imu",
+    "ImuNoise",
+    "ImuSample",
+    "PoseMeasurement",
+    "PoseNoise",
+    "PoseSensor",
+    "TagDetection",
+    "TagDetector",
+    "camera_extrinsics",
+    "imu_truth",
+    "tag_center_world",
+    "view_tag",
+    "world_to_camera",
+]

@@ -144,7 +144,9 @@ class CameraCalibration:
         if center.shape != (2,):
             raise ValueError(f"center must be 2 numbers, got {self.center!r}")
         if not (-0.5 <= center[0] <= self.width - 0.5 and -0.5 <= center[1] <= self.height - 0.5):
-            raise ValueError(f"center {self.center!r} lies outside the {self.width}x{self.height} image")
+            raise ValueError(
+                f"center {self.center!r} lies outside the {self.width}x{self.height} image"
+            )
         object.__setattr__(self, "center", (float(center[0]), float(center[1])))
         stretch = _finite("stretch", self.stretch).reshape(-1)
         if stretch.shape != (3,):
@@ -152,8 +154,10 @@ class CameraCalibration:
         c, d, e = stretch
         det = c - d * e
         if not det > 1e-6:
-            raise ValueError(f"stretch (c, d, e) = {self.stretch!r} gives det(c - d e) = {det!r}; "
-                             "it must be > 0 (invertible, no mirroring)")
+            raise ValueError(
+                f"stretch (c, d, e) = {self.stretch!r} gives det(c - d e) = {det!r}; "
+                "it must be > 0 (invertible, no mirroring)"
+            )
         object.__setattr__(self, "stretch", (float(c), float(d), float(e)))
         poly = _finite("poly", self.poly).reshape(-1)
         if poly.size < 1:
@@ -165,8 +169,15 @@ class CameraCalibration:
         if not 0 < fov < 360:
             raise ValueError(f"fov_deg must be in (0, 360), got {self.fov_deg!r}")
         object.__setattr__(self, "fov_deg", fov)
-        for name in ("rate_hz", "latency_s", "exposure_offset_s", "pixel_sigma", "outlier_prob",
-                     "dropout_prob", "max_incidence_deg"):
+        for name in (
+            "rate_hz",
+            "latency_s",
+            "exposure_offset_s",
+            "pixel_sigma",
+            "outlier_prob",
+            "dropout_prob",
+            "max_incidence_deg",
+        ):
             object.__setattr__(self, name, float(_finite(name, getattr(self, name))))
         if not self.rate_hz > 0:
             raise ValueError(f"rate_hz must be > 0, got {self.rate_hz!r}")
@@ -181,7 +192,9 @@ class CameraCalibration:
         if not 0 <= self.dropout_prob < 1:
             raise ValueError(f"dropout_prob must be in [0, 1), got {self.dropout_prob!r}")
         if not 0 < self.max_incidence_deg <= 90:
-            raise ValueError(f"max_incidence_deg must be in (0, 90], got {self.max_incidence_deg!r}")
+            raise ValueError(
+                f"max_incidence_deg must be in (0, 90], got {self.max_incidence_deg!r}"
+            )
         A = np.array([[c, d], [e, 1.0]])
         A_inv = np.linalg.inv(A)
         A.setflags(write=False)
@@ -201,13 +214,23 @@ class CameraCalibration:
         if above.size == 0:
             raise ValueError(
                 f"fov_deg={self.fov_deg!r}: the polynomial {self.poly!r} never reaches a ray angle "
-                f"of {math.degrees(theta_max):.2f} deg (largest {math.degrees(theta.max()):.2f} deg)")
+                f"of {math.degrees(theta_max):.2f} deg (largest {math.degrees(theta.max()):.2f} deg)"
+            )
         i = int(above[0])
         if np.any(np.diff(theta[: i + 1]) <= 0):
-            raise ValueError(f"poly {self.poly!r}: the ray angle must increase strictly with rho "
-                             f"up to the field-of-view edge ({self.fov_deg!r} deg)")
-        return float(brentq(lambda r: math.atan2(r, float(self.f(r))) - theta_max,
-                            rho[i - 1], rho[i], xtol=1e-13, rtol=1e-15))
+            raise ValueError(
+                f"poly {self.poly!r}: the ray angle must increase strictly with rho "
+                f"up to the field-of-view edge ({self.fov_deg!r} deg)"
+            )
+        return float(
+            brentq(
+                lambda r: math.atan2(r, float(self.f(r))) - theta_max,
+                rho[i - 1],
+                rho[i],
+                xtol=1e-13,
+                rtol=1e-15,
+            )
+        )
 
     @property
     def rho_max(self) -> float:
@@ -352,7 +375,7 @@ class CameraCalibration:
         b = a[: n + 1] * s ** np.arange(n + 1)  # coefficients in t, except the a1 - m term
         B = np.tile(b, (len(m), 1))
         B[:, 1] = (a1 - m) * s
-        monic = B[:, :n] / B[:, n:n + 1]
+        monic = B[:, :n] / B[:, n : n + 1]
         C = np.zeros((len(m), n, n))
         C[:, np.arange(1, n), np.arange(n - 1)] = 1.0
         C[:, :, -1] = -monic
@@ -395,15 +418,28 @@ class CameraCalibration:
         focal = (height / 2) / math.tan(math.radians(fovy_deg) / 2)
         corner = math.hypot(width / 2, height / 2)
         fov = 2 * math.degrees(math.atan2(corner, focal)) * (1 + 1e-9)
-        return cls(width=int(width), height=int(height),
-                   center=((width - 1) / 2, (height - 1) / 2), stretch=(1.0, 0.0, 0.0),
-                   poly=(focal,), fov_deg=min(fov, 179.999999), **kwargs)
+        return cls(
+            width=int(width),
+            height=int(height),
+            center=((width - 1) / 2, (height - 1) / 2),
+            stretch=(1.0, 0.0, 0.0),
+            poly=(focal,),
+            fov_deg=min(fov, 179.999999),
+            **kwargs,
+        )
 
     @classmethod
-    def equidistant(cls, focal_px: float, fov_deg: float, width: int, height: int,
-                    center: tuple[float, float] | None = None,
-                    stretch: tuple[float, float, float] = (1.0, 0.0, 0.0), degree: int = 4,
-                    **kwargs: Any) -> CameraCalibration:
+    def equidistant(
+        cls,
+        focal_px: float,
+        fov_deg: float,
+        width: int,
+        height: int,
+        center: tuple[float, float] | None = None,
+        stretch: tuple[float, float, float] = (1.0, 0.0, 0.0),
+        degree: int = 4,
+        **kwargs: Any,
+    ) -> CameraCalibration:
         """OCamCalib fit (``a1 = 0``, given degree) of an equidistant fisheye ``rho = focal * theta``.
 
         Args:
@@ -421,9 +457,15 @@ class CameraCalibration:
             raise ValueError(f"fov_deg must be in (0, 360), got {fov_deg!r}")
         if center is None:
             center = ((width - 1) / 2, (height - 1) / 2)
-        return cls(width=width, height=height, center=center, stretch=stretch,
-                   poly=_fit_equidistant(float(focal_px), float(fov_deg), int(degree)),
-                   fov_deg=fov_deg, **kwargs)
+        return cls(
+            width=width,
+            height=height,
+            center=center,
+            stretch=stretch,
+            poly=_fit_equidistant(float(focal_px), float(fov_deg), int(degree)),
+            fov_deg=fov_deg,
+            **kwargs,
+        )
 
 
 def camera_extrinsics(params: SystemParams) -> tuple[np.ndarray, np.ndarray]:
@@ -435,8 +477,9 @@ def camera_extrinsics(params: SystemParams) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(params.camera_pos, dtype=float), quat_to_rotmat(params.camera_quat) @ R_MC
 
 
-def world_to_camera(params: SystemParams, x_Q: np.ndarray, R: np.ndarray,
-                    points_world: np.ndarray) -> np.ndarray:
+def world_to_camera(
+    params: SystemParams, x_Q: np.ndarray, R: np.ndarray, points_world: np.ndarray
+) -> np.ndarray:
     """World points -> camera frame C, for the quadrotor at ``x_Q`` with attitude ``R``."""
     c_B, R_BC = camera_extrinsics(params)
     X = np.asarray(points_world, dtype=float)
@@ -447,5 +490,10 @@ def world_to_camera(params: SystemParams, x_Q: np.ndarray, R: np.ndarray,
 DEFAULT_CALIBRATION = CameraCalibration()
 """The default downward fisheye (see :class:`CameraCalibration`)."""
 
-__all__ = ["DEFAULT_CALIBRATION", "R_MC", "CameraCalibration", "camera_extrinsics",
-           "world_to_camera"]
+__all__ = [
+    "DEFAULT_CALIBRATION",
+    "R_MC",
+    "CameraCalibration",
+    "camera_extrinsics",
+    "world_to_camera",
+]

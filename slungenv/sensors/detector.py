@@ -139,7 +139,11 @@ class TagDetector:
     def __post_init__(self) -> None:
         def num(name: str) -> float:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float, np.floating))
+                or not math.isfinite(v)
+            ):
                 raise ValueError(f"{name} must be a finite number, got {v!r}")
             return float(v)
 
@@ -147,12 +151,16 @@ class TagDetector:
             raise ValueError(f"inner_ratio must be in (0, 1), got {self.inner_ratio!r}")
         fr = tuple(float(x) for x in np.asarray(self.threshold_fractions, dtype=float).reshape(-1))
         if not all(0 < x < 1 for x in fr):
-            raise ValueError(f"threshold_fractions must lie in (0, 1), got {self.threshold_fractions!r}")
+            raise ValueError(
+                f"threshold_fractions must lie in (0, 1), got {self.threshold_fractions!r}"
+            )
         object.__setattr__(self, "threshold_fractions", fr)
         if not num("min_outer_area") >= 4:
             raise ValueError(f"min_outer_area must be >= 4 px, got {self.min_outer_area!r}")
         if not 0 < num("max_outer_area_fraction") <= 1:
-            raise ValueError(f"max_outer_area_fraction must be in (0, 1], got {self.max_outer_area_fraction!r}")
+            raise ValueError(
+                f"max_outer_area_fraction must be in (0, 1], got {self.max_outer_area_fraction!r}"
+            )
         for name in ("area_ratio_tolerance", "max_center_offset", "fill_tolerance"):
             if not 0 < num(name) < 1:
                 raise ValueError(f"{name} must be in (0, 1), got {getattr(self, name)!r}")
@@ -184,8 +192,11 @@ class TagDetector:
         found: list[TagDetection] = []
         for t in levels:
             for det in self._candidates(gray, t):
-                dup = [i for i, o in enumerate(found)
-                       if np.linalg.norm(o.center - det.center) < 0.5 * o.outer_radius]
+                dup = [
+                    i
+                    for i, o in enumerate(found)
+                    if np.linalg.norm(o.center - det.center) < 0.5 * o.outer_radius
+                ]
                 if not dup:
                     found.append(det)
                 elif det.quality > found[dup[0]].quality:
@@ -223,17 +234,28 @@ class TagDetector:
             reach = 0.5 * (1.0 + 1.0 / self.inner_ratio)
             pts = c + np.array([sl[1].start, sl[0].start]) + reach * _RING_DIRS @ L.T
             pu, pv = np.rint(pts[:, 0]).astype(int), np.rint(pts[:, 1]).astype(int)
-            if (pu.min() < 0 or pv.min() < 0 or pu.max() >= W or pv.max() >= H
-                    or np.any(gray[pv, pu] >= threshold)):
+            if (
+                pu.min() < 0
+                or pv.min() < 0
+                or pu.max() >= W
+                or pv.max() >= H
+                or np.any(gray[pv, pu] >= threshold)
+            ):
                 continue
             det = self._check_hole(gray, labels, i, sl, ell, threshold)
             if det is not None:
                 out.append(det)
         return out
 
-    def _check_hole(self, gray: np.ndarray, labels: np.ndarray, i: int, sl: tuple[slice, slice],
-                    ell: tuple[np.ndarray, float, float, np.ndarray],
-                    threshold: float) -> TagDetection | None:
+    def _check_hole(
+        self,
+        gray: np.ndarray,
+        labels: np.ndarray,
+        i: int,
+        sl: tuple[slice, slice],
+        ell: tuple[np.ndarray, float, float, np.ndarray],
+        threshold: float,
+    ) -> TagDetection | None:
         """Test one hole (its moment ellipse ``ell`` in crop coordinates) as the white disk of a
         tag; a local threshold segments the outer edge."""
         H, W = gray.shape
@@ -301,13 +323,20 @@ class TagDetector:
         offset = float(np.linalg.norm(c_in - c_out)) / math.sqrt(a * b)
         if offset > self.max_center_offset:
             return None
-        quality = ((1 - ratio_err / self.area_ratio_tolerance)
-                   * (1 - offset / self.max_center_offset)
-                   * (1 - fill_err / self.fill_tolerance))
+        quality = (
+            (1 - ratio_err / self.area_ratio_tolerance)
+            * (1 - offset / self.max_center_offset)
+            * (1 - fill_err / self.fill_tolerance)
+        )
         origin = np.array([u0, v0], dtype=float)
-        return TagDetection(center=c_in + origin, outer_center=c_out + origin, outer_axes=(a, b),
-                            area_ratio=ratio, quality=max(float(quality), 1e-6),
-                            threshold=t_out)
+        return TagDetection(
+            center=c_in + origin,
+            outer_center=c_out + origin,
+            outer_axes=(a, b),
+            area_ratio=ratio,
+            quality=max(float(quality), 1e-6),
+            threshold=t_out,
+        )
 
 
 def _moment_ellipse(mask: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray] | None:
@@ -322,7 +351,12 @@ def _moment_ellipse(mask: np.ndarray) -> tuple[np.ndarray, float, float, np.ndar
     ev = np.linalg.eigvalsh(cov + np.eye(2) / 12.0)
     if not ev[0] > 0:
         return None
-    return np.array([cu, cv]), 2.0 * math.sqrt(ev[1]), 2.0 * math.sqrt(ev[0]), cov + np.eye(2) / 12.0
+    return (
+        np.array([cu, cv]),
+        2.0 * math.sqrt(ev[1]),
+        2.0 * math.sqrt(ev[0]),
+        cov + np.eye(2) / 12.0,
+    )
 
 
 __all__ = ["TagDetection", "TagDetector", "otsu_threshold", "to_gray"]

@@ -51,13 +51,26 @@ class ImuNoise:
     accel_bias_init: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("rate_hz", "gyro_noise_density", "gyro_bias_random_walk", "accel_noise_density",
-                     "accel_bias_random_walk", "gyro_bias_init", "accel_bias_init"):
+        for name in (
+            "rate_hz",
+            "gyro_noise_density",
+            "gyro_bias_random_walk",
+            "accel_noise_density",
+            "accel_bias_random_walk",
+            "gyro_bias_init",
+            "accel_bias_init",
+        ):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float, np.floating))
+                or not math.isfinite(v)
+            ):
                 raise ValueError(f"{name} must be a finite number, got {v!r}")
             if v < 0 or (name == "rate_hz" and v == 0):
-                raise ValueError(f"{name} must be {'> 0' if name == 'rate_hz' else '>= 0'}, got {v!r}")
+                raise ValueError(
+                    f"{name} must be {'> 0' if name == 'rate_hz' else '>= 0'}, got {v!r}"
+                )
             object.__setattr__(self, name, float(v))
 
     @property
@@ -87,14 +100,18 @@ class ImuSample:
     accel: np.ndarray
 
 
-def imu_truth(params: SystemParams, state: SlungState, f: float, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def imu_truth(
+    params: SystemParams, state: SlungState, f: float, M: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Ideal (gyro, accelerometer) of the analytic taut model at ``state`` under ``(f, M)``.
 
     ``a_Q = a_L - l p_ddot`` from :func:`slungenv.dynamics.accelerations`, plus the lever arm of
     the IMU site. An oracle for tests and for flights on the analytic model; with MuJoCo use
     :meth:`slungenv.sim.Simulator.imu`.
     """
-    d = accelerations(params, state.p, state.p_dot, state.R, state.Omega, f, np.asarray(M, dtype=float))
+    d = accelerations(
+        params, state.p, state.p_dot, state.R, state.Omega, f, np.asarray(M, dtype=float)
+    )
     a_Q = d.a_L - params.l * d.p_ddot
     r = np.asarray(params.imu_pos)
     W = state.Omega
@@ -137,11 +154,21 @@ class Imu:
     def measure(self, t: float, gyro_true: np.ndarray, accel_true: np.ndarray) -> ImuSample:
         """Corrupt one ideal reading (then advance the biases by one sample period)."""
         n = self.noise
-        g = np.asarray(gyro_true, dtype=float) + self.gyro_bias + n.gyro_sigma * self.rng.standard_normal(3)
-        a = np.asarray(accel_true, dtype=float) + self.accel_bias + n.accel_sigma * self.rng.standard_normal(3)
+        g = (
+            np.asarray(gyro_true, dtype=float)
+            + self.gyro_bias
+            + n.gyro_sigma * self.rng.standard_normal(3)
+        )
+        a = (
+            np.asarray(accel_true, dtype=float)
+            + self.accel_bias
+            + n.accel_sigma * self.rng.standard_normal(3)
+        )
         sq = math.sqrt(n.dt)
         self.gyro_bias = self.gyro_bias + n.gyro_bias_random_walk * sq * self.rng.standard_normal(3)
-        self.accel_bias = self.accel_bias + n.accel_bias_random_walk * sq * self.rng.standard_normal(3)
+        self.accel_bias = (
+            self.accel_bias + n.accel_bias_random_walk * sq * self.rng.standard_normal(3)
+        )
         return ImuSample(float(t), g, a)
 
 

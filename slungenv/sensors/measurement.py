@@ -72,11 +72,14 @@ class CameraMeasurement:
         if not (math.isfinite(self.t_exposure) and math.isfinite(self.t_arrival)):
             raise ValueError("t_exposure and t_arrival must be finite")
         if self.t_arrival < self.t_exposure:
-            raise ValueError(f"t_arrival {self.t_arrival!r} precedes t_exposure {self.t_exposure!r}")
+            raise ValueError(
+                f"t_arrival {self.t_arrival!r} precedes t_exposure {self.t_exposure!r}"
+            )
 
 
-def tag_center_world(params: SystemParams, x_L: np.ndarray,
-                     R_L: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def tag_center_world(
+    params: SystemParams, x_L: np.ndarray, R_L: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Tag centre and normal in the world frame: ``x_L + r n`` and ``n = R_L e3``."""
     n = E3.copy() if R_L is None else np.asarray(R_L, dtype=float)[:, 2]
     return np.asarray(x_L, dtype=float) + params.payload_radius * n, n
@@ -127,8 +130,14 @@ class TagView:
     reason: str
 
 
-def view_tag(params: SystemParams, calib: CameraCalibration, x_Q: np.ndarray, R: np.ndarray,
-             x_tag: np.ndarray, n_tag: np.ndarray = E3) -> TagView:
+def view_tag(
+    params: SystemParams,
+    calib: CameraCalibration,
+    x_Q: np.ndarray,
+    R: np.ndarray,
+    x_tag: np.ndarray,
+    n_tag: np.ndarray = E3,
+) -> TagView:
     """Geometric visibility and pixel of the tag centre for the quadrotor at ``(x_Q, R)``."""
     c_B, R_BC = camera_extrinsics(params)
     R = np.asarray(R, dtype=float)
@@ -151,7 +160,9 @@ def view_tag(params: SystemParams, calib: CameraCalibration, x_Q: np.ndarray, R:
     return TagView(pix, True, "visible")
 
 
-def check_windows(windows: Sequence[tuple[float, float]], name: str) -> tuple[tuple[float, float], ...]:
+def check_windows(
+    windows: Sequence[tuple[float, float]], name: str
+) -> tuple[tuple[float, float], ...]:
     """Validated time windows ``((t0, t1), ...)`` with finite ``t0 < t1`` (ValueError otherwise)."""
     out = []
     for w in windows:
@@ -188,9 +199,15 @@ class CameraSensor:
             ``t0 <= t < t1`` [s].
     """
 
-    def __init__(self, params: SystemParams, calib: CameraCalibration = DEFAULT_CALIBRATION, *,
-                 rng: np.random.Generator, detector: TagDetector | None = None,
-                 dropouts: Sequence[tuple[float, float]] = ()) -> None:
+    def __init__(
+        self,
+        params: SystemParams,
+        calib: CameraCalibration = DEFAULT_CALIBRATION,
+        *,
+        rng: np.random.Generator,
+        detector: TagDetector | None = None,
+        dropouts: Sequence[tuple[float, float]] = (),
+    ) -> None:
         if not isinstance(params, SystemParams):
             raise TypeError(f"params must be SystemParams, got {type(params).__name__}")
         if not isinstance(calib, CameraCalibration):
@@ -246,14 +263,25 @@ class CameraSensor:
         self.stats.dropped[reason] = self.stats.dropped.get(reason, 0) + 1
 
     def _emit(self, t: float, pixel: np.ndarray, source: str, quality: float) -> CameraMeasurement:
-        m = CameraMeasurement(t_exposure=float(t), t_arrival=float(t) + self.calib.latency_s,
-                              pixel=pixel, source=source, quality=quality)
+        m = CameraMeasurement(
+            t_exposure=float(t),
+            t_arrival=float(t) + self.calib.latency_s,
+            pixel=pixel,
+            source=source,
+            quality=quality,
+        )
         self._queue.append(m)
         self.stats.detections += 1
         return m
 
-    def capture_geometry(self, t: float, x_Q: np.ndarray, R: np.ndarray, x_L: np.ndarray,
-                         R_L: np.ndarray | None = None) -> CameraMeasurement | None:
+    def capture_geometry(
+        self,
+        t: float,
+        x_Q: np.ndarray,
+        R: np.ndarray,
+        x_L: np.ndarray,
+        R_L: np.ndarray | None = None,
+    ) -> CameraMeasurement | None:
         """Expose at ``t`` from the true poses; returns (and queues) the measurement or None."""
         x_tag, n_tag = tag_center_world(self.params, x_L, R_L)
         view = view_tag(self.params, self.calib, x_Q, R, x_tag, n_tag)
@@ -311,5 +339,14 @@ class CameraSensor:
         return len(self._queue)
 
 
-__all__ = ["SOURCES", "CameraMeasurement", "CameraSensor", "CameraStats", "TagView",
-           "check_windows", "frame_occludes", "tag_center_world", "view_tag"]
+__all__ = [
+    "SOURCES",
+    "CameraMeasurement",
+    "CameraSensor",
+    "CameraStats",
+    "TagView",
+    "check_windows",
+    "frame_occludes",
+    "tag_center_world",
+    "view_tag",
+]

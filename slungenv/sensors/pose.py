@@ -42,13 +42,21 @@ class PoseNoise:
     def __post_init__(self) -> None:
         for name in ("rate_hz", "position_sigma", "velocity_sigma", "attitude_sigma"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float, np.floating))
+                or not math.isfinite(v)
+            ):
                 raise ValueError(f"{name} must be a finite number, got {v!r}")
             if v < 0 or (name == "rate_hz" and v == 0):
-                raise ValueError(f"{name} must be {'> 0' if name == 'rate_hz' else '>= 0'}, got {v!r}")
+                raise ValueError(
+                    f"{name} must be {'> 0' if name == 'rate_hz' else '>= 0'}, got {v!r}"
+                )
             object.__setattr__(self, name, float(v))
         if self.attitude_sigma > 0.5:
-            raise ValueError(f"attitude_sigma must be a small angle (<= 0.5 rad), got {self.attitude_sigma!r}")
+            raise ValueError(
+                f"attitude_sigma must be a small angle (<= 0.5 rad), got {self.attitude_sigma!r}"
+            )
 
     def replace(self, **changes: Any) -> PoseNoise:
         return replace(self, **changes)
