@@ -29,6 +29,17 @@ def _check_finite(name: str, value: Any) -> None:
         raise ValueError(f"{name} must be finite, got {value!r}")
 
 
+def finite_number(name: str, value: Any) -> float:
+    """``value`` as a float; ValueError naming ``name`` unless it is a finite real (not a bool)."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float, np.floating))
+        or not math.isfinite(value)
+    ):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return float(value)
+
+
 def _check_positive(name: str, value: float) -> None:
     _check_finite(name, value)
     if not value > 0:

@@ -53,7 +53,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from slungenv.geometry import expm_so3, hat, logm_so3
-from slungenv.params import SystemParams
+from slungenv.params import SystemParams, finite_number
 
 
 # ------------------------------------------------------------------------------------- model
@@ -216,13 +216,7 @@ class EkfNoise:
             "history_s",
             "max_step_s",
         ):
-            v = getattr(self, name)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float, np.floating))
-                or not math.isfinite(v)
-            ):
-                raise ValueError(f"{name} must be a finite number, got {v!r}")
+            v = finite_number(name, getattr(self, name))
             object.__setattr__(self, name, float(v))
         for name in ("rate_psd", "attitude_sigma", "gyro_sigma"):
             if getattr(self, name) < 0:

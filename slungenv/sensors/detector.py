@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from slungenv.params import SystemParams
+from slungenv.params import SystemParams, finite_number
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 _RING_DIRS = np.array([[np.cos(a), np.sin(a)] for a in np.arange(8) * np.pi / 4])
@@ -138,14 +138,7 @@ class TagDetector:
 
     def __post_init__(self) -> None:
         def num(name: str) -> float:
-            v = getattr(self, name)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float, np.floating))
-                or not math.isfinite(v)
-            ):
-                raise ValueError(f"{name} must be a finite number, got {v!r}")
-            return float(v)
+            return finite_number(name, getattr(self, name))
 
         if not 0 < num("inner_ratio") < 1:
             raise ValueError(f"inner_ratio must be in (0, 1), got {self.inner_ratio!r}")

@@ -24,7 +24,7 @@ import numpy as np
 
 from slungenv.dynamics import accelerations
 from slungenv.geometry import E3
-from slungenv.params import SystemParams
+from slungenv.params import SystemParams, finite_number
 from slungenv.state import SlungState
 
 
@@ -60,13 +60,7 @@ class ImuNoise:
             "gyro_bias_init",
             "accel_bias_init",
         ):
-            v = getattr(self, name)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float, np.floating))
-                or not math.isfinite(v)
-            ):
-                raise ValueError(f"{name} must be a finite number, got {v!r}")
+            v = finite_number(name, getattr(self, name))
             if v < 0 or (name == "rate_hz" and v == 0):
                 raise ValueError(
                     f"{name} must be {'> 0' if name == 'rate_hz' else '>= 0'}, got {v!r}"

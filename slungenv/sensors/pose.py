@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from slungenv.geometry import expm_so3
+from slungenv.params import finite_number
 
 
 @dataclass(frozen=True)
@@ -41,13 +42,7 @@ class PoseNoise:
 
     def __post_init__(self) -> None:
         for name in ("rate_hz", "position_sigma", "velocity_sigma", "attitude_sigma"):
-            v = getattr(self, name)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float, np.floating))
-                or not math.isfinite(v)
-            ):
-                raise ValueError(f"{name} must be a finite number, got {v!r}")
+            v = finite_number(name, getattr(self, name))
             if v < 0 or (name == "rate_hz" and v == 0):
                 raise ValueError(
                     f"{name} must be {'> 0' if name == 'rate_hz' else '>= 0'}, got {v!r}"
