@@ -66,7 +66,7 @@ def test_yaw_given_up_before_roll_pitch() -> None:
         n_checked += 1
         np.testing.assert_allclose(w[1:3], M[:2], atol=1e-12)  # roll/pitch kept exactly
         assert 0 <= w[3] / M[2] <= 1 + 1e-12  # yaw same sign, reduced
-        assert w[3] / M[2] == pytest.approx(max_yaw_scale(P, f, M), abs=1e-5)  # as much as fits
+        assert w[3] / M[2] == pytest.approx(max_yaw_scale(P, f, M), abs=1e-9)  # as much as fits
     assert n_checked > 20
 
 

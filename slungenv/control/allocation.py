@@ -45,33 +45,33 @@ def allocate(
     u = u_f + u_rp + u_y
     if (u >= lo - 1e-12).all() and (u <= hi + 1e-12).all():  # ndarray methods: per-step path
         return u.clip(lo, hi)
-    # Collective per rotor (u_f is f/4 on each rotor for the X layout).
-    c = f / 4.0
-    base = u_rp
-    # 2. largest yaw scale s in [0, 1] such that some collective fits: max(base + s u_y) - min(...) <= hi - lo
+    # The saturated path runs at every physics step while a policy saturates the rotors: it
+    # works on Python floats (numpy's per-call cost dominates on 4-vectors).
+    c = f / 4.0  # collective per rotor (u_f is f/4 on each rotor for the X layout)
+    b4, y4 = u_rp.tolist(), u_y.tolist()
     span = hi - lo
+    # 2. largest yaw scale s in [0, 1] with max(base + s u_y) - min(base + s u_y) <= span:
+    # one linear condition (b_i - b_j) + s (y_i - y_j) <= span per rotor pair, so the bound is
+    # the smallest root over the pairs whose spread grows with s (exact, no iteration).
     s = 1.0
-    if np.ptp(base + u_y) > span:
-        # ptp is convex in s; bisection on the monotone feasibility is exact enough (1e-6).
-        a, b = 0.0, 1.0
-        if np.ptp(base) > span:
-            b = 0.0
+    d = [b + y for b, y in zip(b4, y4, strict=True)]
+    if max(d) - min(d) > span:
+        if max(b4) - min(b4) > span:
+            s = 0.0
         else:
-            for _ in range(40):
-                m = 0.5 * (a + b)
-                if np.ptp(base + m * u_y) <= span:
-                    a = m
-                else:
-                    b = m
-            b = a
-        s = b
-    d = base + s * u_y
-    if np.ptp(d) > span:
+            for i in range(4):
+                for j in range(4):
+                    dy = y4[i] - y4[j]
+                    if dy > 0.0:
+                        s = min(s, (span - (b4[i] - b4[j])) / dy)
+            s = max(s, 0.0)
+        d = [b + s * y for b, y in zip(b4, y4, strict=True)]
+    if max(d) - min(d) > span + 1e-12:  # (the closed-form s may land 1 ulp beyond the bound)
         # 4. roll/pitch alone do not fit: scale them, collective mid-range.
-        k = span / np.ptp(base)
-        d = k * base
-        c = lo - d.min()
-        return np.clip(c + d, lo, hi)
-    # 3. shift the collective into the feasible interval [lo - min d, hi - max d].
-    c = float(np.clip(c, lo - d.min(), hi - d.max()))
-    return np.clip(c + d, lo, hi)
+        k = span / (max(b4) - min(b4))
+        d = [k * b for b in b4]
+        c = lo - min(d)
+    else:
+        # 3. shift the collective into the feasible interval [lo - min d, hi - max d].
+        c = min(max(c, lo - min(d)), hi - max(d))
+    return np.array([min(max(c + di, lo), hi) for di in d])
