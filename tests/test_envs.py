@@ -212,7 +212,7 @@ def test_reward_is_the_sum_of_its_terms() -> None:
         assert r == total
         assert math.isclose(r, math.fsum(terms), rel_tol=0, abs_tol=1e-12)
         assert info["reward_tracking"] >= 0 and info["reward_waypoint"] >= 0
-        for name in ("effort", "smoothness", "swing", "slack", "crash"):
+        for name in ("distance", "effort", "smoothness", "swing", "slack", "crash"):
             assert info[f"reward_{name}"] <= 0
         for name in REWARD_TERMS:
             seen[name] = max(seen[name], abs(info[f"reward_{name}"]))
@@ -242,6 +242,35 @@ def test_reward_weights_validation() -> None:
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.ones(4))
     assert info["reward_effort"] == 0.0 and info["reward_smoothness"] == 0.0
+
+
+def test_distance_term_is_linear_in_the_true_payload_error_and_capped() -> None:
+    env = _make("slungenv/Hover-v0", obs_mode="state", reward_weights={"distance": 2.0})
+    u = env.unwrapped
+    env.reset(seed=0)
+    for _ in range(30):
+        _, _, _, _, info = env.step(np.zeros(4))
+        err = float(np.linalg.norm(u.sim.state.x_L - u.task.flat(np.array([u.time])).x_L[0]))
+        assert info["reward_distance"] == pytest.approx(-2.0 * err * u.control_dt, rel=1e-9)
+    w = RewardWeights(distance=1.0, distance_cap=0.5)
+    from slungenv.envs.reward import reward_terms
+
+    far = reward_terms(
+        w,
+        0.01,
+        np.array([3.0, 4.0, 0.0]),
+        -np.eye(3)[2],
+        -np.eye(3)[2],
+        np.zeros(4),
+        np.zeros(4),
+        np.zeros(4),
+        False,
+        0,
+        False,
+    )
+    assert far["distance"] == pytest.approx(-0.5 * 0.01)  # |e| = 5 m, capped at 0.5 m
+    with pytest.raises(ValueError, match="distance_cap"):
+        RewardWeights(distance_cap=0.0)
 
 
 # ------------------------------------------------------------------------------ observation
@@ -389,6 +418,28 @@ def test_motor_and_wrench_maps() -> None:
     f = P.f_min + 0.5 * (a[0] + 1) * (P.f_max - P.f_min)
     w = P.allocation_matrix @ env.sim.data.ctrl
     np.testing.assert_allclose(w, [f, *(a[1:] * M_max)], atol=1e-9)
+
+
+def test_rate_loop_moment_is_the_documented_law_for_a_full_inertia() -> None:
+    from dataclasses import replace
+
+    from slungenv.control.gains import AttitudeGains
+    from slungenv.envs.actions import RateLoop
+
+    J = np.array([[3e-3, 2e-4, -1e-4], [2e-4, 2.5e-3, 3e-4], [-1e-4, 3e-4, 4e-3]])
+    params = replace(DEFAULT_PARAMS, inertia=tuple(J.ravel()), motor_tau=0.0)
+    loop = RateLoop(params, 1e-3)
+    k = np.asarray(AttitudeGains().k_Omega, dtype=float)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        Om, Om_c = rng.uniform(-2, 2, 3), rng.uniform(-2, 2, 3)
+        f = params.hover_thrust * rng.uniform(0.9, 1.1)
+        u, sat = loop.thrusts(f, Om_c, Om)
+        M = params.J @ (k * (Om_c - Om)) + np.cross(Om, params.J @ Om)
+        want = allocation_inverse(params) @ np.r_[f, M]
+        assert sat == bool(want.min() < params.thrust_min or want.max() > params.thrust_max)
+        if not sat:
+            np.testing.assert_allclose(u, want, rtol=0, atol=1e-12)
 
 
 def test_ctbr_rate_loop_tracks_the_commanded_rate() -> None:

@@ -11,6 +11,8 @@ The result always lies within the limits and is finite for finite inputs.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from slungenv.params import SystemParams
@@ -33,22 +35,24 @@ def allocate(
 
     Raises ValueError for non-finite input. See the module docstring for the saturation policy.
     """
+    # Python floats throughout: this runs at every physics step of the ctbr rate loop, where
+    # numpy's per-call cost on 4-vectors would be most of the work.
     M = np.asarray(M, dtype=float)
-    if not (np.isfinite(f) and M.shape == (3,) and np.isfinite(M).all()):
+    if M.shape != (3,):
         raise ValueError(f"allocate needs finite f and M of shape (3,), got f={f!r}, M={M!r}")
-    if Ainv is None:
-        Ainv = allocation_inverse(params)
+    m0, m1, m2 = M.tolist()
+    f = float(f)
+    if not (math.isfinite(f) and math.isfinite(m0) and math.isfinite(m1) and math.isfinite(m2)):
+        raise ValueError(f"allocate needs finite f and M of shape (3,), got f={f!r}, M={M!r}")
+    rows = (allocation_inverse(params) if Ainv is None else Ainv).tolist()
     lo, hi = params.thrust_min, params.thrust_max
-    u_f = Ainv[:, 0] * f
-    u_rp = Ainv[:, 1:3] @ M[:2]
-    u_y = Ainv[:, 3] * M[2]
-    u = u_f + u_rp + u_y
-    if (u >= lo - 1e-12).all() and (u <= hi + 1e-12).all():  # ndarray methods: per-step path
-        return u.clip(lo, hi)
-    # The saturated path runs at every physics step while a policy saturates the rotors: it
-    # works on Python floats (numpy's per-call cost dominates on 4-vectors).
+    u_rp = [r[1] * m0 + r[2] * m1 for r in rows]
+    u_y = [r[3] * m2 for r in rows]
+    u = [r[0] * f + b + y for r, b, y in zip(rows, u_rp, u_y, strict=True)]
+    if min(u) >= lo - 1e-12 and max(u) <= hi + 1e-12:
+        return np.array([min(max(ui, lo), hi) for ui in u])
     c = f / 4.0  # collective per rotor (u_f is f/4 on each rotor for the X layout)
-    b4, y4 = u_rp.tolist(), u_y.tolist()
+    b4, y4 = u_rp, u_y
     span = hi - lo
     # 2. largest yaw scale s in [0, 1] with max(base + s u_y) - min(base + s u_y) <= span:
     # one linear condition (b_i - b_j) + s (y_i - y_j) <= span per rotor pair, so the bound is

@@ -143,6 +143,12 @@ class RateLoop:
         self.J = params.J
         self.A = params.allocation_matrix
         self.Ainv = allocation_inverse(params)
+        # The loop runs at every physics step: its 3- and 4-vector algebra is done on Python
+        # floats (numpy's per-call overhead would be most of the cost).
+        self._k3 = tuple(self.k.tolist())
+        self._J9 = tuple(self.J.ravel().tolist())
+        self._Ai = tuple(tuple(row) for row in self.Ainv.tolist())
+        self._A = tuple(tuple(row) for row in self.A.tolist())
         self.dt = float(dt)
         self.lo, self.hi = params.thrust_min, params.thrust_max
         tau, tau_eff = params.motor_tau, g.motor_tau_eff
@@ -158,32 +164,38 @@ class RateLoop:
 
     def reset(self) -> None:
         """Forget the predicted motor states (the first call assumes they are on target)."""
-        self._T: np.ndarray | None = None
+        self._T: list[float] | None = None
 
     def thrusts(self, f: float, Omega_c: np.ndarray, Omega: np.ndarray) -> tuple[np.ndarray, bool]:
         """Rotor commands for the collective ``f`` and rate command; True when a limit cut in."""
-        J = self.J
+        J0, J1, J2, J3, J4, J5, J6, J7, J8 = self._J9
+        k0, k1, k2 = self._k3
         w0, w1, w2 = float(Omega[0]), float(Omega[1]), float(Omega[2])
-        # Omega x J Omega written out (np.cross costs ~10x on 3-vectors), on Python floats.
-        h0, h1, h2 = (J @ Omega).tolist()
-        M = J @ (self.k * (Omega_c - Omega)) + np.array(
-            [w1 * h2 - w2 * h1, w2 * h0 - w0 * h2, w0 * h1 - w1 * h0]
-        )
-        A, lo, hi = self.Ainv, self.lo, self.hi
-        u = A[:, 0] * f + A[:, 1:] @ M
-        sat = bool(u.min() < lo or u.max() > hi)
+        c0, c1, c2 = float(Omega_c[0]), float(Omega_c[1]), float(Omega_c[2])
+        e0, e1, e2 = k0 * (c0 - w0), k1 * (c1 - w1), k2 * (c2 - w2)
+        h0 = J0 * w0 + J1 * w1 + J2 * w2  # J Omega
+        h1 = J3 * w0 + J4 * w1 + J5 * w2
+        h2 = J6 * w0 + J7 * w1 + J8 * w2
+        M0 = J0 * e0 + J1 * e1 + J2 * e2 + (w1 * h2 - w2 * h1)  # J k e + Omega x J Omega
+        M1 = J3 * e0 + J4 * e1 + J5 * e2 + (w2 * h0 - w0 * h2)
+        M2 = J6 * e0 + J7 * e1 + J8 * e2 + (w0 * h1 - w1 * h0)
+        lo, hi = self.lo, self.hi
+        u = [r[0] * f + r[1] * M0 + r[2] * M1 + r[3] * M2 for r in self._Ai]
+        sat = min(u) < lo or max(u) > hi
         if sat:
-            u = allocate(self.params, f, M, A)
+            u = allocate(self.params, f, np.array([M0, M1, M2]), self.Ainv).tolist()
         if not self.active:
-            return u, sat
+            return np.array(u), sat
         T = u if self._T is None else self._T
-        cmd = T + self.kappa * (u - T)
-        if cmd.min() < lo or cmd.max() > hi:
-            W = self.A @ cmd
-            cmd = allocate(self.params, float(W[0]), W[1:], A)
+        kap = self.kappa
+        cmd = [t + kap * (ui - t) for t, ui in zip(T, u, strict=True)]
+        if min(cmd) < lo or max(cmd) > hi:
+            W = [r[0] * cmd[0] + r[1] * cmd[1] + r[2] * cmd[2] + r[3] * cmd[3] for r in self._A]
+            cmd = allocate(self.params, W[0], np.array(W[1:]), self.Ainv).tolist()
             sat = True
-        self._T = self.a * T + (1.0 - self.a) * cmd
-        return cmd, sat
+        a = self.a
+        self._T = [a * t + (1.0 - a) * ci for t, ci in zip(T, cmd, strict=True)]
+        return np.array(cmd), sat
 
 
 __all__ = [
