@@ -622,7 +622,7 @@ class SlungEnv(gym.Env):
             terminated,
         )
         if not finite:
-            for name in ("tracking", "swing", "slack"):
+            for name in ("tracking", "distance", "swing", "slack"):
                 terms[name] = 0.0
         terms = {name: float(v) for name, v in terms.items()}
         reward = float(total_reward(terms))
