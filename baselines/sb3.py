@@ -170,22 +170,30 @@ class SB3Policy:
         return f"SB3Policy({self.config.get('algo', '?')}, {self.path})"
 
 
-def init_residual_policy(model: Any, log_std: float = -3.0) -> None:
-    """Make a fresh policy start as "no correction": zero mean action, small exploration.
+def init_policy_mean(model: Any, mean: np.ndarray, log_std: float | None = None) -> None:
+    """Make a fresh policy start at the constant action ``mean``, gradients intact.
 
-    The layer that outputs the mean action gets zero weights and bias, so at the start the
-    deterministic action is exactly 0 (the residual env then sends the expert's command
-    unchanged) while gradients still flow into it; the exploration standard deviation starts
-    at ``exp(log_std)``. Works for SB3 SAC (``actor.mu``, ``actor.log_std`` layers), TD3
-    (last Linear of ``actor.mu``; the target actor is re-synchronised) and PPO
-    (``action_net``, ``log_std`` parameter). Raises TypeError for other models.
+    The layer that outputs the mean action gets zero weights and a bias that makes the
+    deterministic action exactly ``mean`` whatever the observation (through the tanh squashing
+    of SAC and TD3, hence ``|mean| < 1`` there); the exploration log std is set to ``log_std``
+    unless None. Works for SB3 SAC (``actor.mu``, ``actor.log_std`` layers), TD3 (last Linear
+    of ``actor.mu``; the target actor is re-synchronised) and PPO (``action_net``, ``log_std``
+    parameter). Raises TypeError for other models, ValueError for a bad ``mean``/``log_std``.
     """
     import torch as th
     from torch import nn
 
-    if not np.isfinite(log_std):
-        raise ValueError(f"log_std must be finite, got {log_std!r}")
     policy = model.policy
+    dim = int(np.prod(model.action_space.shape))
+    m = np.asarray(mean, dtype=float).reshape(-1)
+    if m.shape != (dim,) or not np.all(np.isfinite(m)):
+        raise ValueError(f"mean must be {dim} finite numbers, got {mean!r}")
+    if log_std is not None and not np.isfinite(log_std):
+        raise ValueError(f"log_std must be finite, got {log_std!r}")
+    squashed = hasattr(policy, "actor")
+    if squashed and not np.all(np.abs(m) < 1.0):
+        raise ValueError(f"a tanh-squashed policy needs |mean| < 1, got {m.tolist()}")
+    bias = th.as_tensor(np.arctanh(m) if squashed else m, dtype=th.float32)
     with th.no_grad():
         if (
             hasattr(policy, "actor")
@@ -193,26 +201,39 @@ def init_residual_policy(model: Any, log_std: float = -3.0) -> None:
             and isinstance(policy.actor.mu, nn.Linear)
         ):  # SAC (no gSDE)
             policy.actor.mu.weight.zero_()
-            policy.actor.mu.bias.zero_()
+            policy.actor.mu.bias.copy_(bias)
             ls = policy.actor.log_std
-            if isinstance(ls, nn.Linear):
-                ls.weight.zero_()
-                ls.bias.fill_(log_std)
-            else:
-                ls.fill_(log_std)
+            if log_std is not None:
+                if isinstance(ls, nn.Linear):
+                    ls.weight.zero_()
+                    ls.bias.fill_(log_std)
+                else:
+                    ls.fill_(log_std)
         elif hasattr(policy, "actor") and isinstance(
             getattr(policy.actor, "mu", None), nn.Sequential
         ):  # TD3
-            linears = [m for m in policy.actor.mu if isinstance(m, nn.Linear)]
+            linears = [layer for layer in policy.actor.mu if isinstance(layer, nn.Linear)]
             linears[-1].weight.zero_()
-            linears[-1].bias.zero_()
+            linears[-1].bias.copy_(bias)
             policy.actor_target.load_state_dict(policy.actor.state_dict())
         elif hasattr(policy, "action_net") and hasattr(policy, "log_std"):  # PPO / A2C
             policy.action_net.weight.zero_()
-            policy.action_net.bias.zero_()
-            policy.log_std.fill_(log_std)
+            policy.action_net.bias.copy_(bias)
+            if log_std is not None:
+                policy.log_std.fill_(log_std)
         else:
-            raise TypeError(f"cannot initialise a residual policy of {type(model).__name__}")
+            raise TypeError(f"cannot initialise the policy of {type(model).__name__}")
 
 
-__all__ = ["SB3Policy", "init_residual_policy", "vecnormalize_path"]
+def init_residual_policy(model: Any, log_std: float = -3.0) -> None:
+    """Make a fresh policy start as "no correction": zero mean action, small exploration.
+
+    :func:`init_policy_mean` at zero (the residual env then sends the expert's command
+    unchanged) with the exploration standard deviation ``exp(log_std)``.
+    """
+    if not np.isfinite(log_std):
+        raise ValueError(f"log_std must be finite, got {log_std!r}")
+    init_policy_mean(model, np.zeros(int(np.prod(model.action_space.shape))), log_std)
+
+
+__all__ = ["SB3Policy", "init_policy_mean", "init_residual_policy", "vecnormalize_path"]

@@ -27,7 +27,7 @@ from train.config import (  # noqa: E402
     parse_overrides,
     parse_value,
 )
-from train.trainer import build_vec_env, read_config, train  # noqa: E402
+from train.trainer import build_vec_env, make_env, read_config, train  # noqa: E402
 
 HOVER = "slungenv/Hover-v0"
 SHORT = {"obs_mode": "state", "max_episode_steps": 100}
@@ -304,6 +304,43 @@ def test_residual_policy_starts_as_the_expert(tmp_path, algo):
         # SAC squashes with tanh, which at std 0.05 changes the spread by < 0.3 %.
         np.testing.assert_allclose(samples.std(axis=0).ravel(), np.exp(-3.0), rtol=0.15)
         np.testing.assert_allclose(samples.mean(axis=0).ravel(), 0.0, atol=0.015)
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
+@pytest.mark.parametrize("mode", ["motors", "ctbr"])
+def test_hover_init_starts_every_observation_at_the_hover_command(tmp_path, algo, mode):
+    from baselines.sb3 import _algo_class, init_policy_mean
+    from train.trainer import hover_command, sb3_kwargs
+
+    cfg = smoke_config(tmp_path, algo, mode)
+    a_hover = hover_command(cfg)
+    env = make_env(cfg.env_id, **cfg.env_kwargs).unwrapped
+    sc, P = env.action_scaling, env.nominal_params
+    if mode == "motors":  # hover thrust on every rotor, from the documented affine map
+        np.testing.assert_allclose(sc.thrusts(a_hover), P.hover_thrust / 4, rtol=1e-6)  # float32
+    else:
+        f, rates = sc.rates(a_hover)
+        assert f == pytest.approx(P.hover_thrust, rel=1e-6) and not np.any(rates)
+    venv = build_vec_env(cfg, 1, 0, None, normalize_training=True, subproc=False)
+    model = _algo_class(algo)(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
+    init_policy_mean(model, a_hover)
+    obs = np.random.default_rng(1).uniform(-3, 3, (32,) + venv.observation_space.shape)
+    a, _ = model.predict(obs.astype(np.float32), deterministic=True)
+    np.testing.assert_allclose(a, np.tile(a_hover, (32, 1)), atol=1e-6)  # float32 policy
+    with pytest.raises(ValueError, match="mean"):
+        init_policy_mean(model, np.zeros(3))
+
+
+def test_hover_init_is_refused_for_a_residual():
+    with pytest.raises(ValueError, match="hover_init"):
+        TrainConfig(
+            algo="sac",
+            env_id="slungenv/Hover-v0",
+            out="x",
+            timesteps=10,
+            residual=True,
+            hover_init=True,
+        )
 
 
 def test_residual_training_env_at_zero_action_flies_exactly_like_the_expert():

@@ -43,6 +43,7 @@ TRAINER_KEYS = (
     "checkpoint_freq",
     "residual_log_std",
     "actor_warmup",
+    "hover_init",
     "noise_type",
     "noise_std",
 )
@@ -54,7 +55,9 @@ arguments (the command line adds to them); ``eval_freq`` / ``checkpoint_freq`` i
 steps; ``eval_episodes`` per evaluation; ``residual_log_std`` initial log std of a residual
 policy (its mean starts at zero: see :func:`baselines.sb3.init_residual_policy`);
 ``actor_warmup`` env steps during which only the critic learns (SAC/TD3; the actor stays as
-initialised, see :class:`train.callbacks.FreezeActor`);
+initialised, see :class:`train.callbacks.FreezeActor`); ``hover_init`` a from-scratch policy
+starts at the action that commands hover thrust (mean layer zeroed, its bias at that action:
+:func:`baselines.sb3.init_policy_mean`), so early episodes are not spent falling or climbing;
 ``noise_type`` (``normal`` or ``ornstein-uhlenbeck``) and ``noise_std``: TD3 action noise.
 """
 
@@ -192,6 +195,7 @@ class TrainConfig:
         checkpoint_freq: env steps between checkpoints (0: only at the end).
         residual_log_std: initial log std of the residual policy.
         actor_warmup: env steps before the actor's first update (off-policy algorithms).
+        hover_init: start a from-scratch policy at the hover command (not with ``residual``).
         noise_type, noise_std: TD3 exploration noise (None: none).
         threads: torch threads.
         device: torch device.
@@ -215,6 +219,7 @@ class TrainConfig:
     checkpoint_freq: int = 0
     residual_log_std: float = -3.0
     actor_warmup: int = 0
+    hover_init: bool = False
     noise_type: str | None = None
     noise_std: float | None = None
     threads: int = 1
@@ -236,6 +241,10 @@ class TrainConfig:
         self.actor_warmup = _nonneg_int("actor_warmup", self.actor_warmup)
         if self.actor_warmup and self.algo == "ppo":
             raise ValueError("actor_warmup needs an off-policy algorithm (sac, td3), not ppo")
+        if not isinstance(self.hover_init, bool):
+            raise TypeError(f"hover_init must be true or false, got {self.hover_init!r}")
+        if self.hover_init and self.residual:
+            raise ValueError("hover_init is for policies from scratch; a residual starts at zero")
         if self.vec_env not in ("subproc", "dummy"):
             raise ValueError(f"vec_env must be 'subproc' or 'dummy', got {self.vec_env!r}")
         if not isinstance(self.env_kwargs, dict):
@@ -326,6 +335,7 @@ def build_config(
     entry_env = dict(entry.pop("env_kwargs", None) or {})
     if residual:  # the entry's action mode is for learning from scratch; --residual sets its own
         entry_env.pop("action_mode", None)
+        entry.pop("hover_init", None)
     env_kw = deep_merge(entry_env, dict(env_kwargs or {}))
     n_timesteps = entry.pop("n_timesteps", None)
     if timesteps is None:

@@ -48,6 +48,18 @@ def make_env(env_id: str, **env_kwargs: Any) -> Any:
     return _make(env_id, **env_kwargs)
 
 
+def hover_command(cfg: TrainConfig) -> np.ndarray:
+    """The normalised action of ``cfg``'s env that commands hover thrust and nothing else (the
+    nominal vehicle's; :func:`slungenv.envs.timing.hover_action`)."""
+    from slungenv.envs.timing import hover_action
+
+    env = make_env(cfg.env_id, **cfg.env_kwargs)
+    try:
+        return np.asarray(hover_action(env), dtype=float)
+    finally:
+        env.close()
+
+
 def linear_schedule(initial: float) -> Callable[[float], float]:
     """``progress_remaining -> progress_remaining * initial`` (1 at the start, 0 at the end)."""
 
@@ -266,7 +278,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from baselines.sb3 import _algo_class, init_residual_policy
+    from baselines.sb3 import _algo_class, init_policy_mean, init_residual_policy
 
     cls = _algo_class(cfg.algo)
     _check_algo_kwargs(cls, cfg.algo_kwargs)
@@ -321,6 +333,8 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         )
         if cfg.residual:
             init_residual_policy(model, cfg.residual_log_std)
+        elif cfg.hover_init:
+            init_policy_mean(model, hover_command(cfg))
     model.set_logger(_logger(out))
     write_config(cfg, out, {"resumed_from_step": done} if resume else None)
 

@@ -107,7 +107,8 @@ COMMON_DOC = """
     ## Rewards
 
     Named terms, each in ``info["reward_<name>"]``, summing to the reward
-    (:mod:`slungenv.envs.reward`): ``tracking`` (+, payload near the reference), ``waypoint``
+    (:mod:`slungenv.envs.reward`): ``tracking`` (+, payload near the reference), ``distance``
+    (-, linear in the payload error; weight 0 unless set), ``waypoint``
     (+, per waypoint passed), ``effort`` (-, thrust away from hover), ``smoothness`` (-, action
     changes), ``swing`` (-, cable angle beyond the plan's), ``slack`` (-, slack cable),
     ``crash`` (-, on the crashing step). Rate terms are scaled by the control period, so the

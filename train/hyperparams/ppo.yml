@@ -18,36 +18,35 @@ default:
   policy_kwargs:
     net_arch: [64, 64]
 
-# From scratch on ground-truth state, normalised rotor thrusts at 50 Hz (the fastest env: the
-# ctbr rate loop runs in Python at every physics step, ~7x slower; wrench lets the allocation's
-# saturation policy lift the vehicle, which a policy learns to exploit). Observations and
-# rewards normalised; a small initial action std (e^-1 = 0.37 of the +-1 range) because
-# full-range random thrusts flip the vehicle within a few tenths of a second. The tracking
-# reward is widened to 0.5 m: with the default 0.2 m it is ~0 beyond 0.5 m, so a policy that
-# survives while drifting away gets no signal back to the target.
+# From scratch on ground-truth state, collective thrust + body rates at 50 Hz (the rate loop
+# does the fast attitude work; with raw rotor thrusts PPO spent 400k steps learning not to
+# flip). Observations and rewards normalised; a small initial action std (e^-1 = 0.37 of the
+# +-1 range). Reward: the default 0.2 m tracking term (the 5 cm success needs its slope near
+# the target) plus the linear distance term, whose slope reaches metres out, where the
+# tracking term is flat and a drifting policy would get no signal back.
 slungenv/Hover-v0:
-  n_timesteps: 400000
+  n_timesteps: 1500000
   n_envs: 2
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: true}
   env_kwargs:
     obs_mode: state
-    action_mode: motors
+    action_mode: ctbr
     control_freq: 50.0
-    reward_weights: {tracking_scale: 0.5}
-  n_steps: 1024
-  batch_size: 256
+    reward_weights: {distance: 1.0}
+  n_steps: 2048
+  batch_size: 512
   n_epochs: 10
   learning_rate: 3.0e-4
   gamma: 0.99
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
-  eval_freq: 20000
+  eval_freq: 100000
   eval_episodes: 10
-  checkpoint_freq: 50000
+  checkpoint_freq: 100000
   policy_kwargs:
-    net_arch: [64, 64]
+    net_arch: [128, 128]
     activation_fn: tanh
     log_std_init: -1.0
 

@@ -18,30 +18,33 @@ default:
     net_arch: [128, 128]
 
 # From scratch on ground-truth state, collective thrust + body rates at 50 Hz (a 2 s horizon
-# at gamma 0.99). The per-step reward is ~0.01 (rate terms are scaled by dt), so the entropy
-# coefficient starts at 0.01 instead of SB3's 1.0, which would swamp it for ~15k updates. The
-# tracking reward is widened to 0.5 m (default 0.2 m: ~0 beyond 0.5 m, no way back to the
-# target for a policy that drifts off).
+# at gamma 0.99). The policy starts at the hover command (hover_init: mean layer zeroed, its
+# bias at hover thrust and zero rates), so the first episodes explore around hover instead of
+# climbing away at the mid-range collective. The per-step reward is ~0.01 (rate terms are
+# scaled by dt), so the entropy coefficient starts at 0.01 instead of SB3's 1.0, which would
+# swamp it. Reward: the default 0.2 m tracking term plus the linear distance term (its slope
+# reaches metres out, where the tracking term is flat).
 slungenv/Hover-v0:
-  n_timesteps: 40000
+  n_timesteps: 150000
   n_envs: 1
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: false}
+  hover_init: true
   env_kwargs:
     obs_mode: state
     action_mode: ctbr
     control_freq: 50.0
-    reward_weights: {tracking_scale: 0.5}
+    reward_weights: {distance: 1.0}
   learning_rate: 3.0e-4
-  buffer_size: 100000
-  learning_starts: 2000
+  buffer_size: 300000
+  learning_starts: 1000
   batch_size: 256
   gamma: 0.99
   tau: 0.005
   ent_coef: auto_0.01
-  eval_freq: 5000
+  eval_freq: 10000
   eval_episodes: 10
-  checkpoint_freq: 10000
+  checkpoint_freq: 25000
   policy_kwargs:
     net_arch: [128, 128]
 
