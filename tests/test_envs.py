@@ -212,7 +212,8 @@ def test_reward_is_the_sum_of_its_terms() -> None:
         assert r == total
         assert math.isclose(r, math.fsum(terms), rel_tol=0, abs_tol=1e-12)
         assert info["reward_tracking"] >= 0 and info["reward_waypoint"] >= 0
-        for name in ("distance", "effort", "smoothness", "swing", "slack", "crash"):
+        assert info["reward_proximity"] >= 0
+        for name in ("effort", "smoothness", "swing", "slack", "crash"):
             assert info[f"reward_{name}"] <= 0
         for name in REWARD_TERMS:
             seen[name] = max(seen[name], abs(info[f"reward_{name}"]))
@@ -244,33 +245,29 @@ def test_reward_weights_validation() -> None:
     assert info["reward_effort"] == 0.0 and info["reward_smoothness"] == 0.0
 
 
-def test_distance_term_is_linear_in_the_true_payload_error_and_capped() -> None:
-    env = _make("slungenv/Hover-v0", obs_mode="state", reward_weights={"distance": 2.0})
+def test_proximity_term_is_linear_in_the_true_payload_error_and_reaches_zero_at_the_cap() -> None:
+    env = _make("slungenv/Hover-v0", obs_mode="state", reward_weights={"proximity": 2.0})
     u = env.unwrapped
     env.reset(seed=0)
     for _ in range(30):
         _, _, _, _, info = env.step(np.zeros(4))
         err = float(np.linalg.norm(u.sim.state.x_L - u.task.flat(np.array([u.time])).x_L[0]))
-        assert info["reward_distance"] == pytest.approx(-2.0 * err * u.control_dt, rel=1e-9)
-    w = RewardWeights(distance=1.0, distance_cap=0.5)
+        want = 2.0 * (1.0 - err / 2.0) * u.control_dt  # default cap 2 m
+        assert info["reward_proximity"] == pytest.approx(want, rel=1e-9)
     from slungenv.envs.reward import reward_terms
 
-    far = reward_terms(
-        w,
-        0.01,
-        np.array([3.0, 4.0, 0.0]),
-        -np.eye(3)[2],
-        -np.eye(3)[2],
-        np.zeros(4),
-        np.zeros(4),
-        np.zeros(4),
-        False,
-        0,
-        False,
-    )
-    assert far["distance"] == pytest.approx(-0.5 * 0.01)  # |e| = 5 m, capped at 0.5 m
-    with pytest.raises(ValueError, match="distance_cap"):
-        RewardWeights(distance_cap=0.0)
+    def proximity(dist: float) -> float:
+        w = RewardWeights(proximity=1.0, proximity_cap=0.5)
+        e = np.array([0.6, 0.8, 0.0]) * dist
+        z = -np.eye(3)[2]
+        t = reward_terms(w, 0.01, e, z, z, np.zeros(4), np.zeros(4), np.zeros(4), False, 0, False)
+        return float(t["proximity"])
+
+    assert proximity(0.0) == pytest.approx(0.01)
+    assert proximity(0.25) == pytest.approx(0.005)
+    assert proximity(5.0) == 0.0  # beyond the cap: zero, never negative
+    with pytest.raises(ValueError, match="proximity_cap"):
+        RewardWeights(proximity_cap=0.0)
 
 
 # ------------------------------------------------------------------------------ observation

@@ -107,8 +107,8 @@ COMMON_DOC = """
     ## Rewards
 
     Named terms, each in ``info["reward_<name>"]``, summing to the reward
-    (:mod:`slungenv.envs.reward`): ``tracking`` (+, payload near the reference), ``distance``
-    (-, linear in the payload error; weight 0 unless set), ``waypoint``
+    (:mod:`slungenv.envs.reward`): ``tracking`` (+, payload near the reference), ``proximity``
+    (+, linear in the payload error; weight 0 unless set), ``waypoint``
     (+, per waypoint passed), ``effort`` (-, thrust away from hover), ``smoothness`` (-, action
     changes), ``swing`` (-, cable angle beyond the plan's), ``slack`` (-, slack cable),
     ``crash`` (-, on the crashing step). Rate terms are scaled by the control period, so the
@@ -623,7 +623,7 @@ class SlungEnv(gym.Env):
             terminated,
         )
         if not finite:
-            for name in ("tracking", "distance", "swing", "slack"):
+            for name in ("tracking", "proximity", "swing", "slack"):
                 terms[name] = 0.0
         terms = {name: float(v) for name, v in terms.items()}
         reward = float(total_reward(terms))

@@ -6,9 +6,12 @@ Per control step of length ``dt`` (so an episode's return does not depend on the
 term             value
 ===============  ===========================================================================
 ``tracking``     ``+w_tracking exp(-(|x_L - x_L,ref| / tracking_scale)^2) dt``
-``distance``     ``-w_distance min(|x_L - x_L,ref|, distance_cap) dt``: a linear pull towards the
-                 reference that still has a slope metres away, where the tracking term is flat
-                 (off by default; the from-scratch RL baselines turn it on)
+``proximity``    ``+w_proximity (1 - min(|x_L - x_L,ref|, proximity_cap) / proximity_cap) dt``:
+                 a linear pull towards the reference that keeps its slope metres away, where
+                 the tracking term is flat (off by default; the from-scratch RL baselines turn
+                 it on). Positive and bounded like ``tracking``, so surviving far away is still
+                 worth more than crashing: a negative distance penalty teaches a policy that
+                 has drifted off to end the episode early
 ``waypoint``     ``+w_waypoint`` for each waypoint the payload passes this step (within
                  ``waypoint_radius`` of it, in order; the start point does not count)
 ``effort``       ``-w_effort mean_i(((u_i - u_hover) / (u_max - u_min))^2) dt``, u = commanded
@@ -36,7 +39,7 @@ import numpy as np
 
 REWARD_TERMS = (
     "tracking",
-    "distance",
+    "proximity",
     "waypoint",
     "effort",
     "smoothness",
@@ -54,8 +57,8 @@ class RewardWeights:
     Attributes:
         tracking: weight of the tracking term [1/s].
         tracking_scale: distance at which the tracking term has fallen to 1/e [m] (> 0).
-        distance: weight of the linear distance penalty [1/(m s)].
-        distance_cap: distance beyond which that penalty stops growing [m] (> 0).
+        proximity: weight of the linear proximity term [1/s].
+        proximity_cap: distance at which the proximity term reaches 0 [m] (> 0).
         waypoint: bonus per waypoint passed.
         waypoint_radius: distance that counts as passing a waypoint [m] (> 0).
         effort: weight of the thrust-effort penalty [1/s].
@@ -68,8 +71,8 @@ class RewardWeights:
 
     tracking: float = 1.0
     tracking_scale: float = 0.2
-    distance: float = 0.0
-    distance_cap: float = 2.0
+    proximity: float = 0.0
+    proximity_cap: float = 2.0
     waypoint: float = 0.5
     waypoint_radius: float = 0.15
     effort: float = 0.5
@@ -88,7 +91,7 @@ class RewardWeights:
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"reward weight {f.name} must be finite and >= 0, got {v!r}")
             object.__setattr__(self, f.name, v)
-        for name in ("tracking_scale", "distance_cap", "waypoint_radius"):
+        for name in ("tracking_scale", "proximity_cap", "waypoint_radius"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"reward weight {name} must be > 0, got {getattr(self, name)!r}")
 
@@ -144,7 +147,9 @@ def reward_terms(
     da = action - prev_action
     return {
         "tracking": w.tracking * np.exp(-dist2 / w.tracking_scale**2) * dt,
-        "distance": -w.distance * np.minimum(np.sqrt(dist2), w.distance_cap) * dt,
+        "proximity": w.proximity
+        * (1.0 - np.minimum(np.sqrt(dist2), w.proximity_cap) / w.proximity_cap)
+        * dt,
         "waypoint": w.waypoint * np.asarray(waypoints_passed, dtype=float),
         "effort": -w.effort
         * np.sum(thrust_dev * thrust_dev, axis=-1)

@@ -22,8 +22,8 @@ default:
 # bias at hover thrust and zero rates), so the first episodes explore around hover instead of
 # climbing away at the mid-range collective. The per-step reward is ~0.01 (rate terms are
 # scaled by dt), so the entropy coefficient starts at 0.01 instead of SB3's 1.0, which would
-# swamp it. Reward: the default 0.2 m tracking term plus the linear distance term (its slope
-# reaches metres out, where the tracking term is flat).
+# swamp it. Reward: the default 0.2 m tracking term plus the linear proximity term (its slope
+# reaches metres out, where the tracking term is flat; positive, so surviving beats crashing).
 slungenv/Hover-v0:
   n_timesteps: 150000
   n_envs: 1
@@ -34,7 +34,7 @@ slungenv/Hover-v0:
     obs_mode: state
     action_mode: ctbr
     control_freq: 50.0
-    reward_weights: {distance: 1.0}
+    reward_weights: {proximity: 1.0}
   learning_rate: 3.0e-4
   buffer_size: 300000
   learning_starts: 1000
