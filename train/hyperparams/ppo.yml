@@ -21,10 +21,11 @@ default:
 # From scratch on ground-truth state, collective thrust + body rates at 50 Hz (the rate loop
 # does the fast attitude work; with raw rotor thrusts PPO spent 400k steps learning not to
 # flip). Observations and rewards normalised; the policy starts at the hover command
-# (hover_init) with a small action std (e^-1 = 0.37 of the +-1 range). Reward: the default 0.2 m tracking term (the 5 cm success needs its slope near
-# the target) plus the linear proximity term, whose slope reaches metres out, where the
-# tracking term is flat and a drifting policy would get no signal back (positive, so that
-# surviving far off still beats crashing: a distance *penalty* taught PPO to crash early).
+# (hover_init) with a small action std (e^-1 = 0.37 of the +-1 range). Reward: the default
+# 0.2 m tracking term (the 5 cm success needs its slope near the target) plus the linear
+# proximity term, whose slope reaches metres out, where the tracking term is flat and a
+# drifting policy would get no signal back (positive, so that surviving far off still beats
+# crashing: a distance *penalty* taught PPO to crash early).
 slungenv/Hover-v0:
   n_timesteps: 1500000
   n_envs: 2
