@@ -91,8 +91,23 @@ class SB3Policy:
         self.epsilon = float(epsilon)
         self.config = dict(config or {})
         self.path = path
-        self.observation_space = model.observation_space
         self.action_space = model.action_space
+        # Frame stacking (``frame_stack`` in the config): the model sees the last K raw
+        # observations, oldest first, zeros before an episode's first, normalised as a whole,
+        # as VecNormalize(VecFrameStack(env)) builds them in training; ``observation_space``
+        # is one env observation.
+        self.frame_stack = int(self.config.get("frame_stack", 1) or 1)
+        space = model.observation_space
+        if self.frame_stack > 1:
+            from gymnasium import spaces
+
+            k, n = self.frame_stack, space.shape[-1]
+            if space.shape[-1] % k:
+                raise ValueError(f"model observation {space.shape} is not {k} stacked frames")
+            n = n // k
+            space = spaces.Box(space.low[..., -n:], space.high[..., -n:], dtype=space.dtype)
+        self.observation_space = space
+        self._stack: np.ndarray | None = None
 
     @classmethod
     def load(cls, path: str | Path, algo: str | None = None, device: str = "cpu") -> SB3Policy:
@@ -159,12 +174,32 @@ class SB3Policy:
             )
         if not np.all(np.isfinite(obs)):
             raise ValueError("observation has non-finite entries")
+        if self.frame_stack > 1:
+            obs = self._stacked(obs, episode_start)
         return self.model.predict(
             self.normalize(obs),
             state=state,
             episode_start=episode_start,
             deterministic=deterministic,
         )
+
+    def _stacked(self, z: np.ndarray, episode_start: np.ndarray | None) -> np.ndarray:
+        """Push raw ``z`` (one observation or a batch) into the frame buffer; rows whose
+        ``episode_start`` is True (all, on the first call or a new batch size) start from zeros.
+        Pass ``episode_start`` at every call, as for SB3's recurrent policies."""
+        single = z.ndim == len(self.observation_space.shape)
+        zb = z[None] if single else z
+        n = zb.shape[-1]
+        k = self.frame_stack
+        buf = self._stack
+        if buf is None or buf.shape[0] != zb.shape[0]:
+            buf = np.zeros((zb.shape[0], k * n), dtype=np.float32)
+        elif episode_start is not None:
+            starts = np.asarray(episode_start, dtype=bool).reshape(-1)
+            buf[starts] = 0.0
+        buf = np.concatenate([buf[:, n:], zb.astype(np.float32)], axis=-1)
+        self._stack = buf
+        return buf[0] if single else buf.copy()
 
     def __repr__(self) -> str:
         return f"SB3Policy({self.config.get('algo', '?')}, {self.path})"

@@ -272,6 +272,32 @@ def test_save_load_round_trip_gives_identical_deterministic_actions(tmp_path, al
         loaded.predict(raw[:, :5])
 
 
+def test_frame_stacked_policy_sees_what_vecframestack_built_in_training(tmp_path):
+    """A run with frame_stack=3: SB3Policy on raw env observations (with episode_start) gives
+    the actions of the model on the training wrappers' stacked, normalised observations,
+    across an episode boundary."""
+    cfg = smoke_config(tmp_path, "sac", "residual", timesteps=200, normalize={}, frame_stack=3)
+    train(cfg)
+    out = Path(cfg.out)
+    pol = SB3Policy.load(out)
+    assert pol.frame_stack == 3
+    assert pol.model.observation_space.shape[0] == 3 * pol.observation_space.shape[0]
+    venv = build_vec_env(cfg, 1, 11, None, normalize_training=False, subproc=False)
+    venv.obs_rms = pol.obs_rms  # the wrapper order: VecNormalize(VecFrameStack(env))
+    stacked = venv.reset()
+    raw = venv.get_original_obs()[:, -pol.observation_space.shape[0] :]  # the newest frame
+    start, resets = True, 0
+    for step in range(130):  # episodes of 100 steps (smoke config): one reset on the way
+        want, _ = pol.model.predict(stacked, deterministic=True)
+        got, _ = pol.predict(raw[0], episode_start=np.array([start]), deterministic=True)
+        np.testing.assert_array_equal(got, want[0], err_msg=f"step {step}")
+        stacked, _, done, _ = venv.step(want)
+        raw = venv.get_original_obs()[:, -pol.observation_space.shape[0] :]
+        start = bool(done[0])
+        resets += start
+    assert resets == 1
+
+
 def test_seeded_runs_reproduce_bit_for_bit(tmp_path):
     a = train(smoke_config(tmp_path / "a", "sac", "wrench", timesteps=250))
     b = train(smoke_config(tmp_path / "b", "sac", "wrench", timesteps=250))
@@ -397,10 +423,12 @@ def test_publish_keeps_the_policy_and_drops_optimizer_state(tmp_path):
     )
     train(cfg)
     run = Path(cfg.out)
-    info = publish(run, tmp_path / "pub")
-    assert info["model"] == "best_model.zip"
-    best = SAC.load(run / "best_model.zip")
-    with open(run / "best_model_vecnormalize.pkl", "rb") as fh:
+    # The final model (the best one may be the untrained step-0 policy, with no optimiser
+    # state to drop).
+    info = publish(run, tmp_path / "pub", which="final")
+    assert info["model"] == "model.zip"
+    best = SAC.load(run / "model.zip")
+    with open(run / "model_vecnormalize.pkl", "rb") as fh:
         import pickle
 
         vn = pickle.load(fh)
@@ -410,10 +438,10 @@ def test_publish_keeps_the_policy_and_drops_optimizer_state(tmp_path):
     got, _ = SB3Policy.load(tmp_path / "pub").predict(raw)
     np.testing.assert_array_equal(got, want)
     assert (tmp_path / "pub" / "model.zip").stat().st_size < 0.8 * (
-        run / "best_model.zip"
+        run / "model.zip"
     ).stat().st_size
     pub_cfg = yaml.safe_load((tmp_path / "pub" / "config.yml").read_text())
-    assert pub_cfg["published"]["model"] == "best_model.zip"
+    assert pub_cfg["published"]["model"] == "model.zip"
     assert (tmp_path / "pub" / "eval" / "evaluations.npz").is_file()
 
 

@@ -44,6 +44,7 @@ TRAINER_KEYS = (
     "residual_log_std",
     "actor_warmup",
     "hover_init",
+    "frame_stack",
     "noise_type",
     "noise_std",
 )
@@ -58,6 +59,9 @@ policy (its mean starts at zero: see :func:`baselines.sb3.init_residual_policy`)
 initialised, see :class:`train.callbacks.FreezeActor`); ``hover_init`` a from-scratch policy
 starts at the action that commands hover thrust (mean layer zeroed, its bias at that action:
 :func:`baselines.sb3.init_policy_mean`), so early episodes are not spent falling or climbing;
+``frame_stack`` the policy sees its last K (normalised) observations, oldest first (SB3's
+``VecFrameStack``; zeros before the episode's first), so it can infer what one observation does
+not show, e.g. a wrong payload mass from how the vehicle answers its commands;
 ``noise_type`` (``normal`` or ``ornstein-uhlenbeck``) and ``noise_std``: TD3 action noise.
 """
 
@@ -196,6 +200,8 @@ class TrainConfig:
         residual_log_std: initial log std of the residual policy.
         actor_warmup: env steps before the actor's first update (off-policy algorithms).
         hover_init: start a from-scratch policy at the hover command (not with ``residual``).
+        frame_stack: observations the policy sees at once, the newest last (1: just the
+            current one).
         noise_type, noise_std: TD3 exploration noise (None: none).
         threads: torch threads.
         device: torch device.
@@ -220,6 +226,7 @@ class TrainConfig:
     residual_log_std: float = -3.0
     actor_warmup: int = 0
     hover_init: bool = False
+    frame_stack: int = 1
     noise_type: str | None = None
     noise_std: float | None = None
     threads: int = 1
@@ -241,6 +248,7 @@ class TrainConfig:
         self.actor_warmup = _nonneg_int("actor_warmup", self.actor_warmup)
         if self.actor_warmup and self.algo == "ppo":
             raise ValueError("actor_warmup needs an off-policy algorithm (sac, td3), not ppo")
+        self.frame_stack = _positive_int("frame_stack", self.frame_stack)
         if not isinstance(self.hover_init, bool):
             raise TypeError(f"hover_init must be true or false, got {self.hover_init!r}")
         if self.hover_init and self.residual:

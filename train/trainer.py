@@ -126,7 +126,8 @@ def build_vec_env(
     wrap_normalize: bool = True,
     append_monitor: bool = False,
 ) -> Any:
-    """Monitored vector env (SubprocVecEnv or DummyVecEnv), VecNormalize-wrapped if configured.
+    """Monitored vector env (SubprocVecEnv or DummyVecEnv), frame-stacked if configured
+    (:func:`stack_frames`), then VecNormalize-wrapped if configured.
 
     ``normalize_training=False`` makes an evaluation env: statistics frozen (the training env's
     are copied in before each evaluation) and rewards left raw. ``wrap_normalize=False`` leaves
@@ -150,12 +151,25 @@ def build_vec_env(
         vec_env_kwargs={"start_method": "forkserver"} if use_subproc else None,
         monitor_kwargs={"override_existing": not append_monitor},
     )
+    venv = stack_frames(cfg, venv)
     if cfg.normalize is not None and wrap_normalize:
         nkw = {"gamma": cfg.algo_kwargs.get("gamma", 0.99), **cfg.normalize}
         if not normalize_training:
             nkw["norm_reward"] = False
         venv = VecNormalize(venv, training=normalize_training, **nkw)
     return venv
+
+
+def stack_frames(cfg: TrainConfig, venv: Any) -> Any:
+    """``venv`` with ``cfg.frame_stack`` raw observations stacked, oldest first, zeros before an
+    episode's first (SB3's ``VecFrameStack``). It goes inside VecNormalize: SB3's off-policy
+    algorithms store ``VecNormalize.get_original_obs()`` in the replay buffer, which must be the
+    stacked observation; :class:`baselines.sb3.SB3Policy` stacks, then normalises, the same."""
+    if cfg.frame_stack == 1:
+        return venv
+    from stable_baselines3.common.vec_env import VecFrameStack
+
+    return VecFrameStack(venv, n_stack=cfg.frame_stack, channels_order="last")
 
 
 def _git_commit() -> str | None:
