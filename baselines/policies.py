@@ -204,6 +204,39 @@ class ExpertPolicy(_ControllerPolicy):
         return super()._action(vec)
 
 
+class OracleExpertPolicy(ExpertPolicy):
+    """The expert told the episode's true vehicle: a privileged upper bound, not a deployable
+    controller.
+
+    At each episode start the payload cascade is rebuilt for ``env.unwrapped.params`` (this
+    episode's physics, e.g. the randomised payload mass and cable length of a mismatch
+    evaluation) instead of ``nominal_params``, and the observation is read back with that cable
+    length. On nominal episodes it equals :class:`ExpertPolicy` in the same action mode. The
+    gap between the two under mismatch is what knowing the model is worth, i.e. what a
+    correction learned on top of the nominal expert could win at most (through the same
+    observations). Not available in ``action_mode="residual"``, where the env runs its own,
+    nominal, copy of the expert.
+
+    Args:
+        env: a slungenv env whose ``action_mode`` is not ``"residual"``.
+        gains: as for :class:`ExpertPolicy`.
+    """
+
+    supports_residual = False
+
+    def __init__(self, env: Any, gains: Any = None) -> None:
+        u = _slung_env(env, type(self).__name__)
+        if not hasattr(u, "params"):
+            raise TypeError(f"{type(self).__name__} needs the env's true params attribute")
+        self._gains = gains
+        super().__init__(env, gains)
+
+    def reset(self) -> None:
+        self.params = self.env.params
+        self.controller = PayloadController(self.params, self._gains)
+        self.last_output = None
+
+
 class QuadBaselinePolicy(_ControllerPolicy):
     """The payload-unaware SE(3) controller (:class:`~slungenv.control.QuadrotorController`),
     tracking the plan's quadrotor path with the lumped mass, as a policy.
@@ -218,4 +251,4 @@ class QuadBaselinePolicy(_ControllerPolicy):
         super().__init__(env, QuadrotorController(u.nominal_params, gains))
 
 
-__all__ = ["ExpertPolicy", "QuadBaselinePolicy"]
+__all__ = ["ExpertPolicy", "OracleExpertPolicy", "QuadBaselinePolicy"]

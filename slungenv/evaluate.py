@@ -214,7 +214,7 @@ class LoadedPolicy:
 
     label: str
     spec: str
-    kind: str  # "expert", "quad" or "sb3"
+    kind: str  # "expert", "expert-oracle", "quad" or "sb3"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     sb3: Any = None
 
@@ -222,28 +222,36 @@ class LoadedPolicy:
         """A policy object for ``env`` (controllers hold per-env state: one per env)."""
         if self.kind == "sb3":
             return self.sb3
-        from baselines.policies import ExpertPolicy, QuadBaselinePolicy
+        from baselines.policies import ExpertPolicy, OracleExpertPolicy, QuadBaselinePolicy
 
-        return (ExpertPolicy if self.kind == "expert" else QuadBaselinePolicy)(env)
+        cls = {"expert": ExpertPolicy, "expert-oracle": OracleExpertPolicy}.get(
+            self.kind, QuadBaselinePolicy
+        )
+        return cls(env)
 
 
 def load_policy(
     spec: str, label: str | None = None, env_kwargs: Mapping[str, Any] | None = None
 ) -> LoadedPolicy:
-    """``expert``, ``quad`` or the path of an SB3 checkpoint (zip or run directory).
+    """``expert``, ``expert-oracle`` (the expert told each episode's true vehicle:
+    :class:`baselines.policies.OracleExpertPolicy`), ``quad`` or the path of an SB3 checkpoint
+    (zip or run directory).
 
     ``env_kwargs`` are this policy's own env arguments (over the common ones); a checkpoint's
     interface keys (:data:`POLICY_ENV_KEYS`) from its training config come on top of both.
     """
     extra = dict(env_kwargs or {})
     if not isinstance(spec, str) or not spec:
-        raise ValueError(f"policy must be 'expert', 'quad' or a checkpoint path, got {spec!r}")
-    if spec in ("expert", "quad"):
+        raise ValueError(
+            f"policy must be 'expert', 'expert-oracle', 'quad' or a checkpoint path, got {spec!r}"
+        )
+    if spec in ("expert", "expert-oracle", "quad"):
         return LoadedPolicy(label or spec, spec, spec, extra)
     path = Path(spec)
     if not path.exists():
         raise FileNotFoundError(
-            f"policy {spec!r} is neither 'expert', 'quad' nor an existing checkpoint path"
+            f"policy {spec!r} is neither 'expert', 'expert-oracle', 'quad' nor an existing "
+            "checkpoint path"
         )
     from baselines.sb3 import SB3Policy
 
@@ -799,7 +807,7 @@ def add_cli(subparsers: Any) -> None:
         action="append",
         default=[],
         metavar="[LABEL=]SPEC",
-        help="expert | quad | PATH.zip | run directory (repeatable)",
+        help="expert | expert-oracle | quad | PATH.zip | run directory (repeatable)",
     )
     p.add_argument("--env", dest="env_id", help="env id, e.g. slungenv/Waypoints-v0")
     p.add_argument(

@@ -150,3 +150,30 @@ def test_policy_resets_its_controller_at_each_episode() -> None:
             obs, *_ = env.step(a)
         runs.append(np.array(acts))
     assert np.array_equal(runs[0], runs[1])
+
+
+def test_oracle_expert_is_the_expert_on_nominal_episodes_and_uses_the_drawn_vehicle() -> None:
+    from baselines import OracleExpertPolicy
+    from slungenv.evaluate import make_env
+
+    env = gym.make("slungenv/Hover-v0", obs_mode="state", action_mode="motors")
+    assert _fly_policy(env, OracleExpertPolicy(env), seed=2) == _fly_policy(
+        env, ExpertPolicy(env), seed=2
+    )
+    with pytest.raises(ValueError, match="residual"):
+        OracleExpertPolicy(gym.make("slungenv/Hover-v0", action_mode="residual"))
+    # A lighter payload on a longer cable: the nominal expert is off, the told one is not.
+    env = make_env(
+        "slungenv/Waypoints-v0",
+        obs_mode="state",
+        action_mode="motors",
+        randomization={"payload_mass": [0.7, 0.7], "cable_length": [1.1, 1.1]},
+    )
+    oracle = OracleExpertPolicy(env)
+    m_oracle = _fly_policy(env, oracle, seed=0)
+    u = env.unwrapped
+    assert oracle.controller.params == u.params != u.nominal_params
+    assert u.params.m_L == pytest.approx(0.7 * u.nominal_params.m_L)
+    m_nominal = _fly_policy(env, ExpertPolicy(env), seed=0)
+    assert not m_oracle["crashed"] and not m_nominal["crashed"]
+    assert m_oracle["payload_rmse_m"] < 0.1 * m_nominal["payload_rmse_m"]  # 0.55 vs 12.6 cm

@@ -211,3 +211,23 @@ def test_readme_table_command_on_a_short_episode_count(tmp_path):
             assert f"| {task} | {label} |" in table
     assert "python -m slungenv evaluate --suite" in table
     assert (tmp_path / "results.csv").is_file() and (tmp_path / "comparison.png").is_file()
+
+
+def test_oracle_expert_spec_runs_on_the_same_mismatched_episodes(tmp_path):
+    doc = evaluate(
+        [(None, "expert-oracle")],
+        HOVER,
+        {"obs_mode": "state", "action_mode": "motors"},
+        episodes=2,
+        seed=7,
+        mismatch=True,
+        out=tmp_path,
+        progress=False,
+    )
+    ref = evaluate(
+        [(None, "expert")], HOVER, {"obs_mode": "state"}, episodes=2, seed=7, mismatch=True
+    )
+    for a, b in zip(doc["episodes"], ref["episodes"], strict=True):
+        assert a["policy"] == "expert-oracle" and a["seed"] == b["seed"]
+        assert a["payload_mass_factor"] == b["payload_mass_factor"] != 1.0
+        assert not a["crashed"]
