@@ -24,7 +24,7 @@ from slungenv.envs.episode import EPISODE_SECONDS, EPISODE_STEPS, MIN_HOLD_S
 from slungenv.envs.observation import ObsLayout, build_observation
 from slungenv.envs.randomization import RandomizationRanges
 from slungenv.envs.reward import REWARD_TERMS, RewardWeights
-from slungenv.flight import fly
+from slungenv.flight import ARENA_HALF_SIZE, fly
 from slungenv.model import PAYLOAD_BODY, QUAD_BODY
 from slungenv.params import DEFAULT_PARAMS
 from slungenv.sim import Simulator
@@ -252,7 +252,7 @@ def test_proximity_term_is_linear_in_the_true_payload_error_and_reaches_zero_at_
     for _ in range(30):
         _, _, _, _, info = env.step(np.zeros(4))
         err = float(np.linalg.norm(u.sim.state.x_L - u.task.flat(np.array([u.time])).x_L[0]))
-        want = 2.0 * (1.0 - err / 2.0) * u.control_dt  # default cap 2 m
+        want = 2.0 * (1.0 - err / ARENA_HALF_SIZE) * u.control_dt  # default cap: the arena
         assert info["reward_proximity"] == pytest.approx(want, rel=1e-9)
     from slungenv.envs.reward import reward_terms
 

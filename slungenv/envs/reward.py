@@ -37,6 +37,8 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from slungenv.flight import ARENA_HALF_SIZE
+
 REWARD_TERMS = (
     "tracking",
     "proximity",
@@ -58,7 +60,9 @@ class RewardWeights:
         tracking: weight of the tracking term [1/s].
         tracking_scale: distance at which the tracking term has fallen to 1/e [m] (> 0).
         proximity: weight of the linear proximity term [1/s].
-        proximity_cap: distance at which the proximity term reaches 0 [m] (> 0).
+        proximity_cap: distance at which the proximity term reaches 0 [m] (> 0); default the
+            arena's half size (:data:`slungenv.flight.ARENA_HALF_SIZE`), so the term has its
+            slope wherever a payload can be before the episode ends.
         waypoint: bonus per waypoint passed.
         waypoint_radius: distance that counts as passing a waypoint [m] (> 0).
         effort: weight of the thrust-effort penalty [1/s].
@@ -72,7 +76,7 @@ class RewardWeights:
     tracking: float = 1.0
     tracking_scale: float = 0.2
     proximity: float = 0.0
-    proximity_cap: float = 2.0
+    proximity_cap: float = ARENA_HALF_SIZE
     waypoint: float = 0.5
     waypoint_radius: float = 0.15
     effort: float = 0.5
