@@ -3,12 +3,14 @@
 #   python -m slungenv evaluate --suite docs/results/suite.yml --out docs/results
 # Policies: "expert" is the payload cascade run as the residual env's base with zero
 # correction (bit-identical to `slungenv fly`), "payload-unaware" the SE(3) baseline on the
-# lumped mass; the RL checkpoints bring their own observation/action mode and control rate.
+# lumped mass; "expert, true model" the expert told each episode's drawn payload mass and cable
+# length (privileged: the bound of what a correction of the nominal expert could win); the RL
+# checkpoints bring their own observation/action mode and control rate.
 # Observations are the ground truth (obs_mode: state) for every policy.
 seed: 1000
 episodes: 50
 env_kwargs: {obs_mode: state}
-columns: [expert, payload-unaware, PPO, SAC, residual SAC]
+columns: [expert, "expert, true model", payload-unaware, PPO, SAC, residual SAC]
 tasks:
   Hover:
     env: slungenv/Hover-v0
@@ -29,5 +31,6 @@ tasks:
     mismatch: true
     policies:
       expert: {spec: expert, env_kwargs: {action_mode: residual}}
+      expert, true model: {spec: expert-oracle, env_kwargs: {action_mode: motors}}
       payload-unaware: quad
       residual SAC: baselines/checkpoints/rsac_waypoints_mismatch

@@ -1,12 +1,11 @@
 algo: sac
 env_id: slungenv/Waypoints-v0
 out: baselines/checkpoints/rsac_waypoints_mismatch
-timesteps: 45000
+timesteps: 100000
 seed: 0
 residual: true
 env_kwargs:
   obs_mode: state
-  action_mode: residual
   control_freq: 100.0
   reward_weights:
     tracking_scale: 0.2
@@ -18,6 +17,7 @@ env_kwargs:
     cable_length:
     - 0.8
     - 1.2
+  action_mode: residual
 algo_kwargs:
   learning_rate: 0.0003
   buffer_size: 100000
@@ -36,21 +36,24 @@ vec_env: subproc
 normalize:
   norm_obs: true
   norm_reward: false
-eval_freq: 5000
+eval_freq: 25000
 eval_episodes: 10
-checkpoint_freq: 10000
+checkpoint_freq: 25000
 residual_log_std: -3.0
 actor_warmup: 5000
+hover_init: false
+frame_stack: 4
 noise_type: null
 noise_std: null
 threads: 1
 device: cpu
 progress_bar: false
 meta:
-  written: '2026-12-13T01:57:14+00:00'
-  command: python -m train --algo sac --env slungenv/Waypoints-v0 --residual --seed
-    0 --out runs/rsac_waypoints_mismatch --no-progress
-  git_commit: 7dafb724339690850a19ea01a0de935b0b1ffab7
+  written: '2026-12-13T03:49:12+00:00'
+  command: python -m train --algo sac --env slungenv/Waypoints-v0 --residual --timesteps
+    100000 --seed 0 --out runs/s2/rsac_e --no-progress --hyperparams frame_stack=4
+    eval_freq=25000 checkpoint_freq=25000
+  git_commit: 551e6cb4bc370ab3c77651bb023dc02a828d7462
   versions:
     python: 3.11.7
     numpy: 2.4.6
@@ -61,9 +64,9 @@ meta:
     slungenv: 0.1.0
   cpu_count: 2
 published:
-  from_run: runs/rsac_waypoints_mismatch
-  model: last.zip
-  step: 35000
+  from_run: runs/s2/rsac_e
+  model: model.zip
+  step: 100000
   best_eval:
-    step: 5000
-    mean_return: 9.734914
+    step: 0
+    mean_return: 9.2833445
