@@ -25,7 +25,9 @@ default:
 # 0.2 m tracking term (the 5 cm success needs its slope near the target) plus the linear
 # proximity term, whose slope reaches metres out, where the tracking term is flat and a
 # drifting policy would get no signal back (positive, so that surviving far off still beats
-# crashing: a distance *penalty* taught PPO to crash early).
+# crashing: a distance *penalty* taught PPO to crash early). The published ppo_hover checkpoint
+# predates this entry (motors, tracking 1/e at 0.5 m: its config.yml); a 694k-step run of this
+# entry survived stochastically but crashed deterministically (docs/results/README.md).
 slungenv/Hover-v0:
   n_timesteps: 1500000
   n_envs: 2

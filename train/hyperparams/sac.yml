@@ -24,8 +24,10 @@ default:
 # scaled by dt), so the entropy coefficient starts at 0.01 instead of SB3's 1.0, which would
 # swamp it. Reward: the default 0.2 m tracking term plus the linear proximity term (its slope
 # reaches metres out, where the tracking term is flat; positive, so surviving beats crashing).
+# The published checkpoint: seed 1, 150k steps then --resume to 250k. With tracking weight 1
+# and gamma 0.99 (seed 0, 150k steps) the result was no better (0 % success, more crashes).
 slungenv/Hover-v0:
-  n_timesteps: 150000
+  n_timesteps: 250000
   n_envs: 1
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: false}
@@ -34,12 +36,12 @@ slungenv/Hover-v0:
     obs_mode: state
     action_mode: ctbr
     control_freq: 50.0
-    reward_weights: {proximity: 1.0}
+    reward_weights: {proximity: 1.0, tracking: 2.0}
   learning_rate: 3.0e-4
   buffer_size: 300000
   learning_starts: 1000
   batch_size: 256
-  gamma: 0.99
+  gamma: 0.98
   tau: 0.005
   ent_coef: auto_0.01
   eval_freq: 10000
@@ -81,7 +83,8 @@ slungenv/Waypoints-v0:
   policy_kwargs:
     net_arch: [128, 128]
   residual:
-    n_timesteps: 45000
+    n_timesteps: 100000
+    frame_stack: 4  # the last 4 observations: a wrong mass shows in how the vehicle answers
     env_kwargs:
       action_mode: residual
       residual_scale: 0.1
@@ -93,5 +96,6 @@ slungenv/Waypoints-v0:
     target_entropy: -6.0
     residual_log_std: -3.0
     actor_warmup: 5000
-    eval_freq: 5000
+    eval_freq: 25000
     eval_episodes: 10
+    checkpoint_freq: 25000
