@@ -12,6 +12,7 @@ The result always lies within the limits and is finite for finite inputs.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -35,8 +36,6 @@ def allocate(
 
     Raises ValueError for non-finite input. See the module docstring for the saturation policy.
     """
-    # Python floats throughout: this runs at every physics step of the ctbr rate loop, where
-    # numpy's per-call cost on 4-vectors would be most of the work.
     M = np.asarray(M, dtype=float)
     if M.shape != (3,):
         raise ValueError(f"allocate needs finite f and M of shape (3,), got f={f!r}, M={M!r}")
@@ -45,12 +44,27 @@ def allocate(
     if not (math.isfinite(f) and math.isfinite(m0) and math.isfinite(m1) and math.isfinite(m2)):
         raise ValueError(f"allocate needs finite f and M of shape (3,), got f={f!r}, M={M!r}")
     rows = (allocation_inverse(params) if Ainv is None else Ainv).tolist()
-    lo, hi = params.thrust_min, params.thrust_max
+    return np.array(allocate_floats(rows, params.thrust_min, params.thrust_max, f, m0, m1, m2))
+
+
+def allocate_floats(
+    rows: Sequence[Sequence[float]],
+    lo: float,
+    hi: float,
+    f: float,
+    m0: float,
+    m1: float,
+    m2: float,
+) -> list[float]:
+    """:func:`allocate` on Python floats, unchecked: ``rows`` the inverse allocation matrix as
+    nested lists, ``lo``/``hi`` the rotor limits, ``f`` and ``(m0, m1, m2)`` finite. For loops
+    that already hold floats (the ctbr rate loop, at every physics step), where numpy's
+    per-call cost on 4-vectors would be most of the work."""
     u_rp = [r[1] * m0 + r[2] * m1 for r in rows]
     u_y = [r[3] * m2 for r in rows]
     u = [r[0] * f + b + y for r, b, y in zip(rows, u_rp, u_y, strict=True)]
     if min(u) >= lo - 1e-12 and max(u) <= hi + 1e-12:
-        return np.array([min(max(ui, lo), hi) for ui in u])
+        return [min(max(ui, lo), hi) for ui in u]
     c = f / 4.0  # collective per rotor (u_f is f/4 on each rotor for the X layout)
     b4, y4 = u_rp, u_y
     span = hi - lo
@@ -78,4 +92,4 @@ def allocate(
     else:
         # 3. shift the collective into the feasible interval [lo - min d, hi - max d].
         c = min(max(c, lo - min(d)), hi - max(d))
-    return np.array([min(max(c + di, lo), hi) for di in d])
+    return [min(max(c + di, lo), hi) for di in d]

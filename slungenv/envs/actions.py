@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from slungenv.control.allocation import allocate, allocation_inverse
+from slungenv.control.allocation import allocate_floats, allocation_inverse
 from slungenv.control.gains import AttitudeGains
 from slungenv.params import SystemParams
 
@@ -183,7 +183,7 @@ class RateLoop:
         u = [r[0] * f + r[1] * M0 + r[2] * M1 + r[3] * M2 for r in self._Ai]
         sat = min(u) < lo or max(u) > hi
         if sat:
-            u = allocate(self.params, f, np.array([M0, M1, M2]), self.Ainv).tolist()
+            u = allocate_floats(self._Ai, lo, hi, f, M0, M1, M2)
         if not self.active:
             return np.array(u), sat
         T = u if self._T is None else self._T
@@ -191,7 +191,7 @@ class RateLoop:
         cmd = [t + kap * (ui - t) for t, ui in zip(T, u, strict=True)]
         if min(cmd) < lo or max(cmd) > hi:
             W = [r[0] * cmd[0] + r[1] * cmd[1] + r[2] * cmd[2] + r[3] * cmd[3] for r in self._A]
-            cmd = allocate(self.params, W[0], np.array(W[1:]), self.Ainv).tolist()
+            cmd = allocate_floats(self._Ai, lo, hi, W[0], W[1], W[2], W[3])
             sat = True
         a = self.a
         self._T = [a * t + (1.0 - a) * ci for t, ci in zip(T, cmd, strict=True)]
