@@ -547,6 +547,38 @@ def test_reset_options() -> None:
         env.reset(options={"start": 1})
 
 
+def test_hover_release_angle_range_is_drawn_per_reset_and_flown() -> None:
+    """A (lo, hi) release angle is drawn per reset from np_random (same seed, same angle) and
+    is the angle of the simulated cable from the vertical; a fixed 60 is the default task."""
+    env = _make(release_angle_deg=(10.0, 40.0)).unwrapped
+    angles = []
+    for seed in range(8):
+        _, info = env.reset(seed=seed)
+        a = info["release_angle_deg"]
+        assert 10.0 <= a <= 40.0
+        p = env.sim.state.p  # the simulated cable direction, not the task's record
+        assert math.degrees(math.acos(-p[2])) == pytest.approx(a, abs=1e-9)
+        angles.append(a)
+    assert len(set(angles)) == len(angles)  # a new angle every reset
+    assert env.reset(seed=3)[1]["release_angle_deg"] == angles[3]
+    fixed = _make(release_angle_deg=25.0).unwrapped
+    for seed in range(2):
+        assert fixed.reset(seed=seed)[1]["release_angle_deg"] == 25.0
+    # the default draws nothing extra: the same first observation as an explicit 60
+    o1, i1 = _make().reset(seed=4)
+    o2, i2 = _make(release_angle_deg=60).reset(seed=4)
+    np.testing.assert_array_equal(o1, o2)
+    assert i1["release_angle_deg"] == 60.0 and i1["task_seed"] == i2["task_seed"]
+    start = make_task("hover", seed=i1["task_seed"]).start
+    np.testing.assert_allclose(i1["truth"]["x_L"], start.x_L, atol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [(40.0, 10.0), 95.0, -1.0, (0.0, 90.0), "60", (1.0,), float("nan")])
+def test_hover_release_angle_validation_names_the_value(bad: object) -> None:
+    with pytest.raises(ValueError, match="release_angle_deg"):
+        _make(release_angle_deg=bad)
+
+
 # ------------------------------------------------------------------------------ randomisation
 def test_randomization_draws_a_consistent_vehicle() -> None:
     env = _make(randomize=True, action_mode="residual").unwrapped

@@ -239,6 +239,43 @@ def test_subproc_vec_env_with_normalization_and_periodic_evaluation(tmp_path):
     assert any(p.name.startswith("events.out.tfevents") for p in (out / "logs").iterdir())
 
 
+def test_evaluation_env_takes_eval_env_kwargs_over_the_training_ones(tmp_path):
+    """A curriculum trains on a range of release angles; the periodic evaluation (which picks
+    best_model) flies the task's own angle: the envs' tasks show which."""
+    cfg = build_config(
+        "sac",
+        HOVER,
+        str(tmp_path / "sac"),
+        timesteps=120,
+        seed=3,
+        env_kwargs={**SHORT, "action_mode": "ctbr", "release_angle_deg": [0.0, 10.0]},
+        hyperparams={**SMOKE["sac"], "eval_env_kwargs": {"release_angle_deg": 60.0}},
+        n_envs=1,
+        vec_env="dummy",
+        eval_freq=100,
+        eval_episodes=1,
+        progress_bar=False,
+    )
+    train_env = build_vec_env(cfg, 1, 0, None, normalize_training=True, subproc=False)
+    eval_env = build_vec_env(
+        cfg,
+        1,
+        0,
+        None,
+        normalize_training=False,
+        subproc=False,
+        env_kwargs={**cfg.env_kwargs, **cfg.eval_env_kwargs},
+    )
+    for venv, lo, hi in ((train_env, 0.0, 10.0), (eval_env, 60.0, 60.0)):
+        venv.reset()
+        angle = venv.get_attr("task")[0].info["cable_angle_deg"]
+        assert lo <= angle <= hi
+    train(cfg)
+    assert read_config(cfg.out).eval_env_kwargs == {"release_angle_deg": 60.0}
+    with pytest.raises(TypeError, match="eval_env_kwargs"):
+        TrainConfig(algo="sac", env_id=HOVER, out="x", timesteps=1, eval_env_kwargs=[1])
+
+
 # ---------------------------------------------------------------------------- save / load
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_save_load_round_trip_gives_identical_deterministic_actions(tmp_path, algo):

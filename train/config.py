@@ -38,6 +38,7 @@ TRAINER_KEYS = (
     "normalize",
     "policy",
     "env_kwargs",
+    "eval_env_kwargs",
     "eval_freq",
     "eval_episodes",
     "checkpoint_freq",
@@ -52,7 +53,9 @@ TRAINER_KEYS = (
 
 ``n_timesteps`` default budget; ``n_envs`` parallel envs; ``normalize`` false, true, or
 VecNormalize keyword arguments; ``policy`` SB3 policy name; ``env_kwargs`` default env
-arguments (the command line adds to them); ``eval_freq`` / ``checkpoint_freq`` in total env
+arguments (the command line adds to them); ``eval_env_kwargs`` what the periodic evaluation's
+env changes from them (e.g. the task's own release angle where training draws a range, so the
+best model is chosen on the task it is scored on); ``eval_freq`` / ``checkpoint_freq`` in total env
 steps; ``eval_episodes`` per evaluation; ``residual_log_std`` initial log std of a residual
 policy (its mean starts at zero: see :func:`baselines.sb3.init_residual_policy`);
 ``actor_warmup`` env steps during which only the critic learns (SAC/TD3; the actor stays as
@@ -189,6 +192,7 @@ class TrainConfig:
             (``seed + EVAL_SEED_OFFSET``).
         residual: train a correction to the expert (``action_mode="residual"``).
         env_kwargs: arguments of ``gym.make``.
+        eval_env_kwargs: overrides of ``env_kwargs`` for the periodic evaluation's env.
         algo_kwargs: arguments of the algorithm's constructor (after YAML conversion).
         policy: SB3 policy name.
         n_envs: parallel envs (SubprocVecEnv when > 1 and ``vec_env == "subproc"``).
@@ -215,6 +219,7 @@ class TrainConfig:
     seed: int = 0
     residual: bool = False
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    eval_env_kwargs: dict[str, Any] = field(default_factory=dict)
     algo_kwargs: dict[str, Any] = field(default_factory=dict)
     policy: str = "MlpPolicy"
     n_envs: int = 1
@@ -257,6 +262,10 @@ class TrainConfig:
             raise ValueError(f"vec_env must be 'subproc' or 'dummy', got {self.vec_env!r}")
         if not isinstance(self.env_kwargs, dict):
             raise TypeError(f"env_kwargs must be a dict, got {type(self.env_kwargs).__name__}")
+        if not isinstance(self.eval_env_kwargs, dict):
+            raise TypeError(
+                f"eval_env_kwargs must be a dict, got {type(self.eval_env_kwargs).__name__}"
+            )
         if not isinstance(self.algo_kwargs, dict):
             raise TypeError(f"algo_kwargs must be a dict, got {type(self.algo_kwargs).__name__}")
         if self.normalize is not None and not isinstance(self.normalize, dict):

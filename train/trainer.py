@@ -125,6 +125,7 @@ def build_vec_env(
     subproc: bool,
     wrap_normalize: bool = True,
     append_monitor: bool = False,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> Any:
     """Monitored vector env (SubprocVecEnv or DummyVecEnv), frame-stacked if configured
     (:func:`stack_frames`), then VecNormalize-wrapped if configured.
@@ -132,7 +133,7 @@ def build_vec_env(
     ``normalize_training=False`` makes an evaluation env: statistics frozen (the training env's
     are copied in before each evaluation) and rewards left raw. ``wrap_normalize=False`` leaves
     the wrapper off (a resumed run loads its saved one); ``append_monitor`` continues the
-    monitor files instead of overwriting them.
+    monitor files instead of overwriting them. ``env_kwargs`` replaces ``cfg.env_kwargs``.
     """
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
@@ -146,7 +147,7 @@ def build_vec_env(
         n_envs=n_envs,
         seed=seed,
         monitor_dir=monitor_dir,
-        env_kwargs=dict(cfg.env_kwargs),
+        env_kwargs=dict(cfg.env_kwargs if env_kwargs is None else env_kwargs),
         vec_env_cls=SubprocVecEnv if use_subproc else DummyVecEnv,
         vec_env_kwargs={"start_method": "forkserver"} if use_subproc else None,
         monitor_kwargs={"override_existing": not append_monitor},
@@ -322,7 +323,13 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     eval_env = None
     if cfg.eval_freq > 0:
         eval_env = build_vec_env(
-            cfg, 1, cfg.seed + EVAL_SEED_OFFSET, None, normalize_training=False, subproc=False
+            cfg,
+            1,
+            cfg.seed + EVAL_SEED_OFFSET,
+            None,
+            normalize_training=False,
+            subproc=False,
+            env_kwargs={**cfg.env_kwargs, **cfg.eval_env_kwargs},
         )
     action_dim = int(np.prod(train_env.action_space.shape))
     if resume:

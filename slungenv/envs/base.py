@@ -318,9 +318,15 @@ class SlungEnv(gym.Env):
         self._done = True
 
     # ------------------------------------------------------------------ task and world
-    def _build_task(self, seed: int) -> Task:
-        """The task of this env for a task seed (subclasses add options)."""
-        task = make_task(self.task_name, seed=seed, params=self.nominal_params, **self.task_options)
+    def _draw_task_options(self, draws: np.random.Generator) -> dict[str, Any]:
+        """Task options of this reset beyond the class's :attr:`task_options` (a subclass with
+        a randomised task draws them here from the reset's stream; none by default)."""
+        return {}
+
+    def _build_task(self, seed: int, options: Mapping[str, Any] | None = None) -> Task:
+        """The task of this env for a task seed and this reset's drawn options."""
+        opts = {**self.task_options, **(options or {})}
+        task = make_task(self.task_name, seed=seed, params=self.nominal_params, **opts)
         plan = 0.0 if task.trajectory is None else task.trajectory.duration
         if plan + episode.MIN_HOLD_S > self.episode_seconds:
             raise ValueError(
@@ -329,10 +335,13 @@ class SlungEnv(gym.Env):
             )
         return replace(task, duration=self.episode_seconds)
 
-    def _task_for(self, seed: int) -> tuple[Task, _Reference]:
+    def _task_for(
+        self, seed: int, options: Mapping[str, Any] | None = None
+    ) -> tuple[Task, _Reference]:
         key = (
             type(self),
             seed if self.seeded_task else 0,
+            tuple(sorted((options or {}).items())),
             self.nominal_params,
             self.control_dt,
             self.max_episode_steps,
@@ -344,7 +353,7 @@ class SlungEnv(gym.Env):
         if hit is not None:
             cache.move_to_end(key)
             return hit
-        task = self._build_task(seed)
+        task = self._build_task(seed, options)
         ref = _Reference(
             task, self.control_dt, self.max_episode_steps, self.ref_samples, self._ref_stride
         )
@@ -403,7 +412,7 @@ class SlungEnv(gym.Env):
             task_seed = int(draws.integers(2**31)) if self.seeded_task else 0
         else:
             task_seed = _check_int("task_seed", task_seed, 0)
-        self.task, self._ref = self._task_for(task_seed)
+        self.task, self._ref = self._task_for(task_seed, self._draw_task_options(draws))
         if self.randomize:
             self.draw = sample(self.nominal_params, draws, self.randomization_ranges)
             self.params = self.draw.params

@@ -2,7 +2,31 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
 from slungenv.envs.base import COMMON_DOC, SlungEnv
+
+
+def _release_range(value: object) -> tuple[float, float]:
+    """``release_angle_deg`` as (lo, hi) degrees, both in [0, 90), lo <= hi."""
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        lo = hi = float(value)
+    elif isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2:
+        try:
+            lo, hi = (float(v) for v in value)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"release_angle_deg must be numbers, got {value!r}") from exc
+    else:
+        raise ValueError(
+            f"release_angle_deg must be a number or a (lo, hi) pair of degrees, got {value!r}"
+        )
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi < 90):
+        raise ValueError(f"release_angle_deg must satisfy 0 <= lo <= hi < 90, got {value!r}")
+    return lo, hi
 
 
 class HoverEnv(SlungEnv):
@@ -17,12 +41,32 @@ class HoverEnv(SlungEnv):
     the policy has to damp the swing and settle the payload there. Episode: 5 s. Task success
     (``info["metrics"]["success"]``): payload within 5 cm of the target by 3 s and staying
     there, no crash.
+
+    Hover-only argument: ``release_angle_deg`` (default 60): the release angle from the
+    vertical [deg], or a ``(lo, hi)`` range drawn uniformly at every reset from the reset's
+    ``np_random`` stream (a training curriculum; the published evaluations use the default).
+    ``info["release_angle_deg"]`` is the episode's angle.
     """
         + COMMON_DOC
     )
 
     env_id = "slungenv/Hover-v0"
     task_name = "hover"
+
+    def __init__(self, *, release_angle_deg: float | Sequence[float] = 60.0, **kwargs: Any):
+        self.release_angle_range = _release_range(release_angle_deg)
+        super().__init__(**kwargs)
+
+    def _draw_task_options(self, draws: np.random.Generator) -> dict[str, Any]:
+        lo, hi = self.release_angle_range
+        # A fixed angle draws nothing, so the default env's streams are those of v0.
+        angle = lo if lo == hi else float(draws.uniform(lo, hi))
+        return {"cable_angle_deg": angle}
+
+    def _info(self, reward_terms_: Any) -> dict[str, Any]:
+        info = super()._info(reward_terms_)
+        info["release_angle_deg"] = self.task.info["cable_angle_deg"]
+        return info
 
 
 __all__ = ["HoverEnv"]
