@@ -112,6 +112,7 @@ class Simulator:
         self._hover_u = np.full(4, params.hover_thrust / 4.0)
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._stale = False  # True when data holds forces/sensors of the previous state
+        self._warn_counts = self.data.warning.number  # a view: data lives as long as self
         self.reset()
 
     # ------------------------------------------------------------------ reset
@@ -224,15 +225,39 @@ class Simulator:
         if not stop_on_contact:
             mujoco.mj_step(m, d, n)
         else:
-            warn = d.warning
+            warn = self._warn_counts
             for i in range(n):
                 mujoco.mj_step(m, d)
-                if d.ncon or warn.number.any():
+                if d.ncon or np.count_nonzero(warn):
                     n = i + 1
                     break
         self._stale = True
         self._check_warnings()
         return n
+
+    def step_floats(self, thrusts: Sequence[float]) -> None:
+        """One physics step with rotor commands given as 4 Python floats (clipped to the
+        limits): :meth:`step_motors` ``(thrusts)`` without building a numpy array, for loops
+        that compute the command at every physics step (the ctbr rate loop). Raises ValueError
+        for a non-finite value, SimulationError on a MuJoCo warning."""
+        u0, u1, u2, u3 = thrusts
+        if not (
+            math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2) and math.isfinite(u3)
+        ):
+            raise ValueError(f"thrusts must be finite, got {list(thrusts)}")
+        lo, hi = self._lo, self._hi
+        d = self.data
+        # min(max(.)) is np.clip's value for finite floats: the same ctrl as step_motors.
+        d.ctrl[:] = (
+            min(max(u0, lo), hi),
+            min(max(u1, lo), hi),
+            min(max(u2, lo), hi),
+            min(max(u3, lo), hi),
+        )
+        mujoco.mj_step(self.model, d)
+        self._stale = True
+        if np.count_nonzero(self._warn_counts):
+            self._check_warnings()
 
     def step_wrench(self, f: float, M: Sequence[float] | np.ndarray, nsteps: int = 1) -> np.ndarray:
         """Command a collective thrust ``f`` [N] and body moment ``M`` [N m] for ``nsteps`` steps.

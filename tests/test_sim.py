@@ -394,6 +394,32 @@ def test_mujoco_warning_raises(
     sim.step_motors(np.full(4, P.hover_thrust / 4))
 
 
+def test_step_floats_is_step_motors_without_the_array(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The float fast path clips like step_motors and gives the same trajectory bit for bit;
+    it refuses non-finite commands and raises on MuJoCo warnings too."""
+    a, b = Simulator(P), Simulator(P)
+    start = SlungState.from_payload(P, x_L=[0.1, -0.2, 1.0], v_L=[0.5, 0.0, -0.3])
+    a.reset(start)
+    b.reset(start)
+    rng = np.random.default_rng(4)
+    for _ in range(200):  # some commands beyond both limits, so the clip matters
+        u = rng.uniform(P.thrust_min - 1.0, P.thrust_max + 1.0, 4)
+        a.step_motors(u)
+        b.step_floats(u.tolist())
+        np.testing.assert_array_equal(a.data.ctrl, b.data.ctrl)
+    np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
+    np.testing.assert_array_equal(a.data.qvel, b.data.qvel)
+    np.testing.assert_array_equal(a.data.act, b.data.act)
+    with pytest.raises(ValueError, match="finite"):
+        b.step_floats([1.0, float("nan"), 1.0, 1.0])
+    monkeypatch.chdir(tmp_path)
+    b.reset(SlungState.from_payload(P, x_L=[0, 0, 1.0], v_L=[1e11, 0.0, 0.0]))
+    with pytest.raises(SimulationError, match="BADQVEL"):
+        b.step_floats([P.hover_thrust / 4] * 4)
+
+
 def test_payload_rests_on_obstacle() -> None:
     """Contacts: the payload lands on a box obstacle and rests on its top face, cable slack."""
     top = 0.5

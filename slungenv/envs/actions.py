@@ -168,10 +168,24 @@ class RateLoop:
 
     def thrusts(self, f: float, Omega_c: np.ndarray, Omega: np.ndarray) -> tuple[np.ndarray, bool]:
         """Rotor commands for the collective ``f`` and rate command; True when a limit cut in."""
+        u, sat = self.thrust_floats(
+            float(f),
+            float(Omega_c[0]),
+            float(Omega_c[1]),
+            float(Omega_c[2]),
+            float(Omega[0]),
+            float(Omega[1]),
+            float(Omega[2]),
+        )
+        return np.array(u), sat
+
+    def thrust_floats(
+        self, f: float, c0: float, c1: float, c2: float, w0: float, w1: float, w2: float
+    ) -> tuple[list[float], bool]:
+        """:meth:`thrusts` on Python floats (rate command ``c``, body rate ``w``): the env's
+        per-physics-step path, with no numpy array built or read."""
         J0, J1, J2, J3, J4, J5, J6, J7, J8 = self._J9
         k0, k1, k2 = self._k3
-        w0, w1, w2 = float(Omega[0]), float(Omega[1]), float(Omega[2])
-        c0, c1, c2 = float(Omega_c[0]), float(Omega_c[1]), float(Omega_c[2])
         e0, e1, e2 = k0 * (c0 - w0), k1 * (c1 - w1), k2 * (c2 - w2)
         h0 = J0 * w0 + J1 * w1 + J2 * w2  # J Omega
         h1 = J3 * w0 + J4 * w1 + J5 * w2
@@ -180,22 +194,36 @@ class RateLoop:
         M1 = J3 * e0 + J4 * e1 + J5 * e2 + (w2 * h0 - w0 * h2)
         M2 = J6 * e0 + J7 * e1 + J8 * e2 + (w0 * h1 - w1 * h0)
         lo, hi = self.lo, self.hi
-        u = [r[0] * f + r[1] * M0 + r[2] * M1 + r[3] * M2 for r in self._Ai]
-        sat = min(u) < lo or max(u) > hi
+        # Written out per rotor (no list comprehensions or min/max calls): it runs every 1 ms.
+        (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23), (a30, a31, a32, a33) = (
+            self._Ai
+        )
+        u0 = a00 * f + a01 * M0 + a02 * M1 + a03 * M2
+        u1 = a10 * f + a11 * M0 + a12 * M1 + a13 * M2
+        u2 = a20 * f + a21 * M0 + a22 * M1 + a23 * M2
+        u3 = a30 * f + a31 * M0 + a32 * M1 + a33 * M2
+        sat = not (lo <= u0 <= hi and lo <= u1 <= hi and lo <= u2 <= hi and lo <= u3 <= hi)
         if sat:
-            u = allocate_floats(self._Ai, lo, hi, f, M0, M1, M2)
+            u0, u1, u2, u3 = allocate_floats(self._Ai, lo, hi, f, M0, M1, M2)
         if not self.active:
-            return np.array(u), sat
-        T = u if self._T is None else self._T
+            return [u0, u1, u2, u3], sat
+        if self._T is None:
+            t0, t1, t2, t3 = u0, u1, u2, u3
+        else:
+            t0, t1, t2, t3 = self._T
         kap = self.kappa
-        cmd = [t + kap * (ui - t) for t, ui in zip(T, u, strict=True)]
-        if min(cmd) < lo or max(cmd) > hi:
-            W = [r[0] * cmd[0] + r[1] * cmd[1] + r[2] * cmd[2] + r[3] * cmd[3] for r in self._A]
-            cmd = allocate_floats(self._Ai, lo, hi, W[0], W[1], W[2], W[3])
+        d0 = t0 + kap * (u0 - t0)
+        d1 = t1 + kap * (u1 - t1)
+        d2 = t2 + kap * (u2 - t2)
+        d3 = t3 + kap * (u3 - t3)
+        if not (lo <= d0 <= hi and lo <= d1 <= hi and lo <= d2 <= hi and lo <= d3 <= hi):
+            W = [r[0] * d0 + r[1] * d1 + r[2] * d2 + r[3] * d3 for r in self._A]
+            d0, d1, d2, d3 = allocate_floats(self._Ai, lo, hi, W[0], W[1], W[2], W[3])
             sat = True
         a = self.a
-        self._T = [a * t + (1.0 - a) * ci for t, ci in zip(T, cmd, strict=True)]
-        return np.array(cmd), sat
+        b = 1.0 - a
+        self._T = [a * t0 + b * d0, a * t1 + b * d1, a * t2 + b * d2, a * t3 + b * d3]
+        return [d0, d1, d2, d3], sat
 
 
 __all__ = [

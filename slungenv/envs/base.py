@@ -572,8 +572,10 @@ class SlungEnv(gym.Env):
                     if reason:
                         crash = (reason, sim.time)
                 else:
+                    sim._thrusts(u)  # validated once; the loop steps on floats
+                    uf = u.tolist()
                     for _ in range(self.n_substeps):
-                        sim.step_motors(u)
+                        sim.step_floats(uf)
                         reason = crash_reason(sim)
                         if reason:
                             crash = (reason, sim.time)
@@ -582,10 +584,13 @@ class SlungEnv(gym.Env):
             else:
                 W = sim.data.qvel
                 iw = self._omega_index
+                rl = self.rate_loop.thrust_floats
+                c0, c1, c2 = (float(v) for v in rates)
                 for _ in range(self.n_substeps):
-                    u, s = self.rate_loop.thrusts(f, rates, W[iw : iw + 3])
+                    uf, s = rl(f, c0, c1, c2, float(W[iw]), float(W[iw + 1]), float(W[iw + 2]))
                     sat = sat or s
-                    sim.step_motors(u)
+                    sim.step_floats(uf)
+                    u = uf
                     reason = crash_reason(sim)
                     if reason:
                         crash = (reason, sim.time)
@@ -596,7 +601,7 @@ class SlungEnv(gym.Env):
             crash = (f"simulation error: {exc}", sim.time)
         rows["saturated"][k] = sat
         rows["mode"][k] = ctrl_mode
-        u_cmd = np.clip(u, lo, hi)
+        u_cmd = np.clip(np.asarray(u, dtype=float), lo, hi)
         if mode == "residual" and not np.any(a):
             self._last = self.expert_output
         else:
