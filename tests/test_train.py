@@ -276,6 +276,46 @@ def test_evaluation_env_takes_eval_env_kwargs_over_the_training_ones(tmp_path):
         TrainConfig(algo="sac", env_id=HOVER, out="x", timesteps=1, eval_env_kwargs=[1])
 
 
+def test_init_from_starts_from_the_models_weights_and_observation_statistics(tmp_path):
+    """Fine-tuning: a run with init_from has the source's policy parameters and observation
+    normalisation before its first update, and refuses a model of other spaces."""
+    from baselines.sb3 import _algo_class
+    from train.trainer import _init_from, sb3_kwargs
+
+    src_cfg = smoke_config(tmp_path, "ppo", "ctbr", timesteps=128, normalize={"norm_obs": True})
+    train(src_cfg)
+    src_zip = str(Path(src_cfg.out) / "model.zip")
+    cfg = smoke_config(
+        tmp_path / "ft",
+        "ppo",
+        "ctbr",
+        timesteps=128,
+        normalize={"norm_obs": True},
+        init_from=src_zip,
+    )
+    cfg.env_kwargs["reward_weights"] = {"tracking_scale": 0.1}  # e.g. a sharper reward
+    venv = build_vec_env(cfg, 1, 0, None, normalize_training=True, subproc=False)
+    model = _algo_class("ppo")(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
+    _init_from(model, venv, cfg)
+    src = _algo_class("ppo").load(src_zip)
+    for k, v in src.policy.state_dict().items():
+        assert torch.equal(model.policy.state_dict()[k], v), k
+    saved = VecNormalize.load(str(Path(src_cfg.out) / "model_vecnormalize.pkl"), venv.venv)
+    np.testing.assert_array_equal(venv.obs_rms.mean, saved.obs_rms.mean)
+    np.testing.assert_array_equal(venv.obs_rms.var, saved.obs_rms.var)
+    summary = train(cfg)  # and the whole run goes through
+    assert summary["timesteps"] >= 128
+    assert read_config(cfg.out).init_from == src_zip
+    with pytest.raises(FileNotFoundError, match="init_from"):
+        train(smoke_config(tmp_path / "none", "ppo", init_from=str(tmp_path / "no.zip")))
+    with pytest.raises(ValueError, match="init_from"):
+        TrainConfig(algo="ppo", env_id=HOVER, out="x", timesteps=1, init_from="model.pkl")
+    other = smoke_config(tmp_path / "other", "ppo", "ctbr", init_from=src_zip)
+    other.env_kwargs["ref_samples"] = 2  # another observation size
+    with pytest.raises(ValueError, match="observation_space"):
+        train(other)
+
+
 # ---------------------------------------------------------------------------- save / load
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_save_load_round_trip_gives_identical_deterministic_actions(tmp_path, algo):

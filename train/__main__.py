@@ -68,6 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-freq", type=int, help="env steps between evaluations (0: none)")
     p.add_argument("--eval-episodes", type=int, help="episodes per evaluation")
     p.add_argument("--checkpoint-freq", type=int, help="env steps between checkpoints")
+    p.add_argument(
+        "--init-from",
+        metavar="MODEL.zip",
+        help="start from this model's weights and observation statistics (fine-tuning, e.g. "
+        "on another reward) instead of a fresh policy",
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -102,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
                 eval_freq=args.eval_freq,
                 eval_episodes=args.eval_episodes,
                 checkpoint_freq=args.checkpoint_freq,
+                init_from=args.init_from,
                 threads=args.threads,
                 device=args.device,
                 progress_bar=not args.no_progress,

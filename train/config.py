@@ -207,6 +207,10 @@ class TrainConfig:
         frame_stack: observations the policy sees at once, the newest last (1: just the
             current one).
         noise_type, noise_std: TD3 exploration noise (None: none).
+        init_from: a model zip whose weights (and observation statistics, the
+            ``*_vecnormalize.pkl`` beside it) the run starts from instead of a fresh policy:
+            fine-tuning, e.g. on a sharper reward (``hover_init`` and the residual init are
+            not applied then). None: a fresh policy.
         threads: torch threads.
         device: torch device.
         progress_bar: show a progress bar.
@@ -234,6 +238,7 @@ class TrainConfig:
     frame_stack: int = 1
     noise_type: str | None = None
     noise_std: float | None = None
+    init_from: str | None = None
     threads: int = 1
     device: str = "cpu"
     progress_bar: bool = True
@@ -258,6 +263,10 @@ class TrainConfig:
             raise TypeError(f"hover_init must be true or false, got {self.hover_init!r}")
         if self.hover_init and self.residual:
             raise ValueError("hover_init is for policies from scratch; a residual starts at zero")
+        if self.init_from is not None and (
+            not isinstance(self.init_from, str) or not self.init_from.endswith(".zip")
+        ):
+            raise ValueError(f"init_from must be the path of a model .zip, got {self.init_from!r}")
         if self.vec_env not in ("subproc", "dummy"):
             raise ValueError(f"vec_env must be 'subproc' or 'dummy', got {self.vec_env!r}")
         if not isinstance(self.env_kwargs, dict):

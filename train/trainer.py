@@ -19,6 +19,7 @@ same episodes), so evaluation episodes never repeat training ones.
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import platform
@@ -303,6 +304,8 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         raise ValueError(f"{out} already holds a run; use --resume or another --out")
     if resume and not ckpt.exists():
         raise FileNotFoundError(f"cannot resume: no checkpoint {ckpt}")
+    if cfg.init_from is not None and not resume and not Path(cfg.init_from).is_file():
+        raise FileNotFoundError(f"init_from: no model at {cfg.init_from}")
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.threads)
     (out / "monitor").mkdir(exist_ok=True)
@@ -352,7 +355,9 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
             verbose=0,
             **sb3_kwargs(cfg, action_dim),
         )
-        if cfg.residual:
+        if cfg.init_from is not None:
+            _init_from(model, train_env, cfg)
+        elif cfg.residual:
             init_residual_policy(model, cfg.residual_log_std)
         elif cfg.hover_init:
             init_policy_mean(model, hover_command(cfg))
@@ -388,6 +393,31 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     if eval_env is not None:
         eval_env.close()
     return summary
+
+
+def _init_from(model: Any, train_env: Any, cfg: TrainConfig) -> None:
+    """Start ``model`` from the weights of ``cfg.init_from`` and the training env's observation
+    normalisation from the statistics saved beside it (the return statistics start afresh: the
+    reward may be another). The spaces must match."""
+    import pickle
+
+    from baselines.sb3 import _algo_class, vecnormalize_path
+
+    src = _algo_class(cfg.algo).load(cfg.init_from, device=cfg.device)
+    for name in ("observation_space", "action_space"):
+        a, b = getattr(src, name), getattr(model, name)
+        if a.shape != b.shape:
+            raise ValueError(
+                f"init_from {cfg.init_from}: its {name} has shape {a.shape}, this run's {b.shape}"
+            )
+    model.policy.load_state_dict(src.policy.state_dict())
+    stats = vecnormalize_path(Path(cfg.init_from))
+    vn = model.get_vec_normalize_env()
+    if vn is not None and vn.norm_obs and stats.is_file():
+        with open(stats, "rb") as fh:
+            saved = pickle.load(fh)
+        if getattr(saved, "norm_obs", False):
+            vn.obs_rms = copy.deepcopy(saved.obs_rms)
 
 
 def _sigterm_as_interrupt() -> None:
