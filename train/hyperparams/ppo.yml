@@ -1,6 +1,6 @@
 # PPO hyperparameters keyed by env id (rl-baselines3-zoo style; see train/config.py).
-# Trainer keys: n_timesteps n_envs normalize policy env_kwargs eval_freq eval_episodes
-# checkpoint_freq residual_log_std; everything else goes to stable_baselines3.PPO.
+# Trainer keys (train.config.TRAINER_KEYS: budget, envs, normalisation, evaluation, init,
+# curriculum evaluation env, ...); everything else goes to stable_baselines3.PPO.
 
 default:
   n_timesteps: 100000
@@ -21,16 +21,18 @@ default:
 # From scratch on ground-truth state, collective thrust + body rates at 50 Hz (the rate loop
 # does the fast attitude work; with raw rotor thrusts PPO spent 400k steps learning not to
 # flip). Observations and rewards normalised; the policy starts at the hover command
-# (hover_init) with a small action std (e^-1 = 0.37 of the +-1 range). Reward: the default
-# 0.2 m tracking term (the 5 cm success needs its slope near the target) plus the linear
-# proximity term, whose slope reaches metres out, where the tracking term is flat and a
-# drifting policy would get no signal back (positive, so that surviving far off still beats
-# crashing: a distance *penalty* taught PPO to crash early). The published ppo_hover checkpoint
-# predates this entry (motors, tracking 1/e at 0.5 m: its config.yml); a 694k-step run of this
-# entry survived stochastically but crashed deterministically (docs/results/README.md).
+# (hover_init) with a small action std (e^-2 = 0.14 of the +-1 range; at e^-1 the policy
+# learned to rely on the noise and its deterministic version crashed). Curriculum: the release
+# angle is drawn in [0, 60] deg at every reset (release_angle_deg), so the first episodes are
+# easy holds; the periodic evaluation, which picks best_model, flies the task's 60 deg.
+# Reward: the 0.2 m tracking term (weight 2: the 5 cm hold needs its slope near the target)
+# plus the linear proximity term capped at 2 m (slope 0.5 per m and s out to 2 m). With the
+# cap at the arena wall (20 m) the proximity term was a survival bonus: PPO learned to
+# survive and sank 1.3 m in 5 s, since 1 m of error cost only 0.05 per second. gamma 0.995:
+# a 4 s horizon at 50 Hz, the time the swing takes to settle.
 slungenv/Hover-v0:
-  n_timesteps: 1500000
-  n_envs: 2
+  n_timesteps: 5000000
+  n_envs: 4
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: true}
   hover_init: true
@@ -38,22 +40,24 @@ slungenv/Hover-v0:
     obs_mode: state
     action_mode: ctbr
     control_freq: 50.0
-    reward_weights: {proximity: 1.0}
+    release_angle_deg: [0, 60]
+    reward_weights: {tracking: 2.0, proximity: 1.0, proximity_cap: 2.0}
+  eval_env_kwargs: {release_angle_deg: 60}
   n_steps: 2048
   batch_size: 512
   n_epochs: 10
   learning_rate: 3.0e-4
-  gamma: 0.99
+  gamma: 0.995
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
   eval_freq: 100000
-  eval_episodes: 10
+  eval_episodes: 20
   checkpoint_freq: 100000
   policy_kwargs:
     net_arch: [128, 128]
     activation_fn: tanh
-    log_std_init: -1.0
+    log_std_init: -2.0
 
 # From scratch, as Hover-v0 (10 s episodes, a new random course per reset).
 slungenv/Waypoints-v0:

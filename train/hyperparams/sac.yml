@@ -1,6 +1,6 @@
 # SAC hyperparameters keyed by env id (rl-baselines3-zoo style; see train/config.py).
-# Trainer keys: n_timesteps n_envs normalize policy env_kwargs eval_freq eval_episodes
-# checkpoint_freq residual_log_std; everything else goes to stable_baselines3.SAC.
+# Trainer keys (train.config.TRAINER_KEYS: budget, envs, normalisation, evaluation, init,
+# curriculum evaluation env, ...); everything else goes to stable_baselines3.SAC.
 # Budgets are sized for a 2-core machine: one env, one torch thread, one gradient step per env
 # step runs at ~60-80 steps/s, so 50k steps take ~12 min.
 

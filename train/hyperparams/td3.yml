@@ -1,6 +1,6 @@
 # TD3 hyperparameters keyed by env id (rl-baselines3-zoo style; see train/config.py).
-# Trainer keys: n_timesteps n_envs normalize policy env_kwargs eval_freq eval_episodes
-# checkpoint_freq residual_log_std noise_type noise_std; the rest goes to stable_baselines3.TD3.
+# Trainer keys (train.config.TRAINER_KEYS: budget, envs, normalisation, evaluation, init,
+# curriculum evaluation env, ...); everything else goes to stable_baselines3.TD3.
 
 default:
   n_timesteps: 50000
