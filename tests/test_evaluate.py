@@ -212,6 +212,19 @@ def test_readme_table_command_on_a_short_episode_count(tmp_path):
     assert "python -m slungenv evaluate --suite" in table
     assert (tmp_path / "results.csv").is_file() and (tmp_path / "comparison.png").is_file()
 
+    # Seeded reproduction of the published table: every policy's first episode (seed 1000)
+    # scores exactly as in the committed docs/results/results.csv.
+    def first_episodes(path: Path) -> dict[tuple[str, str], dict[str, str]]:
+        with open(path, newline="") as fh:
+            return {(r["task"], r["policy"]): r for r in csv.DictReader(fh) if r["episode"] == "0"}
+
+    published = first_episodes(SUITE.parent / "results.csv")
+    rerun = first_episodes(tmp_path / "results.csv")
+    assert set(rerun) == set(published)
+    for key, row in rerun.items():
+        for col in ("seed", "success", "crashed", "return", "payload_rmse_m", "completion_time_s"):
+            assert row[col] == published[key][col], (key, col)
+
 
 def test_oracle_expert_spec_runs_on_the_same_mismatched_episodes(tmp_path):
     doc = evaluate(
