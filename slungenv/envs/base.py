@@ -572,8 +572,7 @@ class SlungEnv(gym.Env):
                     if reason:
                         crash = (reason, sim.time)
                 else:
-                    sim._thrusts(u)  # validated once; the loop steps on floats
-                    uf = u.tolist()
+                    uf = u.tolist()  # step_floats checks finiteness at every step
                     for _ in range(self.n_substeps):
                         sim.step_floats(uf)
                         reason = crash_reason(sim)

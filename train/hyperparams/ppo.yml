@@ -21,8 +21,9 @@ default:
 # From scratch on ground-truth state, collective thrust + body rates at 50 Hz (the rate loop
 # does the fast attitude work; with raw rotor thrusts PPO spent 400k steps learning not to
 # flip). Observations and rewards normalised; the policy starts at the hover command
-# (hover_init) with a small action std (e^-2 = 0.14 of the +-1 range; at e^-1 the policy
-# learned to rely on the noise and its deterministic version crashed). Curriculum: the release
+# (hover_init) with a small action std (e^-2 = 0.14 of the +-1 range; with e^-1 and the 20 m
+# proximity slope the deterministic policy hit the floor within 1 s while the noisy one
+# survived). Curriculum: the release
 # angle is drawn in [0, 60] deg at every reset (release_angle_deg), so the first episodes are
 # easy holds; the periodic evaluation, which picks best_model, flies the task's 60 deg.
 # Reward: the 0.2 m tracking term (weight 2: the 5 cm hold needs its slope near the target)
