@@ -503,6 +503,42 @@ def test_residual_correction_is_the_scaled_wrench() -> None:
     )
 
 
+def test_residual_scale_per_channel() -> None:
+    # Four scales (collective, then the body moments): each wrench channel scaled by its own
+    # (checked on the scaling itself: the env's first expert command is rotor-saturated).
+    P = DEFAULT_PARAMS
+    s = (0.1, 0.02, 0.03, 0.01)
+    sc = _make(action_mode="residual", residual_scale=list(s)).unwrapped.action_scaling
+    assert sc.residual_scale == s
+    u0 = np.full(4, P.hover_thrust / 4)
+    a = np.array([0.5, -0.4, 0.3, 0.9])
+    dw = P.allocation_matrix @ (sc.residual(u0, a) - u0)
+    W = np.concatenate([[0.5 * (P.f_max - P.f_min)], moment_limits(P)])
+    np.testing.assert_allclose(dw, np.array(s) * W * a, atol=1e-12)
+    # One number equals four equal ones, bit for bit.
+    one = _make(action_mode="residual", residual_scale=0.1).unwrapped.action_scaling
+    four = _make(action_mode="residual", residual_scale=[0.1] * 4).unwrapped.action_scaling
+    assert np.array_equal(one.residual_matrix, four.residual_matrix)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        0.0,
+        -0.1,
+        float("nan"),
+        [0.1, 0.1, 0.1],
+        [0.1, 0.0, 0.1, 0.1],
+        [0.1, float("inf"), 0.1, 0.1],
+        "0.1",
+        True,
+    ],
+)
+def test_bad_residual_scale_is_named(bad: object) -> None:
+    with pytest.raises(ValueError, match="residual_scale"):
+        gym.make("slungenv/Hover-v0", action_mode="residual", residual_scale=bad)
+
+
 # ------------------------------------------------------------------------------ arguments
 @pytest.mark.filterwarnings("ignore:.*not in the possible render_modes:UserWarning")
 @pytest.mark.parametrize(

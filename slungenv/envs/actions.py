@@ -12,9 +12,10 @@ mode            dim   meaning of ``a`` (every entry in [-1, 1]; outside values a
                       ``M_max`` the largest moment the rotors can make about each axis
                       (:func:`moment_limits`); allocated with the package's saturation policy
 ``residual``    4     a correction to the expert's command: ``u = u_expert + A^-1 s W a`` with
-                      ``W = diag((f_max - f_min)/2, M_max)``, ``s = residual_scale`` and ``A`` the
-                      allocation matrix, i.e. the wrench ``s W a`` added in rotor space; zero
-                      action sends the expert's rotor commands unchanged
+                      ``W = diag((f_max - f_min)/2, M_max)``, ``s = residual_scale`` (a number,
+                      or 4: collective, then the body moments) and ``A`` the allocation
+                      matrix, i.e. the wrench ``s W a`` added in rotor space; zero action
+                      sends the expert's rotor commands unchanged
 ==============  ====  ========================================================================
 
 Every mode ends in rotor commands, which the simulator clips to the rotor limits (the motor lag
@@ -25,6 +26,8 @@ then filters them). The scales come from :class:`~slungenv.params.SystemParams` 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -65,26 +68,45 @@ def moment_limits(params: SystemParams) -> np.ndarray:
     return 0.5 * np.abs(A[1:]).sum(axis=1) * (params.thrust_max - params.thrust_min)
 
 
+def residual_scales(value: Any) -> tuple[float | tuple[float, ...], np.ndarray]:
+    """``residual_scale`` checked: a number (every channel) or 4 numbers (collective thrust,
+    then the moment about each body axis), each finite and > 0. Returns the value as given
+    (float or tuple) and the 4 per-channel scales. Per-channel scales let a correction reach
+    the collective thrust without also reaching the moments, which the expert's fast attitude
+    loop fights (a residual moment mostly shifts the attitude it holds)."""
+    bad = ValueError(f"residual_scale must be a finite number > 0 or 4 of them, got {value!r}")
+    if isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(
+        value, (bool, np.bool_)
+    ):
+        v = float(value)
+        if not (math.isfinite(v) and v > 0):
+            raise bad
+        return v, np.full(4, v)
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise bad
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise bad from exc
+    if arr.shape != (4,) or not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
+        raise bad
+    return tuple(float(x) for x in arr), arr
+
+
 class ActionScaling:
     """Normalised <-> physical maps of the action modes, for one (nominal) vehicle."""
 
-    def __init__(self, params: SystemParams, residual_scale: float) -> None:
-        if not (
-            isinstance(residual_scale, (int, float))
-            and math.isfinite(residual_scale)
-            and residual_scale > 0
-        ):
-            raise ValueError(f"residual_scale must be a finite number > 0, got {residual_scale!r}")
+    def __init__(self, params: SystemParams, residual_scale: float | Sequence[float]) -> None:
+        self.residual_scale, scales = residual_scales(residual_scale)
         self.params = params
         self.u_lo, self.u_hi = params.thrust_min, params.thrust_max
         self.f_lo, self.f_hi = params.f_min, params.f_max
         self.M_max = moment_limits(params)
         self.rate_max = np.asarray(CTBR_MAX_RATE, dtype=float)
         self.Ainv = allocation_inverse(params)
-        self.residual_scale = float(residual_scale)
         self.wrench_scale = np.concatenate([[0.5 * (self.f_hi - self.f_lo)], self.M_max])
         # Rotor-space correction per unit residual action: A^-1 s W.
-        self.residual_matrix = self.Ainv * (self.residual_scale * self.wrench_scale)[None, :]
+        self.residual_matrix = self.Ainv * (scales * self.wrench_scale)[None, :]
 
     # normalised -> physical
     def thrusts(self, a: np.ndarray) -> np.ndarray:
@@ -233,4 +255,5 @@ __all__ = [
     "RateLoop",
     "check_action",
     "moment_limits",
+    "residual_scales",
 ]

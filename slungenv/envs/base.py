@@ -18,7 +18,7 @@ import math
 import os
 import sys
 from collections import OrderedDict
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import Any, ClassVar
 
@@ -149,7 +149,8 @@ COMMON_DOC = """
       one per reset, drawn from the env's ``np_random`` (a new waypoint course is planned then).
     * ``image_size``: side of the square camera image of ``obs_mode="image"`` [px].
     * ``ref_samples``, ``ref_spacing``: K future reference samples, h apart [s].
-    * ``residual_scale``: size of a full residual action as a fraction of the wrench range.
+    * ``residual_scale``: size of a full residual action as a fraction of the wrench range: a
+      number, or 4 (collective thrust, then the moment about each body axis).
     * ``reward_weights``: overrides of :class:`slungenv.envs.reward.RewardWeights` fields.
     * ``params``: the nominal vehicle (:class:`slungenv.params.SystemParams`).
 
@@ -234,7 +235,7 @@ class SlungEnv(gym.Env):
         image_size: int = 64,
         ref_samples: int = 5,
         ref_spacing: float = 0.1,
-        residual_scale: float = 0.2,
+        residual_scale: float | Sequence[float] = 0.2,
         reward_weights: Mapping[str, float] | RewardWeights | None = None,
         params: SystemParams | None = None,
         render_size: tuple[int, int] = (640, 480),
