@@ -56,11 +56,20 @@ slungenv/Hover-v0:
 # nominal model). The mean layer starts at zero and the std at e^-3 (residual_log_std), so the
 # policy starts as the expert, and only the critic learns for the first 5000 steps
 # (actor_warmup): updating the actor against an untrained critic drove it from the expert's
-# return ~10 to ~3 within 4000 steps. Residual range 0.1 of the wrench range (a full action
-# is +-0.9 N collective, about the weight error of a +-60 % payload). The entropy target -6
-# (std ~0.05) keeps exploration small, the entropy coefficient starts at 1e-3 (the reward is
-# ~0.01 per step); one random warm-up episode (learning_starts) shows the critic what large
-# corrections do.
+# return ~10 to ~3 within 4000 steps. The published run (seed 7, best evaluation at 150k):
+# * residual range 0.1 of the wrench range on the collective thrust (+-0.9 N, about the weight
+#   error of a +-60 % payload) and 0.02 on the moments: with 0.1 on the moments the policy
+#   chattered them at the limits and, on 2 of 50 episodes, threw the payload into the frame
+#   (the expert's 31 rad/s attitude loop fights a residual moment; what it can shift is the
+#   thrust);
+# * tracking scale 0.05 m and no waypoint bonus: at 0.2 m the expert's 6-9 cm errors sit on the
+#   flat top of the term (a hand-made correction that cut the RMSE by 20 % on 10 episodes
+#   raised the return by 3 % at 0.2 m, by 49 % at 0.05 m), and the bonus only adds noise;
+# * the current observation only (frame_stack 1), gamma 0.98: the correction that pays is a
+#   fast feedback one; with a 4-frame history the same reward did not improve in 50k steps.
+# The entropy target -6 (std ~0.05) keeps exploration small, the entropy coefficient starts at
+# 1e-3 (the reward is ~0.01 per step); one random warm-up episode (learning_starts) shows the
+# critic what large corrections do.
 slungenv/Waypoints-v0:
   n_timesteps: 20000
   n_envs: 1
@@ -83,15 +92,16 @@ slungenv/Waypoints-v0:
   policy_kwargs:
     net_arch: [128, 128]
   residual:
-    n_timesteps: 100000
-    frame_stack: 4  # the last 4 observations: a wrong mass shows in how the vehicle answers
+    n_timesteps: 150000
+    frame_stack: 1
     env_kwargs:
       action_mode: residual
-      residual_scale: 0.1
+      residual_scale: [0.1, 0.02, 0.02, 0.02]
       control_freq: 100.0
-      reward_weights: {tracking_scale: 0.2}
+      reward_weights: {tracking_scale: 0.05, waypoint: 0.0}
       randomization: {payload_mass: [0.5, 1.5], cable_length: [0.8, 1.2]}
     learning_starts: 1000
+    gamma: 0.98
     ent_coef: auto_0.001
     target_entropy: -6.0
     residual_log_std: -3.0
