@@ -1,15 +1,20 @@
 algo: sac
 env_id: slungenv/Waypoints-v0
 out: baselines/checkpoints/rsac_waypoints_mismatch
-timesteps: 100000
-seed: 0
+timesteps: 400000
+seed: 7
 residual: true
 env_kwargs:
   obs_mode: state
   control_freq: 100.0
   reward_weights:
-    tracking_scale: 0.2
-  residual_scale: 0.1
+    tracking_scale: 0.05
+    waypoint: 0.0
+  residual_scale:
+  - 0.1
+  - 0.02
+  - 0.02
+  - 0.02
   randomization:
     payload_mass:
     - 0.5
@@ -18,12 +23,13 @@ env_kwargs:
     - 0.8
     - 1.2
   action_mode: residual
+eval_env_kwargs: {}
 algo_kwargs:
   learning_rate: 0.0003
   buffer_size: 100000
   learning_starts: 1000
   batch_size: 256
-  gamma: 0.99
+  gamma: 0.98
   ent_coef: auto_0.001
   policy_kwargs:
     net_arch:
@@ -42,18 +48,20 @@ checkpoint_freq: 25000
 residual_log_std: -3.0
 actor_warmup: 5000
 hover_init: false
-frame_stack: 4
+frame_stack: 1
 noise_type: null
 noise_std: null
+init_from: null
 threads: 1
 device: cpu
 progress_bar: false
 meta:
-  written: '2026-12-13T03:49:12+00:00'
-  command: python -m train --algo sac --env slungenv/Waypoints-v0 --residual --timesteps
-    100000 --seed 0 --out runs/s2/rsac_e --no-progress --hyperparams frame_stack=4
-    eval_freq=25000 checkpoint_freq=25000
-  git_commit: 551e6cb4bc370ab3c77651bb023dc02a828d7462
+  written: '2026-12-13T08:58:33+00:00'
+  command: 'python -m train --algo sac --env slungenv/Waypoints-v0 --residual --env-kwargs
+    reward_weights={tracking_scale: 0.05, waypoint: 0.0} residual_scale=[0.1, 0.02,
+    0.02, 0.02] --hyperparams frame_stack=1 gamma=0.98 --timesteps 400000 --seed 7
+    --out runs/s4/rsac_d --no-progress'
+  git_commit: caf0112755070d823a0280ebec73aad1fab6cb56
   versions:
     python: 3.11.7
     numpy: 2.4.6
@@ -64,9 +72,9 @@ meta:
     slungenv: 0.1.0
   cpu_count: 2
 published:
-  from_run: runs/s2/rsac_e
-  model: model.zip
-  step: 100000
+  from_run: runs/s4/rsac_d
+  model: best_model.zip
+  step: 150000
   best_eval:
-    step: 0
-    mean_return: 9.2833445
+    step: 150000
+    mean_return: 5.6015946
