@@ -75,21 +75,16 @@ def residual_scales(value: Any) -> tuple[float | tuple[float, ...], np.ndarray]:
     the collective thrust without also reaching the moments, which the expert's fast attitude
     loop fights (a residual moment mostly shifts the attitude it holds)."""
     bad = ValueError(f"residual_scale must be a finite number > 0 or 4 of them, got {value!r}")
-    if isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(
-        value, (bool, np.bool_)
-    ):
-        v = float(value)
-        if not (math.isfinite(v) and v > 0):
-            raise bad
-        return v, np.full(4, v)
-    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+    if isinstance(value, (bool, np.bool_, str, bytes)):
         raise bad
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
         raise bad from exc
-    if arr.shape != (4,) or not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
+    if arr.shape not in ((), (4,)) or not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
         raise bad
+    if arr.shape == ():
+        return float(arr), np.full(4, float(arr))
     return tuple(float(x) for x in arr), arr
 
 
