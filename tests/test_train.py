@@ -296,7 +296,7 @@ def test_init_from_starts_from_the_models_weights_and_observation_statistics(tmp
     cfg.env_kwargs["reward_weights"] = {"tracking_scale": 0.1}  # e.g. a sharper reward
     venv = build_vec_env(cfg, 1, 0, None, normalize_training=True, subproc=False)
     model = _algo_class("ppo")(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
-    _init_from(model, venv, cfg)
+    _init_from(model, cfg)
     src = _algo_class("ppo").load(src_zip)
     for k, v in src.policy.state_dict().items():
         assert torch.equal(model.policy.state_dict()[k], v), k

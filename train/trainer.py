@@ -356,7 +356,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
             **sb3_kwargs(cfg, action_dim),
         )
         if cfg.init_from is not None:
-            _init_from(model, train_env, cfg)
+            _init_from(model, cfg)
         elif cfg.residual:
             init_residual_policy(model, cfg.residual_log_std)
         elif cfg.hover_init:
@@ -395,7 +395,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     return summary
 
 
-def _init_from(model: Any, train_env: Any, cfg: TrainConfig) -> None:
+def _init_from(model: Any, cfg: TrainConfig) -> None:
     """Start ``model`` from the weights of ``cfg.init_from`` and the training env's observation
     normalisation from the statistics saved beside it (the return statistics start afresh: the
     reward may be another). The spaces must match."""
