@@ -1,19 +1,24 @@
-# Two commands on a fresh machine: `make demo` and `make test`. Each creates .venv itself.
+# Two commands on a fresh machine: `make demo` and `make test`. Each creates .venv itself and
+# installs the exact versions of requirements/lock.txt (`make lock` re-resolves it).
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+LOCK   := requirements/lock.txt
 OUT    ?= results/demo
 export MUJOCO_GL ?= egl
 
-.PHONY: venv demo test lint bench clean
+.PHONY: venv demo test lint bench lock clean
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml constraints.txt
+# Every package at its locked version, then the project itself without resolving anything
+# (setuptools and wheel come from the lock too, so nothing unpinned is fetched to build it).
+$(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e ".[rl,dev]"
+	$(PY) -m pip install -q -r $(LOCK)
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	$(PY) -m slungenv info --check-lock
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -28,6 +33,21 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m slungenv bench --out results/bench.json
+
+# Re-resolve pyproject.toml's ranges (torch held by constraints.txt) in a clean venv and freeze
+# the whole installed set, pip/setuptools/wheel included. Commit the result.
+LOCKVENV := build/lock-venv
+lock:
+	rm -rf $(LOCKVENV)
+	$(PYTHON) -m venv $(LOCKVENV)
+	$(LOCKVENV)/bin/python -m pip install -q --upgrade pip setuptools wheel
+	$(LOCKVENV)/bin/python -m pip install -q -c constraints.txt -e ".[rl,dev]"
+	mkdir -p $(dir $(LOCK))
+	{ echo "# Exact versions of every package 'make venv' installs (python $$($(LOCKVENV)/bin/python -c 'import platform; print(platform.python_version(), platform.machine())'))."; \
+	  echo "# Made by 'make lock' from pyproject.toml [rl,dev] and constraints.txt; do not edit by hand."; \
+	  $(LOCKVENV)/bin/python -m pip freeze --all --exclude slungenv; } > $(LOCK).tmp
+	mv $(LOCK).tmp $(LOCK)
+	rm -rf $(LOCKVENV)
 
 clean:
 	rm -rf $(VENV) results build *.egg-info
