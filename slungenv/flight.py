@@ -69,7 +69,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -80,8 +79,10 @@ import numpy as np
 from slungenv.control import ControlOutput, make_controller
 from slungenv.control.reference import ReferencePoint
 from slungenv.estimation.estimator import PayloadEstimate
+from slungenv.files import atomic_write, check_out_dir
 from slungenv.geometry import rotmat_to_quat
 from slungenv.model import DEFAULT_TIMESTEP, Box
+from slungenv.provenance import provenance
 from slungenv.state import SlungState
 from slungenv.tasks import GOAL_TOLERANCE, TASK_NAMES, Task, load_waypoints, make_task
 
@@ -643,26 +644,6 @@ def _progress(total: int, label: str, show: bool | None) -> _Bar | None:
 
 
 # ---------------------------------------------------------------------------- output
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _atomic_write(path: Path, write: Callable[[Any], None], mode: str = "w") -> None:
-    """Write through a temporary file in the same folder, then rename over ``path``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, mode) as fh:
-            write(fh)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; results are for sharing
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _jsonable(v: Any) -> Any:
     if isinstance(v, dict):
         return {k: _jsonable(x) for k, x in v.items()}
@@ -683,8 +664,7 @@ def _jsonable(v: Any) -> Any:
 def save_results(result: FlightResult, out_dir: str | Path, video: bool = False) -> dict[str, Path]:
     """Write metrics.json, trajectory.npz, flight.png (and flight.mp4 with ``video`` and frames)
     into ``out_dir`` (created); each file is written atomically. Returns the paths by kind."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_out_dir(out_dir)
     paths = {
         "metrics": out / "metrics.json",
         "trajectory": out / "trajectory.npz",
@@ -694,6 +674,7 @@ def save_results(result: FlightResult, out_dir: str | Path, video: bool = False)
         **_jsonable(result.metrics),
         "task_info": _jsonable(result.task.info),
         "task_description": result.task.description,
+        "provenance": provenance(),
     }
     if result.task.trajectory is not None:
         doc["plan"] = _jsonable(
@@ -702,8 +683,8 @@ def save_results(result: FlightResult, out_dir: str | Path, video: bool = False)
                 "durations": result.task.trajectory.durations,
             }
         )
-    _atomic_write(paths["metrics"], lambda fh: json.dump(doc, fh, indent=2, allow_nan=False))
-    _atomic_write(paths["trajectory"], lambda fh: np.savez_compressed(fh, **result.log), mode="wb")
+    atomic_write(paths["metrics"], lambda fh: json.dump(doc, fh, indent=2, allow_nan=False))
+    atomic_write(paths["trajectory"], lambda fh: np.savez_compressed(fh, **result.log), mode="wb")
     plot_flight(result, paths["plot"])
     if video:
         if not result.frames:
@@ -974,6 +955,10 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
         src.dropouts = check_windows(args.camera_dropout, "--camera-dropout")
         source = src
+    name = f"{args.task}_{args.controller}_s{args.seed}"
+    if args.state_source != "truth":
+        name += f"_{args.state_source}"
+    out = check_out_dir(args.out or Path("results") / "fly" / name)  # before the flight
     res = fly(
         task,
         args.controller,
@@ -983,16 +968,13 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         state_source=source,
         latency_compensation=not args.no_latency_compensation,
     )
-    name = f"{args.task}_{args.controller}_s{args.seed}"
-    if args.state_source != "truth":
-        name += f"_{args.state_source}"
-    out = args.out or Path("results") / "fly" / name
     paths = save_results(res, out, video=args.video)
     print_summary(res, paths)
     return 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    check_out_dir(args.out)
     try:
         res = fly("swing", "payload", control_freq=100.0, video=not args.no_video)
     except VideoError as exc:

@@ -182,7 +182,31 @@ def test_fly_cli_writes_every_file_with_every_metric(tmp_path, capsys):
     doc = json.loads((out / "metrics.json").read_text())
     assert METRIC_KEYS <= set(doc)
     assert doc["controller"] == "quad" and doc["seed"] == 2 and doc["task"] == "waypoints"
+    from slungenv.provenance import provenance
+
+    assert doc["provenance"] == json.loads(json.dumps(provenance()))  # versions, CPU, commit
     assert "payload_rmse_m" in capsys.readouterr().out
     bad = tmp_path / "bad.json"
     bad.write_text('{"waypoints": [[0, 0, 1]]}')
     assert main(["fly", "--task", "waypoints", "--waypoints", str(bad), "--out", str(out)]) == 2
+
+
+@pytest.mark.parametrize("command", ["fly", "demo"])
+@pytest.mark.parametrize("below", [(), ("sub",)])
+def test_cli_refuses_an_out_that_is_a_file_before_flying(
+    tmp_path, capsys, monkeypatch, command, below
+):
+    import slungenv.flight as flight
+    from slungenv.cli import main
+
+    def no_flight(*args, **kwargs):
+        raise AssertionError("flew before checking --out")
+
+    monkeypatch.setattr(flight, "fly", no_flight)
+    (tmp_path / "f").write_text("x")
+    bad = tmp_path.joinpath("f", *below)
+    argv = [command, "--out", str(bad)] + (["--task", "hover"] if command == "fly" else [])
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "--out" in err
+    assert (tmp_path / "f").read_text() == "x"

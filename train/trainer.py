@@ -22,8 +22,6 @@ from __future__ import annotations
 import copy
 import json
 import os
-import platform
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -34,6 +32,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from slungenv.files import atomic_write
+from slungenv.provenance import git_state, provenance
 from train.config import ACTIVATIONS, TrainConfig
 
 EVAL_SEED_OFFSET = 100_000
@@ -174,45 +174,6 @@ def stack_frames(cfg: TrainConfig, venv: Any) -> Any:
     return VecFrameStack(venv, n_stack=cfg.frame_stack, channels_order="last")
 
 
-def _git_commit() -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            cwd=Path(__file__).resolve().parent,
-            timeout=5,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None
-
-
-def _versions() -> dict[str, str]:
-    import gymnasium
-    import stable_baselines3
-    import torch
-
-    v = {
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "gymnasium": gymnasium.__version__,
-        "stable_baselines3": stable_baselines3.__version__,
-        "torch": str(torch.__version__),
-    }
-    try:
-        import mujoco
-
-        import slungenv
-
-        v["mujoco"] = mujoco.__version__
-        v["slungenv"] = getattr(slungenv, "__version__", "?")
-    except ImportError:
-        pass
-    return v
-
-
 def _command_line() -> str:
     argv = list(sys.argv)
     if argv and argv[0].endswith(os.path.join("train", "__main__.py")):
@@ -226,8 +187,7 @@ def write_config(cfg: TrainConfig, out: Path, extra: dict[str, Any] | None = Non
     doc["meta"] = {
         "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "command": _command_line(),
-        "git_commit": _git_commit(),
-        "versions": _versions(),
+        **provenance(),
         "cpu_count": os.cpu_count(),
         **(extra or {}),
     }
@@ -484,6 +444,7 @@ def _summary(
             "to_step": steps,
             "wall_s": round(wall, 2),
             "interrupted": interrupted,
+            "git": git_state(),
         }
     ]
     total_wall = sum(s["wall_s"] for s in segments)
@@ -502,8 +463,9 @@ def _summary(
         "best_eval": best,
         "interrupted": interrupted,
         "segments": segments,
+        "provenance": provenance(),  # of the last segment; each segment keeps its commit
     }
-    path.write_text(json.dumps(summary, indent=2) + "\n")
+    atomic_write(path, lambda fh: fh.write(json.dumps(summary, indent=2) + "\n"))
     return summary
 
 
