@@ -29,9 +29,9 @@ Bodies and elements (names are module constants, so readers never hard-code stri
   ``attach_offset = 0``; every motor at ``hover_thrust / 4``, at rest).
 
 Contacts: floor, obstacles, quadrotor box and payload sphere all collide with each other. The
-quadrotor-payload contact cannot occur while the cable is taut (``l`` exceeds the frame radius
-plus the payload radius), but a slack payload can hit the frame in aggressive flight; letting it
-pass through would be unphysical.
+quadrotor-payload contact cannot occur while the cable is taut (``SystemParams`` requires ``l``
+above ``min_cable_length``, the vehicle's reach from the attachment plus the payload's), but a
+slack payload can hit the frame in aggressive flight; letting it pass through would be unphysical.
 
 Solver choices, measured against the analytic taut model (:mod:`slungenv.dynamics`) on the six
 open-loop cases of ``tests/test_sim.py`` (cable at 15-60 deg, swinging and spinning, 1 s of
@@ -70,7 +70,7 @@ import mujoco
 import numpy as np
 
 from slungenv.geometry import rotmat_to_quat
-from slungenv.params import DEFAULT_PARAMS, SystemParams
+from slungenv.params import DEFAULT_PARAMS, TAG_THICKNESS, SystemParams
 
 DEFAULT_TIMESTEP = 0.001
 """Physics timestep [s] (see the module docstring for the choice)."""
@@ -105,7 +105,7 @@ COLLISION_GEOM_GROUP = 3
 HOVER_PAYLOAD_HEIGHT = 1.0
 
 _CABLE_SOLIMP = (0.99, 0.999, 1e-3, 0.5, 2.0)
-_TAG_HALF_THICKNESS = 5e-4  # [m] thin disks; the white one sits on the black one
+_TAG_HALF_THICKNESS = TAG_THICKNESS / 4  # two disks, the white one on the black one
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
@@ -23,10 +24,42 @@ import numpy as np
 G = 9.81  # m/s^2, gravity along -e3 of the inertial frame (z up)
 
 
-def _check_finite(name: str, value: Any) -> None:
-    arr = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+MIN_MASS = 1e-3
+"""Lightest vehicle or payload [kg] (1 g). MuJoCo's compiler refuses masses and inertias below
+mjMINVAL = 1e-15 (a payload of m_L < 2.8e-12 kg at the default radius), and long before that a body
+far lighter than its partner lets the soft cable limit stretch: 0.8 mm in hover at m_Q = 1e-5 kg,
+60 um at 1 g (the model's tolerance is ``CABLE_STRETCH_TOLERANCE`` = 3 mm)."""
+
+MIN_LENGTH = 1e-3
+"""Shortest length of a part [m] (1 mm): arm, radii, frame half extents. MuJoCo refuses the arm
+geometry below 1e-7 m ("fromto points too close")."""
+
+MIN_INERTIA = MIN_MASS * MIN_LENGTH**2
+"""Smallest principal moment of the vehicle's inertia [kg m^2] (1 g at 1 mm); MuJoCo refuses
+principal moments below 1e-14."""
+
+_MASS_WHY = "kg: a lighter body lets the soft cable limit stretch; MuJoCo refuses < 1e-15 kg"
+_LENGTH_WHY = "m: the model resolves no smaller part; MuJoCo refuses arms < 1e-7 m"
+
+TAG_THICKNESS = 2e-3
+"""Height of the tag above the payload sphere [m]: two stacked disks, each half of it."""
+
+_FLOAT_FIELDS = (
+    "m_Q",
+    "arm_length",
+    "thrust_min",
+    "thrust_max",
+    "yaw_torque_coeff",
+    "motor_tau",
+    "m_L",
+    "cable_length",
+    "payload_radius",
+    "tag_radius",
+    "tag_inner_ratio",
+    "g",
+    "frame_radius",
+    "frame_height",
+)
 
 
 def finite_number(name: str, value: Any) -> float:
@@ -40,21 +73,96 @@ def finite_number(name: str, value: Any) -> float:
     return float(value)
 
 
-def _check_positive(name: str, value: float) -> None:
-    _check_finite(name, value)
+def _real(name: str, value: Any) -> float:
+    """``value`` as a Python float (so ``to_dict`` is plain JSON). TypeError naming ``name`` for a
+    bool, string, list or other non-number (a bool would silently count as 0 or 1); ValueError
+    when it is not finite."""
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def _check_vec(name: str, value: Any, n: int | tuple[int, ...]) -> tuple[float, ...]:
+    """``value`` as a tuple of ``n`` (or one of the sizes ``n``) Python floats; TypeError naming
+    ``name`` for non-number entries, ValueError for a wrong size or a non-finite entry."""
+    sizes = (n,) if isinstance(n, int) else n
+    want = " or ".join(str(k) for k in sizes)
+    if isinstance(value, (str, bytes)) or not np.iterable(value):
+        raise ValueError(f"{name} must be a sequence of {want} numbers, got {value!r}")
+    items = np.asarray(value, dtype=object).reshape(-1).tolist()
+    if len(items) not in sizes:
+        raise ValueError(f"{name} must have {want} elements, got {value!r}")
+    out = []
+    for i, v in enumerate(items):
+        try:
+            out.append(_real(f"{name}[{i}]", v))
+        except ValueError:
+            raise ValueError(f"{name} must be finite, got {value!r}") from None
+    return tuple(out)
+
+
+def _check_positive(name: str, value: float, floor: float = 0.0, why: str = "") -> None:
     if not value > 0:
         raise ValueError(f"{name} must be > 0, got {value!r}")
+    if value < floor:
+        raise ValueError(f"{name} = {value!r} is below the smallest allowed {floor:g} ({why})")
 
 
-def _check_vec(name: str, value: Any, n: int) -> tuple[float, ...]:
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a sequence of {n} numbers, got {value!r}") from exc
-    if arr.shape != (n,):
-        raise ValueError(f"{name} must have {n} elements, got {value!r}")
-    _check_finite(name, arr)
-    return tuple(float(v) for v in arr)
+def _cable_clearance(
+    payload_radius: float,
+    tag_radius: float,
+    attach_offset: Any,
+    frame_radius: float,
+    frame_height: float,
+    arm_length: float,
+    camera_pos: Any,
+) -> tuple[float, float]:
+    """(vehicle reach from the attachment, payload reach from its centre) [m]."""
+    r = float(payload_radius)
+    payload = max(r, math.hypot(float(tag_radius), r + TAG_THICKNESS))
+    fr, fh = float(frame_radius), float(frame_height)
+    a = float(arm_length) / math.sqrt(2.0)
+    corners = [(sx * fr, sy * fr, sz * fh) for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    rotors = [(sx * a, sy * a, 0.0) for sx in (-1, 1) for sy in (-1, 1)]
+    hull = np.array([*corners, *rotors, tuple(camera_pos)], dtype=float)
+    reach = float(np.linalg.norm(hull - np.asarray(attach_offset, dtype=float), axis=1).max())
+    return reach, payload
+
+
+def min_cable_length(
+    payload_radius: float,
+    tag_radius: float,
+    attach_offset: Any,
+    frame_radius: float,
+    frame_height: float,
+    arm_length: float,
+    camera_pos: Any,
+) -> float:
+    """Shortest cable that keeps the payload clear of the vehicle at every taut cable angle [m].
+
+    The payload (sphere plus tag on top, in any orientation: the cable acts at its centre, so
+    nothing holds it upright) fits in a ball about its centre of radius
+    ``max(r, hypot(tag_radius, r + TAG_THICKNESS))``. The vehicle lies in the convex hull of its collision box corners
+    ``(+-frame_radius, +-frame_radius, +-frame_height)``, its rotor centres and the camera, whose
+    farthest point from the attachment is a vertex. A taut cable puts the payload centre ``l`` from
+    the attachment, so the two are apart for every cable direction when ``l`` exceeds the sum.
+    """
+    return sum(
+        _cable_clearance(
+            payload_radius,
+            tag_radius,
+            attach_offset,
+            frame_radius,
+            frame_height,
+            arm_length,
+            camera_pos,
+        )
+    )
 
 
 @dataclass(frozen=True)
@@ -106,21 +214,15 @@ class SystemParams:
     _J: Any = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        for name in (
-            "m_Q",
-            "arm_length",
-            "thrust_max",
-            "m_L",
-            "cable_length",
-            "payload_radius",
-            "tag_radius",
-            "g",
-            "frame_radius",
-            "frame_height",
-        ):
+        # Plain floats first: numpy scalars would survive into to_dict() and break json.dumps.
+        for name in _FLOAT_FIELDS:
+            object.__setattr__(self, name, _real(name, getattr(self, name)))
+        for name in ("m_Q", "m_L"):
+            _check_positive(name, getattr(self, name), MIN_MASS, _MASS_WHY)
+        for name in ("arm_length", "payload_radius", "tag_radius", "frame_radius", "frame_height"):
+            _check_positive(name, getattr(self, name), MIN_LENGTH, _LENGTH_WHY)
+        for name in ("thrust_max", "cable_length", "g"):
             _check_positive(name, getattr(self, name))
-        for name in ("thrust_min", "yaw_torque_coeff", "motor_tau"):
-            _check_finite(name, getattr(self, name))
         if self.thrust_min < 0:
             raise ValueError(f"thrust_min must be >= 0, got {self.thrust_min!r}")
         if self.motor_tau < 0:
@@ -141,23 +243,38 @@ class SystemParams:
                 f"camera_quat must be a unit quaternion (w, x, y, z), got {self.camera_quat!r}"
             )
         object.__setattr__(self, "camera_quat", tuple(float(v) for v in q))
+        reach, payload = _cable_clearance(
+            self.payload_radius,
+            self.tag_radius,
+            self.attach_offset,
+            self.frame_radius,
+            self.frame_height,
+            self.arm_length,
+            self.camera_pos,
+        )
+        if not self.cable_length > reach + payload:
+            raise ValueError(
+                f"cable_length = {self.cable_length!r} m is too short: it must exceed "
+                f"{reach + payload:.4f} m = {reach:.4f} m (the vehicle's frame box, rotors and "
+                f"camera from the attachment) + {payload:.4f} m (payload sphere and tag), or a "
+                "taut cable can put the payload inside the vehicle"
+            )
         # Inertia: 3 diagonal entries or a full symmetric 3x3.
-        try:
-            inertia = np.asarray(self.inertia, dtype=float).reshape(-1)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"inertia must be 3 or 9 numbers, got {self.inertia!r}") from exc
-        _check_finite("inertia", inertia)
+        inertia = np.asarray(_check_vec("inertia", self.inertia, (3, 9)))
         if inertia.size == 3:
             J = np.diag(inertia)
-        elif inertia.size == 9:
+        else:
             J = inertia.reshape(3, 3)
             if not np.allclose(J, J.T, rtol=0, atol=1e-12):
                 raise ValueError(f"inertia must be symmetric, got {self.inertia!r}")
-        else:
-            raise ValueError(f"inertia must be 3 or 9 numbers, got {self.inertia!r}")
         eig = np.linalg.eigvalsh(J)
         if not eig.min() > 0:
             raise ValueError(f"inertia must be positive definite, eigenvalues {eig.tolist()}")
+        if eig.min() < MIN_INERTIA:
+            raise ValueError(
+                f"inertia: smallest principal moment {eig.min():g} is below the smallest allowed "
+                f"{MIN_INERTIA:g} kg m^2 (1 g at 1 mm; MuJoCo refuses moments below 1e-14)"
+            )
         # Principal moments must satisfy the triangle inequality of a physical rigid body.
         if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
             raise ValueError(
@@ -182,6 +299,19 @@ class SystemParams:
     def J(self) -> np.ndarray:
         """Inertia matrix (3x3, read-only)."""
         return self._J
+
+    @property
+    def min_cable_length(self) -> float:
+        """Shortest cable these parts allow [m] (:func:`min_cable_length`)."""
+        return min_cable_length(
+            self.payload_radius,
+            self.tag_radius,
+            self.attach_offset,
+            self.frame_radius,
+            self.frame_height,
+            self.arm_length,
+            self.camera_pos,
+        )
 
     @property
     def m_total(self) -> float:

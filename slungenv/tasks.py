@@ -12,8 +12,9 @@ hover       Recover from a swung start: the quadrotor hovers above the target, t
 waypoints   A seeded random sequence of 4-6 payload waypoints (``np.random.default_rng(seed)``)
             in a 3 x 3 x 1 m box, 0.6-2.0 m apart, planned at the feasibility limits
             (``aggressiveness=1``); or the user's waypoints (and durations, kept when
-            feasible). Success: no crash, payload RMSE <= 3 cm, every waypoint passed within
-            10 cm at its scheduled time, goal reached.
+            feasible), each inside :func:`flight_bounds` (above the floor, inside the arena),
+            which the plan also keeps between them. Success: no crash, payload RMSE <= 3 cm,
+            every waypoint passed within 10 cm at its scheduled time, goal reached.
 swing       Out 2 m and back with a 0.3 m dip, planned at the limits: the plan's cable angle
             peaks above 60 deg. Success: no crash, flown cable angle >= 55 deg, payload
             RMSE <= 2 cm, cable taut throughout.
@@ -39,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from slungenv.control.reference import ReferencePoint
+from slungenv.files import read_text
 from slungenv.geometry import E3
 from slungenv.model import Box
 from slungenv.params import DEFAULT_PARAMS, SystemParams
@@ -232,12 +234,13 @@ def _check_durations(d: Any, n_seg: int, where: str) -> np.ndarray:
 def load_waypoints(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
     """Read ``{"waypoints": [[x, y, z], ...], "durations": [...]}`` (durations optional).
 
-    Raises FileNotFoundError for a missing file and ValueError (naming the file and the problem)
-    for anything malformed.
+    Raises ValueError naming the file and the problem: missing, a folder, unreadable, not UTF-8,
+    or anything malformed. The task's bounds are checked later, by :func:`make_task`.
     """
     path = Path(path)
+    text = read_text(path, "--waypoints")
     try:
-        doc = json.loads(path.read_text())
+        doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON ({exc})") from exc
     if not isinstance(doc, dict):
@@ -254,6 +257,45 @@ def load_waypoints(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
     w = _check_waypoints(doc["waypoints"], str(path))
     d = doc.get("durations")
     return w, (None if d is None else _check_durations(d, w.shape[0] - 1, str(path)))
+
+
+# ---------------------------------------------------------------------------- bounds
+WAYPOINT_MARGIN = 0.10
+"""Clearance of a plan from the floor and the arena's walls [m]: the ``waypoints`` criterion's
+waypoint tolerance, so a payload that passes within it still clears them."""
+
+
+def flight_bounds(params: SystemParams) -> tuple[np.ndarray, np.ndarray]:
+    """(lower (3,), upper (3,)) bounds on the payload centre of a ``waypoints`` plan [m].
+
+    Below: the floor (z = 0) plus the payload sphere's radius (it is the lowest part: the
+    vehicle hangs above it on the taut cable) plus :data:`WAYPOINT_MARGIN`. Elsewhere: the
+    arena that ends a flight (``slungenv.flight.ARENA_HALF_SIZE`` about the origin, on the
+    payload centre) less the margin. Waypoints are checked against them and the planner keeps
+    the path between waypoints inside them.
+    """
+    from slungenv.flight import ARENA_HALF_SIZE  # flight imports this module
+
+    a = ARENA_HALF_SIZE - WAYPOINT_MARGIN
+    lo = np.array([-a, -a, params.payload_radius + WAYPOINT_MARGIN])
+    return lo, np.array([a, a, a])
+
+
+def _check_bounds(w: np.ndarray, params: SystemParams, where: str) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = flight_bounds(params)
+    for i, p in enumerate(w):
+        for k, axis in enumerate("xyz"):
+            if p[k] < lo[k] or p[k] > hi[k]:
+                what = (
+                    f"below the floor bound z >= {lo[2]:.3g} m (floor 0 + payload radius "
+                    f"{params.payload_radius:g} m + margin {WAYPOINT_MARGIN:g} m)"
+                    if k == 2 and p[k] < lo[k]
+                    else f"outside the arena bound |{axis}| <= {hi[k]:.3g} m"
+                )
+                raise ValueError(
+                    f"{where}: waypoint {i} {p.tolist()}: {axis} = {p[k]:g} m is {what}"
+                )
+    return lo, hi
 
 
 # ---------------------------------------------------------------------------- builders
@@ -366,11 +408,24 @@ def _waypoints(
             crit,
             f"{len(w)} random waypoints (seed {seed}) at the limits",
             aggressiveness=aggressiveness,
-            floor=0.3,
+            floor=max(0.3, float(flight_bounds(params)[0][2])),
         )
     w = _check_waypoints(waypoints, "waypoints")
     d = None if durations is None else _check_durations(durations, w.shape[0] - 1, "durations")
-    return _plan_task("waypoints", seed, params, w, d, crit, f"{len(w)} given waypoints")
+    box = _check_bounds(w, params, "waypoints")
+    # The planner keeps the box at sample points; 64 per segment leave a dip of about 1 mm
+    # between them on a dive to the floor bound (16: 17 mm), well inside WAYPOINT_MARGIN.
+    return _plan_task(
+        "waypoints",
+        seed,
+        params,
+        w,
+        d,
+        crit,
+        f"{len(w)} given waypoints",
+        box=box,
+        constraint_samples=64,
+    )
 
 
 SWING_WAYPOINTS = (
@@ -563,9 +618,11 @@ __all__ = [
     "GOAL_TOLERANCE",
     "SWING_WAYPOINTS",
     "TASK_NAMES",
+    "WAYPOINT_MARGIN",
     "SuccessCriterion",
     "Task",
     "Window",
+    "flight_bounds",
     "load_waypoints",
     "make_task",
     "random_waypoints",

@@ -125,3 +125,140 @@ def test_allocation_matrix_from_cross_products() -> None:
     )
     assert np.all(p.rotor_spin[:-1] * p.rotor_spin[1:] < 0) and p.rotor_spin.sum() == 0
     assert np.linalg.matrix_rank(A) == 4
+
+
+# ---------------------------------------------------------------------------- input types
+@pytest.mark.parametrize("value", [True, False, np.bool_(True)])
+def test_bool_refused(value: object) -> None:
+    with pytest.raises(TypeError, match="m_Q"):
+        SystemParams(m_Q=value)
+    with pytest.raises(TypeError, match="attach_offset"):
+        SystemParams(attach_offset=(value, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("value", ["0.2", [0.2], None, (0.2,)])
+def test_non_number_scalar_names_the_field(value: object) -> None:
+    with pytest.raises(TypeError, match="m_L"):
+        SystemParams(m_L=value)
+
+
+def test_numpy_inputs_stored_as_python_floats_and_json_round_trip() -> None:
+    import json
+
+    given = {
+        "m_Q": np.float32(0.55),
+        "m_L": np.int64(1),
+        "thrust_max": np.int64(5),
+        "cable_length": np.float32(0.7),
+        "motor_tau": np.float64(0.03),
+        "inertia": np.array([2.5e-3, 2.5e-3, 4e-3], dtype=np.float32),
+        "camera_pos": np.array([0.0, 0.0, -0.05], dtype=np.float32),
+    }
+    p = SystemParams(**given)
+    d = json.loads(json.dumps(p.to_dict()))
+    assert SystemParams.from_dict(d) == p
+    for name, value in given.items():
+        stored = getattr(p, name)
+        if np.ndim(value):
+            assert type(stored) is tuple and all(type(v) is float for v in stored)
+            np.testing.assert_array_equal(stored, value)
+        else:
+            assert type(stored) is float and stored == value
+        np.testing.assert_array_equal(d[name], value)
+
+
+# ---------------------------------------------------------------------------- cable length
+def test_min_cable_length_closed_form() -> None:
+    # Default: the frame box corner (0.2, 0.2, 0.03) is the vehicle's farthest point from the
+    # attachment at the centre (rotors at 0.17 m, camera at 0.04 m); the payload reaches
+    # hypot(tag radius, payload radius + tag thickness) from its centre.
+    box = math.sqrt(2 * 0.2**2 + 0.03**2)
+    tag = math.hypot(0.04, 0.03 + 0.002)
+    assert DEFAULT_PARAMS.min_cable_length == pytest.approx(box + tag, rel=1e-12)
+    assert DEFAULT_PARAMS.min_cable_length == pytest.approx(0.33565, abs=1e-5)
+    # An attachment below the centre: the upper corners are farther.
+    low = DEFAULT_PARAMS.replace(attach_offset=(0.0, 0.0, -0.02))
+    assert low.min_cable_length == pytest.approx(math.sqrt(2 * 0.2**2 + 0.05**2) + tag)
+    # Rotors beyond the box and a camera below it count too.
+    wide = DEFAULT_PARAMS.replace(arm_length=0.35)
+    assert wide.min_cable_length == pytest.approx(0.35 + tag)
+    cam = DEFAULT_PARAMS.replace(camera_pos=(0.0, 0.0, -0.4))
+    assert cam.min_cable_length == pytest.approx(0.4 + tag)
+
+
+def test_short_cable_refused_naming_the_bound() -> None:
+    with pytest.raises(ValueError, match="cable_length") as exc:
+        SystemParams(cable_length=0.1)
+    assert f"{DEFAULT_PARAMS.min_cable_length:.4f}" in str(exc.value)
+    with pytest.raises(ValueError, match="cable_length"):
+        SystemParams(cable_length=DEFAULT_PARAMS.min_cable_length)
+
+
+def test_cable_just_above_the_bound_flies_without_contact() -> None:
+    from dataclasses import replace
+
+    from slungenv.flight import fly
+    from slungenv.sim import Simulator
+    from slungenv.state import SlungState
+    from slungenv.tasks import make_task
+
+    p = DEFAULT_PARAMS.replace(cable_length=DEFAULT_PARAMS.min_cable_length + 1e-3)
+    with Simulator(p) as sim:
+        assert sim.data.ncon == 0  # hover keyframe
+        assert sim.step_motors(np.full(4, p.hover_thrust / 4), 50, stop_on_contact=True) == 50
+        # The worst taut direction: the payload on the ray through a frame box corner.
+        corner = np.array([p.frame_radius, p.frame_radius, -p.frame_height])
+        sim.reset(SlungState.from_payload(p, [0.0, 0.0, 1.5], p=-corner / np.linalg.norm(corner)))
+        assert sim.data.ncon == 0
+    task = replace(make_task("hover", params=p, cable_angle_deg=0.0), duration=0.05)
+    m = fly(task, "payload", progress=False).metrics
+    assert not m["crashed"], m["crash_reason"]
+
+
+# ---------------------------------------------------------------------------- size floors
+@pytest.mark.parametrize(("field", "value"), [("m_L", 1e-12), ("arm_length", 1e-9)])
+def test_tiny_mass_or_length_refused_naming_the_field(field: str, value: float) -> None:
+    with pytest.raises(ValueError, match=field):
+        SystemParams(**{field: value})
+
+
+def test_values_at_the_floors_compile_and_hover() -> None:
+    import mujoco
+
+    from slungenv import model as mdl
+    from slungenv.params import MIN_INERTIA, MIN_LENGTH, MIN_MASS
+
+    # MuJoCo's own limits sit far below the floors (measured): it refuses m_L = 1e-12 (payload
+    # inertia below mjMINVAL = 1e-15) and arm_length = 1e-9 ("fromto points too close").
+    for bad in ({"m_L": 1e-12}, {"arm_length": 1e-9}):
+        spec = mdl.build_spec(DEFAULT_PARAMS)
+        body = spec.body(mdl.PAYLOAD_BODY) if "m_L" in bad else None
+        if body is not None:
+            body.mass = bad["m_L"]
+            i = 0.4 * bad["m_L"] * DEFAULT_PARAMS.payload_radius**2
+            body.inertia = [i, i, i]
+        else:
+            spec.geom("arm0").fromto = [0.0, 0.0, 0.0, bad["arm_length"], 0.0, 0.0]
+        with pytest.raises(ValueError, match="mjMINVAL|too close"):
+            spec.compile()
+    smallest = [
+        {"m_L": MIN_MASS},
+        {"m_Q": MIN_MASS},
+        {"arm_length": MIN_LENGTH},
+        {"inertia": (MIN_INERTIA,) * 3},
+        {"payload_radius": MIN_LENGTH, "tag_radius": MIN_LENGTH, "frame_height": MIN_LENGTH},
+    ]
+    for changes in smallest:
+        p = DEFAULT_PARAMS.replace(**changes)
+        m = mdl.build_spec(p).compile()
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "hover"))
+        mujoco.mj_step(m, d, 300)
+        assert not d.warning.number.any() and d.ncon == 0, changes
+        assert np.all(np.isfinite(d.qpos)), changes
+        stretch = np.linalg.norm(d.qpos[:3] - d.qpos[7:10]) - p.cable_length
+        assert stretch < mdl.CABLE_STRETCH_TOLERANCE, changes
+        for name, value in changes.items():  # just below the floor: refused, naming the field
+            below = tuple(0.99 * v for v in value) if isinstance(value, tuple) else 0.99 * value
+            with pytest.raises(ValueError, match=name):
+                DEFAULT_PARAMS.replace(**{name: below})

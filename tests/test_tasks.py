@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -150,8 +151,75 @@ def test_load_waypoints(tmp_path):
     np.testing.assert_array_equal(d, [2.0])
     f.write_text(json.dumps({"waypoints": [[0, 0, 1], [1, 0, 1.5]]}))
     assert load_waypoints(f)[1] is None
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(ValueError, match="missing.json.*does not exist"):
         load_waypoints(tmp_path / "missing.json")
+
+
+def test_unreadable_waypoint_files_name_the_file(tmp_path):
+    with pytest.raises(ValueError, match="--waypoints .* is a folder"):
+        load_waypoints(tmp_path)
+    latin = tmp_path / "latin1.json"
+    latin.write_bytes('{"waypoints": [[0, 0, 1], [1, 0, 1]], "name": "caf\xe9"}'.encode("latin-1"))
+    with pytest.raises(ValueError, match="latin1.json.*not UTF-8"):
+        load_waypoints(latin)
+    locked = tmp_path / "locked.json"
+    locked.write_text('{"waypoints": [[0, 0, 1], [1, 0, 1]]}')
+    locked.chmod(0)
+    try:
+        if os.access(locked, os.R_OK):  # root reads anyway
+            pytest.skip("running with permission to read any file")
+        with pytest.raises(ValueError, match="locked.json.*cannot be read"):
+            load_waypoints(locked)
+    finally:
+        locked.chmod(0o644)
+
+
+# ---------------------------------------------------------------------------- task bounds
+def test_waypoint_below_the_floor_refused_before_planning(tmp_path, monkeypatch):
+    import slungenv.tasks as tasks
+
+    def no_plan(*a, **k):
+        raise AssertionError("planned a course below the floor")
+
+    monkeypatch.setattr(tasks, "plan_trajectory", no_plan)
+    f = tmp_path / "low.json"
+    f.write_text(json.dumps({"waypoints": [[0, 0, 1], [1, 0, -2]]}))
+    w, d = load_waypoints(f)
+    lo, _ = tasks.flight_bounds(P)
+    assert lo[2] == pytest.approx(P.payload_radius + tasks.WAYPOINT_MARGIN)
+    with pytest.raises(ValueError, match=r"waypoint 1 \[1.0, 0.0, -2.0\].*z = -2 .*floor") as exc:
+        make_task("waypoints", waypoints=w, durations=d)
+    assert f"{lo[2]:.3g}" in str(exc.value)
+    with pytest.raises(ValueError, match=r"waypoint 0 .*x = 25 .*arena"):
+        make_task("waypoints", waypoints=[[25, 0, 1], [1, 0, 1]])
+
+
+def test_cli_refuses_a_course_below_the_floor(tmp_path, capsys):
+    from slungenv.cli import main
+
+    f = tmp_path / "low.json"
+    f.write_text(json.dumps({"waypoints": [[0, 0, 1], [1, 0, -2]]}))
+    out = tmp_path / "out"
+    assert main(["fly", "--task", "waypoints", "--waypoints", str(f), "--out", str(out)]) == 2
+    assert "waypoint 1" in capsys.readouterr().err
+    assert not (out / "metrics.json").exists()
+
+
+def test_given_waypoints_plan_stays_above_the_floor():
+    from slungenv.planning import plan_trajectory
+    from slungenv.tasks import flight_bounds
+
+    lo, _ = flight_bounds(P)
+    # A dive to the floor bound then along it: unconstrained, the plan undershoots into the floor.
+    w = [[0.0, 0.0, 1.5], [0.5, 0.0, lo[2]], [3.0, 0.0, lo[2]]]
+    free = plan_trajectory(w, params=P)
+    t = np.linspace(0.0, free.duration, 20000)
+    assert free.derivatives(t, 0)[0][:, 2].min() < 0.0
+    task = make_task("waypoints", waypoints=w)
+    t = np.linspace(0.0, task.trajectory.duration, 20000)
+    z = task.trajectory.derivatives(t, 0)[0][:, 2]
+    assert z.min() > lo[2] - 3e-3  # kept at sample points: a small dip between them
+    assert z.min() > P.payload_radius + 0.05
 
 
 @pytest.mark.parametrize(
