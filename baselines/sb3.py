@@ -17,6 +17,8 @@ expert and the payload-unaware baseline, so evaluation code never needs to know 
 from __future__ import annotations
 
 import pickle
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -44,10 +46,17 @@ def _algo_class(name: str) -> Any:
 def _detect_algo(path: Path) -> str:
     """The algorithm of an SB3 zip, from the policy class it stores (no config needed)."""
     import json
-    import zipfile
 
     with zipfile.ZipFile(path) as zf:
-        data = json.loads(zf.read("data").decode())
+        raw = zf.read("data")
+    try:
+        data = json.loads(raw.decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(
+            f"SB3 model {str(path)!r}: its 'data' member is not JSON ({exc})"
+        ) from None
+    if not isinstance(data, dict):
+        raise ValueError(f"SB3 model {str(path)!r}: its 'data' member is not a JSON object")
     policy = (
         str(data.get("policy_class", {}).get(":type:", ""))
         + " "
@@ -59,6 +68,118 @@ def _detect_algo(path: Path) -> str:
     if "stable_baselines3.common.policies" in policy or "ppo" in policy:
         return "ppo"
     raise ValueError(f"cannot tell the algorithm of {path}; pass algo= explicitly")
+
+
+# What SB3's load raises on a damaged zip (it asserts, or fails while unpickling or in torch).
+_LOAD_ERRORS = (
+    AssertionError,
+    EOFError,
+    KeyError,
+    OSError,
+    RuntimeError,
+    TypeError,
+    ValueError,
+    pickle.UnpicklingError,
+    zipfile.BadZipFile,
+)
+
+
+def _yaml_problem(exc: Exception) -> str:
+    """A YAML error as ``problem (line L, column C)``, without PyYAML's multi-line layout."""
+    mark = getattr(exc, "problem_mark", None)
+    what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    return f"{what} (line {mark.line + 1}, column {mark.column + 1})" if mark else what
+
+
+def read_config(path: str | Path) -> dict[str, Any]:
+    """A run's ``config.yml`` as a dict; ValueError naming the file when it is not UTF-8, not
+    YAML, not a mapping, or its ``algo`` / ``env_kwargs`` / ``frame_stack`` have the wrong
+    type."""
+    from slungenv.files import read_text
+
+    p = Path(path)
+    try:
+        cfg = yaml.safe_load(read_text(p, "checkpoint config"))
+    except yaml.YAMLError as exc:
+        raise ValueError(
+            f"checkpoint config {str(p)!r} is not valid YAML: {_yaml_problem(exc)}"
+        ) from None
+    if cfg is None:
+        return {}
+    if not isinstance(cfg, dict):
+        raise ValueError(
+            f"checkpoint config {str(p)!r} must be a mapping (algo, env_kwargs, ...), "
+            f"got {type(cfg).__name__}"
+        )
+    checks = (
+        ("algo", str, "a name"),
+        ("env_kwargs", dict, "a mapping"),
+        ("frame_stack", int, "an integer >= 1"),
+    )
+    for key, typ, want in checks:
+        v = cfg.get(key)
+        bad = v is not None and (not isinstance(v, typ) or isinstance(v, bool))
+        if bad or (key == "frame_stack" and v is not None and v < 1):
+            raise ValueError(f"checkpoint config {str(p)!r}: {key} must be {want}, got {v!r}")
+    return cfg
+
+
+def _check_model_zip(path: Path) -> None:
+    """ValueError naming ``path`` unless it is a whole zip with SB3's ``data`` and
+    ``policy.pth`` members (SB3's own errors on a damaged zip do not say what is wrong)."""
+    what = f"SB3 model {str(path)!r}"
+    if path.stat().st_size == 0:
+        raise ValueError(f"{what} is empty")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()  # reads every member: bad CRCs and truncated data
+            names = set(zf.namelist())
+    except zipfile.BadZipFile as exc:
+        raise ValueError(f"{what} is not a zip file or is truncated ({exc})") from None
+    except (EOFError, OSError, zlib.error) as exc:
+        raise ValueError(f"{what} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
+    if bad is not None:
+        raise ValueError(f"{what} is corrupt: member {bad!r} fails its CRC check")
+    missing = sorted({"data", "policy.pth"} - names)
+    if missing:
+        raise ValueError(
+            f"{what} is truncated or not an SB3 model: no {' or '.join(map(repr, missing))} "
+            "member in the zip"
+        )
+
+
+def _read_vecnormalize(path: Path, obs_space: Any) -> Any:
+    """The VecNormalize object pickled in ``path``; ValueError naming the file when it is not
+    one or its observation statistics do not fit ``obs_space``."""
+    try:
+        with open(path, "rb") as fh:
+            vn = pickle.load(fh)
+    except Exception as exc:  # noqa: BLE001 - unpickling garbage raises nearly anything
+        raise ValueError(
+            f"observation statistics {str(path)!r} cannot be read: {type(exc).__name__}: {exc}"
+        ) from None
+    if not all(hasattr(vn, a) for a in ("norm_obs", "clip_obs", "epsilon", "obs_rms")):
+        raise ValueError(
+            f"observation statistics {str(path)!r} hold a {type(vn).__name__}, not SB3's "
+            "VecNormalize"
+        )
+    if vn.norm_obs:
+        shape = getattr(obs_space, "shape", None)
+        mean = np.shape(getattr(vn.obs_rms, "mean", None))
+        if shape is not None and mean != tuple(shape):
+            raise ValueError(
+                f"observation statistics {str(path)!r} are for observations of shape {mean}, "
+                f"the model takes {tuple(shape)}"
+            )
+    return vn
+
+
+def _normalises_obs(normalize: Any) -> bool:
+    """Whether a config's ``normalize`` entry (None, a bool or VecNormalize arguments) means
+    the observations were normalised (VecNormalize's ``norm_obs`` defaults to True)."""
+    if isinstance(normalize, dict):
+        return bool(normalize.get("norm_obs", True))
+    return bool(normalize)
 
 
 class SB3Policy:
@@ -91,6 +212,7 @@ class SB3Policy:
         self.epsilon = float(epsilon)
         self.config = dict(config or {})
         self.path = path
+        self.config_path: Path | None = None  # the config.yml it was loaded with, if any
         self.action_space = model.action_space
         # Frame stacking (``frame_stack`` in the config): the model sees the last K raw
         # observations, oldest first, zeros before an episode's first, normalised as a whole,
@@ -114,8 +236,13 @@ class SB3Policy:
         """Load ``path`` (a model zip, or a run directory: its ``model.zip``).
 
         The statistics file next to the zip (:func:`vecnormalize_path`) and ``config.yml`` in
-        the same directory are picked up when they exist. ``algo`` defaults to the config's,
-        else it is read from the zip.
+        the same directory are picked up when they exist (``config_path`` says whether one
+        was). ``algo`` defaults to the config's, else it is read from the zip.
+
+        A damaged checkpoint is a ValueError naming the file and what is wrong with it: a
+        model that is not a readable SB3 zip, a ``config.yml`` that is not a YAML mapping,
+        statistics that are not VecNormalize's or do not fit the model, and statistics missing
+        where the config says the run normalised observations.
         """
         p = Path(path)
         if p.is_dir():
@@ -123,21 +250,37 @@ class SB3Policy:
         if not p.is_file():
             raise FileNotFoundError(f"no SB3 model at {p}")
         cfg_file = p.parent / "config.yml"
-        config: dict[str, Any] = {}
-        if cfg_file.is_file():
-            with open(cfg_file) as fh:
-                config = yaml.safe_load(fh) or {}
+        config = read_config(cfg_file) if cfg_file.is_file() else {}
+        _check_model_zip(p)
         name = algo or config.get("algo") or _detect_algo(p)
-        model = _algo_class(name).load(str(p), device=device)
+        try:
+            algo_cls = _algo_class(name)
+        except ValueError as exc:
+            where = "algo=" if algo else f"'algo' of {str(cfg_file)!r}"
+            raise ValueError(f"{where}: {exc}") from None
+        try:
+            model = algo_cls.load(str(p), device=device)
+        except _LOAD_ERRORS as exc:
+            raise ValueError(
+                f"SB3 model {str(p)!r} cannot be loaded as {name.upper()}: "
+                f"{type(exc).__name__}: {exc}"
+            ) from exc
         obs_rms, clip_obs, eps = None, 10.0, 1e-8
         stats = vecnormalize_path(p)
         if stats.is_file():
-            with open(stats, "rb") as fh:
-                vn = pickle.load(fh)
-            if getattr(vn, "norm_obs", False):
+            vn = _read_vecnormalize(stats, model.observation_space)
+            if vn.norm_obs:
                 obs_rms = vn.obs_rms
             clip_obs, eps = vn.clip_obs, vn.epsilon
-        return cls(model, obs_rms, clip_obs, eps, config, p)
+        elif cfg_file.is_file() and _normalises_obs(config.get("normalize")):
+            # Without the statistics the model would see raw observations: far off, silently.
+            raise ValueError(
+                f"{str(cfg_file)!r} says the run normalised observations, but their "
+                f"statistics {str(stats)!r} are missing; copy them from the run folder"
+            )
+        pol = cls(model, obs_rms, clip_obs, eps, config, p)
+        pol.config_path = cfg_file if cfg_file.is_file() else None
+        return pol
 
     @property
     def env_id(self) -> str | None:
@@ -271,4 +414,10 @@ def init_residual_policy(model: Any, log_std: float = -3.0) -> None:
     init_policy_mean(model, np.zeros(int(np.prod(model.action_space.shape))), log_std)
 
 
-__all__ = ["SB3Policy", "init_policy_mean", "init_residual_policy", "vecnormalize_path"]
+__all__ = [
+    "SB3Policy",
+    "init_policy_mean",
+    "init_residual_policy",
+    "read_config",
+    "vecnormalize_path",
+]

@@ -9,14 +9,22 @@ Policies (``--policy``, repeatable; ``LABEL=SPEC`` names a column):
 * ``expert``: the payload-aware geometric cascade (:class:`baselines.policies.ExpertPolicy`);
 * ``quad``: the payload-unaware SE(3) baseline (:class:`baselines.policies.QuadBaselinePolicy`);
 * ``PATH.zip`` or a run directory: a trained SB3 model (:class:`baselines.sb3.SB3Policy`).
-  Its training ``env_kwargs`` (observation and action mode, ...) are used, with the command
-  line's ``--env-kwargs`` on top.
+  Its training ``env_kwargs`` (observation and action mode, ...) come from the run's
+  ``config.yml`` beside the zip, on top of the command line's ``--env-kwargs``. A zip without
+  its config is refused unless ``--env-kwargs`` gives ``obs_mode``, ``action_mode`` and
+  ``control_freq`` (:func:`load_policy`).
+
+Bad input fails before the first episode, with a message naming it (exit 2): the numbers,
+``--out`` (an existing file, a path below a file, an unwritable folder), a damaged checkpoint
+file (zip, ``config.yml``, statistics), a malformed suite, and a policy that cannot run on its
+env (observation or action shapes, ``expert-oracle``/``quad`` with ``action_mode=residual``).
 
 ``--mismatch`` is the model-error test of the residual baseline: each episode draws the payload
 mass within +-50 % and the cable length within +-20 % of nominal (everything else nominal),
 while the expert, the estimator and the action scaling keep the nominal parameters.
 
-Outputs in ``--out``: ``results.json`` (configuration, per-episode metrics, summary),
+Outputs in ``--out``, each written whole (through a temporary file): ``results.json``
+(configuration, provenance, per-episode metrics, summary),
 ``results.csv`` (one row per policy and episode), ``comparison.png`` (means with 95 %
 confidence intervals) and, with ``--videos K``, ``<label>_ep<i>.mp4`` of the first K episodes.
 
@@ -28,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
 import sys
@@ -230,8 +239,17 @@ class LoadedPolicy:
         return cls(env)
 
 
+CONFIGLESS_KEYS = ("obs_mode", "action_mode", "control_freq")
+"""Env settings a checkpoint without ``config.yml`` must be given explicitly: their defaults
+(``ekf`` at 100 Hz, motors) keep the observation and action shapes, so a model trained with
+other ones would run, and fly badly, without any error."""
+
+
 def load_policy(
-    spec: str, label: str | None = None, env_kwargs: Mapping[str, Any] | None = None
+    spec: str,
+    label: str | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+    common_env_kwargs: Mapping[str, Any] | None = None,
 ) -> LoadedPolicy:
     """``expert``, ``expert-oracle`` (the expert told each episode's true vehicle:
     :class:`baselines.policies.OracleExpertPolicy`), ``quad`` or the path of an SB3 checkpoint
@@ -239,6 +257,14 @@ def load_policy(
 
     ``env_kwargs`` are this policy's own env arguments (over the common ones); a checkpoint's
     interface keys (:data:`POLICY_ENV_KEYS`) from its training config come on top of both.
+
+    A checkpoint needs its run's ``config.yml`` beside the zip: it says the env settings the
+    model was trained with. A zip without one (copied out of its run folder) is refused,
+    ValueError, unless :data:`CONFIGLESS_KEYS` (``obs_mode``, ``action_mode``,
+    ``control_freq``) are all given explicitly, in ``env_kwargs`` or ``common_env_kwargs``
+    (the settings given for every policy); its observations are then normalised only when
+    ``<stem>_vecnormalize.pkl`` lies beside it. A damaged checkpoint is a ValueError naming
+    the file (:meth:`baselines.sb3.SB3Policy.load`).
     """
     extra = dict(env_kwargs or {})
     if not isinstance(spec, str) or not spec:
@@ -253,11 +279,75 @@ def load_policy(
             f"policy {spec!r} is neither 'expert', 'expert-oracle', 'quad' nor an existing "
             "checkpoint path"
         )
-    from baselines.sb3 import SB3Policy
+    from baselines.sb3 import SB3Policy, vecnormalize_path
 
     pol = SB3Policy.load(path)
+    if pol.config_path is None:
+        given = {**dict(common_env_kwargs or {}), **extra}
+        missing = [k for k in CONFIGLESS_KEYS if k not in given]
+        if missing:
+            raise ValueError(
+                f"checkpoint {spec!r} has no config.yml beside it ({pol.path.parent}), so the "
+                "env settings it was trained with and whether it normalised its observations "
+                "are unknown (the env defaults, obs_mode=ekf at control_freq=100, would "
+                "silently be wrong); evaluate its run folder, copy the run's config.yml and "
+                f"{vecnormalize_path(pol.path).name} beside it, or give "
+                f"{', '.join(missing)} explicitly (--env-kwargs KEY=VALUE, or the policy's "
+                "env_kwargs in a suite)"
+            )
+        if pol.obs_rms is None:
+            import warnings
+
+            warnings.warn(
+                f"checkpoint {spec!r}: no config.yml and no "
+                f"{vecnormalize_path(pol.path).name}: observations are not normalised",
+                stacklevel=2,
+            )
     env_kw = {**extra, **{k: v for k, v in pol.env_kwargs.items() if k in POLICY_ENV_KEYS}}
     return LoadedPolicy(label or _default_label(path), spec, "sb3", env_kw, pol)
+
+
+def _space_shapes(space: Any) -> Any:
+    """Shapes of a gymnasium space, per key for a Dict space."""
+    sub = getattr(space, "spaces", None)
+    if isinstance(sub, Mapping):
+        return {k: _space_shapes(v) for k, v in sub.items()}
+    shape = getattr(space, "shape", None)
+    return tuple(shape) if shape is not None else type(space).__name__
+
+
+def check_policy_env(policy: LoadedPolicy, env_id: str, env_kwargs: Mapping[str, Any]) -> None:
+    """ValueError naming the policy unless it can run on ``env_id`` with these env arguments
+    (the common ones; the policy's own come on top): the env can be made, a checkpoint's
+    observation and action shapes are the env's, and a controller accepts the env's action
+    mode (no payload-unaware or oracle expert in ``action_mode="residual"``). Builds the env
+    once; no episode is run."""
+    import gymnasium as gym
+
+    kw = {**dict(env_kwargs), **policy.env_kwargs}
+    where = f"policy {policy.label!r} ({policy.spec}) on {env_id}"
+    try:
+        env = make_env(env_id, **kw)
+    except (gym.error.Error, TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: cannot make the env with {kw}: {exc}") from exc
+    try:
+        if policy.kind == "sb3":
+            for what, mine, env_space in (
+                ("observations", policy.sb3.observation_space, env.observation_space),
+                ("actions", policy.sb3.action_space, env.action_space),
+            ):
+                a, b = _space_shapes(mine), _space_shapes(env_space)
+                if a != b:
+                    raise ValueError(
+                        f"the checkpoint's {what} have shape {a}, the env's {b} (env "
+                        f"kwargs {kw}): not the env it was trained on"
+                    )
+        else:
+            policy.bind(env)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    finally:
+        env.close()
 
 
 def _default_label(path: Path) -> str:
@@ -413,10 +503,61 @@ def evaluate(
         videos: render the first ``videos`` episodes of every policy.
         progress: progress bar (default: when stderr is a terminal).
 
-    Returns the results document (what results.json holds).
+    Everything is checked before the first episode: the arguments, ``out``
+    (:func:`slungenv.files.check_out_dir`), every policy spec and checkpoint
+    (:func:`load_policy`) and every policy on this env (:func:`check_policy_env`); a bad one
+    is a ValueError (FileNotFoundError for a missing checkpoint) naming it.
+
+    Returns the results document (what results.json holds, with its ``provenance``).
     """
+    _check_int("episodes", episodes, 1)
+    _check_int("seed", seed, 0)
+    _check_int("videos", videos, 0)
+    if videos and out is None:
+        raise ValueError(f"videos={videos} needs out= (the folder the videos go to)")
+    outdir = _out_dir(out)
+    prov = _provenance()
+    kw, loaded = _prepare(policies, env_id, env_kwargs, mismatch)
+    doc = _run(loaded, env_id, kw, episodes, seed, mismatch, videos, outdir, progress)
+    doc = {"config": doc.pop("config"), "provenance": prov, **doc}
+    if outdir is not None:
+        write_results(doc, outdir)
+        plot_comparison({env_id: doc["summary"]}, outdir / "comparison.png")
+    return doc
+
+
+def _check_int(name: str, value: Any, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
+def _out_dir(out: str | Path | None, what: str = "out") -> Path | None:
+    from slungenv.files import check_out_dir
+
+    return None if out is None else check_out_dir(out, what)
+
+
+def _provenance() -> dict[str, Any]:
+    from slungenv.provenance import provenance
+
+    return provenance()
+
+
+def _prepare(
+    policies: Sequence[Sequence[Any]],
+    env_id: str,
+    env_kwargs: Mapping[str, Any] | None,
+    mismatch: bool,
+) -> tuple[dict[str, Any], list[LoadedPolicy]]:
+    """The common env arguments and the loaded policies, each checked on ``env_id``."""
     if not policies:
         raise ValueError("give at least one policy")
+    if not isinstance(env_id, str) or not env_id:
+        raise ValueError(f"env id must be a non-empty string, got {env_id!r}")
+    if env_kwargs is not None and not isinstance(env_kwargs, Mapping):
+        raise ValueError(f"env kwargs must be a mapping, got {env_kwargs!r}")
+    if not isinstance(mismatch, bool):
+        raise ValueError(f"mismatch must be true or false, got {mismatch!r}")
     kw = dict(env_kwargs or {})
     if mismatch:
         if "randomization" in kw or kw.get("randomize"):
@@ -425,11 +566,34 @@ def evaluate(
                 "randomization from the env kwargs"
             )
         kw["randomization"] = {k: list(v) for k, v in MISMATCH_RANGES.items()}
-    loaded = [load_policy(p[1], p[0], p[2] if len(p) > 2 else None) for p in policies]
+    loaded = []
+    for p in policies:
+        if not isinstance(p, (tuple, list)) or len(p) not in (2, 3):
+            raise ValueError(f"a policy is (label or None, spec[, env_kwargs]), got {p!r}")
+        own = p[2] if len(p) > 2 else None
+        if own is not None and not isinstance(own, Mapping):
+            raise ValueError(f"policy {p[1]!r}: its env kwargs must be a mapping, got {own!r}")
+        loaded.append(load_policy(p[1], p[0], own, kw))
     labels = [p.label for p in loaded]
     if len(set(labels)) != len(labels):
         raise ValueError(f"policy labels must be unique, got {labels}; name them LABEL=SPEC")
-    outdir = Path(out) if out is not None else None
+    for p in loaded:
+        check_policy_env(p, env_id, kw)
+    return kw, loaded
+
+
+def _run(
+    loaded: Sequence[LoadedPolicy],
+    env_id: str,
+    kw: dict[str, Any],
+    episodes: int,
+    seed: int,
+    mismatch: bool,
+    videos: int,
+    outdir: Path | None,
+    progress: bool | None,
+) -> dict[str, Any]:
+    """The episodes of every (checked) policy and the results document, without provenance."""
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     bar = _bar(len(loaded) * episodes, progress)
@@ -438,7 +602,7 @@ def evaluate(
             rows += run_episodes(p, env_id, kw, episodes, seed, videos, outdir, progress=bar)
     finally:
         _close_bar(bar)
-    doc = {
+    return {
         "config": {
             "env_id": env_id,
             "env_kwargs": kw,
@@ -460,10 +624,6 @@ def evaluate(
         },
         "episodes": rows,
     }
-    if outdir is not None:
-        write_results(doc, outdir)
-        plot_comparison({env_id: doc["summary"]}, outdir / "comparison.png")
-    return doc
 
 
 def _bar(total: int, show: bool | None) -> Any:
@@ -503,20 +663,24 @@ def _jsonable(v: Any) -> Any:
 
 def write_results(doc: Mapping[str, Any], out: str | Path) -> dict[str, Path]:
     """``results.json`` (the whole document; NaN -> null) and ``results.csv`` (episodes)."""
+    from slungenv.files import atomic_write
+
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)
     jpath = outdir / "results.json"
-    jpath.write_text(json.dumps(_jsonable(doc), indent=1) + "\n")
+    text = json.dumps(_jsonable(doc), indent=1) + "\n"
+    atomic_write(jpath, lambda fh: fh.write(text))
     cpath = outdir / "results.csv"
     rows = doc["episodes"]
     cols: list[str] = []
     for r in rows:
         cols += [k for k in r if k not in cols]
-    with open(cpath, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=cols)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: _csv_cell(r.get(k)) for k in cols})
+    buf = io.StringIO(newline="")  # bytes below: csv's own line ends, on every platform
+    w = csv.DictWriter(buf, fieldnames=cols)
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _csv_cell(r.get(k)) for k in cols})
+    atomic_write(cpath, lambda fh: fh.write(buf.getvalue().encode("utf-8")), "wb")
     return {"json": jpath, "csv": cpath}
 
 
@@ -600,14 +764,22 @@ def plot_comparison(
         loc="upper center", ncol=min(len(policies), 6), fontsize=8, bbox_to_anchor=(0.5, 1.02)
     )
     fig.tight_layout(rect=(0, 0, 1, 0.9))
+    from slungenv.files import atomic_write
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    try:
+        atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=100), "wb")
+    finally:
+        plt.close(fig)
     return path
 
 
 # ---------------------------------------------------------------------------- suites, table
+SUITE_KEYS = ("seed", "episodes", "env_kwargs", "columns", "tasks")
+TASK_KEYS = ("env", "env_kwargs", "mismatch", "policies")
+
+
 def run_suite(
     suite: str | Path | Mapping[str, Any],
     out: str | Path,
@@ -620,40 +792,81 @@ def run_suite(
     The suite names a ``seed``, ``episodes``, common ``env_kwargs``, the table's ``columns``
     (policy labels, in order) and ``tasks``: ``{task label: {env, env_kwargs, mismatch,
     policies: {label: spec}}}``. ``episodes`` / ``seed`` override the suite's. Writes into
-    ``out``: ``results.json`` (every task's configuration and summary, and all episodes with a
-    ``task`` key), ``results.csv`` (the episodes), ``comparison.png`` and ``table.md``. Relative checkpoint paths are
-    resolved against the current directory (run it from the repository root).
-    """
-    import yaml
+    ``out``: ``results.json`` (every task's configuration and summary, all episodes with a
+    ``task`` key, and the ``provenance``), ``results.csv`` (the episodes), ``comparison.png``
+    and ``table.md``. Relative checkpoint paths are resolved against the current directory
+    (run it from the repository root).
 
-    if isinstance(suite, (str, Path)):
-        suite_path = Path(suite)
-        doc = yaml.safe_load(suite_path.read_text()) or {}
-    else:
-        suite_path, doc = None, dict(suite)
+    Everything is checked before the first episode of the first task: the suite (unknown
+    keys included), ``out``, every checkpoint and every policy on its task's env
+    (:func:`check_policy_env`); a bad one is a ValueError naming the task and policy.
+    """
+    suite_path, doc = _read_suite(suite)
+    where = f"suite {str(suite_path)!r}" if suite_path else "suite"
+    unknown = sorted(set(doc) - set(SUITE_KEYS))
+    if unknown:
+        raise ValueError(f"{where}: unknown keys {unknown}; valid: {list(SUITE_KEYS)}")
     if not isinstance(doc.get("tasks"), dict) or not doc["tasks"]:
-        raise ValueError("a suite needs a non-empty 'tasks' mapping")
-    n = int(episodes if episodes is not None else doc.get("episodes", 50))
-    s0 = int(seed if seed is not None else doc.get("seed", 0))
-    common = dict(doc.get("env_kwargs") or {})
-    results: dict[str, Any] = {}
-    rows: list[dict[str, Any]] = []
-    t0 = time.perf_counter()
+        raise ValueError(f"{where} needs a non-empty 'tasks' mapping")
+    if episodes is not None:
+        _check_int("episodes", episodes, 1)
+    if seed is not None:
+        _check_int("seed", seed, 0)
+    n = episodes if episodes is not None else doc.get("episodes", 50)
+    s0 = seed if seed is not None else doc.get("seed", 0)
+    _check_int(f"{where}: episodes", n, 1)
+    _check_int(f"{where}: seed", s0, 0)
+    common = doc.get("env_kwargs") or {}
+    if not isinstance(common, dict):
+        raise ValueError(f"{where}: env_kwargs must be a mapping, got {common!r}")
+    if out is None:
+        raise ValueError("a suite needs out= (the folder for its files)")
+    outdir = Path(_out_dir(out))
+    prov = _provenance()
+    # Every task's policies are loaded and checked before any episode runs.
+    plans: dict[str, tuple[dict[str, Any], list[LoadedPolicy], dict[str, Any]]] = {}
     for task, t in doc["tasks"].items():
         if not isinstance(t, dict) or "env" not in t or not t.get("policies"):
             raise ValueError(f"suite task {task!r} needs 'env' and 'policies'")
-        kw = {**common, **dict(t.get("env_kwargs") or {})}
+        unknown = sorted(set(t) - set(TASK_KEYS))
+        if unknown:
+            raise ValueError(
+                f"suite task {task!r}: unknown keys {unknown}; valid: {list(TASK_KEYS)}"
+            )
+        if not isinstance(t["policies"], dict):
+            raise ValueError(f"suite task {task!r}: policies must be a mapping label: spec")
+        own = t.get("env_kwargs") or {}
+        if not isinstance(own, dict):
+            raise ValueError(f"suite task {task!r}: env_kwargs must be a mapping, got {own!r}")
+        mismatch = t.get("mismatch", False)
+        if not isinstance(mismatch, bool):
+            raise ValueError(
+                f"suite task {task!r}: mismatch must be true or false, got {mismatch!r}"
+            )
         pols = [_suite_policy(task, label, spec) for label, spec in t["policies"].items()]
-        res = evaluate(
-            pols,
-            t["env"],
-            kw,
-            episodes=n,
-            seed=s0,
-            mismatch=bool(t.get("mismatch", False)),
-            out=None,
-            progress=progress,
+        try:
+            kw, loaded = _prepare(pols, t["env"], {**common, **own}, mismatch)
+        except ValueError as exc:
+            raise ValueError(f"suite task {task!r}: {exc}") from None
+        plans[task] = (kw, loaded, t)
+    labels = list(dict.fromkeys(p.label for _, loaded, _ in plans.values() for p in loaded))
+    columns = doc.get("columns")
+    if columns is None:
+        columns = labels
+    if not isinstance(columns, list) or not all(isinstance(c, str) for c in columns):
+        raise ValueError(f"{where}: columns must be a list of policy labels, got {columns!r}")
+    # A label missing from the columns would be left out of table.md without a word.
+    if sorted(set(columns) ^ set(labels)):
+        raise ValueError(
+            f"{where}: columns {columns} must name every policy label; not a policy: "
+            f"{sorted(set(columns) - set(labels))}, not a column: "
+            f"{sorted(set(labels) - set(columns))}"
         )
+    results: dict[str, Any] = {}
+    rows: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    for task, (kw, loaded, t) in plans.items():
+        res = _run(loaded, t["env"], kw, n, s0, t.get("mismatch", False), 0, None, progress)
         results[task] = res
         rows += [{"task": task, **r} for r in res["episodes"]]
         print(
@@ -664,9 +877,6 @@ def run_suite(
             ),
             file=sys.stderr,
         )
-    columns = list(
-        doc.get("columns") or dict.fromkeys(p for r in results.values() for p in r["summary"])
-    )
     command = (
         (
             f"python -m slungenv evaluate --suite {suite_path} --out {out}"
@@ -682,26 +892,65 @@ def run_suite(
         "seed": s0,
         "command": command,
         "wall_s": round(time.perf_counter() - t0, 1),
+        "provenance": prov,
         "tasks": results,
     }
-    outdir = Path(out)
     # Per-task configuration and summary; the episodes once, at the top, with a task column.
     slim = {task: {k: v for k, v in r.items() if k != "episodes"} for task, r in results.items()}
     write_results({**full, "tasks": slim, "episodes": rows}, outdir)
     plot_comparison({task: r["summary"] for task, r in results.items()}, outdir / "comparison.png")
-    (outdir / "table.md").write_text(results_table(results, columns, n, s0, command))
+    from slungenv.files import atomic_write
+
+    table = results_table(results, columns, n, s0, command)
+    atomic_write(outdir / "table.md", lambda fh: fh.write(table))
     return full
+
+
+def _yaml_problem(exc: Exception) -> str:
+    """A YAML error as ``problem (line L, column C)``, without PyYAML's multi-line layout."""
+    mark = getattr(exc, "problem_mark", None)
+    what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    return f"{what} (line {mark.line + 1}, column {mark.column + 1})" if mark else what
+
+
+def _read_suite(suite: str | Path | Mapping[str, Any]) -> tuple[Path | None, dict[str, Any]]:
+    """``(path or None, mapping)`` of a suite file or mapping; ValueError naming the file."""
+    import yaml
+
+    from slungenv.files import read_text
+
+    if not isinstance(suite, (str, Path)):
+        if not isinstance(suite, Mapping):
+            raise ValueError(f"a suite is a YAML file or a mapping, got {type(suite).__name__}")
+        return None, dict(suite)
+    path = Path(suite)
+    try:
+        doc = yaml.safe_load(read_text(path, "suite"))
+    except yaml.YAMLError as exc:
+        raise ValueError(f"suite {str(path)!r} is not valid YAML: {_yaml_problem(exc)}") from None
+    if doc is None:
+        doc = {}
+    if not isinstance(doc, dict):
+        raise ValueError(f"suite {str(path)!r} must be a mapping, got {type(doc).__name__}")
+    return path, doc
 
 
 def _suite_policy(task: str, label: str, spec: Any) -> tuple[str, str, dict[str, Any]]:
     """A suite entry: ``label: spec`` or ``label: {spec: ..., env_kwargs: {...}}``."""
+    if not isinstance(label, str) or not label:
+        raise ValueError(f"suite task {task!r}: policy labels must be strings, got {label!r}")
     if isinstance(spec, str):
         return label, spec, {}
     if isinstance(spec, dict) and isinstance(spec.get("spec"), str):
         unknown = sorted(set(spec) - {"spec", "env_kwargs"})
         if unknown:
             raise ValueError(f"suite task {task!r}, policy {label!r}: unknown keys {unknown}")
-        return label, spec["spec"], dict(spec.get("env_kwargs") or {})
+        own = spec.get("env_kwargs") or {}
+        if not isinstance(own, dict):
+            raise ValueError(
+                f"suite task {task!r}, policy {label!r}: env_kwargs must be a mapping, got {own!r}"
+            )
+        return label, spec["spec"], dict(own)
     raise ValueError(
         f"suite task {task!r}, policy {label!r}: want a spec string or "
         f"{{spec, env_kwargs}}, got {spec!r}"
@@ -754,14 +1003,29 @@ def results_table(
 
 # ---------------------------------------------------------------------------- CLI
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from slungenv.files import check_out_dir
     from train.config import parse_overrides
 
     kw = parse_overrides(args.env_kwargs)
     if args.suite:
-        if args.policy or args.env_id:
-            raise ValueError(
-                "--suite takes its policies and envs from the suite file; drop --policy/--env"
+        # The suite file holds all of these; a value given here would be ignored silently.
+        given = [
+            name
+            for name, v in (
+                ("--policy", args.policy),
+                ("--env", args.env_id),
+                ("--env-kwargs", args.env_kwargs),
+                ("--mismatch", args.mismatch),
+                ("--videos", args.videos),
             )
+            if v
+        ]
+        if given:
+            raise ValueError(
+                "--suite takes its policies, envs, env kwargs and mismatch from the suite "
+                f"file and makes no videos; drop {'/'.join(given)}"
+            )
+        check_out_dir(args.out, "--out")
         run_suite(
             args.suite,
             args.out,
@@ -773,12 +1037,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         return 0
     if not args.policy or not args.env_id:
         raise ValueError("give --policy (one or more) and --env, or --suite FILE")
+    check_out_dir(args.out, "--out")
     doc = evaluate(
         parse_policy_args(args.policy),
         args.env_id,
         kw,
-        episodes=args.episodes or 50,
-        seed=args.seed or 0,
+        episodes=50 if args.episodes is None else args.episodes,
+        seed=0 if args.seed is None else args.seed,
         mismatch=args.mismatch,
         out=args.out,
         videos=args.videos,
@@ -794,6 +1059,21 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _int_at_least(low: int) -> Any:
+    """argparse type: an integer >= ``low`` (argparse names the option and exits 2)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"want an integer >= {low}, got {text!r}") from None
+        if v < low:
+            raise argparse.ArgumentTypeError(f"want an integer >= {low}, got {v}")
+        return v
+
+    return parse
+
+
 def add_cli(subparsers: Any) -> None:
     """Register ``evaluate`` with the ``python -m slungenv`` parser."""
     p = subparsers.add_parser(
@@ -807,7 +1087,9 @@ def add_cli(subparsers: Any) -> None:
         action="append",
         default=[],
         metavar="[LABEL=]SPEC",
-        help="expert | expert-oracle | quad | PATH.zip | run directory (repeatable)",
+        help="expert | expert-oracle | quad | PATH.zip | run directory (repeatable); a zip "
+        "without its run's config.yml beside it needs obs_mode, action_mode and control_freq "
+        "given in --env-kwargs",
     )
     p.add_argument("--env", dest="env_id", help="env id, e.g. slungenv/Waypoints-v0")
     p.add_argument(
@@ -817,8 +1099,14 @@ def add_cli(subparsers: Any) -> None:
         metavar="KEY=VALUE",
         help="env arguments for every policy, e.g. obs_mode=state",
     )
-    p.add_argument("--episodes", type=int, help="episodes per policy (default 50)")
-    p.add_argument("--seed", type=int, help="first episode seed (default 0)")
+    p.add_argument(
+        "--episodes",
+        type=_int_at_least(1),
+        help="episodes per policy, >= 1 (default 50, or the suite's)",
+    )
+    p.add_argument(
+        "--seed", type=_int_at_least(0), help="first episode seed, >= 0 (default 0, or the suite's)"
+    )
     p.add_argument(
         "--mismatch",
         action="store_true",
@@ -827,21 +1115,25 @@ def add_cli(subparsers: Any) -> None:
     )
     p.add_argument(
         "--videos",
-        type=int,
+        type=_int_at_least(0),
         default=0,
         metavar="K",
         help="MP4 of the first K episodes of every policy",
     )
     p.add_argument("--suite", help="YAML results suite (see run_suite); writes table.md too")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument(
+        "--out", required=True, help="output directory (created; checked before any episode)"
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_evaluate)
 
 
 __all__ = [
+    "CONFIGLESS_KEYS",
     "MISMATCH_RANGES",
     "LoadedPolicy",
     "add_cli",
+    "check_policy_env",
     "evaluate",
     "load_policy",
     "make_env",

@@ -6,6 +6,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+import shutil
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -108,6 +111,8 @@ def test_policies_share_seeded_episodes_and_files_are_consistent(tmp_path):
     assert len({by["expert", i]["payload_mass_factor"] for i in range(3)}) == 3
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["config"]["mismatch"] is True and len(saved["episodes"]) == 6
+    assert saved["provenance"]["versions"]["numpy"] == np.__version__
+    assert not [f.name for f in tmp_path.iterdir() if f.name.startswith(".")]  # no temp files
     s = saved["summary"]["expert"]["payload_rmse_m"]
     vals = [by["expert", i]["payload_rmse_m"] for i in range(3)]
     assert s["mean"] == pytest.approx(np.mean(vals)) and s["n"] == 3
@@ -244,3 +249,247 @@ def test_oracle_expert_spec_runs_on_the_same_mismatched_episodes(tmp_path):
         assert a["policy"] == "expert-oracle" and a["seed"] == b["seed"]
         assert a["payload_mass_factor"] == b["payload_mass_factor"] != 1.0
         assert not a["crashed"]
+
+
+# ---------------------------------------------------------------------------- bad input, early
+def _count_episodes(monkeypatch) -> list[int]:
+    """Make every episode a failure that is counted: the checks must come before the first."""
+    import slungenv.evaluate as ev
+
+    calls: list[int] = []
+
+    def episode(*args, **kwargs):
+        calls.append(1)
+        raise AssertionError("an episode ran before the input was checked")
+
+    monkeypatch.setattr(ev, "_episode", episode)
+    return calls
+
+
+def _cli(args: list[str]) -> int:
+    from slungenv.cli import main
+
+    try:
+        return main(args)
+    except SystemExit as exc:  # argparse's own errors
+        return int(exc.code)
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [("--episodes", "0"), ("--episodes", "-3"), ("--seed", "-1"), ("--videos", "-1")],
+)
+def test_cli_refuses_out_of_range_numbers(tmp_path, capsys, monkeypatch, option, value):
+    calls = _count_episodes(monkeypatch)
+    out = tmp_path / "out"
+    rc = _cli(["evaluate", "--policy", "expert", "--env", HOVER, option, value, "--out", str(out)])
+    assert rc == 2 and not calls and not out.exists()
+    assert option in capsys.readouterr().err
+
+
+def test_cli_defaults_to_50_episodes_from_seed_0(tmp_path, monkeypatch):
+    import slungenv.evaluate as ev
+
+    seen = {}
+    monkeypatch.setattr(ev, "evaluate", lambda *a, **kw: seen.update(kw) or {"summary": {}})
+    assert _cli(["evaluate", "--policy", "expert", "--env", HOVER, "--out", str(tmp_path)]) == 0
+    assert seen["episodes"] == 50 and seen["seed"] == 0 and seen["videos"] == 0
+
+
+def test_cli_suite_refuses_options_it_would_ignore(tmp_path, capsys):
+    rc = _cli(["evaluate", "--suite", str(SUITE), "--videos", "1", "--out", str(tmp_path)])
+    assert rc == 2 and "--videos" in capsys.readouterr().err
+
+
+def _bad_out_dirs(tmp_path: Path) -> dict[str, Path]:
+    (tmp_path / "file").write_text("x")
+    return {"an existing file": tmp_path / "file", "below the file": tmp_path / "file" / "sub"}
+
+
+def test_bad_out_is_refused_before_any_episode(tmp_path, capsys, monkeypatch):
+    calls = _count_episodes(monkeypatch)
+    for why, out in _bad_out_dirs(tmp_path).items():
+        rc = _cli(["evaluate", "--policy", "expert", "--env", HOVER, "--out", str(out)])
+        err = capsys.readouterr().err
+        assert rc == 2 and "--out" in err and str(out) in err, why
+        rc = _cli(["evaluate", "--suite", str(SUITE), "--out", str(out)])
+        assert rc == 2 and str(out) in capsys.readouterr().err, why
+        with pytest.raises(ValueError, match="out"):
+            evaluate([(None, "expert")], HOVER, episodes=1, out=out)
+        with pytest.raises(ValueError, match="out"):
+            run_suite(SUITE, out, episodes=1)
+    assert not calls
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_unwritable_out_is_refused_before_any_episode(tmp_path, monkeypatch):
+    calls = _count_episodes(monkeypatch)
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        with pytest.raises(ValueError, match="cannot be written"):
+            evaluate([(None, "expert")], HOVER, episodes=1, out=locked / "out")
+    finally:
+        locked.chmod(0o700)
+    assert not calls
+
+
+def test_suite_results_carry_provenance_and_are_written_whole(tmp_path):
+    suite = {
+        "seed": 5,
+        "episodes": 1,
+        "env_kwargs": {"obs_mode": "state"},
+        "tasks": {"Hover": {"env": HOVER, "policies": {"expert": "expert"}}},
+    }
+    full = run_suite(suite, tmp_path, progress=False)
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["provenance"]["git"] == full["provenance"]["git"]
+    assert "provenance" not in saved["tasks"]["Hover"]  # once, at the top
+    assert saved["tasks"]["Hover"]["summary"]["expert"]["success"]["n"] == 1
+    assert "| Hover | expert |" in (tmp_path / "table.md").read_text()
+    assert sorted(f.name for f in tmp_path.iterdir()) == [
+        "comparison.png",
+        "results.csv",
+        "results.json",
+        "table.md",
+    ]
+
+
+def test_bad_suites_are_named_before_any_episode(tmp_path, monkeypatch):
+    calls = _count_episodes(monkeypatch)
+    bad = tmp_path / "bad.yml"
+    bad.write_text("tasks:\n  Hover: {env: slungenv/Hover-v0, policies: [expert\n")
+    with pytest.raises(ValueError, match=r"bad\.yml.*not valid YAML.*line"):
+        run_suite(bad, tmp_path / "out")
+    bad.write_text("- a list\n")
+    with pytest.raises(ValueError, match=r"bad\.yml.*must be a mapping"):
+        run_suite(bad, tmp_path / "out")
+    task = {"env": HOVER, "policies": {"expert": "expert"}}
+    for suite, match in (
+        ({"tasks": {"Hover": {**task, "mismach": True}}}, "unknown keys.*mismach"),
+        ({"tasks": {"Hover": task}, "episode": 3}, "unknown keys.*episode"),
+        ({"tasks": {"Hover": task}, "episodes": 0}, "episodes"),
+        ({"tasks": {"Hover": task}, "seed": "one"}, "seed"),
+        ({"tasks": {"Hover": task}, "columns": ["expert", "SAC"]}, "columns.*SAC"),
+        ({"tasks": {"Hover": {**task, "mismatch": "yes"}}}, "mismatch"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            run_suite(suite, tmp_path / "out")
+    assert not calls
+
+
+def test_incompatible_policy_fails_before_the_first_episode(monkeypatch):
+    calls = _count_episodes(monkeypatch)
+    residual = {"obs_mode": "state", "action_mode": "residual"}
+    # A slow checkpoint listed first would have run for minutes before the oracle failed.
+    pols = [("slow", str(CHECKPOINTS / "rsac_waypoints_mismatch")), (None, "expert-oracle")]
+    with pytest.raises(ValueError, match="'expert-oracle'.*residual"):
+        evaluate(pols, HOVER, residual, episodes=50, progress=False)
+    suite = {
+        "env_kwargs": {"obs_mode": "state"},
+        "tasks": {
+            "Hover": {"env": HOVER, "policies": {"expert": "expert"}},
+            "Hover, oracle": {
+                "env": HOVER,
+                "env_kwargs": {"action_mode": "residual"},
+                "policies": {"expert": "expert", "oracle": "expert-oracle"},
+            },
+        },
+    }
+    with pytest.raises(ValueError, match="'Hover, oracle'.*'oracle'.*residual"):
+        run_suite(suite, "unused", progress=False)
+    with pytest.raises(ValueError, match="'quad'.*residual"):
+        evaluate([(None, "quad")], HOVER, residual, episodes=1)
+    with pytest.raises(ValueError, match="cannot make the env.*obs_mode"):
+        evaluate([(None, "expert")], HOVER, {"obs_mode": "gps"}, episodes=1)
+    assert not calls
+
+
+# ---------------------------------------------------------------------------- bad checkpoints
+def _flip_byte_in(path: Path, member: str) -> None:
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo(member)
+    data = bytearray(path.read_bytes())
+    at = info.header_offset + 30 + len(info.filename) + len(info.extra) + info.compress_size // 2
+    data[at] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def _truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+CORRUPTIONS = {
+    "truncated model": ("model.zip", _truncate, "truncated"),
+    "model missing its end": (
+        "model.zip",
+        lambda p: p.write_bytes(p.read_bytes()[:-100]),
+        "truncated",
+    ),
+    "bad CRC": ("model.zip", lambda p: _flip_byte_in(p, "policy.pth"), "CRC"),
+    "empty model": ("model.zip", lambda p: p.write_bytes(b""), "empty"),
+    "model not a zip": ("model.zip", lambda p: p.write_text("not a zip"), "not a zip"),
+    "malformed config": ("config.yml", lambda p: p.write_text("algo: [ppo\nx: :"), "YAML"),
+    "config not a mapping": ("config.yml", lambda p: p.write_text("- ppo\n"), "mapping"),
+    "config algo unknown": ("config.yml", lambda p: p.write_text("algo: dqn\n"), "algo"),
+    "garbage statistics": (
+        "model_vecnormalize.pkl",
+        lambda p: p.write_bytes(b"\x80\x05garbage"),
+        "cannot be read",
+    ),
+    "statistics missing": ("model_vecnormalize.pkl", lambda p: p.unlink(), "normalised"),
+}
+
+
+@pytest.mark.parametrize("case", list(CORRUPTIONS))
+def test_corrupt_checkpoint_is_a_value_error_naming_the_file(tmp_path, case):
+    from slungenv.evaluate import load_policy
+
+    name, corrupt, what = CORRUPTIONS[case]
+    run = tmp_path / "run"
+    shutil.copytree(CHECKPOINTS / "ppo_waypoints", run)
+    corrupt(run / name)
+    with pytest.raises(ValueError, match=what) as err:
+        load_policy(str(run))
+    assert str(run / name) in str(err.value)
+
+
+def test_corrupt_checkpoint_on_the_cli_exits_2_naming_the_file(tmp_path, capsys, monkeypatch):
+    calls = _count_episodes(monkeypatch)
+    run = tmp_path / "run"
+    shutil.copytree(CHECKPOINTS / "ppo_waypoints", run)
+    _flip_byte_in(run / "model.zip", "policy.pth")
+    rc = _cli(
+        ["evaluate", "--policy", "expert", "--policy", str(run), "--env", HOVER]
+        + ["--out", str(tmp_path / "out")]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and str(run / "model.zip") in err and "CRC" in err and not calls
+    (run / "model.zip").write_bytes((CHECKPOINTS / "ppo_waypoints" / "model.zip").read_bytes())
+    (run / "config.yml").write_text("algo: [ppo\n")
+    rc = _cli(["evaluate", "--policy", str(run), "--env", HOVER, "--out", str(tmp_path / "out")])
+    assert rc == 2 and str(run / "config.yml") in capsys.readouterr().err
+
+
+def test_model_zip_without_its_config_needs_the_env_settings_given(tmp_path, monkeypatch):
+    from slungenv.evaluate import load_policy
+
+    src = CHECKPOINTS / "sac_hover"  # state observations, ctbr actions at 50 Hz
+    bare = tmp_path / "copied"
+    bare.mkdir()
+    for name in ("model.zip", "model_vecnormalize.pkl"):
+        shutil.copyfile(src / name, bare / name)
+    spec = str(bare / "model.zip")
+    with pytest.raises(ValueError, match="no config.yml.*action_mode, control_freq") as err:
+        evaluate([(None, spec)], HOVER, {"obs_mode": "state"}, episodes=1)
+    assert spec in str(err.value)
+    settings = {"obs_mode": "state", "action_mode": "ctbr", "control_freq": 50.0}
+    pol = load_policy(spec, env_kwargs={"control_freq": 50.0}, common_env_kwargs=settings)
+    assert pol.sb3.obs_rms is not None and pol.env_kwargs == {"control_freq": 50.0}
+    # Given settings are checked against the model: 3 reference samples change the shape.
+    calls = _count_episodes(monkeypatch)
+    with pytest.raises(ValueError, match="observations have shape"):
+        evaluate([(None, spec)], HOVER, {**settings, "ref_samples": 3}, episodes=1)
+    assert not calls
