@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from slungenv.control.allocation import allocate, allocation_inverse, wrench_from_thrusts
+from slungenv.control.allocation import (
+    allocate,
+    allocate_floats,
+    allocation_inverse,
+    wrench_from_thrusts,
+)
 from slungenv.params import DEFAULT_PARAMS, SystemParams
+from slungenv.sim import Simulator
 
 P = DEFAULT_PARAMS
 
@@ -94,3 +100,106 @@ def test_roll_pitch_scaled_keeping_direction() -> None:
 def test_rejects_bad_input(f: float, M: np.ndarray) -> None:
     with pytest.raises(ValueError, match="allocate"):
         allocate(P, f, M)
+
+
+# ---------------------------------------------- Newton-Euler on the rotor geometry (issue 15)
+# References built here from the documented layout, not from allocation_matrix: rotors in X at
+# 45 deg, order front-left, back-left, back-right, front-right (SystemParams.rotor_positions),
+# body x forward, y left, z up; each rotor pushes u_i e3 at r_i and a reaction torque
+# -c s_i u_i e3 (s_i = +1 counter-clockwise seen from above; SystemParams.rotor_spin).
+def _doc_positions(params: SystemParams) -> np.ndarray:
+    a = params.arm_length / np.sqrt(2.0)
+    return np.array([[a, a, 0.0], [-a, a, 0.0], [-a, -a, 0.0], [a, -a, 0.0]])  # FL BL BR FR
+
+
+def _newton_euler(params: SystemParams, u: np.ndarray) -> np.ndarray:
+    """[f, Mx, My, Mz] = [sum u_i, sum r_i x (u_i e3) - c s_i u_i e3]."""
+    e3 = np.array([0.0, 0.0, 1.0])
+    r = _doc_positions(params)
+    M = sum(
+        np.cross(r[i], u[i] * e3) - params.yaw_torque_coeff * params.rotor_spin[i] * u[i] * e3
+        for i in range(4)
+    )
+    return np.r_[np.sum(u), M]
+
+
+OTHER = P.replace(arm_length=0.25, yaw_torque_coeff=0.03, thrust_min=0.3)
+
+
+@pytest.mark.parametrize("params", [P, OTHER])
+def test_rotor_layout_is_the_documented_x(params: SystemParams) -> None:
+    np.testing.assert_allclose(params.rotor_positions, _doc_positions(params), atol=1e-15)
+    s = params.rotor_spin
+    assert set(s) == {1.0, -1.0} and s[0] == s[2] and s[1] == s[3] and s[0] != s[1]  # diagonals
+
+
+@pytest.mark.parametrize("params", [P, OTHER])
+def test_wrench_is_newton_euler_of_the_rotor_thrusts(params: SystemParams) -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        u = rng.uniform(params.thrust_min, params.thrust_max, 4)
+        np.testing.assert_allclose(
+            wrench_from_thrusts(params, u), _newton_euler(params, u), atol=1e-12
+        )
+    # One rotor alone, worked by hand: front-left (a, a) gives Mx = a u, My = -a u.
+    a = params.arm_length / np.sqrt(2.0)
+    w = wrench_from_thrusts(params, np.array([1.0, 0.0, 0.0, 0.0]))
+    np.testing.assert_allclose(w[:3], [1.0, a, -a], atol=1e-15)
+
+
+@pytest.mark.parametrize("params", [P, OTHER])
+def test_allocate_round_trips_through_newton_euler(params: SystemParams) -> None:
+    """Thrusts from allocate (and allocate_floats) reproduce the wrench under Newton-Euler: exact
+    when feasible; with yaw saturated, roll/pitch exact and yaw reduced with its sign."""
+    rng = np.random.default_rng(4)
+    NE = np.column_stack([_newton_euler(params, e) for e in np.eye(4)])
+    rows = np.linalg.inv(NE).tolist()  # an inverse built from the geometry, not the module's
+    lo, hi = params.thrust_min, params.thrust_max
+    for _ in range(100):
+        w = _newton_euler(params, rng.uniform(lo, hi, 4))
+        u = allocate(params, w[0], w[1:])
+        np.testing.assert_allclose(_newton_euler(params, u), w, atol=1e-12)
+        uf = allocate_floats(rows, lo, hi, float(w[0]), *(float(m) for m in w[1:]))
+        np.testing.assert_allclose(_newton_euler(params, np.array(uf)), w, atol=1e-12)
+    n_sat = 0
+    for _ in range(100):
+        f = 4 * rng.uniform(lo + 0.3 * (hi - lo), hi - 0.3 * (hi - lo))
+        M = np.r_[rng.uniform(-0.05, 0.05, 2), rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 0.5)]
+        for u in (allocate(params, f, M), np.array(allocate_floats(rows, lo, hi, f, *M))):
+            w = _newton_euler(params, u)
+            assert np.all(u >= lo - 1e-12) and np.all(u <= hi + 1e-12)
+            np.testing.assert_allclose(w[1:3], M[:2], atol=1e-12)
+            assert 0 <= w[3] / M[2] <= 1 + 1e-12
+            n_sat += w[3] / M[2] < 1 - 1e-6
+    assert n_sat > 50  # the saturated path ran
+
+
+def _omega_after(sim: Simulator, u: np.ndarray, n: int) -> np.ndarray:
+    sim.reset()
+    sim.step_motors(u, n)
+    return sim.state.Omega
+
+
+@pytest.mark.parametrize("rotor", range(4))
+def test_simulator_turns_the_way_the_geometry_says_when_one_rotor_is_raised(rotor: int) -> None:
+    """MuJoCo, hover plus 0.2 N on one rotor for 20 ms (no motor lag): body rate = J^-1 M t with
+    M from the documented layout. Front-left up: roll right (Mx > 0, left side rises), nose up
+    (My < 0), yaw clockwise (a counter-clockwise rotor's reaction, Mz < 0)."""
+    params = P.replace(motor_tau=0.0)
+    sim = Simulator(params)
+    du, t = 0.2, 0.02
+    u = np.full(4, params.hover_thrust / 4)
+    u[rotor] += du
+    Om = _omega_after(sim, u, int(round(t / sim.dt)))
+    a, c = params.arm_length / np.sqrt(2.0), params.yaw_torque_coeff
+    # (x, y) of FL, BL, BR, FR and their spin (+1 CCW): FL/BR counter-clockwise.
+    x, y, s = [(a, a, 1), (-a, a, -1), (-a, -a, 1), (a, -a, -1)][rotor]
+    assert s == params.rotor_spin[rotor]
+    M = du * np.array([y, -x, -c * s])  # r x (du e3) - c s du e3
+    want = np.linalg.solve(params.J, M) * t  # from rest: the gyroscopic term is O(t^2)
+    assert np.all(np.sign(Om) == np.sign(want)), (Om, want)
+    np.testing.assert_allclose(Om, want, rtol=1e-3)  # measured 7e-5
+    # Through allocate: a commanded wrench gives that body acceleration too.
+    sim.reset()
+    sim.step_wrench(params.hover_thrust, M, int(round(t / sim.dt)))
+    np.testing.assert_allclose(sim.state.Omega, want, rtol=1e-3)

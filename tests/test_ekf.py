@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 from scipy.stats import chi2
 
 from slungenv.dynamics import accelerations, rk4_step
@@ -594,3 +595,169 @@ def test_mujoco_flight_rendered_images() -> None:
     rms_x, rms_v, est = _mujoco_flight(0, "image", 1.5)
     assert rms_x < 0.008 and rms_v < 0.1
     assert est.stats.accepted >= 40
+
+
+# ------------------------------------------------- the filter's own propagation (issue 15)
+# PayloadEKF._propagate re-derives the process model, its Jacobian and the retraction on floats,
+# so these tests go through predict() and compare with references written here from MODEL.md.
+_MQL = P.m_Q * P.cable_length
+_TINY_Q = EkfNoise(accel_psd=1e-12)  # Q ~ 1e-15: P_1 = M P_0 M^T to far below the tolerances
+
+
+def _swing_state(ang: float, az: float, speed: float, phi: float) -> np.ndarray:
+    """[p, p_dot] with p at ``ang`` from the vertical, |p_dot| = speed at angle phi in T_p S^2."""
+    p = np.array([math.sin(ang) * math.cos(az), math.sin(ang) * math.sin(az), -math.cos(ang)])
+    b1 = np.cross(p, [0.0, 0.0, 1.0])
+    b1 /= np.linalg.norm(b1)
+    b2 = np.cross(p, b1)
+    return np.concatenate([p, speed * (math.cos(phi) * b1 + math.sin(phi) * b2)])
+
+
+# (state, thrust / hover, R_0, body rate): swinging 17-57 deg at 2-4 rad/s, tilted thrust.
+_JAC_CASES = [
+    (_swing_state(0.7, 0.3, 3.0, 0.4), 1.3, rot_x(0.3) @ rot_y(-0.2), np.array([0.3, -0.2, 0.5])),
+    (_swing_state(1.0, 2.0, 4.0, 2.0), 0.8, rot_y(0.25), np.array([-0.5, 0.4, 0.1])),
+    (_swing_state(0.3, -1.0, 2.0, -1.0), 1.6, rot_x(-0.2) @ rot_z(0.7), np.array([0.0, 0.6, -0.3])),
+]
+
+
+def _predict_once(
+    x0: np.ndarray, P0: np.ndarray, f: float, R0: np.ndarray, Om: np.ndarray, h: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Start the filter at (x0, P0), one predict() over h (one RK4 sub-step for h <= 5 ms)."""
+    ekf = PayloadEKF(P, _TINY_Q)
+    ekf.predict(0.0, 0.0, R0, Om)
+    ekf.initialize(0.0, x0[:3], x0[3:], P0)
+    ekf.predict(h, f, R0 @ expm_so3(Om * h), Om)
+    return ekf.x, ekf.P
+
+
+@pytest.mark.parametrize("case", range(len(_JAC_CASES)))
+def test_propagated_covariance_matches_finite_differences_of_the_mean(case: int) -> None:
+    """P_1 of predict() against J P_0 J^T, J the central difference of the propagated mean
+    along the tangent basis (x0 + eps b, retracted: the filter's own parametrisation).
+
+    Error budget: central differences at eps = 1e-5 are exact to ~1e-10 (truncation
+    eps^2 / 6 * |third derivative| ~ 1e-11, rounding 1e-16 / eps ~ 1e-11). The filter's
+    Phi = exp(A(x0) h) freezes A at the step start: an O(h^2 |dA/dt|) difference, <= 1.6e-5
+    at h = 0.5 ms here (measured), growing 4x when h doubles. A wrong Jacobian entry leaves an
+    O(h) error instead (>= 3e-4 at 0.5 ms for the issue's mutants), growing only 2x.
+    """
+    x0, thrust, R0, Om = _JAC_CASES[case]
+    f = thrust * P.hover_thrust
+    B = tangent_basis(x0)
+    C = np.random.default_rng(case).normal(size=(4, 4))  # a dense P0 too: pins J up to sign
+    eps = 1e-5
+    err = {}
+    for h in (5e-4, 1e-3):
+        J = np.column_stack(
+            [
+                (
+                    _predict_once(retract(x0 + eps * b), np.zeros((6, 6)), f, R0, Om, h)[0]
+                    - _predict_once(retract(x0 - eps * b), np.zeros((6, 6)), f, R0, Om, h)[0]
+                )
+                / (2 * eps)
+                for b in B.T
+            ]
+        )
+        assert np.abs(J - B).max() > 10 * h  # a real step: J is not the identity
+        e = 0.0
+        for S in (np.eye(4), C @ C.T / 4):
+            P1 = _predict_once(x0, B @ S @ B.T, f, R0, Om, h)[1]
+            e = max(e, np.abs(P1 - J @ S @ J.T).max() / max(1.0, np.abs(S).max()))
+        err[h] = e
+    assert err[5e-4] < 5e-5, err
+    assert err[1e-3] > 3.0 * err[5e-4], err  # the O(h^2) of a consistent Phi, not O(h)
+
+
+def _taut_rhs(t: float, y: np.ndarray, f: float, R0: np.ndarray, Om: np.ndarray) -> np.ndarray:
+    """MODEL.md, EKF process: p' = p_dot, p_ddot = p x (p x F) / (m_Q l) - |p_dot|^2 p,
+    F = f R(t) e3 with R(t) = R0 exp(hat(Om) t) (constant body rate)."""
+    p, v = y[:3], y[3:]
+    F = f * (R0 @ expm_so3(Om * t))[:, 2]
+    return np.concatenate([v, np.cross(p, np.cross(p, F)) / _MQL - (v @ v) * p])
+
+
+def test_predicted_mean_matches_an_independent_integration() -> None:
+    """0.2 s of predict() at 500 Hz with a varying thrust against DOP853 (rtol 1e-12) on the
+    taut-cable equations; the tolerance covers RK4 at 2 ms and the filter's chordal thrust
+    direction between samples (~(|Om| dt)^2 / 8), measured 5e-8 / 5e-7."""
+    x0 = _swing_state(0.8, 0.0, 2.6, 0.3)
+    R0, Om = rot_x(0.25) @ rot_y(-0.15), np.array([0.6, -0.8, 0.4])
+    ekf = PayloadEKF(P, _TINY_Q)
+    ekf.predict(0.0, 0.0, R0, Om)
+    ekf.initialize(0.0, x0[:3], x0[3:], np.eye(6) * 1e-4)
+    y = x0.copy()
+    for k in range(100):
+        f = P.hover_thrust * (1.2 + 0.3 * math.sin(0.1 * k))  # held over [k dt, (k+1) dt]
+        sol = solve_ivp(
+            _taut_rhs,
+            (k * DT, (k + 1) * DT),
+            y,
+            method="DOP853",
+            rtol=1e-12,
+            atol=1e-13,
+            args=(f, R0, Om),
+        )
+        y = sol.y[:, -1]
+        ekf.predict((k + 1) * DT, f, R0 @ expm_so3(Om * (k + 1) * DT), Om)
+    x = ekf.x
+    assert np.linalg.norm(y[:3] - x0[:3]) > 0.3  # it swung
+    assert abs(np.linalg.norm(y[:3]) - 1) < 1e-9 and abs(y[:3] @ y[3:]) < 1e-8  # truth on TS^2
+    assert np.abs(x[:3] - y[:3]).max() < 1e-6 and np.abs(x[3:] - y[3:]).max() < 1e-5
+
+
+def _batch_rhs(X: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """The taut-cable process model of MODEL.md on a batch of states (N, 6)."""
+    p, v = X[:, :3], X[:, 3:]
+    pxpxF = p * (p @ F)[:, None] - F * np.sum(p * p, axis=1)[:, None]
+    return np.hstack([v, pxpxF / _MQL - np.sum(v * v, axis=1)[:, None] * p])
+
+
+def _prediction_nees(seed: int, n_mc: int = 1000, T: float = 0.4) -> np.ndarray:
+    """NEES at T of predict() alone against n_mc truths drawn from its initial covariance and
+    integrated with RK4 at 0.5 ms on the model above (no measurements: the covariance is all
+    propagation, so it is the Jacobian that decides it)."""
+    rng = np.random.default_rng(seed)
+    x0 = _swing_state(rng.uniform(0.4, 0.9), rng.uniform(0, 2 * np.pi), rng.uniform(2.5, 3.5), 0)
+    x0[3:] = np.cross(x0[:3], x0[3:]) if seed % 2 else x0[3:]  # both swing directions
+    R0 = rot_x(rng.uniform(-0.3, 0.3)) @ rot_y(rng.uniform(-0.3, 0.3))
+    Om = 0.5 * rng.normal(size=3)
+    f = 1.15 * P.hover_thrust
+    B = tangent_basis(x0)
+    C = np.diag([2e-3, 2e-3, 1e-2, 1e-2])  # small: linearisation errors ~ sigma^2, negligible
+    ekf = PayloadEKF(P, _TINY_Q)
+    ekf.predict(0.0, 0.0, R0, Om)
+    ekf.initialize(0.0, x0[:3], x0[3:], B @ C @ C @ B.T)
+    X = np.array([retract(x0 + B @ C @ rng.standard_normal(4)) for _ in range(n_mc)])
+    sub = 4
+    h = DT / sub
+    for k in range(int(round(T / DT))):
+        for j in range(sub):
+            t = k * DT + j * h
+            Fa, Fm, Fb = (f * (R0 @ expm_so3(Om * (t + c * h)))[:, 2] for c in (0.0, 0.5, 1.0))
+            k1 = _batch_rhs(X, Fa)
+            k2 = _batch_rhs(X + h / 2 * k1, Fm)
+            k3 = _batch_rhs(X + h / 2 * k2, Fm)
+            X = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + _batch_rhs(X + h * k3, Fb))
+        ekf.predict((k + 1) * DT, f, R0 @ expm_so3(Om * (k + 1) * DT), Om)
+    x, Pk = ekf.x, ekf.P
+    Bk = tangent_basis(x)
+    E = (X - x) @ Bk
+    return np.einsum("ij,ji->i", E, np.linalg.solve(Bk.T @ Pk @ Bk, E.T))
+
+
+def test_prediction_nees_is_chi_square_over_seeded_monte_carlo_runs() -> None:
+    """Mean NEES (4 dof) of the predicted covariance over 6 x 1000 seeded truths inside the
+    two-sided 99.9 % chi-square band, per seed and pooled. test_accuracy_and_nees_consistency
+    does not see a Jacobian error of order |p_dot|^2 (it passes with the issue's mutants): its
+    camera updates every 33 ms keep P small whatever the prediction does."""
+    means = []
+    for seed in range(6):
+        eps = _prediction_nees(seed)
+        lo, hi = chi2.ppf([0.0005, 0.9995], 4 * eps.size) / eps.size
+        assert lo < eps.mean() < hi, (seed, eps.mean(), lo, hi)
+        means.append(eps.mean())
+    n = 6 * 1000
+    lo, hi = chi2.ppf([0.0005, 0.9995], 4 * n) / n
+    assert lo < np.mean(means) < hi, (means, lo, hi)

@@ -733,3 +733,33 @@ def test_slungenv_import_is_cheap_and_lazy() -> None:
     assert "slungenv.envs.base" not in json.loads(
         _run("import sys, json, slungenv; print(json.dumps(sorted(sys.modules)))")
     )
+
+
+def test_crash_step_reward_includes_the_crash_penalty_and_terms_follow_their_formulas() -> None:
+    """Env-level check of the reward table (slungenv.envs.reward docstring) from the truth and
+    reference in info: tracking exp(-(d / scale)^2), swing beyond the tolerance, and on the
+    crashing step the returned reward includes -w_crash."""
+    w = {"crash": 23.0, "tracking_scale": 0.5, "tracking": 1.5, "swing": 0.7}
+    env = _make(action_mode="motors", reward_weights=w)
+    env.reset(seed=0)
+    dt = env.unwrapped.control_dt
+    tol = RewardWeights().swing_tolerance
+    n_tracking = 0
+    for _ in range(300):
+        _, r, term, trunc, info = env.step(-np.ones(4))  # rotors at thrust_min: it falls
+        terms = {name: info[f"reward_{name}"] for name in REWARD_TERMS}
+        assert r == pytest.approx(math.fsum(terms.values()), rel=0, abs=1e-12)
+        if term or trunc:
+            break  # the crash step: checked below
+        d = np.linalg.norm(info["truth"]["x_L"] - info["reference"]["x_L"])
+        want = 1.5 * math.exp(-((d / 0.5) ** 2)) * dt
+        assert terms["tracking"] == pytest.approx(want, rel=1e-9)
+        n_tracking += want > 0.1 * 1.5 * dt  # the scale is exercised, not only the flat tail
+        cos = np.clip(info["truth"]["p"] @ info["reference"]["p"], -1, 1)
+        assert terms["swing"] == pytest.approx(
+            -0.7 * max(0.0, math.acos(cos) - tol) * dt, abs=1e-15
+        )
+    assert term and not trunc and info["crash_reason"]
+    assert n_tracking > 5
+    assert info["reward_crash"] == -23.0
+    assert r < -23.0 + (1.5 + RewardWeights().waypoint) * dt  # nothing else can pay for it
