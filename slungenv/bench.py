@@ -12,7 +12,10 @@ One run measures, on this machine and under its current load:
     in one process; ``vector_env_workers``: N = 256 split over ``max(2, os.cpu_count())``
     processes;
 (d) ``expert``: the expert closed loop on the EKF estimate, as a real-time factor;
-(e) ``planner``: planner solve times for 5, 10 and 20 segments (:mod:`slungenv.planning.benchmark`);
+(e) ``planner``: planner solve times for 5, 10 and 20 segments (``segments``, from
+    :mod:`slungenv.planning.benchmark`), and (``large``) one plan through 1000 waypoints (200 with
+    ``--quick``) in a fresh process: wall and CPU time and peak RSS, against the target of
+    :data:`PLANNER_LARGE_TARGET`;
 (f) ``ekf``: the EKF's predict and update cost, with inputs at 100 Hz and (``at_imu_rate``) at
     the IMU rate the flight loop's estimator runs at.
 
@@ -37,17 +40,24 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
 
+from slungenv.files import atomic_write, check_out_dir
 from slungenv.params import DEFAULT_PARAMS
+from slungenv.provenance import provenance
 
 VECTOR_SIZES = (1, 8, 64, 256)
 """Numbers of worlds of the vector-env section."""
 PLANNER_SEGMENTS = (5, 10, 20)
 """Segment counts of the planner section."""
+PLANNER_LARGE = (1000, 200)
+"""Waypoints of the planner section's large plan (full run, ``--quick``)."""
+PLANNER_LARGE_TARGET = {"waypoints": 1000, "max_s": 5.0, "max_peak_rss_mb": 500.0}
+"""The large plan's target (issue 14): median wall time and peak RSS of the process."""
 
 
 # ------------------------------------------------------------------------------------- timing
@@ -337,11 +347,28 @@ def expert_rtf(
 
 # ------------------------------------------------------------------------------------- (e)
 def planner_times(quick: bool, repeats: int) -> dict[str, Any]:
-    """Planner solve times per segment count, from :func:`slungenv.planning.benchmark.run`."""
+    """Planner solve times: ``segments``, per segment count, from
+    :func:`slungenv.planning.benchmark.run`; ``large``, :func:`~slungenv.planning.benchmark.large`
+    in a subprocess (its peak RSS is the planner's: the process does nothing else), with
+    ``target_met`` against :data:`PLANNER_LARGE_TARGET` (None in quick mode: fewer waypoints).
+    """
     from slungenv.planning import benchmark
 
     rows = benchmark.run(segments=PLANNER_SEGMENTS, repeats=1 if quick else repeats, seed=0)
-    return {str(int(r["segments"])): r for r in rows}
+    n = PLANNER_LARGE[1] if quick else PLANNER_LARGE[0]
+    big = benchmark.large_in_subprocess(n, repeats=1 if quick else repeats, seed=0)
+    big["plan_s"] = _stats(big["plan_s"])
+    big["plan_cpu_s"] = _stats(big["plan_cpu_s"])
+    tgt = PLANNER_LARGE_TARGET
+    big["target"] = dict(tgt)
+    big["target_met"] = (
+        None
+        if n != tgt["waypoints"] or big["peak_rss_mb"] is None
+        else bool(
+            big["plan_s"]["median"] < tgt["max_s"] and big["peak_rss_mb"] < tgt["max_peak_rss_mb"]
+        )
+    )
+    return {"segments": {str(int(r["segments"])): r for r in rows}, "large": big}
 
 
 # ------------------------------------------------------------------------------------- (f)
@@ -437,6 +464,7 @@ def run_bench(quick: bool = False, repeats: int | None = None) -> dict[str, Any]
             "cpu_count": os.cpu_count(),
             "loadavg_before": _loadavg(),
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "provenance": provenance(),
         }
     }
     sim = Simulator()
@@ -623,11 +651,21 @@ def format_table(result: dict[str, Any]) -> str:
             f"{ex['ratio_to_physics']:.3f} (CPU {ex['ratio_to_physics_cpu']:.3f})"
         )
     lines.append("\n(e) planner [ms]          osqp    refine  qp_total  plan(aggressive)")
-    for k, r in result["planner"].items():
+    for k, r in result["planner"]["segments"].items():
         lines.append(
             f"    {k:>2} segments           {r['osqp_ms']:6.2f}  {r['refine_ms']:6.2f}  "
             f"{r['qp_total_ms']:8.2f}  {r['plan_aggressive_ms']:8.1f}"
         )
+    big = result["planner"]["large"]
+    rss = "-" if big["peak_rss_mb"] is None else f"{big['peak_rss_mb']:,.0f}"
+    tgt = big["target"]
+    verdict = {None: "n/a", True: "met", False: "NOT met"}[big["target_met"]]
+    lines.append(
+        f"    {big['waypoints']} waypoints: plan {rng(big['plan_s'], '{:,.2f}')} s (CPU "
+        f"{big['plan_cpu_s']['median']:,.2f} s; QP {big['qp_s']:.2f}, time scale "
+        f"{big['time_scale_s']:.2f}), peak RSS {rss} MB; target {tgt['waypoints']} waypoints "
+        f"< {tgt['max_s']:g} s, < {tgt['max_peak_rss_mb']:g} MB: {verdict}"
+    )
     e = result["ekf"]
     lines.append(
         f"\n(f) EKF [us/call] at {e['control_hz']:g} Hz, camera {e['camera_hz']:g} Hz, "
@@ -654,14 +692,28 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def check_out_file(path: str) -> Path:
+    """``--out`` FILE.json, checked before the benchmark runs: not a folder, in a folder that
+    exists or can be made and is writable (ValueError naming it otherwise)."""
+    out = Path(path)
+    if out.is_dir():
+        raise ValueError(f"--out {str(out)!r} is an existing folder; give a file path")
+    check_out_dir(out.parent, "--out")
+    return out
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
+    out = check_out_file(args.out) if args.out else None  # fail in a second, not after minutes
     result = run_bench(quick=args.quick, repeats=args.repeats)
     print(format_table(result))
-    if args.out:
-        with open(args.out, "w", encoding="utf-8") as fh:
+    if out is not None:
+
+        def write(fh: Any) -> None:
             json.dump(result, fh, indent=2, sort_keys=False)
             fh.write("\n")
-        print(f"\nwrote {args.out}", file=sys.stderr)
+
+        atomic_write(out, write)
+        print(f"\nwrote {out}", file=sys.stderr)
     return 0
 
 
@@ -678,10 +730,13 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
 
 __all__ = [
     "BENCH_ENV_ID",
+    "PLANNER_LARGE",
+    "PLANNER_LARGE_TARGET",
     "PLANNER_SEGMENTS",
     "TARGETS",
     "VECTOR_SIZES",
     "add_cli",
+    "check_out_file",
     "ekf_costs",
     "expert_rtf",
     "format_table",

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slungenv import bench
+from slungenv import bench, provenance
 from slungenv.envs.actions import ACTION_MODES
 from slungenv.envs.base import OBS_MODES
 
@@ -39,6 +39,8 @@ def quick_result(tmp_path_factory: pytest.TempPathFactory) -> dict:
     )
     assert proc.returncode == 0, proc.stderr
     assert "(a) physics only" in proc.stdout and "targets" in proc.stdout
+    # Written atomically: through a temporary file beside it, renamed over it; none is left.
+    assert [p.name for p in out.parent.iterdir()] == ["bench.json"]
     return json.loads(Path(out).read_text())
 
 
@@ -56,6 +58,11 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
         "targets",
     }
     assert r["meta"]["quick"] is True
+    prov = r["meta"]["provenance"]
+    assert set(prov) >= {"versions", "cpu", "platform", "git", "lock_matches"}
+    assert prov["versions"] == provenance.versions()
+    assert prov["versions"]["numpy"] == np.__version__
+    assert prov["versions"]["mujoco"] == r["meta"]["mujoco"]
 
     ph = r["physics"]
     for key in ("mj_steps_per_s", "control_steps_per_s"):
@@ -101,10 +108,19 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
         ex["real_time_factor"]["median"] / ex["physics_real_time_factor"]
     )
 
-    assert set(r["planner"]) == {str(m) for m in bench.PLANNER_SEGMENTS}
-    for key, row in r["planner"].items():
+    assert set(r["planner"]) == {"segments", "large"}
+    assert set(r["planner"]["segments"]) == {str(m) for m in bench.PLANNER_SEGMENTS}
+    for key, row in r["planner"]["segments"].items():
         assert row["segments"] == int(key)
         assert row["qp_total_ms"] > 0 and row["plan_aggressive_ms"] > 0
+    big = r["planner"]["large"]
+    assert big["waypoints"] == bench.PLANNER_LARGE[1]  # quick: fewer than the target's 1000
+    _check_stats(big["plan_s"])
+    _check_stats(big["plan_cpu_s"])
+    assert 0 < big["qp_s"] < big["plan_s"]["max"] and 0 < big["time_scale_s"] < big["plan_s"]["max"]
+    assert big["peak_rss_mb"] >= big["rss_before_mb"] > 0
+    assert big["target"] == bench.PLANNER_LARGE_TARGET and big["target_met"] is None
+    assert big["alpha"] >= 1.0
 
     for key in ("predict_us", "update_replay_us", "update_current_us"):
         _check_stats(r["ekf"][key])
@@ -147,3 +163,25 @@ def test_benchmark_actions_command_hover(action_mode: str) -> None:
             and np.abs(rest).max()
             < 0.05 * np.abs(sc.M_max if action_mode == "wrench" else sc.rate_max).max()
         )
+
+
+def test_out_is_checked_before_the_benchmark_runs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--out FILE.json: an existing folder, or a parent that is a file, fails at once (exit 2,
+    naming the path) without running the benchmark; a missing parent folder is made."""
+    from slungenv import cli
+
+    def no_run(**kwargs: object) -> dict:
+        raise AssertionError("the benchmark ran before --out was checked")
+
+    monkeypatch.setattr(bench, "run_bench", no_run)
+    (tmp_path / "afile").write_text("x")
+    for bad, what in ((tmp_path, "existing folder"), (tmp_path / "afile" / "b.json", "afile")):
+        assert cli.main(["bench", "--quick", "--out", str(bad)]) == 2
+        err = capsys.readouterr().err
+        assert what in err and str(bad if what != "afile" else tmp_path / "afile") in err
+    with pytest.raises(ValueError, match="existing folder"):
+        bench.check_out_file(str(tmp_path))
+    new = tmp_path / "new" / "deeper" / "b.json"
+    assert bench.check_out_file(str(new)) == new and new.parent.is_dir()

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from slungenv.dynamics import rk4_step
 from slungenv.params import DEFAULT_PARAMS
@@ -393,6 +394,10 @@ def test_json_round_trip(tmp_path) -> None:
         ({"waypoints": LOOP, "aggressiveness": 1.5}, "aggressiveness"),
         ({"waypoints": LOOP, "aggressiveness": 0.5, "total_time": 3.0}, "not both"),
         ({"waypoints": LOOP, "total_time": -1.0}, "total_time"),
+        ({"waypoints": LOOP, "durations": [1, 1e-7, 1, 1]}, r"durations\[1\] = 1e-07 s is outside"),
+        ({"waypoints": LOOP, "durations": [1, 1, 1, 2e6]}, r"durations\[3\] = 2000000.0 s"),
+        ({"waypoints": LOOP, "total_time": 1e-7}, "total_time = 1e-07 s is outside"),
+        ({"waypoints": LOOP, "nominal_speed": 1e-9}, "nominal_speed"),
         ({"waypoints": LOOP, "velocity_constraints": {0: [1, 0, 0]}}, "not interior"),
         ({"waypoints": LOOP, "velocity_constraints": {2: [1, 0]}}, "3 finite numbers"),
         ({"waypoints": LOOP, "corridor": -0.1}, "corridor"),
@@ -415,6 +420,105 @@ def test_bad_eval_input() -> None:
         PayloadTrajectory([1.0, 0.0], np.zeros((2, 12, 3)))
     with pytest.raises(ValueError, match="coeffs"):
         PayloadTrajectory([1.0], np.zeros((1, 11, 3)))
+
+
+# --- Tiny durations, stderr, large plans -------------------------------------------------------------
+SMOOTHSTEP = np.array([0, 0, 0, 0, 0, 0, 462, -1980, 3465, -3080, 1386, -252], dtype=float)
+"""The only order-11 polynomial from 0 to 1 with derivatives 1-5 zero at both ends."""
+
+
+@pytest.mark.parametrize("kwargs", [{"durations": [1e-5]}, {"total_time": 1e-6}, {}])
+def test_tiny_durations_plan_the_closed_form(kwargs: dict) -> None:
+    """1e-5 s made OSQP fail (bounds past its infinity); in a normalised time unit the QP is
+    the same at any time scale: the rest-to-rest segment is the closed-form smoothstep."""
+    tr = plan_trajectory([[0, 0, 1], [1, 0, 1]], **kwargs)
+    np.testing.assert_allclose(tr.coeffs[0, :, 0], SMOOTHSTEP, rtol=0, atol=1e-9 * 3465)
+    np.testing.assert_allclose(tr.coeffs[0, 1:, 1:], 0.0, atol=1e-9)
+    assert tr.alpha > 1 and tr.info["qp"]["residual"]["equality"] < 1e-12
+    unscaled = plan_trajectory([[0, 0, 1], [1, 0, 1]], time_scaling=False, **kwargs)
+    np.testing.assert_allclose(unscaled.coeffs[0, :, 0], SMOOTHSTEP, atol=1e-9 * 3465)
+
+
+def test_osqp_writes_nothing_to_stderr(capfd: pytest.CaptureFixture[str]) -> None:
+    """OSQP's C library prints its errors on fd 2; normal use (and tiny durations) prints none."""
+    plan_trajectory(LOOP)
+    plan_trajectory(LOOP, box=([-0.1, -0.1, 0.9], [2.1, 2.1, 1.52]), time_scaling=False)
+    plan_trajectory([[0, 0, 1], [1, 0, 1]], [1e-5])
+    plan_trajectory(LOOP, np.full(4, 1e6), time_scaling=False)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
+def _walk(n: int) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    return np.cumsum(rng.uniform(-1, 1, (n, 3)) * [1.0, 1.0, 0.3], axis=0) + [0, 0, 2]
+
+
+def test_large_plan_is_sparse_and_linear_in_the_waypoints() -> None:
+    """The QP's matrices are sparse with the closed-form nnz of its banded structure (linear in
+    N, no N^2 block), and the 300-waypoint plan meets the optimality conditions."""
+    from slungenv.planning import qp
+    from slungenv.planning.planner import build_constraints
+
+    ns = 16
+    nnz = {}
+    for n in (30, 300):
+        W = _walk(n)
+        box = (W.min(axis=0) - 1.0, W.max(axis=0) + 1.0)
+        cons = build_constraints(W, box=box, samples=ns)
+        m = n - 1
+        # Unequal neighbours: with equal ones half the shared entries cancel to exact zeros.
+        data = qp._assemble(cons, 1.0 + 0.5 * np.sin(np.arange(m)))
+        P, A = data["P"], data["A"]
+        assert sp.issparse(P) and sp.issparse(A)
+        # Per axis, m 12x12 blocks overlapping in m-1 6x6 ones (no zero entry in a block).
+        assert P.nnz == 3 * (144 * m - 36 * (m - 1))
+        n_eq = 3 * (n + 2 * 5)  # waypoints, hover ends (derivatives 1-5)
+        assert data["n_eq"] == n_eq
+        assert A.shape[0] == n_eq + 3 * ns * m
+        assert A.nnz == n_eq + 3 * ns * m * 12
+        nnz[n] = (P.nnz + A.nnz) / n
+        for v in data.values():  # nothing of size N^2 on the side
+            assert not isinstance(v, np.ndarray) or v.size < 100 * n
+    assert nnz[300] == pytest.approx(nnz[30], rel=0.05)
+
+    W = _walk(300)
+    tr = plan_trajectory(W, np.ones(299), time_scaling=False)
+    np.testing.assert_allclose(tr.eval(tr.breaks), W, rtol=0, atol=1e-9 * np.abs(W).max())
+    for k in range(1, 11):  # 1-5 by construction, 6-10 by optimality (Euler-Lagrange)
+        assert _jumps(tr, k).max() <= 1e-6 * _peak(tr, k), f"derivative {k} jumps"
+
+
+def test_chain_solver_matches_dense_kkt() -> None:
+    """The banded constrained least squares against numpy's dense KKT solve, multipliers too."""
+    from slungenv.planning.qp import _chain_lse
+
+    rng = np.random.default_rng(2)
+    n = [2, 5, 0, 4, 6, 3]
+    m = len(n) - 1
+    A = [rng.normal(size=(7, n[j] + n[j + 1])) * 10.0 ** rng.uniform(-3, 3) for j in range(m)]
+    b = [rng.normal(size=7) for _ in range(m)]
+    k = [1, 3, 0, 2, 2]
+    C = [rng.normal(size=(k[j], n[j] + n[j + 1])) for j in range(m)]
+    d = [rng.normal(size=k[j]) for j in range(m)]
+    off = np.concatenate([[0], np.cumsum(n)])
+    N = off[-1]
+    Ad = np.zeros((0, N))
+    Cd = np.zeros((0, N))
+    for j in range(m):
+        for rows, dense in ((A[j], "A"), (C[j], "C")):
+            full = np.zeros((rows.shape[0], N))
+            full[:, off[j] : off[j + 2]] = rows
+            if dense == "A":
+                Ad = np.vstack([Ad, full])
+            else:
+                Cd = np.vstack([Cd, full])
+    bd, dd = np.concatenate(b), np.concatenate(d)
+    K = np.block([[Ad.T @ Ad, Cd.T], [Cd, np.zeros((Cd.shape[0],) * 2)]])
+    sol = np.linalg.solve(K, np.concatenate([Ad.T @ bd, dd]))
+    x, nu = _chain_lse(n, A, b, C, d)
+    np.testing.assert_allclose(np.concatenate(x), sol[:N], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(np.concatenate(nu), sol[N:], rtol=1e-7, atol=1e-9)
 
 
 # --- Round trip through the physics -------------------------------------------------------------------

@@ -8,12 +8,18 @@ allocation matrix, in natural units.
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
 
 from slungenv.params import DEFAULT_PARAMS
-from slungenv.planning import FeasibilityLimits, check_feasibility, plan_trajectory
+from slungenv.planning import (
+    FeasibilityLimits,
+    check_feasibility,
+    find_time_scale,
+    plan_trajectory,
+)
 from slungenv.planning.trajectory import PayloadTrajectory
 
 P = DEFAULT_PARAMS
@@ -213,3 +219,48 @@ def test_allocation_with_closely_spaced_waypoints_stays_well_posed() -> None:
     assert np.all(traj.durations > 0)
     np.testing.assert_allclose(traj.eval(traj.breaks), np.asarray(W), atol=1e-9)
     assert check_feasibility(traj, DEFAULT_PARAMS).feasible
+
+
+# --- Millisecond durations and the search's cap ------------------------------------------------------
+STEP = [[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]]
+
+
+def test_millisecond_durations_all_scale_to_the_same_plan() -> None:
+    """2, 3 and 5 ms (and 1e-5 s): the plan is scale invariant, so each is re-timed to the same
+    shortest feasible duration, within the bisection's tolerance (2e-3). Before, 2 and 3 ms
+    failed with a "violated" limit of positive slack."""
+    durs = []
+    for T0 in (2e-3, 3e-3, 5e-3, 1e-5):
+        tr = plan_trajectory(STEP, [T0])
+        assert tr.alpha > 100
+        v = violations(tr, FeasibilityLimits())
+        assert min(v.values()) >= -TOL, (T0, v)
+        assert min(violations(tr.time_scaled(0.99), FeasibilityLimits()).values()) < 0
+        durs.append(tr.duration)
+    assert max(durs) / min(durs) - 1 <= 2.1e-3, durs
+
+
+def test_time_scale_cap_reports_a_violated_limit() -> None:
+    """The search stops at max_alpha and reports the limit violated there (negative slack, as
+    the dense check confirms); an alpha below the cap is found (2 ms needs ~794 < 1000)."""
+    base = plan_trajectory(STEP, [2e-3], time_scaling=False)
+
+    def make(alpha: float) -> tuple[PayloadTrajectory, float]:
+        return base, alpha
+
+    res = find_time_scale(make, P, FeasibilityLimits(), 0.0, max_alpha=1000.0)
+    assert 700 < res.alpha < 1000 and res.report.feasible
+    with pytest.raises(ValueError, match="no time scale up to 700") as exc:
+        find_time_scale(make, P, FeasibilityLimits(), 0.0, max_alpha=700.0)
+    m = re.search(r"'(\w+)' is still violated \(slack (\S+);", str(exc.value))
+    assert m, str(exc.value)
+    name, slack = m.group(1), float(m.group(2))
+    assert slack < 0
+    assert violations(base.time_scaled(700.0), FeasibilityLimits())[name] < 0
+
+
+def test_unreachable_fixed_acceleration_names_a_negative_slack() -> None:
+    """A fixed 3 g climb at a waypoint violates the thrust limit at every time scale."""
+    with pytest.raises(ValueError, match=r"is still violated \(slack -") as exc:
+        plan_trajectory(LOOP, acceleration_constraints={2: [0.0, 0.0, 30.0]})
+    assert "up to 1e+09" in str(exc.value)

@@ -20,6 +20,16 @@ import numpy as np
 _FACT = np.array([math.factorial(k) for k in range(32)], dtype=float)
 
 
+def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``sum(x * y, axis=-1, keepdims=True)``; for 3-vectors summed by hand, in the same order
+    (bitwise equal) and 3x faster than a reduction over a length-3 axis (the planner's
+    feasibility check spends most of its time here)."""
+    p = x * y
+    if p.shape[-1] == 3:
+        return (p[..., 0] + p[..., 1] + p[..., 2])[..., None]
+    return np.sum(p, axis=-1, keepdims=True)
+
+
 class Jet:
     """Truncated Taylor polynomial ``sum_k c[k] s^k`` (``s`` = time offset) of a batch of vectors."""
 
@@ -101,7 +111,7 @@ class Jet:
                 if op == "mul":
                     term = x * y
                 elif op == "dot":
-                    term = np.sum(x * y, axis=-1, keepdims=True)
+                    term = _dot(x, y)
                 else:
                     term = np.cross(x, y)
                 acc = term if acc is None else acc + term
@@ -114,7 +124,7 @@ class Jet:
             if op == "mul":
                 return Jet(a * b)
             if op == "dot":
-                return Jet(np.sum(a * b, axis=-1, keepdims=True))
+                return Jet(_dot(a, b))
             return Jet(np.cross(a, np.broadcast_to(b, a.shape)))
         return Jet(self._cauchy(a, b, op))
 

@@ -20,6 +20,13 @@ from slungenv.planning.trajectory import PayloadTrajectory
 
 ArrayLike = Any
 
+DURATION_RANGE = (1e-6, 1e6)
+"""Accepted segment durations and total_time [s]. The QP is solved in a normalised time unit,
+so it is equally well scaled anywhere in this range (before that, 1e-5 s gave OSQP bounds of
+3e32, past its 1e30 infinity); with the time-scale search reaching alpha in [1e-9, 1e9]
+(:data:`~slungenv.planning.timescale.MAX_ALPHA`) any plan in it can be re-timed to flyable
+durations, and every intermediate (cost ~T^-11 <= 1e66) stays far from float limits."""
+
 
 def _waypoints(waypoints: ArrayLike) -> np.ndarray:
     try:
@@ -36,6 +43,12 @@ def _waypoints(waypoints: ArrayLike) -> np.ndarray:
             f"waypoints must be finite: waypoint {int(bad[0, 0])} is {w[bad[0, 0]].tolist()}"
         )
     return w
+
+
+def _in_duration_range(name: str, x: float) -> None:
+    lo, hi = DURATION_RANGE
+    if not lo <= x <= hi:
+        raise ValueError(f"{name} = {x!r} s is outside the accepted range [{lo:g}, {hi:g}] s")
 
 
 def _positive_scalar(name: str, v: Any) -> float:
@@ -192,8 +205,8 @@ def plan_trajectory(
 
     Args:
         waypoints: (N, 3) payload positions, N >= 2 [m].
-        durations: N-1 segment durations [s]; None: distance / ``nominal_speed`` (see
-            :func:`nominal_durations`).
+        durations: N-1 segment durations [s], each in :data:`DURATION_RANGE`; None:
+            distance / ``nominal_speed`` (see :func:`nominal_durations`).
         params: the vehicle (limits are checked through its flatness map).
         nominal_speed: speed for the default durations [m/s].
         limits: :class:`FeasibilityLimits` (default limits if None).
@@ -203,7 +216,8 @@ def plan_trajectory(
             total time) and fly in ``T_min / aggressiveness``, where T_min is the shortest
             total time that keeps the limits (1 = at the limits; scaling may then speed up).
         total_time: re-allocate the durations to this total [s] (minimum cost), then scale only
-            if the limits need it. Exclusive with ``aggressiveness``.
+            if the limits need it (in :data:`DURATION_RANGE`). Exclusive with
+            ``aggressiveness``.
         velocity_constraints, acceleration_constraints: {interior waypoint index: (3,) value}
             fixing the payload velocity / acceleration there (NaN components are free).
         box: (lower (3,), upper (3,)) bounds on x_L at ``constraint_samples`` points per
@@ -249,9 +263,12 @@ def plan_trajectory(
             raise ValueError("aggressiveness needs time_scaling=True (it is defined by the limits)")
     if total_time is not None:
         total_time = _positive_scalar("total_time", total_time)
+        _in_duration_range("total_time", total_time)
 
     if durations is None:
         T = nominal_durations(w, _positive_scalar("nominal_speed", nominal_speed), params)
+        if T.max() > DURATION_RANGE[1]:
+            _in_duration_range(f"distance / nominal_speed ({nominal_speed!r} m/s)", float(T.max()))
     else:
         try:
             T = np.array(durations, dtype=float).reshape(-1)
@@ -264,6 +281,9 @@ def plan_trajectory(
             raise ValueError(
                 f"durations must be positive and finite: durations[{int(bad[0])}] = {float(T[bad[0]])!r}"
             )
+        out = np.flatnonzero((T < DURATION_RANGE[0]) | (T > DURATION_RANGE[1]))
+        if out.size:
+            _in_duration_range(f"durations[{int(out[0])}]", float(T[out[0]]))
 
     vel = _derivative_constraints("velocity_constraints", velocity_constraints, m + 1)
     acc = _derivative_constraints("acceleration_constraints", acceleration_constraints, m + 1)
@@ -339,4 +359,4 @@ def plan_trajectory(
     )
 
 
-__all__ = ["build_constraints", "nominal_durations", "plan_trajectory"]
+__all__ = ["DURATION_RANGE", "build_constraints", "nominal_durations", "plan_trajectory"]

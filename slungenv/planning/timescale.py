@@ -31,6 +31,11 @@ from slungenv.planning import qp
 from slungenv.planning.flatness import flat_outputs
 from slungenv.planning.trajectory import PayloadTrajectory
 
+MAX_ALPHA = 1e9
+"""Largest time scale searched (and 1 / MAX_ALPHA the smallest). Scale-invariant plans are
+re-timed, not re-solved, so the reach costs only ~30 checks; with durations of at least
+1e-6 s (the planner's range) it reaches ~1000 s, and from 1e6 s down to ~1 ms."""
+
 CONSTRAINTS = ("taut", "tension", "thrust_max", "thrust_min", "tilt", "cable_angle", "rotor")
 """Names of the limits, as reported in ``binding_constraint``."""
 
@@ -202,8 +207,12 @@ class _Checker:
             fo = flat_outputs(p, d, self.yaw)
         except ValueError:
             # Singular map (free fall or zero thrust): infeasible by the tautness limits above.
+            # Every active limit gets a value, so all reports have the same keys.
             bad = np.minimum(out["taut"], -1.0)
-            for name in ("thrust_max", "thrust_min", "tilt"):
+            names = ["thrust_max", "thrust_min", "tilt"]
+            names += ["cable_angle"] * (lim.cable_angle_max is not None)
+            names += ["rotor"] * (lim.rotor_margin is not None)
+            for name in names:
                 out[name] = bad
             return out
         f_hi = lim.thrust_max_ratio * p.f_max
@@ -299,10 +308,14 @@ def find_time_scale(
     *,
     allow_speedup: bool = False,
     rtol: float = 2e-3,
-    max_alpha: float = 1e3,
-    min_alpha: float = 1e-3,
+    max_alpha: float = MAX_ALPHA,
+    min_alpha: float = 1.0 / MAX_ALPHA,
 ) -> ScaleResult:
     """Smallest alpha (to ``rtol``, by bisection on log alpha) for which every limit holds.
+
+    The bracket is found by doubling (halving) alpha, capped at ``max_alpha`` (``min_alpha``);
+    the ValueError when even ``max_alpha`` violates a limit reports that limit's (negative)
+    slack there.
 
     ``make(alpha)`` returns (trajectory, extra scale s): the limits are checked on ``traj``'s
     derivatives divided by ``s^k``. For problems that are invariant under time scaling, make
@@ -329,23 +342,25 @@ def find_time_scale(
     if r1.feasible and not allow_speedup:
         return ScaleResult(1.0, None, r1, len(cache))
     if r1.feasible:
-        hi, lo = 1.0, 0.5
+        hi, lo = 1.0, max(0.5, min_alpha)
         while rep(lo).feasible:
-            hi, lo = lo, lo / 2
-            if lo < min_alpha:
-                raise ValueError(
-                    f"time scale below {min_alpha} still feasible: the plan does not move"
-                )
+            if lo <= min_alpha:
+                raise ValueError(f"time scale {min_alpha:g} still feasible: the plan does not move")
+            hi, lo = lo, max(lo / 2, min_alpha)
     else:
-        lo, hi = 1.0, 2.0
+        # Capped at max_alpha and reporting the report *at* the cap: doubling past the cap and
+        # reporting there named a limit that was in fact kept (positive slack).
+        lo, hi = 1.0, min(2.0, max_alpha)
         while not rep(hi).feasible:
-            lo, hi = hi, hi * 2
-            if hi > max_alpha:
-                worst = rep(hi).worst_constraint
+            if hi >= max_alpha:
+                r = rep(hi)
+                worst = r.worst_constraint
                 raise ValueError(
-                    f"no time scale up to {max_alpha} meets the limits; '{worst}' "
-                    f"stays violated (slack {rep(hi).slack[worst]:.3g})"
+                    f"no time scale up to {max_alpha:g} meets the limits: at alpha = "
+                    f"{hi:g}, '{worst}' is still violated (slack {r.slack[worst]:.3g}; "
+                    "negative = violated)"
                 )
+            lo, hi = hi, min(hi * 2, max_alpha)
     while hi / lo > 1.0 + rtol:
         mid = math.sqrt(lo * hi)
         if rep(mid).feasible:
@@ -409,6 +424,7 @@ def allocate_durations(
 
 __all__ = [
     "CONSTRAINTS",
+    "MAX_ALPHA",
     "FeasibilityLimits",
     "FeasibilityReport",
     "ScaleResult",
