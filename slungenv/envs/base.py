@@ -201,7 +201,9 @@ class _Reference:
         self.v = np.ascontiguousarray(self.flat.v_L)
         self.a = np.ascontiguousarray(self.flat.a_L)
         self.p = np.ascontiguousarray(self.flat.p)
-        self.cable_angle = np.arccos(np.clip(-self.p[:, 2], -1.0, 1.0))
+        # libm's acos, as fly() takes it per tick: numpy's SIMD arccos can differ by an ulp.
+        c = np.clip(-self.p[:, 2], -1.0, 1.0).tolist()
+        self.cable_angle = np.array([math.acos(v) for v in c])
         self.ahead_index = np.arange(1, ahead + 1) * ahead_stride
         self.yaw = task.yaw
         for arr in (self.t, self.x, self.v, self.a, self.p, self.cable_angle, self.ahead_index):
