@@ -204,31 +204,94 @@ def test_evaluate_cli_on_a_committed_checkpoint_writes_the_files(tmp_path):
         assert (tmp_path / name).stat().st_size > 0, name
 
 
+def _reproducibility_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("reproducibility", REPRO_SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+REPRO_SCRIPT = SUITE.parent / "reproducibility.py"
+REPRO_JSON = SUITE.parent / "reproducibility.json"
+
+
 def test_readme_table_command_on_a_short_episode_count(tmp_path):
+    import subprocess
+    import sys
+
     import yaml
 
+    # The same command in a second process at the same time: same seed, same bytes.
+    twin = subprocess.Popen(
+        [sys.executable, "-c", REPRO_CHILD, str(SUITE), str(tmp_path / "twin"), "1"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     suite = yaml.safe_load(SUITE.read_text())
-    full = run_suite(SUITE, tmp_path, episodes=1, progress=False)
-    table = (tmp_path / "table.md").read_text()
+    full = run_suite(SUITE, tmp_path / "run", episodes=1, progress=False)
+    table = (tmp_path / "run" / "table.md").read_text()
     for task, t in suite["tasks"].items():
         assert set(full["tasks"][task]["summary"]) == set(t["policies"])
         for label in t["policies"]:
             assert f"| {task} | {label} |" in table
     assert "python -m slungenv evaluate --suite" in table
-    assert (tmp_path / "results.csv").is_file() and (tmp_path / "comparison.png").is_file()
+    assert (tmp_path / "run" / "comparison.png").is_file()
+    _, err = twin.communicate(timeout=600)
+    assert twin.returncode == 0, err
+    csv_bytes = (tmp_path / "run" / "results.csv").read_bytes()
+    assert csv_bytes == (tmp_path / "twin" / "results.csv").read_bytes()
 
-    # Seeded reproduction of the published table: every policy's first episode (seed 1000)
-    # scores exactly as in the committed docs/results/results.csv.
-    def first_episodes(path: Path) -> dict[tuple[str, str], dict[str, str]]:
-        with open(path, newline="") as fh:
-            return {(r["task"], r["policy"]): r for r in csv.DictReader(fh) if r["episode"] == "0"}
-
-    published = first_episodes(SUITE.parent / "results.csv")
-    rerun = first_episodes(tmp_path / "results.csv")
+    # Seeded reproduction of the published table (every policy's first episode, seed 1000)
+    # within the tolerances measured across CPU kernels (docs/results/reproducibility.py).
+    repro = _reproducibility_module()
+    measured = json.loads(REPRO_JSON.read_text())["by_policy"]
+    published = repro.read_rows(SUITE.parent / "results.csv", 1)
+    rerun = repro.read_rows(tmp_path / "run" / "results.csv", 1)
     assert set(rerun) == set(published)
     for key, row in rerun.items():
-        for col in ("seed", "success", "crashed", "return", "payload_rmse_m", "completion_time_s"):
-            assert row[col] == published[key][col], (key, col)
+        ref = published[key]
+        for col in repro.EXACT:
+            assert row[col] == ref[col], (key, col)
+        for col in ("return", "payload_rmse_m", "completion_time_s"):
+            rel = repro.rtol(measured, "/".join(key[:2]), col)
+            assert repro.within(row[col], ref[col], col, rel), (key, col, row[col], ref[col], rel)
+
+
+REPRO_CHILD = """
+import sys
+from slungenv.evaluate import run_suite
+run_suite(sys.argv[1], sys.argv[2], episodes=int(sys.argv[3]), progress=False)
+"""
+
+
+def test_table_tolerances_come_from_the_committed_measurement():
+    """The measurement covers every policy of the suite, and each tolerance has its margin over
+    every deviation measured, including the one reported from another machine."""
+    import yaml
+
+    repro = _reproducibility_module()
+    doc = json.loads(REPRO_JSON.read_text())
+    suite = yaml.safe_load(SUITE.read_text())
+    rows = {f"{task}/{label}" for task, t in suite["tasks"].items() for label in t["policies"]}
+    assert set(doc["by_policy"]) == rows
+    assert doc["episodes_per_policy"] >= 3 and len(doc["settings"]) >= 4
+    assert doc["discrete_changes"] == []  # else a discrete column could not stay exact
+    for row, m in doc["by_policy"].items():
+        for col in ("return", "payload_rmse_m"):
+            assert repro.rtol(doc["by_policy"], row, col) >= repro.MARGIN * m.get(col, 0.0)
+    for r in doc["reported_elsewhere"]:
+        dev = abs(r["rerun"] - r["published"]) / abs(r["published"])
+        assert repro.rtol(doc["by_policy"], r["row"].rsplit("/", 1)[0], r["column"]) >= 5 * dev
+    assert repro.within("1.00009", "1", "return", 1e-4)
+    assert not repro.within("1.00011", "1", "return", 1e-4)
+    assert repro.within("", "", "payload_rmse_m", 1e-4)
+    assert not repro.within("", "0.1", "payload_rmse_m", 1e-4)
+    assert repro.within("2.02", "2", "completion_time_s", 0.0)
+    assert not repro.within("2.04", "2", "completion_time_s", 0.0)
 
 
 def test_oracle_expert_spec_runs_on_the_same_mismatched_episodes(tmp_path):
