@@ -8,6 +8,13 @@ array must match to ``rtol=1e-9, atol=1e-9 * max|recorded|`` with the recorded d
 observations: plus one float32 ulp, see :func:`assert_close`; bools, ints, strings, lengths,
 terminated/truncated and crash reasons exactly; metrics per value with the same tolerance).
 
+The 1e-9 holds on the machine that recorded the fixtures (the one a rewrite is checked on): on
+another CPU, or with other float kernels, the closed loop amplifies last-bit differences
+(:func:`machine_difference`). There every fixture is compared to ``CROSS_MACHINE_MARGIN`` times
+the spread measured under emulated kernels (``tests/fixtures/cpu_spread.py``, its result
+``trajectories/cpu_spread.json``; at least ``CROSS_MACHINE_FLOOR``), a check for gross changes,
+not for equivalence.
+
 Image fixtures depend on the OpenGL renderer: the pixel-dependent parts
 (:func:`record.pixel_free`) are compared only where :func:`record.renderer_fingerprint` matches
 the recording's (GL strings, MuJoCo version, the hash of a fixed scene); elsewhere the rest is
@@ -33,7 +40,19 @@ import pytest  # noqa: E402
 HERE = Path(__file__).resolve().parent
 RECORD_PY = HERE / "fixtures" / "record.py"
 FIXTURE_DIR = HERE / "fixtures" / "trajectories"
-RTOL = 1e-9
+RTOL_SAME_MACHINE = 1e-9
+CROSS_MACHINE_MARGIN = 10.0
+# Smallest tolerance on another machine: a fixture that did not move under the emulated kernels
+# may still move under a real CPU's (libm, MuJoCo's own vector code); the planned flights moved
+# by up to 4.6e-6 under them.
+CROSS_MACHINE_FLOOR = 1e-6
+# Variables that select other float kernels on the same CPU (docs/results/reproducibility.py).
+KERNEL_VARIABLES = (
+    "NPY_DISABLE_CPU_FEATURES",
+    "OPENBLAS_CORETYPE",
+    "MKL_CBWR",
+    "ATEN_CPU_CAPABILITY",
+)
 
 
 def _load_record() -> Any:
@@ -47,14 +66,44 @@ def _load_record() -> Any:
 record = _load_record()
 MANIFEST = json.loads((FIXTURE_DIR / "manifest.json").read_text())
 FIXTURES = MANIFEST["fixtures"]
+SPREAD = json.loads((FIXTURE_DIR / "cpu_spread.json").read_text())
+
+
+@functools.cache
+def machine_difference() -> str | None:
+    """None where the float kernels are the recording's (same CPU model and vector extensions,
+    platform with its libm, python/numpy/scipy/mujoco/osqp, no kernel-selecting variable set),
+    else what differs."""
+    from slungenv.provenance import provenance
+
+    now, then = provenance(), MANIFEST["provenance"]
+    diff = [
+        f"{k}: {now[k]!r} (recorded {then.get(k)!r})"
+        for k in ("cpu", "cpu_features", "platform")
+        if now[k] != then.get(k)
+    ]
+    for k in ("python", "numpy", "scipy", "mujoco", "osqp"):
+        if now["versions"][k] != then["versions"].get(k):
+            diff.append(f"{k} {now['versions'][k]} (recorded {then['versions'].get(k)})")
+    diff += [f"{k}={os.environ[k]}" for k in KERNEL_VARIABLES if k in os.environ]
+    return "; ".join(diff) or None
+
+
+def rtol_for(name: str) -> float:
+    """1e-9 on the recording machine; elsewhere CROSS_MACHINE_MARGIN x the measured spread."""
+    if machine_difference() is None:
+        return RTOL_SAME_MACHINE
+    return max(CROSS_MACHINE_FLOOR, CROSS_MACHINE_MARGIN * SPREAD["max_r"][name])
 
 
 # ---------------------------------------------------------------------------- comparison
-def assert_close(new: np.ndarray, old: np.ndarray, name: str = "") -> None:
-    """``new`` equals the recorded ``old``: same shape and dtype; floats to rtol 1e-9 and atol
-    1e-9 times the largest finite |old| (1 if that is 0), NaN where old has NaN; anything else
-    exactly. float32 arrays (the observations) get one float32 ulp on top: each is the rounding
-    of a float64 value, so a float64 change far below 1e-9 can flip it by an ulp (6e-8)."""
+def assert_close(
+    new: np.ndarray, old: np.ndarray, name: str = "", rtol: float = RTOL_SAME_MACHINE
+) -> None:
+    """``new`` equals the recorded ``old``: same shape and dtype; floats to ``rtol`` and atol
+    ``rtol`` times the largest finite |old| (1 if that is 0), NaN where old has NaN; anything
+    else exactly. float32 arrays (the observations) get one float32 ulp on top: each is the
+    rounding of a float64 value, so a float64 change far below 1e-9 can flip it by an ulp."""
     new, old = np.asarray(new), np.asarray(old)
     assert new.shape == old.shape, f"{name}: shape {new.shape} != recorded {old.shape}"
     assert new.dtype == old.dtype, f"{name}: dtype {new.dtype} != recorded {old.dtype}"
@@ -65,21 +114,21 @@ def assert_close(new: np.ndarray, old: np.ndarray, name: str = "") -> None:
     scale = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
     if old.dtype != np.float32:
         np.testing.assert_allclose(
-            new, old, rtol=RTOL, atol=RTOL * scale, equal_nan=True, err_msg=name
+            new, old, rtol=rtol, atol=rtol * scale, equal_nan=True, err_msg=name
         )
         return
     n64, o64 = new.astype(np.float64), old.astype(np.float64)
-    tol = RTOL * np.abs(o64) + RTOL * scale + np.spacing(np.abs(old)).astype(np.float64)
+    tol = rtol * np.abs(o64) + rtol * scale + np.spacing(np.abs(old)).astype(np.float64)
     bad = ~((np.abs(n64 - o64) <= tol) | (np.isnan(n64) & np.isnan(o64)))
     if bad.any():
         i = np.unravel_index(int(np.argmax(np.where(bad, np.abs(n64 - o64), -1.0))), old.shape)
         raise AssertionError(
-            f"{name}: {int(bad.sum())} of {bad.size} float32 entries differ beyond rtol 1e-9 "
+            f"{name}: {int(bad.sum())} of {bad.size} float32 entries differ beyond rtol {rtol:g} "
             f"+ 1 ulp; worst at {tuple(int(j) for j in i)}: {new[i]!r} vs recorded {old[i]!r}"
         )
 
 
-def compare_json(new: Any, old: Any, path: str = "") -> list[str]:
+def compare_json(new: Any, old: Any, path: str = "", rtol: float = RTOL_SAME_MACHINE) -> list[str]:
     """Differences between a re-run's JSON-able value and the recorded one (floats to the same
     tolerance as the arrays, with |old| as the scale; everything else exactly)."""
     if isinstance(old, dict):
@@ -89,7 +138,7 @@ def compare_json(new: Any, old: Any, path: str = "") -> list[str]:
         if set(new) != set(old):
             out.append(f"{path}: keys {sorted(set(new) ^ set(old))} differ")
         for k in sorted(set(new) & set(old)):
-            out += compare_json(new[k], old[k], f"{path}.{k}")
+            out += compare_json(new[k], old[k], f"{path}.{k}", rtol)
         return out
     if isinstance(old, list):
         if not isinstance(new, list) or len(new) != len(old):
@@ -97,12 +146,12 @@ def compare_json(new: Any, old: Any, path: str = "") -> list[str]:
         return [
             d
             for i, (a, b) in enumerate(zip(new, old, strict=True))
-            for d in compare_json(a, b, f"{path}[{i}]")
+            for d in compare_json(a, b, f"{path}[{i}]", rtol)
         ]
     if isinstance(old, float) and not isinstance(new, bool) and isinstance(new, (int, float)):
         if math.isnan(old) and math.isnan(new):
             return []
-        tol = RTOL * abs(old) + RTOL * (abs(old) or 1.0)
+        tol = rtol * abs(old) + rtol * (abs(old) or 1.0)
         return [] if abs(new - old) <= tol else [f"{path}: {new!r} != recorded {old!r}"]
     if type(new) is not type(old) or new != old:
         return [f"{path}: {new!r} != recorded {old!r}"]
@@ -140,6 +189,7 @@ def test_fixture(name: str) -> None:
     old, old_scalars = record.load_npz(FIXTURE_DIR / entry["file"])
     new, new_scalars = record.run_fixture(spec)
     why_not = renderer_difference() if spec["renders"] else None
+    rtol = rtol_for(name)
 
     def compared(key: str) -> bool:
         return why_not is None or record.pixel_free(spec, key)
@@ -152,7 +202,7 @@ def test_fixture(name: str) -> None:
         if not compared(key):
             skipped.append(key)
             continue
-        problems += compare_json(record.to_json(new_scalars[key]), old_scalars[key], key)
+        problems += compare_json(record.to_json(new_scalars[key]), old_scalars[key], key, rtol)
     if set(new) != set(old):
         problems.append(f"arrays {sorted(set(new) ^ set(old))} added or missing")
     for key in sorted(set(new) & set(old)):
@@ -166,11 +216,15 @@ def test_fixture(name: str) -> None:
         else:
             a, b = new[key], old[key]
         try:
-            assert_close(a, b, key)
+            assert_close(a, b, key, rtol)
         except AssertionError as exc:
             problems.append(" ".join(str(exc).split())[:400])
-    assert not problems, f"{name} differs from its fixture ({len(problems)}):\n" + "\n".join(
-        problems
+    where = machine_difference()
+    assert not problems, (
+        f"{name} differs from its fixture at rtol {rtol:g} "
+        + (f"(another machine: {where})" if where else "(the recording machine)")
+        + f" ({len(problems)}):\n"
+        + "\n".join(problems)
     )
     if skipped:
         pytest.skip(
@@ -215,3 +269,13 @@ def test_tolerance_is_not_vacuous() -> None:
         assert_close(x.astype(np.float64), x, "obs")  # a dtype change is a difference
     assert compare_json(1.0 + 1e-7, 1.0) and not compare_json(1.0 + 1e-12, 1.0)
     assert compare_json(True, 1) and compare_json("a", "b") and not compare_json(None, None)
+
+
+def test_cross_machine_tolerance_comes_from_the_measured_spread() -> None:
+    """Every fixture has a measured spread, no discrete value changed under any emulated
+    kernel setting, and the cross-machine tolerance stays a check (below 1e-2)."""
+    assert set(SPREAD["max_r"]) == set(FIXTURES)
+    assert len(SPREAD["settings"]) >= 4
+    assert all(not c for c in SPREAD["changed"].values()), SPREAD["changed"]
+    for name, r in SPREAD["max_r"].items():
+        assert CROSS_MACHINE_MARGIN * r < 1e-2, (name, r)
