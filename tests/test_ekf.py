@@ -18,6 +18,8 @@ from scipy.integrate import solve_ivp
 from scipy.stats import chi2
 
 from slungenv.dynamics import accelerations, rk4_step
+from slungenv.estimation import ekf as ekf_module
+from slungenv.estimation import kernels
 from slungenv.estimation.ekf import (
     EkfNoise,
     PayloadEKF,
@@ -598,8 +600,9 @@ def test_mujoco_flight_rendered_images() -> None:
 
 
 # ------------------------------------------------- the filter's own propagation (issue 15)
-# PayloadEKF._propagate re-derives the process model, its Jacobian and the retraction on floats,
-# so these tests go through predict() and compare with references written here from MODEL.md.
+# predict() runs the compiled kernel slungenv.estimation.kernels.propagate; these tests go through
+# predict() and compare with references written here from MODEL.md (numpy references of each
+# kernel at the end of the file).
 _MQL = P.m_Q * P.cable_length
 _TINY_Q = EkfNoise(accel_psd=1e-12)  # Q ~ 1e-15: P_1 = M P_0 M^T to far below the tolerances
 
@@ -761,3 +764,153 @@ def test_prediction_nees_is_chi_square_over_seeded_monte_carlo_runs() -> None:
     n = 6 * 1000
     lo, hi = chi2.ppf([0.0005, 0.9995], 4 * n) / n
     assert lo < np.mean(means) < hi, (means, lo, hi)
+
+
+# ------------------------------------------------- numpy references of the compiled kernels
+# The kernels (slungenv/estimation/kernels.py) are the only implementation in the package; these
+# are written independently from MODEL.md and the module docstring of ekf.py (cross products,
+# np.kron, numpy matmuls) and are kept here only as references.
+def _ref_rhs(x: np.ndarray, F: np.ndarray, mQl: float) -> np.ndarray:
+    p, v = x[:3], x[3:]
+    return np.concatenate([v, np.cross(p, np.cross(p, F)) / mQl - (v @ v) * p])
+
+
+def _ref_jacobian(x: np.ndarray, F: np.ndarray, mQl: float) -> np.ndarray:
+    p, v = x[:3], x[3:]
+    A = np.zeros((6, 6))
+    A[:3, 3:] = np.eye(3)
+    A[3:, :3] = ((p @ F) * np.eye(3) + np.outer(p, F) - 2 * np.outer(F, p)) / mQl - (
+        v @ v
+    ) * np.eye(3)
+    A[3:, 3:] = -2 * np.outer(p, v)
+    return A
+
+
+def _ref_retract(x: np.ndarray) -> np.ndarray:
+    p = x[:3] / np.linalg.norm(x[:3])
+    return np.concatenate([p, x[3:] - (p @ x[3:]) * p])
+
+
+def _ref_retraction_jacobian(x: np.ndarray) -> np.ndarray:
+    p, v = x[:3], x[3:]
+    T = np.eye(3) - np.outer(p, p)
+    return np.block([[T, np.zeros((3, 3))], [-np.outer(p, v), T]])
+
+
+def _ref_process_noise(h: float, qa: float, qv: float) -> np.ndarray:
+    return np.kron(
+        np.array([[qa * h**3 / 3 + qv * h, qa * h**2 / 2], [qa * h**2 / 2, qa * h]]), np.eye(3)
+    )
+
+
+def _ref_step(
+    X: np.ndarray, Pk: np.ndarray, F_at, tc: float, h: float, mQl: float, Q: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """One propagation sub-step: RK4 of the mean, P <- (Pi Phi) P (Pi Phi)^T + Pi Q Pi^T."""
+    Fs, Fm, Fe = F_at(tc), F_at(tc + h / 2), F_at(tc + h)
+    k1 = _ref_rhs(X, Fs, mQl)
+    k2 = _ref_rhs(X + h / 2 * k1, Fm, mQl)
+    k3 = _ref_rhs(X + h / 2 * k2, Fm, mQl)
+    k4 = _ref_rhs(X + h * k3, Fe, mQl)
+    Ah = _ref_jacobian(X, Fs, mQl) * h  # at the start of the step
+    Phi = np.eye(6) + Ah + Ah @ Ah / 2 + Ah @ Ah @ Ah / 6
+    X = _ref_retract(X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+    Pi = _ref_retraction_jacobian(X)
+    Pk = Pi @ Phi @ Pk @ (Pi @ Phi).T + Pi @ Q @ Pi.T
+    return X, (Pk + Pk.T) / 2
+
+
+def _ref_propagate(
+    x: np.ndarray,
+    Pk: np.ndarray,
+    Ra: np.ndarray,
+    Rb: np.ndarray,
+    ta: float,
+    tb: float,
+    f: float,
+    t0: float,
+    t1: float,
+    mQl: float,
+    max_step: float,
+    qa: float,
+    qv: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """kernels.propagate over [t0, t1] in the input interval [ta, tb]: n equal sub-steps, the
+    thrust direction interpolated linearly in time between Ra e3 and Rb e3."""
+    n = max(1, math.ceil((t1 - t0) / max_step - 1e-9))
+    h = (t1 - t0) / n
+
+    def F_at(t: float) -> np.ndarray:
+        e = Ra[:, 2] + (t - ta) / (tb - ta) * (Rb[:, 2] - Ra[:, 2])
+        return f * e / np.linalg.norm(e)
+
+    Q = _ref_process_noise(h, qa, qv)
+    for k in range(n):
+        x, Pk = _ref_step(x, Pk, F_at, t0 + k * h, h, mQl, Q)
+    return x, Pk
+
+
+def _close(a: np.ndarray, ref: np.ndarray, rel: float = 1e-12) -> bool:
+    return bool(np.abs(a - ref).max() <= rel * np.abs(ref).max())
+
+
+def test_model_functions_are_the_compiled_kernels() -> None:
+    for name in ("process_rhs", "process_jacobian", "retract", "retraction_jacobian"):
+        f = getattr(ekf_module, name)
+        assert f is getattr(kernels, name) and hasattr(f, "py_func")  # a numba dispatcher
+
+
+def test_compiled_model_parts_match_numpy_references() -> None:
+    rng = np.random.default_rng(20)
+    mQl = P.m_Q * P.l
+    for k in range(200):
+        x = _tangent_state(rng, speed=3.0) if k % 2 else rng.normal(size=6)  # on and off TS^2
+        F = rng.normal(size=3) * 8
+        assert _close(process_rhs(x, F, P.m_Q, P.l), _ref_rhs(x, F, mQl))
+        assert _close(process_jacobian(x, F, P.m_Q, P.l), _ref_jacobian(x, F, mQl))
+        assert _close(retract(x), _ref_retract(x))
+        y = _ref_retract(x)
+        assert _close(retraction_jacobian(y), _ref_retraction_jacobian(y))
+        h, qa, qv = rng.uniform(1e-4, 5e-3), rng.uniform(1e-3, 2.0), rng.uniform(0.0, 0.1)
+        assert _close(kernels.process_noise(h, qa, qv), _ref_process_noise(h, qa, qv))
+
+
+def test_compiled_propagation_matches_numpy_reference() -> None:
+    """kernels.propagate (1 to 6 sub-steps, a sub-interval of the input interval, tilted and
+    turning thrust) against _ref_propagate on random tangent states and covariances."""
+    rng = np.random.default_rng(21)
+    mQl = P.m_Q * P.l
+    for _ in range(100):
+        x = _tangent_state(rng, speed=rng.uniform(0.0, 4.0))
+        B = tangent_basis(x)
+        C = rng.normal(size=(4, 4))
+        P0 = B @ (C @ C.T) @ B.T
+        Ra, Rb = expm_so3(0.4 * rng.normal(size=3)), expm_so3(0.4 * rng.normal(size=3))
+        tb = rng.uniform(1e-3, 0.03)
+        t0 = rng.uniform(0.0, tb / 2)
+        t1 = rng.uniform(t0 + 1e-5, tb)
+        args = (Ra, Rb, 0.0, tb, rng.uniform(2, 12), t0, t1, mQl, 5e-3, 0.5, 0.01)
+        x1, P1 = kernels.propagate(x, P0, *args)
+        x_ref, P_ref = _ref_propagate(x, P0, *args)
+        assert _close(x1, x_ref) and _close(P1, P_ref)
+
+
+def test_predict_runs_the_reference_propagation() -> None:
+    """predict() over input samples (thrust b.f, attitudes of both ends, 2 sub-steps at 100 Hz)
+    equals the chained reference."""
+    rng = np.random.default_rng(22)
+    noise = EkfNoise(rate_psd=0.01)
+    ekf = PayloadEKF(P, noise)
+    R0, Om = rot_x(0.2), np.array([0.4, -0.6, 0.3])
+    ekf.predict(0.0, 0.0, R0, Om)
+    x0 = _swing_state(0.6, 1.0, 3.0, 0.5)
+    ekf.initialize(0.0, x0[:3], x0[3:], tangent_basis(x0) @ np.eye(4) @ tangent_basis(x0).T)
+    x, Pk, Ra = ekf.x, ekf.P, R0
+    consts = (P.m_Q * P.l, noise.max_step_s, noise.accel_psd, noise.rate_psd)
+    for k in range(1, 31):
+        ta, tb = 0.01 * (k - 1), 0.01 * k
+        f, Rb = P.hover_thrust * rng.uniform(0.8, 1.3), R0 @ expm_so3(Om * tb)
+        ekf.predict(tb, f, Rb, Om)
+        x, Pk = _ref_propagate(x, Pk, Ra, Rb, ta, tb, f, ta, tb, *consts)
+        Ra = Rb
+    assert _close(ekf.x, x, 1e-11) and _close(ekf.P, Pk, 1e-11)

@@ -27,7 +27,10 @@ orthonormal basis of that tangent space (:func:`tangent_basis`).
 Prediction: RK4 on the mean over each interval between input samples (sub-stepped to at most
 ``max_step_s``), the thrust direction interpolated between the attitudes at both ends; covariance
 by ``Phi P Phi^T + Q`` with ``Phi`` the 3rd-order series of ``exp(A h)``, ``A`` the analytic
-Jacobian (tested against finite differences), and ``Q`` the discretised white-acceleration noise.
+Jacobian (tested against finite differences), and ``Q`` the discretised white-acceleration noise,
+then projected by ``Pi`` at the retracted mean. The model functions and the whole propagation are
+numba kernels (:mod:`slungenv.estimation.kernels`, their one implementation; compiled on first
+use and cached in ``__pycache__``).
 
 Update: ``x_L^B`` lies on the sphere of radius ``l`` by construction (the cable constraint), so its
 radial component is no information and the update uses its two components tangent to that sphere
@@ -52,32 +55,18 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
+from slungenv.estimation import kernels
+from slungenv.estimation.kernels import (  # compiled: the one implementation of each
+    process_jacobian,
+    process_rhs,
+    retract,
+    retraction_jacobian,
+)
 from slungenv.geometry import expm_so3, hat, logm_so3
 from slungenv.params import SystemParams, finite_number
 
 
 # ------------------------------------------------------------------------------------- model
-def process_rhs(x: np.ndarray, F: np.ndarray, m_Q: float, l: float) -> np.ndarray:
-    """``d/dt [p, p_dot]`` of the taut cable for the thrust vector ``F = f R e3``."""
-    p, v = x[:3], x[3:]
-    pF = float(p @ F)
-    pp = float(p @ p)
-    a = (p * pF - F * pp) / (m_Q * l) - float(v @ v) * p  # p x (p x F) = p (p.F) - F (p.p)
-    return np.concatenate([v, a])
-
-
-def process_jacobian(x: np.ndarray, F: np.ndarray, m_Q: float, l: float) -> np.ndarray:
-    """Analytic ``d process_rhs / d x`` (6 x 6)."""
-    p, v = x[:3], x[3:]
-    A = np.zeros((6, 6))
-    A[:3, 3:] = np.eye(3)
-    A[3:, :3] = (float(p @ F) * np.eye(3) + np.outer(p, F) - 2.0 * np.outer(F, p)) / (
-        m_Q * l
-    ) - float(v @ v) * np.eye(3)
-    A[3:, 3:] = -2.0 * np.outer(p, v)
-    return A
-
-
 def measurement_model(
     x: np.ndarray, R: np.ndarray, Omega: np.ndarray, l: float, with_velocity: bool
 ) -> np.ndarray:
@@ -99,29 +88,6 @@ def measurement_jacobian(
         H[3:, :3] = -l * hat(Omega) @ R.T
         H[3:, 3:] = l * R.T
     return H
-
-
-_A_TOP0 = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0]  # rows of the process Jacobian: p' = p_dot
-_A_TOP1 = [0.0, 0.0, 0.0, 0.0, 1.0, 0.0]
-_A_TOP2 = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
-
-
-def retract(x: np.ndarray) -> np.ndarray:
-    """Closest point of ``TS^2``: normalise ``p``, remove the radial part of ``p_dot``."""
-    p = x[:3] / np.linalg.norm(x[:3])
-    v = x[3:] - float(p @ x[3:]) * p
-    return np.concatenate([p, v])
-
-
-def retraction_jacobian(x: np.ndarray) -> np.ndarray:
-    """Jacobian of :func:`retract` at a point of ``TS^2`` (a projector onto its tangent space)."""
-    p, v = x[:3], x[3:]
-    T = np.eye(3) - np.outer(p, p)
-    Pi = np.zeros((6, 6))
-    Pi[:3, :3] = T
-    Pi[3:, :3] = -np.outer(p, v)
-    Pi[3:, 3:] = T
-    return Pi
 
 
 def tangent_basis(x: np.ndarray) -> np.ndarray:
@@ -245,10 +211,6 @@ class EkfNoise:
 DEFAULT_EKF_NOISE = EkfNoise()
 
 
-_I6 = np.eye(6)
-_I6.setflags(write=False)
-
-
 # ------------------------------------------------------------------------------------- filter
 @dataclass
 class UpdateResult:
@@ -336,7 +298,6 @@ class PayloadEKF:
         """Forget every sample, measurement and the state."""
         self._nodes: list[_Node] = []
         self._meas: list[_Meas] = []
-        self._q_cache: dict[float, np.ndarray] = {}
         self._seq = 0
 
     # ------------------------------------------------------------------ properties
@@ -458,144 +419,29 @@ class PayloadEKF:
         t0 = self._nodes[0].t
         self._meas = [m for m in self._meas if m.t > t0]
 
-    def _process_noise(self, h: float) -> np.ndarray:
-        """Discretised white-acceleration (+ white-rate) noise over a step ``h`` (cached)."""
-        Q = self._q_cache.get(h)
-        if Q is None:
-            qa, qv = self.noise.accel_psd, self.noise.rate_psd
-            q = np.array([[qa * h**3 / 3 + qv * h, qa * h**2 / 2], [qa * h**2 / 2, qa * h]])
-            Q = np.kron(q, np.eye(3))
-            if len(self._q_cache) > 64:
-                self._q_cache.clear()
-            self._q_cache[h] = Q
-        return Q
-
     def _propagate(
         self, x: np.ndarray, P: np.ndarray, a: _Node, b: _Node, t0: float, t1: float
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Propagate over ``[t0, t1]`` inside the interval ``[a.t, b.t]`` (thrust ``b.f``).
-
-        The mean is integrated on Python floats (the 6-vector arithmetic of :func:`process_rhs`,
-        :func:`retract` written out: numpy's per-call overhead on 3-vectors is most of the cost);
-        the covariance uses numpy on 6 x 6 matrices.
-        """
+        """Propagate over ``[t0, t1]`` inside the interval ``[a.t, b.t]`` (thrust ``b.f``): one
+        call into the compiled :func:`~slungenv.estimation.kernels.propagate`."""
         if t1 <= t0:
             return x, P
-        mQl = self.params.m_Q * self.params.l
-        ra, rb = a.R, b.R
-        ax, ay, az = float(ra[0, 2]), float(ra[1, 2]), float(ra[2, 2])
-        dx, dy, dz = float(rb[0, 2]) - ax, float(rb[1, 2]) - ay, float(rb[2, 2]) - az
-        ta, span, f = a.t, b.t - a.t, b.f
-
-        def F_at(t: float) -> tuple[float, float, float]:
-            s = (t - ta) / span  # thrust direction interpolated in time
-            ex, ey, ez = ax + s * dx, ay + s * dy, az + s * dz
-            c = f / math.sqrt(ex * ex + ey * ey + ez * ez)
-            return c * ex, c * ey, c * ez
-
-        def rhs(
-            p0: float,
-            p1: float,
-            p2: float,
-            v0: float,
-            v1: float,
-            v2: float,
-            F: tuple[float, float, float],
-        ) -> tuple[float, ...]:
-            F0, F1, F2 = F
-            pF = p0 * F0 + p1 * F1 + p2 * F2
-            pp = p0 * p0 + p1 * p1 + p2 * p2
-            vv = v0 * v0 + v1 * v1 + v2 * v2
-            return (
-                v0,
-                v1,
-                v2,
-                (p0 * pF - F0 * pp) / mQl - vv * p0,
-                (p1 * pF - F1 * pp) / mQl - vv * p1,
-                (p2 * pF - F2 * pp) / mQl - vv * p2,
-            )
-
-        n = max(1, math.ceil((t1 - t0) / self.noise.max_step_s - 1e-9))
-        h = (t1 - t0) / n
-        h2, h6 = h / 2, h / 6
-        Q = self._process_noise(h)
-        I6 = _I6
-        X = [float(v) for v in x]
-        tc = t0
-        for _ in range(n):
-            Fs, Fm, Fe = F_at(tc), F_at(tc + h2), F_at(tc + h)
-            k1 = rhs(*X, Fs)
-            k2 = rhs(*[X[i] + h2 * k1[i] for i in range(6)], Fm)
-            k3 = rhs(*[X[i] + h2 * k2[i] for i in range(6)], Fm)
-            k4 = rhs(*[X[i] + h * k3[i] for i in range(6)], Fe)
-            # Jacobian at the start of the step (process_jacobian, written into A).
-            p0, p1, p2, v0, v1, v2 = X
-            F0, F1, F2 = Fs
-            pF = (p0 * F0 + p1 * F1 + p2 * F2) / mQl
-            vv = v0 * v0 + v1 * v1 + v2 * v2
-            F0, F1, F2 = F0 / mQl, F1 / mQl, F2 / mQl
-            d = pF - vv
-            # Built from nested lists: one np.array call instead of 27 element writes.
-            A = np.array(
-                [
-                    _A_TOP0,
-                    _A_TOP1,
-                    _A_TOP2,
-                    [
-                        p0 * F0 - 2.0 * F0 * p0 + d,
-                        p0 * F1 - 2.0 * F0 * p1,
-                        p0 * F2 - 2.0 * F0 * p2,
-                        -2.0 * p0 * v0,
-                        -2.0 * p0 * v1,
-                        -2.0 * p0 * v2,
-                    ],
-                    [
-                        p1 * F0 - 2.0 * F1 * p0,
-                        p1 * F1 - 2.0 * F1 * p1 + d,
-                        p1 * F2 - 2.0 * F1 * p2,
-                        -2.0 * p1 * v0,
-                        -2.0 * p1 * v1,
-                        -2.0 * p1 * v2,
-                    ],
-                    [
-                        p2 * F0 - 2.0 * F2 * p0,
-                        p2 * F1 - 2.0 * F2 * p1,
-                        p2 * F2 - 2.0 * F2 * p2 + d,
-                        -2.0 * p2 * v0,
-                        -2.0 * p2 * v1,
-                        -2.0 * p2 * v2,
-                    ],
-                ]
-            )
-            Ah = A * h
-            Ah2 = Ah @ Ah
-            Phi = I6 + Ah + Ah2 / 2 + Ah2 @ Ah / 6
-            X = [X[i] + h6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(6)]
-            # retract: unit p, p_dot tangent; then its Jacobian (retraction_jacobian) into Pi.
-            p0, p1, p2, v0, v1, v2 = X
-            nrm = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-            p0, p1, p2 = p0 / nrm, p1 / nrm, p2 / nrm
-            pv = p0 * v0 + p1 * v1 + p2 * v2
-            v0, v1, v2 = v0 - pv * p0, v1 - pv * p1, v2 - pv * p2
-            X = [p0, p1, p2, v0, v1, v2]
-            t00, t01, t02 = 1.0 - p0 * p0, 0.0 - p0 * p1, 0.0 - p0 * p2
-            t10, t11, t12 = 0.0 - p1 * p0, 1.0 - p1 * p1, 0.0 - p1 * p2
-            t20, t21, t22 = 0.0 - p2 * p0, 0.0 - p2 * p1, 1.0 - p2 * p2
-            Pi = np.array(
-                [
-                    [t00, t01, t02, 0.0, 0.0, 0.0],
-                    [t10, t11, t12, 0.0, 0.0, 0.0],
-                    [t20, t21, t22, 0.0, 0.0, 0.0],
-                    [-p0 * v0, -p0 * v1, -p0 * v2, t00, t01, t02],
-                    [-p1 * v0, -p1 * v1, -p1 * v2, t10, t11, t12],
-                    [-p2 * v0, -p2 * v1, -p2 * v2, t20, t21, t22],
-                ]
-            )
-            M = Pi @ Phi
-            P = M @ P @ M.T + Pi @ Q @ Pi.T
-            P = 0.5 * (P + P.T)
-            tc += h
-        return np.array(X), P
+        nz, pr = self.noise, self.params
+        return kernels.propagate(
+            x,
+            P,
+            a.R,
+            b.R,
+            a.t,
+            b.t,
+            b.f,
+            t0,
+            t1,
+            pr.m_Q * pr.l,
+            nz.max_step_s,
+            nz.accel_psd,
+            nz.rate_psd,
+        )
 
     # ------------------------------------------------------------------ update
     def update(self, t: float, z: np.ndarray, S: np.ndarray) -> UpdateResult:

@@ -1,0 +1,213 @@
+"""Compiled kernels of the payload EKF's time propagation (numba, see :mod:`.ekf`).
+
+Each piece of math has this one implementation: :mod:`.ekf` re-exports the public ones and
+:func:`propagate` composes them. No ``fastmath``: results are IEEE, and the sums run in a fixed
+left-to-right order (explicit loops, not BLAS) so they do not depend on the BLAS build.
+``cache=True`` keeps the machine code in ``__pycache__`` (compiled on the first call only).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+# ------------------------------------------------------------------------------- model parts
+@numba.njit(cache=True)
+def _rhs_into(out, x, F0, F1, F2, mQl):
+    """``out = d/dt [p, p_dot]`` for the thrust vector ``(F0, F1, F2)`` (MODEL.md)."""
+    p0, p1, p2, v0, v1, v2 = x[0], x[1], x[2], x[3], x[4], x[5]
+    pF = p0 * F0 + p1 * F1 + p2 * F2
+    pp = p0 * p0 + p1 * p1 + p2 * p2
+    vv = v0 * v0 + v1 * v1 + v2 * v2
+    out[0], out[1], out[2] = v0, v1, v2
+    # p x (p x F) = p (p.F) - F (p.p)
+    out[3] = (p0 * pF - F0 * pp) / mQl - vv * p0
+    out[4] = (p1 * pF - F1 * pp) / mQl - vv * p1
+    out[5] = (p2 * pF - F2 * pp) / mQl - vv * p2
+
+
+@numba.njit(cache=True)
+def _jacobian_into(A, x, F0, F1, F2, mQl):
+    """``A = d rhs / d x`` (every entry written)."""
+    p0, p1, p2, v0, v1, v2 = x[0], x[1], x[2], x[3], x[4], x[5]
+    p = (p0, p1, p2)
+    v = (v0, v1, v2)
+    pF = (p0 * F0 + p1 * F1 + p2 * F2) / mQl
+    vv = v0 * v0 + v1 * v1 + v2 * v2
+    Fs = (F0 / mQl, F1 / mQl, F2 / mQl)
+    d = pF - vv
+    for i in range(3):
+        for j in range(6):
+            A[i, j] = 1.0 if j == i + 3 else 0.0  # p' = p_dot
+        for j in range(3):
+            # (p.F I + p F^T - 2 F p^T) / (m_Q l) - |p_dot|^2 I
+            a = p[i] * Fs[j] - 2.0 * Fs[i] * p[j]
+            A[3 + i, j] = a + d if i == j else a
+            A[3 + i, 3 + j] = -2.0 * p[i] * v[j]
+
+
+@numba.njit(cache=True)
+def _retract_into(out, x):
+    """``out`` = the closest point of ``TS^2`` to ``x`` (``out`` may be ``x``)."""
+    p0, p1, p2, v0, v1, v2 = x[0], x[1], x[2], x[3], x[4], x[5]
+    nrm = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    p0, p1, p2 = p0 / nrm, p1 / nrm, p2 / nrm
+    pv = p0 * v0 + p1 * v1 + p2 * v2
+    out[0], out[1], out[2] = p0, p1, p2
+    out[3], out[4], out[5] = v0 - pv * p0, v1 - pv * p1, v2 - pv * p2
+
+
+@numba.njit(cache=True)
+def _retraction_jacobian_into(Pi, x):
+    """``Pi = [[I - p p^T, 0], [-p v^T, I - p p^T]]`` (every entry written)."""
+    for i in range(3):
+        for j in range(3):
+            t = (1.0 if i == j else 0.0) - x[i] * x[j]
+            Pi[i, j] = t
+            Pi[3 + i, 3 + j] = t
+            Pi[i, 3 + j] = 0.0
+            Pi[3 + i, j] = -x[i] * x[3 + j]
+
+
+@numba.njit(cache=True)
+def _process_noise_into(Q, h, accel_psd, rate_psd):
+    """Discretised white-acceleration (+ white-rate) noise over ``h``: ``kron(q, I3)``."""
+    q00 = accel_psd * h**3.0 / 3 + rate_psd * h  # float exponents: libm pow, as in CPython
+    q01 = accel_psd * h**2.0 / 2
+    q11 = accel_psd * h
+    Q[:, :] = 0.0
+    for i in range(3):
+        Q[i, i] = q00
+        Q[i, 3 + i] = q01
+        Q[3 + i, i] = q01
+        Q[3 + i, 3 + i] = q11
+
+
+@numba.njit(cache=True)
+def _thrust(Ra, d0, d1, d2, ta, span, f, t):
+    """``F(t)``: thrust ``f`` along ``R_a e3 + s (R_b e3 - R_a e3)`` normalised, ``s`` linear in t."""
+    s = (t - ta) / span
+    ex, ey, ez = Ra[0, 2] + s * d0, Ra[1, 2] + s * d1, Ra[2, 2] + s * d2
+    c = f / math.sqrt(ex * ex + ey * ey + ez * ez)
+    return c * ex, c * ey, c * ez
+
+
+@numba.njit(cache=True)
+def _matmul_into(C, A, B, transpose_b):
+    """``C = A @ B`` (or ``A @ B.T``) for 6 x 6, sums over k in order."""
+    for i in range(6):
+        for j in range(6):
+            s = 0.0
+            for k in range(6):
+                s += A[i, k] * (B[j, k] if transpose_b else B[k, j])
+            C[i, j] = s
+
+
+# -------------------------------------------------------------------------------- public API
+@numba.njit(cache=True)
+def process_rhs(x, F, m_Q, l):
+    """``d/dt [p, p_dot]`` of the taut cable for the thrust vector ``F = f R e3``."""
+    out = np.empty(6)
+    _rhs_into(out, x, F[0], F[1], F[2], m_Q * l)
+    return out
+
+
+@numba.njit(cache=True)
+def process_jacobian(x, F, m_Q, l):
+    """Analytic ``d process_rhs / d x`` (6 x 6)."""
+    A = np.empty((6, 6))
+    _jacobian_into(A, x, F[0], F[1], F[2], m_Q * l)
+    return A
+
+
+@numba.njit(cache=True)
+def retract(x):
+    """Closest point of ``TS^2``: normalise ``p``, remove the radial part of ``p_dot``."""
+    out = np.empty(6)
+    _retract_into(out, x)
+    return out
+
+
+@numba.njit(cache=True)
+def retraction_jacobian(x):
+    """Jacobian of :func:`retract` at a point of ``TS^2`` (a projector onto its tangent space)."""
+    Pi = np.empty((6, 6))
+    _retraction_jacobian_into(Pi, x)
+    return Pi
+
+
+@numba.njit(cache=True)
+def process_noise(h, accel_psd, rate_psd):
+    """Discretised process noise ``Q`` (6 x 6) over a step ``h``."""
+    Q = np.empty((6, 6))
+    _process_noise_into(Q, h, accel_psd, rate_psd)
+    return Q
+
+
+@numba.njit(cache=True)
+def propagate(x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_psd):
+    """Mean and covariance from ``t0`` to ``t1`` inside the input interval ``[ta, tb]``.
+
+    RK4 over ``n = ceil((t1 - t0) / max_step)`` equal sub-steps, the thrust ``f`` along the
+    direction interpolated between ``Ra e3`` and ``Rb e3``; per sub-step, with ``A`` the Jacobian
+    at its start, ``Phi = I + Ah + (Ah)^2 / 2 + (Ah)^3 / 6`` and ``Pi`` the retraction's Jacobian at
+    its (retracted) end: ``P <- (Pi Phi) P (Pi Phi)^T + Pi Q Pi^T``, symmetrised.
+    Returns new arrays ``(x1, P1)``; needs ``t1 > t0``.
+    """
+    n = max(1, math.ceil((t1 - t0) / max_step - 1e-9))
+    h = (t1 - t0) / n
+    h2, h6 = h / 2, h / 6
+    span = tb - ta
+    d0, d1, d2 = Rb[0, 2] - Ra[0, 2], Rb[1, 2] - Ra[1, 2], Rb[2, 2] - Ra[2, 2]
+    Q = np.empty((6, 6))
+    _process_noise_into(Q, h, accel_psd, rate_psd)
+    X = x.copy()
+    Pk = P.copy()
+    k1, k2, k3, k4, Y = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+    Ah, Ah2, Ah3, Phi = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
+    Pi, M, T1, T2 = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
+    tc = t0
+    for _ in range(n):
+        Fs0, Fs1, Fs2 = _thrust(Ra, d0, d1, d2, ta, span, f, tc)
+        Fm0, Fm1, Fm2 = _thrust(Ra, d0, d1, d2, ta, span, f, tc + h2)
+        Fe0, Fe1, Fe2 = _thrust(Ra, d0, d1, d2, ta, span, f, tc + h)
+        _rhs_into(k1, X, Fs0, Fs1, Fs2, mQl)
+        for i in range(6):
+            Y[i] = X[i] + h2 * k1[i]
+        _rhs_into(k2, Y, Fm0, Fm1, Fm2, mQl)
+        for i in range(6):
+            Y[i] = X[i] + h2 * k2[i]
+        _rhs_into(k3, Y, Fm0, Fm1, Fm2, mQl)
+        for i in range(6):
+            Y[i] = X[i] + h * k3[i]
+        _rhs_into(k4, Y, Fe0, Fe1, Fe2, mQl)
+        _jacobian_into(Ah, X, Fs0, Fs1, Fs2, mQl)  # at the start of the step
+        for i in range(6):
+            for j in range(6):
+                Ah[i, j] *= h
+        _matmul_into(Ah2, Ah, Ah, False)
+        _matmul_into(Ah3, Ah2, Ah, False)
+        for i in range(6):
+            for j in range(6):
+                e = 1.0 if i == j else 0.0
+                Phi[i, j] = e + Ah[i, j] + Ah2[i, j] / 2 + Ah3[i, j] / 6
+        for i in range(6):
+            X[i] = X[i] + h6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+        _retract_into(X, X)
+        _retraction_jacobian_into(Pi, X)
+        _matmul_into(M, Pi, Phi, False)
+        _matmul_into(T1, M, Pk, False)
+        _matmul_into(T2, T1, M, True)  # M P M^T
+        _matmul_into(T1, Pi, Q, False)
+        _matmul_into(M, T1, Pi, True)  # Pi Q Pi^T
+        for i in range(6):
+            for j in range(6):
+                T1[i, j] = T2[i, j] + M[i, j]
+        for i in range(6):
+            for j in range(6):
+                Pk[i, j] = 0.5 * (T1[i, j] + T1[j, i])
+        tc += h
+    return X, Pk
