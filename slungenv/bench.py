@@ -307,7 +307,7 @@ def expert_rtf(
     The task is built once, outside the timing (planning is section (e)); ``record=False``.
     Real-time factor = simulated seconds / wall seconds (up to a crash, if any: ``crashed``).
     """
-    from slungenv import flight  # registers the "ekf" and "image" sources itself
+    from slungenv import flight
     from slungenv.tasks import make_task
 
     task = make_task(task_name, seed=0)

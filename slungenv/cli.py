@@ -66,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_info.set_defaults(func=_cmd_info)
     # Subcommands registered by the modules that implement them.
-    for modname in ("slungenv.flight", "slungenv.bench", "slungenv.evaluate"):
+    for modname in ("slungenv.flight_io", "slungenv.bench", "slungenv.evaluate"):
         try:
             mod = __import__(modname, fromlist=["add_cli"])
         except ModuleNotFoundError as exc:

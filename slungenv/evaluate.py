@@ -199,7 +199,7 @@ def _start_on_drawn_cable(u: Any) -> None:
 
     from slungenv.state import SlungState
 
-    build = u._world
+    build = u.world_builder
 
     def world(task: Any, params: Any) -> Any:
         sim = build(task, params)
@@ -213,7 +213,7 @@ def _start_on_drawn_cable(u: Any) -> None:
             u.task = replace(task, start=fixed)
         return sim
 
-    u._world = world
+    u.world_builder = world
 
 
 # ---------------------------------------------------------------------------- policies
@@ -452,7 +452,7 @@ def _episode(
         if term or trunc:
             break
     if record:
-        from slungenv.flight import write_video
+        from slungenv.flight_io import write_video
 
         assert video_dir is not None
         video_dir.mkdir(parents=True, exist_ok=True)

@@ -56,7 +56,7 @@ GOAL_TOLERANCE = 0.05
 
 @dataclass(frozen=True)
 class SuccessCriterion:
-    """Thresholds on the flight metrics (``slungenv.flight`` computes them); None: not checked.
+    """Thresholds on the flight metrics (:func:`slungenv.world.metrics.flight_metrics` computes them); None: not checked.
 
     A flight succeeds when it did not crash and every given threshold holds:
 
@@ -270,11 +270,11 @@ def flight_bounds(params: SystemParams) -> tuple[np.ndarray, np.ndarray]:
 
     Below: the floor (z = 0) plus the payload sphere's radius (it is the lowest part: the
     vehicle hangs above it on the taut cable) plus :data:`WAYPOINT_MARGIN`. Elsewhere: the
-    arena that ends a flight (``slungenv.flight.ARENA_HALF_SIZE`` about the origin, on the
+    arena that ends a flight (``slungenv.world.metrics.ARENA_HALF_SIZE`` about the origin, on the
     payload centre) less the margin. Waypoints are checked against them and the planner keeps
     the path between waypoints inside them.
     """
-    from slungenv.flight import ARENA_HALF_SIZE  # flight imports this module
+    from slungenv.world.metrics import ARENA_HALF_SIZE  # world.metrics imports this module
 
     a = ARENA_HALF_SIZE - WAYPOINT_MARGIN
     lo = np.array([-a, -a, params.payload_radius + WAYPOINT_MARGIN])

@@ -583,6 +583,26 @@ def test_reset_options() -> None:
         env.reset(options={"start": 1})
 
 
+def test_world_builder_wraps_the_default_and_none_restores_it() -> None:
+    env = _make().unwrapped
+    assert env.world_builder == env.build_world
+    seen = []
+    build = env.world_builder
+
+    def world(task, params):
+        seen.append((task.name, params is env.params))
+        return build(task, params)
+
+    env.world_builder = world
+    env.reset(seed=0)
+    assert seen == [("hover", True)] and env.sim is not None
+    env.world_builder = None
+    env.reset(seed=0)
+    assert len(seen) == 1 and env.world_builder == env.build_world
+    with pytest.raises(TypeError, match="world_builder"):
+        env.world_builder = 3
+
+
 def test_hover_release_angle_range_is_drawn_per_reset_and_flown() -> None:
     """A (lo, hi) release angle is drawn per reset from np_random (same seed, same angle) and
     is the angle of the simulated cable from the vertical; a fixed 60 is the default task."""

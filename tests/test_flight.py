@@ -196,13 +196,13 @@ def test_fly_cli_writes_every_file_with_every_metric(tmp_path, capsys):
 def test_cli_refuses_an_out_that_is_a_file_before_flying(
     tmp_path, capsys, monkeypatch, command, below
 ):
-    import slungenv.flight as flight
+    import slungenv.flight_io as flight_io
     from slungenv.cli import main
 
     def no_flight(*args, **kwargs):
         raise AssertionError("flew before checking --out")
 
-    monkeypatch.setattr(flight, "fly", no_flight)
+    monkeypatch.setattr(flight_io, "fly", no_flight)
     (tmp_path / "f").write_text("x")
     bad = tmp_path.joinpath("f", *below)
     argv = [command, "--out", str(bad)] + (["--task", "hover"] if command == "fly" else [])
@@ -210,3 +210,17 @@ def test_cli_refuses_an_out_that_is_a_file_before_flying(
     err = capsys.readouterr().err
     assert str(bad) in err and "--out" in err
     assert (tmp_path / "f").read_text() == "x"
+
+
+def test_flight_reexports_what_moved():
+    """``slungenv.flight`` still offers the names that moved to world/ and flight_io."""
+    import slungenv.flight as flight
+    from slungenv import flight_io
+    from slungenv.world import metrics, sources
+
+    for mod in (flight_io, metrics, sources):
+        for name in set(mod.__all__) & set(flight.__all__):
+            assert getattr(flight, name) is getattr(mod, name), name
+    assert {"save_results", "crash_reason", "STATE_SOURCES"} <= set(dir(flight))
+    with pytest.raises(AttributeError):
+        flight.no_such_name  # noqa: B018

@@ -70,7 +70,7 @@ from slungenv.control.attitude import (
     so3_moment,
 )
 from slungenv.control.gains import PayloadGains, position_feedback
-from slungenv.control.quadrotor import QuadrotorPositionLoop, _allocate, _check_dt
+from slungenv.control.quadrotor import QuadrotorPositionLoop, allocate_checked, check_dt
 from slungenv.control.reference import ReferencePoint
 from slungenv.geometry import E3, cross3, norm3
 from slungenv.params import DEFAULT_PARAMS, SystemParams
@@ -156,7 +156,7 @@ class PayloadController:
     def compute(self, state: SlungState, ref: ReferencePoint, dt: float) -> ControlOutput:
         """Motor commands for ``state`` (true or estimated) tracking ``ref``; ``dt`` is the
         control period [s] (integral, hysteresis, lead filter)."""
-        _check_dt(dt)
+        check_dt(dt)
         check_state(state)
         f_est = self._thrust_estimate(state, ref)
         if self._is_slack(state, f_est):
@@ -291,7 +291,7 @@ class PayloadController:
             M_des = M_des + lead * M_dot_ff
         self._prev_ref = (ref.t, ref.M.copy())
 
-        f_out, M_out, msat, u = _allocate(P, self._Ainv, f_des, M_des)
+        f_out, M_out, msat, u = allocate_checked(P, self._Ainv, f_des, M_des)
         self._saturated = sat or msat
         self._last_f = f_out
         return ControlOutput(

@@ -87,7 +87,7 @@ class QuadrotorPositionLoop:
         b3 = state.R[:, 2]
         f_des = float(F @ b3)
         M_des, e_R, _ = so3_moment(p.J, g.attitude, state.R, state.Omega, R_c, Om_c, Omd_c)
-        out = _allocate(p, self._Ainv, f_des, M_des)
+        out = allocate_checked(p, self._Ainv, f_des, M_des)
         self._saturated = sat or out[2]
         return ControlOutput(
             f=out[0],
@@ -124,7 +124,7 @@ class QuadrotorPositionLoop:
         return R_c, Om_c, Omd_c, tilted
 
 
-def _allocate(
+def allocate_checked(
     params: SystemParams, Ainv: np.ndarray, f: float, M: np.ndarray
 ) -> tuple[float, np.ndarray, bool, np.ndarray]:
     """Motor thrusts for (f, M) and the wrench they give; flag when saturation changed it."""
@@ -177,16 +177,17 @@ class QuadrotorController:
     def compute(self, state: SlungState, ref: ReferencePoint, dt: float) -> ControlOutput:
         """Motor commands for the (true or estimated) ``state`` tracking ``ref``; ``dt`` is the
         control period [s] (integral)."""
-        _check_dt(dt)
+        check_dt(dt)
         check_state(state)
         out = self.loop.compute(state, ref, dt, mode="quad")
         out.thrusts, _ = self.motors.command(out.thrusts, dt, getattr(state, "motor_thrusts", None))
         return out
 
 
-def _check_dt(dt: float) -> None:
+def check_dt(dt: float) -> None:
+    """ValueError unless ``dt`` is a finite control period > 0 [s]."""
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive control period, got {dt!r}")
 
 
-__all__ = ["QuadrotorController", "QuadrotorPositionLoop"]
+__all__ = ["QuadrotorController", "QuadrotorPositionLoop", "allocate_checked", "check_dt"]

@@ -18,7 +18,7 @@ import math
 import os
 import sys
 from collections import OrderedDict
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from typing import Any, ClassVar
 
@@ -36,19 +36,20 @@ from slungenv.envs.observation import ObsLayout, build_observation
 from slungenv.envs.randomization import Draw, RandomizationRanges, sample
 from slungenv.envs.reward import REWARD_TERMS, RewardWeights, reward_terms, total_reward
 from slungenv.estimation.estimator import PayloadEstimate
-from slungenv.flight import (
-    EST_LOG_KEYS,
-    SLACK_TOLERANCE,
-    _log_estimate,
-    _metrics,
-    crash_reason,
-    estimate_arrays,
-    estimation_metrics,
-)
 from slungenv.model import DEFAULT_TIMESTEP, DOWNWARD_CAMERA, QUAD_BODY, TRACK_CAMERA
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
 from slungenv.tasks import Task, make_task
+from slungenv.world.metrics import (
+    EST_LOG_KEYS,
+    SLACK_TOLERANCE,
+    crash_reason,
+    estimate_arrays,
+    estimation_metrics,
+    flight_metrics,
+    log_estimate,
+)
+from slungenv.world.sources import STATE_SOURCES
 
 OBS_MODES = ("ekf", "state", "image")
 """Valid ``obs_mode`` values."""
@@ -57,7 +58,7 @@ RENDER_MODES = ("human", "rgb_array")
 """Valid ``render_mode`` values (besides None)."""
 
 STATE_SOURCE_OF_MODE = {"state": "truth", "ekf": "ekf", "image": "image"}
-"""Name of the :mod:`slungenv.flight` state source each observation mode reads."""
+"""Name of the :mod:`slungenv.world.sources` state source each observation mode reads."""
 
 _TASK_CACHE_SIZE = 32  # planned tasks kept per process (a waypoint plan costs 0.1-0.3 s)
 _TASK_CACHE: OrderedDict[tuple[Any, ...], tuple[Task, Any]] = OrderedDict()
@@ -158,7 +159,8 @@ COMMON_DOC = """
     assume), ``params`` (this episode's physics), ``task``, ``control_dt``, ``time``,
     ``elapsed_steps``, ``action_scaling``, ``obs_layout``, ``reference_point()``,
     ``expert_output`` (residual mode), ``state_source`` (the flight state source),
-    ``sensor_seed``, ``draw`` (the randomisation), ``sim`` (the simulator), and
+    ``sensor_seed``, ``draw`` (the randomisation), ``sim`` (the simulator), ``world_builder``
+    (what ``reset`` builds the simulator with; assign a wrapper to change it), and
     ``episode_metrics()``. :mod:`baselines.policies` reads only the first few (its docstring).
 
     ## Version History
@@ -311,6 +313,7 @@ class SlungEnv(gym.Env):
         self._ref: _Reference | None = None
         self.sim: Any = None
         self._sim_key: Any = None
+        self._world_builder: Callable[[Task, SystemParams], Any] | None = None
         self._viewer: Any = None
         self._obs_image: np.ndarray | None = None
         self._next_frame = 0.0
@@ -366,19 +369,37 @@ class SlungEnv(gym.Env):
         return task, ref
 
     def _make_source(self) -> Any:
-        from slungenv import flight
-
-        factory = flight.STATE_SOURCES.get(self._source_name)
+        factory = STATE_SOURCES.get(self._source_name)
         if factory is None:
             raise ValueError(
                 f"obs_mode={self.obs_mode!r} needs the state source "
                 f"{self._source_name!r}, which is not registered; available: "
-                f"{sorted(flight.STATE_SOURCES)}"
+                f"{sorted(STATE_SOURCES)}"
             )
         return factory()
 
-    def _world(self, task: Task, params: SystemParams) -> Any:
-        """The simulator for this task and vehicle (rebuilt only when either changes)."""
+    @property
+    def world_builder(self) -> Callable[[Task, SystemParams], Any]:
+        """What :meth:`reset` calls as ``world_builder(task, params)`` for the episode's
+        simulator, once the task and this episode's physics are drawn and before the start state
+        is read from ``self.task``. Default :meth:`build_world`.
+
+        Assign a callable to wrap the current one (read this property first to chain); it may
+        replace ``self.task`` (e.g. its start state) before returning the simulator. ``None``
+        restores the default. :func:`slungenv.evaluate.make_env` uses it to start a randomised
+        vehicle on its drawn cable length.
+        """
+        return self.build_world if self._world_builder is None else self._world_builder
+
+    @world_builder.setter
+    def world_builder(self, fn: Callable[[Task, SystemParams], Any] | None) -> None:
+        if fn is not None and not callable(fn):
+            raise TypeError(f"world_builder must be callable or None, got {fn!r}")
+        self._world_builder = fn
+
+    def build_world(self, task: Task, params: SystemParams) -> Any:
+        """The simulator for this task and vehicle (rebuilt only when either changes); the
+        default :attr:`world_builder`."""
         from slungenv.sim import Simulator
 
         key = (id(params), task.obstacles)
@@ -422,7 +443,7 @@ class SlungEnv(gym.Env):
         else:
             self.draw, self.params = None, self.nominal_params
         self.sensor_seed = int(seed) if seed is not None else int(self.np_random.integers(2**63))
-        sim = self._world(self.task, self.params)
+        sim = self.world_builder(self.task, self.params)
         self._truth = sim.reset(self._start_state())
         self._configure_source(self.state_source)
         self.state_source.reset(sim, self.task, np.random.default_rng(self.sensor_seed))
@@ -531,7 +552,7 @@ class SlungEnv(gym.Env):
         rows["mode"].append(1)
         pe = getattr(self.state_source, "estimate", None)
         if isinstance(pe, PayloadEstimate):  # the estimator's series, for fly's est_* metrics
-            _log_estimate(self._est_log, pe, truth, t)
+            log_estimate(self._est_log, pe, truth, t)
 
     # ------------------------------------------------------------------ step
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -779,7 +800,7 @@ class SlungEnv(gym.Env):
         log["mode"] = log["mode"].astype(np.int8)
         log["saturated"] = log["saturated"].astype(bool)
         log["slack"] = log["slack"].astype(bool)
-        m = _metrics(
+        m = flight_metrics(
             self.task,
             log,
             self._crash,

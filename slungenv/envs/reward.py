@@ -37,7 +37,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from slungenv.flight import ARENA_HALF_SIZE
+from slungenv.world.metrics import ARENA_HALF_SIZE
 
 REWARD_TERMS = (
     "tracking",
@@ -61,7 +61,7 @@ class RewardWeights:
         tracking_scale: distance at which the tracking term has fallen to 1/e [m] (> 0).
         proximity: weight of the linear proximity term [1/s].
         proximity_cap: distance at which the proximity term reaches 0 [m] (> 0); default the
-            arena's half size (:data:`slungenv.flight.ARENA_HALF_SIZE`), so the term has its
+            arena's half size (:data:`slungenv.world.metrics.ARENA_HALF_SIZE`), so the term has its
             slope wherever a payload can be before the episode ends.
         waypoint: bonus per waypoint passed.
         waypoint_radius: distance that counts as passing a waypoint [m] (> 0).

@@ -1,6 +1,6 @@
 """The sensing loop of a flight: sensors at their own rates -> filters -> the controller's state.
 
-:class:`EstimatorSource` is a :class:`slungenv.flight.StateSource` (``fly(state_source="ekf")``
+:class:`EstimatorSource` is a :class:`slungenv.world.sources.StateSource` (``fly(state_source="ekf")``
 or ``"image"``): IMU, motion-capture pose and the downward camera, a
 :class:`~slungenv.estimation.vehicle.VehicleFilter` for the quadrotor's position and velocity and
 the :class:`~slungenv.estimation.PayloadEstimator` (cable constraint + EKF) for the payload. The
