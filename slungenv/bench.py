@@ -17,7 +17,16 @@ One run measures, on this machine and under its current load:
     ``--quick``) in a fresh process: wall and CPU time and peak RSS, against the target of
     :data:`PLANNER_LARGE_TARGET`;
 (f) ``ekf``: the EKF's predict and update cost, with inputs at 100 Hz and (``at_imu_rate``) at
-    the IMU rate the flight loop's estimator runs at.
+    the IMU rate the flight loop's estimator runs at;
+(g) ``compile``: the first-use cost of the numba kernels (``@numba.njit(cache=True)``, e.g.
+    :mod:`slungenv.estimation.kernels`), each in a fresh interpreter that imports slungenv and
+    the env's module, then makes :data:`BENCH_ENV_ID` and flies :data:`COMPILE_STEPS` control
+    steps near hover from its first reset (the EKF initialises, predicts and updates: every
+    kernel the env calls gets compiled or loaded). ``cold``: ``NUMBA_CACHE_DIR`` is a fresh
+    empty folder (numba compiles and writes its cache there, not in ``__pycache__``);
+    ``warm``: again with that folder populated; ``baseline``: ``obs_mode="state"``, which calls
+    no kernel. ``compile_s`` is the first-use time over the baseline's, against
+    :data:`COMPILE_TARGET`.
 
 Every env figure is also given as ``ratio_to_physics``: its control steps per second divided by
 the physics-only limit (a) in control steps per second, measured in the same run. That ratio is the
@@ -37,7 +46,9 @@ import math
 import os
 import platform
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -58,6 +69,11 @@ PLANNER_LARGE = (1000, 200)
 """Waypoints of the planner section's large plan (full run, ``--quick``)."""
 PLANNER_LARGE_TARGET = {"waypoints": 1000, "max_s": 5.0, "max_peak_rss_mb": 500.0}
 """The large plan's target (issue 14): median wall time and peak RSS of the process."""
+COMPILE_STEPS = 50
+"""Control steps (100 Hz) of the compile section's first use: 0.5 s, past the first camera
+detections, so the EKF has initialised, predicted and updated."""
+COMPILE_TARGET = {"cold_max_s": 20.0, "warm_max_s": 1.0}
+"""The compile cost's goals (issue 15): first use with an empty and with a populated cache."""
 
 
 # ------------------------------------------------------------------------------------- timing
@@ -445,6 +461,110 @@ def ekf_costs(quick: bool, repeats: int, control_hz: float = 100.0) -> dict[str,
     }
 
 
+# ------------------------------------------------------------------------------------- (g)
+_FIRST_USE = """
+import time
+t0, c0 = time.perf_counter(), time.process_time()
+import importlib, json, sys
+import gymnasium as gym
+import numpy as np
+import slungenv
+from slungenv.envs import ENV_IDS
+env_id, obs_mode, steps = sys.argv[1], sys.argv[2], int(sys.argv[3])
+importlib.import_module(ENV_IDS[env_id].split(":")[0])
+t1, c1 = time.perf_counter(), time.process_time()
+env = gym.make(env_id, obs_mode=obs_mode, action_mode="motors")
+sc = env.unwrapped.action_scaling
+a = sc.from_thrusts(np.full(4, sc.params.hover_thrust / 4)).astype(np.float32)
+env.reset(seed=0)
+for _ in range(steps):
+    _, _, term, trunc, _ = env.step(a)
+    if term or trunc:
+        env.reset()
+t2, c2 = time.perf_counter(), time.process_time()
+env.close()
+print(json.dumps({"import_s": t1 - t0, "first_use_s": t2 - t1, "first_use_cpu_s": c2 - c1,
+                  "total_s": t2 - t0}))
+"""
+"""The compile section's child: (i) imports, (ii) first use (make, reset, ``steps`` steps)."""
+
+
+def first_use_in_subprocess(
+    obs_mode: str,
+    cache_dir: str | os.PathLike[str],
+    steps: int = COMPILE_STEPS,
+    env_id: str = BENCH_ENV_ID,
+    timeout: float = 600.0,
+) -> dict[str, float]:
+    """Import slungenv and fly ``steps`` steps of ``env_id`` in a fresh interpreter whose
+    ``NUMBA_CACHE_DIR`` is ``cache_dir`` [s]: ``import_s``, ``first_use_s`` (and its
+    ``first_use_cpu_s``), ``total_s`` (the two) and ``process_s`` (the whole child, interpreter
+    start-up included, timed here)."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=os.fspath(cache_dir))
+    cmd = [sys.executable, "-c", _FIRST_USE, env_id, obs_mode, str(int(steps))]
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=timeout, check=False, env=env
+    )
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"first-use run ({obs_mode}) failed: {proc.stderr.strip()[-2000:]}")
+    row = json.loads(proc.stdout.strip().splitlines()[-1])
+    row["process_s"] = wall
+    return {k: float(v) for k, v in row.items()}
+
+
+def _cache_files(root: Path) -> dict[str, float]:
+    """Every file under ``root`` (relative path -> mtime)."""
+    return {str(f.relative_to(root)): f.stat().st_mtime for f in root.rglob("*") if f.is_file()}
+
+
+def compile_costs(repeats: int, steps: int = COMPILE_STEPS) -> dict[str, Any]:
+    """The numba kernels' first-use cost, cold and warm, over a kernel-free baseline (module
+    docstring, (g)); each repeat in new empty cache folders.
+
+    ``cache_files`` and ``cache_indexes`` (``.nbi``, one per compiled function) count what the
+    cold run left in its ``NUMBA_CACHE_DIR`` (the fewest over repeats); ``warm_wrote_cache`` is
+    whether a warm run added or rewrote any cache file (False: it only loaded).
+    """
+    import numba
+
+    keys = ("import_s", "first_use_s", "first_use_cpu_s", "total_s", "process_s")
+    runs: dict[str, list[dict[str, float]]] = {"baseline": [], "cold": [], "warm": []}
+    n_files, n_index, warm_wrote = [], [], False
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory(prefix="slungenv-numba-") as tmp:
+            base_dir, cache = Path(tmp, "baseline"), Path(tmp, "cache")
+            base_dir.mkdir()
+            cache.mkdir()
+            runs["baseline"].append(first_use_in_subprocess("state", base_dir, steps))
+            runs["cold"].append(first_use_in_subprocess("ekf", cache, steps))
+            after_cold = _cache_files(cache)
+            n_files.append(len(after_cold))
+            n_index.append(sum(1 for f in after_cold if f.endswith(".nbi")))
+            runs["warm"].append(first_use_in_subprocess("ekf", cache, steps))
+            warm_wrote |= _cache_files(cache) != after_cold
+    out: dict[str, Any] = {
+        "env_id": BENCH_ENV_ID,
+        "obs_mode": "ekf",
+        "baseline_obs_mode": "state",
+        "steps": int(steps),
+        "numba": numba.__version__,
+        "cache_files": min(n_files),
+        "cache_indexes": min(n_index),
+        "warm_wrote_cache": bool(warm_wrote),
+        "target": dict(COMPILE_TARGET),
+    }
+    for name, rows in runs.items():
+        out[name] = {k: _stats([r[k] for r in rows]) for k in keys}
+    base = runs["baseline"]
+    for name in ("cold", "warm"):
+        rows = runs[name]
+        for k, src in (("compile_s", "first_use_s"), ("compile_cpu_s", "first_use_cpu_s")):
+            out[name][k] = _stats([r[src] - b[src] for r, b in zip(rows, base, strict=True)])
+    return out
+
+
 # ------------------------------------------------------------------------------------- driver
 def run_bench(quick: bool = False, repeats: int | None = None) -> dict[str, Any]:
     """Run every section and return the JSON-ready result (see the module docstring)."""
@@ -504,6 +624,10 @@ def run_bench(quick: bool = False, repeats: int | None = None) -> dict[str, Any]
     result["ekf"] = ekf_costs(quick, reps)
     # The flight loop's estimator predicts at every IMU sample (slungenv.estimation.loop).
     result["ekf"]["at_imu_rate"] = ekf_costs(quick, reps, control_hz=ImuNoise().rate_hz)
+    try:
+        result["compile"] = compile_costs(1 if quick else reps)
+    except Exception as exc:
+        result["compile"] = {"error": f"{type(exc).__name__}: {exc}"}
     _add_ratios(result)
     result["targets"] = _targets(result)
     result["meta"]["loadavg_after"] = _loadavg()
@@ -547,14 +671,28 @@ TARGETS = (
     ),
     ("vector env, N=256 [env-steps/s]", ("vector_env", "256", "env_steps_per_s"), 50000.0),
     ("expert closed loop on the EKF [x real time]", ("expert", "real_time_factor"), 50.0),
+    (
+        "compile, cold numba cache [s]",
+        ("compile", "cold", "compile_s"),
+        COMPILE_TARGET["cold_max_s"],
+        "<=",
+    ),
+    (
+        "compile, warm numba cache [s]",
+        ("compile", "warm", "compile_s"),
+        COMPILE_TARGET["warm_max_s"],
+        "<=",
+    ),
 )
-"""The issue's throughput targets: (label, path into the result to a wall-clock figure,
-threshold on its median). ``measured_cpu`` is the same figure on CPU time."""
+"""The issues' targets: (label, path into the result to a wall-clock figure, threshold on its
+median[, ``"<="`` where lower is better; ``">="`` when left out]). ``measured_cpu`` is the same
+figure on CPU time."""
 
 _CPU_KEY = {
     "steps_per_s": "steps_per_cpu_s",
     "env_steps_per_s": "env_steps_per_cpu_s",
     "real_time_factor": "real_time_factor_cpu",
+    "compile_s": "compile_cpu_s",
 }
 
 
@@ -567,18 +705,29 @@ def _median_at(result: dict[str, Any], path: tuple[str, ...]) -> float | None:
 
 def _targets(result: dict[str, Any]) -> list[dict[str, Any]]:
     rows = []
-    for label, path, threshold in TARGETS:
+    for label, path, threshold, *rest in TARGETS:
+        op = rest[0] if rest else ">="
         med = _median_at(result, path)
         rows.append(
             {
                 "target": label,
+                "op": op,
                 "threshold": threshold,
                 "measured": med,
                 "measured_cpu": _median_at(result, (*path[:-1], _CPU_KEY[path[-1]])),
-                "met": None if med is None else bool(med >= threshold),
+                "met": None if med is None else _meets(med, op, threshold),
             }
         )
     return rows
+
+
+def _meets(value: float, op: str, threshold: float) -> bool:
+    """``value op threshold`` for ``op`` ``">="`` (higher is better) or ``"<="`` (lower)."""
+    if op == ">=":
+        return bool(value >= threshold)
+    if op == "<=":
+        return bool(value <= threshold)
+    raise ValueError(f"unknown target comparison {op!r}")
 
 
 def format_table(result: dict[str, Any]) -> str:
@@ -681,13 +830,42 @@ def format_table(result: dict[str, Any]) -> str:
         f"{ei['update_replay_us']['median']:,.1f}, (no latency) "
         f"{ei['update_current_us']['median']:,.1f}"
     )
+    c = result["compile"]
+    if "error" in c:
+        lines.append(f"\n(g) compile (numba first use): unavailable: {c['error']}")
+    else:
+        lines.append(
+            f"\n(g) compile [s], fresh process: import slungenv, {c['env_id']} make + reset + "
+            f"{c['steps']} steps; numba {c['numba']}"
+        )
+        lines.append("                           import   first use   total    compile (CPU)")
+        for name, label in (
+            ("baseline", f"baseline ({c['baseline_obs_mode']})"),
+            ("cold", f"{c['obs_mode']}, cold cache"),
+            ("warm", f"{c['obs_mode']}, warm cache"),
+        ):
+            r = c[name]
+            tail = (
+                f"   {r['compile_s']['median']:7.2f} ({r['compile_cpu_s']['median']:.2f})"
+                if "compile_s" in r
+                else ""
+            )
+            lines.append(
+                f"    {label:<22} {r['import_s']['median']:6.2f}   {r['first_use_s']['median']:9.2f}"
+                f"   {r['total_s']['median']:5.2f}{tail}"
+            )
+        lines.append(
+            f"    cold run cached {c['cache_indexes']} functions ({c['cache_files']} files); warm "
+            f"run {'rewrote the cache' if c['warm_wrote_cache'] else 'only loaded it'}"
+        )
     lines.append("\ntargets (medians; wall clock, CPU time in brackets)")
     for t in result["targets"]:
         verdict = "n/a" if t["met"] is None else ("met" if t["met"] else "NOT met")
-        val = "-" if t["measured"] is None else f"{t['measured']:,.1f}"
-        cpu = "-" if t["measured_cpu"] is None else f"{t['measured_cpu']:,.1f}"
+        fmt = "{:,.2f}" if t["op"] == "<=" else "{:,.1f}"
+        val = "-" if t["measured"] is None else fmt.format(t["measured"])
+        cpu = "-" if t["measured_cpu"] is None else fmt.format(t["measured_cpu"])
         lines.append(
-            f"    {t['target']:<48} >= {t['threshold']:>8,.0f}: {val:>10} ({cpu})  {verdict}"
+            f"    {t['target']:<48} {t['op']} {t['threshold']:>8,g}: {val:>10} ({cpu})  {verdict}"
         )
     return "\n".join(lines)
 
@@ -730,6 +908,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
 
 __all__ = [
     "BENCH_ENV_ID",
+    "COMPILE_STEPS",
+    "COMPILE_TARGET",
     "PLANNER_LARGE",
     "PLANNER_LARGE_TARGET",
     "PLANNER_SEGMENTS",
@@ -737,8 +917,10 @@ __all__ = [
     "VECTOR_SIZES",
     "add_cli",
     "check_out_file",
+    "compile_costs",
     "ekf_costs",
     "expert_rtf",
+    "first_use_in_subprocess",
     "format_table",
     "physics_limit",
     "physics_limit_batch",

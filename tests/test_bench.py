@@ -55,6 +55,7 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
         "expert",
         "planner",
         "ekf",
+        "compile",
         "targets",
     }
     assert r["meta"]["quick"] is True
@@ -127,10 +128,33 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
         _check_stats(r["ekf"]["at_imu_rate"][key])
     assert r["ekf"]["at_imu_rate"]["control_hz"] > r["ekf"]["control_hz"]
 
+    c = r["compile"]
+    assert "error" not in c, c.get("error")
+    assert c["steps"] == bench.COMPILE_STEPS and c["target"] == bench.COMPILE_TARGET
+    for name in ("baseline", "cold", "warm"):
+        for key in ("import_s", "first_use_s", "first_use_cpu_s", "total_s", "process_s"):
+            _check_stats(c[name][key])
+        assert c[name]["total_s"]["median"] == pytest.approx(
+            c[name]["import_s"]["median"] + c[name]["first_use_s"]["median"]
+        )
+        assert c[name]["total_s"]["median"] < c[name]["process_s"]["median"]
+    for name in ("cold", "warm"):
+        for key in ("compile_s", "compile_cpu_s"):
+            assert math.isfinite(c[name][key]["median"])
+    assert "compile_s" not in c["baseline"]
+    # The cold run compiled into its own NUMBA_CACHE_DIR; the warm one only loaded from it.
+    assert c["cache_indexes"] >= 1 and c["cache_files"] > c["cache_indexes"]
+    assert c["warm_wrote_cache"] is False
+
     assert [t["target"] for t in r["targets"]] == [t[0] for t in bench.TARGETS]
     for t in r["targets"]:
         assert t["measured"] is not None and t["measured_cpu"] is not None
-        assert t["met"] == (t["measured"] >= t["threshold"])
+        if t["op"] == ">=":
+            assert t["met"] == (t["measured"] >= t["threshold"])
+        else:
+            assert t["op"] == "<=" and t["met"] == (t["measured"] <= t["threshold"])
+    ops = {t["target"]: t["op"] for t in r["targets"]}
+    assert ops["compile, cold numba cache [s]"] == ops["compile, warm numba cache [s]"] == "<="
 
 
 def test_stats_and_repeat_validation() -> None:
@@ -185,3 +209,31 @@ def test_out_is_checked_before_the_benchmark_runs(
         bench.check_out_file(str(tmp_path))
     new = tmp_path / "new" / "deeper" / "b.json"
     assert bench.check_out_file(str(new)) == new and new.parent.is_dir()
+
+
+def test_targets_compare_both_ways() -> None:
+    """A target is ">=" (throughput, the default) or "<=" (a cost such as the compile time)."""
+    assert bench._meets(2.0, ">=", 1.0) and not bench._meets(0.5, ">=", 1.0)
+    assert bench._meets(0.5, "<=", 1.0) and not bench._meets(2.0, "<=", 1.0)
+    with pytest.raises(ValueError, match="comparison"):
+        bench._meets(1.0, "<", 1.0)
+    med = {"median": 0.5, "min": 0.5, "max": 0.5, "repeats": 1}
+    result = {"compile": {"warm": {"compile_s": med, "compile_cpu_s": med}}}
+    rows = {t["target"]: t for t in bench._targets(result)}
+    warm = rows["compile, warm numba cache [s]"]
+    assert warm["op"] == "<=" and warm["measured"] == warm["measured_cpu"] == 0.5
+    assert warm["met"] is True and warm["threshold"] == bench.COMPILE_TARGET["warm_max_s"]
+    assert rows["compile, cold numba cache [s]"]["met"] is None  # not measured: n/a
+    assert rows["vector env, N=256 [env-steps/s]"]["op"] == ">="
+
+
+def test_first_use_compiles_into_the_given_cache_dir(tmp_path: Path) -> None:
+    """NUMBA_CACHE_DIR redirects numba's cache: the child's kernels land under it (an index,
+    ``.nbi``, per compiled function); a failing child raises with its stderr."""
+    row = bench.first_use_in_subprocess("ekf", tmp_path)
+    assert set(row) == {"import_s", "first_use_s", "first_use_cpu_s", "total_s", "process_s"}
+    assert all(math.isfinite(v) and v > 0 for v in row.values())
+    index = [p.name for p in tmp_path.rglob("*.nbi")]
+    assert any(name.startswith("kernels.propagate-") for name in index), index
+    with pytest.raises(RuntimeError, match="no-such-mode"):
+        bench.first_use_in_subprocess("no-such-mode", tmp_path, steps=1)
