@@ -3,7 +3,8 @@
 Each piece of math has this one implementation: :mod:`.ekf` re-exports the public ones and
 :func:`propagate` composes them. No ``fastmath``: results are IEEE, and the sums run in a fixed
 left-to-right order (explicit loops, not BLAS) so they do not depend on the BLAS build.
-``cache=True`` keeps the machine code in ``__pycache__`` (compiled on the first call only).
+``cache=True`` keeps the machine code in ``__pycache__`` (or ``NUMBA_CACHE_DIR`` when set), so
+only the first call of a fresh install compiles.
 """
 
 from __future__ import annotations
