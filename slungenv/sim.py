@@ -9,7 +9,10 @@ The physics (model contents, integrator, cable constraint and their tolerances) 
   is shifted, and roll/pitch are scaled only as a last resort; every rotor stays in its limits);
 * outputs: :class:`slungenv.state.SlungState` in the package conventions (z up, ``p`` from the
   quadrotor to the payload, ``R`` body-to-world, ``Omega`` in the body frame), IMU readings and
-  rendered images.
+  rendered images;
+* the other MuJoCo readouts by name the package needs (contacts, camera field of view, tag
+  geometry, a live view of ``Omega``), ids resolved once: nothing outside this class and
+  :mod:`slungenv.model` looks up MuJoCo names.
 
 Cable geometry is measured from the attachment site: ``p = (x_L - x_A) / |x_L - x_A|`` with
 ``x_A = x_Q + R attach_offset`` and ``p_dot`` the tangential relative velocity divided by the
@@ -26,6 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -44,6 +48,7 @@ from slungenv.model import (
     HOVER_KEY,
     PAYLOAD_BODY,
     QUAD_BODY,
+    TAG_INNER_GEOM,
     TRACK_CAMERA,
     Box,
     build_model,
@@ -61,6 +66,16 @@ _WARNING_NAMES = [
 
 class SimulationError(RuntimeError):
     """MuJoCo raised a warning (unstable or invalid simulation); the data must be reset."""
+
+
+class Contact(NamedTuple):
+    """One active MuJoCo contact by name: each geom (``geom<id>`` if unnamed) and its body
+    (``world`` for the static world), in MuJoCo's order (``geom1``, ``geom2``)."""
+
+    body1: str
+    geom1: str
+    body2: str
+    geom2: str
 
 
 class Simulator:
@@ -107,6 +122,20 @@ class Simulator:
         self._gyro = slice(int(m.sensor_adr[gyro]), int(m.sensor_adr[gyro]) + 3)
         self._acc = slice(int(m.sensor_adr[acc]), int(m.sensor_adr[acc]) + 3)
         self._key = name2id(m, mujoco.mjtObj.mjOBJ_KEY, HOVER_KEY)
+        # Readouts for the rest of the package, resolved once (the model never changes).
+        # Live read-only view of Omega (body frame) in qvel: the rate loop reads it every step.
+        self._omega_view = self.data.qvel[self._vQ + 3 : self._vQ + 6]
+        self._omega_view.flags.writeable = False
+        id2name = mujoco.mj_id2name
+        self._geom_names = [
+            id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}" for g in range(m.ngeom)
+        ]
+        self._geom_body_names = [
+            id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g])) or "world"
+            for g in range(m.ngeom)
+        ]
+        self._cams = {id2name(m, mujoco.mjtObj.mjOBJ_CAMERA, c): c for c in range(m.ncam)}
+        self._tag = name2id(m, mujoco.mjtObj.mjOBJ_GEOM, TAG_INNER_GEOM)
         self._lo, self._hi = params.thrust_min, params.thrust_max
         self._Ainv = allocation_inverse(params)
         self._hover_u = np.full(4, params.hover_thrust / 4.0)
@@ -371,6 +400,44 @@ class Simulator:
         r = d.qpos[qL : qL + 3] - x_A
         return math.sqrt(r @ r)
 
+    @property
+    def omega_view(self) -> np.ndarray:
+        """Body angular velocity ``Omega`` [rad/s], body frame, as a live read-only view into
+        ``data.qvel``: every step updates it in place (copy to keep a value). The same values as
+        ``state.Omega`` without building a state, for loops that read it at every physics step."""
+        return self._omega_view
+
+    @property
+    def n_contacts(self) -> int:
+        """Number of active MuJoCo contacts (``data.ncon``) after the last step or reset."""
+        return self.data.ncon
+
+    def contacts(self) -> list[Contact]:
+        """The active contacts by name (:class:`Contact`), in MuJoCo's order; empty if none."""
+        d = self.data
+        geom, body = self._geom_names, self._geom_body_names
+        out = []
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            out.append(Contact(body[g1], geom[g1], body[g2], geom[g2]))
+        return out
+
+    def camera_fovy(self, camera: str = DOWNWARD_CAMERA) -> float:
+        """Vertical field of view [deg] of a named model camera (the downward one by default:
+        the ``camera_fovy`` given to the constructor). Raises ValueError for an unknown name."""
+        cam = self._cams.get(camera) if isinstance(camera, str) else None
+        if cam is None:
+            raise ValueError(f"unknown camera {camera!r}")
+        return float(self.model.cam_fovy[cam])
+
+    @property
+    def tag_height(self) -> float:
+        """Height of the tag's white top face above the payload centre [m] in the model
+        (``payload_radius + TAG_THICKNESS`` to rounding)."""
+        m, g = self.model, self._tag
+        return float(m.geom_pos[g][2] + m.geom_size[g][1])
+
     def imu(self) -> tuple[np.ndarray, np.ndarray]:
         """Ideal IMU at the ``imu`` site, body axes: (gyro [rad/s], accelerometer [m/s^2]).
 
@@ -440,4 +507,4 @@ class Simulator:
         self.close()
 
 
-__all__ = ["SimulationError", "Simulator"]
+__all__ = ["Contact", "SimulationError", "Simulator"]

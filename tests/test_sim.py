@@ -14,10 +14,21 @@ import pytest
 from slungenv.control.allocation import allocation_inverse
 from slungenv.dynamics import simulate
 from slungenv.geometry import E3, expm_so3, logm_so3, quat_to_rotmat, rot_angle
-from slungenv.model import CABLE_STRETCH_TOLERANCE, DEFAULT_TIMESTEP, Box
-from slungenv.params import DEFAULT_PARAMS
+from slungenv.model import (
+    CABLE_STRETCH_TOLERANCE,
+    DEFAULT_TIMESTEP,
+    DOWNWARD_CAMERA,
+    FLOOR_GEOM,
+    PAYLOAD_BODY,
+    QUAD_BODY,
+    TAG_INNER_GEOM,
+    TRACK_CAMERA,
+    Box,
+)
+from slungenv.params import DEFAULT_PARAMS, TAG_THICKNESS
 from slungenv.sim import SimulationError, Simulator
 from slungenv.state import SlungState
+from slungenv.world.metrics import crash_reason
 
 P = DEFAULT_PARAMS
 P0 = DEFAULT_PARAMS.replace(motor_tau=0.0)  # thrust = command, as in the analytic model
@@ -501,3 +512,76 @@ def test_downward_camera_axes(sim: Simulator) -> None:
         assert ys.size > 0
         assert math.hypot(xs.mean() - u, ys.mean() - v) < 2.0
     sim.close()
+
+
+# ------------------------------------------------------------------------------ named readouts
+def test_omega_view_is_the_live_quadrotor_rate(sim: Simulator) -> None:
+    """omega_view: the quadrotor free joint's angular dofs, looked up here by name."""
+    m = sim.model
+    quad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, QUAD_BODY)
+    dof = int(m.jnt_dofadr[m.body_jntadr[quad]])
+    Omega = np.array([0.3, -0.2, 0.1])
+    sim.reset(SlungState.from_payload(P, x_L=[0.0, 0.0, 1.0], Omega=Omega))
+    W = sim.omega_view
+    np.testing.assert_array_equal(W, Omega)
+    sim.step_motors(np.array([1.0, 2.0, 3.0, 4.0]), 20)  # a moment: Omega changes
+    assert W is sim.omega_view  # a view: read once, valid after every step
+    np.testing.assert_array_equal(W, sim.data.qvel[dof + 3 : dof + 6])
+    np.testing.assert_array_equal(W, sim.state.Omega)
+    assert not np.allclose(W, Omega)
+    with pytest.raises(ValueError):
+        W[0] = 0.0  # read-only
+    sim.reset()
+
+
+def test_contacts_of_the_payload_on_the_floor() -> None:
+    """contacts()/n_contacts/crash_reason against MuJoCo's contact list read by id here."""
+    with Simulator(P) as s:
+        s.reset()
+        assert s.n_contacts == 0 and s.contacts() == [] and crash_reason(s) is None
+        x_L = np.array([0.0, 0.0, 0.5 * P.payload_radius])  # sunk into the floor
+        s.reset(slack_state(x_L, [0.0] * 3, x_L + 0.8 * P.l * E3, [0.0] * 3))
+        m, d = s.model, s.data
+        assert s.n_contacts == d.ncon >= 1
+
+        def name(kind: mujoco.mjtObj, i: int) -> str:
+            return mujoco.mj_id2name(m, kind, i)
+
+        ref = [
+            tuple(
+                x
+                for g in (int(c.geom1), int(c.geom2))
+                for x in (
+                    name(mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g])),
+                    name(mujoco.mjtObj.mjOBJ_GEOM, g),
+                )
+            )
+            for c in d.contact[: d.ncon]
+        ]
+        got = s.contacts()
+        assert [tuple(c) for c in got] == ref
+        assert {(c.body1, c.geom1) for c in got} | {(c.body2, c.geom2) for c in got} == {
+            ("world", FLOOR_GEOM),
+            (PAYLOAD_BODY, PAYLOAD_BODY + "_sphere"),
+        }
+        c = got[0]
+        assert crash_reason(s) == f"contact {c.body1}:{c.geom1} / {c.body2}:{c.geom2}"
+        assert "floor" in crash_reason(s)
+
+
+def test_camera_fovy_and_tag_height_match_the_model() -> None:
+    """camera_fovy and tag_height against the model read by name here, and the params."""
+    p = P.replace(payload_radius=0.04)
+    with Simulator(p, camera_fovy=100.0) as s:
+        m = s.model
+        cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, DOWNWARD_CAMERA)
+        assert s.camera_fovy() == s.camera_fovy(DOWNWARD_CAMERA) == m.cam_fovy[cam] == 100.0
+        assert s.camera_fovy(TRACK_CAMERA) == 45.0
+        with pytest.raises(ValueError, match="unknown camera"):
+            s.camera_fovy("nope")
+        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, TAG_INNER_GEOM)
+        assert s.tag_height == float(m.geom_pos[g][2] + m.geom_size[g][1])
+        assert s.tag_height == pytest.approx(0.04 + TAG_THICKNESS, abs=1e-15)
+    with Simulator(P) as s:
+        assert s.camera_fovy() == 140.0
+        assert s.tag_height == pytest.approx(P.payload_radius + TAG_THICKNESS, abs=1e-15)

@@ -23,7 +23,6 @@ from dataclasses import replace
 from typing import Any, ClassVar
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 from gymnasium import spaces
 
@@ -36,7 +35,7 @@ from slungenv.envs.observation import ObsLayout, build_observation
 from slungenv.envs.randomization import Draw, RandomizationRanges, sample
 from slungenv.envs.reward import REWARD_TERMS, RewardWeights, reward_terms, total_reward
 from slungenv.estimation.estimator import PayloadEstimate
-from slungenv.model import DEFAULT_TIMESTEP, DOWNWARD_CAMERA, QUAD_BODY, TRACK_CAMERA
+from slungenv.model import DEFAULT_TIMESTEP, DOWNWARD_CAMERA, TRACK_CAMERA
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
 from slungenv.tasks import Task, make_task
@@ -409,10 +408,6 @@ class SlungEnv(gym.Env):
                 self._close_viewer()
             self.sim = Simulator(params, timestep=self.physics_dt, obstacles=task.obstacles)
             self._sim_key = key
-            m = self.sim.model
-            quad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, QUAD_BODY)
-            # The quadrotor's free joint: qvel[dof + 3 : dof + 6] is Omega in the body frame.
-            self._omega_index = int(m.jnt_dofadr[m.body_jntadr[quad]]) + 3
         return self.sim
 
     # ------------------------------------------------------------------ reset
@@ -605,12 +600,11 @@ class SlungEnv(gym.Env):
                             break
                         sense(sim)
             else:
-                W = sim.data.qvel
-                iw = self._omega_index
+                W = sim.omega_view  # live view: Omega after each step
                 rl = self.rate_loop.thrust_floats
                 c0, c1, c2 = (float(v) for v in rates)
                 for _ in range(self.n_substeps):
-                    uf, s = rl(f, c0, c1, c2, float(W[iw]), float(W[iw + 1]), float(W[iw + 2]))
+                    uf, s = rl(f, c0, c1, c2, float(W[0]), float(W[1]), float(W[2]))
                     sat = sat or s
                     sim.step_floats(uf)
                     u = uf

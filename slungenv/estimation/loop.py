@@ -14,7 +14,8 @@ Camera paths:
   (:meth:`~slungenv.sensors.CameraSensor.capture_geometry`);
 * ``"image"``: MuJoCo renders of the ``downward`` camera (752 x 480 px by default) through the
   real :class:`~slungenv.sensors.TagDetector`, and the pinhole calibration of that camera built
-  from the simulator's own field of view (``sim.model.cam_fovy``, i.e. the ``camera_fovy`` the
+  from the simulator's own field of view (:meth:`Simulator.camera_fovy
+  <slungenv.sim.Simulator.camera_fovy>`, i.e. the ``camera_fovy`` the
   :class:`~slungenv.sim.Simulator` was created with), so the two always agree.
 
 Schedule (defaults: physics 1 kHz, IMU 500 Hz, pose 200 Hz, camera 30 Hz + 30 ms, control 100 Hz).
@@ -211,12 +212,9 @@ class EstimatorSource:
             return self.calibration
         if self.camera == "geometry":
             return DEFAULT_CALIBRATION
-        import mujoco
-
         from slungenv.model import DOWNWARD_CAMERA
 
-        cam = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_CAMERA, DOWNWARD_CAMERA)
-        fovy = float(sim.model.cam_fovy[cam])
+        fovy = sim.camera_fovy(DOWNWARD_CAMERA)
         return CameraCalibration.pinhole(self.image_size[0], self.image_size[1], fovy)
 
     def attitude_sigma(self, imu: ImuNoise | None = None, pose: PoseNoise | None = None) -> float:
@@ -243,12 +241,7 @@ class EstimatorSource:
         """Height of the rendered tag's white top face above the payload centre [m]: the model
         stacks two thin disks on the sphere, 2 mm above ``payload_radius`` (the geometric path's
         tag centre, which :func:`~slungenv.sensors.measurement.tag_center_world` uses)."""
-        import mujoco
-
-        from slungenv.model import TAG_INNER_GEOM
-
-        g = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, TAG_INNER_GEOM)
-        return float(sim.model.geom_pos[g][2] + sim.model.geom_size[g][1])
+        return sim.tag_height
 
     def _scaled_sensors(
         self, calib: CameraCalibration

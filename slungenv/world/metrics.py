@@ -96,7 +96,7 @@ def crash_reason(
     vehicle-payload); with ``truth``: a non-finite state, leaving the arena, or the cable (the
     segment quadrotor-payload, which has no collision geometry) crossing an obstacle. The
     environments use the same test."""
-    if sim.data.ncon:
+    if sim.n_contacts:
         return _contact_name(sim)
     if truth is not None:
         if not np.all(np.isfinite(truth.x_L)) or np.abs(truth.x_L).max() > ARENA_HALF_SIZE:
@@ -108,20 +108,9 @@ def crash_reason(
 
 
 def _contact_name(sim: Any) -> str:
-    import mujoco
-
-    c = sim.data.contact[0]
-    names = [
-        mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_GEOM, int(g)) or f"geom{int(g)}"
-        for g in (c.geom1, c.geom2)
-    ]
-    bodies = [
-        mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_BODY, int(sim.model.geom_bodyid[g]))
-        for g in (c.geom1, c.geom2)
-    ]
-    return "contact " + " / ".join(
-        f"{b or 'world'}:{n}" for n, b in zip(names, bodies, strict=True)
-    )
+    """``contact body:geom / body:geom`` for the first contact (:meth:`Simulator.contacts`)."""
+    c = sim.contacts()[0]
+    return f"contact {c.body1}:{c.geom1} / {c.body2}:{c.geom2}"
 
 
 # ---------------------------------------------------------------------------- metrics
