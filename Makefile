@@ -10,11 +10,23 @@ export MUJOCO_GL ?= egl
 
 .PHONY: venv demo test lint bench lock clean
 
+# The lock is for one Python minor version (its first line names it): stop early on another.
+define CHECK_PYTHON
+import sys
+head = open(sys.argv[1]).readline()
+want = head.split("(python ")[1].split()[0].rsplit(".", 1)[0]
+have = "%d.%d" % sys.version_info[:2]
+if have != want:
+    sys.exit(f"{sys.argv[1]} is for python {want}, this is {have}: run make PYTHON=python{want}, or make lock")
+endef
+export CHECK_PYTHON
+
 venv: $(STAMP)
 
 # Every package at its locked version, then the project itself without resolving anything
 # (setuptools and wheel come from the lock too, so nothing unpinned is fetched to build it).
 $(STAMP): pyproject.toml $(LOCK)
+	@$(PYTHON) -c "$$CHECK_PYTHON" $(LOCK)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q -r $(LOCK)
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
@@ -35,7 +47,9 @@ bench: $(STAMP)
 	$(PY) -m slungenv bench --out results/bench.json
 
 # Re-resolve pyproject.toml's ranges (torch held by constraints.txt) in a clean venv and freeze
-# the whole installed set, pip/setuptools/wheel included. Commit the result.
+# the whole installed set, pip/setuptools/wheel included. Commit the result. Local version labels
+# (torch's +cpu) are dropped: no public index serves them, and ==2.13.0 still matches the CPU
+# wheel where one is at hand (PEP 440).
 LOCKVENV := build/lock-venv
 lock:
 	rm -rf $(LOCKVENV)
@@ -45,7 +59,7 @@ lock:
 	mkdir -p $(dir $(LOCK))
 	{ echo "# Exact versions of every package 'make venv' installs (python $$($(LOCKVENV)/bin/python -c 'import platform; print(platform.python_version(), platform.machine())'))."; \
 	  echo "# Made by 'make lock' from pyproject.toml [rl,dev] and constraints.txt; do not edit by hand."; \
-	  $(LOCKVENV)/bin/python -m pip freeze --all --exclude slungenv; } > $(LOCK).tmp
+	  $(LOCKVENV)/bin/python -m pip freeze --all --exclude slungenv | sed -E 's/^([^=]+==[^+]+)[+].*$$/\1/'; } > $(LOCK).tmp
 	mv $(LOCK).tmp $(LOCK)
 	rm -rf $(LOCKVENV)
 

@@ -527,7 +527,11 @@ def evaluate(
 
 
 def _check_int(name: str, value: Any, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(
+            f"{name} must be an integer >= {low}, got {type(value).__name__} {value!r}"
+        )
+    if value < low:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
 
 

@@ -8,9 +8,10 @@ and renames it over the target, so a reader never sees half a file.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +57,22 @@ def atomic_write(path: str | Path, write: Callable[[Any], None], mode: str = "w"
         raise
 
 
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` with the same suffix, for writers that need a file name
+    (video encoders); renamed over ``path`` when the block ends without an exception."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
 def read_text(path: str | Path, what: str) -> str:
     """The UTF-8 text of the input file ``path``; ValueError naming ``what`` and the path when it
     is missing, a folder, unreadable or not UTF-8."""
@@ -74,4 +91,4 @@ def read_text(path: str | Path, what: str) -> str:
         raise ValueError(f"{what} {str(p)!r} cannot be read: {exc.strerror or exc}") from None
 
 
-__all__ = ["atomic_write", "check_out_dir", "read_text"]
+__all__ = ["atomic_path", "atomic_write", "check_out_dir", "read_text"]

@@ -11,14 +11,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from slungenv.files import atomic_write, check_out_dir
+from slungenv.files import atomic_path, atomic_write, check_out_dir
 from slungenv.flight import FlightResult, VideoError, fly
 from slungenv.provenance import provenance
 from slungenv.tasks import TASK_NAMES, load_waypoints, make_task
@@ -84,16 +83,10 @@ def write_video(frames: list[np.ndarray], path: str | Path, fps: float) -> None:
     """MP4 (H.264 via imageio-ffmpeg), written atomically."""
     import imageio.v2 as imageio
 
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    try:
+    with atomic_path(path) as tmp:
         with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=8) as w:
             for f in frames:
                 w.append_data(f)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def plot_flight(result: FlightResult, path: str | Path) -> None:
@@ -184,12 +177,11 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
     ax.grid(alpha=0.3)
     if with_est:
         _plot_estimate(fig, grid, log, m)
-    fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        fig.tight_layout()
+        atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=110), "wb")
+    finally:
+        plt.close(fig)
 
 
 def _plot_estimate(fig: Any, grid: Any, log: dict[str, np.ndarray], m: dict[str, Any]) -> None:
@@ -322,14 +314,13 @@ def print_summary(result: FlightResult, paths: dict[str, Path] | None = None) ->
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
-    wp, dur = (None, None) if args.waypoints is None else load_waypoints(args.waypoints)
-    if wp is not None and args.task != "waypoints":
-        raise ValueError("--waypoints applies to --task waypoints")
-    task = make_task(args.task, seed=args.seed, waypoints=wp, durations=dur)
+    # Every argument is checked before the task is planned and flown.
     if args.state_source not in STATE_SOURCES:
         raise ValueError(
             f"unknown --obs {args.state_source!r}; valid: {', '.join(sorted(STATE_SOURCES))}"
         )
+    if args.waypoints is not None and args.task != "waypoints":
+        raise ValueError("--waypoints applies to --task waypoints")
     source: str | StateSource = args.state_source
     if args.camera_dropout:
         src = STATE_SOURCES[args.state_source]()
@@ -344,7 +335,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     name = f"{args.task}_{args.controller}_s{args.seed}"
     if args.state_source != "truth":
         name += f"_{args.state_source}"
-    out = check_out_dir(args.out or Path("results") / "fly" / name)  # before the flight
+    out = check_out_dir(args.out or Path("results") / "fly" / name)
+    wp, dur = (None, None) if args.waypoints is None else load_waypoints(args.waypoints)
+    task = make_task(args.task, seed=args.seed, waypoints=wp, durations=dur)
     res = fly(
         task,
         args.controller,

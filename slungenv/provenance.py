@@ -27,6 +27,8 @@ RECORDED = (
     "gymnasium",
     "osqp",
     "scipy",
+    "numba",
+    "llvmlite",
     "slungenv",
 )
 
@@ -140,7 +142,8 @@ def lock_status(path: str | Path | None = None) -> dict[str, Any]:
     differ: dict[str, list[str | None]] = {}
     for name, locked in read_lock(path).items():
         have = installed_version(name)
-        if have != locked:
+        # A pin without a local label matches any local build of it (PEP 440): 2.13.0+cpu.
+        if have is None or (have != locked and ("+" in locked or have.split("+")[0] != locked)):
             differ[name] = [locked, have]
     return {"lock": str(path), "matches": not differ, "differ": differ}
 

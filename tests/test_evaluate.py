@@ -152,6 +152,12 @@ def test_bad_policy_and_arguments_are_named(tmp_path):
         evaluate([(None, "expert")], HOVER, episodes=0)
     with pytest.raises(ValueError, match="unique"):
         evaluate([("a", "expert"), ("a", "quad")], HOVER, episodes=1)
+    # numpy integers are integers; a float or a bool is named with its type.
+    with pytest.raises(ValueError, match=r"episodes must be an integer >= 1, got np.int64\(0\)"):
+        evaluate([(None, "expert")], HOVER, episodes=np.int64(0))
+    for bad in (2.0, True):
+        with pytest.raises(ValueError, match=f"got {type(bad).__name__} {bad!r}"):
+            evaluate([(None, "expert")], HOVER, episodes=bad)
 
 
 def _committed() -> list[Path]:

@@ -87,3 +87,18 @@ def test_read_text_names_the_file_for_each_failure(tmp_path):
     ok = tmp_path / "ok.json"
     ok.write_text("héllo", encoding="utf-8")
     assert read_text(ok, "--waypoints") == "héllo"
+
+
+def test_atomic_path_renames_on_success_only(tmp_path):
+    from slungenv.files import atomic_path
+
+    target = tmp_path / "v.mp4"
+    with atomic_path(target) as tmp:
+        assert tmp.suffix == ".mp4" and tmp.parent == tmp_path and tmp != target
+        tmp.write_bytes(b"one")
+    assert target.read_bytes() == b"one"
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_bytes(b"half")
+        raise RuntimeError("encoder died")
+    assert target.read_bytes() == b"one"
+    assert [p.name for p in tmp_path.iterdir()] == ["v.mp4"]

@@ -72,8 +72,8 @@ SPREAD = json.loads((FIXTURE_DIR / "cpu_spread.json").read_text())
 @functools.cache
 def machine_difference() -> str | None:
     """None where the float kernels are the recording's (same CPU model and vector extensions,
-    platform with its libm, python/numpy/scipy/mujoco/osqp, no kernel-selecting variable set),
-    else what differs."""
+    platform with its libm, python/numpy/scipy/mujoco/osqp/numba/llvmlite, no kernel-selecting
+    variable set), else what differs."""
     from slungenv.provenance import provenance
 
     now, then = provenance(), MANIFEST["provenance"]
@@ -82,8 +82,9 @@ def machine_difference() -> str | None:
         for k in ("cpu", "cpu_features", "platform")
         if now[k] != then.get(k)
     ]
-    for k in ("python", "numpy", "scipy", "mujoco", "osqp"):
-        if now["versions"][k] != then["versions"].get(k):
+    for k in ("python", "numpy", "scipy", "mujoco", "osqp", "numba", "llvmlite"):
+        # numba/llvmlite were not recorded before they compiled anything (then: None).
+        if then["versions"].get(k, now["versions"][k]) != now["versions"][k]:
             diff.append(f"{k} {now['versions'][k]} (recorded {then['versions'].get(k)})")
     diff += [f"{k}={os.environ[k]}" for k in KERNEL_VARIABLES if k in os.environ]
     return "; ".join(diff) or None

@@ -87,6 +87,12 @@ def test_lock_status_reports_each_difference(tmp_path):
     }
     lock.write_text(f"numpy=={numpy.__version__}\n")
     assert prov.lock_status(lock) == {"lock": str(lock), "matches": True, "differ": {}}
+    # A public pin matches a local build (PEP 440), a local pin only itself.
+    have = metadata.version("PyYAML")
+    lock.write_text(f"pyyaml=={have}\n")
+    assert prov.lock_status(lock)["matches"] is True
+    lock.write_text(f"pyyaml=={have}+cpu\n")
+    assert prov.lock_status(lock)["differ"] == {"pyyaml": [f"{have}+cpu", have]}
     assert prov.lock_status(tmp_path / "none.txt")["matches"] is None
     lock.write_text("numpy>=1\n")
     with pytest.raises(ValueError, match="lock.txt:1: expected NAME==VERSION"):
@@ -116,7 +122,8 @@ def test_lock_pins_every_package_the_project_needs_at_one_version():
     needed = _closure({"rl", "dev"})
     assert needed - set(pins) == set(), "run `make lock`"
     assert {"numpy", "mujoco", "torch", "stable-baselines3", "gymnasium", "osqp"} <= set(pins)
-    assert pins["torch"].startswith("2.13.0")  # the CPU wheel on disk (constraints.txt)
+    assert pins["torch"] == "2.13.0"  # matches the CPU wheel on disk (constraints.txt)
+    assert all("+" not in v for v in pins.values())  # no index serves local labels
     lines = [ln for ln in prov.LOCK.read_text().splitlines() if ln and not ln.startswith("#")]
     assert len(lines) == len(pins)  # one line a package, no duplicates
 
