@@ -428,3 +428,45 @@ def test_vehicle_filter_follows_a_constant_acceleration_exactly():
         vf.update(2.0, np.zeros(3), np.zeros(3))
     with pytest.raises(ValueError, match="accel_psd"):
         VehicleFilterNoise(accel_psd=0.0, position_sigma=1e-3)
+
+
+def _vehicle_predict_ref(x, v, P, a, h, q):
+    """NumPy reference of the vehicle filter's prediction (the former Python implementation)."""
+    F = np.array([[1.0, h], [0.0, 1.0]])
+    Q = q * np.array([[h**3 / 3, h**2 / 2], [h**2 / 2, h]])
+    return x + h * v + 0.5 * h * h * a, v + h * a, F @ P @ F.T + Q
+
+
+def _vehicle_update_ref(x, v, P, zx, zv, sx, sv):
+    """NumPy reference of the vehicle filter's update (the former Python implementation)."""
+    if sv is None:
+        k = P[:, 0] / (P[0, 0] + sx**2)
+        y = zx - x
+        x, v, P = x + k[0] * y, v + k[1] * y, P - np.outer(k, P[0, :])
+    else:
+        D = np.diag([sx**2, sv**2])
+        K = np.linalg.solve(P + D, P).T
+        dx = K @ np.stack([zx - x, zv - v])
+        IK = np.eye(2) - K
+        x, v, P = x + dx[0], v + dx[1], IK @ P @ IK.T + K @ D @ K.T
+    return x, v, 0.5 * (P + P.T)
+
+
+@pytest.mark.parametrize("sv", [None, 1e-2, 3.0])
+def test_vehicle_kernels_match_a_numpy_reference(sv):
+    from slungenv.estimation.kernels import vehicle_predict, vehicle_update
+
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        x, v, a, zx, zv = (rng.standard_normal(3) for _ in range(5))
+        L = rng.standard_normal((2, 2)) * 10.0 ** rng.uniform(-4, 0)
+        P = L @ L.T + 1e-9 * np.eye(2)
+        h, q, sx = 10.0 ** rng.uniform(-4, -1), 10.0 ** rng.uniform(-8, 0), 1e-3
+        got = vehicle_predict(x, v, P, a, h, q)
+        for g, r in zip(got, _vehicle_predict_ref(x, v, P, a, h, q), strict=True):
+            assert np.allclose(g, r, rtol=1e-12, atol=0.0)
+        vv = -1.0 if sv is None else sv**2
+        got = vehicle_update(x, v, P, zx, zv, sx**2, vv)
+        for g, r in zip(got, _vehicle_update_ref(x, v, P, zx, zv, sx, sv), strict=True):
+            scale = np.max(np.abs(r))
+            assert np.allclose(g, r, rtol=1e-12, atol=1e-12 * scale)

@@ -1,4 +1,4 @@
-"""Compiled kernels of the payload EKF's time propagation (numba, see :mod:`.ekf`).
+"""Compiled kernels of the payload EKF's time propagation and of the vehicle filter (numba).
 
 Each piece of math has this one implementation: :mod:`.ekf` re-exports the public ones and
 :func:`propagate` composes them. No ``fastmath``: results are IEEE, and the sums run in a fixed
@@ -212,3 +212,98 @@ def propagate(x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_ps
                 Pk[i, j] = 0.5 * (T1[i, j] + T1[j, i])
         tc += h
     return X, Pk
+
+
+# ------------------------------------------------------------------ quadrotor vehicle filter
+@numba.njit(cache=True)
+def _matmul2(A, B, transpose_b):
+    """``A @ B`` (or ``A @ B.T``) for 2 x 2, sums over k in order."""
+    C = np.empty((2, 2))
+    for i in range(2):
+        for j in range(2):
+            s = 0.0
+            for k in range(2):
+                s += A[i, k] * (B[j, k] if transpose_b else B[k, j])
+            C[i, j] = s
+    return C
+
+
+@numba.njit(cache=True)
+def vehicle_predict(x, v, P, a, h, accel_psd):
+    """:class:`~slungenv.estimation.vehicle.VehicleFilter` prediction over ``h > 0``.
+
+    ``x + h v + h^2 a / 2``, ``v + h a`` per axis and ``P <- F P F^T + Q`` with
+    ``F = [[1, h], [0, 1]]``, ``Q = q [[h^3/3, h^2/2], [h^2/2, h]]``. Returns new ``(x, v, P)``.
+    """
+    c = 0.5 * h * h
+    x1 = np.empty(3)
+    v1 = np.empty(3)
+    for i in range(3):
+        x1[i] = x[i] + h * v[i] + c * a[i]
+        v1[i] = v[i] + h * a[i]
+    F = np.empty((2, 2))
+    F[0, 0], F[0, 1], F[1, 0], F[1, 1] = 1.0, h, 0.0, 1.0
+    q01 = accel_psd * (h**2.0 / 2)  # float exponents: libm pow, as in CPython
+    Q00, Q11 = accel_psd * (h**3.0 / 3), accel_psd * h
+    P1 = _matmul2(_matmul2(F, P, False), F, True)
+    P1[0, 0] += Q00
+    P1[0, 1] += q01
+    P1[1, 0] += q01
+    P1[1, 1] += Q11
+    return x1, v1, P1
+
+
+@numba.njit(cache=True)
+def vehicle_update(x, v, P, zx, zv, position_var, velocity_var):
+    """:class:`~slungenv.estimation.vehicle.VehicleFilter` update with the pose ``(zx, zv)``.
+
+    ``velocity_var < 0``: position only, the scalar gain ``k = P[:, 0] / (P00 + sigma_x^2)``
+    per axis, ``P <- P - k P[0, :]``. Otherwise ``S = P + D``, ``D = diag(sigma_x^2, sigma_v^2)``,
+    ``K = P S^-1`` (LU with partial pivoting, as LAPACK's gesv), the Joseph form
+    ``P <- (I - K) P (I - K)^T + K D K^T``. Then ``P`` symmetrised. Returns new ``(x, v, P)``.
+    """
+    x1 = np.empty(3)
+    v1 = np.empty(3)
+    P1 = np.empty((2, 2))
+    if velocity_var < 0:
+        s = P[0, 0] + position_var
+        k0, k1 = P[0, 0] / s, P[1, 0] / s
+        for i in range(3):
+            y = zx[i] - x[i]
+            x1[i] = x[i] + k0 * y
+            v1[i] = v[i] + k1 * y
+        for j in range(2):
+            P1[0, j] = P[0, j] - k0 * P[0, j]
+            P1[1, j] = P[1, j] - k1 * P[0, j]
+    else:
+        D = np.zeros((2, 2))
+        D[0, 0], D[1, 1] = position_var, velocity_var
+        S = P + D
+        # X = S^-1 P by LU with partial pivoting; K = X^T (P, S symmetric).
+        r0, r1 = (1, 0) if abs(S[1, 0]) > abs(S[0, 0]) else (0, 1)
+        u00, u01 = S[r0, 0], S[r0, 1]
+        m = S[r1, 0] / u00
+        u11 = S[r1, 1] - m * u01
+        K = np.empty((2, 2))
+        for j in range(2):
+            b0 = P[r0, j]
+            b1 = P[r1, j] - m * b0
+            z1 = b1 / u11
+            K[j, 1] = z1
+            K[j, 0] = (b0 - u01 * z1) / u00
+        for i in range(3):
+            y0, y1 = zx[i] - x[i], zv[i] - v[i]
+            x1[i] = x[i] + (K[0, 0] * y0 + K[0, 1] * y1)
+            v1[i] = v[i] + (K[1, 0] * y0 + K[1, 1] * y1)
+        IK = np.empty((2, 2))
+        for i in range(2):
+            for j in range(2):
+                IK[i, j] = (1.0 if i == j else 0.0) - K[i, j]
+        A = _matmul2(_matmul2(IK, P, False), IK, True)
+        B = _matmul2(_matmul2(K, D, False), K, True)
+        P1 = A + B
+    P2 = np.empty((2, 2))
+    for i in range(2):
+        for j in range(2):
+            P2[i, j] = 0.5 * (P1[i, j] + P1[j, i])
+    return x1, v1, P2

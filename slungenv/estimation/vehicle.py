@@ -20,6 +20,9 @@ covariance; the attitude error, which tilts ``R f_s`` horizontally only, is adde
 (slightly pessimistic along z). Accelerometer biases are not estimated: with the default IMU
 (no initial bias, random walk 3e-3 m/s^3/sqrt(Hz)) the drift is a few mm/s^2 per flight, covered
 by ``bias_psd``.
+
+The prediction and update math is compiled (:func:`~slungenv.estimation.kernels.vehicle_predict`,
+:func:`~slungenv.estimation.kernels.vehicle_update`, its one implementation).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from slungenv.estimation.kernels import vehicle_predict, vehicle_update
 from slungenv.sensors.imu import ImuNoise
 from slungenv.sensors.pose import PoseNoise
 
@@ -99,7 +103,6 @@ class VehicleFilter:
         if not isinstance(noise, VehicleFilterNoise):
             raise TypeError(f"noise must be VehicleFilterNoise, got {type(noise).__name__}")
         self.noise = noise
-        self._q_cache: dict[float, np.ndarray] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -122,17 +125,7 @@ class VehicleFilter:
         if h <= 0:
             return
         a = np.asarray(a, dtype=float)
-        self.x = self.x + h * self.v + 0.5 * h * h * a
-        self.v = self.v + h * a
-        F = np.array([[1.0, h], [0.0, 1.0]])
-        Q = self._q_cache.get(h)
-        if Q is None:  # a handful of step lengths (IMU and control periods): cache them
-            q = self.noise.accel_psd
-            Q = q * np.array([[h**3 / 3, h**2 / 2], [h**2 / 2, h]])
-            if len(self._q_cache) > 64:
-                self._q_cache.clear()
-            self._q_cache[h] = Q
-        self.P = F @ self.P @ F.T + Q
+        self.x, self.v, self.P = vehicle_predict(self.x, self.v, self.P, a, h, self.noise.accel_psd)
         self.t = float(t)
 
     def update(self, t: float, x: np.ndarray, v: np.ndarray) -> None:
@@ -149,23 +142,11 @@ class VehicleFilter:
             return
         if abs(float(t) - self.t) > 1e-9:
             raise ValueError(f"update at {t!r}: predict to it first (filter time {self.t!r})")
-        P = self.P
-        if sv is None:  # position only: scalar gain per axis
-            k = P[:, 0] / (P[0, 0] + nz.position_sigma**2)
-            y = x - self.x
-            self.x = self.x + k[0] * y
-            self.v = self.v + k[1] * y
-            self.P = P - np.outer(k, P[0, :])
-        else:
-            S = P + np.diag([nz.position_sigma**2, sv**2])
-            K = np.linalg.solve(S, P).T  # P S^-1 (both symmetric)
-            y = np.stack([x - self.x, v - self.v])  # (2, 3): innovation per axis
-            dx = K @ y
-            self.x = self.x + dx[0]
-            self.v = self.v + dx[1]
-            IK = np.eye(2) - K
-            self.P = IK @ P @ IK.T + K @ np.diag([nz.position_sigma**2, sv**2]) @ K.T
-        self.P = 0.5 * (self.P + self.P.T)
+        # velocity_var < 0 selects the position-only gain (v is then not read).
+        vv, zv = (-1.0, x) if sv is None else (sv**2, v)
+        self.x, self.v, self.P = vehicle_update(
+            self.x, self.v, self.P, x, zv, nz.position_sigma**2, vv
+        )
 
 
 __all__ = ["VehicleFilter", "VehicleFilterNoise"]
