@@ -113,56 +113,27 @@ def _check_positive(name: str, value: float, floor: float = 0.0, why: str = "") 
         raise ValueError(f"{name} = {value!r} is below the smallest allowed {floor:g} ({why})")
 
 
-def _cable_clearance(
-    payload_radius: float,
-    tag_radius: float,
-    attach_offset: Any,
-    frame_radius: float,
-    frame_height: float,
-    arm_length: float,
-    camera_pos: Any,
-) -> tuple[float, float]:
-    """(vehicle reach from the attachment, payload reach from its centre) [m]."""
-    r = float(payload_radius)
-    payload = max(r, math.hypot(float(tag_radius), r + TAG_THICKNESS))
-    fr, fh = float(frame_radius), float(frame_height)
-    a = float(arm_length) / math.sqrt(2.0)
-    corners = [(sx * fr, sy * fr, sz * fh) for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
-    rotors = [(sx * a, sy * a, 0.0) for sx in (-1, 1) for sy in (-1, 1)]
-    hull = np.array([*corners, *rotors, tuple(camera_pos)], dtype=float)
-    reach = float(np.linalg.norm(hull - np.asarray(attach_offset, dtype=float), axis=1).max())
-    return reach, payload
-
-
-def min_cable_length(
-    payload_radius: float,
-    tag_radius: float,
-    attach_offset: Any,
-    frame_radius: float,
-    frame_height: float,
-    arm_length: float,
-    camera_pos: Any,
-) -> float:
-    """Shortest cable that keeps the payload clear of the vehicle at every taut cable angle [m].
+def _cable_clearance(p: Any) -> tuple[float, float]:
+    """(vehicle reach from the attachment, payload reach from its centre) [m] of the parts of
+    ``p`` (a :class:`SystemParams`, read during its validation).
 
     The payload (sphere plus tag on top, in any orientation: the cable acts at its centre, so
     nothing holds it upright) fits in a ball about its centre of radius
-    ``max(r, hypot(tag_radius, r + TAG_THICKNESS))``. The vehicle lies in the convex hull of its collision box corners
-    ``(+-frame_radius, +-frame_radius, +-frame_height)``, its rotor centres and the camera, whose
-    farthest point from the attachment is a vertex. A taut cable puts the payload centre ``l`` from
-    the attachment, so the two are apart for every cable direction when ``l`` exceeds the sum.
+    ``max(r, hypot(tag_radius, r + TAG_THICKNESS))``. The vehicle lies in the convex hull of its
+    collision box corners ``(+-frame_radius, +-frame_radius, +-frame_height)``, its rotor centres
+    and the camera, whose farthest point from the attachment is a vertex. A taut cable puts the
+    payload centre ``l`` from the attachment, so the two are apart for every cable direction when
+    ``l`` exceeds the sum.
     """
-    return sum(
-        _cable_clearance(
-            payload_radius,
-            tag_radius,
-            attach_offset,
-            frame_radius,
-            frame_height,
-            arm_length,
-            camera_pos,
-        )
-    )
+    r = float(p.payload_radius)
+    payload = max(r, math.hypot(float(p.tag_radius), r + TAG_THICKNESS))
+    fr, fh = float(p.frame_radius), float(p.frame_height)
+    a = float(p.arm_length) / math.sqrt(2.0)
+    corners = [(sx * fr, sy * fr, sz * fh) for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    rotors = [(sx * a, sy * a, 0.0) for sx in (-1, 1) for sy in (-1, 1)]
+    hull = np.array([*corners, *rotors, tuple(p.camera_pos)], dtype=float)
+    reach = float(np.linalg.norm(hull - np.asarray(p.attach_offset, dtype=float), axis=1).max())
+    return reach, payload
 
 
 @dataclass(frozen=True)
@@ -243,15 +214,7 @@ class SystemParams:
                 f"camera_quat must be a unit quaternion (w, x, y, z), got {self.camera_quat!r}"
             )
         object.__setattr__(self, "camera_quat", tuple(float(v) for v in q))
-        reach, payload = _cable_clearance(
-            self.payload_radius,
-            self.tag_radius,
-            self.attach_offset,
-            self.frame_radius,
-            self.frame_height,
-            self.arm_length,
-            self.camera_pos,
-        )
+        reach, payload = _cable_clearance(self)
         if not self.cable_length > reach + payload:
             raise ValueError(
                 f"cable_length = {self.cable_length!r} m is too short: it must exceed "
@@ -302,16 +265,9 @@ class SystemParams:
 
     @property
     def min_cable_length(self) -> float:
-        """Shortest cable these parts allow [m] (:func:`min_cable_length`)."""
-        return min_cable_length(
-            self.payload_radius,
-            self.tag_radius,
-            self.attach_offset,
-            self.frame_radius,
-            self.frame_height,
-            self.arm_length,
-            self.camera_pos,
-        )
+        """Shortest cable these parts allow [m]: the vehicle's reach from the attachment plus the
+        payload's (see ``_cable_clearance``)."""
+        return sum(_cable_clearance(self))
 
     @property
     def m_total(self) -> float:
