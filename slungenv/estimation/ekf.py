@@ -234,8 +234,9 @@ class UpdateResult:
 
 @dataclass
 class _Node:
-    """An input sample: time, thrust over the interval ending here, sensed R and Omega, and the
-    estimate at this time after every measurement stamped at or before it."""
+    """A snapshot of one input sample (:attr:`PayloadEKF._nodes`; the filter keeps arrays): time,
+    thrust over the interval ending here, sensed R and Omega, and the estimate at this time after
+    every measurement stamped at or before it (None before the filter starts)."""
 
     t: float
     f: float
@@ -254,15 +255,20 @@ class _Meas:
     result: UpdateResult = field(default_factory=lambda: UpdateResult("accepted"))
 
 
-def _interp_attitude(a: _Node, b: _Node, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """Attitude and body rate at ``a.t <= t <= b.t``: geodesic R, linear Omega."""
-    if t >= b.t:
-        return b.R, b.Omega
-    if t <= a.t:
-        return a.R, a.Omega
-    s = (t - a.t) / (b.t - a.t)
-    R = a.R @ expm_so3(s * logm_so3(a.R.T @ b.R))
-    return R, (1 - s) * a.Omega + s * b.Omega
+def _interp_attitude(
+    Ra: np.ndarray, Wa: np.ndarray, ta: float, Rb: np.ndarray, Wb: np.ndarray, tb: float, t: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Attitude and body rate at ``ta <= t <= tb``: geodesic R, linear Omega."""
+    if t >= tb:
+        return Rb, Wb
+    if t <= ta:
+        return Ra, Wa
+    s = (t - ta) / (tb - ta)
+    R = Ra @ expm_so3(s * logm_so3(Ra.T @ Rb))
+    return R, (1 - s) * Wa + s * Wb
+
+
+_BUFFER_ROWS = 512  # initial rows of the sample buffer (0.5 s at 500 Hz); doubled when full
 
 
 class PayloadEKF:
@@ -270,6 +276,10 @@ class PayloadEKF:
 
     Call :meth:`predict` at every input sample (IMU or control rate) and :meth:`update` with
     each camera-derived measurement once it has arrived. Start it with :meth:`initialize`.
+
+    The input samples and the estimate after each live in preallocated arrays (rows
+    ``[_idx[0], _idx[1])``, see :mod:`slungenv.estimation.kernels`) that the compiled
+    :func:`~slungenv.estimation.kernels.ekf_predict` updates in place.
 
     Args:
         params: uses ``m_Q`` and ``l``.
@@ -292,65 +302,109 @@ class PayloadEKF:
         self.params = params
         self.noise = noise
         self.latency_compensation = bool(latency_compensation)
+        self._mQl = params.m_Q * params.l
         self.reset()
 
     def reset(self) -> None:
         """Forget every sample, measurement and the state."""
-        self._nodes: list[_Node] = []
+        self._alloc(_BUFFER_ROWS)
+        self._idx = np.zeros(2, dtype=np.int64)  # live rows [start, end)
         self._meas: list[_Meas] = []
         self._seq = 0
 
+    def _alloc(self, n: int) -> None:
+        self._T = np.zeros(n)
+        self._F = np.zeros(n)
+        self._RR = np.zeros((n, 3, 3))
+        self._OM = np.zeros((n, 3))
+        self._X = np.zeros((n, 6))
+        self._PP = np.zeros((n, 6, 6))
+        self._HAS = np.zeros(n, dtype=np.bool_)
+
+    def _make_room(self) -> None:
+        """Move the live rows to the front, doubling the arrays unless that frees half."""
+        s, e = (int(i) for i in self._idx)
+        old = (self._T, self._F, self._RR, self._OM, self._X, self._PP, self._HAS)
+        n = old[0].shape[0]
+        if e - s > n // 2:
+            self._alloc(2 * n)
+        for src, dst in zip(
+            old, (self._T, self._F, self._RR, self._OM, self._X, self._PP, self._HAS), strict=True
+        ):
+            dst[: e - s] = src[s:e]
+        self._idx[:] = (0, e - s)
+
     # ------------------------------------------------------------------ properties
     @property
+    def _nodes(self) -> list[_Node]:
+        """Snapshot of the live input samples, oldest first (diagnostics and tests)."""
+        s, e = (int(i) for i in self._idx)
+        return [
+            _Node(
+                t=float(self._T[i]),
+                f=float(self._F[i]),
+                R=self._RR[i].copy(),
+                Omega=self._OM[i].copy(),
+                x=self._X[i].copy() if self._HAS[i] else None,
+                P=self._PP[i].copy() if self._HAS[i] else None,
+            )
+            for i in range(s, e)
+        ]
+
+    @property
     def initialized(self) -> bool:
-        return bool(self._nodes) and self._nodes[-1].x is not None
+        s, e = self._idx
+        return bool(e > s and self._HAS[e - 1])
 
     @property
     def has_samples(self) -> bool:
         """Whether at least one input sample was given."""
-        return bool(self._nodes)
+        return bool(self._idx[1] > self._idx[0])
 
     @property
     def t(self) -> float:
         """Time of the newest input sample [s] (nan before the first)."""
-        return self._nodes[-1].t if self._nodes else float("nan")
+        s, e = self._idx
+        return float(self._T[e - 1]) if e > s else float("nan")
 
     @property
     def x(self) -> np.ndarray:
         """Current ``[p, p_dot]`` (a copy)."""
         self._require_init()
-        return self._nodes[-1].x.copy()
+        return self._X[self._idx[1] - 1].copy()
 
     @property
     def P(self) -> np.ndarray:
         """Current covariance (6 x 6, rank 4, a copy)."""
         self._require_init()
-        return self._nodes[-1].P.copy()
+        return self._PP[self._idx[1] - 1].copy()
 
     def _require_init(self) -> None:
         if not self.initialized:
             raise RuntimeError("PayloadEKF is not initialized: call initialize() first")
 
+    def _attitude_between(self, j: int, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(R, Omega) at ``t`` in the interval from row ``j`` to row ``j + 1``."""
+        T, RR, OM = self._T, self._RR, self._OM
+        return _interp_attitude(RR[j], OM[j], T[j], RR[j + 1], OM[j + 1], T[j + 1], t)
+
     def attitude_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Sensed (R, Omega) at time ``t`` within the buffer (interpolated between samples)."""
-        if not self._nodes:
+        s, e = (int(i) for i in self._idx)
+        if e == s:
             raise RuntimeError("no input samples yet")
-        nodes = self._nodes
-        if t >= nodes[-1].t:
-            return nodes[-1].R, nodes[-1].Omega
+        if t >= self._T[e - 1]:
+            return self._RR[e - 1].copy(), self._OM[e - 1].copy()
         j = self._index_before(t)
-        if j < 0:
-            return nodes[0].R, nodes[0].Omega
-        return _interp_attitude(nodes[j], nodes[j + 1], t)
+        if j < s:
+            return self._RR[s].copy(), self._OM[s].copy()
+        R, Om = self._attitude_between(j, t)
+        return R.copy(), Om.copy()
 
     def _index_before(self, t: float) -> int:
-        """Largest index with ``nodes[j].t < t`` (-1 if none)."""
-        j = -1
-        for i in range(len(self._nodes) - 1, -1, -1):
-            if self._nodes[i].t < t:
-                j = i
-                break
-        return j
+        """Largest row with ``T[j] < t`` (``_idx[0] - 1`` if none); the times are increasing."""
+        s, e = (int(i) for i in self._idx)
+        return s + int(np.searchsorted(self._T[s:e], t, side="left")) - 1
 
     # ------------------------------------------------------------------ initialise
     def initialize(self, t: float, p: np.ndarray, p_dot: np.ndarray, P: np.ndarray) -> None:
@@ -360,18 +414,19 @@ class PayloadEKF:
         early; before the first sample it is set at the first) and propagated to now; stored
         measurements are dropped.
         """
-        if not self._nodes:
+        if not self.has_samples:
             raise RuntimeError("initialize() needs at least one input sample (call predict first)")
         x = retract(np.concatenate([np.asarray(p, dtype=float), np.asarray(p_dot, dtype=float)]))
         P = np.asarray(P, dtype=float)
         if P.shape != (6, 6) or not np.all(np.isfinite(P)):
             raise ValueError(f"P must be a finite 6x6 matrix, got shape {P.shape}")
         Pi = retraction_jacobian(x)
-        j = max(self._index_before(t + 1e-12), 0)
-        for node in self._nodes[:j]:
-            node.x = node.P = None
-        self._nodes[j].x = x
-        self._nodes[j].P = Pi @ (0.5 * (P + P.T)) @ Pi.T
+        s = int(self._idx[0])
+        j = max(self._index_before(t + 1e-12), s)
+        self._HAS[s:j] = False
+        self._X[j] = x
+        self._PP[j] = Pi @ (0.5 * (P + P.T)) @ Pi.T
+        self._HAS[j] = True
         self._meas.clear()
         self._replay_from(j)
 
@@ -385,59 +440,65 @@ class PayloadEKF:
             R, Omega: sensed attitude and body rate at ``t``.
         """
         t = float(t)
-        R = np.asarray(R, dtype=float)
-        Omega = np.asarray(Omega, dtype=float)
-        if not (
-            math.isfinite(t)
-            and math.isfinite(f)
-            and np.isfinite(R).all()
-            and np.isfinite(Omega).all()
-        ):
-            raise ValueError("predict: t, f, R and Omega must be finite")
+        f = float(f)
+        R = np.ascontiguousarray(R, dtype=float)  # one compiled specialisation
+        Omega = np.ascontiguousarray(Omega, dtype=float)
         if R.shape != (3, 3) or Omega.shape != (3,):
             raise ValueError(f"predict: R must be 3x3 and Omega (3,), got {R.shape}, {Omega.shape}")
-        node = _Node(t=t, f=float(f), R=R.copy(), Omega=Omega.copy())
-        if self._nodes:
-            last = self._nodes[-1]
-            if t < last.t:
-                raise ValueError(f"predict: time {t!r} precedes the last sample {last.t!r}")
-            if t == last.t:
-                last.R, last.Omega = node.R, node.Omega  # same instant: newer sensing wins
-                return
-            if last.x is not None:
-                node.x, node.P = self._propagate(last.x, last.P, last, node, last.t, t)
-        self._nodes.append(node)
-        self._prune()
-
-    def _prune(self) -> None:
-        cutoff = self._nodes[-1].t - self.noise.history_s
-        k = 0
-        while k + 1 < len(self._nodes) and self._nodes[k + 1].t <= cutoff:
-            k += 1
-        if k:
-            del self._nodes[:k]
-        t0 = self._nodes[0].t
-        self._meas = [m for m in self._meas if m.t > t0]
+        nz = self.noise
+        while True:
+            code = kernels.ekf_predict(
+                self._T,
+                self._F,
+                self._RR,
+                self._OM,
+                self._X,
+                self._PP,
+                self._HAS,
+                self._idx,
+                t,
+                f,
+                R,
+                Omega,
+                self._mQl,
+                nz.max_step_s,
+                nz.accel_psd,
+                nz.rate_psd,
+                nz.history_s,
+            )
+            if code != kernels.PREDICT_FULL:
+                break
+            self._make_room()
+        if code == kernels.PREDICT_OK:
+            meas = self._meas
+            if meas and meas[0].t <= self._T[self._idx[0]]:  # sorted: drop the forgotten ones
+                t0 = self._T[self._idx[0]]
+                self._meas = [m for m in meas if m.t > t0]
+        elif code == kernels.PREDICT_NOT_FINITE:
+            raise ValueError("predict: t, f, R and Omega must be finite")
+        elif code == kernels.PREDICT_EARLIER:
+            raise ValueError(f"predict: time {t!r} precedes the last sample {self.t!r}")
 
     def _propagate(
-        self, x: np.ndarray, P: np.ndarray, a: _Node, b: _Node, t0: float, t1: float
+        self, x: np.ndarray, P: np.ndarray, a: int, t0: float, t1: float
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Propagate over ``[t0, t1]`` inside the interval ``[a.t, b.t]`` (thrust ``b.f``): one
-        call into the compiled :func:`~slungenv.estimation.kernels.propagate`."""
+        """Propagate over ``[t0, t1]`` inside the interval from row ``a`` to ``a + 1`` (thrust of
+        ``a + 1``): one call into the compiled :func:`~slungenv.estimation.kernels.propagate`."""
         if t1 <= t0:
             return x, P
-        nz, pr = self.noise, self.params
+        nz = self.noise
+        T, RR = self._T, self._RR
         return kernels.propagate(
             x,
             P,
-            a.R,
-            b.R,
-            a.t,
-            b.t,
-            b.f,
+            RR[a],
+            RR[a + 1],
+            T[a],
+            T[a + 1],
+            self._F[a + 1],
             t0,
             t1,
-            pr.m_Q * pr.l,
+            self._mQl,
             nz.max_step_s,
             nz.accel_psd,
             nz.rate_psd,
@@ -463,19 +524,19 @@ class PayloadEKF:
             raise ValueError("update: t, z and S must be finite")
         if not self.initialized:
             return UpdateResult("not_initialized", dim=z.size)
-        nodes = self._nodes
-        if t > nodes[-1].t + 1e-9:
-            raise ValueError(
-                f"update: exposure time {t!r} is after the newest sample {nodes[-1].t!r}"
-            )
+        s0, e = (int(i) for i in self._idx)
+        t_last = float(self._T[e - 1])
+        if t > t_last + 1e-9:
+            raise ValueError(f"update: exposure time {t!r} is after the newest sample {t_last!r}")
         if not self.latency_compensation:
-            last = nodes[-1]
-            last.x, last.P, res = self._apply(last.x, last.P, z, S, last.R, last.Omega)
+            k = e - 1
+            x, P, res = self._apply(self._X[k], self._PP[k], z, S, self._RR[k], self._OM[k])
+            self._X[k], self._PP[k] = x, P
             return res
         j = self._index_before(t)
-        if j < 0 or nodes[j].x is None:
+        if j < s0 or not self._HAS[j]:
             return UpdateResult("too_old", dim=z.size)
-        m = _Meas(t=float(min(t, nodes[-1].t)), z=z, S=S, seq=self._seq)
+        m = _Meas(t=float(min(t, t_last)), z=z, S=S, seq=self._seq)
         self._seq += 1
         self._meas.append(m)
         self._meas.sort(key=lambda q: (q.t, q.seq))
@@ -483,24 +544,25 @@ class PayloadEKF:
         return m.result
 
     def _replay_from(self, j: int) -> None:
-        nodes = self._nodes
-        x, P = nodes[j].x, nodes[j].P
-        k = 0
-        meas = self._meas
-        while k < len(meas) and meas[k].t <= nodes[j].t:
-            k += 1
-        for i in range(j, len(nodes) - 1):
-            a, b = nodes[i], nodes[i + 1]
-            tc = a.t
-            while k < len(meas) and meas[k].t <= b.t:
-                m = meas[k]
-                x, P = self._propagate(x, P, a, b, tc, m.t)
-                tc = m.t
-                R, Om = _interp_attitude(a, b, m.t)
-                x, P, m.result = self._apply(x, P, m.z, m.S, R, Om)
-                k += 1
-            x, P = self._propagate(x, P, a, b, tc, b.t)
-            b.x, b.P = x, P
+        """Re-run every prediction and stored measurement from row ``j`` (which has a state): the
+        compiled :func:`~slungenv.estimation.kernels.ekf_replay` between measurements."""
+        T = self._T
+        e = int(self._idx[1])
+        nz = self.noise
+        consts = (self._mQl, nz.max_step_s, nz.accel_psd, nz.rate_psd, e)
+        bufs = (T, self._F, self._RR, self._X, self._PP, self._HAS)
+        x, P = self._X[j].copy(), self._PP[j].copy()
+        i, tc = j, float(T[j])
+        t_start = tc
+        for m in self._meas:
+            if m.t <= t_start:  # stamped at or before the start row: already in its state
+                continue
+            i = kernels.ekf_replay(*bufs, x, P, i, tc, m.t, *consts)
+            tc = m.t
+            R, Om = self._attitude_between(i, m.t)
+            x_new, P_new, m.result = self._apply(x, P, m.z, m.S, R, Om)
+            x[:], P[:] = x_new, P_new
+        kernels.ekf_replay(*bufs, x, P, i, tc, math.inf, *consts)
 
     def measurement_cov(
         self, x: np.ndarray, S: np.ndarray, R: np.ndarray, Omega: np.ndarray

@@ -33,13 +33,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from slungenv.estimation import kernels
 from slungenv.estimation.cable import CableDifferentiator, pixel_to_cable
 from slungenv.estimation.ekf import (
     DEFAULT_EKF_NOISE,
     EkfNoise,
     PayloadEKF,
     nees,
-    retraction_jacobian,
 )
 from slungenv.geometry import rot_z
 from slungenv.params import SystemParams
@@ -187,6 +187,7 @@ class PayloadEstimator:
             raise ValueError(f"reinit_after must be an integer >= 1, got {reinit_after!r}")
         self.reinit_after = reinit_after
         self.prior = prior
+        self._attach = np.array(params.attach_offset, dtype=float)
         self.reset()
 
     def reset(self) -> None:
@@ -234,7 +235,6 @@ class PayloadEstimator:
     ) -> PayloadEstimate:
         """Advance to ``t`` with the inputs, fuse the arrived detections, return the estimate."""
         t = float(t)
-        R = np.asarray(R, dtype=float)
         if yaw is not None:
             R = with_yaw(R, yaw)
         f = self._thrust(t, float(f_cmd))
@@ -243,10 +243,11 @@ class PayloadEstimator:
             p0, v0, P0 = self.prior
             self.ekf.initialize(t, p0, v0, P0)
             self.stats.initializations += 1
-        for m in sorted(measurements, key=lambda q: q.t_exposure):
-            if m.t_arrival > t + 1e-9:
-                raise ValueError(f"measurement arrives at {m.t_arrival!r}, after t = {t!r}")
-            self._fuse(m)
+        if measurements:  # usually empty: no sort, no loop
+            for m in sorted(measurements, key=lambda q: q.t_exposure):
+                if m.t_arrival > t + 1e-9:
+                    raise ValueError(f"measurement arrives at {m.t_arrival!r}, after t = {t!r}")
+                self._fuse(m)
         return self.estimate(x_Q, v_Q)
 
     def _count(self, status: str) -> None:
@@ -303,42 +304,38 @@ class PayloadEstimator:
 
     def estimate(self, x_Q: np.ndarray, v_Q: np.ndarray) -> PayloadEstimate:
         """The current estimate built on the sensed quadrotor position and velocity."""
-        if not self.ekf.has_samples:
+        x_Q = np.ascontiguousarray(x_Q, dtype=float)
+        v_Q = np.ascontiguousarray(v_Q, dtype=float)
+        if x_Q.shape != (3,) or v_Q.shape != (3,):
+            raise ValueError(f"x_Q and v_Q must have shape (3,), got {x_Q.shape}, {v_Q.shape}")
+        ekf = self.ekf
+        # One fresh vector per estimate, filled by one kernel call; the fields are disjoint views
+        # of it, so an estimate a caller keeps never changes.
+        out = np.empty(kernels.EST_SIZE)
+        init = kernels.estimate_into(
+            out, ekf._X, ekf._PP, ekf._HAS, ekf._RR, ekf._OM, ekf._T, ekf._idx, x_Q, v_Q,
+            self._attach, self.params.l,
+        )  # fmt: skip
+        if init < 0:
             raise RuntimeError("call step() first")
-        R, Om = self.ekf.attitude_at(self.ekf.t)
-        x_Q = np.asarray(x_Q, dtype=float)
-        v_Q = np.asarray(v_Q, dtype=float)
-        l = self.params.l
-        if self.ekf.initialized:
-            x, P = self.ekf.x, self.ekf.P
-            p, pd = x[:3], x[3:]
-        else:
-            # The hanging-at-rest guess with an uninformative spread (1 rad, 3 rad/s).
-            p, pd = np.array([0.0, 0.0, -1.0]), np.zeros(3)
-            Pi = retraction_jacobian(np.concatenate([p, pd]))
-            P = Pi @ np.diag([1.0, 1.0, 1.0, 10.0, 10.0, 10.0]) @ Pi.T
-        a = np.asarray(self.params.attach_offset, dtype=float)
-        if a.any():
-            x_L = x_Q + R @ a + l * p
-            v_L = v_Q + R @ np.cross(Om, a) + l * pd
-        else:  # the default centred attachment: skip the zero terms (np.cross is slow)
-            x_L = x_Q + l * p
-            v_L = v_Q + l * pd
-        return PayloadEstimate(
-            t=self.ekf.t,
-            initialized=self.ekf.initialized,
-            p=p,
-            p_dot=pd,
-            P=P,
-            x_L=x_L,
-            v_L=v_L,
-            x_Q=x_Q.copy(),
-            v_Q=v_Q.copy(),
-            R=R.copy(),
-            Omega=Om.copy(),
-            cable_length=l,
+        # Valid by construction: skip the frozen dataclass's per-field __setattr__ (as as_state).
+        est = object.__new__(PayloadEstimate)
+        est.__dict__.update(
+            t=float(out[kernels.EST_T]),
+            initialized=init == 1,
+            p=out[0:3],
+            p_dot=out[3:6],
+            P=out[6:42].reshape(6, 6),
+            x_L=out[42:45],
+            v_L=out[45:48],
+            x_Q=out[48:51],
+            v_Q=out[51:54],
+            R=out[54:63].reshape(3, 3),
+            Omega=out[63:66],
+            cable_length=self.params.l,
             last_update=self._last_update,
         )
+        return est
 
 
 __all__ = ["EstimatorStats", "PayloadEstimate", "PayloadEstimator", "with_yaw"]

@@ -149,15 +149,8 @@ def process_noise(h, accel_psd, rate_psd):
 
 
 @numba.njit(cache=True)
-def propagate(x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_psd):
-    """Mean and covariance from ``t0`` to ``t1`` inside the input interval ``[ta, tb]``.
-
-    RK4 over ``n = ceil((t1 - t0) / max_step)`` equal sub-steps, the thrust ``f`` along the
-    direction interpolated between ``Ra e3`` and ``Rb e3``; per sub-step, with ``A`` the Jacobian
-    at its start, ``Phi = I + Ah + (Ah)^2 / 2 + (Ah)^3 / 6`` and ``Pi`` the retraction's Jacobian at
-    its (retracted) end: ``P <- (Pi Phi) P (Pi Phi)^T + Pi Q Pi^T``, symmetrised.
-    Returns new arrays ``(x1, P1)``; needs ``t1 > t0``.
-    """
+def _propagate_into(X, Pk, x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_psd):
+    """:func:`propagate` writing ``(x1, P1)`` into ``X``, ``Pk`` (which may be ``x``, ``P``)."""
     n = max(1, math.ceil((t1 - t0) / max_step - 1e-9))
     h = (t1 - t0) / n
     h2, h6 = h / 2, h / 6
@@ -165,8 +158,10 @@ def propagate(x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_ps
     d0, d1, d2 = Rb[0, 2] - Ra[0, 2], Rb[1, 2] - Ra[1, 2], Rb[2, 2] - Ra[2, 2]
     Q = np.empty((6, 6))
     _process_noise_into(Q, h, accel_psd, rate_psd)
-    X = x.copy()
-    Pk = P.copy()
+    for i in range(6):
+        X[i] = x[i]
+        for j in range(6):
+            Pk[i, j] = P[i, j]
     k1, k2, k3, k4, Y = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6)
     Ah, Ah2, Ah3, Phi = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
     Pi, M, T1, T2 = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
@@ -211,7 +206,169 @@ def propagate(x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_ps
             for j in range(6):
                 Pk[i, j] = 0.5 * (T1[i, j] + T1[j, i])
         tc += h
+
+
+@numba.njit(cache=True)
+def propagate(x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_psd):
+    """Mean and covariance from ``t0`` to ``t1`` inside the input interval ``[ta, tb]``.
+
+    RK4 over ``n = ceil((t1 - t0) / max_step)`` equal sub-steps, the thrust ``f`` along the
+    direction interpolated between ``Ra e3`` and ``Rb e3``; per sub-step, with ``A`` the Jacobian
+    at its start, ``Phi = I + Ah + (Ah)^2 / 2 + (Ah)^3 / 6`` and ``Pi`` the retraction's Jacobian at
+    its (retracted) end: ``P <- (Pi Phi) P (Pi Phi)^T + Pi Q Pi^T``, symmetrised.
+    Returns new arrays ``(x1, P1)``; needs ``t1 > t0``.
+    """
+    X = np.empty(6)
+    Pk = np.empty((6, 6))
+    _propagate_into(X, Pk, x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_psd)
     return X, Pk
+
+
+# --------------------------------------------------------------- the EKF's sample buffer
+# PayloadEKF keeps its input samples in preallocated arrays, rows [idx[0], idx[1]) live: time T,
+# thrust FS (over the interval ending at the sample), sensed RR (n x 3 x 3) and OM (n x 3), and
+# the estimate X (n x 6), PP (n x 6 x 6) after it where HAS is true. The kernels below update
+# them in place, so a step allocates no Python objects.
+PREDICT_OK, PREDICT_NOT_FINITE, PREDICT_EARLIER, PREDICT_SAME_TIME, PREDICT_FULL = 0, 1, 2, 3, 4
+
+
+@numba.njit(cache=True)
+def ekf_predict(T, FS, RR, OM, X, PP, HAS, idx, t, f, R, Om, mQl, max_step, accel, rate, hist):
+    """Append the input sample ``(t, f, R, Om)``, propagate the estimate onto it, drop the
+    samples older than ``hist`` before it (keeping the last one at or before the cutoff).
+
+    Returns ``PREDICT_OK``; ``PREDICT_SAME_TIME`` when ``t`` is the newest sample's time (its
+    ``R``, ``Om`` are replaced: newer sensing wins); ``PREDICT_NOT_FINITE``, ``PREDICT_EARLIER``
+    (nothing changed) or ``PREDICT_FULL`` (no free row: grow the buffer and call again).
+    """
+    ok = math.isfinite(t) and math.isfinite(f)
+    for i in range(3):
+        ok = ok and math.isfinite(Om[i])
+        for j in range(3):
+            ok = ok and math.isfinite(R[i, j])
+    if not ok:
+        return PREDICT_NOT_FINITE
+    s, e = idx[0], idx[1]
+    if e > s:
+        if t < T[e - 1]:
+            return PREDICT_EARLIER
+        if t == T[e - 1]:
+            RR[e - 1, :, :] = R
+            OM[e - 1, :] = Om
+            return PREDICT_SAME_TIME
+    if e == T.shape[0]:
+        return PREDICT_FULL
+    T[e], FS[e] = t, f
+    RR[e, :, :] = R
+    OM[e, :] = Om
+    HAS[e] = False
+    if e > s and HAS[e - 1]:
+        ta = T[e - 1]
+        _propagate_into(
+            X[e], PP[e], X[e - 1], PP[e - 1], RR[e - 1], RR[e], ta, t, f, ta, t,
+            mQl, max_step, accel, rate,
+        )  # fmt: skip
+        HAS[e] = True
+    e += 1
+    cutoff = t - hist
+    while s + 1 < e and T[s + 1] <= cutoff:
+        s += 1
+    idx[0], idx[1] = s, e
+    return PREDICT_OK
+
+
+@numba.njit(cache=True)
+def ekf_replay(T, FS, RR, X, PP, HAS, x, P, i, tc, t_stop, mQl, max_step, accel, rate, end):
+    """Re-run the predictions of the buffer from the state ``(x, P)`` at ``tc`` in the interval
+    from row ``i`` to ``i + 1`` up to ``t_stop``, storing the estimate at every row passed.
+
+    ``(x, P)`` are updated in place and end at ``t_stop`` (or at the last row ``end - 1``);
+    returns the row whose interval holds ``t_stop`` (``t_stop`` equal to a row's time belongs to
+    the interval ending there, so a measurement stamped at a sample is applied before the
+    estimate is stored on it).
+    """
+    while i < end - 1:
+        tb = T[i + 1]
+        if t_stop <= tb:
+            if t_stop > tc:
+                _propagate_into(
+                    x, P, x, P, RR[i], RR[i + 1], T[i], tb, FS[i + 1], tc, t_stop,
+                    mQl, max_step, accel, rate,
+                )  # fmt: skip
+            return i
+        if tb > tc:
+            _propagate_into(
+                x, P, x, P, RR[i], RR[i + 1], T[i], tb, FS[i + 1], tc, tb,
+                mQl, max_step, accel, rate,
+            )  # fmt: skip
+        X[i + 1, :] = x
+        PP[i + 1, :, :] = P
+        HAS[i + 1] = True
+        tc = tb
+        i += 1
+    return i
+
+
+# Layout of the estimate vector written by estimate_into (PayloadEstimate's fields are views).
+EST_P, EST_PDOT, EST_COV, EST_XL, EST_VL, EST_XQ, EST_VQ, EST_R, EST_OM, EST_T = (
+    0, 3, 6, 42, 45, 48, 51, 54, 63, 66,
+)  # fmt: skip
+EST_SIZE = 67
+
+
+@numba.njit(cache=True)
+def estimate_into(out, X, PP, HAS, RR, OM, T, idx, x_Q, v_Q, a, l):
+    """The estimate at the newest sample into ``out`` (layout ``EST_*``): ``p, p_dot, P`` (the
+    hanging-at-rest guess ``-e3`` with spread ``1 rad, 3 rad/s`` before the first detection), the
+    payload ``x_L = x_Q + R a + l p``, ``v_L = v_Q + R (Omega x a) + l p_dot``, the inputs and t.
+
+    Returns 1 if initialised, 0 if not, -1 without any sample.
+    """
+    s, e = idx[0], idx[1]
+    if e == s:
+        return -1
+    k = e - 1
+    init = HAS[k]
+    if init:
+        for i in range(6):
+            out[i] = X[k, i]
+            for j in range(6):
+                out[EST_COV + 6 * i + j] = PP[k, i, j]
+    else:
+        g = np.zeros(6)
+        g[2] = -1.0
+        Pi = np.empty((6, 6))
+        _retraction_jacobian_into(Pi, g)
+        for i in range(6):
+            out[i] = g[i]
+            for j in range(6):
+                c = 0.0
+                for m in range(6):
+                    c += Pi[i, m] * (1.0 if m < 3 else 10.0) * Pi[j, m]
+                out[EST_COV + 6 * i + j] = c
+    R = RR[k]
+    Om = OM[k]
+    if a[0] != 0.0 or a[1] != 0.0 or a[2] != 0.0:
+        w0 = Om[1] * a[2] - Om[2] * a[1]  # Omega x a
+        w1 = Om[2] * a[0] - Om[0] * a[2]
+        w2 = Om[0] * a[1] - Om[1] * a[0]
+        for i in range(3):
+            ra = R[i, 0] * a[0] + R[i, 1] * a[1] + R[i, 2] * a[2]
+            rw = R[i, 0] * w0 + R[i, 1] * w1 + R[i, 2] * w2
+            out[EST_XL + i] = x_Q[i] + ra + l * out[i]
+            out[EST_VL + i] = v_Q[i] + rw + l * out[3 + i]
+    else:  # the default centred attachment: no zero terms (same sums as before)
+        for i in range(3):
+            out[EST_XL + i] = x_Q[i] + l * out[i]
+            out[EST_VL + i] = v_Q[i] + l * out[3 + i]
+    for i in range(3):
+        out[EST_XQ + i] = x_Q[i]
+        out[EST_VQ + i] = v_Q[i]
+        out[EST_OM + i] = Om[i]
+        for j in range(3):
+            out[EST_R + 3 * i + j] = R[i, j]
+    out[EST_T] = T[k]
+    return 1 if init else 0
 
 
 # ------------------------------------------------------------------ quadrotor vehicle filter
