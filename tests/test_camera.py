@@ -274,3 +274,114 @@ def test_mujoco_render_matches_projection(camera_tilt: float, quad_rot: np.ndarr
     pix, ok = cal.project(world_to_camera(params, x_Q, quad_rot, np.asarray(marker.pos)))
     assert ok
     assert np.linalg.norm(seen - pix) < 0.5
+
+
+# ------------------------------------------------------------ the compiled projection
+def _reference_project(cal: CameraCalibration, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The numpy projection the kernels replaced (vectorised, companion-matrix roots + Newton)."""
+    X = np.atleast_2d(np.asarray(points, dtype=float))
+    x, y, z = X[:, 0], X[:, 1], X[:, 2]
+    r = np.hypot(x, y)
+    norm = np.linalg.norm(X, axis=1)
+    rho = np.full(len(X), np.nan)
+    on_axis = r <= 1e-14 * np.maximum(norm, 1e-300)
+    rho[on_axis & (z > 0)] = 0.0
+    off = ~on_axis
+    if np.any(off):
+        rho[off] = _reference_solve_rho(cal, z[off] / r[off])
+    valid_rho = np.isfinite(rho)
+    scale = np.where(off & valid_rho, rho / np.where(off, r, 1.0), 0.0)
+    sensor = np.stack([x * scale, y * scale], axis=1)
+    pix = sensor @ cal.affine.T + np.asarray(cal.center)
+    pix[~valid_rho] = np.nan
+    valid = valid_rho & (norm > 0)
+    valid[valid] = cal.in_bounds(pix[valid])
+    return pix, valid
+
+
+def _reference_solve_rho(cal: CameraCalibration, m: np.ndarray) -> np.ndarray:
+    a = np.array(cal.poly, dtype=float)
+    s = cal.rho_max
+    n = len(a) - 1
+    while n >= 2 and a[n] == 0.0:
+        n -= 1
+    out = np.full(m.shape, np.nan)
+    a1 = a[1] if len(a) > 1 else 0.0
+    if n <= 1:
+        denom = m - a1
+        ok = denom > 0
+        rho = np.where(ok, a[0] / np.where(ok, denom, 1.0), np.nan)
+        ok &= rho <= s * (1 + 1e-12)
+        out[ok] = rho[ok]
+        return out
+    b = a[: n + 1] * s ** np.arange(n + 1)
+    B = np.tile(b, (len(m), 1))
+    B[:, 1] = (a1 - m) * s
+    monic = B[:, :n] / B[:, n : n + 1]
+    C = np.zeros((len(m), n, n))
+    C[:, np.arange(1, n), np.arange(n - 1)] = 1.0
+    C[:, :, -1] = -monic
+    roots = np.linalg.eigvals(C)
+    cand = roots.real.copy()
+    good = (np.abs(roots.imag) < 1e-6) & (cand > -1e-9) & (cand < 1 + 1e-6)
+    t = np.where(good, cand, np.inf).min(axis=1)
+    found = np.isfinite(t)
+    if not np.any(found):
+        return out
+    tf, Bf = t[found], B[found]
+    dB = Bf[:, 1:] * np.arange(1, n + 1)
+    for _ in range(3):
+        val = np.polynomial.polynomial.polyval(tf, Bf.T, tensor=False)
+        der = np.polynomial.polynomial.polyval(tf, dB.T, tensor=False)
+        tf = tf - np.where(der != 0, val / np.where(der != 0, der, 1.0), 0.0)
+    ok = (tf >= -1e-12) & (tf <= 1 + 1e-12)
+    out[found] = np.where(ok, np.maximum(tf, 0.0) * s, np.nan)
+    return out
+
+
+@pytest.mark.parametrize(
+    "cal",
+    [*CALIBRATIONS.values(), CameraCalibration(poly=(150.0, 0.0, -1e-3, 0.0))],
+    ids=[*CALIBRATIONS, "trailing_zero"],
+)
+def test_project_kernels_equal_the_numpy_reference(cal: CameraCalibration) -> None:
+    """Same pixels and masks, bit for bit, as the numpy version (one point and batches), over all
+    directions: behind the camera, past the field of view, on the axis both ways, the origin."""
+    rng = np.random.default_rng(11)
+    X = rng.standard_normal((3000, 3)) * rng.uniform(0.01, 10.0, (3000, 1))
+    X[::50, :2] = 0.0  # on the optical axis, in front and behind
+    X[7] = 0.0
+    pix, valid = cal.project(X)
+    ref_pix, ref_valid = _reference_project(cal, X)
+    np.testing.assert_array_equal(pix, ref_pix)
+    np.testing.assert_array_equal(valid, ref_valid)
+    assert valid.any() and not valid.all() and np.isnan(pix).any()
+    for p in X[:300]:
+        one, ok = cal.project(p)
+        r_pix, r_ok = _reference_project(cal, p)
+        np.testing.assert_array_equal(one, r_pix[0])
+        assert type(ok) is bool and ok == bool(r_ok[0])
+    # Lists and integer arrays go through the same kernels.
+    assert np.array_equal(cal.project([0, 0, 2])[0], cal.project(np.array([0.0, 0.0, 2.0]))[0])
+
+
+def test_project_validation() -> None:
+    cal = DEFAULT_CALIBRATION
+    with pytest.raises(ValueError, match="finite"):
+        cal.project(np.array([0.0, np.nan, 1.0]))
+    with pytest.raises(ValueError, match="shape"):
+        cal.project(np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="numeric"):
+        cal.project(["a", "b", "c"])
+    empty, ok = cal.project(np.zeros((0, 3)))
+    assert empty.shape == (0, 2) and ok.shape == (0,)
+
+
+def test_camera_extrinsics_cached_read_only() -> None:
+    c_B, R_BC = camera_extrinsics(DEFAULT_PARAMS)
+    assert camera_extrinsics(DEFAULT_PARAMS)[1] is R_BC
+    with pytest.raises(ValueError):
+        R_BC[0, 0] = 2.0
+    other = DEFAULT_PARAMS.replace(camera_quat=tuple(rotmat_to_quat(rot_x(0.3))))
+    assert np.allclose(camera_extrinsics(other)[1], rot_x(0.3) @ R_MC, atol=1e-12)
+    assert np.array_equal(c_B, DEFAULT_PARAMS.camera_pos)

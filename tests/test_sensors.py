@@ -249,3 +249,121 @@ def test_measurement_validation() -> None:
         CameraMeasurement(t_exposure=0.0, t_arrival=0.0, pixel=np.zeros(2), source="lidar")
     with pytest.raises(TypeError):
         CameraSensor(P, DEFAULT_CALIBRATION, rng=None)  # type: ignore[arg-type]
+
+
+# ------------------------------------------------- kernels against the numpy they replaced
+def _reference_imu(noise: ImuNoise, rng: np.random.Generator, n: int, truth: np.ndarray):
+    """The numpy IMU the kernel replaced: four draws of 3 per sample."""
+    gb = noise.gyro_bias_init * rng.standard_normal(3)
+    ab = noise.accel_bias_init * rng.standard_normal(3)
+    sq = math.sqrt(noise.dt)
+    out = []
+    for k in range(n):
+        g = truth[k, :3] + gb + noise.gyro_sigma * rng.standard_normal(3)
+        a = truth[k, 3:] + ab + noise.accel_sigma * rng.standard_normal(3)
+        gb = gb + noise.gyro_bias_random_walk * sq * rng.standard_normal(3)
+        ab = ab + noise.accel_bias_random_walk * sq * rng.standard_normal(3)
+        out.append((g, a, gb, ab))
+    return out
+
+
+def test_imu_equals_the_numpy_reference_bitwise() -> None:
+    noise = ImuNoise(rate_hz=333.0, gyro_bias_init=0.01, accel_bias_init=0.05)
+    truth = np.random.default_rng(20).standard_normal((400, 6)) * [1, 1, 1, 10, 10, 10]
+    ref = _reference_imu(noise, np.random.default_rng(21), len(truth), truth)
+    rng = np.random.default_rng(21)
+    imu = Imu(noise, rng=rng)
+    for k, (g, a, gb, ab) in enumerate(ref):
+        s = imu.measure(k * noise.dt, truth[k, :3], list(truth[k, 3:]))  # a list is accepted
+        assert np.array_equal(s.gyro, g) and np.array_equal(s.accel, a)
+        assert np.array_equal(imu.gyro_bias, gb) and np.array_equal(imu.accel_bias, ab)
+    # Same stream position afterwards: exactly the reference's draws were taken.
+    ref_rng = np.random.default_rng(21)
+    _reference_imu(noise, ref_rng, len(truth), truth)
+    assert rng.bit_generator.state == ref_rng.bit_generator.state
+    # Samples do not alias each other or the internal state.
+    s1 = imu.measure(0.0, np.zeros(3), np.zeros(3))
+    g1 = s1.gyro.copy()
+    imu.measure(0.0, np.zeros(3), np.zeros(3))
+    assert np.array_equal(s1.gyro, g1)
+    with pytest.raises(ValueError, match="gyro_true"):
+        imu.measure(0.0, np.zeros(2), np.zeros(3))
+    with pytest.raises(ValueError):
+        imu.measure(0.0, np.zeros(3), np.zeros(4))
+
+
+def test_pose_equals_the_numpy_reference_bitwise() -> None:
+    from slungenv.geometry import expm_so3
+
+    noise = PoseNoise(position_sigma=0.01, velocity_sigma=0.1, attitude_sigma=0.05)
+    rng_in = np.random.default_rng(30)
+    ref_rng, rng = np.random.default_rng(31), np.random.default_rng(31)
+    sensor = PoseSensor(noise, rng=rng)
+    for k in range(300):
+        x, v = rng_in.standard_normal(3), rng_in.standard_normal(3)
+        R = expm_so3(rng_in.standard_normal(3))
+        ref_x = x + noise.position_sigma * ref_rng.standard_normal(3)
+        ref_v = v + noise.velocity_sigma * ref_rng.standard_normal(3)
+        ref_R = R @ expm_so3(noise.attitude_sigma * ref_rng.standard_normal(3))
+        m = sensor.measure(k * 5e-3, x, v, R)
+        assert np.array_equal(m.x_Q, ref_x) and np.array_equal(m.v_Q, ref_v)
+        assert np.array_equal(m.R, ref_R) and m.yaw == yaw_of(ref_R)
+    assert rng.bit_generator.state == ref_rng.bit_generator.state
+    with pytest.raises(ValueError, match="R"):
+        sensor.measure(0.0, np.zeros(3), np.zeros(3), np.eye(2))
+    with pytest.raises(ValueError, match="x_Q"):
+        sensor.measure(0.0, np.zeros(4), np.zeros(3), np.eye(3))
+
+
+def _reference_frame_occludes(params: SystemParams, start_B, end_B) -> bool:
+    """The numpy slab test the scalar version replaced."""
+    half = np.array([params.frame_radius, params.frame_radius, params.frame_height])
+    a = np.asarray(start_B, dtype=float)
+    d = np.asarray(end_B, dtype=float) - a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (-half - a) / d
+        t2 = (half - a) / d
+    t_lo = np.where(d != 0, np.minimum(t1, t2), -np.inf)
+    t_hi = np.where(d != 0, np.maximum(t1, t2), np.inf)
+    if np.any((d == 0) & (np.abs(a) > half)):
+        return False
+    enter, leave = float(t_lo.max()), float(t_hi.min())
+    if enter > leave or leave <= 0.0 or enter >= 1.0:
+        return False
+    if enter < 0.0:
+        axis = int(np.argmin(t_hi))
+        return not (axis == 2 and d[2] < 0) and leave < 1.0
+    return True
+
+
+def test_frame_occludes_equals_the_numpy_reference() -> None:
+    rng = np.random.default_rng(40)
+    seen = set()
+    for k in range(4000):
+        a = rng.uniform(-0.2, 0.2, 3)
+        b = rng.uniform(-1.0, 1.0, 3)
+        if k % 5 == 0:  # segments parallel to a face
+            i = rng.integers(3)
+            b[i] = a[i]
+        if k % 11 == 0:
+            b = a.copy()
+        got = frame_occludes(P, a, b)
+        assert got == _reference_frame_occludes(P, a, b)
+        seen.add(got)
+    assert seen == {True, False}
+
+
+def test_camera_arrivals_out_of_order() -> None:
+    """Measurements arrive by their own arrival time, whatever the order they were taken in."""
+    cal = DEFAULT_CALIBRATION.replace(outlier_prob=0.0)
+    cam = CameraSensor(P, cal, rng=np.random.default_rng(8))
+    s = _hover()
+    for t in (0.5, 0.1, 0.3):
+        assert cam.capture_geometry(t, s.x_Q, s.R, s.x_L) is not None
+    assert cam.arrived(0.1) == []
+    assert [m.t_exposure for m in cam.arrived(0.1 + cal.latency_s)] == [0.1]
+    assert [m.t_exposure for m in cam.arrived(0.6)] == [0.5, 0.3]  # oldest first
+    assert cam.pending == 0 and cam.arrived(10.0) == []
+    cam.capture_geometry(1.0, s.x_Q, s.R, s.x_L)
+    cam.reset(2.0)
+    assert cam.pending == 0 and cam.arrived(5.0) == []

@@ -28,10 +28,12 @@ strictly on ``[0, rho_max]`` (checked), so that root is unique there.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numba
 import numpy as np
 from scipy.optimize import brentq
 
@@ -88,6 +90,137 @@ def _finite(name: str, value: Any) -> np.ndarray:
     return arr
 
 
+_F64 = np.dtype(np.float64)
+
+
+# ------------------------------------------------------------------ projection kernels (numba)
+@numba.njit(cache=True)
+def _poly_t(B, n, t):
+    """Horner ``sum_k B[k] t^k`` from the top, as numpy's ``polyval``."""
+    v = B[n]
+    for k in range(n - 1, -1, -1):
+        v = B[k] + v * t
+    return v
+
+
+@numba.njit(cache=True)
+def _dpoly_t(B, n, t):
+    """Horner of the derivative, coefficients ``k B[k]`` (numpy's ``polyval`` of them)."""
+    v = B[n] * n
+    for k in range(n - 1, 0, -1):
+        v = B[k] * k + v * t
+    return v
+
+
+@numba.njit(cache=True)
+def _project_setup(X, b, n, a1, s):
+    """Per point of ``X`` (N x 3): its class and, for the off-axis ones, the companion matrix.
+
+    ``state`` holds per point: 0 on the optical axis in front (``rho = 0``), -1 on the axis
+    behind or at the origin (no image), ``k + 1`` for the k-th off-axis point; all -1 after a
+    non-finite entry. ``C[k]`` is the companion matrix of ``f(t s) - m t s`` (``m = z / r``,
+    ``s = rho_max``) made monic, of the k-th off-axis point (for n >= 2; a linear ``f`` needs
+    none).
+    """
+    N = X.shape[0]
+    state = np.empty(N, dtype=np.int64)
+    for i in range(N):
+        for j in range(3):
+            if not math.isfinite(X[i, j]):
+                state[:] = -1
+                return np.zeros((0, max(n, 1), max(n, 1))), state, False
+    k = 0
+    for i in range(N):
+        x, y, z = X[i, 0], X[i, 1], X[i, 2]
+        nrm = math.sqrt(x * x + y * y + z * z)
+        if math.hypot(x, y) <= 1e-14 * max(nrm, 1e-300):  # on the optical axis
+            state[i] = 0 if z > 0 else -1
+        else:
+            k += 1
+            state[i] = k
+    if n < 2:
+        return np.zeros((0, 1, 1)), state, True
+    C = np.zeros((k, n, n))
+    for i in range(N):
+        if state[i] > 0:
+            c = C[state[i] - 1]
+            b1 = (a1 - X[i, 2] / math.hypot(X[i, 0], X[i, 1])) * s
+            for j in range(1, n):
+                c[j, j - 1] = 1.0
+            for j in range(n):
+                c[j, n - 1] = -((b1 if j == 1 else b[j]) / b[n])
+    return C, state, True
+
+
+@numba.njit(cache=True)
+def _project_polish(X, b, n, a1, s, state, roots):
+    """Sensor points (N x 2) and a code per point: 0 no image point, 1 an image point of a
+    zero-length vector, 2 an image point to check against the sensor bounds.
+
+    ``roots[k]``: the eigenvalues of ``_project_setup``'s ``C[k]``; the smallest real one in
+    ``[-1e-9, 1 + 1e-6]`` gets three Newton steps and is kept if in ``[-1e-12, 1 + 1e-12]``.
+    """
+    N = X.shape[0]
+    sensor = np.zeros((N, 2))
+    code = np.zeros(N, dtype=np.int8)
+    B = b.copy()
+    for i in range(N):
+        x, y, z = X[i, 0], X[i, 1], X[i, 2]
+        st = state[i]
+        if st < 0:
+            continue
+        rho = 0.0
+        if st > 0:
+            r = math.hypot(x, y)
+            m = z / r
+            if n <= 1:  # f(rho) = a0 + a1 rho: one linear root
+                denom = m - a1
+                if not denom > 0:
+                    continue
+                rho = b[0] / denom
+                if not rho <= s * (1 + 1e-12):
+                    continue
+            else:
+                t = math.inf
+                for q in range(n):
+                    w = roots[st - 1, q]
+                    c = w.real
+                    if abs(w.imag) < 1e-6 and c > -1e-9 and c < 1 + 1e-6 and c < t:
+                        t = c
+                if t == math.inf:
+                    continue
+                B[1] = (a1 - m) * s
+                for _ in range(3):
+                    val = _poly_t(B, n, t)
+                    der = _dpoly_t(B, n, t)
+                    t = t - (val / der if der != 0 else 0.0)
+                if not (t >= -1e-12 and t <= 1 + 1e-12):
+                    continue
+                rho = (t if t >= 0.0 else 0.0) * s
+            scale = rho / r
+            sensor[i, 0] = x * scale
+            sensor[i, 1] = y * scale
+        else:  # on the axis in front: scale 0
+            sensor[i, 0] = x * 0.0
+            sensor[i, 1] = y * 0.0
+        code[i] = 2 if math.sqrt(x * x + y * y + z * z) > 0 else 1
+    return sensor, code
+
+
+@numba.njit(cache=True)
+def _project_finish(pix, code, width, height):
+    """NaN pixels where there is no image point; True where the pixel is on the sensor."""
+    valid = np.zeros(pix.shape[0], dtype=np.bool_)
+    for i in range(pix.shape[0]):
+        if code[i] == 0:
+            pix[i, 0] = math.nan
+            pix[i, 1] = math.nan
+        elif code[i] == 2:
+            u, v = pix[i, 0], pix[i, 1]
+            valid[i] = u >= -0.5 and u <= width - 0.5 and v >= -0.5 and v <= height - 0.5
+    return valid
+
+
 @dataclass(frozen=True)
 class CameraCalibration:
     """Intrinsics (OCamCalib model), timing and measurement-noise model of the downward camera.
@@ -133,6 +266,9 @@ class CameraCalibration:
     _rho_max: float = field(init=False, repr=False, compare=False)
     _A: Any = field(init=False, repr=False, compare=False)
     _A_inv: Any = field(init=False, repr=False, compare=False)
+    _center: Any = field(init=False, repr=False, compare=False)
+    _b: Any = field(init=False, repr=False, compare=False)
+    _n: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("width", "height"):
@@ -202,6 +338,19 @@ class CameraCalibration:
         object.__setattr__(self, "_A", A)
         object.__setattr__(self, "_A_inv", A_inv)
         object.__setattr__(self, "_rho_max", self._find_rho_max())
+        center_arr = np.array(self.center)
+        center_arr.setflags(write=False)
+        object.__setattr__(self, "_center", center_arr)
+        # Root-finding constants of project(): the degree without trailing zeros and the
+        # coefficients in t = rho / rho_max (the a1 term is replaced per point).
+        a = np.array(self.poly, dtype=float)
+        n = len(a) - 1
+        while n >= 2 and a[n] == 0.0:
+            n -= 1
+        b = a[: n + 1] * self._rho_max ** np.arange(n + 1)
+        b.setflags(write=False)
+        object.__setattr__(self, "_b", b)
+        object.__setattr__(self, "_n", n)
 
     # ----------------------------------------------------------------------------------------
     def _find_rho_max(self) -> float:
@@ -263,11 +412,11 @@ class CameraCalibration:
     def pixel_to_sensor(self, pixels: np.ndarray) -> np.ndarray:
         """Pixel ``(u, v)`` -> sensor point ``(u', v')`` (inverse affine map). Shape (..., 2)."""
         pix = np.asarray(pixels, dtype=float)
-        return (pix - np.asarray(self.center)) @ self._A_inv.T
+        return (pix - self._center) @ self._A_inv.T
 
     def sensor_to_pixel(self, sensor: np.ndarray) -> np.ndarray:
         """Sensor point ``(u', v')`` -> pixel ``(u, v)``. Shape (..., 2)."""
-        return np.asarray(sensor, dtype=float) @ self._A.T + np.asarray(self.center)
+        return np.asarray(sensor, dtype=float) @ self._A.T + self._center
 
     def back_project(self, pixels: np.ndarray) -> np.ndarray:
         """Unit rays in the camera frame C through the given pixels. Shape (..., 2) -> (..., 3).
@@ -324,80 +473,40 @@ class CameraCalibration:
             ``(pixels, valid)``: pixels of shape (2,) or (N, 2) (NaN where there is no image) and
             a boolean mask (scalar or (N,)): True where the point is inside the field of view
             and its pixel on the sensor.
+
+        ``rho`` solves ``f(rho) = m rho`` (``m = z / r``): the smallest real root in
+        ``[0, rho_max]``. Roots in the scaled variable ``t = rho / rho_max`` come from numpy's
+        batched companion-matrix eigenvalues (LAPACK, between the two kernels
+        :func:`_project_setup` and :func:`_project_polish`), then three Newton steps polish them
+        to machine precision; a linear ``f`` is solved directly. The affine map to pixels is
+        numpy's ``@`` as well.
         """
-        X = np.asarray(points, dtype=float)
+        X = points
+        if not (type(X) is np.ndarray and X.dtype is _F64 and X.flags.c_contiguous):
+            try:
+                X = np.ascontiguousarray(points, dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"points must be numeric, got {points!r}") from exc
         single = X.ndim == 1
-        X = np.atleast_2d(X)
-        if X.shape[-1] != 3 or X.ndim != 2:
+        if single:
+            X = X.reshape(1, -1)
+        if X.ndim != 2 or X.shape[-1] != 3:
             raise ValueError(f"points must have shape (3,) or (N, 3), got {np.shape(points)}")
-        if not np.all(np.isfinite(X)):
+        n, s, b = self._n, self._rho_max, self._b
+        a1 = self.poly[1] if len(self.poly) > 1 else 0.0
+        C, state, finite = _project_setup(X, b, n, a1, s)
+        if not finite:
             raise ValueError("points must be finite")
-        x, y, z = X[:, 0], X[:, 1], X[:, 2]
-        r = np.hypot(x, y)
-        norm = np.linalg.norm(X, axis=1)
-        rho = np.full(len(X), np.nan)
-        on_axis = r <= 1e-14 * np.maximum(norm, 1e-300)
-        rho[on_axis & (z > 0)] = 0.0
-        off = ~on_axis
-        if np.any(off):
-            rho[off] = self._solve_rho(z[off] / r[off])
-        valid_rho = np.isfinite(rho)
-        scale = np.where(off & valid_rho, rho / np.where(off, r, 1.0), 0.0)
-        sensor = np.stack([x * scale, y * scale], axis=1)
-        pix = self.sensor_to_pixel(sensor)
-        pix[~valid_rho] = np.nan
-        valid = valid_rho & (norm > 0)
-        valid[valid] = self.in_bounds(pix[valid])
+        if len(C):
+            roots = np.linalg.eigvals(C).astype(np.complex128, copy=False)
+        else:
+            roots = np.zeros((0, max(n, 1)), dtype=np.complex128)
+        sensor, code = _project_polish(X, b, n, a1, s, state, roots)
+        pix = sensor @ self._A.T + self._center
+        valid = _project_finish(pix, code, float(self.width), float(self.height))
         if single:
             return pix[0], bool(valid[0])
         return pix, valid
-
-    def _solve_rho(self, m: np.ndarray) -> np.ndarray:
-        """Smallest real root in ``[0, rho_max]`` of ``f(rho) - m rho`` per entry (NaN if none).
-
-        Roots in the scaled variable ``t = rho / rho_max`` come from batched companion-matrix
-        eigenvalues, then two Newton steps polish them to machine precision.
-        """
-        a = np.array(self.poly, dtype=float)
-        s = self._rho_max
-        n = len(a) - 1
-        while n >= 2 and a[n] == 0.0:
-            n -= 1
-        out = np.full(m.shape, np.nan)
-        a1 = a[1] if len(a) > 1 else 0.0
-        if n <= 1:  # f(rho) = a0 + a1 rho: one linear root
-            denom = m - a1
-            ok = denom > 0
-            rho = np.where(ok, a[0] / np.where(ok, denom, 1.0), np.nan)
-            ok &= rho <= s * (1 + 1e-12)
-            out[ok] = rho[ok]
-            return out
-        b = a[: n + 1] * s ** np.arange(n + 1)  # coefficients in t, except the a1 - m term
-        B = np.tile(b, (len(m), 1))
-        B[:, 1] = (a1 - m) * s
-        monic = B[:, :n] / B[:, n : n + 1]
-        C = np.zeros((len(m), n, n))
-        C[:, np.arange(1, n), np.arange(n - 1)] = 1.0
-        C[:, :, -1] = -monic
-        roots = np.linalg.eigvals(C)
-        cand = roots.real.copy()
-        good = (np.abs(roots.imag) < 1e-6) & (cand > -1e-9) & (cand < 1 + 1e-6)
-        cand = np.where(good, cand, np.inf)
-        t = cand.min(axis=1)
-        found = np.isfinite(t)
-        if not np.any(found):
-            return out
-        tf, Bf = t[found], B[found]
-        dB = Bf[:, 1:] * np.arange(1, n + 1)
-        for _ in range(3):
-            val = np.polynomial.polynomial.polyval(tf, Bf.T, tensor=False)
-            der = np.polynomial.polynomial.polyval(tf, dB.T, tensor=False)
-            step = np.where(der != 0, val / np.where(der != 0, der, 1.0), 0.0)
-            tf = tf - step
-        ok = (tf >= -1e-12) & (tf <= 1 + 1e-12)
-        rho = np.where(ok, np.maximum(tf, 0.0) * s, np.nan)
-        out[found] = rho
-        return out
 
     # ----------------------------------------------------------------------------------------
     @classmethod
@@ -473,8 +582,18 @@ def camera_extrinsics(params: SystemParams) -> tuple[np.ndarray, np.ndarray]:
 
     ``R_BC = quat_to_rotmat(params.camera_quat) @ R_MC``: ``camera_quat`` is MuJoCo's camera
     orientation in the body, and :data:`R_MC` turns the C frame into MuJoCo's camera frame.
+    Both arrays are read-only and shared (cached per camera pose: the sensors ask every frame).
     """
-    return np.asarray(params.camera_pos, dtype=float), quat_to_rotmat(params.camera_quat) @ R_MC
+    return _extrinsics(tuple(params.camera_pos), tuple(params.camera_quat))
+
+
+@functools.lru_cache(maxsize=64)
+def _extrinsics(pos: tuple[float, ...], quat: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    c_B = np.asarray(pos, dtype=float)
+    R_BC = quat_to_rotmat(quat) @ R_MC
+    c_B.setflags(write=False)
+    R_BC.setflags(write=False)
+    return c_B, R_BC
 
 
 def world_to_camera(

@@ -5,6 +5,11 @@ the EuRoC datasets): per sample, ``y = truth + b + sigma_d * w`` with ``sigma_d 
 (``N`` the noise density) and ``b_{k+1} = b_k + B sqrt(dt) w'`` (``B`` the bias random-walk
 density); ``w, w'`` standard normal.
 
+Per sample the four normal draws (gyro noise, accelerometer noise, gyro bias step, accelerometer
+bias step, three each) are one ``rng.standard_normal`` fill of 12 numbers (the same numbers, in
+the same order, as four draws of 3) that a compiled kernel (:func:`imu_sample_kernel`) turns
+into the reading (one fresh array of 6, whose halves the sample holds) and the bias step with the elementwise arithmetic written above.
+
 Default densities: the ADIS16448 MEMS IMU of the EuRoC MAV datasets (Burri et al., IJRR 2016,
 ``imu0/sensor.yaml``), a typical tactical-grade MEMS unit on research quadrotors.
 
@@ -20,6 +25,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numba
 import numpy as np
 
 from slungenv.dynamics import accelerations
@@ -113,57 +119,118 @@ def imu_truth(
     return state.Omega.copy(), state.R.T @ (a_imu + params.g * E3)
 
 
+# Layout of Imu._st: biases (gyro 0:3, accel 3:6), per-sample constants (6:10: gyro sigma,
+# accel sigma, gyro and accel bias step scales), then the 12 normal draws of the sample (10:22).
+_ST_SIZE = 22
+
+
+@numba.njit(cache=True)
+def imu_sample_kernel(gyro_true, accel_true, st, out):
+    """One corrupted reading ``out = (gyro, accel)`` from ``st`` (see ``_ST_SIZE``); advances the
+    biases in ``st``.
+
+    ``y = (truth + b) + sigma w`` and ``b += (B sqrt(dt)) w'`` per axis: the association of the
+    numpy expressions it replaced, so the numbers are bitwise the same.
+    """
+    if gyro_true.shape[0] != 3 or accel_true.shape[0] != 3:
+        raise ValueError("gyro_true and accel_true must have 3 entries")
+    for i in range(3):
+        out[i] = (gyro_true[i] + st[i]) + st[6] * st[10 + i]
+        out[3 + i] = (accel_true[i] + st[3 + i]) + st[7] * st[13 + i]
+    for i in range(3):
+        st[i] = st[i] + st[8] * st[16 + i]
+        st[3 + i] = st[3 + i] + st[9] * st[19 + i]
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _vec3(name: str, v: object) -> np.ndarray:
+    """``v`` as a float64 3-vector (ValueError naming it otherwise); no copy when it is one."""
+    if type(v) is np.ndarray and v.dtype is _F64 and v.ndim == 1:
+        return v
+    try:
+        arr = np.ascontiguousarray(v, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be 3 numbers, got {v!r}") from exc
+    if arr.shape != (3,):
+        raise ValueError(f"{name} must be 3 numbers, got {v!r}")
+    return arr
+
+
 class Imu:
     """Noisy IMU sampling at its own rate.
 
     Args:
         noise: rate and densities.
         rng: numpy Generator (required: no hidden randomness).
+
+    The biases live in one state vector with the per-sample constants and the draw buffer, so a
+    sample is one fill of the Generator and one kernel call; :attr:`gyro_bias` and
+    :attr:`accel_bias` read copies of them.
     """
 
     def __init__(self, noise: ImuNoise = ImuNoise(), *, rng: np.random.Generator) -> None:
-        if not isinstance(noise, ImuNoise):
-            raise TypeError(f"noise must be ImuNoise, got {type(noise).__name__}")
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
-        self.noise = noise
         self.rng = rng
+        self._st = np.zeros(_ST_SIZE)
+        self._w = self._st[10:]  # the draw buffer, filled in place by each sample
+        self.noise = noise
         self.reset()
+
+    @property
+    def noise(self) -> ImuNoise:
+        return self._noise
+
+    @noise.setter
+    def noise(self, noise: ImuNoise) -> None:
+        if not isinstance(noise, ImuNoise):
+            raise TypeError(f"noise must be ImuNoise, got {type(noise).__name__}")
+        self._noise = noise
+        self._dt = noise.dt
+        sq = math.sqrt(noise.dt)
+        # The scalar products the per-sample expressions formed first (same values).
+        self._st[6:10] = (
+            noise.gyro_sigma,
+            noise.accel_sigma,
+            noise.gyro_bias_random_walk * sq,
+            noise.accel_bias_random_walk * sq,
+        )
+
+    @property
+    def gyro_bias(self) -> np.ndarray:
+        """Current gyro bias [rad/s] (a copy)."""
+        return self._st[0:3].copy()
+
+    @property
+    def accel_bias(self) -> np.ndarray:
+        """Current accelerometer bias [m/s^2] (a copy)."""
+        return self._st[3:6].copy()
 
     def reset(self, t: float = 0.0) -> None:
         """Draw new initial biases; the next sample is due at ``t``."""
-        n = self.noise
-        self.gyro_bias = n.gyro_bias_init * self.rng.standard_normal(3)
-        self.accel_bias = n.accel_bias_init * self.rng.standard_normal(3)
+        n = self._noise
+        self._st[0:3] = n.gyro_bias_init * self.rng.standard_normal(3)
+        self._st[3:6] = n.accel_bias_init * self.rng.standard_normal(3)
         self._next = float(t)
 
     def due(self, t: float) -> bool:
         """True (once) when a sample falls at or before ``t``; missed samples are skipped."""
         if t + 1e-9 < self._next:
             return False
-        dt = self.noise.dt
+        dt = self._dt
         self._next += dt * (math.floor((t + 1e-9 - self._next) / dt) + 1)
         return True
 
     def measure(self, t: float, gyro_true: np.ndarray, accel_true: np.ndarray) -> ImuSample:
         """Corrupt one ideal reading (then advance the biases by one sample period)."""
-        n = self.noise
-        g = (
-            np.asarray(gyro_true, dtype=float)
-            + self.gyro_bias
-            + n.gyro_sigma * self.rng.standard_normal(3)
+        self.rng.standard_normal(out=self._w)
+        out = np.empty(6)  # a fresh array per sample: callers keep the readings
+        imu_sample_kernel(
+            _vec3("gyro_true", gyro_true), _vec3("accel_true", accel_true), self._st, out
         )
-        a = (
-            np.asarray(accel_true, dtype=float)
-            + self.accel_bias
-            + n.accel_sigma * self.rng.standard_normal(3)
-        )
-        sq = math.sqrt(n.dt)
-        self.gyro_bias = self.gyro_bias + n.gyro_bias_random_walk * sq * self.rng.standard_normal(3)
-        self.accel_bias = (
-            self.accel_bias + n.accel_bias_random_walk * sq * self.rng.standard_normal(3)
-        )
-        return ImuSample(float(t), g, a)
+        return ImuSample(float(t), out[0:3], out[3:6])
 
 
 __all__ = ["Imu", "ImuNoise", "ImuSample", "imu_truth"]

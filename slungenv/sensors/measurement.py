@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slungenv.geometry import E3
+from slungenv.geometry import E3, norm3
 from slungenv.params import SystemParams
 from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration, camera_extrinsics
 from slungenv.sensors.detector import TagDetector
@@ -62,8 +62,8 @@ class CameraMeasurement:
     quality: float = 1.0
 
     def __post_init__(self) -> None:
-        pix = np.array(self.pixel, dtype=float).reshape(-1)
-        if pix.shape != (2,) or not np.all(np.isfinite(pix)):
+        pix = np.array(self.pixel, dtype=float).reshape(-1)  # a private copy
+        if pix.shape != (2,) or not (math.isfinite(pix[0]) and math.isfinite(pix[1])):
             raise ValueError(f"pixel must be 2 finite numbers, got {self.pixel!r}")
         pix.setflags(write=False)
         object.__setattr__(self, "pixel", pix)
@@ -92,24 +92,27 @@ def frame_occludes(params: SystemParams, start_B: np.ndarray, end_B: np.ndarray)
     the body origin (the model's collision box). A camera inside the box looks out through its
     bottom face: only segments leaving through a side or the top are occluded.
     """
-    half = np.array([params.frame_radius, params.frame_radius, params.frame_height])
-    a = np.asarray(start_B, dtype=float)
-    d = np.asarray(end_B, dtype=float) - a
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1 = (-half - a) / d
-        t2 = (half - a) / d
-    t_lo = np.where(d != 0, np.minimum(t1, t2), -np.inf)
-    t_hi = np.where(d != 0, np.maximum(t1, t2), np.inf)
-    # Along an axis the segment does not move on, it is inside that slab or never.
-    outside_slab = (d == 0) & (np.abs(a) > half)
-    if np.any(outside_slab):
-        return False
-    enter, leave = float(t_lo.max()), float(t_hi.min())
+    half = (params.frame_radius, params.frame_radius, params.frame_height)
+    a0, a1, a2 = (float(v) for v in np.asarray(start_B, dtype=float).reshape(3))
+    b0, b1, b2 = (float(v) for v in np.asarray(end_B, dtype=float).reshape(3))
+    # Slab test, one axis at a time (scalar floats: the same IEEE operations as array ones).
+    enter, leave, leave_axis = -math.inf, math.inf, 0
+    for axis, (a, d, h) in enumerate(
+        ((a0, b0 - a0, half[0]), (a1, b1 - a1, half[1]), (a2, b2 - a2, half[2]))
+    ):
+        if d == 0:
+            if abs(a) > h:  # along an axis the segment does not move on: inside that slab or never
+                return False
+            continue
+        t1, t2 = (-h - a) / d, (h - a) / d
+        enter = max(enter, min(t1, t2))
+        hi = max(t1, t2)
+        if hi < leave:  # the first axis of the minimum, as argmin
+            leave, leave_axis = hi, axis
     if enter > leave or leave <= 0.0 or enter >= 1.0:
         return False
     if enter < 0.0:  # the camera is inside the box
-        axis = int(np.argmin(t_hi))
-        through_bottom = axis == 2 and d[2] < 0
+        through_bottom = leave_axis == 2 and b2 - a2 < 0
         return not through_bottom and leave < 1.0
     return True
 
@@ -145,12 +148,12 @@ def view_tag(
     tag_B = R.T @ (np.asarray(x_tag, dtype=float) - x_Q)
     X_C = R_BC.T @ (tag_B - c_B)
     pix, ok = calib.project(X_C)
-    if not np.all(np.isfinite(pix)):
+    if not (math.isfinite(pix[0]) and math.isfinite(pix[1])):
         return TagView(pix, False, "fov")
     if not ok:
         return TagView(pix, False, "bounds" if calib.in_fov(pix) else "fov")
     to_cam = (x_Q + R @ c_B) - np.asarray(x_tag, dtype=float)
-    cos_inc = float(np.dot(n_tag, to_cam) / np.linalg.norm(to_cam))
+    cos_inc = float(np.dot(n_tag, to_cam) / norm3(to_cam))
     if cos_inc <= 0:
         return TagView(pix, False, "facing_away")
     if cos_inc < math.cos(math.radians(calib.max_incidence_deg)):
@@ -220,14 +223,17 @@ class CameraSensor:
         self.detector = detector if detector is not None else TagDetector.from_params(params)
         self.dropouts = check_windows(dropouts, "dropouts")
         self.stats = CameraStats()
+        self._period = calib.frame_period
         self._next = calib.exposure_offset_s
         self._queue: list[CameraMeasurement] = []
+        self._first_arrival = math.inf  # earliest t_arrival in the queue (inf when empty)
 
     def reset(self, t: float = 0.0) -> None:
         """Clear the queue and the counters; the next exposure is the first one at or after t."""
         self._queue.clear()
+        self._first_arrival = math.inf
         self.stats = CameraStats()
-        T = self.calib.frame_period
+        self._period = T = self.calib.frame_period
         k = max(0, math.ceil((t - self.calib.exposure_offset_s) / T - 1e-9))
         self._next = self.calib.exposure_offset_s + k * T
 
@@ -239,7 +245,7 @@ class CameraSensor:
         """True (once) when an exposure falls at or before ``t``; frames missed are skipped."""
         if t + 1e-9 < self._next:
             return False
-        T = self.calib.frame_period
+        T = self._period
         self._next += T * (math.floor((t + 1e-9 - self._next) / T) + 1)
         self.stats.exposures += 1
         return True
@@ -271,6 +277,7 @@ class CameraSensor:
             quality=quality,
         )
         self._queue.append(m)
+        self._first_arrival = min(self._first_arrival, m.t_arrival)
         self.stats.detections += 1
         return m
 
@@ -328,9 +335,11 @@ class CameraSensor:
 
     def arrived(self, t: float) -> list[CameraMeasurement]:
         """Pop the measurements whose arrival time is at or before ``t`` (oldest first)."""
+        if t + 1e-9 < self._first_arrival:  # the common case: nothing has arrived
+            return []
         ready = [m for m in self._queue if m.t_arrival <= t + 1e-9]
-        if ready:
-            self._queue = [m for m in self._queue if m.t_arrival > t + 1e-9]
+        self._queue = [m for m in self._queue if m.t_arrival > t + 1e-9]
+        self._first_arrival = min((m.t_arrival for m in self._queue), default=math.inf)
         return ready
 
     @property

@@ -8,6 +8,12 @@ whose error is small and uncorrelated in time; the EKF takes ``attitude_sigma`` 
 measurement noise. The angular velocity comes from the gyro (:mod:`slungenv.sensors.imu`).
 The yaw reported is the one of the noisy attitude, so the two never disagree.
 
+Per sample the three normal draws (position, velocity, attitude, three each) are one
+``rng.standard_normal`` fill of 9 numbers (the same numbers, in the same order, as three draws of
+3), which :func:`pose_noise_kernel` scales and adds; the rotation goes through
+:func:`slungenv.geometry.expm_so3` and is applied to ``R`` with numpy's ``@`` as
+before.
+
 Default noise: millimetre position and 0.2 deg attitude, the order of a calibrated Vicon/OptiTrack
 set-up on a small quadrotor; the velocity is the mocap's filtered derivative (1 cm/s).
 """
@@ -18,6 +24,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numba
 import numpy as np
 
 from slungenv.geometry import expm_so3
@@ -74,6 +81,40 @@ def yaw_of(R: np.ndarray) -> float:
     return float(math.atan2(R[1, 0], R[0, 0]))
 
 
+# Layout of PoseSensor._st: the sigmas (0:3: position, velocity, attitude), then the 9 normal
+# draws of the sample (3:12).
+_ST_SIZE = 12
+
+
+@numba.njit(cache=True)
+def pose_noise_kernel(x_Q, v_Q, st, out):
+    """``out = (x_Q + sp w0, v_Q + sv w1, sa w2)`` from ``st`` (see ``_ST_SIZE``): the noisy
+    position and velocity and the attitude's rotation vector, elementwise as the numpy
+    expressions were (bitwise the same numbers)."""
+    if x_Q.shape[0] != 3 or v_Q.shape[0] != 3:
+        raise ValueError("x_Q and v_Q must have 3 entries")
+    for i in range(3):
+        out[i] = x_Q[i] + st[0] * st[3 + i]
+        out[3 + i] = v_Q[i] + st[1] * st[6 + i]
+        out[6 + i] = st[2] * st[9 + i]
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _float_array(name: str, v: object, shape: tuple[int, ...]) -> np.ndarray:
+    """``v`` as a float64 array of ``shape`` (ValueError naming it otherwise); no copy if it is."""
+    if type(v) is np.ndarray and v.dtype is _F64 and v.shape == shape:
+        return v
+    try:
+        arr = np.ascontiguousarray(v, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a float array of shape {shape}, got {v!r}") from exc
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    return arr
+
+
 class PoseSensor:
     """Noisy motion-capture pose at its own rate.
 
@@ -83,13 +124,25 @@ class PoseSensor:
     """
 
     def __init__(self, noise: PoseNoise = PoseNoise(), *, rng: np.random.Generator) -> None:
-        if not isinstance(noise, PoseNoise):
-            raise TypeError(f"noise must be PoseNoise, got {type(noise).__name__}")
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
-        self.noise = noise
         self.rng = rng
+        self._st = np.zeros(_ST_SIZE)
+        self._w = self._st[3:]  # the draw buffer, filled in place by each sample
+        self.noise = noise
         self._next = 0.0
+
+    @property
+    def noise(self) -> PoseNoise:
+        return self._noise
+
+    @noise.setter
+    def noise(self, noise: PoseNoise) -> None:
+        if not isinstance(noise, PoseNoise):
+            raise TypeError(f"noise must be PoseNoise, got {type(noise).__name__}")
+        self._noise = noise
+        self._dt = 1.0 / noise.rate_hz
+        self._st[0:3] = (noise.position_sigma, noise.velocity_sigma, noise.attitude_sigma)
 
     def reset(self, t: float = 0.0) -> None:
         self._next = float(t)
@@ -98,17 +151,19 @@ class PoseSensor:
         """True (once) when a sample falls at or before ``t``; missed samples are skipped."""
         if t + 1e-9 < self._next:
             return False
-        dt = 1.0 / self.noise.rate_hz
+        dt = self._dt
         self._next += dt * (math.floor((t + 1e-9 - self._next) / dt) + 1)
         return True
 
     def measure(self, t: float, x_Q: np.ndarray, v_Q: np.ndarray, R: np.ndarray) -> PoseMeasurement:
         """Corrupt the true pose."""
-        n = self.noise
-        x = np.asarray(x_Q, dtype=float) + n.position_sigma * self.rng.standard_normal(3)
-        v = np.asarray(v_Q, dtype=float) + n.velocity_sigma * self.rng.standard_normal(3)
-        Rm = np.asarray(R, dtype=float) @ expm_so3(n.attitude_sigma * self.rng.standard_normal(3))
-        return PoseMeasurement(float(t), x, v, Rm, yaw_of(Rm))
+        self.rng.standard_normal(out=self._w)
+        out = np.empty(9)  # fresh per sample: x_Q and v_Q are views of it
+        pose_noise_kernel(
+            _float_array("x_Q", x_Q, (3,)), _float_array("v_Q", v_Q, (3,)), self._st, out
+        )
+        Rm = _float_array("R", R, (3, 3)) @ expm_so3(out[6:9])
+        return PoseMeasurement(float(t), out[0:3], out[3:6], Rm, math.atan2(Rm[1, 0], Rm[0, 0]))
 
 
 __all__ = ["PoseMeasurement", "PoseNoise", "PoseSensor", "yaw_of"]
