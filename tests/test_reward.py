@@ -3,12 +3,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from slungenv.envs.reward import REWARD_TERMS, RewardWeights, reward_terms, total_reward
+from slungenv.envs.reward import (
+    REWARD_TERMS,
+    RewardWeights,
+    reward_terms,
+    reward_terms_batch,
+    total_reward,
+)
 
 # Weights unlike the defaults and unlike 1, so a swapped weight or a wrong power shows.
 W = RewardWeights(
@@ -235,3 +242,224 @@ def test_batched_terms_equal_the_single_ones() -> None:
         for name in REWARD_TERMS:
             assert got[name][i] == pytest.approx(want[name], rel=1e-12, abs=1e-15)
         assert tot[i] == pytest.approx(math.fsum(want.values()), rel=1e-12)
+
+
+# ------------------------------------------------------------------ kernel vs numpy reference
+def _numpy_reward_terms(w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, slack, wp, crashed):
+    """The numpy implementation the kernel replaced (verbatim), the independent reference."""
+    dist2 = np.sum(e_x * e_x, axis=-1)
+    cosang = np.minimum(np.maximum(np.sum(p * p_ref, axis=-1), -1.0), 1.0)
+    excess = np.maximum(np.arccos(cosang) - w.swing_tolerance, 0.0)
+    da = action - prev_action
+    return {
+        "tracking": w.tracking * np.exp(-dist2 / w.tracking_scale**2) * dt,
+        "proximity": w.proximity
+        * (1.0 - np.minimum(np.sqrt(dist2), w.proximity_cap) / w.proximity_cap)
+        * dt,
+        "waypoint": w.waypoint * np.asarray(wp, dtype=float),
+        "effort": -w.effort
+        * np.sum(thrust_dev * thrust_dev, axis=-1)
+        * (dt / thrust_dev.shape[-1]),
+        "smoothness": -w.smoothness * np.sum(da * da, axis=-1) * (0.25 * dt / da.shape[-1]),
+        "swing": -w.swing * excess * dt,
+        "slack": -w.slack * np.asarray(slack, dtype=float) * dt,
+        "crash": -w.crash * np.asarray(crashed, dtype=float),
+    }
+
+
+# exp and arccos come from libm in the kernel and from numpy's own SIMD code in the reference:
+# those two terms may differ in the last bits; every other term keeps numpy's operation order
+# and must be bitwise equal.
+_LIBM_TERMS = ("tracking", "swing")
+
+
+def _random_case(rng: np.random.Generator, n_act: int = 4) -> tuple:
+    scale = 10.0 ** rng.uniform(-3, 1)
+    p = rng.normal(size=3)
+    pr = rng.normal(size=3)
+    return (
+        rng.normal(size=3) * scale,
+        p / np.linalg.norm(p),
+        pr / np.linalg.norm(pr),
+        rng.uniform(-0.6, 0.6, 4),
+        rng.uniform(-1, 1, n_act),
+        rng.uniform(-1, 1, n_act),
+        bool(rng.integers(2)),
+        int(rng.integers(3)),
+        bool(rng.integers(2)),
+    )
+
+
+def _random_weights(rng: np.random.Generator) -> RewardWeights:
+    names = [f.name for f in dataclasses.fields(RewardWeights)]
+    return RewardWeights(**{n: float(rng.uniform(0.05, 3.0)) for n in names})
+
+
+def test_kernel_equals_the_numpy_reference_on_random_states() -> None:
+    rng = np.random.default_rng(7)
+    n_libm_diff = 0
+    for k in range(600):
+        w = W if k % 3 else _random_weights(rng)
+        c = _random_case(rng, n_act=int(rng.integers(1, 7)))
+        dt = float(rng.uniform(0.001, 0.05))
+        got = reward_terms(w, dt, *c)
+        want = _numpy_reward_terms(w, dt, *c)
+        assert list(got) == list(REWARD_TERMS)
+        for name in REWARD_TERMS:
+            g, r = got[name], float(want[name])
+            assert type(g) is float, name
+            if name == "tracking":  # w exp(.) dt: an ulp of exp, two roundings after it
+                assert abs(g - r) <= 2 * np.spacing(abs(r)), (g, r)
+            elif name == "swing":  # acos(.) - tol cancels: an ulp of acos, in absolute terms
+                assert abs(g - r) <= 4 * np.spacing(w.swing * math.pi * dt), (g, r)
+            else:
+                assert g == r, (name, g, r)  # bitwise (0.0 == -0.0 too)
+            n_libm_diff += name in _LIBM_TERMS and g != r
+    assert n_libm_diff < 600  # mostly the same bits even there
+
+
+def test_kernel_propagates_non_finite_inputs_like_numpy() -> None:
+    """np.minimum / np.maximum propagate NaN (Python's min/max would not)."""
+    c = list(_random_case(np.random.default_rng(3)))
+    for idx, bad in [(0, np.nan), (1, np.nan), (0, np.inf), (3, np.inf), (4, np.nan)]:
+        arg = list(c)
+        arg[idx] = np.array(arg[idx], dtype=float)
+        arg[idx][0] = bad
+        got = reward_terms(W, DT, *arg)
+        want = _numpy_reward_terms(W, DT, *arg)
+        for name in REWARD_TERMS:
+            np.testing.assert_array_equal(got[name], want[name], err_msg=f"{name} {idx} {bad}")
+
+
+def test_weight_indices_follow_the_field_names() -> None:
+    """The kernel reads the weights by index: each index must be its field's position, and each
+    weight must move only its own term (tracking_scale, proximity_cap and swing_tolerance
+    shape theirs; waypoint_radius is the env's, not the reward's)."""
+    from slungenv.envs import reward as rmod
+
+    names = [f.name for f in dataclasses.fields(RewardWeights)]
+    for attr in dir(rmod):
+        if attr.startswith("_W_"):
+            field = attr[3:].lower().replace("swing_tol", "swing_tolerance")
+            assert names[getattr(rmod, attr)] == field, attr
+    assert list(W.as_array()) == [getattr(W, n) for n in names]
+    assert not W.as_array().flags.writeable
+    c = (
+        np.array([0.1, 0.2, 0.0]),
+        _tilted(40),
+        _tilted(5),
+        np.full(4, 0.3),
+        np.ones(4),
+        np.zeros(4),
+        True,
+        1,
+        True,
+    )
+    base = reward_terms(W, DT, *c)
+    owner = {
+        "tracking": "tracking",
+        "tracking_scale": "tracking",
+        "proximity": "proximity",
+        "proximity_cap": "proximity",
+        "waypoint": "waypoint",
+        "waypoint_radius": None,
+        "effort": "effort",
+        "smoothness": "smoothness",
+        "swing": "swing",
+        "swing_tolerance": "swing",
+        "slack": "slack",
+        "crash": "crash",
+    }
+    for name in names:
+        t = reward_terms(dataclasses.replace(W, **{name: getattr(W, name) * 1.5}), DT, *c)
+        moved = [k for k in REWARD_TERMS if t[k] != base[k]]
+        assert moved == ([owner[name]] if owner[name] else []), name
+
+
+def test_batch_rows_equal_the_single_calls_bitwise() -> None:
+    rng = np.random.default_rng(11)
+    for n_act, n in [(4, 37), (2, 5), (6, 1)]:
+        cases = [_random_case(rng, n_act) for _ in range(n)]
+        cols = [np.array([c[j] for c in cases]) for j in range(9)]
+        out = reward_terms_batch(W, DT, *cols)
+        assert out.shape == (n, len(REWARD_TERMS)) and out.dtype == np.float64
+        tot = total_reward(out)
+        for i, c in enumerate(cases):
+            single = reward_terms(W, DT, *c)
+            np.testing.assert_array_equal(out[i], [single[k] for k in REWARD_TERMS])
+            assert tot[i] == total_reward(single)  # same order, same bits
+        # into a preallocated buffer, weights as their array; the generic batched path agrees
+        buf = np.full((n, len(REWARD_TERMS)), np.nan)
+        assert reward_terms_batch(W.as_array(), DT, *cols, out=buf) is buf
+        np.testing.assert_array_equal(buf, out)
+        d = reward_terms(W, DT, *cols)
+        for j, k in enumerate(REWARD_TERMS):
+            np.testing.assert_array_equal(d[k], out[:, j])
+
+
+def test_leading_batch_shape_and_broadcasting() -> None:
+    rng = np.random.default_rng(5)
+    e = rng.normal(size=(2, 3, 3)) * 0.2
+    u = rng.uniform(-0.5, 0.5, (2, 3, 4))
+    a = rng.uniform(-1, 1, (2, 3, 4))
+    got = reward_terms(W, DT, e, DOWN, _tilted(20), u, a, np.zeros(4), True, 1, False)
+    for name in REWARD_TERMS:
+        assert np.shape(got[name]) == (2, 3), name
+    for i in range(2):
+        for j in range(3):
+            one = reward_terms(
+                W, DT, e[i, j], DOWN, _tilted(20), u[i, j], a[i, j], np.zeros(4), True, 1, False
+            )
+            for name in REWARD_TERMS:
+                assert got[name][i, j] == one[name], name
+
+
+def test_other_dtypes_and_layouts_give_the_same_terms() -> None:
+    """Integer and non-contiguous inputs: the same values as float64 contiguous ones."""
+    c = _random_case(np.random.default_rng(2))
+    want = reward_terms(W, DT, *c)
+    strided = [np.repeat(np.asarray(v, dtype=float), 2)[::2] for v in c[:6]]
+    assert not strided[0].flags.c_contiguous
+    assert reward_terms(W, DT, *strided, *c[6:]) == want
+    ints = reward_terms(W, DT, np.array([1, 0, 0]), DOWN, DOWN, np.zeros(4, int), *c[4:])
+    flt = reward_terms(W, DT, np.array([1.0, 0, 0]), DOWN, DOWN, np.zeros(4), *c[4:])
+    assert ints == flt
+    assert total_reward(want) == math.fsum([0.0]) + sum(want[k] for k in REWARD_TERMS)
+
+
+@pytest.mark.parametrize(
+    "idx, bad, match",
+    [
+        (0, np.zeros(2), "e_x"),
+        (1, np.zeros(4), "p and p_ref"),
+        (3, np.zeros(0), "thrust_dev"),
+        (5, np.zeros(3), "action and prev_action"),
+        (1, np.zeros((2, 2)), "p and p_ref"),
+    ],
+)
+def test_bad_shapes_raise_naming_the_input(idx: int, bad: np.ndarray, match: str) -> None:
+    c = list(_random_case(np.random.default_rng(0)))
+    c[idx] = bad
+    with pytest.raises(ValueError, match=match):
+        reward_terms(W, DT, *c)
+
+
+def test_batch_entry_point_checks_its_arguments() -> None:
+    rng = np.random.default_rng(1)
+    cols = [np.array([c[j] for c in (_random_case(rng), _random_case(rng))]) for j in range(9)]
+    with pytest.raises(ValueError, match="reward weights"):
+        reward_terms_batch(np.ones(5), DT, *cols)
+    with pytest.raises(ValueError, match="out must be"):
+        reward_terms_batch(W, DT, *cols, out=np.zeros((2, 8), np.float32))
+    with pytest.raises(ValueError, match="out must be"):
+        reward_terms_batch(W, DT, *cols, out=np.zeros((3, 8)))
+    short = list(cols)
+    short[8] = short[8][:1]
+    with pytest.raises(ValueError, match="one entry per world"):
+        reward_terms_batch(W, DT, *short)
+    flat = list(cols)
+    flat[0] = flat[0][0]
+    with pytest.raises(ValueError, match="e_x must have shape"):
+        reward_terms_batch(W, DT, *flat)
+    with pytest.raises(ValueError, match="last axis"):
+        total_reward(np.zeros((2, 7)))

@@ -1,4 +1,4 @@
-"""Observation vector of the slungenv environments: layout, bounds and a pure numpy builder.
+"""Observation vector of the slungenv environments: layout, bounds and a compiled builder.
 
 One layout serves every observation mode: ``"state"`` fills it from the ground truth, ``"ekf"``
 from the sensors and the payload estimator, ``"image"`` from the image-based estimator (and adds
@@ -13,15 +13,21 @@ What goes in, and why it transfers:
   sign), body rates as a gyro gives them;
 * the payload as the estimator knows it: the cable direction ``p`` and its rate (the EKF state).
 
-:func:`build_observation` works on arrays with any leading batch shape, so a batched vector env
-can call it unchanged.
+The vector has one implementation, ``_observation_into`` (numba, no fastmath; inlined into both
+entry kernels): float64 differences, rounded once to float32, clipped to the layout's bounds.
+:func:`observation_row` fills one world's preallocated float32 vector and
+:func:`build_observation_batch` ``N`` worlds' ``(N, size)`` buffer in one compiled loop;
+:func:`build_observation` is the per-env wrapper (any leading batch shape too). The layout's
+block order is written out in ``_observation_into``: :class:`ObsLayout` and it change together.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
+from numba.core.errors import TypingError
 
 POS_BOUND = 10.0
 """|position error| and |reference offset| per axis [m] (the arena is smaller; see ``base``)."""
@@ -134,6 +140,153 @@ class ObsLayout:
         return "\n".join(rows)
 
 
+_FIXED_SIZE = 27
+"""Entries before ``ref_ahead``: nine 3-vectors (the order of :class:`ObsLayout`'s spec, which
+:func:`_observation_into` writes in)."""
+
+
+@numba.njit(cache=True, inline="always")
+def _vec_ok(a, N):
+    return a.shape[0] == N and a.shape[1] == 3
+
+
+@numba.njit(cache=True, inline="always")
+def _check_shapes(out, high, ref_samples, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev):
+    """Every input ``(N, ...)`` with the per-world shapes of :func:`build_observation`."""
+    N = out.shape[0]
+    if not (
+        _vec_ok(x_L, N)
+        and _vec_ok(v_L, N)
+        and _vec_ok(v_Q, N)
+        and _vec_ok(Om, N)
+        and _vec_ok(p, N)
+        and _vec_ok(p_dot, N)
+        and _vec_ok(rx, N)
+        and _vec_ok(rv, N)
+        and _vec_ok(ra, N)
+    ):
+        raise ValueError("observation: every vector input must have 3 entries per world")
+    if R.shape[0] != N or R.shape[1] != 3 or R.shape[2] != 3:
+        raise ValueError("observation: R must have shape (3, 3) per world")
+    if ahead.shape[0] != N or ahead.shape[1] != ref_samples or ahead.shape[2] != 3:
+        raise ValueError("observation: ref_ahead must have shape (layout.ref_samples, 3) per world")
+    n = _FIXED_SIZE + 3 * ref_samples + prev.shape[1]
+    if prev.shape[0] != N or high.shape[0] != n or out.shape[1] != n:
+        raise ValueError("observation: prev_action does not fit the layout's action_dim")
+
+
+@numba.njit(cache=True, inline="always")
+def _observation_into(out, i, high, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev):
+    """World ``i``'s observation into ``out[i]``, in :class:`ObsLayout` order: each entry in
+    float64, rounded to float32 on the store, then clipped to ``[-high, high]`` (NaN stays NaN,
+    as with ``np.clip``). Shapes already checked (:func:`_check_shapes`)."""
+    for c in range(3):
+        out[i, c] = x_L[i, c] - rx[i, c]
+        out[i, 3 + c] = v_L[i, c] - rv[i, c]
+        out[i, 6 + c] = ra[i, c]
+        out[i, 9 + c] = v_Q[i, c]
+        out[i, 12 + c] = R[i, c, 0]
+        out[i, 15 + c] = R[i, c, 1]
+        out[i, 18 + c] = Om[i, c]
+        out[i, 21 + c] = p[i, c]
+        out[i, 24 + c] = p_dot[i, c]
+    j = _FIXED_SIZE
+    for k in range(ahead.shape[1]):
+        for c in range(3):
+            out[i, j] = ahead[i, k, c] - x_L[i, c]
+            j += 1
+    for c in range(prev.shape[1]):
+        out[i, j + c] = prev[i, c]
+    for c in range(out.shape[1]):
+        hi = high[c]
+        v = out[i, c]
+        if v > hi:
+            out[i, c] = hi
+        elif v < -hi:
+            out[i, c] = -hi
+
+
+@numba.njit(cache=True)
+def observation_row(
+    out, high, ref_samples, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev
+):
+    """One world's observation into the float32 ``out`` (``high``: the layout's float32 bounds;
+    shapes as in :func:`build_observation` without batch axes)."""
+    # Views with a batch axis of one: the batch kernel's code path, no copies.
+    o = out[None, :]
+    x_L, v_L, v_Q, R, Om = x_L[None, :], v_L[None, :], v_Q[None, :], R[None, :, :], Om[None, :]
+    p, p_dot, rx, rv, ra = p[None, :], p_dot[None, :], rx[None, :], rv[None, :], ra[None, :]
+    ahead, prev = ahead[None, :, :], prev[None, :]
+    _check_shapes(o, high, ref_samples, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev)
+    _observation_into(o, 0, high, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev)
+
+
+@numba.njit(cache=True)
+def _observation_batch(
+    out, high, ref_samples, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev
+):
+    """:func:`_observation_into` for every row of the ``(N, ...)`` inputs."""
+    _check_shapes(out, high, ref_samples, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev)
+    for i in range(out.shape[0]):
+        _observation_into(out, i, high, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev)
+
+
+def build_observation_batch(
+    layout: ObsLayout,
+    x_L: np.ndarray,
+    v_L: np.ndarray,
+    v_Q: np.ndarray,
+    R: np.ndarray,
+    Omega: np.ndarray,
+    p: np.ndarray,
+    p_dot: np.ndarray,
+    ref_x: np.ndarray,
+    ref_v: np.ndarray,
+    ref_a: np.ndarray,
+    ref_ahead: np.ndarray,
+    prev_action: np.ndarray,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """The float32 observations of ``N`` worlds, ``(N, layout.size)``; row ``i`` is
+    :func:`build_observation` of row ``i`` of every input, bit for bit (one kernel).
+
+    Shapes: vectors ``(N, 3)``, ``R`` ``(N, 3, 3)``, ``ref_ahead`` ``(N, K, 3)``, ``prev_action``
+    ``(N, A)``. ``out``: an optional C-contiguous float32 ``(N, layout.size)`` array to write
+    into (returned).
+    """
+    args = []
+    for name, v, nd in (
+        ("x_L", x_L, 2),
+        ("v_L", v_L, 2),
+        ("v_Q", v_Q, 2),
+        ("R", R, 3),
+        ("Omega", Omega, 2),
+        ("p", p, 2),
+        ("p_dot", p_dot, 2),
+        ("ref_x", ref_x, 2),
+        ("ref_v", ref_v, 2),
+        ("ref_a", ref_a, 2),
+        ("ref_ahead", ref_ahead, 3),
+        ("prev_action", prev_action, 2),
+    ):
+        a = np.ascontiguousarray(v, dtype=np.float64)
+        if a.ndim != nd:
+            raise ValueError(f"{name} must have {nd} dimensions (N first), got shape {a.shape}")
+        args.append(a)
+    shape = (args[0].shape[0], layout.size)
+    if out is None:
+        out = np.empty(shape, dtype=np.float32)
+    elif (
+        not isinstance(out, np.ndarray)
+        or out.dtype != np.float32
+        or out.shape != shape
+        or not out.flags.c_contiguous
+    ):
+        raise ValueError(f"out must be a C-contiguous float32 array of shape {shape}")
+    _observation_batch(out, layout.high, layout.ref_samples, *args)
+    return out
+
+
 def build_observation(
     layout: ObsLayout,
     x_L: np.ndarray,
@@ -155,27 +308,37 @@ def build_observation(
     ``ref_ahead`` ``B + (K, 3)`` (absolute reference positions), ``prev_action`` ``B + (A,)``.
     Non-finite inputs give non-finite outputs (the env terminates on them before calling this).
     """
+    if np.ndim(x_L) == 1:  # the env's per-step call: straight into the kernel
+        try:
+            out = np.empty(layout.size, dtype=np.float32)
+            observation_row(
+                out,
+                layout.high,
+                layout.ref_samples,
+                x_L,
+                v_L,
+                v_Q,
+                R,
+                Omega,
+                p,
+                p_dot,
+                ref_x,
+                ref_v,
+                ref_a,
+                ref_ahead,
+                prev_action,
+            )
+            return out
+        except TypingError:
+            pass  # another type or number of dimensions: converted or named below
     bshape = np.shape(x_L)[:-1]
-    rel_ahead = (ref_ahead - x_L[..., None, :]).reshape(bshape + (3 * layout.ref_samples,))
-    obs = np.concatenate(
-        [
-            x_L - ref_x,
-            v_L - ref_v,
-            ref_a,
-            v_Q,
-            R[..., :, 0],
-            R[..., :, 1],
-            Omega,
-            p,
-            p_dot,
-            rel_ahead,
-            prev_action,
-        ],
-        axis=-1,
-    ).astype(np.float32)
-    np.minimum(obs, layout.high, out=obs)  # = np.clip, with less per-call overhead
-    np.maximum(obs, layout.low, out=obs)
-    return obs
+    ins = (x_L, v_L, v_Q, R, Omega, p, p_dot, ref_x, ref_v, ref_a, ref_ahead, prev_action)
+    # Batch axes flattened to one; build_observation_batch names an input whose shape is off.
+    flat = [
+        np.reshape(np.asarray(v, dtype=np.float64), (-1,) + np.shape(v)[len(bshape) :]) for v in ins
+    ]
+    obs = build_observation_batch(layout, *flat)
+    return obs.reshape(bshape + (layout.size,))
 
 
 def rotation_from_6d(c1: np.ndarray, c2: np.ndarray) -> np.ndarray:
@@ -202,5 +365,7 @@ __all__ = [
     "ObsField",
     "ObsLayout",
     "build_observation",
+    "build_observation_batch",
+    "observation_row",
     "rotation_from_6d",
 ]

@@ -25,8 +25,15 @@ term             value
 
 The tracking term is positive and bounded, so surviving is worth more than crashing early; the
 crash penalty adds a fixed price. All terms use the ground truth (the reward is the task's
-measure, not something the vehicle senses). :func:`reward_terms` is pure numpy and works on
-arrays with a leading batch shape.
+measure, not something the vehicle senses).
+
+The terms have one implementation, ``_reward_into`` (numba, no fastmath, sums left to right as
+``np.sum`` does on rows this short; inlined into both entry kernels): :func:`reward_row` fills one
+world's 8 terms, :func:`reward_terms_batch` ``N`` worlds' ``(N, 8)`` array in one compiled loop,
+and :func:`reward_terms` is the per-env wrapper that returns the terms by name. Weights enter the
+kernels as :meth:`RewardWeights.as_array` (the fields in declaration order). ``exp`` and
+``arccos`` are libm's (numpy's own SIMD versions, which the numpy formulas used, differ from
+them in the last bit now and then: the ``tracking`` and ``swing`` terms).
 """
 
 from __future__ import annotations
@@ -35,7 +42,9 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 
+import numba
 import numpy as np
+from numba.core.errors import TypingError
 
 from slungenv.world.metrics import ARENA_HALF_SIZE
 
@@ -49,7 +58,8 @@ REWARD_TERMS = (
     "slack",
     "crash",
 )
-"""Names of the terms, in summation order (``info["reward_<name>"]``)."""
+"""Names of the terms, in summation order (``info["reward_<name>"]``); the columns of
+:func:`reward_terms_batch`."""
 
 
 @dataclass(frozen=True)
@@ -98,6 +108,15 @@ class RewardWeights:
         for name in ("tracking_scale", "proximity_cap", "waypoint_radius"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"reward weight {name} must be > 0, got {getattr(self, name)!r}")
+        # Built once: the kernels' view of the weights (not a field: eq/repr/replace ignore it).
+        arr = np.array([getattr(self, f.name) for f in fields(self)], dtype=np.float64)
+        arr.setflags(write=False)
+        object.__setattr__(self, "_array", arr)
+
+    def as_array(self) -> np.ndarray:
+        """The weights as a read-only float64 array, fields in declaration order (the kernels'
+        ``w`` argument; index ``i`` is ``dataclasses.fields(RewardWeights)[i]``)."""
+        return self._array
 
     @classmethod
     def from_overrides(cls, overrides: Mapping[str, float] | RewardWeights | None) -> RewardWeights:
@@ -117,6 +136,182 @@ class RewardWeights:
         return replace(cls(), **dict(overrides))
 
 
+_N_WEIGHTS = len(fields(RewardWeights))
+# Indices into RewardWeights.as_array() (declaration order; a test checks them by name).
+_W_TRACKING, _W_TRACKING_SCALE, _W_PROXIMITY, _W_PROXIMITY_CAP = 0, 1, 2, 3
+_W_WAYPOINT, _W_EFFORT, _W_SMOOTHNESS, _W_SWING, _W_SWING_TOL = 4, 6, 7, 8, 9
+_W_SLACK, _W_CRASH = 10, 11
+
+
+@numba.njit(cache=True)
+def _maximum(a, b):
+    """``np.maximum`` on floats: NaN in either gives NaN."""
+    return a if (a >= b or a != a) else b
+
+
+@numba.njit(cache=True)
+def _minimum(a, b):
+    """``np.minimum`` on floats: NaN in either gives NaN."""
+    return a if (a <= b or a != a) else b
+
+
+@numba.njit(cache=True, inline="always")
+def _check_shapes(out, w, e_x, p, p_ref, thrust_dev, action, prev_action, slack, n, crashed):
+    """Every input ``(N, ...)`` (flags ``(N,)``) with the per-world shapes of
+    :func:`reward_terms`."""
+    N = out.shape[0]
+    if out.shape[1] != 8:
+        raise ValueError("reward: out must have 8 columns (one per REWARD_TERMS name)")
+    if w.shape[0] != 12:
+        raise ValueError("reward: w must be RewardWeights.as_array() (12 entries)")
+    if e_x.shape[0] != N or e_x.shape[1] != 3:
+        raise ValueError("reward: e_x must have 3 entries per world")
+    if p.shape[0] != N or p.shape[1] != 3 or p_ref.shape[0] != N or p_ref.shape[1] != 3:
+        raise ValueError("reward: p and p_ref must have 3 entries per world")
+    if thrust_dev.shape[0] != N or thrust_dev.shape[1] < 1:
+        raise ValueError("reward: thrust_dev must not be empty")
+    na = action.shape[1]
+    if action.shape[0] != N or prev_action.shape[0] != N or na < 1 or prev_action.shape[1] != na:
+        raise ValueError("reward: action and prev_action must have the same non-zero length")
+    if slack.shape[0] != N or n.shape[0] != N or crashed.shape[0] != N:
+        raise ValueError("reward: slack, waypoints_passed and crashed need one entry per world")
+
+
+@numba.njit(cache=True, inline="always")
+def _reward_into(out, i, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, slack, n, crashed):
+    """Every term of the module docstring for world ``i`` into ``out[i]`` (REWARD_TERMS order).
+
+    ``w``: :meth:`RewardWeights.as_array`; ``slack``, ``n``, ``crashed``: floats per world (0/1,
+    waypoints passed, 0/1). Sums run over the elements left to right, as ``np.sum`` does on rows
+    this short; the formulas keep the numpy expressions' operation order.
+    """
+    nu = thrust_dev.shape[1]
+    na = action.shape[1]
+    dist2 = e_x[i, 0] * e_x[i, 0]
+    cosang = p[i, 0] * p_ref[i, 0]
+    for c in range(1, 3):
+        dist2 += e_x[i, c] * e_x[i, c]
+        cosang += p[i, c] * p_ref[i, c]
+    su = thrust_dev[i, 0] * thrust_dev[i, 0]
+    for c in range(1, nu):
+        su += thrust_dev[i, c] * thrust_dev[i, c]
+    d = action[i, 0] - prev_action[i, 0]
+    sa = d * d
+    for c in range(1, na):
+        d = action[i, c] - prev_action[i, c]
+        sa += d * d
+    ts = w[_W_TRACKING_SCALE]
+    cap = w[_W_PROXIMITY_CAP]
+    cosang = _minimum(_maximum(cosang, -1.0), 1.0)
+    excess = _maximum(math.acos(cosang) - w[_W_SWING_TOL], 0.0)
+    # ts**2.0: a float exponent, libm pow as CPython's ``ts**2``.
+    out[i, 0] = w[_W_TRACKING] * math.exp(-dist2 / ts**2.0) * dt
+    out[i, 1] = w[_W_PROXIMITY] * (1.0 - _minimum(math.sqrt(dist2), cap) / cap) * dt
+    out[i, 2] = w[_W_WAYPOINT] * n[i]
+    out[i, 3] = -w[_W_EFFORT] * su * (dt / nu)
+    out[i, 4] = -w[_W_SMOOTHNESS] * sa * (0.25 * dt / na)
+    out[i, 5] = -w[_W_SWING] * excess * dt
+    out[i, 6] = -w[_W_SLACK] * slack[i] * dt
+    out[i, 7] = -w[_W_CRASH] * crashed[i]
+
+
+@numba.njit(cache=True)
+def reward_row(out, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, slack, n, crashed):
+    """One world's terms into ``out`` (8 entries, REWARD_TERMS order): ``e_x``, ``p``, ``p_ref``
+    ``(3,)``, ``thrust_dev`` ``(U,)``, ``action``, ``prev_action`` ``(A,)``, ``slack``, ``n``
+    (waypoints passed), ``crashed`` floats."""
+    # Views with a batch axis of one: the batch kernel's code path, no copies.
+    o = out[None, :]
+    e_x, p, p_ref, thrust_dev = e_x[None, :], p[None, :], p_ref[None, :], thrust_dev[None, :]
+    action, prev_action = action[None, :], prev_action[None, :]
+    flags = np.empty((3, 1))
+    flags[0, 0], flags[1, 0], flags[2, 0] = slack, n, crashed
+    s, k, c = flags[0], flags[1], flags[2]
+    _check_shapes(o, w, e_x, p, p_ref, thrust_dev, action, prev_action, s, k, c)
+    _reward_into(o, 0, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, s, k, c)
+
+
+@numba.njit(cache=True)
+def _reward_batch(out, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, slack, n, crashed):
+    """:func:`_reward_into` for every row of the ``(N, ...)`` inputs."""
+    _check_shapes(out, w, e_x, p, p_ref, thrust_dev, action, prev_action, slack, n, crashed)
+    for i in range(out.shape[0]):
+        _reward_into(
+            out, i, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, slack, n, crashed
+        )
+
+
+def _weights(w: RewardWeights | np.ndarray) -> np.ndarray:
+    if isinstance(w, RewardWeights):
+        return w.as_array()
+    arr = np.ascontiguousarray(w, dtype=np.float64)
+    if arr.shape != (_N_WEIGHTS,):
+        raise ValueError(
+            f"reward weights must be RewardWeights or its as_array() of shape ({_N_WEIGHTS},), "
+            f"got shape {arr.shape}"
+        )
+    return arr
+
+
+def _rows(x: np.ndarray, name: str) -> np.ndarray:
+    a = np.ascontiguousarray(x, dtype=np.float64)
+    if a.ndim != 2:
+        raise ValueError(f"{name} must have shape (N, k), got {a.shape}")
+    return a
+
+
+def reward_terms_batch(
+    w: RewardWeights | np.ndarray,
+    dt: float,
+    e_x: np.ndarray,
+    p: np.ndarray,
+    p_ref: np.ndarray,
+    thrust_dev: np.ndarray,
+    action: np.ndarray,
+    prev_action: np.ndarray,
+    slack: np.ndarray,
+    waypoints_passed: np.ndarray,
+    crashed: np.ndarray,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """The terms of ``N`` worlds as an ``(N, 8)`` float64 array, columns in REWARD_TERMS order.
+
+    Row ``i`` is :func:`reward_terms` of row ``i`` of every input, bit for bit (one kernel).
+    Shapes: ``e_x``, ``p``, ``p_ref`` ``(N, 3)``; ``thrust_dev`` ``(N, U)``; ``action``,
+    ``prev_action`` ``(N, A)``; ``slack``, ``waypoints_passed``, ``crashed`` ``(N,)``. ``out``: an
+    optional C-contiguous float64 ``(N, 8)`` array to write into (returned).
+    """
+    wv = _weights(w)
+    e_x = _rows(e_x, "e_x")
+    if out is None:
+        out = np.empty((e_x.shape[0], len(REWARD_TERMS)))
+    elif (
+        not isinstance(out, np.ndarray)
+        or out.dtype != np.float64
+        or out.shape != (e_x.shape[0], len(REWARD_TERMS))
+        or not out.flags.c_contiguous
+    ):
+        raise ValueError(
+            f"out must be a C-contiguous float64 array of shape ({e_x.shape[0]}, "
+            f"{len(REWARD_TERMS)})"
+        )
+    _reward_batch(
+        out,
+        wv,
+        float(dt),
+        e_x,
+        _rows(p, "p"),
+        _rows(p_ref, "p_ref"),
+        _rows(thrust_dev, "thrust_dev"),
+        _rows(action, "action"),
+        _rows(prev_action, "prev_action"),
+        np.ascontiguousarray(slack, dtype=np.float64).reshape(-1),
+        np.ascontiguousarray(waypoints_passed, dtype=np.float64).reshape(-1),
+        np.ascontiguousarray(crashed, dtype=np.float64).reshape(-1),
+    )
+    return out
+
+
 def reward_terms(
     w: RewardWeights,
     dt: float,
@@ -129,8 +324,11 @@ def reward_terms(
     slack: np.ndarray | bool,
     waypoints_passed: np.ndarray | int,
     crashed: np.ndarray | bool,
-) -> dict[str, np.ndarray]:
-    """Every term of the module docstring (batched over leading axes).
+) -> dict[str, float | np.ndarray]:
+    """Every term of the module docstring by name (batched over leading axes).
+
+    One world (``e_x`` of shape ``(3,)``): Python floats. Leading batch shape ``B``: arrays of
+    shape ``B`` (inputs broadcast against each other as numpy does).
 
     Args:
         w: weights.
@@ -143,34 +341,66 @@ def reward_terms(
         waypoints_passed: number of waypoints passed this step, ``B``.
         crashed: the step ended in a crash, ``B``.
     """
-    # sum(...) * (1 / n) instead of mean and minimum/maximum instead of clip: same values, a
-    # fraction of numpy's per-call overhead on the tiny arrays of a single env.
-    dist2 = np.sum(e_x * e_x, axis=-1)
-    cosang = np.minimum(np.maximum(np.sum(p * p_ref, axis=-1), -1.0), 1.0)
-    excess = np.maximum(np.arccos(cosang) - w.swing_tolerance, 0.0)
-    da = action - prev_action
-    return {
-        "tracking": w.tracking * np.exp(-dist2 / w.tracking_scale**2) * dt,
-        "proximity": w.proximity
-        * (1.0 - np.minimum(np.sqrt(dist2), w.proximity_cap) / w.proximity_cap)
-        * dt,
-        "waypoint": w.waypoint * np.asarray(waypoints_passed, dtype=float),
-        "effort": -w.effort
-        * np.sum(thrust_dev * thrust_dev, axis=-1)
-        * (dt / thrust_dev.shape[-1]),
-        "smoothness": -w.smoothness * np.sum(da * da, axis=-1) * (0.25 * dt / da.shape[-1]),
-        "swing": -w.swing * excess * dt,
-        "slack": -w.slack * np.asarray(slack, dtype=float) * dt,
-        "crash": -w.crash * np.asarray(crashed, dtype=float),
-    }
+    wv = _weights(w)
+    if np.ndim(e_x) == 1:  # the env's per-step call: straight into the kernel
+        try:
+            out = np.empty(len(REWARD_TERMS))
+            reward_row(
+                out,
+                wv,
+                float(dt),
+                e_x,
+                p,
+                p_ref,
+                thrust_dev,
+                action,
+                prev_action,
+                1.0 if slack else 0.0,
+                float(waypoints_passed),
+                1.0 if crashed else 0.0,
+            )
+            return dict(zip(REWARD_TERMS, out.tolist(), strict=True))
+        except TypingError:
+            pass  # another type or number of dimensions: converted or named below
+    vecs = [
+        np.asarray(v, dtype=np.float64) for v in (e_x, p, p_ref, thrust_dev, action, prev_action)
+    ]
+    flags = [np.asarray(v, dtype=np.float64) for v in (slack, waypoints_passed, crashed)]
+    bshape = np.broadcast_shapes(*(v.shape[:-1] for v in vecs), *(f.shape for f in flags))
+    rows = [np.broadcast_to(v, bshape + v.shape[-1:]).reshape(-1, v.shape[-1]) for v in vecs]
+    cols = [np.broadcast_to(f, bshape).reshape(-1) for f in flags]
+    out = reward_terms_batch(wv, dt, *rows, *cols)
+    return {name: out[:, j].reshape(bshape) for j, name in enumerate(REWARD_TERMS)}
 
 
-def total_reward(terms: Mapping[str, np.ndarray]) -> np.ndarray:
-    """Sum of the terms in :data:`REWARD_TERMS` order (the order ``info`` lists them in)."""
-    total = np.zeros_like(np.asarray(terms[REWARD_TERMS[0]], dtype=float))
-    for name in REWARD_TERMS:
-        total = total + terms[name]
+def total_reward(terms: Mapping[str, float | np.ndarray] | np.ndarray) -> float | np.ndarray:
+    """Sum of the terms in :data:`REWARD_TERMS` order (the order ``info`` lists them in).
+
+    ``terms``: the mapping of :func:`reward_terms`, or an array whose last axis holds the terms
+    (the rows of :func:`reward_terms_batch`); left to right from 0 either way, so the same
+    terms give the same bits.
+    """
+    if isinstance(terms, Mapping):
+        vals = [terms[name] for name in REWARD_TERMS]
+    else:
+        arr = np.asarray(terms, dtype=np.float64)
+        if arr.ndim < 1 or arr.shape[-1] != len(REWARD_TERMS):
+            raise ValueError(
+                f"terms must be a mapping or an array with last axis {len(REWARD_TERMS)}, "
+                f"got shape {arr.shape}"
+            )
+        vals = [arr[..., j] for j in range(len(REWARD_TERMS))]
+    total = 0.0
+    for v in vals:
+        total = total + v
     return total
 
 
-__all__ = ["REWARD_TERMS", "RewardWeights", "reward_terms", "total_reward"]
+__all__ = [
+    "REWARD_TERMS",
+    "RewardWeights",
+    "reward_row",
+    "reward_terms",
+    "reward_terms_batch",
+    "total_reward",
+]
