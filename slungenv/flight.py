@@ -26,11 +26,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from slungenv.control import ControlOutput, make_controller
-from slungenv.control.reference import ReferencePoint
-from slungenv.estimation.estimator import PayloadEstimate
-from slungenv.geometry import rotmat_to_quat
 from slungenv.model import DEFAULT_TIMESTEP
 from slungenv.tasks import Task, make_task
+from slungenv.world.core import ReferenceGrid, World
 from slungenv.world.metrics import (
     ARENA_HALF_SIZE,
     EST_LOG_KEYS,
@@ -40,8 +38,6 @@ from slungenv.world.metrics import (
     crash_reason,
     estimate_arrays,
     estimation_metrics,
-    flight_metrics,
-    log_estimate,
     nees_band,
     segment_hits_box,
 )
@@ -128,7 +124,7 @@ def fly(
             attribute): replay late camera detections at their exposure time; False applies them
             on arrival as if current. ValueError for False with a source without it.
     """
-    from slungenv.sim import SimulationError, Simulator
+    from slungenv.sim import Simulator
 
     if isinstance(task, str):
         task = make_task(task, seed=seed)
@@ -156,134 +152,42 @@ def fly(
             f"latency_compensation=False needs an estimator state source; "
             f"{getattr(source, 'name', type(source).__name__)!r} has none"
         )
-    sense = getattr(source, "sense", None)  # optional per-physics-step sensing hook
     dt = 1.0 / control_freq
     sim = Simulator(task.params, timestep=physics_dt, obstacles=task.obstacles)
-    n_sub = int(round(dt / sim.dt))
-    if n_sub < 1 or abs(n_sub * sim.dt - dt) > 1e-9:
-        raise ValueError(
-            f"the control period 1/{control_freq} s must be a whole number of physics "
-            f"steps of {sim.dt} s"
-        )
-    rng = np.random.default_rng(seed)
-    truth = sim.reset(task.start)
-    source.reset(sim, task, rng)
     n = int(math.ceil(task.duration * control_freq - 1e-9))
-    ts = np.arange(n) * dt
-    flat = task.flat(ts)
-    l = task.params.l
+    try:
+        world = World(sim, task, source, dt, n, ReferenceGrid(task, dt, n))
+    except ValueError:
+        sim.close()
+        raise
+    world.reset(task.start, np.random.default_rng(seed))
+    ref_grid, log_rows = world.ref, world.log
     frame_every = max(1, int(round(control_freq / video_fps))) if video else 0
     frames: list[np.ndarray] = []
-    keys = (
-        "t",
-        "x_L",
-        "x_L_ref",
-        "v_L",
-        "x_Q",
-        "x_Q_ref",
-        "p",
-        "p_ref",
-        "quat",
-        "Omega",
-        "cable_angle",
-        "cable_angle_ref",
-        "tilt",
-        "tension",
-        "thrust_cmd",
-        "thrust_actual",
-        "f_cmd",
-        "M_cmd",
-        "mode",
-        "saturated",
-        "slack",
-        "x_L_est",
-    )
-    rows: dict[str, list[Any]] = {k: [] for k in keys}
-    est_rows: dict[str, list[Any]] = {k: [] for k in EST_LOG_KEYS}
-    crash: tuple[str, float] | None = None
     last: ControlOutput | None = None
     bar = _progress(n, f"{task.name}/{controller}", progress)
     try:
         for k in range(n):
-            t = float(ts[k])
-            ref = ReferencePoint.from_flat(flat, k, t=t, yaw=task.yaw)
-            est = source(sim, truth, last, t)
-            out = ctrl.compute(est, ref, dt)
+            est = world.estimate(last)
+            out = ctrl.compute(est, ref_grid.point(k), dt)
             last = out
-            # Log the sample at time t (state before the command is applied).
-            length = sim.cable_length_now
-            rows["t"].append(t)
-            rows["x_L"].append(truth.x_L)
-            rows["x_L_ref"].append(ref.x_L)
-            rows["v_L"].append(truth.v_L)
-            rows["x_Q"].append(truth.x_Q)
-            rows["x_Q_ref"].append(ref.x_Q)
-            rows["p"].append(truth.p)
-            rows["p_ref"].append(ref.p)
-            rows["quat"].append(rotmat_to_quat(truth.R))
-            rows["Omega"].append(truth.Omega)
-            rows["cable_angle"].append(truth.cable_angle)
-            rows["cable_angle_ref"].append(math.acos(max(-1.0, min(1.0, -ref.p[2]))))
-            rows["tilt"].append(math.acos(max(-1.0, min(1.0, truth.R[2, 2]))))
-            rows["tension"].append(truth.tension)
-            rows["thrust_cmd"].append(out.thrusts)
-            rows["thrust_actual"].append(truth.motor_thrusts)
-            rows["f_cmd"].append(out.f)
-            rows["M_cmd"].append(out.M)
-            rows["mode"].append(1 if out.mode == "payload" else 0)
-            rows["saturated"].append(out.saturated)
-            rows["slack"].append(length < l - SLACK_TOLERANCE)
-            rows["x_L_est"].append(est.x_L)
-            pe = getattr(source, "estimate", None)
-            if isinstance(pe, PayloadEstimate):
-                log_estimate(est_rows, pe, truth, t)
+            log_rows.command(
+                k, out.thrusts, out.f, out.M, out.saturated, 1 if out.mode == "payload" else 0
+            )
             if frame_every and k % frame_every == 0:
                 frames.append(_render(sim, video_size))
-            try:
-                for _ in range(n_sub):
-                    sim.step_motors(out.thrusts)
-                    reason = crash_reason(sim)
-                    if reason:
-                        crash = (reason, sim.time)
-                        break
-                    if sense is not None:
-                        sense(sim)
-            except SimulationError as exc:
-                crash = (f"simulation error: {exc}", sim.time)
-            if crash is None:
-                truth = sim.state
-                reason = crash_reason(sim, truth, task.obstacles)
-                if reason:
-                    crash = (reason, sim.time)
+            world.hold(out.thrusts)
             if bar is not None:
                 bar.update(1)
-            if crash is not None:
+            if world.crash is not None:
                 break
     finally:
         if bar is not None:
             bar.close()
         sim.close()
-    log = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
-    log["mode"] = log["mode"].astype(np.int8)
-    log["saturated"] = log["saturated"].astype(bool)
-    log["slack"] = log["slack"].astype(bool)
-    metrics = flight_metrics(
-        task,
-        log,
-        crash,
-        controller,
-        seed,
-        control_freq,
-        sim.dt,
-        getattr(source, "name", type(source).__name__),
-    )
-    if est_rows["t_est"]:
-        est_log = estimate_arrays(est_rows)
-        metrics.update(estimation_metrics(log, est_log))
-        log.update(est_log)
-    diag = getattr(source, "diagnostics", None)
-    if callable(diag):
-        metrics.update(diag())
+    metrics = world.metrics(controller, seed, control_freq)
+    log = log_rows.arrays()
+    log.update(log_rows.estimate_arrays())
     if not record:
         keep = ("t", "x_L", "x_L_ref", "cable_angle")
         log = {k: log[k] for k in keep}

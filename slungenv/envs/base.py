@@ -26,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from slungenv.control.attitude import ControlOutput, tilt_angle
+from slungenv.control.attitude import ControlOutput
 from slungenv.control.payload import PayloadController
 from slungenv.control.reference import ReferencePoint
 from slungenv.envs import episode
@@ -34,20 +34,12 @@ from slungenv.envs.actions import ACTION_MODES, ActionScaling, RateLoop, check_a
 from slungenv.envs.observation import ObsLayout, build_observation
 from slungenv.envs.randomization import Draw, RandomizationRanges, sample
 from slungenv.envs.reward import REWARD_TERMS, RewardWeights, reward_terms, total_reward
-from slungenv.estimation.estimator import PayloadEstimate
 from slungenv.model import DEFAULT_TIMESTEP, DOWNWARD_CAMERA, TRACK_CAMERA
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
 from slungenv.tasks import Task, make_task
-from slungenv.world.metrics import (
-    EST_LOG_KEYS,
-    SLACK_TOLERANCE,
-    crash_reason,
-    estimate_arrays,
-    estimation_metrics,
-    flight_metrics,
-    log_estimate,
-)
+from slungenv.world.core import ReferenceGrid, World
+from slungenv.world.metrics import SLACK_TOLERANCE
 from slungenv.world.sources import STATE_SOURCES
 
 OBS_MODES = ("ekf", "state", "image")
@@ -60,7 +52,7 @@ STATE_SOURCE_OF_MODE = {"state": "truth", "ekf": "ekf", "image": "image"}
 """Name of the :mod:`slungenv.world.sources` state source each observation mode reads."""
 
 _TASK_CACHE_SIZE = 32  # planned tasks kept per process (a waypoint plan costs 0.1-0.3 s)
-_TASK_CACHE: OrderedDict[tuple[Any, ...], tuple[Task, Any]] = OrderedDict()
+_TASK_CACHE: OrderedDict[tuple[Any, ...], tuple[Task, ReferenceGrid]] = OrderedDict()
 """Tasks and their reference grids, shared by the envs of a process (both are read-only)."""
 
 
@@ -191,29 +183,6 @@ def _check_positive(name: str, value: object) -> float:
     return float(value)
 
 
-class _Reference:
-    """The task's reference on the control grid (precomputed once per task)."""
-
-    def __init__(self, task: Task, dt: float, n_steps: int, ahead: int, ahead_stride: int) -> None:
-        n_grid = n_steps + 1 + ahead * ahead_stride
-        self.t = np.arange(n_grid) * dt
-        self.flat = task.flat(self.t)  # clamped to the plan: it holds the goal after the end
-        self.x = np.ascontiguousarray(self.flat.x_L)
-        self.v = np.ascontiguousarray(self.flat.v_L)
-        self.a = np.ascontiguousarray(self.flat.a_L)
-        self.p = np.ascontiguousarray(self.flat.p)
-        # libm's acos, as fly() takes it per tick: numpy's SIMD arccos can differ by an ulp.
-        c = np.clip(-self.p[:, 2], -1.0, 1.0).tolist()
-        self.cable_angle = np.array([math.acos(v) for v in c])
-        self.ahead_index = np.arange(1, ahead + 1) * ahead_stride
-        self.yaw = task.yaw
-        for arr in (self.t, self.x, self.v, self.a, self.p, self.cable_angle, self.ahead_index):
-            arr.setflags(write=False)  # shared between envs through the task cache
-
-    def point(self, k: int) -> ReferencePoint:
-        return ReferencePoint.from_flat(self.flat, k, t=float(self.t[k]), yaw=self.yaw)
-
-
 class SlungEnv(gym.Env):
     """Base class: a quadrotor carrying a cable-suspended payload on one task.
 
@@ -275,6 +244,8 @@ class SlungEnv(gym.Env):
                 f"ref_spacing={ref_spacing!r} must be a whole number (>= 1) of "
                 f"control periods of {self.control_dt} s"
             )
+        self._ahead_index = np.arange(1, self.ref_samples + 1) * self._ref_stride
+        self._ahead_index.setflags(write=False)
         self.reward_weights = RewardWeights.from_overrides(reward_weights)
         if params is None:
             params = DEFAULT_PARAMS
@@ -309,7 +280,8 @@ class SlungEnv(gym.Env):
         self.expert = PayloadController(params) if self.action_mode == "residual" else None
         self._task_cache = _TASK_CACHE  # the process-wide cache (keys hold the env's arguments)
         self.task: Task | None = None
-        self._ref: _Reference | None = None
+        self._ref: ReferenceGrid | None = None
+        self.world: World | None = None
         self.sim: Any = None
         self._sim_key: Any = None
         self._world_builder: Callable[[Task, SystemParams], Any] | None = None
@@ -342,7 +314,7 @@ class SlungEnv(gym.Env):
 
     def _task_for(
         self, seed: int, options: Mapping[str, Any] | None = None
-    ) -> tuple[Task, _Reference]:
+    ) -> tuple[Task, ReferenceGrid]:
         key = (
             type(self),
             seed if self.seeded_task else 0,
@@ -359,9 +331,8 @@ class SlungEnv(gym.Env):
             cache.move_to_end(key)
             return hit
         task = self._build_task(seed, options)
-        ref = _Reference(
-            task, self.control_dt, self.max_episode_steps, self.ref_samples, self._ref_stride
-        )
+        n_grid = self.max_episode_steps + 1 + self.ref_samples * self._ref_stride
+        ref = ReferenceGrid(task, self.control_dt, n_grid)
         cache[key] = (task, ref)
         while len(cache) > _TASK_CACHE_SIZE:
             cache.popitem(last=False)
@@ -439,9 +410,11 @@ class SlungEnv(gym.Env):
             self.draw, self.params = None, self.nominal_params
         self.sensor_seed = int(seed) if seed is not None else int(self.np_random.integers(2**63))
         sim = self.world_builder(self.task, self.params)
-        self._truth = sim.reset(self._start_state())
         self._configure_source(self.state_source)
-        self.state_source.reset(sim, self.task, np.random.default_rng(self.sensor_seed))
+        self.world = World(
+            sim, self.task, self.state_source, self.control_dt, self.max_episode_steps, self._ref
+        )
+        self._truth = self.world.reset(self._start_state(), np.random.default_rng(self.sensor_seed))
         if self.expert is not None:
             self.expert.reset()
         self.rate_loop.reset()
@@ -451,9 +424,6 @@ class SlungEnv(gym.Env):
         self._last: ControlOutput | None = None
         self._prev_action = np.zeros(4)
         self._wp_next = 0
-        self._log: dict[str, list[Any]] = {k: [] for k in _LOG_KEYS}
-        self._est_log: dict[str, list[Any]] = {k: [] for k in EST_LOG_KEYS}
-        self._sense = getattr(self.state_source, "sense", None)
         self._wp_times, self._wp_points = self._waypoint_targets(self.task)
         self._next_frame = 0.0
         self._obs_image = None
@@ -490,13 +460,11 @@ class SlungEnv(gym.Env):
         """Estimate at the current tick, log the tick, build the observation (and expert)."""
         k = self.elapsed_steps
         t = k * self.control_dt
-        truth = self._truth
-        est = self.state_source(self.sim, truth, self._last, t)
+        est = self.world.estimate(self._last)
         self._est = est
         ref = self._ref
         if self.expert is not None:
             self.expert_output = self.expert.compute(est, ref.point(k), self.control_dt)
-        self._log_tick(k, t, truth, est)
         obs = build_observation(
             self.obs_layout,
             est.x_L,
@@ -509,7 +477,7 @@ class SlungEnv(gym.Env):
             ref.x[k],
             ref.v[k],
             ref.a[k],
-            ref.x[k + ref.ahead_index],
+            ref.x[k + self._ahead_index],
             self._prev_action,
         )
         self._obs_vec = obs
@@ -527,27 +495,6 @@ class SlungEnv(gym.Env):
             period = 1.0 / DEFAULT_CALIBRATION.rate_hz
             self._next_frame = (math.floor((t + 1e-9) / period) + 1) * period
         return self._obs_image.copy()
-
-    def _log_tick(self, k: int, t: float, truth: SlungState, est: SlungState) -> None:
-        ref = self._ref
-        rows = self._log
-        rows["t"].append(t)
-        rows["x_L"].append(truth.x_L)
-        rows["x_L_ref"].append(ref.x[k])
-        rows["v_L"].append(truth.v_L)
-        rows["x_Q"].append(truth.x_Q)
-        rows["p"].append(truth.p)
-        rows["x_L_est"].append(est.x_L)
-        rows["cable_angle"].append(truth.cable_angle)
-        rows["cable_angle_ref"].append(ref.cable_angle[k])
-        rows["tilt"].append(tilt_angle(truth.R))
-        rows["tension"].append(truth.tension)
-        rows["slack"].append(self.sim.cable_length_now < self.params.l - SLACK_TOLERANCE)
-        rows["saturated"].append(False)  # set by step() once the command of this tick is known
-        rows["mode"].append(1)
-        pe = getattr(self.state_source, "estimate", None)
-        if isinstance(pe, PayloadEstimate):  # the estimator's series, for fly's est_* metrics
-            log_estimate(self._est_log, pe, truth, t)
 
     # ------------------------------------------------------------------ step
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -575,64 +522,26 @@ class SlungEnv(gym.Env):
             f, rates = sc.rates(a)
             u = None
         lo, hi = self.params.thrust_min, self.params.thrust_max
-        rows = self._log
         k = self.elapsed_steps
-        sim = self.sim
-        from slungenv.sim import SimulationError
-
-        crash: tuple[str, float] | None = None
-        sense = self._sense  # the source's per-physics-step hook, as fly calls it (or None)
-        try:
-            if u is not None:
-                sat = sat or bool(np.any(u < lo - 1e-12) or np.any(u > hi + 1e-12))
-                if sense is None:
-                    sim.step_motors(u, self.n_substeps, stop_on_contact=True)
-                    reason = crash_reason(sim)
-                    if reason:
-                        crash = (reason, sim.time)
-                else:
-                    uf = u.tolist()  # step_floats checks finiteness at every step
-                    for _ in range(self.n_substeps):
-                        sim.step_floats(uf)
-                        reason = crash_reason(sim)
-                        if reason:
-                            crash = (reason, sim.time)
-                            break
-                        sense(sim)
-            else:
-                W = sim.omega_view  # live view: Omega after each step
-                rl = self.rate_loop.thrust_floats
-                c0, c1, c2 = (float(v) for v in rates)
-                for _ in range(self.n_substeps):
-                    uf, s = rl(f, c0, c1, c2, float(W[0]), float(W[1]), float(W[2]))
-                    sat = sat or s
-                    sim.step_floats(uf)
-                    u = uf
-                    reason = crash_reason(sim)
-                    if reason:
-                        crash = (reason, sim.time)
-                        break
-                    if sense is not None:
-                        sense(sim)
-        except SimulationError as exc:
-            crash = (f"simulation error: {exc}", sim.time)
-        rows["saturated"][k] = sat
-        rows["mode"][k] = ctrl_mode
+        world = self.world
+        if u is not None:
+            sat = sat or bool(np.any(u < lo - 1e-12) or np.any(u > hi + 1e-12))
+            world.hold(u)
+        else:
+            u, s = world.hold(rates=(f, rates, self.rate_loop))
+            sat = sat or s
         u_cmd = np.clip(np.asarray(u, dtype=float), lo, hi)
         if mode == "residual" and not np.any(a):
             self._last = self.expert_output
         else:
             self._last = self._command_record(u_cmd, sat, ctrl_mode)
-        self.elapsed_steps = k + 1
-        truth = None
-        if crash is None:
-            truth = sim.state
-            reason = crash_reason(sim, truth, self.task.obstacles)
-            if reason:
-                crash = (reason, sim.time)
-        finite = truth is not None and bool(np.all(np.isfinite(truth.x_L)))
+        last = self._last
+        world.log.command(k, u_cmd, last.f, last.M, sat, ctrl_mode)
+        self.elapsed_steps = world.ticks
+        crash = world.crash
+        finite = world.fresh
         if finite:
-            self._truth = truth
+            self._truth = world.truth
         self._crash = crash
         terminated = crash is not None
         truncated = not terminated and self.elapsed_steps >= self.max_episode_steps
@@ -649,7 +558,7 @@ class SlungEnv(gym.Env):
             thrust_dev,
             a,
             self._prev_action,
-            sim.cable_length_now < self.params.l - SLACK_TOLERANCE if finite else False,
+            world.sim.cable_length_now < self.params.l - SLACK_TOLERANCE if finite else False,
             passed,
             terminated,
         )
@@ -717,7 +626,7 @@ class SlungEnv(gym.Env):
         call (the episode is over; after a simulator failure the last finite state is used)."""
         T = self._truth
         ref = self._ref
-        k = min(self.elapsed_steps, len(ref.x) - 1 - ref.ahead_index[-1])
+        k = min(self.elapsed_steps, len(ref.x) - 1 - self._ahead_index[-1])
         obs = build_observation(
             self.obs_layout,
             T.x_L,
@@ -730,7 +639,7 @@ class SlungEnv(gym.Env):
             ref.x[k],
             ref.v[k],
             ref.a[k],
-            ref.x[k + ref.ahead_index],
+            ref.x[k + self._ahead_index],
             a,
         )
         self._obs_vec = obs
@@ -790,27 +699,9 @@ class SlungEnv(gym.Env):
         """The metrics of :func:`slungenv.flight.fly` for the episode so far (same keys, same
         functions: the task metrics, the estimator's ``est_*`` metrics and the source's
         diagnostics)."""
-        log = {k: np.asarray(v, dtype=float) for k, v in self._log.items()}
-        log["mode"] = log["mode"].astype(np.int8)
-        log["saturated"] = log["saturated"].astype(bool)
-        log["slack"] = log["slack"].astype(bool)
-        m = flight_metrics(
-            self.task,
-            log,
-            self._crash,
-            f"policy:{self.action_mode}",
-            int(self.sensor_seed),
-            self.control_freq,
-            self.physics_dt,
-            getattr(self.state_source, "name", self._source_name),
+        return self.world.metrics(
+            f"policy:{self.action_mode}", int(self.sensor_seed), self.control_freq
         )
-        if self._est_log["t_est"]:
-            est = estimate_arrays(self._est_log)
-            m.update(estimation_metrics(log, est))
-        diag = getattr(self.state_source, "diagnostics", None)
-        if callable(diag):
-            m.update(diag())
-        return m
 
     # ------------------------------------------------------------------ for policies
     @property
@@ -868,25 +759,6 @@ class SlungEnv(gym.Env):
         if self.sim is not None:
             self.sim.close()
         super().close()
-
-
-_LOG_KEYS = (
-    "t",
-    "x_L",
-    "x_L_ref",
-    "v_L",
-    "x_Q",
-    "p",
-    "cable_angle",
-    "cable_angle_ref",
-    "tilt",
-    "tension",
-    "slack",
-    "saturated",
-    "mode",
-    "x_L_est",
-)
-"""The per-tick series of ``fly``'s log that its metrics read (same names)."""
 
 
 __all__ = ["COMMON_DOC", "OBS_MODES", "RENDER_MODES", "SlungEnv"]

@@ -1,0 +1,316 @@
+"""The one closed loop: a :class:`World` is one simulated flight, stepped one control period at a
+time by :func:`slungenv.flight.fly` (the expert as the commander) and by
+:class:`slungenv.envs.base.SlungEnv` (a policy as the commander), so the two are equal by
+construction.
+
+A control period of :class:`World` (:meth:`World.hold`):
+
+1. the rotor commands are held for ``n_substeps`` physics steps, or with a rate command the inner
+   rate loop recomputes them at every physics step from the gyro-free body rate (the ctbr mode);
+2. after every physics step: any contact ends the flight (:func:`~.metrics.crash_reason`), then
+   the state source's ``sense`` hook samples the sensors due at that step;
+3. at the end of the period the true state is read, and leaving the arena or the cable crossing
+   an obstacle ends the flight.
+
+At each tick the commander asks :meth:`World.estimate` what the vehicle knows (the state
+source), and the tick is written into the :class:`FlightLog` (preallocated for the whole flight:
+the series ``fly`` returns and the metrics read). :class:`ReferenceGrid` holds the task's
+reference on the control grid, computed once per task.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from slungenv.control.attitude import tilt_angle
+from slungenv.control.reference import ReferencePoint
+from slungenv.estimation.estimator import PayloadEstimate
+from slungenv.geometry import rotmat_to_quat
+from slungenv.world.metrics import (
+    EST_LOG_KEYS,
+    SLACK_TOLERANCE,
+    crash_reason,
+    estimate_arrays,
+    estimation_metrics,
+    flight_metrics,
+    log_estimate,
+)
+
+if TYPE_CHECKING:
+    from slungenv.state import SlungState
+    from slungenv.tasks import Task
+
+
+class ReferenceGrid:
+    """The task's reference at the control ticks ``k dt``, ``k < n_grid`` (clamped to the plan:
+    it holds the goal after the end). Read-only once built (tasks and grids are shared)."""
+
+    def __init__(self, task: Task, dt: float, n_grid: int) -> None:
+        self.t = np.arange(int(n_grid)) * dt
+        self.flat = task.flat(self.t)
+        self.x = np.ascontiguousarray(self.flat.x_L)
+        self.v = np.ascontiguousarray(self.flat.v_L)
+        self.a = np.ascontiguousarray(self.flat.a_L)
+        self.p = np.ascontiguousarray(self.flat.p)
+        self.x_Q = np.ascontiguousarray(self.flat.x_Q)
+        # libm's acos per sample: numpy's SIMD arccos can differ by an ulp.
+        c = np.clip(-self.p[:, 2], -1.0, 1.0).tolist()
+        self.cable_angle = np.array([math.acos(v) for v in c])
+        self.yaw = task.yaw
+        for arr in (self.t, self.x, self.v, self.a, self.p, self.x_Q, self.cable_angle):
+            arr.setflags(write=False)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def point(self, k: int) -> ReferencePoint:
+        """The :class:`ReferencePoint` the controllers read at tick ``k``."""
+        return ReferencePoint.from_flat(self.flat, k, t=float(self.t[k]), yaw=self.yaw)
+
+
+# name: (shape per tick, dtype)
+LOG_SPEC: dict[str, tuple[tuple[int, ...], Any]] = {
+    "t": ((), float),
+    "x_L": ((3,), float),
+    "x_L_ref": ((3,), float),
+    "v_L": ((3,), float),
+    "x_Q": ((3,), float),
+    "x_Q_ref": ((3,), float),
+    "p": ((3,), float),
+    "p_ref": ((3,), float),
+    "quat": ((4,), float),
+    "Omega": ((3,), float),
+    "cable_angle": ((), float),
+    "cable_angle_ref": ((), float),
+    "tilt": ((), float),
+    "tension": ((), float),
+    "thrust_cmd": ((4,), float),
+    "thrust_actual": ((4,), float),
+    "f_cmd": ((), float),
+    "M_cmd": ((3,), float),
+    "mode": ((), np.int8),
+    "saturated": ((), bool),
+    "slack": ((), bool),
+    "x_L_est": ((3,), float),
+}
+"""The per-tick series of a flight log (``FlightResult.log``): the state at tick ``t`` before
+the tick's command is applied, the reference, the command (``mode`` 1: payload cascade, 0: the
+slack-cable fallback or a policy's non-expert command) and the estimate's payload position."""
+
+
+class FlightLog:
+    """The series of :data:`LOG_SPEC`, preallocated for ``n`` ticks, and the estimate series
+    (:data:`~.metrics.EST_LOG_KEYS`) when the source has a payload estimate."""
+
+    def __init__(self, n: int) -> None:
+        self.rows = {
+            k: np.zeros((int(n),) + shape, dtype) for k, (shape, dtype) in LOG_SPEC.items()
+        }
+        self.n = 0
+        self.est: dict[str, list[Any]] = {k: [] for k in EST_LOG_KEYS}
+
+    def state(
+        self,
+        k: int,
+        t: float,
+        truth: SlungState,
+        est: SlungState,
+        ref: ReferenceGrid,
+        length: float,
+        l: float,
+    ) -> None:
+        """Row ``k``: the truth and estimate at tick ``t`` and the reference there."""
+        r = self.rows
+        r["t"][k] = t
+        r["x_L"][k] = truth.x_L
+        r["x_L_ref"][k] = ref.x[k]
+        r["v_L"][k] = truth.v_L
+        r["x_Q"][k] = truth.x_Q
+        r["x_Q_ref"][k] = ref.x_Q[k]
+        r["p"][k] = truth.p
+        r["p_ref"][k] = ref.p[k]
+        r["quat"][k] = rotmat_to_quat(truth.R)
+        r["Omega"][k] = truth.Omega
+        r["cable_angle"][k] = truth.cable_angle
+        r["cable_angle_ref"][k] = ref.cable_angle[k]
+        r["tilt"][k] = tilt_angle(truth.R)
+        r["tension"][k] = truth.tension
+        r["thrust_actual"][k] = truth.motor_thrusts
+        r["slack"][k] = length < l - SLACK_TOLERANCE
+        r["x_L_est"][k] = est.x_L
+        self.n = k + 1
+
+    def command(
+        self, k: int, thrusts: np.ndarray, f: float, M: np.ndarray, saturated: bool, mode: int
+    ) -> None:
+        """Row ``k``'s command (rotor thrusts and the wrench they make)."""
+        r = self.rows
+        r["thrust_cmd"][k] = thrusts
+        r["f_cmd"][k] = f
+        r["M_cmd"][k] = M
+        r["saturated"][k] = saturated
+        r["mode"][k] = mode
+
+    def arrays(self, keys: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+        """The filled rows as arrays (copies), all series or ``keys``."""
+        n = self.n
+        return {k: self.rows[k][:n].copy() for k in (keys or LOG_SPEC)}
+
+    def estimate_arrays(self) -> dict[str, np.ndarray]:
+        """The estimate series (empty dict without an estimator)."""
+        return estimate_arrays(self.est) if self.est["t_est"] else {}
+
+
+class World:
+    """One flight in the simulator: ``sim`` on ``task``'s obstacles, seen through ``source``.
+
+    Args:
+        sim: the :class:`~slungenv.sim.Simulator` (reset by :meth:`reset`).
+        task: the task (start, obstacles, scoring).
+        source: the state source (:mod:`.sources`), reset with the flight's Generator.
+        control_dt: the control period; a whole number of physics steps.
+        n_ticks: the most ticks the flight can last (the log's size).
+        ref: the reference grid (at least ``n_ticks`` ticks).
+    """
+
+    def __init__(
+        self, sim: Any, task: Task, source: Any, control_dt: float, n_ticks: int, ref: ReferenceGrid
+    ) -> None:
+        n_sub = int(round(control_dt / sim.dt))
+        if n_sub < 1 or abs(n_sub * sim.dt - control_dt) > 1e-9:
+            raise ValueError(
+                f"the control period {control_dt} s must be a whole number of physics "
+                f"steps of {sim.dt} s"
+            )
+        if len(ref) < n_ticks:
+            raise ValueError(f"the reference grid has {len(ref)} ticks, the flight {n_ticks}")
+        self.sim, self.task, self.source, self.ref = sim, task, source, ref
+        self.control_dt = float(control_dt)
+        self.n_substeps = n_sub
+        self.n_ticks = int(n_ticks)
+        self._sense = getattr(source, "sense", None)  # optional per-physics-step hook
+        self.log = FlightLog(n_ticks)
+        self.truth: SlungState | None = None
+        self.fresh = False  # whether the last period ended with a finite state read
+        self.crash: tuple[str, float] | None = None
+        self.ticks = 0
+
+    def reset(self, start: SlungState, rng: np.random.Generator) -> SlungState:
+        """Put the vehicle at ``start`` and give the source the flight's Generator."""
+        self.truth = self.sim.reset(start)
+        self.source.reset(self.sim, self.task, rng)
+        self.fresh = True
+        self.crash = None
+        self.ticks = 0
+        return self.truth
+
+    # ------------------------------------------------------------------ a tick
+    def estimate(self, last: Any) -> SlungState:
+        """What the vehicle knows at the current tick (``last``: the previous tick's command,
+        a :class:`~slungenv.control.ControlOutput` or None); logs the tick's state row."""
+        k = self.ticks
+        t = float(self.ref.t[k])
+        truth = self.truth
+        est = self.source(self.sim, truth, last, t)
+        self.log.state(k, t, truth, est, self.ref, self.sim.cable_length_now, self.task.params.l)
+        pe = getattr(self.source, "estimate", None)
+        if isinstance(pe, PayloadEstimate):
+            log_estimate(self.log.est, pe, truth, t)
+        return est
+
+    def hold(
+        self, thrusts: np.ndarray | None = None, rates: tuple[float, Any, Any] | None = None
+    ) -> tuple[np.ndarray, bool]:
+        """Run one control period: hold ``thrusts`` [N], or with ``rates = (f, Omega_c,
+        rate_loop)`` let ``rate_loop.thrust_floats`` turn the collective ``f`` and body-rate
+        command into rotor thrusts at every physics step. Returns the last rotor command sent
+        and whether the rate loop saturated. Sets :attr:`crash` (reason, time) when the flight
+        ends. :attr:`truth` is the state at the end of the period and :attr:`fresh` True,
+        unless the period ended in a contact, a simulator failure or a non-finite state (then
+        :attr:`truth` stays the last finite one and :attr:`fresh` is False)."""
+        from slungenv.sim import SimulationError
+
+        sim, sense, n = self.sim, self._sense, self.n_substeps
+        crash = None
+        sat = False
+        u = thrusts
+        try:
+            if rates is None:
+                if sense is None:  # no per-step hook: the steps run in one call
+                    sim.step_motors(thrusts, n, stop_on_contact=True)
+                    reason = crash_reason(sim)
+                    if reason:
+                        crash = (reason, sim.time)
+                else:
+                    uf = np.asarray(thrusts, dtype=float).tolist()
+                    for _ in range(n):
+                        sim.step_floats(uf)
+                        reason = crash_reason(sim)
+                        if reason:
+                            crash = (reason, sim.time)
+                            break
+                        sense(sim)
+            else:
+                f, Omega_c, rate_loop = rates
+                W = sim.omega_view  # live view: Omega after each step
+                c0, c1, c2 = (float(v) for v in Omega_c)
+                for _ in range(n):
+                    uf, s = rate_loop.thrust_floats(
+                        f, c0, c1, c2, float(W[0]), float(W[1]), float(W[2])
+                    )
+                    sat = sat or s
+                    sim.step_floats(uf)
+                    u = uf
+                    reason = crash_reason(sim)
+                    if reason:
+                        crash = (reason, sim.time)
+                        break
+                    if sense is not None:
+                        sense(sim)
+        except SimulationError as exc:
+            crash = (f"simulation error: {exc}", sim.time)
+        self.ticks += 1
+        self.fresh = False
+        if crash is None:
+            truth = sim.state
+            reason = crash_reason(sim, truth, self.task.obstacles)
+            if reason:
+                crash = (reason, sim.time)
+            if np.all(np.isfinite(truth.x_L)):
+                self.truth, self.fresh = truth, True
+        self.crash = crash
+        return np.asarray(u, dtype=float), sat
+
+    @property
+    def done(self) -> bool:
+        """The flight crashed or used all its ticks."""
+        return self.crash is not None or self.ticks >= self.n_ticks
+
+    # ------------------------------------------------------------------ scoring
+    def metrics(self, controller: str, seed: int, control_freq: float) -> dict[str, Any]:
+        """The flight metrics (:func:`~.metrics.flight_metrics`), the estimator's ``est_*``
+        metrics and the source's diagnostics, for the ticks so far."""
+        log = self.log.arrays()
+        m = flight_metrics(
+            self.task,
+            log,
+            self.crash,
+            controller,
+            seed,
+            control_freq,
+            self.sim.dt,
+            getattr(self.source, "name", type(self.source).__name__),
+        )
+        est = self.log.estimate_arrays()
+        if est:
+            m.update(estimation_metrics(log, est))
+        diag = getattr(self.source, "diagnostics", None)
+        if callable(diag):
+            m.update(diag())
+        return m
+
+
+__all__ = ["LOG_SPEC", "FlightLog", "ReferenceGrid", "World"]
