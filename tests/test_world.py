@@ -1,0 +1,133 @@
+"""The world core (slungenv/world/core.py): one control-period loop for fly and the envs.
+
+Checked against independent things: the env driven with the zero residual must write the very
+same flight log as ``fly`` (every series, bitwise: the commander differs, the loop is the same);
+a held command must equal the simulator stepped by hand with a contact check after every step;
+the rate command must equal the rate loop run by hand; the reference grid must equal the plan's
+flatness map evaluated tick by tick.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import slungenv  # noqa: F401  (registers the ids)
+from slungenv.envs.actions import RateLoop
+from slungenv.flight import fly
+from slungenv.params import DEFAULT_PARAMS
+from slungenv.sim import Simulator
+from slungenv.state import SlungState
+from slungenv.tasks import make_task
+from slungenv.world.core import LOG_SPEC, FlightLog, ReferenceGrid, World
+from slungenv.world.sources import TruthSource
+
+
+def _run_env(env_id: str, obs_mode: str, seed: int) -> gym.Env:
+    env = gym.make(env_id, obs_mode=obs_mode, action_mode="residual").unwrapped
+    env.reset(seed=seed)
+    while True:
+        _, _, term, trunc, _ = env.step(np.zeros(4))
+        if term or trunc:
+            return env
+
+
+@pytest.mark.parametrize(
+    ("env_id", "obs_mode"), [("slungenv/Swing-v0", "state"), ("slungenv/Hover-v0", "ekf")]
+)
+def test_env_with_zero_residual_writes_fly_s_log_bitwise(env_id: str, obs_mode: str) -> None:
+    env = _run_env(env_id, obs_mode, seed=3)
+    source = {"state": "truth", "ekf": "ekf"}[obs_mode]
+    res = fly(env.task, "payload", seed=3, state_source=source)
+    log = env.world.log.arrays()
+    log.update(env.world.log.estimate_arrays())
+    assert log.keys() == res.log.keys()
+    for k, v in res.log.items():
+        assert v.dtype == log[k].dtype and v.shape == log[k].shape, k
+        assert np.array_equal(v, log[k], equal_nan=True), k
+    assert set(LOG_SPEC) <= set(log)
+
+
+def test_reference_grid_is_the_flatness_map_per_tick() -> None:
+    task = make_task("waypoints", seed=5)
+    dt = 0.01
+    grid = ReferenceGrid(task, dt, 120)
+    for k in (0, 37, 119):
+        one = task.flat(np.array([k * dt]))
+        assert grid.t[k] == k * dt
+        assert np.array_equal(grid.x[k], one.x_L[0]) and np.array_equal(grid.p[k], one.p[0])
+        assert np.array_equal(grid.x_Q[k], one.x_Q[0])
+        assert grid.cable_angle[k] == math.acos(max(-1.0, min(1.0, -float(one.p[0, 2]))))
+        pt = grid.point(k)
+        assert pt.t == k * dt and np.array_equal(pt.x_L, one.x_L[0])
+    with pytest.raises(ValueError):
+        grid.x[0, 0] = 1.0  # shared between envs: read-only
+
+
+def _world(task, n: int = 50, dt: float = 0.01) -> World:
+    sim = Simulator(task.params, obstacles=task.obstacles)
+    return World(sim, task, TruthSource(), dt, n, ReferenceGrid(task, dt, n))
+
+
+def test_hold_equals_single_steps_checked_for_contacts() -> None:
+    P = DEFAULT_PARAMS
+    task = make_task("hover", seed=0)
+    start = SlungState.from_payload(P, x_L=[0.0, 0.0, 0.06])  # payload 3 cm above the floor
+    w = _world(task)
+    w.reset(start, np.random.default_rng(0))
+    u = np.full(4, P.thrust_min)
+    ref = Simulator(P)
+    ref.reset(start)
+    crash_time = None
+    for _period in range(20):
+        w.hold(u)
+        if w.crash is not None:
+            break
+    for _ in range(200):
+        ref.step_motors(u)
+        if ref.data.ncon:
+            crash_time = ref.time
+            break
+    assert w.crash is not None and w.crash[0].startswith("contact")
+    assert crash_time is not None and w.crash[1] == crash_time
+    assert not w.fresh  # a contact ends the period without a new state
+    assert np.array_equal(w.sim.data.qpos, ref.data.qpos)
+
+
+def test_rate_command_is_the_rate_loop_at_every_physics_step() -> None:
+    P = DEFAULT_PARAMS
+    task = make_task("hover", seed=0)
+    w = _world(task)
+    w.reset(task.start, np.random.default_rng(0))
+    loop_a, loop_b = RateLoop(P, w.sim.dt), RateLoop(P, w.sim.dt)
+    ref = Simulator(P)
+    ref.reset(task.start)
+    f, rates = P.hover_thrust * 1.02, np.array([0.3, -0.2, 0.1])
+    for _ in range(5):
+        u_w, _ = w.hold(rates=(f, rates, loop_a))
+        for _ in range(w.n_substeps):
+            W = ref.omega_view
+            u, _ = loop_b.thrust_floats(f, *rates.tolist(), float(W[0]), float(W[1]), float(W[2]))
+            ref.step_floats(u)
+        assert np.array_equal(u_w, np.asarray(u))
+    assert np.array_equal(w.sim.data.qpos, ref.data.qpos)
+    assert w.ticks == 5 and w.fresh and w.crash is None
+
+
+def test_log_is_preallocated_and_trimmed_to_the_ticks_flown() -> None:
+    log = FlightLog(7)
+    assert all(v.shape[0] == 7 for v in log.rows.values())
+    assert log.arrays()["t"].shape == (0,)
+    assert log.estimate_arrays() == {}
+
+
+def test_world_checks_its_grid_and_period() -> None:
+    task = make_task("hover", seed=0)
+    sim = Simulator(task.params)
+    with pytest.raises(ValueError, match="whole number"):
+        World(sim, task, TruthSource(), 0.0105, 10, ReferenceGrid(task, 0.0105, 10))
+    with pytest.raises(ValueError, match="reference grid"):
+        World(sim, task, TruthSource(), 0.01, 10, ReferenceGrid(task, 0.01, 9))
