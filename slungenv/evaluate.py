@@ -174,17 +174,30 @@ def make_env(env_id: str, **env_kwargs: Any) -> Any:
         from slungenv.envs import register_envs
 
         register_envs()
+    ranges = randomization_kwargs(env_kwargs)
+    env = gym.make(env_id, **env_kwargs)
+    configure_randomization(env.unwrapped, ranges)
+    return env
+
+
+def randomization_kwargs(env_kwargs: dict[str, Any]) -> Any:
+    """Pop ``randomization`` from ``env_kwargs`` (setting ``randomize=True`` when given) and
+    return it, for :func:`configure_randomization` once the env is built."""
     ranges = env_kwargs.pop("randomization", None)
     if ranges is not None:
         if env_kwargs.get("randomize") is False:
             raise ValueError("randomization=... contradicts randomize=False")
         env_kwargs["randomize"] = True
-    env = gym.make(env_id, **env_kwargs)
+    return ranges
+
+
+def configure_randomization(env: Any, ranges: Any) -> None:
+    """Give a built env (unwrapped) the ``randomization`` ranges and, when it randomises, the
+    start on the drawn cable; :func:`make_env` and the native vector env's worlds both use it."""
     if ranges is not None:
-        env.unwrapped.randomization_ranges = randomization_ranges(ranges)
-    if env_kwargs.get("randomize"):
-        _start_on_drawn_cable(env.unwrapped)
-    return env
+        env.randomization_ranges = randomization_ranges(ranges)
+    if env.randomize:
+        _start_on_drawn_cable(env)
 
 
 def _start_on_drawn_cable(u: Any) -> None:
@@ -1138,11 +1151,13 @@ __all__ = [
     "LoadedPolicy",
     "add_cli",
     "check_policy_env",
+    "configure_randomization",
     "evaluate",
     "load_policy",
     "make_env",
     "mean_ci",
     "plot_comparison",
+    "randomization_kwargs",
     "randomization_ranges",
     "results_table",
     "run_episodes",

@@ -540,3 +540,39 @@ def test_actor_warmup_trains_the_critic_only(tmp_path):
     assert all(p.requires_grad for p in model.actor.parameters())  # released at the end
     model.learn(150, reset_num_timesteps=False)
     assert any(not torch.equal(v, actor0[k]) for k, v in model.actor.state_dict().items())
+
+
+def test_native_vector_env_trains_exactly_as_sb3_s_dummy_vec_env(tmp_path):
+    """The default ``vec_env="native"`` (slungenv's vector env, worlds in 2 processes) sees the
+    same episodes as SB3's DummyVecEnv around single envs: the trained weights are bitwise
+    equal, and so are the normalisation statistics."""
+    weights, stats = {}, {}
+    for vec in ("native", "dummy"):
+        cfg = build_config(
+            "ppo",
+            HOVER,
+            str(tmp_path / vec),
+            timesteps=256,
+            seed=5,
+            env_kwargs={**SHORT, "action_mode": "ctbr"},
+            hyperparams={**SMOKE["ppo"], "normalize": True},
+            n_envs=2,
+            vec_env=vec,
+            eval_freq=0,
+            progress_bar=False,
+            threads=1,
+        )
+        assert cfg.vec_env == vec
+        train(cfg)
+        out = Path(cfg.out)
+        weights[vec] = SB3Policy.load(out).model.policy.state_dict()
+        with open(out / "model_vecnormalize.pkl", "rb") as fh:
+            import pickle
+
+            stats[vec] = pickle.load(fh).obs_rms
+    assert (tmp_path / "native" / "monitor" / "vec.monitor.csv").is_file()
+    for k, v in weights["dummy"].items():
+        assert torch.equal(v, weights["native"][k]), k
+    assert np.array_equal(stats["dummy"].mean, stats["native"].mean)
+    assert np.array_equal(stats["dummy"].var, stats["native"].var)
+    assert TrainConfig(algo="ppo", env_id=HOVER, out="x", timesteps=10).vec_env == "native"

@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from train.config import ALGOS, build_config, parse_overrides
+from train.config import ALGOS, VEC_ENVS, build_config, parse_overrides
 from train.trainer import read_config, train
 
 
@@ -62,8 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-envs", type=int, help="parallel envs (default: the entry's)")
     p.add_argument(
         "--vec-env",
-        choices=("subproc", "dummy"),
-        help="SubprocVecEnv (one process per env, default) or DummyVecEnv",
+        choices=VEC_ENVS,
+        help="native: slungenv's vector env, its worlds over up to one process per CPU "
+        "(default); subproc: SB3's SubprocVecEnv; dummy: SB3's DummyVecEnv (same episodes)",
     )
     p.add_argument("--eval-freq", type=int, help="env steps between evaluations (0: none)")
     p.add_argument("--eval-episodes", type=int, help="episodes per evaluation")

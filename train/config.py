@@ -69,6 +69,9 @@ not show, e.g. a wrong payload mass from how the vehicle answers its commands;
 """
 
 ACTIVATIONS = ("relu", "tanh", "elu", "leaky_relu", "gelu", "silu")
+
+VEC_ENVS = ("native", "subproc", "dummy")
+"""Valid ``vec_env`` values (:func:`train.trainer.build_vec_env`)."""
 """Names ``policy_kwargs.activation_fn`` accepts (torch.nn classes of the same name)."""
 
 
@@ -195,8 +198,10 @@ class TrainConfig:
         eval_env_kwargs: overrides of ``env_kwargs`` for the periodic evaluation's env.
         algo_kwargs: arguments of the algorithm's constructor (after YAML conversion).
         policy: SB3 policy name.
-        n_envs: parallel envs (SubprocVecEnv when > 1 and ``vec_env == "subproc"``).
-        vec_env: ``subproc`` or ``dummy``.
+        n_envs: parallel envs.
+        vec_env: ``native`` (slungenv's vector env; its worlds split over up to one process
+            per CPU), ``subproc`` (SB3's SubprocVecEnv, one process per env) or ``dummy``
+            (SB3's DummyVecEnv); the same episodes for the same seed.
         normalize: VecNormalize arguments, or None for none.
         eval_freq: env steps between evaluations (0: none).
         eval_episodes: episodes per evaluation.
@@ -227,7 +232,7 @@ class TrainConfig:
     algo_kwargs: dict[str, Any] = field(default_factory=dict)
     policy: str = "MlpPolicy"
     n_envs: int = 1
-    vec_env: str = "subproc"
+    vec_env: str = "native"
     normalize: dict[str, Any] | None = None
     eval_freq: int = 10_000
     eval_episodes: int = 5
@@ -267,8 +272,8 @@ class TrainConfig:
             not isinstance(self.init_from, str) or not self.init_from.endswith(".zip")
         ):
             raise ValueError(f"init_from must be the path of a model .zip, got {self.init_from!r}")
-        if self.vec_env not in ("subproc", "dummy"):
-            raise ValueError(f"vec_env must be 'subproc' or 'dummy', got {self.vec_env!r}")
+        if self.vec_env not in VEC_ENVS:
+            raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         if not isinstance(self.env_kwargs, dict):
             raise TypeError(f"env_kwargs must be a dict, got {type(self.env_kwargs).__name__}")
         if not isinstance(self.eval_env_kwargs, dict):

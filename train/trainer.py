@@ -128,8 +128,15 @@ def build_vec_env(
     append_monitor: bool = False,
     env_kwargs: dict[str, Any] | None = None,
 ) -> Any:
-    """Monitored vector env (SubprocVecEnv or DummyVecEnv), frame-stacked if configured
-    (:func:`stack_frames`), then VecNormalize-wrapped if configured.
+    """Monitored vector env, frame-stacked if configured (:func:`stack_frames`), then
+    VecNormalize-wrapped if configured.
+
+    ``cfg.vec_env``: ``"native"`` (default) is slungenv's own vector env
+    (:class:`~slungenv.envs.vector.SlungVectorEnv` through its SB3 adapter, with ``VecMonitor``;
+    with ``subproc`` its worlds are split over up to one process per CPU, which does not change
+    any number); ``"subproc"`` / ``"dummy"`` are SB3's ``SubprocVecEnv`` (one process per env,
+    when ``subproc``) / ``DummyVecEnv`` around single monitored envs. All three give the same
+    episodes for the same seed: world ``i`` is reset with ``seed + i`` first, then unseeded.
 
     ``normalize_training=False`` makes an evaluation env: statistics frozen (the training env's
     are copied in before each evaluation) and rewards left raw. ``wrap_normalize=False`` leaves
@@ -137,28 +144,80 @@ def build_vec_env(
     monitor files instead of overwriting them. ``env_kwargs`` replaces ``cfg.env_kwargs``.
     """
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    def factory(**kwargs: Any) -> Any:
-        return make_env(cfg.env_id, **kwargs)
+    kwargs = dict(cfg.env_kwargs if env_kwargs is None else env_kwargs)
+    if cfg.vec_env == "native":
+        venv = _native_vec_env(
+            cfg.env_id, n_envs, seed, monitor_dir, subproc, append_monitor, kwargs
+        )
+        return _normalize(cfg, stack_frames(cfg, venv), normalize_training, wrap_normalize)
 
-    use_subproc = subproc and n_envs > 1
+    def factory(**kw: Any) -> Any:
+        return make_env(cfg.env_id, **kw)
+
+    use_subproc = subproc and n_envs > 1 and cfg.vec_env == "subproc"
     venv = make_vec_env(
         factory,
         n_envs=n_envs,
         seed=seed,
         monitor_dir=monitor_dir,
-        env_kwargs=dict(cfg.env_kwargs if env_kwargs is None else env_kwargs),
+        env_kwargs=kwargs,
         vec_env_cls=SubprocVecEnv if use_subproc else DummyVecEnv,
         vec_env_kwargs={"start_method": "forkserver"} if use_subproc else None,
         monitor_kwargs={"override_existing": not append_monitor},
     )
-    venv = stack_frames(cfg, venv)
-    if cfg.normalize is not None and wrap_normalize:
-        nkw = {"gamma": cfg.algo_kwargs.get("gamma", 0.99), **cfg.normalize}
-        if not normalize_training:
-            nkw["norm_reward"] = False
-        venv = VecNormalize(venv, training=normalize_training, **nkw)
+    return _normalize(cfg, stack_frames(cfg, venv), normalize_training, wrap_normalize)
+
+
+def _normalize(cfg: TrainConfig, venv: Any, training: bool, wrap: bool) -> Any:
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    if cfg.normalize is None or not wrap:
+        return venv
+    nkw = {"gamma": cfg.algo_kwargs.get("gamma", 0.99), **cfg.normalize}
+    if not training:
+        nkw["norm_reward"] = False
+    return VecNormalize(venv, training=training, **nkw)
+
+
+def _native_vec_env(
+    env_id: str,
+    n_envs: int,
+    seed: int,
+    monitor_dir: str | None,
+    processes: bool,
+    append_monitor: bool,
+    env_kwargs: dict[str, Any],
+) -> Any:
+    """slungenv's vector env for SB3, seeded like ``make_vec_env`` and monitored."""
+    from stable_baselines3.common.monitor import ResultsWriter
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from gymnasium.vector import AutoresetMode
+
+    from slungenv.envs.vector import SB3VecEnv, SlungVectorEnv
+
+    if not env_id.startswith("slungenv/"):
+        raise ValueError(f"vec_env='native' needs a slungenv id, got {env_id!r}")
+    workers = min(n_envs, os.cpu_count() or 1) if processes else 1
+    venv = SB3VecEnv(
+        SlungVectorEnv(
+            n_envs,
+            env_id=env_id,
+            autoreset_mode=AutoresetMode.SAME_STEP,
+            workers=workers,
+            **env_kwargs,
+        )
+    )
+    venv.seed(seed)
+    venv = VecMonitor(venv)
+    if monitor_dir is not None:
+        venv.results_writer = ResultsWriter(
+            os.path.join(monitor_dir, "vec"),
+            header={"t_start": venv.t_start, "env_id": env_id},
+            override_existing=not append_monitor,
+        )
     return venv
 
 
@@ -270,7 +329,6 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     torch.set_num_threads(cfg.threads)
     (out / "monitor").mkdir(exist_ok=True)
 
-    subproc = cfg.vec_env == "subproc"
     done = _checkpoint_step(out) if resume else 0
     # A resumed run seeds its envs past the steps done, so it does not replay the first episodes.
     train_env = build_vec_env(
@@ -279,7 +337,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         cfg.seed + done,
         str(out / "monitor"),
         normalize_training=True,
-        subproc=subproc,
+        subproc=True,
         wrap_normalize=not resume,
         append_monitor=resume,
     )

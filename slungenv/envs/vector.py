@@ -155,6 +155,13 @@ class SlungVectorEnv(VectorEnv):
         self.env_id = env_id
         self.workers = int(workers)
         cls = _env_class(env_id)
+        ranges = None
+        if "randomization" in env_kwargs:
+            from slungenv.evaluate import randomization_kwargs
+
+            env_kwargs = dict(env_kwargs)
+            ranges = env_kwargs["randomization"]
+            randomization_kwargs(env_kwargs)  # checks it against randomize, sets randomize
         self.num_envs = int(num_envs)
         self._shards: list[_Shard] = []
         if self.workers > 1:
@@ -166,6 +173,8 @@ class SlungVectorEnv(VectorEnv):
                 max_episode_steps=self.max_episode_steps,
                 **env_kwargs,
             )
+            if ranges is not None:
+                common["randomization"] = ranges
             self._shards = [_Shard(k, common) for k in sizes]
             self._bounds = np.cumsum([0, *sizes])
             self.envs = []
@@ -173,6 +182,11 @@ class SlungVectorEnv(VectorEnv):
         else:
             first = cls(**env_kwargs)
             self.envs = [first] + [cls(**env_kwargs) for _ in range(self.num_envs - 1)]
+            if ranges is not None or first.randomize:
+                from slungenv.evaluate import configure_randomization
+
+                for env in self.envs:
+                    configure_randomization(env, ranges)
         self.metadata = dict(first.metadata)
         self.metadata["autoreset_mode"] = self.autoreset_mode
         self.render_mode = first.render_mode
