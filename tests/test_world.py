@@ -93,8 +93,10 @@ def test_hold_equals_single_steps_checked_for_contacts() -> None:
             break
     assert w.crash is not None and w.crash[0].startswith("contact")
     assert crash_time is not None and w.crash[1] == crash_time
-    assert not w.fresh  # a contact ends the period without a new state
     assert np.array_equal(w.sim.data.qpos, ref.data.qpos)
+    # The state at the contact is the flight's last one (the env scores its crash step on it).
+    assert w.fresh and np.array_equal(w.truth.x_L, ref.state.x_L)
+    assert np.array_equal(w.truth.x_Q, ref.state.x_Q)
 
 
 def test_rate_command_is_the_rate_loop_at_every_physics_step() -> None:

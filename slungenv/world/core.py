@@ -228,9 +228,10 @@ class World:
         rate_loop)`` let ``rate_loop.thrust_floats`` turn the collective ``f`` and body-rate
         command into rotor thrusts at every physics step. Returns the last rotor command sent
         and whether the rate loop saturated. Sets :attr:`crash` (reason, time) when the flight
-        ends. :attr:`truth` is the state at the end of the period and :attr:`fresh` True,
-        unless the period ended in a contact, a simulator failure or a non-finite state (then
-        :attr:`truth` stays the last finite one and :attr:`fresh` is False)."""
+        ends. :attr:`truth` is the state at the end of the period (after a contact: at the
+        physics step of the contact) and :attr:`fresh` True, unless the period ended in a
+        simulator failure or a non-finite state (then :attr:`truth` stays the last finite one
+        and :attr:`fresh` is False)."""
         from slungenv.sim import SimulationError
 
         sim, sense, n = self.sim, self._sense, self.n_substeps
@@ -272,13 +273,17 @@ class World:
                         sense(sim)
         except SimulationError as exc:
             crash = (f"simulation error: {exc}", sim.time)
+            failed = True
+        else:
+            failed = False
         self.ticks += 1
         self.fresh = False
-        if crash is None:
+        if not failed:  # after a contact too: the state at the contact is the last one
             truth = sim.state
-            reason = crash_reason(sim, truth, self.task.obstacles)
-            if reason:
-                crash = (reason, sim.time)
+            if crash is None:
+                reason = crash_reason(sim, truth, self.task.obstacles)
+                if reason:
+                    crash = (reason, sim.time)
             if np.all(np.isfinite(truth.x_L)):
                 self.truth, self.fresh = truth, True
         self.crash = crash
