@@ -22,7 +22,7 @@ from slungenv.params import DEFAULT_PARAMS
 from slungenv.sim import Simulator
 from slungenv.state import SlungState
 from slungenv.tasks import make_task
-from slungenv.world.core import LOG_SPEC, FlightLog, ReferenceGrid, World
+from slungenv.world.core import LOG_SPEC, ReferenceGrid, World
 from slungenv.world.sources import TruthSource
 
 
@@ -119,11 +119,25 @@ def test_rate_command_is_the_rate_loop_at_every_physics_step() -> None:
     assert w.ticks == 5 and w.fresh and w.crash is None
 
 
-def test_log_is_preallocated_and_trimmed_to_the_ticks_flown() -> None:
-    log = FlightLog(7)
-    assert all(v.shape[0] == 7 for v in log.rows.values())
-    assert log.arrays()["t"].shape == (0,)
-    assert log.estimate_arrays() == {}
+def test_log_columns_are_the_states_logged() -> None:
+    task = make_task("hover", seed=0)
+    w = _world(task, n=7)
+    assert w.log.arrays()["t"].shape == (0,) and w.log.arrays()["quat"].shape == (0, 4)
+    assert w.log.estimate_arrays() == {}
+    w.reset(task.start, np.random.default_rng(0))
+    states = []
+    for k in range(3):
+        states.append(w.estimate(None))
+        w.log.command(k, np.full(4, 1.0 + k), 2.0, np.zeros(3), False, 1)
+        w.hold(np.full(4, task.params.hover_thrust / 4))
+    log = w.log.arrays()
+    assert all(v.shape[0] == 3 for v in log.values())
+    assert np.array_equal(log["x_L"], [s.x_L for s in states])
+    assert np.array_equal(log["tilt"], [math.acos(min(1.0, s.R[2, 2])) for s in states])
+    assert np.array_equal(log["x_L_ref"], w.ref.x[:3]) and np.array_equal(log["t"], w.ref.t[:3])
+    assert np.array_equal(log["thrust_cmd"][:, 0], [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="tick 5"):
+        w.log.state(5, 0.05, states[0], states[0], False)
 
 
 def test_world_checks_its_grid_and_period() -> None:

@@ -39,7 +39,6 @@ from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
 from slungenv.tasks import Task, make_task
 from slungenv.world.core import ReferenceGrid, World
-from slungenv.world.metrics import SLACK_TOLERANCE
 from slungenv.world.sources import STATE_SOURCES
 
 OBS_MODES = ("ekf", "state", "image")
@@ -558,7 +557,7 @@ class SlungEnv(gym.Env):
             thrust_dev,
             a,
             self._prev_action,
-            world.sim.cable_length_now < self.params.l - SLACK_TOLERANCE if finite else False,
+            world.slack if finite else False,
             passed,
             terminated,
         )

@@ -102,45 +102,47 @@ slack-cable fallback or a policy's non-expert command) and the estimate's payloa
 
 
 class FlightLog:
-    """The series of :data:`LOG_SPEC`, preallocated for ``n`` ticks, and the estimate series
-    (:data:`~.metrics.EST_LOG_KEYS`) when the source has a payload estimate."""
+    """The series of :data:`LOG_SPEC` for up to ``n`` ticks on the reference grid ``ref``, and the
+    estimate series (:data:`~.metrics.EST_LOG_KEYS`) when the source has a payload estimate.
 
-    def __init__(self, n: int) -> None:
-        self.rows = {
-            k: np.zeros((int(n),) + shape, dtype) for k, (shape, dtype) in LOG_SPEC.items()
-        }
+    A tick keeps references to its true state and estimate (both fresh objects that nothing
+    changes later) and the commands go into preallocated rows; the columns derived from the
+    states (quaternion, tilt, cable angle, ...) are computed in :meth:`arrays`, for the keys
+    asked for, so logging a tick costs a few list appends."""
+
+    _FROM_STATE = {
+        "x_L": lambda s: s.x_L,
+        "v_L": lambda s: s.v_L,
+        "x_Q": lambda s: s.x_Q,
+        "p": lambda s: s.p,
+        "quat": lambda s: rotmat_to_quat(s.R),
+        "Omega": lambda s: s.Omega,
+        "cable_angle": lambda s: s.cable_angle,
+        "tilt": lambda s: tilt_angle(s.R),
+        "tension": lambda s: s.tension,
+        "thrust_actual": lambda s: s.motor_thrusts,
+    }
+    _FROM_REF = {"x_L_ref": "x", "x_Q_ref": "x_Q", "p_ref": "p", "cable_angle_ref": "cable_angle"}
+    _COMMAND = ("thrust_cmd", "f_cmd", "M_cmd", "saturated", "mode")
+
+    def __init__(self, n: int, ref: ReferenceGrid) -> None:
+        self.ref = ref
+        self.rows = {k: np.zeros((int(n),) + LOG_SPEC[k][0], LOG_SPEC[k][1]) for k in self._COMMAND}
         self.n = 0
+        self._t: list[float] = []
+        self._truth: list[SlungState] = []
+        self._x_L_est: list[np.ndarray] = []
+        self._slack: list[bool] = []
         self.est: dict[str, list[Any]] = {k: [] for k in EST_LOG_KEYS}
 
-    def state(
-        self,
-        k: int,
-        t: float,
-        truth: SlungState,
-        est: SlungState,
-        ref: ReferenceGrid,
-        length: float,
-        l: float,
-    ) -> None:
-        """Row ``k``: the truth and estimate at tick ``t`` and the reference there."""
-        r = self.rows
-        r["t"][k] = t
-        r["x_L"][k] = truth.x_L
-        r["x_L_ref"][k] = ref.x[k]
-        r["v_L"][k] = truth.v_L
-        r["x_Q"][k] = truth.x_Q
-        r["x_Q_ref"][k] = ref.x_Q[k]
-        r["p"][k] = truth.p
-        r["p_ref"][k] = ref.p[k]
-        r["quat"][k] = rotmat_to_quat(truth.R)
-        r["Omega"][k] = truth.Omega
-        r["cable_angle"][k] = truth.cable_angle
-        r["cable_angle_ref"][k] = ref.cable_angle[k]
-        r["tilt"][k] = tilt_angle(truth.R)
-        r["tension"][k] = truth.tension
-        r["thrust_actual"][k] = truth.motor_thrusts
-        r["slack"][k] = length < l - SLACK_TOLERANCE
-        r["x_L_est"][k] = est.x_L
+    def state(self, k: int, t: float, truth: SlungState, est: SlungState, slack: bool) -> None:
+        """Tick ``k`` (time ``t``): the true state, the estimate and whether the cable is slack."""
+        if k != self.n:
+            raise ValueError(f"tick {k} logged after {self.n} ticks")
+        self._t.append(t)
+        self._truth.append(truth)
+        self._x_L_est.append(est.x_L)
+        self._slack.append(slack)
         self.n = k + 1
 
     def command(
@@ -155,13 +157,46 @@ class FlightLog:
         r["mode"][k] = mode
 
     def arrays(self, keys: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
-        """The filled rows as arrays (copies), all series or ``keys``."""
+        """The ticks logged so far as arrays, all series of :data:`LOG_SPEC` or ``keys``."""
         n = self.n
-        return {k: self.rows[k][:n].copy() for k in (keys or LOG_SPEC)}
+        out: dict[str, np.ndarray] = {}
+        for k in keys or LOG_SPEC:
+            shape, dtype = LOG_SPEC[k]
+            if k in self._COMMAND:
+                out[k] = self.rows[k][:n].copy()
+            elif k in self._FROM_REF:
+                out[k] = np.array(getattr(self.ref, self._FROM_REF[k])[:n], dtype=dtype)
+            elif k in self._FROM_STATE:
+                get = self._FROM_STATE[k]
+                vals = [get(s) for s in self._truth]
+                out[k] = np.array(vals, dtype=dtype).reshape((n,) + shape)
+            else:
+                vals = {"t": self._t, "slack": self._slack, "x_L_est": self._x_L_est}[k]
+                out[k] = np.array(vals, dtype=dtype).reshape((n,) + shape)
+        return out
 
     def estimate_arrays(self) -> dict[str, np.ndarray]:
         """The estimate series (empty dict without an estimator)."""
         return estimate_arrays(self.est) if self.est["t_est"] else {}
+
+
+METRIC_KEYS = (
+    "t",
+    "x_L",
+    "x_L_ref",
+    "v_L",
+    "x_Q",
+    "p",
+    "cable_angle",
+    "cable_angle_ref",
+    "tilt",
+    "tension",
+    "slack",
+    "saturated",
+    "mode",
+    "x_L_est",
+)
+"""The series the flight and estimation metrics read."""
 
 
 class World:
@@ -192,7 +227,8 @@ class World:
         self.n_substeps = n_sub
         self.n_ticks = int(n_ticks)
         self._sense = getattr(source, "sense", None)  # optional per-physics-step hook
-        self.log = FlightLog(n_ticks)
+        self.log = FlightLog(n_ticks, ref)
+        self.cable_length = math.nan  # of the current state (the slack test reads it)
         self.truth: SlungState | None = None
         self.fresh = False  # whether the last period ended with a finite state read
         self.crash: tuple[str, float] | None = None
@@ -201,6 +237,7 @@ class World:
     def reset(self, start: SlungState, rng: np.random.Generator) -> SlungState:
         """Put the vehicle at ``start`` and give the source the flight's Generator."""
         self.truth = self.sim.reset(start)
+        self.cable_length = self.sim.cable_length_now
         self.source.reset(self.sim, self.task, rng)
         self.fresh = True
         self.crash = None
@@ -215,7 +252,7 @@ class World:
         t = float(self.ref.t[k])
         truth = self.truth
         est = self.source(self.sim, truth, last, t)
-        self.log.state(k, t, truth, est, self.ref, self.sim.cable_length_now, self.task.params.l)
+        self.log.state(k, t, truth, est, self.slack)
         pe = getattr(self.source, "estimate", None)
         if isinstance(pe, PayloadEstimate):
             log_estimate(self.log.est, pe, truth, t)
@@ -286,8 +323,15 @@ class World:
                     crash = (reason, sim.time)
             if np.all(np.isfinite(truth.x_L)):
                 self.truth, self.fresh = truth, True
+                self.cable_length = sim.cable_length_now
         self.crash = crash
         return np.asarray(u, dtype=float), sat
+
+    @property
+    def slack(self) -> bool:
+        """Whether the cable of the current state is slack: shorter than the simulated vehicle's
+        ``l`` (a randomised one's drawn length) by more than :data:`~.metrics.SLACK_TOLERANCE`."""
+        return self.cable_length < self.sim.params.l - SLACK_TOLERANCE
 
     @property
     def done(self) -> bool:
@@ -298,7 +342,7 @@ class World:
     def metrics(self, controller: str, seed: int, control_freq: float) -> dict[str, Any]:
         """The flight metrics (:func:`~.metrics.flight_metrics`), the estimator's ``est_*``
         metrics and the source's diagnostics, for the ticks so far."""
-        log = self.log.arrays()
+        log = self.log.arrays(METRIC_KEYS)
         m = flight_metrics(
             self.task,
             log,
@@ -318,4 +362,4 @@ class World:
         return m
 
 
-__all__ = ["LOG_SPEC", "FlightLog", "ReferenceGrid", "World"]
+__all__ = ["LOG_SPEC", "METRIC_KEYS", "FlightLog", "ReferenceGrid", "World"]
