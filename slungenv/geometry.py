@@ -2,18 +2,32 @@
 
 All functions accept a single vector/matrix; ``*_batch`` helpers are not provided on purpose:
 numpy broadcasting over a leading axis works where documented.
+
+The SO(3) exponential runs at the IMU rate inside the sensing loop, so its one implementation is
+compiled (numba, in the style of :mod:`slungenv.estimation.kernels`: no fastmath, sums in a
+fixed order, not BLAS): :func:`expm_so3` and :func:`propagate_attitude` (``R expm_so3(w h)`` in
+one call) validate their input and call the kernels; loops that own their arrays call the
+``*_kernel`` functions directly. :func:`logm_so3` stays numpy: it is off the per-step path, and
+numpy's ``arccos`` (its own SIMD code) differs from libm's in the last bit.
+
+Their 3-term sums (dot products, 3 x 3 products) are :func:`dot3`: fused multiply-adds, left to
+right, the order numpy's ``@`` (OpenBLAS) used for them on the machine that recorded the
+trajectory fixtures, so the compiled kernels reproduce the numpy code they replace bit for bit
+there and do not depend on the BLAS build anywhere. (The closed loop amplifies last-bit changes:
+plain ``a*b + c`` sums moved ``tilt = acos(R[2, 2])`` near zero tilt by 1e-9 in a swing flight.)
 """
 
 from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
+from numba.core import types
+from numba.core.extending import intrinsic
 
 E3 = np.array([0.0, 0.0, 1.0])
 E3.setflags(write=False)
-_EYE3 = np.eye(3)
-_EYE3.setflags(write=False)
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -115,14 +129,85 @@ def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
     return q if q[0] >= 0 else -q
 
 
+# ------------------------------------------------------------------ SO(3) kernels (numba)
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """``a * b + c`` rounded once (IEEE fused multiply-add; libm's where the CPU has none)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@numba.njit(cache=True)
+def dot3(a0, a1, a2, b0, b1, b2):
+    """``a . b`` of 3-vectors as fused multiply-adds, left to right (module docstring)."""
+    return _fma(a2, b2, _fma(a1, b1, a0 * b0))
+
+
+@numba.njit(cache=True)
+def _expm_into(E, w0, w1, w2):
+    """``E = exp(hat(w))`` (Rodrigues): ``I + a K + (b K) K`` with ``K = hat(w)``."""
+    th = math.sqrt(dot3(w0, w1, w2, w0, w1, w2))
+    if th < 1e-8:  # series: a = 1, b = 1/2 (exact to rounding below 1e-8)
+        a, b = 1.0, 0.5
+    else:
+        a = math.sin(th) / th
+        # th * th, correctly rounded (numpy's th**2 was libm pow, 1 ulp off in ~1e-3 of cases;
+        # LLVM folds a constant ** 2.0 to the product anyway).
+        b = (1.0 - math.cos(th)) / (th * th)
+    K = ((0.0, -w2, w1), (w2, 0.0, -w0), (-w1, w0, 0.0))
+    for i in range(3):
+        bK0, bK1, bK2 = b * K[i][0], b * K[i][1], b * K[i][2]
+        for j in range(3):
+            s = dot3(bK0, bK1, bK2, K[0][j], K[1][j], K[2][j])
+            E[i, j] = ((1.0 if i == j else 0.0) + a * K[i][j]) + s
+
+
+@numba.njit(cache=True)
+def expm_so3_kernel(w):
+    """:func:`expm_so3` of a float64 3-vector, unchecked."""
+    E = np.empty((3, 3))
+    _expm_into(E, w[0], w[1], w[2])
+    return E
+
+
+@numba.njit(cache=True)
+def propagate_attitude_kernel(R, w, h):
+    """``R @ expm_so3(w * h)`` (float64 ``R`` 3x3, ``w`` 3-vector), unchecked."""
+    E = np.empty((3, 3))
+    _expm_into(E, w[0] * h, w[1] * h, w[2] * h)
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = dot3(R[i, 0], R[i, 1], R[i, 2], E[0, j], E[1, j], E[2, j])
+    return out
+
+
+def _vec3(name: str, v: object) -> np.ndarray:
+    a = np.ascontiguousarray(v, dtype=np.float64)
+    if a.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,), got shape {a.shape}")
+    return a
+
+
+def _mat3(name: str, M: object) -> np.ndarray:
+    a = np.ascontiguousarray(M, dtype=np.float64)
+    if a.shape != (3, 3):
+        raise ValueError(f"{name} must have shape (3, 3), got shape {a.shape}")
+    return a
+
+
 def expm_so3(w: np.ndarray) -> np.ndarray:
-    """Rodrigues: exp(hat(w)) for a rotation vector w."""
-    w = np.asarray(w, dtype=float)
-    th = np.float64(norm3(w))  # np.sin/np.cos of a numpy scalar, as before (not math.sin)
-    K = hat(w)
-    if th < 1e-8:
-        return _EYE3 + K + 0.5 * K @ K
-    return _EYE3 + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+    """Rodrigues: exp(hat(w)) for a rotation vector w (shape (3,); compiled)."""
+    return expm_so3_kernel(_vec3("w", w))
+
+
+def propagate_attitude(R: np.ndarray, w: np.ndarray, h: float) -> np.ndarray:
+    """``R @ expm_so3(w * h)``: the attitude after a body rate ``w`` held for ``h`` (compiled)."""
+    return propagate_attitude_kernel(_mat3("R", R), _vec3("w", w), float(h))
 
 
 def logm_so3(R: np.ndarray) -> np.ndarray:

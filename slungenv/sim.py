@@ -23,6 +23,12 @@ Readouts are exact at the current time: ``mj_step`` leaves forces, sensors and t
 force of the *previous* state in ``data``, so readouts that need them run one ``mj_forward``
 first (once per step, only if read). ``mj_forward`` does not change the trajectory: the next
 ``mj_step`` recomputes the same quantities from the same state.
+
+Speed: the sensing loop reads the state, the IMU and the tension up to every physics step, so
+the readouts go through views of the MuJoCo arrays taken once at construction (``data``'s arrays
+never move) and :attr:`Simulator.state` is assembled by one compiled kernel (numba, no fastmath,
+sums in a fixed left-to-right order) into a fresh buffer: a returned state never shares memory
+with ``data`` or with another state.
 """
 
 from __future__ import annotations
@@ -32,10 +38,11 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 import mujoco
+import numba
 import numpy as np
 
 from slungenv.control.allocation import allocate, allocation_inverse
-from slungenv.geometry import quat_to_rotmat, rotmat_to_quat
+from slungenv.geometry import dot3, quat_to_rotmat, rotmat_to_quat
 from slungenv.model import (
     ACCEL_SENSOR,
     ATTACH_SITE,
@@ -62,6 +69,92 @@ _WARNING_NAMES = [
     for w in sorted(mujoco.mjtWarning.__members__.values(), key=int)
     if w.name != "mjNWARNING"
 ]
+
+
+# Layout of the buffer _state_kernel fills (one fresh buffer per state; the fields are views).
+_X_L, _V_L, _P, _P_DOT, _R, _OMEGA, _X_Q, _V_Q, _MOTORS = (
+    slice(0, 3),
+    slice(3, 6),
+    slice(6, 9),
+    slice(9, 12),
+    slice(12, 21),
+    slice(21, 24),
+    slice(24, 27),
+    slice(27, 30),
+    slice(30, 34),
+)
+
+
+@numba.njit(cache=True)
+def _limit_force(efc_type, efc_id, efc_force, limit_type, tendon):
+    """Force of the first constraint row of type ``limit_type`` on ``tendon``; 0 if none."""
+    for i in range(efc_type.shape[0]):
+        if efc_type[i] == limit_type and efc_id[i] == tendon:
+            return efc_force[i]
+    return 0.0
+
+
+@numba.njit(cache=True)
+def _state_kernel(qpos, qvel, xmat, motors, efc_type, efc_id, efc_force, idx, attach):
+    """The fields of :attr:`Simulator.state` in one fresh buffer (layout ``_X_L`` ...) and the
+    tension. ``idx``: qpos/qvel addresses of the quadrotor and the payload, the quadrotor body,
+    the cable tendon, the tendon-limit constraint type, whether ``attach`` is nonzero."""
+    qQ, qL, vQ, vL, quad, tendon, limit_type, offset = (
+        idx[0],
+        idx[1],
+        idx[2],
+        idx[3],
+        idx[4],
+        idx[5],
+        idx[6],
+        idx[7],
+    )
+    b = np.empty(34)
+    for k in range(3):
+        b[k] = qpos[qL + k]  # x_L
+        b[3 + k] = qvel[vL + k]  # v_L
+        b[21 + k] = qvel[vQ + 3 + k]  # Omega (free joint: body frame)
+        b[24 + k] = qpos[qQ + k]  # x_Q
+        b[27 + k] = qvel[vQ + k]  # v_Q
+    for k in range(9):
+        b[12 + k] = xmat[quad, k]  # R (row-major), MuJoCo's xmat of the current qpos
+    for k in range(4):
+        b[30 + k] = motors[k]
+    # Attachment point and velocity: x_Q + R a, v_Q + R (Omega x a). The 3-term sums are
+    # geometry.dot3, in the order of the numpy products they replace (R @ v: OpenBLAS gemv's).
+    xA0, xA1, xA2 = b[24], b[25], b[26]
+    vA0, vA1, vA2 = b[27], b[28], b[29]
+    if offset:
+        a0, a1, a2 = attach[0], attach[1], attach[2]
+        W0, W1, W2 = b[21], b[22], b[23]
+        c0, c1, c2 = W1 * a2 - W2 * a1, W2 * a0 - W0 * a2, W0 * a1 - W1 * a0
+        xA0 += dot3(b[13], b[12], b[14], a1, a0, a2)
+        xA1 += dot3(b[16], b[15], b[17], a1, a0, a2)
+        xA2 += dot3(b[19], b[18], b[20], a1, a0, a2)
+        vA0 += dot3(b[13], b[12], b[14], c1, c0, c2)
+        vA1 += dot3(b[16], b[15], b[17], c1, c0, c2)
+        vA2 += dot3(b[19], b[18], b[20], c1, c0, c2)
+    r0, r1, r2 = b[0] - xA0, b[1] - xA1, b[2] - xA2
+    dist = math.sqrt(dot3(r0, r1, r2, r0, r1, r2))
+    p0, p1, p2 = r0 / dist, r1 / dist, r2 / dist
+    w0, w1, w2 = b[3] - vA0, b[4] - vA1, b[5] - vA2
+    wp = dot3(w0, w1, w2, p0, p1, p2)
+    b[6], b[7], b[8] = p0, p1, p2
+    b[9], b[10], b[11] = (w0 - wp * p0) / dist, (w1 - wp * p1) / dist, (w2 - wp * p2) / dist
+    return b, _limit_force(efc_type, efc_id, efc_force, limit_type, tendon)
+
+
+@numba.njit(cache=True)
+def _clip_into(u, lo, hi, out):
+    """``out = np.clip(u, lo, hi)`` if every ``u`` is finite (then True); else False, ``out``
+    untouched."""
+    for i in range(u.shape[0]):
+        if not math.isfinite(u[i]):
+            return False
+    for i in range(u.shape[0]):
+        v = u[i] if u[i] >= lo else lo  # np.maximum, then np.minimum (signed zeros included)
+        out[i] = v if v <= hi else hi
+    return True
 
 
 class SimulationError(RuntimeError):
@@ -122,6 +215,24 @@ class Simulator:
         self._gyro = slice(int(m.sensor_adr[gyro]), int(m.sensor_adr[gyro]) + 3)
         self._acc = slice(int(m.sensor_adr[acc]), int(m.sensor_adr[acc]) + 3)
         self._key = name2id(m, mujoco.mjtObj.mjOBJ_KEY, HOVER_KEY)
+        # Views of data's arrays, taken once (they never move): the per-step readouts use them.
+        d = self.data
+        self._qpos, self._qvel, self._xmat, self._ctrl = d.qpos, d.qvel, d.xmat, d.ctrl
+        self._motors = d.act if m.na else d.ctrl
+        self._gyro_view, self._acc_view = d.sensordata[self._gyro], d.sensordata[self._acc]
+        self._state_idx = np.array(
+            [
+                self._qQ,
+                self._qL,
+                self._vQ,
+                self._vL,
+                quad,
+                self._tendon,
+                _LIMIT_TENDON,
+                int(np.any(self._attach != 0.0)),
+            ],
+            dtype=np.int64,
+        )
         # Readouts for the rest of the package, resolved once (the model never changes).
         # Live read-only view of Omega (body frame) in qvel: the rate loop reads it every step.
         self._omega_view = self.data.qvel[self._vQ + 3 : self._vQ + 6]
@@ -201,6 +312,8 @@ class Simulator:
             u = self._hover_u
         else:
             u = self._thrusts(motor_thrusts)
+            if not np.isfinite(u).all():
+                raise ValueError(f"thrusts must be finite, got {u.tolist()}")
             if np.any(u < self._lo) or np.any(u > self._hi):
                 raise ValueError(
                     f"motor_thrusts must lie in [{self._lo}, {self._hi}] N, got {u.tolist()}"
@@ -216,14 +329,14 @@ class Simulator:
     # ------------------------------------------------------------------ stepping
     @staticmethod
     def _thrusts(thrusts: Sequence[float] | np.ndarray) -> np.ndarray:
+        """``thrusts`` as a contiguous float64 array of shape (4,); finiteness is the caller's
+        check (step_motors' compiled clip, reset's range check)."""
         try:
-            u = np.asarray(thrusts, dtype=float)
+            u = np.ascontiguousarray(thrusts, dtype=float)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"thrusts must be 4 numbers, got {thrusts!r}") from exc
         if u.shape != (4,):
             raise ValueError(f"thrusts must have shape (4,), got shape {u.shape}: {thrusts!r}")
-        if not np.isfinite(u).all():
-            raise ValueError(f"thrusts must be finite, got {u.tolist()}")
         return u
 
     @staticmethod
@@ -249,19 +362,21 @@ class Simulator:
         """
         u = self._thrusts(thrusts)
         n = self._check_nsteps(nsteps)
+        if not _clip_into(u, self._lo, self._hi, self._ctrl):
+            raise ValueError(f"thrusts must be finite, got {u.tolist()}")
         m, d = self.model, self.data
-        np.clip(u, self._lo, self._hi, out=d.ctrl)
+        warn = self._warn_counts
         if not stop_on_contact:
             mujoco.mj_step(m, d, n)
         else:
-            warn = self._warn_counts
             for i in range(n):
                 mujoco.mj_step(m, d)
                 if d.ncon or np.count_nonzero(warn):
                     n = i + 1
                     break
         self._stale = True
-        self._check_warnings()
+        if np.count_nonzero(warn):
+            self._check_warnings()
         return n
 
     def step_floats(self, thrusts: Sequence[float]) -> None:
@@ -275,15 +390,14 @@ class Simulator:
         ):
             raise ValueError(f"thrusts must be finite, got {list(thrusts)}")
         lo, hi = self._lo, self._hi
-        d = self.data
         # min(max(.)) is np.clip's value for finite floats: the same ctrl as step_motors.
-        d.ctrl[:] = (
+        self._ctrl[:] = (
             min(max(u0, lo), hi),
             min(max(u1, lo), hi),
             min(max(u2, lo), hi),
             min(max(u3, lo), hi),
         )
-        mujoco.mj_step(self.model, d)
+        mujoco.mj_step(self.model, self.data)
         self._stale = True
         if np.count_nonzero(self._warn_counts):
             self._check_warnings()
@@ -336,56 +450,43 @@ class Simulator:
         """Cable tension [N] from the tendon-limit constraint force; 0 when slack."""
         self._sync()
         d = self.data
-        rows = np.flatnonzero((d.efc_type == _LIMIT_TENDON) & (d.efc_id == self._tendon))
-        return float(d.efc_force[rows[0]]) if rows.size else 0.0
+        return float(_limit_force(d.efc_type, d.efc_id, d.efc_force, _LIMIT_TENDON, self._tendon))
 
     @property
     def motor_thrusts(self) -> np.ndarray:
         """Actual rotor thrusts [N] (the filtered motor states; the clipped command without lag)."""
-        return (self.data.act if self.model.na else self.data.ctrl).copy()
-
-    def _attachment(
-        self, x_Q: np.ndarray, v_Q: np.ndarray, R: np.ndarray, Omega: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        if not self._has_offset:
-            return x_Q, v_Q
-        return x_Q + R @ self._attach, v_Q + R @ np.cross(Omega, self._attach)
+        return self._motors.copy()
 
     @property
     def state(self) -> SlungState:
         """The current state (a fresh object; see the module docstring for the cable geometry)."""
         self._sync()
         d = self.data
-        qQ, qL, vQ, vL = self._qQ, self._qL, self._vQ, self._vL
-        x_Q = d.qpos[qQ : qQ + 3].copy()
-        # R from the w-first quaternion: MuJoCo's xmat of the current qpos (after _sync) is
-        # geometry.quat_to_rotmat(qpos quaternion) to rounding (tested), 20x cheaper here.
-        R = d.xmat[self._quad].reshape(3, 3).copy()
-        x_L = d.qpos[qL : qL + 3].copy()
-        v_Q = d.qvel[vQ : vQ + 3].copy()
-        Omega = d.qvel[vQ + 3 : vQ + 6].copy()
-        v_L = d.qvel[vL : vL + 3].copy()
-        x_A, v_A = self._attachment(x_Q, v_Q, R, Omega)
-        r = x_L - x_A
-        dist = math.sqrt(r @ r)
-        p = r / dist
-        w = v_L - v_A
-        p_dot = (w - (w @ p) * p) / dist
-        T = self.tension
+        b, T = _state_kernel(
+            self._qpos,
+            self._qvel,
+            self._xmat,
+            self._motors,
+            d.efc_type,
+            d.efc_id,
+            d.efc_force,
+            self._state_idx,
+            self._attach,
+        )
         s = object.__new__(SlungState)  # fields are valid by construction: skip re-validation
         s.__dict__.update(
-            x_L=x_L,
-            v_L=v_L,
-            p=p,
-            p_dot=p_dot,
-            R=R,
-            Omega=Omega,
-            x_Q=x_Q,
-            v_Q=v_Q,
+            x_L=b[_X_L],
+            v_L=b[_V_L],
+            p=b[_P],
+            p_dot=b[_P_DOT],
+            R=b[_R].reshape(3, 3),
+            Omega=b[_OMEGA],
+            x_Q=b[_X_Q],
+            v_Q=b[_V_Q],
             tension=T,
             taut=T > 0.0,
             t=float(d.time),
-            motor_thrusts=self.motor_thrusts,
+            motor_thrusts=b[_MOTORS],
         )
         return s
 
@@ -444,8 +545,7 @@ class Simulator:
         The accelerometer measures the specific force ``R^T (a - g)``: ``+g e3`` at rest.
         """
         self._sync()
-        s = self.data.sensordata
-        return s[self._gyro].copy(), s[self._acc].copy()
+        return self._gyro_view.copy(), self._acc_view.copy()
 
     # ------------------------------------------------------------------ rendering
     def render(

@@ -470,3 +470,84 @@ def test_vehicle_kernels_match_a_numpy_reference(sv):
         for g, r in zip(got, _vehicle_update_ref(x, v, P, zx, zv, sx, sv), strict=True):
             scale = np.max(np.abs(r))
             assert np.allclose(g, r, rtol=1e-12, atol=1e-12 * scale)
+
+
+# ------------------------------------------------------------------ the sensing loop's kernels
+def _imu_step_ref(R, gyro, gyro_prev, h, acc, r, g, acc_prev):
+    """NumPy reference of one IMU sample of the loop (the former implementation of _process)."""
+    from slungenv.geometry import E3, hat
+
+    w = gyro if gyro_prev is None else 0.5 * (gyro + gyro_prev)
+    if h > 0:
+        v = w * h
+        th, K = np.linalg.norm(v), hat(v)
+        E = np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+        R = R @ E
+    f = acc - np.cross(gyro, np.cross(gyro, r)) if r.any() else acc
+    a = R @ f - g * E3
+    return R, a, a if acc_prev is None else 0.5 * (a + acc_prev)
+
+
+@pytest.mark.parametrize("imu_pos", [(0.0, 0.0, 0.0), (0.03, -0.02, 0.05)])
+def test_imu_kernel_matches_a_numpy_reference(imu_pos):
+    from slungenv.estimation.loop import _imu_kernel
+    from slungenv.geometry import expm_so3
+
+    rng = np.random.default_rng(3)
+    r = np.array(imu_pos)
+    z = np.zeros(3)
+    for _ in range(300):
+        R = expm_so3(rng.standard_normal(3))
+        gyro, gp, acc, ap = (rng.standard_normal(3) * s for s in (3.0, 3.0, 10.0, 10.0))
+        h = rng.choice([0.0, -1e-3, 10.0 ** rng.uniform(-4, -1)])
+        for use_gp in (False, True):
+            for use_ap in (False, True):
+                got = _imu_kernel(
+                    R, gyro, gp if use_gp else z, use_gp, h, acc, r, bool(r.any()), P.g,
+                    ap if use_ap else z, use_ap,
+                )  # fmt: skip
+                ref = _imu_step_ref(
+                    R, gyro, gp if use_gp else None, h, acc, r, P.g, ap if use_ap else None
+                )
+                for a, b in zip(got, ref, strict=True):
+                    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+def test_sense_gate_keeps_every_sensor_schedule():
+    """sense() skips the steps where no sensor is due; the samples it takes are exactly those of
+    asking the three sensors at every physics step (odd rates and a camera offset, so the
+    schedules do not line up), and each at the first step at or after its sample time."""
+    from slungenv.sensors.imu import Imu, ImuNoise
+    from slungenv.sensors.pose import PoseNoise, PoseSensor
+    from slungenv.sim import Simulator
+
+    imu_n, pose_n = ImuNoise(rate_hz=333.0), PoseNoise(rate_hz=70.0)
+    calib = replace(DEFAULT_CALIBRATION, rate_hz=29.0, exposure_offset_s=0.0123)
+    task = make_task("hover", cable_angle_deg=20.0)
+    sim = Simulator(task.params)
+    sim.reset(task.start)
+    src = EstimatorSource(imu_noise=imu_n, pose_noise=pose_n, calibration=calib)
+    src.reset(sim, task, np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    imu, pose = Imu(imu_n, rng=rng), PoseSensor(pose_n, rng=rng)
+    cam = CameraSensor(task.params, calib, rng=rng)
+    for s in (imu, pose, cam):
+        s.reset(0.0)
+    expected = []
+    for _ in range(400):
+        sim.step_motors(np.full(4, P.hover_thrust / 4))
+        src.sense(sim)
+        t = round(sim.time, 9)
+        expected += [(t, "imu")] if imu.due(t) else []
+        expected += [(t, "pose")] if pose.due(t) else []
+        cam.exposure_due(t)
+    assert [(t, k) for t, k, _ in src._pending] == expected
+    assert src.cam.stats.exposures == cam.stats.exposures == 12
+    # Independent of the sensors' own bookkeeping: the first 1 ms step at or after j / rate (the
+    # first step is at 1 ms: sense() follows a step).
+    for kind, rate in (("imu", 333.0), ("pose", 70.0)):
+        times = [t for t, k in expected if k == kind]
+        ref = [max(1, math.ceil(j / rate * 1000 - 1e-6)) / 1000 for j in range(len(times))]
+        assert len(times) == math.floor(0.4 * rate) + 1
+        assert times == pytest.approx(ref, abs=1e-12)
+    sim.close()

@@ -585,3 +585,110 @@ def test_camera_fovy_and_tag_height_match_the_model() -> None:
     with Simulator(P) as s:
         assert s.camera_fovy() == 140.0
         assert s.tag_height == pytest.approx(P.payload_radius + TAG_THICKNESS, abs=1e-15)
+
+
+# ------------------------------------------------------- compiled readouts vs numpy references
+def _state_ref(sim: Simulator) -> dict:
+    """NumPy reference of Simulator.state (the former implementation) from MuJoCo's arrays, by
+    name lookups of its own; ``sim`` must be synced (``sim.state`` read just before)."""
+    m, d = sim.model, sim.data
+    quad = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, QUAD_BODY)
+    load = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, PAYLOAD_BODY)
+    qQ, qL = m.jnt_qposadr[m.body_jntadr[quad]], m.jnt_qposadr[m.body_jntadr[load]]
+    vQ, vL = m.jnt_dofadr[m.body_jntadr[quad]], m.jnt_dofadr[m.body_jntadr[load]]
+    x_Q, x_L = d.qpos[qQ : qQ + 3].copy(), d.qpos[qL : qL + 3].copy()
+    v_Q, Omega, v_L = d.qvel[vQ : vQ + 3], d.qvel[vQ + 3 : vQ + 6], d.qvel[vL : vL + 3]
+    R = d.xmat[quad].reshape(3, 3)
+    a = np.asarray(sim.params.attach_offset, dtype=float)
+    x_A, v_A = x_Q + R @ a, v_Q + R @ np.cross(Omega, a)
+    r = x_L - x_A
+    dist = np.linalg.norm(r)
+    p = r / dist
+    w = v_L - v_A
+    tendon = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, "cable")
+    rows = np.flatnonzero(
+        (d.efc_type == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON) & (d.efc_id == tendon)
+    )
+    T = float(d.efc_force[rows[0]]) if rows.size else 0.0
+    return dict(
+        x_L=x_L, v_L=v_L, p=p, p_dot=(w - (w @ p) * p) / dist, R=R, Omega=Omega, x_Q=x_Q,
+        v_Q=v_Q, tension=T, taut=T > 0.0, t=float(d.time), motor_thrusts=d.act,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (0.02, -0.01, -0.03)])
+def test_state_kernel_matches_a_numpy_reference(offset) -> None:
+    """The compiled state assembly equals the numpy one to 1e-12 (bit for bit is not assumed:
+    numpy's sums follow the BLAS build), slack and taut, and every field is fresh memory."""
+    params = P.replace(attach_offset=offset)
+    s = Simulator(params)
+    rng = np.random.default_rng(11)
+    # Payload tossed up from a slack cable, spinning vehicle: slack, then the snap and taut.
+    x_L = np.array([0.0, 0.0, 5.0])
+    R0 = expm_so3([0.2, 0.1, 0.3])
+    s.reset(
+        slack_state(x_L, [0.3, 0.0, 2.0], x_L - 0.5 * P.l * E3, [0.0] * 3, R0, [1.0, -2.0, 0.5])
+    )
+    taut = slack = 0
+    previous = None
+    for _ in range(1200):
+        s.step_motors(P.hover_thrust / 4 + rng.uniform(-0.2, 0.2, 4))
+        st = s.state
+        ref = _state_ref(s)
+        for name, v in ref.items():
+            got = getattr(st, name)
+            if isinstance(v, np.ndarray):
+                np.testing.assert_allclose(got, v, rtol=0, atol=1e-12, err_msg=name)
+                assert not np.shares_memory(got, s.data.qpos) and not np.shares_memory(
+                    got, s.data.qvel
+                )
+                assert not np.shares_memory(got, s.data.xmat) and not np.shares_memory(
+                    got, s.data.act
+                )
+                if previous is not None:
+                    assert not np.shares_memory(got, getattr(previous, name))
+            else:
+                assert got == pytest.approx(v, rel=1e-12, abs=1e-12), name
+        assert s.tension == st.tension
+        taut += st.taut
+        slack += not st.taut
+        previous = st
+    assert taut > 50 and slack > 50  # both branches of the tension readout ran
+    # A state read earlier does not move with the simulation.
+    kept = st.x_L.copy(), st.R.copy()
+    s.step_motors(np.full(4, P.thrust_max), 20)
+    np.testing.assert_array_equal(st.x_L, kept[0])
+    np.testing.assert_array_equal(st.R, kept[1])
+    s.close()
+
+
+def test_step_motors_clips_like_numpy_and_refuses_non_finite(sim: Simulator) -> None:
+    sim.reset()
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        u = rng.uniform(P.thrust_min - 1.0, P.thrust_max + 1.0, 4)
+        sim.step_motors(u)
+        np.testing.assert_array_equal(sim.data.ctrl, np.clip(u, P.thrust_min, P.thrust_max))
+    sim.step_motors([-0.0, 0.0, 1.0, 2.0])  # lists and signed zeros as np.clip gives them
+    np.testing.assert_array_equal(
+        np.signbit(sim.data.ctrl), np.signbit(np.clip([-0.0, 0.0, 1.0, 2.0], P.thrust_min, 9.0))
+    )
+    before = sim.data.ctrl.copy()
+    for bad in ([1.0, np.inf, 1.0, 1.0], np.array([np.nan, 1.0, 1.0, 1.0])):
+        with pytest.raises(ValueError, match="thrusts must be finite"):
+            sim.step_motors(bad)
+    np.testing.assert_array_equal(sim.data.ctrl, before)  # a refused command changes nothing
+    with pytest.raises(ValueError, match=r"shape \(4,\)"):
+        sim.step_motors(np.ones(3))
+    sim.step_motors(np.ones(8)[::2])  # a strided view is taken as its values
+
+
+def test_imu_readout_is_a_copy(sim: Simulator) -> None:
+    sim.reset()
+    sim.step_motors(np.full(4, P.hover_thrust / 4 + 0.3))
+    gyro, acc = sim.imu()
+    g0, a0 = gyro.copy(), acc.copy()
+    sim.step_motors(np.full(4, P.thrust_max), 5)
+    np.testing.assert_array_equal(gyro, g0)
+    np.testing.assert_array_equal(acc, a0)
+    assert not np.shares_memory(acc, sim.data.sensordata)

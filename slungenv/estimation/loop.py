@@ -36,6 +36,11 @@ replays them in time order:
    detections that have *arrived* by ``t_i`` (latency compensation replays them at their
    exposure time; without it they are applied at ``t_i`` as if current).
 
+Cost: :meth:`~EstimatorSource.sense` compares the step's time with the earliest next sample time
+of the three sensors and returns at once below it (half the physics steps by default); an IMU
+sample's attitude propagation, world acceleration and filter input are one compiled call
+(``_imu_kernel``, on :func:`slungenv.geometry.propagate_attitude_kernel`).
+
 A loop that does not call :meth:`~EstimatorSource.sense` (the Gymnasium envs step the physics of
 a control period in one call) gets every sensor sampled at the control ticks only, so at most at
 the control rate: same filters, coarser inputs.
@@ -60,12 +65,13 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
+import numba
 import numpy as np
 
 from slungenv.estimation.ekf import EkfNoise
 from slungenv.estimation.estimator import PayloadEstimate, PayloadEstimator
 from slungenv.estimation.vehicle import VehicleFilter, VehicleFilterNoise
-from slungenv.geometry import E3, expm_so3, logm_so3
+from slungenv.geometry import dot3, logm_so3, propagate_attitude_kernel
 from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
 from slungenv.sensors.imu import Imu, ImuNoise
 from slungenv.sensors.measurement import CameraSensor, check_windows
@@ -105,6 +111,41 @@ ROBUST_EKF_NOISE = EkfNoise(accel_psd=0.1, position_floor=1e-3)
 The small PSD above trusts the model: with the EKF's ``m_Q`` 10 % off, the swing on seed 0 loses
 track (payload error 24-48 cm) at 1e-3 and below; at 0.1 it flies with 11 mm (2.1 mm with the
 exact model, NEES 1.4: pessimistic there)."""
+
+
+@numba.njit(cache=True)
+def _imu_kernel(R, gyro, gyro_prev, mean_gyro, h, acc, r, lever, g, acc_prev, mean_acc):
+    """One IMU sample (``_process``): the attitude ``R expm(w h)`` with ``w`` the gyro rate
+    (trapezoidal, ``(gyro + gyro_prev) / 2``, with ``mean_gyro``; ``R`` unchanged for ``h <= 0``),
+    the world acceleration ``a = R (acc - gyro x (gyro x r)) - g e3`` of the centre of mass at
+    that attitude (the lever-arm term only with ``lever``) and the vehicle filter's input over the
+    interval, ``(a + acc_prev) / 2`` with ``mean_acc``, else ``a``. Returns ``(R', a, input)``."""
+    if h > 0.0:
+        w = np.empty(3)
+        for i in range(3):
+            w[i] = 0.5 * (gyro[i] + gyro_prev[i]) if mean_gyro else gyro[i]
+        Rn = propagate_attitude_kernel(R, w, h)
+    else:
+        Rn = R
+    f0, f1, f2 = acc[0], acc[1], acc[2]
+    if lever:
+        w0, w1, w2 = gyro[0], gyro[1], gyro[2]
+        c0 = w1 * r[2] - w2 * r[1]  # gyro x r
+        c1 = w2 * r[0] - w0 * r[2]
+        c2 = w0 * r[1] - w1 * r[0]
+        f0 -= w1 * c2 - w2 * c1
+        f1 -= w2 * c0 - w0 * c2
+        f2 -= w0 * c1 - w1 * c0
+    a = np.empty(3)
+    for i in range(3):  # R f in the order of the numpy (OpenBLAS gemv) product it replaces
+        a[i] = dot3(Rn[i, 1], Rn[i, 0], Rn[i, 2], f1, f0, f2)
+    a[2] -= g
+    if not mean_acc:
+        return Rn, a, a
+    u = np.empty(3)
+    for i in range(3):
+        u[i] = 0.5 * (a[i] + acc_prev[i])
+    return Rn, a, u
 
 
 class EstimatorSource:
@@ -191,6 +232,7 @@ class EstimatorSource:
         self.latency_scale = 1.0
         self.estimator: PayloadEstimator | None = None
         self.estimate: PayloadEstimate | None = None
+        self._due = -math.inf  # earliest next sample time of the three sensors (sense's gate)
 
     # ------------------------------------------------------------------ configuration
     def set_randomization(self, noise_scale: float = 1.0, latency_scale: float = 1.0) -> None:
@@ -297,7 +339,9 @@ class EstimatorSource:
             self.imu_noise, self.pose_noise, g=params.g
         )
         self.vehicle = VehicleFilter(vn)
-        self._imu_r = np.asarray(params.imu_pos, dtype=float)
+        self._imu_r = np.array(params.imu_pos, dtype=float)
+        self._lever = bool(self._imu_r.any())
+        self._zero3 = np.zeros(3)  # placeholder input of _imu_kernel where none is used
         self._g = params.g
         self._hover = params.hover_thrust
         self._pending: list[tuple[float, str, Any]] = []
@@ -308,19 +352,29 @@ class EstimatorSource:
         self._pose: PoseMeasurement | None = None
         self._t_est: float | None = None
         self.estimate = None
+        self._update_due()
+
+    def _update_due(self) -> None:
+        # Each sensor's due(t) is False, with no side effect, exactly while t + 1e-9 is below
+        # its next sample time, so below the earliest of them sense() can skip all three.
+        self._due = min(self.imu._next, self.pose._next, self.cam.next_exposure)
 
     def sense(self, sim: Any) -> None:
         """Sample the sensors due at the simulator's current time (call after each physics step)."""
-        if self.estimator is None:
-            raise RuntimeError("call reset() first")
         # Nanosecond grid: sim.time accumulates rounding (k * dt summed), while the sensor
         # schedules and dropout windows are exact decimal times.
-        self._sample(sim, round(float(sim.time), 9), None)
+        t = round(float(sim.time), 9)
+        if t + 1e-9 < self._due:  # no sensor due: the common case, nearly free
+            return
+        if self.estimator is None:
+            raise RuntimeError("call reset() first")
+        self._sample(sim, t, None)
 
     def _sample(self, sim: Any, t: float, truth: SlungState | None) -> None:
         imu_due = self.imu.due(t)
         pose_due = self.pose.due(t)
         cam_due = self.cam.exposure_due(t)
+        self._update_due()
         if imu_due:
             gyro, acc = sim.imu()
             s = self.imu.measure(t, gyro, acc)
@@ -372,7 +426,7 @@ class EstimatorSource:
     def _advance(self, t: float) -> None:
         """Attitude (gyro) and vehicle filter (last acceleration) forward to ``t``."""
         if self._R is not None and self._gyro is not None and t > self._t_att:
-            self._R = self._R @ expm_so3(self._gyro * (t - self._t_att))
+            self._R = propagate_attitude_kernel(self._R, self._gyro, t - self._t_att)
             self._t_att = t
         if self._acc_w is not None:
             self.vehicle.predict(t, self._acc_w)
@@ -382,12 +436,24 @@ class EstimatorSource:
         pose = next((s for _, k, s in group if k == "pose"), None)
         if imu is not None:
             if self._R is not None:
-                w = imu.gyro if self._gyro is None else 0.5 * (imu.gyro + self._gyro)
-                if t > self._t_att:
-                    self._R = self._R @ expm_so3(w * (t - self._t_att))
-                    self._t_att = t
-                a = self._world_accel(imu.accel, imu.gyro, self._R)
-                self.vehicle.predict(t, a if self._acc_w is None else 0.5 * (a + self._acc_w))
+                # Attitude (trapezoidal rate) to t, world acceleration there, the filter's input
+                # (trapezoidal acceleration): one compiled call.
+                gp, ap, z = self._gyro, self._acc_w, self._zero3
+                self._R, a, a_in = _imu_kernel(
+                    self._R,
+                    imu.gyro,
+                    z if gp is None else gp,
+                    gp is not None,
+                    t - self._t_att,
+                    imu.accel,
+                    self._imu_r,
+                    self._lever,
+                    self._g,
+                    z if ap is None else ap,
+                    ap is not None,
+                )
+                self._t_att = max(self._t_att, t)
+                self.vehicle.predict(t, a_in)
                 self._acc_w = a
             self._gyro = imu.gyro
         if pose is not None:
@@ -397,7 +463,7 @@ class EstimatorSource:
             if self._R is None or k >= 1.0:
                 self._R = pose.R
             else:  # complementary filter: gyro-propagated attitude pulled towards the mocap's
-                self._R = self._R @ expm_so3(k * logm_so3(self._R.T @ pose.R))
+                self._R = propagate_attitude_kernel(self._R, logm_so3(self._R.T @ pose.R), k)
             self._t_att = t
             if self.vehicle_filter:
                 self.vehicle.update(t, pose.x_Q, pose.v_Q)
@@ -407,10 +473,11 @@ class EstimatorSource:
             self._step(t, f_cmd)
 
     def _world_accel(self, acc: np.ndarray, gyro: np.ndarray, R: np.ndarray) -> np.ndarray:
-        """Centre-of-mass acceleration from the specific force at the IMU site."""
-        r = self._imu_r
-        f = acc - np.cross(gyro, np.cross(gyro, r)) if r.any() else acc
-        return R @ f - self._g * E3
+        """Centre-of-mass acceleration from the specific force at the IMU site (at ``R``)."""
+        z = self._zero3
+        return _imu_kernel(
+            R, gyro, z, False, 0.0, acc, self._imu_r, self._lever, self._g, z, False
+        )[1]
 
     def _step(self, t: float, f_cmd: float) -> None:
         if self._R is None or self._gyro is None or self._pose is None:
