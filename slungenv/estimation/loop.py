@@ -357,7 +357,7 @@ class EstimatorSource:
     def _update_due(self) -> None:
         # Each sensor's due(t) is False, with no side effect, exactly while t + 1e-9 is below
         # its next sample time, so below the earliest of them sense() can skip all three.
-        self._due = min(self.imu._next, self.pose._next, self.cam.next_exposure)
+        self._due = min(self.imu.next_sample, self.pose.next_sample, self.cam.next_exposure)
 
     def sense(self, sim: Any) -> None:
         """Sample the sensors due at the simulator's current time (call after each physics step)."""

@@ -147,6 +147,12 @@ class PoseSensor:
     def reset(self, t: float = 0.0) -> None:
         self._next = float(t)
 
+    @property
+    def next_sample(self) -> float:
+        """Time of the next sample [s]: :meth:`due` is False, with no side effect, for every
+        ``t`` with ``t + 1e-9`` below it."""
+        return self._next
+
     def due(self, t: float) -> bool:
         """True (once) when a sample falls at or before ``t``; missed samples are skipped."""
         if t + 1e-9 < self._next:
