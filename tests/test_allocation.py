@@ -1,4 +1,6 @@
-"""Motor allocation: exact where feasible, limits always, roll/pitch before yaw (checked by an LP)."""
+"""Motor allocation: exact where feasible, limits always, roll/pitch before yaw (checked by an LP);
+the compiled policy against the numpy/Python-float implementation it replaced
+(:func:`reference_allocate`, kept here as the independent reference)."""
 
 from __future__ import annotations
 
@@ -6,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
+from slungenv.control import kernels as K
 from slungenv.control.allocation import (
     allocate,
-    allocate_floats,
     allocation_inverse,
     wrench_from_thrusts,
 )
@@ -16,6 +18,72 @@ from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.sim import Simulator
 
 P = DEFAULT_PARAMS
+
+
+def reference_allocate(rows, lo: float, hi: float, f: float, m0: float, m1: float, m2: float):
+    """The saturation policy on Python floats, as it was before the kernel (the reference)."""
+    rows = np.asarray(rows, dtype=float).tolist()
+    u_rp = [r[1] * m0 + r[2] * m1 for r in rows]
+    u_y = [r[3] * m2 for r in rows]
+    u = [r[0] * f + b + y for r, b, y in zip(rows, u_rp, u_y, strict=True)]
+    if min(u) >= lo - 1e-12 and max(u) <= hi + 1e-12:
+        return [min(max(ui, lo), hi) for ui in u]
+    c = f / 4.0
+    b4, y4 = u_rp, u_y
+    span = hi - lo
+    s = 1.0
+    d = [b + y for b, y in zip(b4, y4, strict=True)]
+    if max(d) - min(d) > span:
+        if max(b4) - min(b4) > span:
+            s = 0.0
+        else:
+            for i in range(4):
+                for j in range(4):
+                    dy = y4[i] - y4[j]
+                    if dy > 0.0:
+                        s = min(s, (span - (b4[i] - b4[j])) / dy)
+            s = max(s, 0.0)
+        d = [b + s * y for b, y in zip(b4, y4, strict=True)]
+    if max(d) - min(d) > span + 1e-12:
+        k = span / (max(b4) - min(b4))
+        d = [k * b for b in b4]
+        c = lo - min(d)
+    else:
+        c = min(max(c, lo - min(d)), hi - max(d))
+    return [min(max(c + di, lo), hi) for di in d]
+
+
+@pytest.mark.parametrize("params", [P, P.replace(thrust_min=0.5, yaw_torque_coeff=0.03)])
+def test_kernel_equals_the_reference_policy(params: SystemParams) -> None:
+    """Every branch (exact, collective shifted, yaw scaled, roll/pitch scaled) against the
+    Python-float reference on random wrenches, to 1e-12; and the kernel's limit flag."""
+    rng = np.random.default_rng(7)
+    Ai = allocation_inverse(params)
+    lo, hi = params.thrust_min, params.thrust_max
+    branches = set()
+    for _ in range(3000):
+        f = rng.uniform(-2.0, 1.5 * params.f_max)
+        M = rng.normal(size=3) * np.array([1.0, 1.0, 0.3]) * rng.choice([0.001, 0.05, 0.3, 3.0])
+        want = np.array(reference_allocate(Ai, lo, hi, f, *M))
+        u = allocate(params, f, M, Ai)
+        np.testing.assert_allclose(u, want, rtol=1e-12, atol=1e-12 * hi)
+        v = np.empty(4)
+        cut = K.allocate_into(Ai.reshape(16), lo, hi, f, *M, v)
+        np.testing.assert_array_equal(v, u)
+        exact = Ai @ np.r_[f, M]
+        assert cut == bool(exact.min() < lo or exact.max() > hi) or np.allclose(
+            exact.clip(lo, hi), exact, rtol=0, atol=1e-12
+        )
+        w = wrench_from_thrusts(params, u)
+        if not cut:
+            branches.add("exact")
+        elif abs(w[3] - M[2]) < 1e-9:
+            branches.add("shift")
+        elif np.allclose(w[1:3], M[:2], atol=1e-9):
+            branches.add("yaw")
+        else:
+            branches.add("roll/pitch")
+    assert branches == {"exact", "shift", "yaw", "roll/pitch"}, branches
 
 
 def test_inverse_matches_matrix() -> None:
@@ -149,23 +217,24 @@ def test_wrench_is_newton_euler_of_the_rotor_thrusts(params: SystemParams) -> No
 
 @pytest.mark.parametrize("params", [P, OTHER])
 def test_allocate_round_trips_through_newton_euler(params: SystemParams) -> None:
-    """Thrusts from allocate (and allocate_floats) reproduce the wrench under Newton-Euler: exact
-    when feasible; with yaw saturated, roll/pitch exact and yaw reduced with its sign."""
+    """Thrusts from allocate (with the module's inverse, and with one built from the geometry)
+    reproduce the wrench under Newton-Euler: exact when feasible; with yaw saturated,
+    roll/pitch exact and yaw reduced with its sign."""
     rng = np.random.default_rng(4)
     NE = np.column_stack([_newton_euler(params, e) for e in np.eye(4)])
-    rows = np.linalg.inv(NE).tolist()  # an inverse built from the geometry, not the module's
+    NEinv = np.linalg.inv(NE)  # an inverse built from the geometry, not the module's
     lo, hi = params.thrust_min, params.thrust_max
     for _ in range(100):
         w = _newton_euler(params, rng.uniform(lo, hi, 4))
         u = allocate(params, w[0], w[1:])
         np.testing.assert_allclose(_newton_euler(params, u), w, atol=1e-12)
-        uf = allocate_floats(rows, lo, hi, float(w[0]), *(float(m) for m in w[1:]))
-        np.testing.assert_allclose(_newton_euler(params, np.array(uf)), w, atol=1e-12)
+        uf = allocate(params, float(w[0]), w[1:], NEinv)
+        np.testing.assert_allclose(_newton_euler(params, uf), w, atol=1e-12)
     n_sat = 0
     for _ in range(100):
         f = 4 * rng.uniform(lo + 0.3 * (hi - lo), hi - 0.3 * (hi - lo))
         M = np.r_[rng.uniform(-0.05, 0.05, 2), rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 0.5)]
-        for u in (allocate(params, f, M), np.array(allocate_floats(rows, lo, hi, f, *M))):
+        for u in (allocate(params, f, M), allocate(params, f, M, NEinv)):
             w = _newton_euler(params, u)
             assert np.all(u >= lo - 1e-12) and np.all(u <= hi + 1e-12)
             np.testing.assert_allclose(w[1:3], M[:2], atol=1e-12)

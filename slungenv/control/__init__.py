@@ -4,6 +4,10 @@
 ``QuadrotorController(params, gains).compute(state, ref, dt)`` share one interface: a (true or
 estimated) :class:`~slungenv.state.SlungState`, a :class:`ReferencePoint` (the plan's flat
 outputs at one time) and the control period, returning a :class:`ControlOutput`.
+
+Each control step is one compiled kernel (:mod:`slungenv.control.kernels`, numba) on flat
+arrays: the packed state, the reference (``ReferencePoint.data``), the vehicle, the gains and
+the controller's memory (``ctrl.mem``: integrals, flags, last attitude command, motor model).
 """
 
 from slungenv.control.allocation import allocate, allocation_inverse, wrench_from_thrusts

@@ -1,44 +1,59 @@
 """SO(3) pieces shared by both controllers: commanded attitude from a thrust vector, its flatness
-derivatives, the Lee (2010) attitude law, and the controller output record.
+derivatives, the Lee (2010) attitude law, the motor-lag lead and the controller output record.
 
 Lee, Leok, McClamroch, "Geometric tracking control of a quadrotor UAV on SE(3)", CDC 2010:
 
     e_R = 1/2 vee(R_c^T R - R^T R_c),   e_Omega = Omega - R^T R_c Omega_c
     M   = -k_R e_R - k_Omega e_Omega + Omega x J Omega - J (hat(Omega) R^T R_c Omega_c - R^T R_c Omega_c_dot)
 
-with the gains normalised by J here (``M = J(-k_R e_R - k_Omega e_Omega) + ...``).
+with the gains normalised by J here (``M = J(-k_R e_R - k_Omega e_Omega) + ...``). The math is
+compiled once in :mod:`slungenv.control.kernels`; the functions here are its array entry points
+(numpy in, numpy out) for tests and callers outside the controllers.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
+import numba
 import numpy as np
 
+from slungenv.control import kernels as K
 from slungenv.control.gains import AttitudeGains
-from slungenv.geometry import E3, cross3, hat, norm3, vee
+from slungenv.geometry import E3
 from slungenv.params import SystemParams
 
-_EPS_F = 1e-6  # N: a thrust vector this small has no direction
+
+def _t3(v: np.ndarray) -> tuple[float, float, float]:
+    a = np.asarray(v, dtype=float).reshape(3)
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def _t9(R: np.ndarray) -> tuple[float, ...]:
+    return tuple(np.asarray(R, dtype=float).reshape(9).tolist())
+
+
+def _m(t: tuple[float, ...]) -> np.ndarray:
+    return np.array(t).reshape(3, 3)
 
 
 def heading(yaw: float) -> np.ndarray:
     """c1 = [cos yaw, sin yaw, 0]."""
-    return np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    return np.array(K.heading(float(yaw)))
+
+
+def heading_of(R: np.ndarray) -> float:
+    """Heading psi of an attitude in the sense of the c1 construction (c1 parallel to b2 x e3)."""
+    b2 = R[:, 1]
+    return math.atan2(-float(b2[0]), float(b2[1]))
 
 
 def limit_tilt(b3: np.ndarray, max_tilt: float) -> tuple[np.ndarray, bool]:
     """Rotate the unit vector b3 towards e3 so its angle from e3 is at most ``max_tilt`` [rad]."""
-    c = float(b3[2])
-    if c >= math.cos(max_tilt):
-        return b3, False
-    h = b3[:2]
-    nh = norm3(h)
-    d = np.array([1.0, 0.0]) if nh < 1e-12 else h / nh
-    return np.array(
-        [math.sin(max_tilt) * d[0], math.sin(max_tilt) * d[1], math.cos(max_tilt)]
-    ), True
+    v, tilted = K.limit_tilt(_t3(b3), float(max_tilt))
+    return np.array(v), bool(tilted)
 
 
 def rotation_from_b3(b3: np.ndarray, yaw: float) -> np.ndarray:
@@ -48,25 +63,7 @@ def rotation_from_b3(b3: np.ndarray, yaw: float) -> np.ndarray:
     construction then uses the heading turned by 90 deg, which keeps R_c continuous enough for a
     case that the tilt limit excludes in normal operation.
     """
-    c1 = heading(yaw)
-    b2 = cross3(b3, c1)
-    n = norm3(b2)
-    if n < 1e-9:
-        b2 = cross3(b3, heading(yaw + math.pi / 2))
-        n = norm3(b2)
-    b2 = b2 / n
-    b1 = cross3(b2, b3)
-    return np.column_stack([b1, b2, b3])
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-def heading_of(R: np.ndarray) -> float:
-    """Heading psi of an attitude in the sense of the c1 construction (c1 parallel to b2 x e3)."""
-    b2 = R[:, 1]
-    return math.atan2(-float(b2[0]), float(b2[1]))
+    return _m(K.rotation_from_b3(_t3(b3), float(yaw)))
 
 
 def attitude_command(
@@ -95,19 +92,17 @@ def attitude_command(
     component along b3, so no yaw moment for J_x = J_y). The thrust direction, all that the
     payload and cable feel, is tracked exactly as in ``track``; yaw follows slowly.
     """
-    if gains.yaw_mode == "track":
-        R_c = rotation_from_b3(b3c, yaw_r)
-        Rrel = R_c.T @ R_r
-        return R_c, Rrel @ Omega_r, Rrel @ Omega_dot_r
-    psi = heading_of(R)
-    d = _wrap(yaw_r - psi)
-    lim = math.radians(gains.yaw_error_max_deg)
-    R_c = rotation_from_b3(b3c, psi + max(-lim, min(lim, d)))
-    b3r = R_r[:, 2]
-    w = R_r @ Omega_r
-    w_perp = w - float(w @ b3r) * b3r
-    b3dd = R_r @ (cross3(Omega_r, cross3(Omega_r, E3)) + cross3(Omega_dot_r, E3))
-    return R_c, R_c.T @ w_perp, R_c.T @ cross3(b3r, b3dd)
+    Rc, w, wd = K.attitude_command(
+        _t3(b3c),
+        _t9(R),
+        _t9(R_r),
+        _t3(Omega_r),
+        _t3(Omega_dot_r),
+        float(yaw_r),
+        gains.yaw_mode == "track",
+        math.radians(gains.yaw_error_max_deg),
+    )
+    return _m(Rc), np.array(w), np.array(wd)
 
 
 def attitude_from_thrust(
@@ -119,34 +114,12 @@ def attitude_from_thrust(
     derivatives, b2 = b3 x c1 normalised, b1 = b2 x b3, then hat(Omega) = R^T R_dot and
     hat(Omega_dot) = R^T R_ddot - hat(Omega)^2. Needs ||F|| > 0 and F not parallel to c1.
     """
-    F, Fd, Fdd = (np.asarray(v, dtype=float) for v in (F, F_dot, F_ddot))
-    n = norm3(F)
-    if not n > _EPS_F:
+    status, R, Om, Omd, n = K.attitude_from_thrust(_t3(F), _t3(F_dot), _t3(F_ddot), float(yaw))
+    if status == 1:
         raise ValueError(f"thrust vector has no direction: ||F|| = {n:.3g} N")
-    b3 = F / n
-    nd = float(b3 @ Fd)
-    b3d = (Fd - nd * b3) / n
-    ndd = float(b3d @ Fd + b3 @ Fdd)
-    b3dd = (Fdd - ndd * b3 - 2 * nd * b3d) / n
-    c1 = heading(yaw)
-    w, wd, wdd = cross3(b3, c1), cross3(b3d, c1), cross3(b3dd, c1)
-    m = norm3(w)
-    if not m > 1e-9:
+    if status == 2:
         raise ValueError("thrust vector parallel to the heading: yaw undefined")
-    b2 = w / m
-    md = float(b2 @ wd)
-    b2d = (wd - md * b2) / m
-    mdd = float(b2d @ wd + b2 @ wdd)
-    b2dd = (wdd - mdd * b2 - 2 * md * b2d) / m
-    b1 = cross3(b2, b3)
-    b1d = cross3(b2d, b3) + cross3(b2, b3d)
-    b1dd = cross3(b2dd, b3) + 2 * cross3(b2d, b3d) + cross3(b2, b3dd)
-    R = np.column_stack([b1, b2, b3])
-    Rd = np.column_stack([b1d, b2d, b3d])
-    Rdd = np.column_stack([b1dd, b2dd, b3dd])
-    Om = vee(R.T @ Rd)
-    Omd = vee(R.T @ Rdd - hat(Om) @ hat(Om))
-    return R, Om, Omd
+    return _m(R), np.array(Om), np.array(Omd)
 
 
 def so3_moment(
@@ -159,18 +132,17 @@ def so3_moment(
     Omega_c_dot: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Lee (2010) attitude tracking law; returns (M, e_R, e_Omega)."""
-    k_R = np.asarray(gains.k_R)
-    k_W = np.asarray(gains.k_Omega)
-    RtRc = R.T @ R_c
-    e_R = 0.5 * vee(R_c.T @ R - R.T @ R_c)
-    w_c = RtRc @ Omega_c
-    e_W = Omega - w_c
-    M = (
-        J @ (-k_R * e_R - k_W * e_W)
-        + cross3(Omega, J @ Omega)
-        - J @ (cross3(Omega, w_c) - RtRc @ Omega_c_dot)
+    M, e_R, e_W = K.so3_moment(
+        _t9(J),
+        _t3(gains.k_R),
+        _t3(gains.k_Omega),
+        _t9(R),
+        _t3(Omega),
+        _t9(R_c),
+        _t3(Omega_c),
+        _t3(Omega_c_dot),
     )
-    return M, e_R, e_W
+    return np.array(M), np.array(e_R), np.array(e_W)
 
 
 class MotorLagInverse:
@@ -187,13 +159,16 @@ class MotorLagInverse:
     pitch last) decide what gives, instead of a per-rotor clip. The motor state T is read from
     ``state.motor_thrusts`` when given (sensed or simulated), else predicted from the commands
     this object sent.
+
+    The motor model lives in ``mem`` (``kernels.M_HAS_T`` ... ``M_A``); a controller passes a
+    view of its own memory so its compiled step updates it in place.
     """
 
-    def __init__(self, params: SystemParams, tau_eff: float) -> None:
+    def __init__(self, params: SystemParams, tau_eff: float, mem: np.ndarray | None = None) -> None:
         self.params = params
         self.tau, self.tau_eff = float(params.motor_tau), float(tau_eff)
-        self._A = params.allocation_matrix
-        self._Ainv = np.linalg.inv(self._A)
+        self._P = K.pack_params(params)
+        self.mem = np.zeros(K.M_MOTOR_SIZE) if mem is None else mem
         self.reset()
 
     @property
@@ -207,42 +182,33 @@ class MotorLagInverse:
 
     def reset(self) -> None:
         """Forget the predicted motor state."""
-        self._T: np.ndarray | None = None
-        self._T_now: np.ndarray | None = None
-        self._a = 0.0
+        self.mem[:] = 0.0
 
     def command(
         self, u_target: np.ndarray, dt: float, measured: np.ndarray | None
     ) -> tuple[np.ndarray, bool]:
         """Rotor commands that bring the thrusts towards ``u_target`` (feasible rotor thrusts)
         with time constant tau_eff; and whether the lead was cut by the rotor limits."""
-        from slungenv.control.allocation import allocate
-
-        u_target = np.asarray(u_target, dtype=float)
-        if not self.active:
-            self._T = u_target.copy()
-            return u_target.copy(), False
-        a = math.exp(-dt / self.tau)
-        T = measured if measured is not None else self._T
-        T = u_target if T is None else np.asarray(T, dtype=float)  # first call: assume on target
-        kappa = (
-            (1.0 - math.exp(-dt / self.tau_eff)) / (1.0 - a)
-            if self.tau_eff > 0
-            else 1.0 / (1.0 - a)
+        ut = np.array(u_target, dtype=float).reshape(4)
+        meas = ut if measured is None else np.array(measured, dtype=float).reshape(4)
+        u = np.empty(4)
+        status, cut = K.motor_lead(
+            self._P, self.tau_eff, self.mem, ut, float(dt), measured is not None, meas, u
         )
-        W_T = self._A @ T
-        W = W_T + kappa * (self._A @ u_target - W_T)
-        u = allocate(self.params, float(W[0]), W[1:], self._Ainv)
-        cut = bool(np.abs(self._A @ u - W).max() > 1e-6)
-        self._T_now, self._a = T, a
-        self._T = a * T + (1.0 - a) * u  # the motor state at the next control step
-        return u, cut
+        if status:
+            raise ValueError(
+                f"allocate needs finite f and M of shape (3,), got f={u[0]!r}, M={u[1:]!r}"
+            )
+        return u, bool(cut)
 
     def applied(self, u: np.ndarray) -> None:
         """Tell the motor model that ``u`` was sent instead of the last command (e.g. the expert
         plus an RL residual), so its prediction of the next motor state stays right."""
-        if self.active and getattr(self, "_T_now", None) is not None:
-            self._T = self._a * self._T_now + (1.0 - self._a) * np.asarray(u, dtype=float)
+        m = self.mem
+        if self.active and m[K.M_HAS_TNOW] != 0.0:
+            a, u = m[K.M_A], np.asarray(u, dtype=float)
+            m[K.M_T : K.M_T + 4] = a * m[K.M_TNOW : K.M_TNOW + 4] + (1.0 - a) * u
+            m[K.M_HAS_T] = 1.0
 
 
 def tilt_angle(R: np.ndarray) -> float:
@@ -286,6 +252,101 @@ class ControlOutput:
     e_p: np.ndarray | None = None
     extra: dict[str, float] = field(default_factory=dict)
 
+    def __getattr__(self, name: str) -> Any:
+        # A record on a kernel's output array (output_record) makes its array fields on first
+        # read: a control step reads two or three of the nine.
+        d = self.__dict__
+        sl = _OUT_VIEWS.get(name)
+        if sl is None or "_out" not in d:
+            raise AttributeError(name)
+        v = d["_out"][sl[0] : sl[1]]
+        d[name] = v.reshape(3, 3) if name == "R_c" else v
+        return d[name]
+
+
+_OUT_VIEWS = {
+    "M": (K.O_M, K.O_M + 3),
+    "thrusts": (K.O_U, K.O_U + 4),
+    "M_des": (K.O_MDES, K.O_MDES + 3),
+    "F": (K.O_FV, K.O_FV + 3),
+    "R_c": (K.O_RC, K.O_RC + 9),
+    "Omega_c": (K.O_OMC, K.O_OMC + 3),
+    "Omega_c_dot": (K.O_OMDC, K.O_OMDC + 3),
+    "e_x": (K.O_EX, K.O_EX + 3),
+    "e_R": (K.O_ER, K.O_ER + 3),
+}
+
+
+def pack_state(state: Any) -> np.ndarray:
+    """The kernels' state array (``kernels.S_*``) of a (true or estimated) state: ``x_L, v_L,
+    p, p_dot, R, Omega`` and, when present, ``x_Q, v_Q, tension, motor_thrusts``."""
+    x_L, v_L, p, p_dot, R, Om = state.x_L, state.v_L, state.p, state.p_dot, state.R, state.Omega
+    x_Q = getattr(state, "x_Q", None)
+    v_Q = getattr(state, "v_Q", None)
+    u = getattr(state, "motor_thrusts", None)
+    T = float(getattr(state, "tension", math.nan))
+    S = np.empty(K.S_SIZE)
+    # The compiled copy takes arrays (1-D, R 2-D); anything else goes through numpy below.
+    if (
+        type(x_L) is type(v_L) is type(p) is type(p_dot) is type(R) is type(Om) is np.ndarray
+        and (x_Q is None or type(x_Q) is np.ndarray)
+        and (v_Q is None or type(v_Q) is np.ndarray)
+        and (u is None or type(u) is np.ndarray)
+    ):
+        try:
+            if K.pack_state_into(S, x_L, v_L, p, p_dot, R, Om, x_Q, v_Q, T, u):
+                return S
+        except numba.core.errors.TypingError:  # another ndim
+            pass
+    # Any other array-likes (lists, other dtypes): converted, shapes checked by numpy.
+    return np.concatenate(
+        (
+            np.reshape(np.asarray(x_L, dtype=float), 3),
+            np.reshape(np.asarray(v_L, dtype=float), 3),
+            np.reshape(np.asarray(p, dtype=float), 3),
+            np.reshape(np.asarray(p_dot, dtype=float), 3),
+            np.reshape(np.asarray(R, dtype=float), 9),
+            np.reshape(np.asarray(Om, dtype=float), 3),
+            _NAN3 if x_Q is None else np.reshape(np.asarray(x_Q, dtype=float), 3),
+            _NAN3 if v_Q is None else np.reshape(np.asarray(v_Q, dtype=float), 3),
+            (T,),
+            _NAN4 if u is None else np.reshape(np.asarray(u, dtype=float), 4),
+            (x_Q is not None, v_Q is not None, u is not None),
+        ),
+        dtype=float,
+    )
+
+
+_NAN3 = np.full(3, math.nan)
+_NAN4 = np.full(4, math.nan)
+
+
+def output_record(out: np.ndarray, mode: str) -> ControlOutput:
+    """ControlOutput on the kernels' output array (``kernels.O_*``); its array fields are views
+    of ``out``, made when first read."""
+    rec = object.__new__(ControlOutput)
+    payload = mode == "payload"
+    rec.__dict__.update(
+        _out=out,
+        f=float(out[K.O_F]),
+        f_des=float(out[K.O_FDES]),
+        saturated=bool(out[K.O_SAT]),
+        mode=mode,
+        p_c=out[K.O_PC : K.O_PC + 3] if payload else None,
+        e_p=out[K.O_EP : K.O_EP + 3] if payload else None,
+        extra={"norm_A": float(out[K.O_NA])} if payload else {},
+    )
+    return rec
+
+
+def raise_status(status: int, state: object, out: np.ndarray) -> None:
+    """The ValueError of a kernel's non-zero status."""
+    if status == K.BAD_STATE:
+        check_state(state)  # names the field
+        raise ValueError("state is not finite")
+    f, M = float(out[K.O_FDES]), out[K.O_MDES : K.O_MDES + 3].copy()
+    raise ValueError(f"allocate needs finite f and M of shape (3,), got f={f!r}, M={M!r}")
+
 
 def check_state(state: object) -> None:
     """ValueError naming the first non-finite field of a (possibly estimated) state."""
@@ -300,6 +361,8 @@ def check_state(state: object) -> None:
 
 __all__ = [
     "ControlOutput",
+    "MotorLagInverse",
+    "attitude_command",
     "attitude_from_thrust",
     "check_state",
     "heading",

@@ -232,20 +232,66 @@ def position_feedback(
 
     The integral runs only while ``frozen`` is False (no limit was active at the last step) and
     ``|e| < i_zone``, and is clamped so ``|k_i int e| <= i_limit`` per axis. The result is
-    scaled to norm ``a_max`` if larger; the flag says so.
+    scaled to norm ``a_max`` if larger; the flag says so. (The controllers run the compiled
+    :func:`slungenv.control.kernels.position_feedback` on their packed gains; this is its
+    array entry point.)
     """
-    k_x, k_v, k_i = np.asarray(k_x), np.asarray(k_v), np.asarray(k_i)
-    on = k_i > 0
-    if on.any():
-        if not frozen and float(np.linalg.norm(e)) < i_zone:
-            integral += np.where(on, e * dt, 0.0)
-        lim = np.where(on, i_limit / np.where(on, k_i, 1.0), 0.0)
-        np.clip(integral, -lim, lim, out=integral)
-    a = -k_x * e - k_v * e_v - k_i * integral
-    n = float(np.linalg.norm(a))
-    if n > a_max:
-        return a * (a_max / n), True
-    return a, False
+    from slungenv.control import kernels as K
+
+    G = np.zeros(K.G_POS_SIZE)
+    G[K.G_KX : K.G_KX + 3] = np.broadcast_to(np.asarray(k_x, dtype=float), (3,))
+    G[K.G_KV : K.G_KV + 3] = np.broadcast_to(np.asarray(k_v, dtype=float), (3,))
+    G[K.G_KI : K.G_KI + 3] = np.broadcast_to(np.asarray(k_i, dtype=float), (3,))
+    G[K.G_ILIM], G[K.G_IZONE], G[K.G_AMAX] = i_limit, i_zone, a_max
+    mem = np.array(integral, dtype=float).reshape(3)
+    e3 = tuple(np.asarray(e, dtype=float).reshape(3).tolist())
+    ev3 = tuple(np.asarray(e_v, dtype=float).reshape(3).tolist())
+    a, capped = K.position_feedback(G, e3, ev3, mem, float(dt), bool(frozen))
+    integral[...] = mem
+    return np.array(a), bool(capped)
+
+
+def loop_gains_array(gains: QuadrotorGains | PayloadGains) -> np.ndarray:
+    """A position loop's block of the kernels' gains (``kernels.G_KX`` ...), then its attitude
+    block (``kernels.G_KR`` ...)."""
+    from slungenv.control import kernels as K
+
+    g = np.empty(K.G_LOOP_SIZE)
+    g[K.G_KX : K.G_KX + 3] = gains.k_x
+    g[K.G_KV : K.G_KV + 3] = gains.k_v
+    g[K.G_KI : K.G_KI + 3] = gains.k_i
+    g[K.G_ILIM], g[K.G_IZONE], g[K.G_AMAX] = gains.i_limit, gains.i_zone, gains.a_fb_max
+    g[K.G_TILT] = math.radians(gains.max_tilt_deg)
+    g[K.G_POS_SIZE :] = attitude_gains_array(gains.attitude)
+    return g
+
+
+def attitude_gains_array(gains: AttitudeGains) -> np.ndarray:
+    """The attitude block of the kernels' gains (``kernels.G_KR`` ... ``G_YAW_LIM``)."""
+    from slungenv.control import kernels as K
+
+    g = np.empty(K.G_ATT_SIZE)
+    g[K.G_KR : K.G_KR + 3] = gains.k_R
+    g[K.G_KW : K.G_KW + 3] = gains.k_Omega
+    g[K.G_TAU_EFF] = gains.motor_tau_eff
+    g[K.G_TRACK] = 1.0 if gains.yaw_mode == "track" else 0.0
+    g[K.G_YAW_LIM] = math.radians(gains.yaw_error_max_deg)
+    return g
+
+
+def payload_gains_array(gains: PayloadGains) -> np.ndarray:
+    """The payload cascade's gains for the kernels (layout ``kernels.G_*``)."""
+    from slungenv.control import kernels as K
+
+    g = np.empty(K.G_PAYLOAD_SIZE)
+    g[: K.G_LOOP_SIZE] = loop_gains_array(gains)
+    g[K.G_MIN_LIFT], g[K.G_KP], g[K.G_KPD] = gains.min_lift, gains.k_p, gains.k_pd
+    g[K.G_PACC], g[K.G_CRATE] = gains.p_acc_max, gains.cable_rate_max
+    g[K.G_PCCORR] = 1.0 if gains.pc_correction else 0.0
+    g[K.G_LAG], g[K.G_SLACK] = gains.lag_comp, gains.slack_margin
+    g[K.G_TMIN], g[K.G_HOLD] = gains.tension_min, gains.taut_hold
+    g[K.G_FALLBACK :] = loop_gains_array(gains.fallback)
+    return g
 
 
 def loop_frequencies(k: float, k_d: float) -> tuple[float, float]:
@@ -257,7 +303,10 @@ def loop_frequencies(k: float, k_d: float) -> tuple[float, float]:
 __all__ = [
     "AttitudeGains",
     "PayloadGains",
+    "attitude_gains_array",
     "QuadrotorGains",
     "loop_frequencies",
+    "loop_gains_array",
+    "payload_gains_array",
     "position_feedback",
 ]

@@ -52,33 +52,28 @@ Singular and degenerate cases, handled explicitly:
   the lumped mass until the cable has been taut for ``taut_hold`` s.
 - ||F|| -> 0: the last attitude command is held. Thrust, tilt and rotor limits: the wrench is
   allocated with :func:`slungenv.control.allocation.allocate` (yaw gives first).
+
+The law runs as one compiled step, :func:`slungenv.control.kernels.payload_compute`, on the
+packed state, reference, parameters, gains and controller memory.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from slungenv.control.allocation import allocation_inverse
+from slungenv.control import kernels as K
 from slungenv.control.attitude import (
     ControlOutput,
     MotorLagInverse,
-    attitude_command,
-    check_state,
-    limit_tilt,
-    so3_moment,
+    output_record,
+    pack_state,
+    raise_status,
 )
-from slungenv.control.gains import PayloadGains, position_feedback
-from slungenv.control.quadrotor import QuadrotorPositionLoop, allocate_checked, check_dt
-from slungenv.control.reference import ReferencePoint
-from slungenv.geometry import E3, cross3, norm3
+from slungenv.control.gains import PayloadGains, payload_gains_array
+from slungenv.control.quadrotor import QuadrotorPositionLoop, check_dt
+from slungenv.control.reference import ReferencePoint, reference_data
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
-
-
-def _perp(p: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return v - float(p @ v) * p
 
 
 class PayloadController:
@@ -91,6 +86,11 @@ class PayloadController:
     ``compute(state, ref, dt)`` reads from ``state`` only ``x_L, v_L, p, p_dot, R, Omega`` and,
     when present, ``x_Q, v_Q, tension, taut, motor_thrusts``: a state estimate works as well as
     the truth.
+
+    One compiled step (:func:`slungenv.control.kernels.payload_compute`) per call. Its state
+    is ``mem`` (``kernels.M_PAYLOAD_SIZE``): the cascade's integral, saturation flag and last
+    attitude command, the fallback loop's, the motor model, the slack hysteresis, the last
+    collective thrust and the last plan moment (for the feed-forward lead).
     """
 
     name = "payload"
@@ -104,23 +104,27 @@ class PayloadController:
         self.gains = PayloadGains() if gains is None else gains
         if not isinstance(self.gains, PayloadGains):
             raise TypeError(f"gains must be PayloadGains, got {type(self.gains).__name__}")
-        self._Ainv = allocation_inverse(params)
-        self._max_tilt = math.radians(self.gains.max_tilt_deg)
-        self.fallback = QuadrotorPositionLoop(params, self.gains.fallback, params.m_total)
-        self.motors = MotorLagInverse(params, self.gains.attitude.motor_tau_eff)
+        self._P = K.pack_params(params)
+        self._G = payload_gains_array(self.gains)
+        self.mem = np.zeros(K.M_PAYLOAD_SIZE)
+        self.fallback = QuadrotorPositionLoop(
+            params, self.gains.fallback, params.m_total, self.mem[K.M_FB : K.M_MOT]
+        )
+        self.motors = MotorLagInverse(
+            params,
+            self.gains.attitude.motor_tau_eff,
+            self.mem[K.M_MOT : K.M_MOT + K.M_MOTOR_SIZE],
+        )
         self.reset()
+
+    @property
+    def integral(self) -> np.ndarray:
+        """The payload position error integral [m s] (a view of the controller's memory)."""
+        return self.mem[K.M_INT : K.M_INT + 3]
 
     def reset(self) -> None:
         """Clear the integral, the saturation and slack memory and the lead filter."""
-        self.integral = np.zeros(3)
-        self._saturated = False
-        self._slack = False
-        self._taut_time = 0.0
-        self._last_f: float | None = None
-        self._prev_ref: tuple[float, np.ndarray] | None = None
-        self._R_c_prev: np.ndarray | None = None
-        self.fallback.reset()
-        self.motors.reset()
+        self.mem[:] = 0.0
 
     def applied(self, thrusts: np.ndarray) -> None:
         """Report the rotor commands actually sent after :meth:`compute` (when they differ from
@@ -128,190 +132,18 @@ class PayloadController:
         carries no ``motor_thrusts``, for the motor-lag model."""
         self.motors.applied(thrusts)
 
-    # ------------------------------------------------------------------ cable state
-    def _thrust_estimate(self, state: SlungState, ref: ReferencePoint) -> float:
-        u = getattr(state, "motor_thrusts", None)
-        if u is not None and np.all(np.isfinite(u)):
-            return float(np.sum(u))
-        return ref.f if self._last_f is None else self._last_f
-
-    def _is_slack(self, state: SlungState, f_est: float) -> bool:
-        """Slack when the quadrotor-payload distance is short of l (geometry is authoritative: a
-        zero tension reading at full length is a cable just going taut); without x_Q, when the
-        tension (given, or the taut model's at the current thrust) is <= tension_min."""
-        p, g = self.params, self.gains
-        if state.x_Q is not None:
-            return norm3(state.x_L - state.x_Q) < p.l - g.slack_margin
-        T = float(getattr(state, "tension", float("nan")))
-        if not math.isfinite(T):
-            F = f_est * state.R[:, 2]
-            T = (
-                p.m_L
-                / p.m_total
-                * (p.m_Q * p.l * float(state.p_dot @ state.p_dot) - float(state.p @ F))
-            )
-        return T <= g.tension_min
-
-    # ------------------------------------------------------------------ main law
     def compute(self, state: SlungState, ref: ReferencePoint, dt: float) -> ControlOutput:
         """Motor commands for ``state`` (true or estimated) tracking ``ref``; ``dt`` is the
         control period [s] (integral, hysteresis, lead filter)."""
         check_dt(dt)
-        check_state(state)
-        f_est = self._thrust_estimate(state, ref)
-        if self._is_slack(state, f_est):
-            self._slack, self._taut_time = True, 0.0
-        elif self._slack:
-            self._taut_time += dt
-            if self._taut_time >= self.gains.taut_hold:
-                self._slack = False
-        if self._slack:
-            out = self.fallback.compute(state, ref, dt, mode="quad")
-            self._last_f = out.f
-            self._prev_ref = (ref.t, ref.M.copy())
-        else:
-            out = self._payload_law(state, ref, dt, f_est)
-        out.thrusts, _ = self.motors.command(out.thrusts, dt, getattr(state, "motor_thrusts", None))
-        return out
-
-    def _payload_law(
-        self, state: SlungState, ref: ReferencePoint, dt: float, f_est: float
-    ) -> ControlOutput:
-        P, g = self.params, self.gains
-        mQ, mT, l, grav = P.m_Q, P.m_total, P.l, P.g
-        mQl = mQ * l
-        x_L, v_L, p, pd, R, Om = state.x_L, state.v_L, state.p, state.p_dot, state.R, state.Omega
-        pd = _perp(p, pd)
-        pd2 = float(pd @ pd)
-
-        # Payload position PID -> A.
-        e_x = x_L - ref.x_L
-        e_v = v_L - ref.v_L
-        a_fb, sat = position_feedback(
-            np.asarray(g.k_x),
-            np.asarray(g.k_v),
-            np.asarray(g.k_i),
-            g.i_limit,
-            g.i_zone,
-            g.a_fb_max,
-            e_x,
-            e_v,
-            self.integral,
-            dt,
-            self._saturated,
+        out = np.empty(K.O_SIZE)
+        S = pack_state(state)
+        status = K.payload_compute(
+            S, reference_data(ref), self._P, self._G, self.mem, float(dt), out
         )
-        a_c = a_fb + ref.a_L
-        lift_min = (g.min_lift - 1.0) * grav
-        if a_c[2] < lift_min:  # keep pulling up on the cable
-            a_c[2] = lift_min
-            sat = True
-        # Direction from the commanded specific force alone; the cable-rate (centripetal) term
-        # is along p and only enters the normal force (identical to MODEL.md when p = p_c).
-        A0 = mT * (a_c + grav * E3)
-        A = A0 + mQl * pd2 * p
-        nA = norm3(A0)
-
-        # Cable command and its rates.
-        w_ref = cross3(ref.p, ref.p_dot)
-        dw_ref = cross3(ref.p, ref.p_ddot)
-        if nA < 1e-6 * mT * grav:
-            p_c = ref.p.copy()
-            w_c, dw_c = w_ref, dw_ref
-            sat = True
-        else:
-            p_c = -A0 / nA
-            if g.pc_correction and not sat:
-                # First-order rate of p_c = -A0/|A0|: A0_dot from the payload error rates and the
-                # reference jerk, with the payload acceleration the taut model gives for the
-                # *commanded* normal force (A . p) p (feeding the measured attitude back here
-                # would close a fast positive loop around the attitude controller).
-                a_L_est = float(A0 @ p) * p / mT - grav * E3
-                e_a = a_L_est - ref.a_L
-                A0_dot = mT * (
-                    -np.asarray(g.k_x) * e_v
-                    - np.asarray(g.k_v) * e_a
-                    - np.asarray(g.k_i) * e_x
-                    + ref.j_L
-                )
-                pc_dot = -_perp(p_c, A0_dot) / nA
-                w_c = cross3(p_c, pc_dot)
-            else:
-                w_c = _perp(p_c, w_ref)
-            dw_c = _perp(p_c, dw_ref)
-
-        e_p = cross3(p, cross3(p, p_c))
-        e_pd = pd - cross3(w_c, p)
-        # Nested saturation: the P part is capped so it never asks the cable to swing faster
-        # than cable_rate_max (a saturated PD sum would lose its damping), then the total.
-        u_p = g.k_p * e_p
-        n_p = norm3(u_p)
-        if n_p > g.k_pd * g.cable_rate_max:
-            u_p *= g.k_pd * g.cable_rate_max / n_p
-            sat = True
-        pd_acc = u_p + g.k_pd * e_pd
-        n_pd = norm3(pd_acc)
-        if n_pd > g.p_acc_max:  # large cable errors: bounded swing-back effort
-            pd_acc *= g.p_acc_max / n_pd
-            sat = True
-        F = (
-            float(A @ p) * p
-            + mQl * pd_acc
-            - mQl * float(p @ w_c) * cross3(p, pd)
-            - mQl * cross3(dw_c, p)
-        )
-
-        # Attitude command.
-        nF = norm3(F)
-        if nF < 1e-6:  # no thrust direction: hold the last attitude command
-            R_c = R.copy() if self._R_c_prev is None else self._R_c_prev
-            Om_c, Omd_c = np.zeros(3), np.zeros(3)
-            sat = True
-        else:
-            b3c, tilted = limit_tilt(F / nF, self._max_tilt)
-            sat |= tilted
-            R_c, Om_c, Omd_c = attitude_command(
-                b3c, R, ref.R, ref.Omega, ref.Omega_dot, ref.yaw, g.attitude
-            )
-        self._R_c_prev = R_c
-        f_des = float(F @ R[:, 2])
-        M_des, e_R, _ = so3_moment(P.J, g.attitude, R, Om, R_c, Om_c, Omd_c)
-
-        # Lead the feed-forward by the motor lag.
-        if g.lag_comp > 0:
-            lead = g.lag_comp * (self.motors.effective_tau + 0.5 * dt)
-            nFr = norm3(ref.F)
-            f_dot_ff = float(ref.F @ ref.F_dot) / nFr if nFr > 0 else 0.0
-            M_dot_ff = np.zeros(3)
-            if self._prev_ref is not None:
-                t0, M0 = self._prev_ref
-                h = ref.t - t0
-                if 0 < h <= 3 * dt + 1e-12:
-                    M_dot_ff = (ref.M - M0) / h
-            f_des += lead * f_dot_ff
-            M_des = M_des + lead * M_dot_ff
-        self._prev_ref = (ref.t, ref.M.copy())
-
-        f_out, M_out, msat, u = allocate_checked(P, self._Ainv, f_des, M_des)
-        self._saturated = sat or msat
-        self._last_f = f_out
-        return ControlOutput(
-            f=f_out,
-            M=M_out,
-            thrusts=u,
-            f_des=f_des,
-            M_des=M_des,
-            F=F,
-            R_c=R_c,
-            Omega_c=Om_c,
-            Omega_c_dot=Omd_c,
-            e_x=e_x,
-            e_R=e_R,
-            saturated=self._saturated,
-            mode="payload",
-            p_c=p_c,
-            e_p=e_p,
-            extra={"norm_A": nA},
-        )
+        if status:
+            raise_status(status, state, out)
+        return output_record(out, "payload" if out[K.O_MODE] else "quad")
 
 
 __all__ = ["PayloadController"]

@@ -6,16 +6,22 @@ the cascade needs as feed-forward is exact along the plan: payload position and 
 the cable direction ``p`` with two derivatives, the quadrotor position with four derivatives, the
 thrust vector ``F`` with two derivatives, the attitude ``R``, ``Omega``, ``Omega_dot``, the inputs
 ``f`` and ``M``, and the yaw the plan was built with.
+
+A point holds its numbers in one flat float64 array (``data``, the layout ``R_*`` of
+:mod:`slungenv.control.kernels`) and its fields are read-only views of it, so the compiled
+controllers read a reference without any packing.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+import weakref
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
+from slungenv.control import kernels as K
 from slungenv.geometry import E3
 from slungenv.params import SystemParams
 
@@ -40,10 +46,13 @@ _VEC3 = (
     "Omega_dot",
     "M",
 )
-
-_EYE3 = np.eye(3)
-# np.allclose(R^T R, I, atol=1e-6) with its default rtol=1e-5: |a - b| <= atol + rtol |b|.
-_ORTHO_TOL = 1e-6 + 1e-5 * np.abs(_EYE3)
+# Offsets of the fields in ``ReferencePoint.data`` (kernels.R_*: t, the 3-vectors in _VEC3
+# order, f, R row-major, tension, yaw).
+_OFFSET = {name: K.R_XL + 3 * i for i, name in enumerate(_VEC3)}
+_SCALARS = {"t": K.R_T, "f": K.R_FC, "tension": K.R_TEN, "yaw": K.R_YAW}
+assert _OFFSET["M"] == K.R_M and _OFFSET["Omega"] == K.R_OM and _OFFSET["F"] == K.R_F
+_FLAT_FIELDS = (*_VEC3, "R")
+_COLUMNS = [(name, _OFFSET[name], 3) for name in _VEC3] + [("R", K.R_R, 9)]
 
 
 def yaw_from_rotation(R: np.ndarray) -> float:
@@ -53,6 +62,81 @@ def yaw_from_rotation(R: np.ndarray) -> float:
     """
     b2 = np.asarray(R, dtype=float)[:, 1]
     return math.atan2(-b2[0], b2[1])
+
+
+def _field(data: np.ndarray, name: str) -> Any:
+    """One field of a packed reference: a read-only view, or a float."""
+    if name in _OFFSET:
+        o = _OFFSET[name]
+        return data[o : o + 3]
+    if name == "R":
+        return data[K.R_R : K.R_R + 9].reshape(3, 3)
+    return float(data[_SCALARS[name]])
+
+
+class _FlatTable:
+    """Every sample of one FlatOutputs packed as rows of the reference layout, built once.
+
+    ``from_flat`` is called with the same plan at every control tick; one row copy then
+    replaces twenty field reads. The table lives as long as the plan (a weak reference), one
+    per plan (a vector env flies many); the plan is treated as immutable once flown.
+    """
+
+    def __init__(self, flat: Any) -> None:
+        key = id(flat)
+        self.ref = weakref.ref(flat, lambda _, key=key: _TABLES.pop(key, None))
+        self.x_L = getattr(flat, "x_L", None)
+        cols = {}
+        n = None
+        for name in _FLAT_FIELDS:
+            a = getattr(flat, name, None)
+            if not isinstance(a, np.ndarray) or a.dtype != np.float64:
+                raise _NoTable
+            want = 2 if name == "R" else 1
+            if a.ndim != want + 1 or a.shape[1:] != ((3, 3) if name == "R" else (3,)):
+                raise _NoTable
+            n = a.shape[0] if n is None else n
+            if a.shape[0] != n:
+                raise _NoTable
+            cols[name] = a
+        if n is None or n < 1:
+            raise _NoTable
+        table = np.zeros((n, K.R_SIZE))
+        for name, o, k in _COLUMNS:
+            table[:, o : o + k] = cols[name].reshape(n, k)
+        self.has = {}
+        for name in ("f", "tension", "yaw", "t"):
+            a = getattr(flat, name, None)
+            self.has[name] = a is not None  # (else yaw from R per sample, t = 0)
+            if a is None:
+                if name in ("f", "tension"):
+                    raise _NoTable  # the general path names the missing field
+                continue
+            a = np.asarray(a, dtype=float).reshape(-1)
+            if a.size not in (1, n):
+                raise _NoTable
+            table[:, _SCALARS[name]] = a
+        table.setflags(write=False)
+        self.table = table
+
+
+class _NoTable(Exception):
+    """The flat outputs are not a plain (N, ...) float64 table: take the general path."""
+
+
+_TABLES: dict[int, _FlatTable] = {}
+
+
+def _table_for(flat: Any) -> _FlatTable | None:
+    tab = _TABLES.get(id(flat))
+    if tab is not None and tab.ref() is flat and getattr(flat, "x_L", None) is tab.x_L:
+        return tab
+    try:
+        tab = _FlatTable(flat)
+    except (_NoTable, TypeError):  # (TypeError: an object without weak references)
+        return None
+    _TABLES[id(flat)] = tab
+    return tab
 
 
 @dataclass(frozen=True)
@@ -68,6 +152,8 @@ class ReferencePoint:
         f: collective thrust [N]. R: attitude (body to world).
         Omega, Omega_dot: body angular velocity and acceleration (body frame).
         M: body moment [N m]. tension: cable tension [N]. yaw: heading psi [rad].
+        data: all of the above packed (``kernels.R_*`` layout); the array fields are
+            read-only views of it.
     """
 
     t: float
@@ -94,28 +180,48 @@ class ReferencePoint:
     M: np.ndarray
     tension: float
     yaw: float
+    data: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        # Built once per control step: ndarray methods instead of the np.all/np.allclose
-        # wrappers (same tests, a fifth of the time).
+        data = np.empty(K.R_SIZE)
         for name in _VEC3:
             a = np.array(getattr(self, name), dtype=float).reshape(-1)
             if a.shape != (3,) or not np.isfinite(a).all():
                 raise ValueError(
                     f"reference {name} must be 3 finite numbers, got {getattr(self, name)!r}"
                 )
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
+            data[_OFFSET[name] : _OFFSET[name] + 3] = a
         R = np.array(self.R, dtype=float).reshape(3, 3)
-        if not np.isfinite(R).all() or not (np.abs(R.T @ R - _EYE3) <= _ORTHO_TOL).all():
+        data[K.R_R : K.R_R + 9] = R.reshape(9)
+        if not np.isfinite(R).all() or K.check_reference_rotation(data) >= 0:
             raise ValueError("reference R must be a finite rotation matrix")
-        R.setflags(write=False)
-        object.__setattr__(self, "R", R)
-        for name in ("t", "f", "tension", "yaw"):
+        for name, o in _SCALARS.items():
             v = float(getattr(self, name))
             if not math.isfinite(v):
                 raise ValueError(f"reference {name} must be finite, got {v!r}")
-            object.__setattr__(self, name, v)
+            data[o] = v
+        data.setflags(write=False)
+        d = self.__dict__
+        d["data"] = data
+        for name in (*_FLAT_FIELDS, *_SCALARS):
+            d[name] = _field(data, name)
+
+    def __getattr__(self, name: str) -> Any:
+        # A point made by from_flat holds only ``data``; a field is made on its first read
+        # (the controllers read ``data`` alone, a flight log three fields).
+        d = self.__dict__
+        if "data" not in d or not (name in _OFFSET or name in _SCALARS or name == "R"):
+            raise AttributeError(name)
+        v = d[name] = _field(d["data"], name)
+        return v
+
+    @classmethod
+    def _from_data(cls, data: np.ndarray) -> ReferencePoint:
+        """A point on a packed, already checked array (owned by the point from now on)."""
+        data.setflags(write=False)
+        obj = object.__new__(cls)
+        obj.__dict__["data"] = data
+        return obj
 
     @classmethod
     def from_flat(
@@ -125,9 +231,27 @@ class ReferencePoint:
 
         Fields of shape (3,) / (3, 3) (a single sample) are accepted too. The yaw is read from a
         ``yaw`` field when present, else recovered from R; ``t`` from a ``t`` field, else 0.
+        A plan of (N, ...) float64 arrays is packed once into a table (the last one is kept,
+        by identity: a plan is not changed in place once it is flown).
         """
+        tab = _table_for(flat)
+        if tab is not None and isinstance(index, (int, np.integer)):
+            try:
+                data = tab.table[index].copy()
+            except IndexError:
+                data = None
+            if data is not None:
+                if t is not None:
+                    data[K.R_T] = t
+                if yaw is not None:
+                    data[K.R_YAW] = yaw
+                elif not tab.has["yaw"]:
+                    data[K.R_YAW] = math.atan2(-data[K.R_R + 1], data[K.R_R + 4])
+                if K.check_reference(data) < 0:
+                    return cls._from_data(data)
+        # General path (and the errors of the fast one, named by the constructor).
         kw: dict[str, Any] = {}
-        for name in (*_VEC3, "R"):
+        for name in _FLAT_FIELDS:
             if not hasattr(flat, name):
                 raise ValueError(f"flat outputs lack the field {name!r} the controller needs")
             a = np.asarray(getattr(flat, name), dtype=float)
@@ -187,7 +311,17 @@ class ReferencePoint:
         )
 
     def as_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "data"}
+
+
+def reference_data(ref: Any) -> np.ndarray:
+    """The packed array (``kernels.R_*``) of a ReferencePoint, or of any object with its
+    fields (packed and checked here)."""
+    data = getattr(ref, "data", None)
+    if type(data) is np.ndarray and data.shape == (K.R_SIZE,):
+        return data
+    kw = {f.name: getattr(ref, f.name) for f in fields(ReferencePoint) if f.name != "data"}
+    return ReferencePoint(**kw).data  # type: ignore[return-value]
 
 
 def reference_at(
@@ -200,4 +334,4 @@ def reference_at(
     )
 
 
-__all__ = ["ReferencePoint", "reference_at", "yaw_from_rotation"]
+__all__ = ["ReferencePoint", "reference_at", "reference_data", "yaw_from_rotation"]

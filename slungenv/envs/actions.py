@@ -31,7 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from slungenv.control.allocation import allocate_floats, allocation_inverse
+from slungenv.control import kernels as K
+from slungenv.control.allocation import allocation_inverse
 from slungenv.control.gains import AttitudeGains
 from slungenv.params import SystemParams
 
@@ -147,7 +148,8 @@ class RateLoop:
     T)`` in rotor space when that fits the rotor limits (it equals the wrench-space lead then,
     all rotors sharing one lag), else the led wrench re-allocated. The loop reads the true body
     rate (an onboard rate loop uses the gyro at a kHz rate; its noise is negligible at this
-    bandwidth).
+    bandwidth). One compiled step (:func:`slungenv.control.kernels.rate_loop`) on ``state``, one
+    array with the vehicle, the gains and the predicted motor states.
 
     Args:
         params: the nominal vehicle. dt: the physics step [s]. gains: attitude gains.
@@ -160,16 +162,11 @@ class RateLoop:
         self.J = params.J
         self.A = params.allocation_matrix
         self.Ainv = allocation_inverse(params)
-        # The loop runs at every physics step: its 3- and 4-vector algebra is done on Python
-        # floats (numpy's per-call overhead would be most of the cost).
-        self._k3 = tuple(self.k.tolist())
-        self._J9 = tuple(self.J.ravel().tolist())
-        self._Ai = tuple(tuple(row) for row in self.Ainv.tolist())
-        self._A = tuple(tuple(row) for row in self.A.tolist())
         self.dt = float(dt)
         self.lo, self.hi = params.thrust_min, params.thrust_max
         tau, tau_eff = params.motor_tau, g.motor_tau_eff
         self.active = tau > 0 and tau_eff < tau
+        self.a = self.kappa = 0.0
         if self.active:
             self.a = math.exp(-self.dt / tau)
             self.kappa = (
@@ -177,11 +174,16 @@ class RateLoop:
                 if tau_eff > 0
                 else 1.0 / (1.0 - self.a)
             )
-        self.reset()
+        # The vehicle, gains, lead and predicted motor states in one array (kernels.C_*).
+        self.state = np.zeros(K.C_SIZE)
+        self.state[: K.P_SIZE] = K.pack_params(params)
+        self.state[K.C_K : K.C_K + 3] = self.k
+        self.state[K.C_KAPPA], self.state[K.C_A] = self.kappa, self.a
+        self.state[K.C_ACTIVE] = 1.0 if self.active else 0.0
 
     def reset(self) -> None:
         """Forget the predicted motor states (the first call assumes they are on target)."""
-        self._T: list[float] | None = None
+        self.state[K.C_HAS_T :] = 0.0
 
     def thrusts(self, f: float, Omega_c: np.ndarray, Omega: np.ndarray) -> tuple[np.ndarray, bool]:
         """Rotor commands for the collective ``f`` and rate command; True when a limit cut in."""
@@ -201,46 +203,8 @@ class RateLoop:
     ) -> tuple[list[float], bool]:
         """:meth:`thrusts` on Python floats (rate command ``c``, body rate ``w``): the env's
         per-physics-step path, with no numpy array built or read."""
-        J0, J1, J2, J3, J4, J5, J6, J7, J8 = self._J9
-        k0, k1, k2 = self._k3
-        e0, e1, e2 = k0 * (c0 - w0), k1 * (c1 - w1), k2 * (c2 - w2)
-        h0 = J0 * w0 + J1 * w1 + J2 * w2  # J Omega
-        h1 = J3 * w0 + J4 * w1 + J5 * w2
-        h2 = J6 * w0 + J7 * w1 + J8 * w2
-        M0 = J0 * e0 + J1 * e1 + J2 * e2 + (w1 * h2 - w2 * h1)  # J k e + Omega x J Omega
-        M1 = J3 * e0 + J4 * e1 + J5 * e2 + (w2 * h0 - w0 * h2)
-        M2 = J6 * e0 + J7 * e1 + J8 * e2 + (w0 * h1 - w1 * h0)
-        lo, hi = self.lo, self.hi
-        # Written out per rotor (no list comprehensions or min/max calls): it runs every 1 ms.
-        (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23), (a30, a31, a32, a33) = (
-            self._Ai
-        )
-        u0 = a00 * f + a01 * M0 + a02 * M1 + a03 * M2
-        u1 = a10 * f + a11 * M0 + a12 * M1 + a13 * M2
-        u2 = a20 * f + a21 * M0 + a22 * M1 + a23 * M2
-        u3 = a30 * f + a31 * M0 + a32 * M1 + a33 * M2
-        sat = not (lo <= u0 <= hi and lo <= u1 <= hi and lo <= u2 <= hi and lo <= u3 <= hi)
-        if sat:
-            u0, u1, u2, u3 = allocate_floats(self._Ai, lo, hi, f, M0, M1, M2)
-        if not self.active:
-            return [u0, u1, u2, u3], sat
-        if self._T is None:
-            t0, t1, t2, t3 = u0, u1, u2, u3
-        else:
-            t0, t1, t2, t3 = self._T
-        kap = self.kappa
-        d0 = t0 + kap * (u0 - t0)
-        d1 = t1 + kap * (u1 - t1)
-        d2 = t2 + kap * (u2 - t2)
-        d3 = t3 + kap * (u3 - t3)
-        if not (lo <= d0 <= hi and lo <= d1 <= hi and lo <= d2 <= hi and lo <= d3 <= hi):
-            W = [r[0] * d0 + r[1] * d1 + r[2] * d2 + r[3] * d3 for r in self._A]
-            d0, d1, d2, d3 = allocate_floats(self._Ai, lo, hi, W[0], W[1], W[2], W[3])
-            sat = True
-        a = self.a
-        b = 1.0 - a
-        self._T = [a * t0 + b * d0, a * t1 + b * d1, a * t2 + b * d2, a * t3 + b * d3]
-        return [d0, d1, d2, d3], sat
+        r = K.rate_loop(self.state, f, c0, c1, c2, w0, w1, w2)
+        return [r[0], r[1], r[2], r[3]], r[4]
 
 
 __all__ = [
