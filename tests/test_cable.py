@@ -142,3 +142,88 @@ def test_differentiator() -> None:
     assert d.update(0.5, np.zeros(3), S) is None  # gap longer than max_gap: restart
     with pytest.raises(ValueError):
         CableDifferentiator(0.0)
+
+
+# The numpy intersection and pixel chain the kernels (solve_into, measure_into) replaced, kept
+# only as references.
+def _ref_solve(n, c, length, a, o):
+    n = np.asarray(n, dtype=float) / np.linalg.norm(n)
+    w = np.asarray(c, dtype=float) - a - o
+    b = float(w @ n)
+    disc = b * b - float(w @ w) + length * length
+    if disc < 0:
+        return None
+    sq = float(np.sqrt(disc))
+    roots = [r for r in (-b + sq, -b - sq) if r > 0]
+    if not roots:
+        return None
+    d = min(roots, key=lambda r: float((w + r * n)[2]))
+    y = w + d * n
+    yn = float(y @ n)
+    if abs(yn) < 1e-9 * length:
+        return None
+    return y, d, d * (np.eye(3) - np.outer(n, y) / yn)
+
+
+def _ref_pixel_to_cable(P, cal, pixel, R, h):
+    c_B, R_BC = camera_extrinsics(P)
+    s = cal.pixel_to_sensor(pixel)
+    m = np.array([s[0], s[1], float(cal.f(np.linalg.norm(s)))])
+    n_B = R_BC @ (m / np.linalg.norm(m))
+    sol = _ref_solve(n_B, c_B, P.l, np.asarray(P.attach_offset), h * (R.T @ [0, 0, 1.0]))
+    if sol is None:
+        return None
+    y, d, dz_dn = sol
+    J = dz_dn @ R_BC @ cal.ray_jacobian(pixel)  # ray_jacobian: tests/test_camera.py
+    return y, cal.pixel_sigma**2 * (J @ J.T), dz_dn, d
+
+
+def _rel(a, ref):
+    return float(np.abs(np.asarray(a) - ref).max() / max(np.abs(ref).max(), 1e-300))
+
+
+def test_solve_kernel_matches_the_numpy_reference() -> None:
+    rng = np.random.default_rng(60)
+    none = 0
+    for k in range(500):
+        n = rng.normal(size=3) + [0, 0, -0.5]
+        c = rng.normal(size=3) * (0.05 if k % 2 else 1.0)  # inside and outside the sphere
+        a, o = rng.normal(size=3) * 0.02, rng.normal(size=3) * 0.02
+        sol, ref = solve_cable(n, c, L, attach_B=a, tag_offset_B=o), _ref_solve(n, c, L, a, o)
+        if ref is None:
+            assert sol is None
+            none += 1
+            continue
+        assert _rel(sol.z, ref[0]) < 1e-12 and _rel(sol.d, ref[1]) < 1e-12
+        assert _rel(sol.dz_dn, ref[2]) < 1e-12
+        assert np.allclose(sol.x_L_B, a + ref[0]) and np.allclose(sol.p_B, ref[0] / L)
+    assert 0 < none < 400
+
+
+@pytest.mark.parametrize("attach", [(0.0, 0.0, 0.0), (0.01, -0.02, -0.03)])
+def test_pixel_kernel_matches_the_numpy_reference(attach) -> None:
+    P = DEFAULT_PARAMS.replace(attach_offset=attach)
+    cal = DEFAULT_CALIBRATION
+    rng = np.random.default_rng(61)
+    for _ in range(300):
+        R = rot_z(rng.uniform(-3, 3)) @ rot_x(rng.uniform(-0.6, 0.6))
+        pix = np.array(cal.center) + rng.uniform(-0.9, 0.9, 2) * cal.rho_max * 0.7
+        cm, ref = (
+            pixel_to_cable(P, cal, pix, R),
+            _ref_pixel_to_cable(P, cal, pix, R, P.payload_radius),
+        )
+        assert (cm is None) == (ref is None)
+        if cm is None:
+            continue
+        assert _rel(cm.z, ref[0]) < 1e-12 and _rel(cm.cov, ref[1]) < 1e-11
+        assert _rel(cm.solution.dz_dn, ref[2]) < 1e-12 and _rel(cm.solution.d, ref[3]) < 1e-12
+
+
+def test_pixel_to_cable_validation() -> None:
+    P, cal = DEFAULT_PARAMS, DEFAULT_CALIBRATION
+    with pytest.raises(ValueError, match="pixel"):
+        pixel_to_cable(P, cal, [np.nan, 10.0], np.eye(3))
+    with pytest.raises(ValueError):
+        pixel_to_cable(P, cal, [1.0, 2.0, 3.0], np.eye(3))
+    with pytest.raises(ValueError, match="R must be 3x3"):
+        pixel_to_cable(P, cal, cal.center, np.eye(2))

@@ -385,3 +385,57 @@ def test_camera_extrinsics_cached_read_only() -> None:
     other = DEFAULT_PARAMS.replace(camera_quat=tuple(rotmat_to_quat(rot_x(0.3))))
     assert np.allclose(camera_extrinsics(other)[1], rot_x(0.3) @ R_MC, atol=1e-12)
     assert np.array_equal(c_B, DEFAULT_PARAMS.camera_pos)
+
+
+# The numpy back-projection and its Jacobian the kernels (ray_into, ray_jacobian_into) replaced,
+# kept only as references.
+def _ref_back_project(cal: CameraCalibration, pixels: np.ndarray) -> np.ndarray:
+    s = cal.pixel_to_sensor(pixels)
+    rho = np.linalg.norm(s, axis=-1)
+    m = np.concatenate([s, cal.f(rho)[..., None]], axis=-1)
+    return m / np.linalg.norm(m, axis=-1, keepdims=True)
+
+
+def _ref_ray_jacobian(cal: CameraCalibration, pixel: np.ndarray) -> np.ndarray:
+    s = cal.pixel_to_sensor(np.asarray(pixel, dtype=float).reshape(2))
+    rho = float(np.linalg.norm(s))
+    m = np.array([s[0], s[1], float(cal.f(rho))])
+    nm = float(np.linalg.norm(m))
+    n = m / nm
+    der = np.polynomial.polynomial.polyder(np.asarray(cal.poly))
+    if rho > 1e-9:
+        g = float(np.polynomial.polynomial.polyval(rho, der)) / rho
+    else:
+        g = 2.0 * cal.poly[2] if len(cal.poly) > 2 else 0.0
+        if len(cal.poly) > 1 and cal.poly[1] != 0.0:
+            g = float(np.polynomial.polynomial.polyval(1e-9, der)) / 1e-9
+    dm_ds = np.vstack([np.eye(2), g * s[None, :]])
+    dn_dm = (np.eye(3) - np.outer(n, n)) / nm
+    return dn_dm @ dm_ds @ np.linalg.inv(cal.affine)
+
+
+@pytest.mark.parametrize("name", list(CALIBRATIONS))
+def test_back_projection_kernels_equal_the_numpy_reference(name: str) -> None:
+    cal = CALIBRATIONS[name]
+    rng = np.random.default_rng(50)
+    pix = np.array(cal.center) + rng.uniform(-1.2, 1.2, (500, 2)) * cal.rho_max
+    pix[:3] = cal.center  # the optical axis (the f'/rho limit)
+    for p in pix:
+        assert np.abs(cal.back_project(p) - _ref_back_project(cal, p)).max() <= 1e-15
+        J, ref = cal.ray_jacobian(p), _ref_ray_jacobian(cal, p)
+        assert np.abs(J - ref).max() <= 1e-12 * max(np.abs(ref).max(), 1e-300)
+    batch = pix.reshape(5, 100, 2)  # any leading shape
+    assert cal.back_project(batch).shape == (5, 100, 3)
+    assert np.abs(cal.back_project(batch) - _ref_back_project(cal, batch)).max() <= 1e-15
+    assert np.allclose(np.linalg.norm(cal.back_project(pix), axis=-1), 1.0, atol=1e-15)
+
+
+def test_back_projection_validation() -> None:
+    cal = DEFAULT_CALIBRATION
+    with pytest.raises(ValueError, match="pixels"):
+        cal.back_project(np.zeros(3))
+    with pytest.raises(ValueError, match="pixels"):
+        cal.back_project("a")
+    with pytest.raises(ValueError, match="pixel"):
+        cal.ray_jacobian(np.zeros(3))
+    assert np.all(np.isnan(cal.back_project([np.nan, 1.0])))  # no image: a NaN ray, as before

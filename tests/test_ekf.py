@@ -914,3 +914,172 @@ def test_predict_runs_the_reference_propagation() -> None:
         x, Pk = _ref_propagate(x, Pk, Ra, Rb, ta, tb, f, ta, tb, *consts)
         Ra = Rb
     assert _close(ekf.x, x, 1e-11) and _close(ekf.P, Pk, 1e-11)
+
+
+# ------------------------------------------------------------------ measurement update references
+# The numpy measurement model and update the kernels (kernels.measurement_model,
+# measurement_jacobian, sphere_basis, measurement_cov, lu_solve, ekf_update) replaced, kept
+# only as references (np.linalg.solve for the solves).
+def _ref_measurement_model(x, R, Omega, l, with_velocity):
+    pb = R.T @ x[:3]
+    z = l * pb
+    if not with_velocity:
+        return z
+    return np.concatenate([z, l * (R.T @ x[3:] - np.cross(Omega, pb))])
+
+
+def _ref_measurement_jacobian(R, Omega, l, with_velocity):
+    H = np.zeros((6 if with_velocity else 3, 6))
+    H[:3, :3] = l * R.T
+    if with_velocity:
+        H[3:, :3] = -l * _hat(Omega) @ R.T
+        H[3:, 3:] = l * R.T
+    return H
+
+
+def _hat(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _ref_sphere_basis(u):
+    u = u / np.linalg.norm(u)
+    b = np.cross(u, [1.0, 0, 0]) if abs(u[0]) < 0.9 else np.cross(u, [0, 1.0, 0])
+    b = b / np.linalg.norm(b)
+    return np.column_stack([b, np.cross(u, b)])
+
+
+def _ref_measurement_cov(noise, l, x, S, R):
+    zb = l * (R.T @ x[:3])
+    Hz = _hat(zb)
+    S = S.copy()
+    S[:3, :3] += noise.attitude_sigma**2 * Hz @ Hz.T + noise.position_floor**2 * np.eye(3)
+    if S.shape[0] == 6:
+        Hv = _hat(l * (R.T @ x[3:]))
+        S[3:, 3:] += (
+            noise.gyro_sigma**2 * Hz @ Hz.T
+            + noise.attitude_sigma**2 * Hv @ Hv.T
+            + noise.velocity_floor**2 * np.eye(3)
+        )
+    return S
+
+
+def _ref_apply(noise, l, x, Pk, z, S, R, Omega):
+    """The former PayloadEKF._apply: (x, P, status, nis)."""
+    vel = z.size == 6
+    Tm = np.zeros((5 if vel else 2, z.size))
+    Tm[:2, :3] = _ref_sphere_basis(R.T @ x[:3]).T
+    if vel:
+        Tm[2:, 3:] = np.eye(3)
+    H = Tm @ _ref_measurement_jacobian(R, Omega, l, vel)
+    y = Tm @ (z - _ref_measurement_model(x, R, Omega, l, vel))
+    Sm = Tm @ _ref_measurement_cov(noise, l, x, S, R) @ Tm.T
+    St = H @ Pk @ H.T + Sm
+    nis = float(y @ np.linalg.solve(St, y))
+    if nis > noise.gate(y.size):
+        return x, Pk, "rejected", nis
+    K = np.linalg.solve(St, H @ Pk).T
+    x_new = _ref_retract(x + K @ y)
+    IKH = np.eye(6) - K @ H
+    P_new = IKH @ Pk @ IKH.T + K @ Sm @ K.T
+    Pi = _ref_retraction_jacobian(x_new)
+    P_new = Pi @ P_new @ Pi.T
+    return x_new, 0.5 * (P_new + P_new.T), "accepted", nis
+
+
+def _update_case(rng, with_velocity):
+    """A prediction, a measurement near it and its covariance (pixel noise of ~1 mm, rank 2)."""
+    x = _tangent_state(rng, speed=rng.uniform(0.0, 3.0))
+    B = tangent_basis(x)
+    C = rng.normal(size=(4, 4)) * rng.uniform(0.01, 0.3)
+    Pk = B @ (C @ C.T) @ B.T
+    R, Om = expm_so3(0.5 * rng.normal(size=3)), rng.normal(size=3)
+    z = _ref_measurement_model(x, R, Om, P.l, with_velocity) + 0.01 * rng.normal(
+        size=6 if with_velocity else 3
+    )
+    G = rng.normal(size=(z.size, 2 if not with_velocity else 5)) * 1e-3
+    return x, Pk, z, G @ G.T, R, Om
+
+
+def test_measurement_functions_are_the_compiled_kernels() -> None:
+    for name in ("measurement_model", "measurement_jacobian", "sphere_basis"):
+        f = getattr(ekf_module, name)
+        assert f is getattr(kernels, name) and hasattr(f, "py_func")
+
+
+@pytest.mark.parametrize("with_velocity", [False, True])
+def test_measurement_kernels_match_numpy_references(with_velocity: bool) -> None:
+    rng = np.random.default_rng(40)
+    noise = EkfNoise()
+    ekf = PayloadEKF(P, noise)
+    for _ in range(200):
+        x, _, _, S, R, Om = _update_case(rng, with_velocity)
+        assert _close(measurement_model(x, R, Om, P.l, with_velocity),
+                      _ref_measurement_model(x, R, Om, P.l, with_velocity))  # fmt: skip
+        assert _close(measurement_jacobian(R, Om, P.l, with_velocity),
+                      _ref_measurement_jacobian(R, Om, P.l, with_velocity))  # fmt: skip
+        u = rng.normal(size=3)
+        B = kernels.sphere_basis(*u)
+        assert _close(B, _ref_sphere_basis(u))
+        assert np.allclose(B.T @ B, np.eye(2), atol=1e-15) and np.allclose(u @ B, 0, atol=1e-14)
+        assert _close(ekf.measurement_cov(x, S, R, Om), _ref_measurement_cov(noise, P.l, x, S, R))
+
+
+@pytest.mark.parametrize("n", [2, 5])
+def test_lu_solve_matches_numpy(n: int) -> None:
+    rng = np.random.default_rng(41)
+    for k in range(300):
+        A = rng.normal(size=(n, n))
+        A = A @ A.T + 0.1 * np.eye(n) if k % 2 else A  # SPD (the innovation) and general
+        for m in (1, 6):
+            Bm = rng.normal(size=(n, m))
+            X = kernels.lu_solve(A, Bm, m == 1)
+            ref = np.linalg.solve(A, Bm)
+            assert np.abs(X - ref).max() <= 1e-12 * np.linalg.cond(A) * np.abs(ref).max()
+            assert np.allclose(A @ X, Bm, atol=1e-12 * np.abs(A).max() * np.abs(X).max() * n)
+    assert kernels.lu_solve(np.zeros((2, 2)), np.ones((2, 1)), True) is None  # singular
+
+
+@pytest.mark.parametrize("with_velocity", [False, True])
+def test_update_kernel_matches_the_numpy_reference(with_velocity: bool) -> None:
+    """ekf_update (through PayloadEKF._apply) against the former numpy update, accepted and
+    gated (a tight gate rejects some: then nothing changes)."""
+    rng = np.random.default_rng(42)
+    seen = set()
+    for k in range(300):
+        noise = EkfNoise(gate_probability=0.9999 if k % 3 else 0.5)
+        ekf = PayloadEKF(P, noise)
+        x, Pk, z, S, R, Om = _update_case(rng, with_velocity)
+        x1, P1 = x.copy(), Pk.copy()
+        res = ekf._apply(x1, P1, z, S, R, Om)
+        rx, rP, status, nis = _ref_apply(noise, P.l, x, Pk, z, S, R, Om)
+        seen.add(status)
+        assert res.status == status and res.dim == (5 if with_velocity else 2)
+        assert res.nis == pytest.approx(nis, rel=1e-11)
+        assert _close(x1, rx) and _close(P1, rP, 1e-11)
+        if status == "rejected":
+            assert np.array_equal(x1, x) and np.array_equal(P1, Pk)
+    assert seen == {"accepted", "rejected"}
+
+
+def test_update_uses_the_attitude_at_the_exposure_once() -> None:
+    """A late update replays with the attitude interpolated once (cached on the measurement);
+    the cache equals a fresh interpolation, and a same-time sample that changes the rows it
+    was interpolated on invalidates it."""
+    ekf = PayloadEKF(P)
+    Om = np.array([0.5, -0.3, 0.8])
+    for k in range(6):
+        ekf.predict(0.002 * k, P.hover_thrust, expm_so3(Om * 0.002 * k), Om)
+    x0 = _swing_state(0.3, 0.5, 0.0, 0.0)
+    ekf.initialize(0.0, x0[:3], x0[3:], np.eye(6) * 0.01)
+    z = _ref_measurement_model(x0, np.eye(3), Om, P.l, False)
+    assert ekf.update(0.0071, z, np.eye(3) * 1e-6).accepted
+    m = ekf._meas[-1]
+    R, W = ekf.attitude_at(0.0071)
+    assert np.array_equal(m.R, R) and np.array_equal(m.Omega, W) and m.gen == ekf._att_gen
+    ekf.predict(0.010, P.hover_thrust, rot_x(0.3), Om)  # the newest row, replaced:
+    gen = ekf._att_gen
+    ekf.predict(0.010, P.hover_thrust, rot_x(0.3), Om)
+    assert ekf._att_gen == gen + 1
+    assert ekf.update(0.0095, z, np.eye(3) * 1e-6).status in ("accepted", "rejected")
+    m = next(q for q in ekf._meas if q.t == 0.0095)
+    assert np.array_equal(m.R, ekf.attitude_at(0.0095)[0])

@@ -35,7 +35,9 @@ use and cached in ``__pycache__``).
 Update: ``x_L^B`` lies on the sphere of radius ``l`` by construction (the cable constraint), so its
 radial component is no information and the update uses its two components tangent to that sphere
 at the prediction (plus the 3 of the velocity when given); Joseph form; Mahalanobis gating
-(``NIS > chi2.ppf(gate_probability, dim)`` rejects, ``dim`` = 2 or 5).
+(``NIS > chi2.ppf(gate_probability, dim)`` rejects, ``dim`` = 2 or 5). The measurement model, its
+covariance terms and the whole update are numba kernels as well
+(:func:`~slungenv.estimation.kernels.ekf_update`, explicit LU solves).
 
 Latency: camera detections arrive ``latency`` after their exposure. With latency compensation the
 filter keeps, for ``history_s``, every input sample with the state and covariance after it, plus
@@ -57,39 +59,19 @@ from scipy.stats import chi2
 
 from slungenv.estimation import kernels
 from slungenv.estimation.kernels import (  # compiled: the one implementation of each
+    measurement_jacobian,
+    measurement_model,
     process_jacobian,
     process_rhs,
     retract,
     retraction_jacobian,
+    sphere_basis,
 )
-from slungenv.geometry import expm_so3, hat, logm_so3
+from slungenv.geometry import expm_so3, logm_so3
 from slungenv.params import SystemParams, finite_number
 
 
 # ------------------------------------------------------------------------------------- model
-def measurement_model(
-    x: np.ndarray, R: np.ndarray, Omega: np.ndarray, l: float, with_velocity: bool
-) -> np.ndarray:
-    """``[l R^T p]`` or ``[l R^T p, l (R^T p_dot - Omega x R^T p)]``."""
-    pb = R.T @ x[:3]
-    z = l * pb
-    if not with_velocity:
-        return z
-    return np.concatenate([z, l * (R.T @ x[3:] - np.cross(Omega, pb))])
-
-
-def measurement_jacobian(
-    R: np.ndarray, Omega: np.ndarray, l: float, with_velocity: bool
-) -> np.ndarray:
-    """``d measurement_model / d x`` (3 x 6 or 6 x 6; the model is linear in x)."""
-    H = np.zeros((6 if with_velocity else 3, 6))
-    H[:3, :3] = l * R.T
-    if with_velocity:
-        H[3:, :3] = -l * hat(Omega) @ R.T
-        H[3:, 3:] = l * R.T
-    return H
-
-
 def tangent_basis(x: np.ndarray) -> np.ndarray:
     """Orthonormal basis (6 x 4) of the tangent space of ``TS^2`` at ``x``.
 
@@ -97,27 +79,12 @@ def tangent_basis(x: np.ndarray) -> np.ndarray:
     to ``p``; orthonormalised by QR.
     """
     p, v = x[:3], x[3:]
-    B = _sphere_basis(p)
+    B = sphere_basis(float(p[0]), float(p[1]), float(p[2]))
     G = np.zeros((6, 4))
     G[:3, :2] = B
     G[3:, :2] = -np.outer(p, v @ B)
     G[3:, 2:] = B
     return np.linalg.qr(G)[0]
-
-
-def _sphere_basis(u: np.ndarray) -> np.ndarray:
-    """Orthonormal basis (3 x 2) of the plane orthogonal to the nonzero vector ``u``."""
-    u0, u1, u2 = (float(c) for c in u)  # on floats: np.cross costs ~10 us a call
-    n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-    u0, u1, u2 = u0 / n, u1 / n, u2 / n
-    if abs(u0) < 0.9:  # b1 = u x e1
-        b0, b1, b2 = 0.0, u2, -u1
-    else:  # b1 = u x e2
-        b0, b1, b2 = -u2, 0.0, u0
-    m = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
-    b0, b1, b2 = b0 / m, b1 / m, b2 / m
-    c0, c1, c2 = u1 * b2 - u2 * b1, u2 * b0 - u0 * b2, u0 * b1 - u1 * b0  # u x b1
-    return np.array([[b0, c0], [b1, c1], [b2, c2]])
 
 
 def nees(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray) -> float:
@@ -248,11 +215,17 @@ class _Node:
 
 @dataclass
 class _Meas:
+    """A stored measurement, with the sensed attitude interpolated to its time once (valid while
+    :attr:`PayloadEKF._att_gen` is ``gen``: only a same-time sample changes the rows it uses)."""
+
     t: float
     z: np.ndarray
     S: np.ndarray
     seq: int
     result: UpdateResult = field(default_factory=lambda: UpdateResult("accepted"))
+    R: np.ndarray | None = None
+    Omega: np.ndarray | None = None
+    gen: int = -1
 
 
 def _interp_attitude(
@@ -311,6 +284,7 @@ class PayloadEKF:
         self._idx = np.zeros(2, dtype=np.int64)  # live rows [start, end)
         self._meas: list[_Meas] = []
         self._seq = 0
+        self._att_gen = 0  # bumped when a sample's R, Omega are replaced (cached attitudes)
 
     def _alloc(self, n: int) -> None:
         self._T = np.zeros(n)
@@ -469,7 +443,9 @@ class PayloadEKF:
             if code != kernels.PREDICT_FULL:
                 break
             self._make_room()
-        if code == kernels.PREDICT_OK:
+        if code == kernels.PREDICT_SAME_TIME:
+            self._att_gen += 1
+        elif code == kernels.PREDICT_OK:
             meas = self._meas
             if meas and meas[0].t <= self._T[self._idx[0]]:  # sorted: drop the forgotten ones
                 t0 = self._T[self._idx[0]]
@@ -514,14 +490,25 @@ class PayloadEKF:
             S: its covariance (3 x 3 or 6 x 6), without the attitude/gyro/floor terms, which the
                 filter adds.
         """
-        z = np.asarray(z, dtype=float).reshape(-1)
-        S = np.asarray(S, dtype=float)
+        z = np.ascontiguousarray(z, dtype=float).reshape(-1)
+        S = np.ascontiguousarray(S, dtype=float)
         if z.shape not in ((3,), (6,)) or S.shape != (z.size, z.size):
             raise ValueError(
                 f"update: z must have 3 or 6 entries and S matching, got {z.shape}, {S.shape}"
             )
         if not (np.all(np.isfinite(z)) and np.all(np.isfinite(S)) and math.isfinite(t)):
             raise ValueError("update: t, z and S must be finite")
+        return self._update(float(t), z, S)
+
+    def _update(
+        self,
+        t: float,
+        z: np.ndarray,
+        S: np.ndarray,
+        attitude: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> UpdateResult:
+        """:meth:`update` on checked float64 arrays; ``attitude``: :meth:`attitude_at` ``(t)``
+        when the caller has it (it is not computed again)."""
         if not self.initialized:
             return UpdateResult("not_initialized", dim=z.size)
         s0, e = (int(i) for i in self._idx)
@@ -530,16 +517,18 @@ class PayloadEKF:
             raise ValueError(f"update: exposure time {t!r} is after the newest sample {t_last!r}")
         if not self.latency_compensation:
             k = e - 1
-            x, P, res = self._apply(self._X[k], self._PP[k], z, S, self._RR[k], self._OM[k])
-            self._X[k], self._PP[k] = x, P
-            return res
+            return self._apply(self._X[k], self._PP[k], z, S, self._RR[k], self._OM[k])
         j = self._index_before(t)
         if j < s0 or not self._HAS[j]:
             return UpdateResult("too_old", dim=z.size)
-        m = _Meas(t=float(min(t, t_last)), z=z, S=S, seq=self._seq)
+        m = _Meas(t=min(t, t_last), z=z, S=S, seq=self._seq)
+        if attitude is not None:
+            m.R, m.Omega = attitude
+            m.gen = self._att_gen
         self._seq += 1
         self._meas.append(m)
-        self._meas.sort(key=lambda q: (q.t, q.seq))
+        if len(self._meas) > 1:
+            self._meas.sort(key=lambda q: (q.t, q.seq))
         self._replay_from(j)
         return m.result
 
@@ -559,29 +548,28 @@ class PayloadEKF:
                 continue
             i = kernels.ekf_replay(*bufs, x, P, i, tc, m.t, *consts)
             tc = m.t
-            R, Om = self._attitude_between(i, m.t)
-            x_new, P_new, m.result = self._apply(x, P, m.z, m.S, R, Om)
-            x[:], P[:] = x_new, P_new
+            if m.gen != self._att_gen:
+                m.R, m.Omega = self._attitude_between(i, m.t)
+                m.gen = self._att_gen
+            m.result = self._apply(x, P, m.z, m.S, m.R, m.Omega)
         kernels.ekf_replay(*bufs, x, P, i, tc, math.inf, *consts)
 
     def measurement_cov(
         self, x: np.ndarray, S: np.ndarray, R: np.ndarray, Omega: np.ndarray
     ) -> np.ndarray:
-        """``S`` plus the attitude, gyro and floor terms at the state ``x``."""
+        """``S`` plus the attitude, gyro and floor terms at the state ``x``
+        (:func:`~slungenv.estimation.kernels.measurement_cov`)."""
         nz = self.noise
-        l = self.params.l
-        zb = l * (R.T @ x[:3])
-        Hz = hat(zb)
-        S = S.copy()
-        S[:3, :3] += nz.attitude_sigma**2 * Hz @ Hz.T + nz.position_floor**2 * np.eye(3)
-        if S.shape[0] == 6:
-            Hv = hat(l * (R.T @ x[3:]))
-            S[3:, 3:] += (
-                nz.gyro_sigma**2 * Hz @ Hz.T
-                + nz.attitude_sigma**2 * Hv @ Hv.T
-                + nz.velocity_floor**2 * np.eye(3)
-            )
-        return S
+        return kernels.measurement_cov(
+            np.ascontiguousarray(x, dtype=float),
+            np.ascontiguousarray(S, dtype=float),
+            np.ascontiguousarray(R, dtype=float),
+            self.params.l,
+            nz.attitude_sigma**2,
+            nz.gyro_sigma**2,
+            nz.position_floor**2,
+            nz.velocity_floor**2,
+        )
 
     def _apply(
         self,
@@ -591,31 +579,21 @@ class PayloadEKF:
         S: np.ndarray,
         R: np.ndarray,
         Omega: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray, UpdateResult]:
-        l = self.params.l
-        vel = z.size == 6
-        # x_L^B lies on the sphere |x_L^B| = l by construction, so its radial component carries
-        # no information (and is exact to first order): keep the two tangential components.
-        Tm = np.zeros((5 if vel else 2, z.size))
-        Tm[:2, :3] = _sphere_basis(R.T @ x[:3]).T
-        if vel:
-            Tm[2:, 3:] = np.eye(3)
-        H = Tm @ measurement_jacobian(R, Omega, l, vel)
-        y = Tm @ (z - measurement_model(x, R, Omega, l, vel))
-        Sm = Tm @ self.measurement_cov(x, S, R, Omega) @ Tm.T
-        St = H @ P @ H.T + Sm
-        Sinv_y = np.linalg.solve(St, y)
-        nis = float(y @ Sinv_y)
-        dim = y.size
-        if nis > self.noise.gate(dim):
-            return x, P, UpdateResult("rejected", nis, dim)
-        K = np.linalg.solve(St, H @ P).T  # P H^T St^-1 (St, P symmetric)
-        x_new = retract(x + K @ y)
-        IKH = np.eye(6) - K @ H
-        P_new = IKH @ P @ IKH.T + K @ Sm @ K.T
-        Pi = retraction_jacobian(x_new)
-        P_new = Pi @ P_new @ Pi.T
-        return x_new, 0.5 * (P_new + P_new.T), UpdateResult("accepted", nis, dim)
+    ) -> UpdateResult:
+        """One measurement update of ``(x, P)`` in place (unchanged when gated): the compiled
+        :func:`~slungenv.estimation.kernels.ekf_update`."""
+        nz = self.noise
+        dim = 5 if z.size == 6 else 2
+        code, nis = kernels.ekf_update(
+            x, P, z, S, R, Omega, self.params.l,
+            nz.attitude_sigma**2, nz.gyro_sigma**2, nz.position_floor**2, nz.velocity_floor**2,
+            nz.gate(dim),
+        )  # fmt: skip
+        if code == kernels.UPDATE_ACCEPTED:
+            return UpdateResult("accepted", nis, dim)
+        if code == kernels.UPDATE_REJECTED:
+            return UpdateResult("rejected", nis, dim)
+        raise np.linalg.LinAlgError("update: singular innovation covariance")
 
 
 __all__ = [
@@ -630,5 +608,6 @@ __all__ = [
     "process_rhs",
     "retract",
     "retraction_jacobian",
+    "sphere_basis",
     "tangent_basis",
 ]

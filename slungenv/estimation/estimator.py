@@ -15,6 +15,11 @@ Ties together the camera model (:mod:`slungenv.sensors.camera`), the cable const
 * the camera measurements that have *arrived* by ``t``
   (:meth:`slungenv.sensors.measurement.CameraSensor.arrived`).
 
+A detection runs through compiled kernels end to end (pixel -> cable direction:
+:func:`~slungenv.estimation.cable.measure_into`; gating and update:
+:func:`~slungenv.estimation.kernels.ekf_update`); only the attitude interpolation to the exposure
+time (once per detection) stays numpy.
+
 It returns a :class:`PayloadEstimate` (``x_L, v_L, p, p_dot``, covariance) whose
 :meth:`~PayloadEstimate.as_state` is a :class:`~slungenv.state.SlungState` for the controller.
 
@@ -34,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from slungenv.estimation import kernels
-from slungenv.estimation.cable import CableDifferentiator, pixel_to_cable
+from slungenv.estimation.cable import CableDifferentiator, measure
 from slungenv.estimation.ekf import (
     DEFAULT_EKF_NOISE,
     EkfNoise,
@@ -188,6 +193,7 @@ class PayloadEstimator:
         self.reinit_after = reinit_after
         self.prior = prior
         self._attach = np.array(params.attach_offset, dtype=float)
+        self._pixel_var = calib.pixel_sigma**2
         self.reset()
 
     def reset(self) -> None:
@@ -255,33 +261,41 @@ class PayloadEstimator:
 
     def _fuse(self, m: CameraMeasurement) -> None:
         self.stats.received += 1
-        R_e, Om_e = self.ekf.attitude_at(m.t_exposure)
-        cm = pixel_to_cable(self.params, self.calib, m.pixel, R_e, tag_height=self.tag_height)
+        t_e = m.t_exposure
+        R_e, Om_e = self.ekf.attitude_at(t_e)
+        # pixel -> (z, cov) in one compiled call (pixel_to_cable's arrays, no dataclasses)
+        cm = measure(self.params, self.calib, m.pixel, R_e, self._pixel_var, self.tag_height)
         if cm is None:
             self.stats.no_solution += 1
             self._count("no_solution")
             return
+        z0, cov0 = cm[0], cm[1]
         if not self.ekf.initialized:
-            self._initialize_from(m.t_exposure, cm.z, cm.cov, R_e)
+            self._initialize_from(t_e, z0, cov0, R_e)
             return
-        z, S = cm.z, cm.cov
+        z, S = z0, cov0
         if self.use_velocity:
-            v = self.diff.estimate(m.t_exposure, z, S)
+            v = self.diff.estimate(t_e, z, S)
             if v is not None:
                 z = np.concatenate([z, v.zdot])
                 S = np.block([[S, v.cross], [v.cross.T, v.cov]])
-        res = self.ekf.update(m.t_exposure, z, S)
+                if not (np.all(np.isfinite(z)) and np.all(np.isfinite(S))):
+                    raise ValueError("update: z and S must be finite")
+        if not math.isfinite(t_e):
+            raise ValueError(f"measurement exposure time must be finite, got {t_e!r}")
+        # z, S finite by construction (measure checks them): skip update()'s checks
+        res = self.ekf._update(float(t_e), z, S, attitude=(R_e, Om_e))
         self._count(res.status)
         if res.status == "accepted":
             self.stats.accepted += 1
             self._rejections = 0
-            self.diff.push(m.t_exposure, cm.z, cm.cov)
-            self._last_update = max(self._last_update or -math.inf, m.t_exposure)
+            self.diff.push(t_e, z0, cov0)
+            self._last_update = max(self._last_update or -math.inf, t_e)
         elif res.status == "rejected":
             self.stats.rejected += 1
             self._rejections += 1
             if self._rejections >= self.reinit_after:
-                self._initialize_from(m.t_exposure, cm.z, cm.cov, R_e)
+                self._initialize_from(t_e, z0, cov0, R_e)
         elif res.status == "too_old":
             self.stats.too_old += 1
 

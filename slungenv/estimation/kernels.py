@@ -1,10 +1,16 @@
-"""Compiled kernels of the payload EKF's time propagation and of the vehicle filter (numba).
+"""Compiled kernels of the payload EKF (propagation, measurement update) and the vehicle filter.
 
 Each piece of math has this one implementation: :mod:`.ekf` re-exports the public ones and
 :func:`propagate` composes them. No ``fastmath``: results are IEEE, and the sums run in a fixed
 left-to-right order (explicit loops, not BLAS) so they do not depend on the BLAS build.
 ``cache=True`` keeps the machine code in ``__pycache__`` (or ``NUMBA_CACHE_DIR`` when set), so
 only the first call of a fresh install compiles.
+
+The measurement update (:func:`ekf_update`) replaced numpy code whose products ran in OpenBLAS:
+its sums are fused multiply-adds in the order OpenBLAS took for those shapes on the machine that
+recorded the trajectory fixtures (a matrix product: a chain over k from the left; the 2 x 2 solves:
+LAPACK's LU with partial pivoting as OpenBLAS's getrf/getrs run it), so it gives numpy's bits
+there (tested), and the same bits on any BLAS.
 """
 
 from __future__ import annotations
@@ -13,6 +19,8 @@ import math
 
 import numba
 import numpy as np
+
+from slungenv.geometry import _fma, dot3
 
 
 # ------------------------------------------------------------------------------- model parts
@@ -149,22 +157,40 @@ def process_noise(h, accel_psd, rate_psd):
 
 
 @numba.njit(cache=True)
-def _propagate_into(X, Pk, x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_psd):
-    """:func:`propagate` writing ``(x1, P1)`` into ``X``, ``Pk`` (which may be ``x``, ``P``)."""
+def _workspace():
+    """Scratch arrays of :func:`_propagate_into`, allocated once per kernel call, not per step."""
+    return np.empty((9, 6, 6)), np.empty((5, 6))
+
+
+@numba.njit(cache=True)
+def _propagate_into(
+    X, Pk, x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_psd, work
+):
+    """:func:`propagate` writing ``(x1, P1)`` into ``X``, ``Pk`` (which may be ``x``, ``P``);
+    ``work``: :func:`_workspace`."""
     n = max(1, math.ceil((t1 - t0) / max_step - 1e-9))
     h = (t1 - t0) / n
     h2, h6 = h / 2, h / 6
     span = tb - ta
     d0, d1, d2 = Rb[0, 2] - Ra[0, 2], Rb[1, 2] - Ra[1, 2], Rb[2, 2] - Ra[2, 2]
-    Q = np.empty((6, 6))
+    Wm, Wv = work
+    Q, Ah, Ah2, Ah3, Phi, Pi, M, T1, T2 = (
+        Wm[0],
+        Wm[1],
+        Wm[2],
+        Wm[3],
+        Wm[4],
+        Wm[5],
+        Wm[6],
+        Wm[7],
+        Wm[8],
+    )
+    k1, k2, k3, k4, Y = Wv[0], Wv[1], Wv[2], Wv[3], Wv[4]
     _process_noise_into(Q, h, accel_psd, rate_psd)
     for i in range(6):
         X[i] = x[i]
         for j in range(6):
             Pk[i, j] = P[i, j]
-    k1, k2, k3, k4, Y = np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(6)
-    Ah, Ah2, Ah3, Phi = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
-    Pi, M, T1, T2 = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
     tc = t0
     for _ in range(n):
         Fs0, Fs1, Fs2 = _thrust(Ra, d0, d1, d2, ta, span, f, tc)
@@ -220,7 +246,9 @@ def propagate(x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_ps
     """
     X = np.empty(6)
     Pk = np.empty((6, 6))
-    _propagate_into(X, Pk, x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_psd)
+    _propagate_into(
+        X, Pk, x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_psd, _workspace()
+    )
     return X, Pk
 
 
@@ -266,7 +294,7 @@ def ekf_predict(T, FS, RR, OM, X, PP, HAS, idx, t, f, R, Om, mQl, max_step, acce
         ta = T[e - 1]
         _propagate_into(
             X[e], PP[e], X[e - 1], PP[e - 1], RR[e - 1], RR[e], ta, t, f, ta, t,
-            mQl, max_step, accel, rate,
+            mQl, max_step, accel, rate, _workspace(),
         )  # fmt: skip
         HAS[e] = True
     e += 1
@@ -287,19 +315,20 @@ def ekf_replay(T, FS, RR, X, PP, HAS, x, P, i, tc, t_stop, mQl, max_step, accel,
     the interval ending there, so a measurement stamped at a sample is applied before the
     estimate is stored on it).
     """
+    work = _workspace()
     while i < end - 1:
         tb = T[i + 1]
         if t_stop <= tb:
             if t_stop > tc:
                 _propagate_into(
                     x, P, x, P, RR[i], RR[i + 1], T[i], tb, FS[i + 1], tc, t_stop,
-                    mQl, max_step, accel, rate,
+                    mQl, max_step, accel, rate, work,
                 )  # fmt: skip
             return i
         if tb > tc:
             _propagate_into(
                 x, P, x, P, RR[i], RR[i + 1], T[i], tb, FS[i + 1], tc, tb,
-                mQl, max_step, accel, rate,
+                mQl, max_step, accel, rate, work,
             )  # fmt: skip
         X[i + 1, :] = x
         PP[i + 1, :, :] = P
@@ -464,3 +493,253 @@ def vehicle_update(x, v, P, zx, zv, position_var, velocity_var):
         for j in range(2):
             P2[i, j] = 0.5 * (P1[i, j] + P1[j, i])
     return x1, v1, P2
+
+
+# ------------------------------------------------------------------ payload EKF measurement update
+@numba.njit(cache=True)
+def _mm(C, A, B, ta, tb):
+    """``C = op(A) @ op(B)`` (``op`` = transpose where ``ta`` / ``tb``): per entry a chain of fused
+    multiply-adds over k from the left, OpenBLAS's gemm order."""
+    K = A.shape[0] if ta else A.shape[1]
+    for i in range(C.shape[0]):
+        for j in range(C.shape[1]):
+            s = (A[0, i] if ta else A[i, 0]) * (B[j, 0] if tb else B[0, j])
+            for k in range(1, K):
+                s = _fma(A[k, i] if ta else A[i, k], B[j, k] if tb else B[k, j], s)
+            C[i, j] = s
+
+
+@numba.njit(cache=True)
+def _rt_times(R, x, o):
+    """``R^T x[o:o+3]`` (a transposed 3 x 3 times a vector: a chain from the left)."""
+    return (
+        dot3(R[0, 0], R[1, 0], R[2, 0], x[o], x[o + 1], x[o + 2]),
+        dot3(R[0, 1], R[1, 1], R[2, 1], x[o], x[o + 1], x[o + 2]),
+        dot3(R[0, 2], R[1, 2], R[2, 2], x[o], x[o + 1], x[o + 2]),
+    )
+
+
+@numba.njit(cache=True)
+def _hat_into(M, v0, v1, v2):
+    M[0, 0], M[0, 1], M[0, 2] = 0.0, -v2, v1
+    M[1, 0], M[1, 1], M[1, 2] = v2, 0.0, -v0
+    M[2, 0], M[2, 1], M[2, 2] = -v1, v0, 0.0
+
+
+@numba.njit(cache=True)
+def measurement_model(x, R, Omega, l, with_velocity):
+    """``[l R^T p]`` or ``[l R^T p, l (R^T p_dot - Omega x R^T p)]``."""
+    z = np.empty(6 if with_velocity else 3)
+    b0, b1, b2 = _rt_times(R, x, 0)
+    z[0], z[1], z[2] = l * b0, l * b1, l * b2
+    if with_velocity:
+        v0, v1, v2 = _rt_times(R, x, 3)
+        w0, w1, w2 = Omega[0], Omega[1], Omega[2]
+        z[3] = l * (v0 - (w1 * b2 - w2 * b1))
+        z[4] = l * (v1 - (w2 * b0 - w0 * b2))
+        z[5] = l * (v2 - (w0 * b1 - w1 * b0))
+    return z
+
+
+@numba.njit(cache=True)
+def measurement_jacobian(R, Omega, l, with_velocity):
+    """``d measurement_model / d x`` (3 x 6 or 6 x 6; the model is linear in x)."""
+    H = np.zeros((6 if with_velocity else 3, 6))
+    for i in range(3):
+        for j in range(3):
+            H[i, j] = l * R[j, i]
+    if with_velocity:
+        W = np.empty((3, 3))
+        _hat_into(W, -l * Omega[0], -l * Omega[1], -l * Omega[2])  # -l hat(Omega), exact
+        for i in range(3):
+            for j in range(3):
+                H[3 + i, j] = dot3(W[i, 0], W[i, 1], W[i, 2], R[j, 0], R[j, 1], R[j, 2])
+                H[3 + i, 3 + j] = l * R[j, i]
+    return H
+
+
+@numba.njit(cache=True)
+def sphere_basis(u0, u1, u2):
+    """Orthonormal basis (3 x 2) of the plane orthogonal to the nonzero vector ``u``."""
+    n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    u0, u1, u2 = u0 / n, u1 / n, u2 / n
+    if abs(u0) < 0.9:  # b1 = u x e1
+        b0, b1, b2 = 0.0, u2, -u1
+    else:  # b1 = u x e2
+        b0, b1, b2 = -u2, 0.0, u0
+    m = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    b0, b1, b2 = b0 / m, b1 / m, b2 / m
+    B = np.empty((3, 2))
+    B[0, 0], B[1, 0], B[2, 0] = b0, b1, b2
+    B[0, 1], B[1, 1], B[2, 1] = u1 * b2 - u2 * b1, u2 * b0 - u0 * b2, u0 * b1 - u1 * b0  # u x b1
+    return B
+
+
+@numba.njit(cache=True)
+def measurement_cov(x, S, R, l, att2, gyro2, pos2, vel2):
+    """``S`` (3 x 3 or 6 x 6) plus the attitude, gyro and floor terms at the state ``x``:
+    ``att2 Hz Hz^T + pos2 I`` on the position block (``Hz = hat(l R^T p)``) and
+    ``gyro2 Hz Hz^T + att2 Hv Hv^T + vel2 I`` on the velocity block (``Hv = hat(l R^T p_dot)``);
+    ``att2`` etc. are the variances. Returns a new array."""
+    Sm = S.copy()
+    b0, b1, b2 = _rt_times(R, x, 0)
+    Hz, A, T = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    _hat_into(Hz, l * b0, l * b1, l * b2)
+    for i in range(3):
+        for j in range(3):
+            A[i, j] = att2 * Hz[i, j]
+    _mm(T, A, Hz, False, True)
+    for i in range(3):
+        for j in range(3):
+            Sm[i, j] = S[i, j] + (T[i, j] + pos2 * (1.0 if i == j else 0.0))
+    if S.shape[0] == 6:
+        v0, v1, v2 = _rt_times(R, x, 3)
+        Hv, T2 = np.empty((3, 3)), np.empty((3, 3))
+        _hat_into(Hv, l * v0, l * v1, l * v2)
+        for i in range(3):
+            for j in range(3):
+                A[i, j] = gyro2 * Hz[i, j]
+        _mm(T, A, Hz, False, True)
+        for i in range(3):
+            for j in range(3):
+                A[i, j] = att2 * Hv[i, j]
+        _mm(T2, A, Hv, False, True)
+        for i in range(3):
+            for j in range(3):
+                e = vel2 * (1.0 if i == j else 0.0)
+                Sm[3 + i, 3 + j] = S[3 + i, 3 + j] + ((T[i, j] + T2[i, j]) + e)
+    return Sm
+
+
+@numba.njit(cache=True)
+def lu_solve(A, B, one_rhs):
+    """``A^-1 B`` (B: n x m) by LU with partial pivoting, as LAPACK's gesv in OpenBLAS runs it:
+    the pivot the first largest magnitude, multipliers times the pivot's reciprocal, the
+    triangular solves by fused multiply-adds, the diagonal divided for one right-hand side and
+    multiplied by its reciprocal for several. Returns None for a zero pivot."""
+    n, m = A.shape[0], B.shape[1]
+    U = A.copy()
+    X = B.copy()
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(U[i, k]) > abs(U[p, k]):
+                p = i
+        if U[p, k] == 0.0:
+            return None
+        if p != k:
+            for j in range(n):
+                U[k, j], U[p, j] = U[p, j], U[k, j]
+            for j in range(m):
+                X[k, j], X[p, j] = X[p, j], X[k, j]
+        rcp = 1.0 / U[k, k]
+        for i in range(k + 1, n):
+            U[i, k] = U[i, k] * rcp
+            for j in range(k + 1, n):
+                U[i, j] = U[i, j] - U[i, k] * U[k, j]
+    for k in range(n):  # L (unit diagonal)
+        for i in range(k + 1, n):
+            for j in range(m):
+                X[i, j] = _fma(-U[i, k], X[k, j], X[i, j])
+    for k in range(n - 1, -1, -1):  # U
+        rcp = 1.0 / U[k, k]
+        for j in range(m):
+            X[k, j] = X[k, j] / U[k, k] if one_rhs else X[k, j] * rcp
+            for i in range(k):
+                X[i, j] = _fma(-X[k, j], U[i, k], X[i, j])
+    return X
+
+
+UPDATE_ACCEPTED, UPDATE_REJECTED, UPDATE_SINGULAR = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def ekf_update(x, P, z, S, R, Om, l, att2, gyro2, pos2, vel2, gate):
+    """The EKF's measurement update of ``(x, P)`` in place (:mod:`.ekf`, "Update").
+
+    ``z = x_L^B`` (3) or ``[x_L^B, x_L^B dot]`` (6) with covariance ``S`` (without the terms of
+    :func:`measurement_cov`, added here). The innovation keeps the two components of ``x_L^B``
+    tangent to the cable sphere at the prediction (and the 3 of the velocity); NIS gated at
+    ``gate``; Joseph form; the covariance projected by the retraction's Jacobian at the new
+    state and symmetrised. Returns ``(UPDATE_ACCEPTED, nis)``, ``(UPDATE_REJECTED, nis)``
+    (nothing changed) or ``(UPDATE_SINGULAR, nan)``.
+    """
+    nzm = z.shape[0]
+    vel = nzm == 6
+    dim = 5 if vel else 2
+    b0, b1, b2 = _rt_times(R, x, 0)
+    Bs = sphere_basis(b0, b1, b2)
+    Tm = np.zeros((dim, nzm))
+    for j in range(3):
+        Tm[0, j], Tm[1, j] = Bs[j, 0], Bs[j, 1]
+    if vel:
+        for i in range(3):
+            Tm[2 + i, 3 + i] = 1.0
+    H = np.empty((dim, 6))
+    _mm(H, Tm, measurement_jacobian(R, Om, l, vel), False, False)
+    r = z - measurement_model(x, R, Om, l, vel)
+    y = np.empty(dim)
+    for i in range(dim):  # Tm r, the order of OpenBLAS's gemv for 3 columns
+        if nzm == 3:
+            y[i] = _fma(Tm[i, 2], r[2], _fma(Tm[i, 0], r[0], Tm[i, 1] * r[1]))
+        else:
+            s = Tm[i, 0] * r[0]
+            for k in range(1, nzm):
+                s = _fma(Tm[i, k], r[k], s)
+            y[i] = s
+    Sc = measurement_cov(x, S, R, l, att2, gyro2, pos2, vel2)
+    T1 = np.empty((dim, nzm))
+    _mm(T1, Tm, Sc, False, False)
+    Sm = np.empty((dim, dim))
+    _mm(Sm, T1, Tm, False, True)
+    HP = np.empty((dim, 6))
+    _mm(HP, H, P, False, False)
+    St = np.empty((dim, dim))
+    _mm(St, HP, H, False, True)
+    for i in range(dim):
+        for j in range(dim):
+            St[i, j] += Sm[i, j]
+    sy = lu_solve(St, y.reshape(dim, 1), True)
+    if sy is None:
+        return UPDATE_SINGULAR, math.nan
+    nis = y[0] * sy[0, 0]
+    for k in range(1, dim):
+        nis = _fma(y[k], sy[k, 0], nis)
+    if nis > gate:
+        return UPDATE_REJECTED, nis
+    Kt = lu_solve(St, HP, False)  # K^T = St^-1 H P (St, P symmetric)
+    if Kt is None:
+        return UPDATE_SINGULAR, math.nan
+    xn = np.empty(6)
+    for i in range(6):  # x + K y, the order of OpenBLAS's gemv for a transposed 2-column K
+        if dim == 2 and i < 4:
+            ky = _fma(Kt[0, i], y[0], Kt[1, i] * y[1])
+        else:
+            ky = Kt[0, i] * y[0]
+            for k in range(1, dim):
+                ky = _fma(Kt[k, i], y[k], ky)
+        xn[i] = x[i] + ky
+    _retract_into(xn, xn)
+    IKH = np.empty((6, 6))
+    _mm(IKH, Kt, H, True, False)
+    for i in range(6):
+        for j in range(6):
+            IKH[i, j] = (1.0 if i == j else 0.0) - IKH[i, j]
+    M, A = np.empty((6, 6)), np.empty((6, 6))
+    _mm(M, IKH, P, False, False)
+    _mm(A, M, IKH, False, True)
+    KS, B = np.empty((6, dim)), np.empty((6, 6))
+    _mm(KS, Kt, Sm, True, False)
+    _mm(B, KS, Kt, False, False)
+    for i in range(6):
+        for j in range(6):
+            A[i, j] += B[i, j]
+    Pi = np.empty((6, 6))
+    _retraction_jacobian_into(Pi, xn)
+    _mm(M, Pi, A, False, False)
+    _mm(B, M, Pi, False, True)
+    for i in range(6):
+        x[i] = xn[i]
+        for j in range(6):
+            P[i, j] = 0.5 * (B[i, j] + B[j, i])
+    return UPDATE_ACCEPTED, nis

@@ -37,7 +37,7 @@ import numba
 import numpy as np
 from scipy.optimize import brentq
 
-from slungenv.geometry import quat_to_rotmat
+from slungenv.geometry import _fma, dot3, quat_to_rotmat
 from slungenv.params import SystemParams
 
 R_MC = np.diag([1.0, -1.0, -1.0])
@@ -221,6 +221,76 @@ def _project_finish(pix, code, width, height):
     return valid
 
 
+# --------------------------------------------------------- back-projection kernels (numba)
+# One pixel at a time, in the order numpy's expressions they replaced took on the machine that
+# recorded the trajectory fixtures (OpenBLAS: a vector times a transposed 2 x 2 is one rounded
+# product plus a fused multiply-add, a matrix product a chain of fused multiply-adds over k from
+# the left, numpy's own reductions plain sums), so the results are the same bits there.
+@numba.njit(cache=True)
+def _horner(c, x):
+    """``sum_k c[k] x^k`` from the top, as ``numpy.polynomial.polynomial.polyval``."""
+    v = c[c.shape[0] - 1]
+    for k in range(c.shape[0] - 2, -1, -1):
+        v = c[k] + v * x
+    return v
+
+
+@numba.njit(cache=True)
+def _sensor_point(u, v, center, Ai):
+    """Sensor point ``A^-1 ((u, v) - centre)`` of one pixel."""
+    d0, d1 = u - center[0], v - center[1]
+    return _fma(d0, Ai[0, 0], d1 * Ai[0, 1]), _fma(d0, Ai[1, 0], d1 * Ai[1, 1])
+
+
+@numba.njit(cache=True)
+def ray_into(n, u, v, center, Ai, poly):
+    """``n`` = the unit ray (camera frame C) through the pixel ``(u, v)``: ``[s, f(|s|)]``
+    normalised, ``s`` the sensor point (``Ai`` the inverse affine matrix, ``poly`` ``a0..aN``)."""
+    s0, s1 = _sensor_point(u, v, center, Ai)
+    ss = s0 * s0 + s1 * s1
+    f = _horner(poly, math.sqrt(ss))
+    nm = math.sqrt(ss + f * f)
+    n[0], n[1], n[2] = s0 / nm, s1 / nm, f / nm
+
+
+@numba.njit(cache=True)
+def ray_jacobian_into(J, u, v, center, Ai, poly, dpoly):
+    """``J`` (3 x 2) = d n / d (u, v) of :func:`ray_into` (``dpoly`` the coefficients of f').
+
+    ``n = m / |m|`` with ``m = [s, f(rho)]``: ``dn/dm = (I - n n^T) / |m|``,
+    ``dm/ds = [I; (f'(rho) / rho) s^T]`` (``f'/rho -> 2 a2`` at the axis when ``a1 = 0``) and
+    ``ds/d(u, v) = A^-1``.
+    """
+    s0, s1 = _sensor_point(u, v, center, Ai)
+    ss = _fma(s1, s1, s0 * s0)
+    rho = math.sqrt(ss)
+    f = _horner(poly, rho)
+    nm = math.sqrt(_fma(f, f, ss))
+    n0, n1, n2 = s0 / nm, s1 / nm, f / nm
+    if rho > 1e-9:
+        g = _horner(dpoly, rho) / rho
+    else:
+        g = 2.0 * poly[2] if poly.shape[0] > 2 else 0.0
+        if poly.shape[0] > 1 and poly[1] != 0.0:  # f'/rho diverges at the axis: evaluate near it
+            g = _horner(dpoly, 1e-9) / 1e-9
+    gs0, gs1 = g * s0, g * s1
+    nv = (n0, n1, n2)
+    for i in range(3):
+        d0 = ((1.0 if i == 0 else 0.0) - nv[i] * n0) / nm
+        d1 = ((1.0 if i == 1 else 0.0) - nv[i] * n1) / nm
+        d2 = ((1.0 if i == 2 else 0.0) - nv[i] * n2) / nm
+        t0 = dot3(d0, d1, d2, 1.0, 0.0, gs0)  # (dn/dm) (dm/ds)
+        t1 = dot3(d0, d1, d2, 0.0, 1.0, gs1)
+        J[i, 0] = _fma(t1, Ai[1, 0], t0 * Ai[0, 0])
+        J[i, 1] = _fma(t1, Ai[1, 1], t0 * Ai[0, 1])
+
+
+@numba.njit(cache=True)
+def _back_project_rows(out, pix, center, Ai, poly):
+    for i in range(pix.shape[0]):
+        ray_into(out[i], pix[i, 0], pix[i, 1], center, Ai, poly)
+
+
 @dataclass(frozen=True)
 class CameraCalibration:
     """Intrinsics (OCamCalib model), timing and measurement-noise model of the downward camera.
@@ -269,6 +339,9 @@ class CameraCalibration:
     _center: Any = field(init=False, repr=False, compare=False)
     _b: Any = field(init=False, repr=False, compare=False)
     _n: int = field(init=False, repr=False, compare=False)
+    _poly: Any = field(init=False, repr=False, compare=False)
+    _dpoly: Any = field(init=False, repr=False, compare=False)
+    _cam: Any = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("width", "height"):
@@ -351,6 +424,13 @@ class CameraCalibration:
         b.setflags(write=False)
         object.__setattr__(self, "_b", b)
         object.__setattr__(self, "_n", n)
+        # Back-projection constants: f's and f''s coefficients (polyder's, exact products).
+        dpoly = np.polynomial.polynomial.polyder(a)
+        a.setflags(write=False)
+        dpoly.setflags(write=False)
+        object.__setattr__(self, "_poly", a)
+        object.__setattr__(self, "_dpoly", dpoly)
+        object.__setattr__(self, "_cam", (center_arr, A_inv, a, dpoly))  # for the cable kernel
 
     # ----------------------------------------------------------------------------------------
     def _find_rho_max(self) -> float:
@@ -422,31 +502,31 @@ class CameraCalibration:
         """Unit rays in the camera frame C through the given pixels. Shape (..., 2) -> (..., 3).
 
         Defined for every pixel (the polynomial extends past the field of view); use
-        :meth:`in_view` to know whether the pixel is part of the image.
+        :meth:`in_view` to know whether the pixel is part of the image. Compiled
+        (:func:`ray_into` per pixel); a non-finite pixel gives a NaN ray.
         """
-        s = self.pixel_to_sensor(pixels)
-        rho = np.linalg.norm(s, axis=-1)
-        m = np.concatenate([s, self.f(rho)[..., None]], axis=-1)
-        return m / np.linalg.norm(m, axis=-1, keepdims=True)
+        try:
+            pix = np.asarray(pixels, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"pixels must be numeric, got {pixels!r}") from exc
+        if pix.ndim < 1 or pix.shape[-1] != 2:
+            raise ValueError(f"pixels must have shape (..., 2), got {pix.shape}")
+        flat = np.ascontiguousarray(pix.reshape(-1, 2))
+        out = np.empty((flat.shape[0], 3))
+        _back_project_rows(out, flat, self._center, self._A_inv, self._poly)
+        return out.reshape(pix.shape[:-1] + (3,))
 
     def ray_jacobian(self, pixel: np.ndarray) -> np.ndarray:
-        """d n^C / d (u, v) of :meth:`back_project` at one pixel (3 x 2)."""
-        s = self.pixel_to_sensor(np.asarray(pixel, dtype=float).reshape(2))
-        rho = float(np.linalg.norm(s))
-        m = np.array([s[0], s[1], float(self.f(rho))])
-        nm = float(np.linalg.norm(m))
-        n = m / nm
-        # d f(rho) / d s = f'(rho) s / rho; f'(rho)/rho stays finite at 0 unless a1 != 0.
-        der = np.polynomial.polynomial.polyder(np.asarray(self.poly))
-        if rho > 1e-9:
-            g = float(np.polynomial.polynomial.polyval(rho, der)) / rho
-        else:
-            g = 2.0 * self.poly[2] if len(self.poly) > 2 else 0.0
-            if len(self.poly) > 1 and self.poly[1] != 0.0:
-                g = float(np.polynomial.polynomial.polyval(1e-9, der)) / 1e-9
-        dm_ds = np.vstack([np.eye(2), g * s[None, :]])
-        dn_dm = (np.eye(3) - np.outer(n, n)) / nm
-        return dn_dm @ dm_ds @ self._A_inv
+        """d n^C / d (u, v) of :meth:`back_project` at one pixel (3 x 2; :func:`ray_jacobian_into`)."""
+        try:
+            pix = np.asarray(pixel, dtype=float).reshape(2)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"pixel must be 2 numbers, got {pixel!r}") from exc
+        J = np.empty((3, 2))
+        ray_jacobian_into(
+            J, float(pix[0]), float(pix[1]), self._center, self._A_inv, self._poly, self._dpoly
+        )
+        return J
 
     def in_bounds(self, pixels: np.ndarray) -> np.ndarray:
         """Whether pixels lie on the sensor (``[-0.5, W - 0.5] x [-0.5, H - 0.5]``)."""
