@@ -24,9 +24,9 @@ One run measures, on this machine and under its current load:
     steps near hover from its first reset (the EKF initialises, predicts and updates: every
     kernel the env calls gets compiled or loaded). ``cold``: ``NUMBA_CACHE_DIR`` is a fresh
     empty folder (numba compiles and writes its cache there, not in ``__pycache__``);
-    ``warm``: again with that folder populated; ``baseline``: ``obs_mode="state"``, which calls
-    no kernel. ``compile_s`` is the first-use time over the baseline's, against
-    :data:`COMPILE_TARGET`.
+    ``warm``: again with that folder populated. ``compile_s`` is the first use's time over the
+    same reset and steps run again in that process (``again_s``: everything compiled or loaded
+    by then), against :data:`COMPILE_TARGET`.
 
 Every env figure is also given as ``ratio_to_physics``: its control steps per second divided by
 the physics-only limit (a) in control steps per second, measured in the same run. That ratio is the
@@ -482,11 +482,18 @@ for _ in range(steps):
     if term or trunc:
         env.reset()
 t2, c2 = time.perf_counter(), time.process_time()
+env.reset(seed=0)  # the same reset and steps again: everything compiled and loaded now
+for _ in range(steps):
+    _, _, term, trunc, _ = env.step(a)
+    if term or trunc:
+        env.reset()
+t3, c3 = time.perf_counter(), time.process_time()
 env.close()
 print(json.dumps({"import_s": t1 - t0, "first_use_s": t2 - t1, "first_use_cpu_s": c2 - c1,
-                  "total_s": t2 - t0}))
+                  "total_s": t2 - t0, "again_s": t3 - t2, "again_cpu_s": c3 - c2}))
 """
-"""The compile section's child: (i) imports, (ii) first use (make, reset, ``steps`` steps)."""
+"""The compile section's child: (i) imports, (ii) first use (make, reset, ``steps`` steps),
+(iii) the same reset and steps again (the steady cost the first use is compared with)."""
 
 
 def first_use_in_subprocess(
@@ -520,8 +527,8 @@ def _cache_files(root: Path) -> dict[str, float]:
 
 
 def compile_costs(repeats: int, steps: int = COMPILE_STEPS) -> dict[str, Any]:
-    """The numba kernels' first-use cost, cold and warm, over a kernel-free baseline (module
-    docstring, (g)); each repeat in new empty cache folders.
+    """The numba kernels' first-use cost, cold and warm, over the same steps run again (module
+    docstring, (g)); each repeat in a new empty cache folder.
 
     ``cache_files`` and ``cache_indexes`` (``.nbi``, one per compiled function) count what the
     cold run left in its ``NUMBA_CACHE_DIR`` (the fewest over repeats); ``warm_wrote_cache`` is
@@ -529,15 +536,13 @@ def compile_costs(repeats: int, steps: int = COMPILE_STEPS) -> dict[str, Any]:
     """
     import numba
 
-    keys = ("import_s", "first_use_s", "first_use_cpu_s", "total_s", "process_s")
-    runs: dict[str, list[dict[str, float]]] = {"baseline": [], "cold": [], "warm": []}
+    keys = ("import_s", "first_use_s", "first_use_cpu_s", "total_s", "process_s", "again_s")
+    runs: dict[str, list[dict[str, float]]] = {"cold": [], "warm": []}
     n_files, n_index, warm_wrote = [], [], False
     for _ in range(repeats):
         with tempfile.TemporaryDirectory(prefix="slungenv-numba-") as tmp:
-            base_dir, cache = Path(tmp, "baseline"), Path(tmp, "cache")
-            base_dir.mkdir()
+            cache = Path(tmp, "cache")
             cache.mkdir()
-            runs["baseline"].append(first_use_in_subprocess("state", base_dir, steps))
             runs["cold"].append(first_use_in_subprocess("ekf", cache, steps))
             after_cold = _cache_files(cache)
             n_files.append(len(after_cold))
@@ -547,7 +552,6 @@ def compile_costs(repeats: int, steps: int = COMPILE_STEPS) -> dict[str, Any]:
     out: dict[str, Any] = {
         "env_id": BENCH_ENV_ID,
         "obs_mode": "ekf",
-        "baseline_obs_mode": "state",
         "steps": int(steps),
         "numba": numba.__version__,
         "cache_files": min(n_files),
@@ -557,11 +561,13 @@ def compile_costs(repeats: int, steps: int = COMPILE_STEPS) -> dict[str, Any]:
     }
     for name, rows in runs.items():
         out[name] = {k: _stats([r[k] for r in rows]) for k in keys}
-    base = runs["baseline"]
     for name in ("cold", "warm"):
         rows = runs[name]
-        for k, src in (("compile_s", "first_use_s"), ("compile_cpu_s", "first_use_cpu_s")):
-            out[name][k] = _stats([r[src] - b[src] for r, b in zip(rows, base, strict=True)])
+        for k, src, again in (
+            ("compile_s", "first_use_s", "again_s"),
+            ("compile_cpu_s", "first_use_cpu_s", "again_cpu_s"),
+        ):
+            out[name][k] = _stats([r[src] - r[again] for r in rows])
     return out
 
 
@@ -840,7 +846,6 @@ def format_table(result: dict[str, Any]) -> str:
         )
         lines.append("                           import   first use   total    compile (CPU)")
         for name, label in (
-            ("baseline", f"baseline ({c['baseline_obs_mode']})"),
             ("cold", f"{c['obs_mode']}, cold cache"),
             ("warm", f"{c['obs_mode']}, warm cache"),
         ):

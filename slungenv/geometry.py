@@ -23,8 +23,8 @@ import math
 
 import numba
 import numpy as np
-from numba.core import types
-from numba.core.extending import intrinsic
+
+from slungenv.fma import dot3
 
 E3 = np.array([0.0, 0.0, 1.0])
 E3.setflags(write=False)
@@ -130,23 +130,6 @@ def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ SO(3) kernels (numba)
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """``a * b + c`` rounded once (IEEE fused multiply-add; libm's where the CPU has none)."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-
-    return sig, codegen
-
-
-@numba.njit(cache=True)
-def dot3(a0, a1, a2, b0, b1, b2):
-    """``a . b`` of 3-vectors as fused multiply-adds, left to right (module docstring)."""
-    return _fma(a2, b2, _fma(a1, b1, a0 * b0))
-
-
 @numba.njit(cache=True)
 def _expm_into(E, w0, w1, w2):
     """``E = exp(hat(w))`` (Rodrigues): ``I + a K + (b K) K`` with ``K = hat(w)``."""

@@ -42,7 +42,8 @@ import numba
 import numpy as np
 
 from slungenv.control.allocation import allocate, allocation_inverse
-from slungenv.geometry import dot3, quat_to_rotmat, rotmat_to_quat
+from slungenv.fma import dot3
+from slungenv.geometry import quat_to_rotmat, rotmat_to_quat
 from slungenv.model import (
     ACCEL_SENSOR,
     ATTACH_SITE,

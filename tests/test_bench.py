@@ -131,8 +131,15 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
     c = r["compile"]
     assert "error" not in c, c.get("error")
     assert c["steps"] == bench.COMPILE_STEPS and c["target"] == bench.COMPILE_TARGET
-    for name in ("baseline", "cold", "warm"):
-        for key in ("import_s", "first_use_s", "first_use_cpu_s", "total_s", "process_s"):
+    for name in ("cold", "warm"):
+        for key in (
+            "import_s",
+            "first_use_s",
+            "first_use_cpu_s",
+            "total_s",
+            "process_s",
+            "again_s",
+        ):
             _check_stats(c[name][key])
         assert c[name]["total_s"]["median"] == pytest.approx(
             c[name]["import_s"]["median"] + c[name]["first_use_s"]["median"]
@@ -141,7 +148,7 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
     for name in ("cold", "warm"):
         for key in ("compile_s", "compile_cpu_s"):
             assert math.isfinite(c[name][key]["median"])
-    assert "compile_s" not in c["baseline"]
+    assert "baseline" not in c
     # The cold run compiled into its own NUMBA_CACHE_DIR; the warm one only loaded from it.
     assert c["cache_indexes"] >= 1 and c["cache_files"] > c["cache_indexes"]
     assert c["warm_wrote_cache"] is False
@@ -231,9 +238,19 @@ def test_first_use_compiles_into_the_given_cache_dir(tmp_path: Path) -> None:
     """NUMBA_CACHE_DIR redirects numba's cache: the child's kernels land under it (an index,
     ``.nbi``, per compiled function); a failing child raises with its stderr."""
     row = bench.first_use_in_subprocess("ekf", tmp_path)
-    assert set(row) == {"import_s", "first_use_s", "first_use_cpu_s", "total_s", "process_s"}
+    assert set(row) == {
+        "import_s",
+        "first_use_s",
+        "first_use_cpu_s",
+        "total_s",
+        "process_s",
+        "again_s",
+        "again_cpu_s",
+    }
     assert all(math.isfinite(v) and v > 0 for v in row.values())
     index = [p.name for p in tmp_path.rglob("*.nbi")]
-    assert any(name.startswith("kernels.propagate-") for name in index), index
+    # The EKF's prediction and the estimate assembly ran, so their kernels were compiled.
+    for kernel in ("kernels.ekf_predict-", "kernels.estimate_into-"):
+        assert any(name.startswith(kernel) for name in index), (kernel, index)
     with pytest.raises(RuntimeError, match="no-such-mode"):
         bench.first_use_in_subprocess("no-such-mode", tmp_path, steps=1)

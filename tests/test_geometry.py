@@ -9,8 +9,8 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
+from slungenv.fma import dot3, fma
 from slungenv.geometry import (
-    dot3,
     expm_so3,
     expm_so3_kernel,
     hat,
@@ -51,6 +51,8 @@ def test_dot3_is_one_rounding_per_term_left_to_right() -> None:
     # The fused step is visible: 1 + 2^-30 squared minus its rounded square is not 0.
     x = 1.0 + 2.0**-30
     assert dot3(1.0, x, 0.0, -(x * x), x, 0.0) == 2.0**-60
+    # fma itself: one rounding (a plain product and sum would lose the 2**-60).
+    assert fma(x, x, -(x * x)) == 2.0**-60
 
 
 def test_expm_matches_the_numpy_reference() -> None:

@@ -31,28 +31,9 @@ import math
 
 import numba
 import numpy as np
-from llvmlite import ir
-from numba import types
-from numba.extending import intrinsic
 
-
-@intrinsic
-def _fma_intrinsic(typingctx, a, b, c):  # noqa: ARG001 (numba's intrinsic signature)
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):  # noqa: ARG001
-        d = ir.DoubleType()
-        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
-        return builder.call(fn, args)
-
-    return sig, codegen
-
-
-@numba.njit(cache=True)
-def fma(a, b, c):
-    """``a * b + c`` with one rounding (IEEE fused multiply-add)."""
-    return _fma_intrinsic(a, b, c)
-
+from slungenv.fma import dot3 as dot3_floats
+from slungenv.fma import fma
 
 # ------------------------------------------------------------------------------- layouts
 # State S: what the controllers read of a (true or estimated) SlungState.
@@ -107,7 +88,7 @@ BAD_STATE = 2  # a state field is not finite
 @numba.njit(cache=True)
 def dot3(a, b):
     """a . b (3-tuples) in ddot's order."""
-    return fma(a[2], b[2], fma(a[1], b[1], a[0] * b[0]))
+    return dot3_floats(a[0], a[1], a[2], b[0], b[1], b[2])
 
 
 @numba.njit(cache=True)

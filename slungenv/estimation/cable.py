@@ -38,7 +38,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from slungenv.geometry import E3, _fma, dot3
+from slungenv.fma import dot3, fma
+from slungenv.geometry import E3
 from slungenv.params import SystemParams
 from slungenv.sensors.camera import (
     CameraCalibration,
@@ -103,7 +104,7 @@ def measure_into(z, cov, dz, u, v, R, n_tag, h, c_B, R_BC, a, length, sigma2, ca
     ray_into(nC, u, v, center, Ai, poly)
     r = np.empty(3)
     for i in range(3):  # R_BC n^C, the order of OpenBLAS's 3 x 3 gemv
-        r[i] = _fma(R_BC[i, 2], nC[2], _fma(R_BC[i, 0], nC[0], R_BC[i, 1] * nC[1]))
+        r[i] = fma(R_BC[i, 2], nC[2], fma(R_BC[i, 0], nC[0], R_BC[i, 1] * nC[1]))
     n = np.empty(3)
     if not _unit_ray(n, r[0], r[1], r[2]):
         return BAD_RAY, math.nan
@@ -128,7 +129,7 @@ def measure_into(z, cov, dz, u, v, R, n_tag, h, c_B, R_BC, a, length, sigma2, ca
     for i in range(3):
         ok = ok and math.isfinite(z[i])
         for j in range(3):
-            cov[i, j] = sigma2 * _fma(J[i, 1], J[j, 1], J[i, 0] * J[j, 0])
+            cov[i, j] = sigma2 * fma(J[i, 1], J[j, 1], J[i, 0] * J[j, 0])
             ok = ok and math.isfinite(cov[i, j])
     return (SOLVED if ok else NOT_FINITE), d
 

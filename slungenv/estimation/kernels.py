@@ -20,7 +20,7 @@ import math
 import numba
 import numpy as np
 
-from slungenv.geometry import _fma, dot3
+from slungenv.fma import dot3, fma
 
 
 # ------------------------------------------------------------------------------- model parts
@@ -505,7 +505,7 @@ def _mm(C, A, B, ta, tb):
         for j in range(C.shape[1]):
             s = (A[0, i] if ta else A[i, 0]) * (B[j, 0] if tb else B[0, j])
             for k in range(1, K):
-                s = _fma(A[k, i] if ta else A[i, k], B[j, k] if tb else B[k, j], s)
+                s = fma(A[k, i] if ta else A[i, k], B[j, k] if tb else B[k, j], s)
             C[i, j] = s
 
 
@@ -640,13 +640,13 @@ def lu_solve(A, B, one_rhs):
     for k in range(n):  # L (unit diagonal)
         for i in range(k + 1, n):
             for j in range(m):
-                X[i, j] = _fma(-U[i, k], X[k, j], X[i, j])
+                X[i, j] = fma(-U[i, k], X[k, j], X[i, j])
     for k in range(n - 1, -1, -1):  # U
         rcp = 1.0 / U[k, k]
         for j in range(m):
             X[k, j] = X[k, j] / U[k, k] if one_rhs else X[k, j] * rcp
             for i in range(k):
-                X[i, j] = _fma(-X[k, j], U[i, k], X[i, j])
+                X[i, j] = fma(-X[k, j], U[i, k], X[i, j])
     return X
 
 
@@ -681,11 +681,11 @@ def ekf_update(x, P, z, S, R, Om, l, att2, gyro2, pos2, vel2, gate):
     y = np.empty(dim)
     for i in range(dim):  # Tm r, the order of OpenBLAS's gemv for 3 columns
         if nzm == 3:
-            y[i] = _fma(Tm[i, 2], r[2], _fma(Tm[i, 0], r[0], Tm[i, 1] * r[1]))
+            y[i] = fma(Tm[i, 2], r[2], fma(Tm[i, 0], r[0], Tm[i, 1] * r[1]))
         else:
             s = Tm[i, 0] * r[0]
             for k in range(1, nzm):
-                s = _fma(Tm[i, k], r[k], s)
+                s = fma(Tm[i, k], r[k], s)
             y[i] = s
     Sc = measurement_cov(x, S, R, l, att2, gyro2, pos2, vel2)
     T1 = np.empty((dim, nzm))
@@ -704,7 +704,7 @@ def ekf_update(x, P, z, S, R, Om, l, att2, gyro2, pos2, vel2, gate):
         return UPDATE_SINGULAR, math.nan
     nis = y[0] * sy[0, 0]
     for k in range(1, dim):
-        nis = _fma(y[k], sy[k, 0], nis)
+        nis = fma(y[k], sy[k, 0], nis)
     if nis > gate:
         return UPDATE_REJECTED, nis
     Kt = lu_solve(St, HP, False)  # K^T = St^-1 H P (St, P symmetric)
@@ -713,11 +713,11 @@ def ekf_update(x, P, z, S, R, Om, l, att2, gyro2, pos2, vel2, gate):
     xn = np.empty(6)
     for i in range(6):  # x + K y, the order of OpenBLAS's gemv for a transposed 2-column K
         if dim == 2 and i < 4:
-            ky = _fma(Kt[0, i], y[0], Kt[1, i] * y[1])
+            ky = fma(Kt[0, i], y[0], Kt[1, i] * y[1])
         else:
             ky = Kt[0, i] * y[0]
             for k in range(1, dim):
-                ky = _fma(Kt[k, i], y[k], ky)
+                ky = fma(Kt[k, i], y[k], ky)
         xn[i] = x[i] + ky
     _retract_into(xn, xn)
     IKH = np.empty((6, 6))

@@ -71,7 +71,8 @@ import numpy as np
 from slungenv.estimation.ekf import EkfNoise
 from slungenv.estimation.estimator import PayloadEstimate, PayloadEstimator
 from slungenv.estimation.vehicle import VehicleFilter, VehicleFilterNoise
-from slungenv.geometry import dot3, logm_so3, propagate_attitude_kernel
+from slungenv.fma import dot3
+from slungenv.geometry import logm_so3, propagate_attitude_kernel
 from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
 from slungenv.sensors.imu import Imu, ImuNoise
 from slungenv.sensors.measurement import CameraSensor, check_windows

@@ -37,7 +37,8 @@ import numba
 import numpy as np
 from scipy.optimize import brentq
 
-from slungenv.geometry import _fma, dot3, quat_to_rotmat
+from slungenv.fma import dot3, fma
+from slungenv.geometry import quat_to_rotmat
 from slungenv.params import SystemParams
 
 R_MC = np.diag([1.0, -1.0, -1.0])
@@ -239,7 +240,7 @@ def _horner(c, x):
 def _sensor_point(u, v, center, Ai):
     """Sensor point ``A^-1 ((u, v) - centre)`` of one pixel."""
     d0, d1 = u - center[0], v - center[1]
-    return _fma(d0, Ai[0, 0], d1 * Ai[0, 1]), _fma(d0, Ai[1, 0], d1 * Ai[1, 1])
+    return fma(d0, Ai[0, 0], d1 * Ai[0, 1]), fma(d0, Ai[1, 0], d1 * Ai[1, 1])
 
 
 @numba.njit(cache=True)
@@ -262,10 +263,10 @@ def ray_jacobian_into(J, u, v, center, Ai, poly, dpoly):
     ``ds/d(u, v) = A^-1``.
     """
     s0, s1 = _sensor_point(u, v, center, Ai)
-    ss = _fma(s1, s1, s0 * s0)
+    ss = fma(s1, s1, s0 * s0)
     rho = math.sqrt(ss)
     f = _horner(poly, rho)
-    nm = math.sqrt(_fma(f, f, ss))
+    nm = math.sqrt(fma(f, f, ss))
     n0, n1, n2 = s0 / nm, s1 / nm, f / nm
     if rho > 1e-9:
         g = _horner(dpoly, rho) / rho
@@ -281,8 +282,8 @@ def ray_jacobian_into(J, u, v, center, Ai, poly, dpoly):
         d2 = ((1.0 if i == 2 else 0.0) - nv[i] * n2) / nm
         t0 = dot3(d0, d1, d2, 1.0, 0.0, gs0)  # (dn/dm) (dm/ds)
         t1 = dot3(d0, d1, d2, 0.0, 1.0, gs1)
-        J[i, 0] = _fma(t1, Ai[1, 0], t0 * Ai[0, 0])
-        J[i, 1] = _fma(t1, Ai[1, 1], t0 * Ai[0, 1])
+        J[i, 0] = fma(t1, Ai[1, 0], t0 * Ai[0, 0])
+        J[i, 1] = fma(t1, Ai[1, 1], t0 * Ai[0, 1])
 
 
 @numba.njit(cache=True)

@@ -51,10 +51,8 @@ from typing import Any
 
 import numba
 import numpy as np
-from llvmlite import ir
-from numba.core import types
-from numba.extending import intrinsic
 
+from slungenv.fma import fma
 from slungenv.params import SystemParams, finite_number
 
 _RING_DIRS = np.array([[np.cos(a), np.sin(a)] for a in np.arange(8) * np.pi / 4])
@@ -62,19 +60,6 @@ _LUMA = (0.299, 0.587, 0.114)
 
 
 # ------------------------------------------------------------------------------------ kernels
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """``a * b + c`` rounded once (LLVM's fma: one instruction on FMA CPUs)."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType()] * 3)
-        fn = builder.module.declare_intrinsic("llvm.fma", [ir.DoubleType()], fnty)
-        return builder.call(fn, args)
-
-    return sig, codegen
-
-
 @numba.njit(cache=True)
 def _rgb_to_gray(img, w0, w1, w2):
     """Luminance of the first 3 channels of an (H, W, C) image; rounds like numpy's
@@ -84,8 +69,8 @@ def _rgb_to_gray(img, w0, w1, w2):
     for r in range(H):
         for c in range(W):
             t = float(img[r, c, 1]) * w1
-            t = _fma(float(img[r, c, 0]), w0, t)
-            out[r, c] = _fma(float(img[r, c, 2]), w2, t)
+            t = fma(float(img[r, c, 0]), w0, t)
+            out[r, c] = fma(float(img[r, c, 2]), w2, t)
     return out
 
 
