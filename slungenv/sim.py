@@ -34,7 +34,7 @@ with ``data`` or with another state.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import mujoco
@@ -352,14 +352,17 @@ class Simulator:
         nsteps: int = 1,
         *,
         stop_on_contact: bool = False,
+        after_step: Callable[[Simulator], None] | None = None,
     ) -> int:
         """Command rotor thrusts [N] (clipped to the limits) and hold them for ``nsteps`` steps.
 
         With ``motor_tau > 0`` the actual thrusts follow the command through the first-order lag.
         With ``stop_on_contact`` the steps stop after the first one that ends with a contact
-        (``data.ncon > 0``), the same trajectory as single steps checked one by one. Returns the
-        number of steps taken. Raises ValueError for a wrong shape or non-finite value,
-        SimulationError on a MuJoCo warning (after the step that raised it).
+        (``data.ncon > 0``), the same trajectory as single steps checked one by one.
+        ``after_step(sim)`` is called after every step that ends without a contact or warning
+        (a state source's per-step sensing). Returns the number of steps taken. Raises
+        ValueError for a wrong shape or non-finite value, SimulationError on a MuJoCo warning
+        (after the step that raised it).
         """
         u = self._thrusts(thrusts)
         n = self._check_nsteps(nsteps)
@@ -367,14 +370,17 @@ class Simulator:
             raise ValueError(f"thrusts must be finite, got {u.tolist()}")
         m, d = self.model, self.data
         warn = self._warn_counts
-        if not stop_on_contact:
+        if not stop_on_contact and after_step is None:
             mujoco.mj_step(m, d, n)
         else:
             for i in range(n):
                 mujoco.mj_step(m, d)
-                if d.ncon or np.count_nonzero(warn):
+                self._stale = True
+                if (stop_on_contact and d.ncon) or np.count_nonzero(warn):
                     n = i + 1
                     break
+                if after_step is not None:
+                    after_step(self)
         self._stale = True
         if np.count_nonzero(warn):
             self._check_warnings()

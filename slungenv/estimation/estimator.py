@@ -238,8 +238,12 @@ class PayloadEstimator:
         v_Q: np.ndarray,
         measurements: Iterable[CameraMeasurement] = (),
         yaw: float | None = None,
-    ) -> PayloadEstimate:
-        """Advance to ``t`` with the inputs, fuse the arrived detections, return the estimate."""
+        *,
+        want_estimate: bool = True,
+    ) -> PayloadEstimate | None:
+        """Advance to ``t`` with the inputs, fuse the arrived detections, return the estimate
+        (None with ``want_estimate=False``: a loop that reads only the last of several steps
+        builds it once, with :meth:`estimate`)."""
         t = float(t)
         if yaw is not None:
             R = with_yaw(R, yaw)
@@ -254,7 +258,7 @@ class PayloadEstimator:
                 if m.t_arrival > t + 1e-9:
                     raise ValueError(f"measurement arrives at {m.t_arrival!r}, after t = {t!r}")
                 self._fuse(m)
-        return self.estimate(x_Q, v_Q)
+        return self.estimate(x_Q, v_Q) if want_estimate else None
 
     def _count(self, status: str) -> None:
         self.stats.by_status[status] = self.stats.by_status.get(status, 0) + 1

@@ -421,6 +421,7 @@ class EstimatorSource:
         if self._t_est is None or self._t_est < t - 1e-9:
             self._advance(t)
             self._step(t, f_cmd)
+        self.estimate = self.estimator.estimate(*self._est_at)
         return self.estimate.as_state()
 
     # ------------------------------------------------------------------ internals
@@ -489,9 +490,11 @@ class EstimatorSource:
             x_Q, v_Q = self.vehicle.x, self.vehicle.v
         else:
             x_Q, v_Q = self._pose.x_Q, self._pose.v_Q
-        self.estimate = self.estimator.step(
-            t, f_cmd, self._R, self._gyro, x_Q, v_Q, self.cam.arrived(t)
+        # The estimate itself is built once per tick, in __call__, from the last step's inputs.
+        self.estimator.step(
+            t, f_cmd, self._R, self._gyro, x_Q, v_Q, self.cam.arrived(t), want_estimate=False
         )
+        self._est_at = (np.array(x_Q, dtype=float), np.array(v_Q, dtype=float))  # as they are now
         self._t_est = t
 
     # ------------------------------------------------------------------ diagnostics

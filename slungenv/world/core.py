@@ -276,21 +276,11 @@ class World:
         sat = False
         u = thrusts
         try:
-            if rates is None:
-                if sense is None:  # no per-step hook: the steps run in one call
-                    sim.step_motors(thrusts, n, stop_on_contact=True)
-                    reason = crash_reason(sim)
-                    if reason:
-                        crash = (reason, sim.time)
-                else:
-                    uf = np.asarray(thrusts, dtype=float).tolist()
-                    for _ in range(n):
-                        sim.step_floats(uf)
-                        reason = crash_reason(sim)
-                        if reason:
-                            crash = (reason, sim.time)
-                            break
-                        sense(sim)
+            if rates is None:  # the held command: steps and sensing in the simulator's loop
+                sim.step_motors(thrusts, n, stop_on_contact=True, after_step=sense)
+                reason = crash_reason(sim)
+                if reason:
+                    crash = (reason, sim.time)
             else:
                 f, Omega_c, rate_loop = rates
                 W = sim.omega_view  # live view: Omega after each step
