@@ -748,6 +748,32 @@ def test_image_observation() -> None:
     assert stats.accepted >= 2  # the rendered images went through the detector into the EKF
 
 
+def test_image_mode_renders_once_per_camera_frame() -> None:
+    """The detector's frame is the observation's: one render per exposure, none per tick."""
+    from slungenv.envs.observation import image_observation
+
+    env = _make("slungenv/Hover-v0", obs_mode="image", action_mode="residual").unwrapped
+    env.reset(seed=1)
+    sim, src = env.sim, env.state_source
+    sizes: list[tuple[int, int]] = []
+    render = sim.render
+
+    def counting(camera, width=None, height=None, **kw):  # noqa: ANN001, ANN202
+        sizes.append((width, height))
+        return render(camera, width=width, height=height, **kw)
+
+    sim.render = counting
+    before = src.diagnostics()["camera_exposures"]
+    for _ in range(20):
+        obs, *_ = env.step(np.zeros(4))
+    exposures = src.diagnostics()["camera_exposures"] - before
+    assert exposures >= 6 and len(sizes) == exposures
+    assert set(sizes) == {src.image_size}
+    assert np.array_equal(obs["image"], image_observation(src.frame, env.image_size))
+    with pytest.raises(ValueError, match="image_size"):
+        _make("slungenv/Hover-v0", obs_mode="image", image_size=481)
+
+
 def test_slungenv_import_is_cheap_and_lazy() -> None:
     assert slungenv.__version__
     assert "slungenv.envs.base" not in json.loads(

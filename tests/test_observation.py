@@ -247,3 +247,53 @@ def test_batch_entry_point_checks_its_arguments() -> None:
     # the kernel itself checks the buffer against the layout
     with pytest.raises(ValueError, match="action_dim"):
         observation_row(np.zeros(L.size + 1, np.float32), L.high, 2, *[c[0] for c in cols])
+
+
+# ---------------------------------------------------------------------------- image
+def test_image_observation_is_the_block_mean_of_the_centre_square() -> None:
+    """Integer factor: the area average is the plain block mean (numpy), rounded half up;
+    the crop is the centred square."""
+    from slungenv.envs.observation import image_observation
+
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 256, (128, 200, 3), dtype=np.uint8)
+    out = image_observation(frame, 32)
+    crop = frame[:, 36:164].astype(float)
+    want = crop.reshape(32, 4, 32, 4, 3).mean(axis=(1, 3))
+    assert out.dtype == np.uint8 and out.shape == (32, 32, 3)
+    assert np.array_equal(out, np.floor(want + 0.5).astype(np.uint8))
+
+
+def test_image_observation_fractional_factor_keeps_the_mean_and_constants() -> None:
+    from slungenv.envs.observation import image_observation
+
+    const = np.full((480, 752, 3), 173, np.uint8)
+    assert np.all(image_observation(const, 64) == 173)
+    rng = np.random.default_rng(1)
+    frame = rng.integers(0, 256, (480, 752, 4), dtype=np.uint8)  # RGBA: alpha dropped
+    out = image_observation(frame, 64)  # 7.5 source pixels per output pixel
+    crop = frame[:, 136:616, :3].astype(float)
+    # Area weights sum to one per output pixel, so the means agree to the rounding (<= 0.5).
+    assert abs(out.astype(float).mean() - crop.mean()) < 0.5
+    # A bright left half stays the left half (7.5-pixel output cells: cell 31 straddles).
+    half = np.zeros((480, 752, 3), np.uint8)
+    half[:, :376] = 255
+    o = image_observation(half, 64)
+    assert np.all(o[:, :32] == 255) and np.all(o[:, 33:] == 0)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.zeros((10, 10), np.uint8),
+        np.zeros((10, 10, 3), np.float32),
+        np.zeros((20, 10, 3), np.uint8),
+    ],
+)
+def test_image_observation_rejects_bad_frames(bad) -> None:
+    from slungenv.envs.observation import image_observation
+
+    with pytest.raises(ValueError):
+        image_observation(bad, 8)
+    with pytest.raises(ValueError, match="size"):
+        image_observation(np.zeros((10, 12, 3), np.uint8), 11)

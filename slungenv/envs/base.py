@@ -31,10 +31,10 @@ from slungenv.control.payload import PayloadController
 from slungenv.control.reference import ReferencePoint
 from slungenv.envs import episode
 from slungenv.envs.actions import ACTION_MODES, ActionScaling, RateLoop, check_action
-from slungenv.envs.observation import ObsLayout, build_observation
+from slungenv.envs.observation import ObsLayout, build_observation, image_observation
 from slungenv.envs.randomization import Draw, RandomizationRanges, sample
 from slungenv.envs.reward import REWARD_TERMS, RewardWeights, reward_terms, total_reward
-from slungenv.model import DEFAULT_TIMESTEP, DOWNWARD_CAMERA, TRACK_CAMERA
+from slungenv.model import DEFAULT_TIMESTEP, TRACK_CAMERA
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
 from slungenv.tasks import Task, make_task
@@ -70,7 +70,9 @@ COMMON_DOC = """
     ``Box(low, high, (31 + 3K,), float32)`` for ``obs_mode="state"`` or ``"ekf"``, with
     ``K = ref_samples`` (default 5, so 46 entries); ``obs_mode="image"`` gives
     ``Dict(state=<that Box>, image=Box(0, 255, (image_size, image_size, 3), uint8))``, the image
-    being the downward camera's latest frame. Values are clipped to the bounds.
+    being the downward camera's latest frame (the centre square of the 752 x 480 frame the tag
+    detector reads, averaged down by area: one render per camera frame). Values are clipped to
+    the bounds.
 
     =========  ==================  =====  =====  ===============================================
     index      name                unit   bound  description
@@ -234,6 +236,13 @@ class SlungEnv(gym.Env):
             _check_int("task_seed", task_seed, 0)
         self.task_seed = None if task_seed is None else int(task_seed)
         self.image_size = _check_int("image_size", image_size, 8)
+        from slungenv.estimation.loop import IMAGE_SIZE
+
+        if self.obs_mode == "image" and self.image_size > min(IMAGE_SIZE):
+            raise ValueError(
+                f"image_size must be <= {min(IMAGE_SIZE)} (the camera frame's height), "
+                f"got {image_size!r}"
+            )
         self.ref_samples = _check_int("ref_samples", ref_samples, 1)
         self.ref_spacing = _check_positive("ref_spacing", ref_spacing)
         stride = self.ref_spacing / self.control_dt
@@ -286,7 +295,7 @@ class SlungEnv(gym.Env):
         self._world_builder: Callable[[Task, SystemParams], Any] | None = None
         self._viewer: Any = None
         self._obs_image: np.ndarray | None = None
-        self._next_frame = 0.0
+        self._obs_frame: np.ndarray | None = None
         self.elapsed_steps = 0
         self.expert_output: ControlOutput | None = None
         self.draw: Draw | None = None
@@ -424,7 +433,7 @@ class SlungEnv(gym.Env):
         self._prev_action = np.zeros(4)
         self._wp_next = 0
         self._wp_times, self._wp_points = self._waypoint_targets(self.task)
-        self._next_frame = 0.0
+        self._obs_frame = None
         self._obs_image = None
         obs = self._observe()
         info = self._info(reward_terms_=None)
@@ -485,14 +494,17 @@ class SlungEnv(gym.Env):
         return obs
 
     def _camera_image(self, t: float) -> np.ndarray:
-        """The downward camera's latest frame at its own rate (rendered at each exposure)."""
-        from slungenv.sensors.camera import DEFAULT_CALIBRATION
-
-        if self._obs_image is None or t + 1e-9 >= self._next_frame:
-            n = self.image_size
-            self._obs_image = self.sim.render(DOWNWARD_CAMERA, width=n, height=n, shadows=False)
-            period = 1.0 / DEFAULT_CALIBRATION.rate_hz
-            self._next_frame = (math.floor((t + 1e-9) / period) + 1) * period
+        """The downward camera's latest frame (the one the image source rendered at its last
+        exposure, 30 Hz, for its tag detector) as the ``image_size`` observation."""
+        frame = getattr(self.state_source, "frame", None)
+        if frame is None:
+            raise RuntimeError(
+                "obs_mode='image' needs a state source that keeps its latest camera frame in "
+                f"`frame`; {type(self.state_source).__name__} has none"
+            )
+        if frame is not self._obs_frame:
+            self._obs_frame = frame
+            self._obs_image = image_observation(frame, self.image_size)
         return self._obs_image.copy()
 
     # ------------------------------------------------------------------ step

@@ -356,6 +356,53 @@ def rotation_from_6d(c1: np.ndarray, c2: np.ndarray) -> np.ndarray:
     return np.stack([b1, b2, b3], axis=-1)
 
 
+# ---------------------------------------------------------------------------- image
+@numba.njit(cache=True)
+def _square_area_resize(frame, n, out):
+    """Centre square of ``frame`` (H, W, C uint8, H <= W) averaged down to ``n x n`` by area:
+    output pixel ``(i, j)`` is the mean of the source square it covers, fractional edge pixels
+    weighted by their covered fraction; sums in a fixed order, rounded half up."""
+    H, W, C = frame.shape
+    side = H
+    x0 = (W - side) // 2
+    s = side / n  # source pixels per output pixel (>= 1)
+    for i in range(n):
+        r0, r1 = i * s, (i + 1) * s
+        for j in range(n):
+            c0, c1 = j * s, (j + 1) * s
+            for ch in range(C):
+                acc = 0.0
+                r = int(r0)
+                while r < r1:
+                    wr = min(r + 1.0, r1) - max(float(r), r0)
+                    c = int(c0)
+                    while c < c1:
+                        wc = min(c + 1.0, c1) - max(float(c), c0)
+                        acc += wr * wc * frame[r, x0 + c, ch]
+                        c += 1
+                    r += 1
+                v = acc / (s * s)
+                out[i, j, ch] = min(255, int(v + 0.5))
+
+
+def image_observation(frame: np.ndarray, size: int) -> np.ndarray:
+    """The ``obs_mode="image"`` image from a rendered downward-camera frame: its centre square
+    (the field of view of a square render with the same vertical field of view) averaged down to
+    ``size x size`` by area, uint8 RGB. One render per camera frame serves the tag detector and
+    the observation."""
+    frame = np.ascontiguousarray(frame)
+    if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] < 3:
+        raise ValueError(f"frame must be (H, W, >= 3) uint8, got {frame.dtype} {frame.shape}")
+    h, w = frame.shape[:2]
+    if not (isinstance(size, (int, np.integer)) and 1 <= size <= min(h, w)):
+        raise ValueError(f"size must be an integer in [1, {min(h, w)}], got {size!r}")
+    if h > w:
+        raise ValueError(f"frame must be at least as wide as high, got {w} x {h}")
+    out = np.empty((int(size), int(size), 3), np.uint8)
+    _square_area_resize(frame[:, :, :3].copy(), int(size), out)
+    return out
+
+
 __all__ = [
     "ACC_BOUND",
     "CABLE_RATE_BOUND",
@@ -366,6 +413,7 @@ __all__ = [
     "ObsLayout",
     "build_observation",
     "build_observation_batch",
+    "image_observation",
     "observation_row",
     "rotation_from_6d",
 ]

@@ -233,6 +233,7 @@ class EstimatorSource:
         self.latency_scale = 1.0
         self.estimator: PayloadEstimator | None = None
         self.estimate: PayloadEstimate | None = None
+        self.frame: np.ndarray | None = None  # the image path's latest rendered frame
         self._due = -math.inf  # earliest next sample time of the three sensors (sense's gate)
 
     # ------------------------------------------------------------------ configuration
@@ -353,6 +354,7 @@ class EstimatorSource:
         self._pose: PoseMeasurement | None = None
         self._t_est: float | None = None
         self.estimate = None
+        self.frame = None
         self._update_due()
 
     def _update_due(self) -> None:
@@ -400,6 +402,7 @@ class EstimatorSource:
                             f"rendering the downward camera failed ({exc}); offscreen rendering "
                             "needs MUJOCO_GL=egl (or osmesa) set before mujoco is imported"
                         ) from exc
+                    self.frame = image
                 self.cam.capture_image(t, image)
 
     def __call__(self, sim: Any, truth: SlungState, last: Any, t: float) -> SlungState:
