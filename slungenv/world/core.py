@@ -13,8 +13,9 @@ A control period of :class:`World` (:meth:`World.hold`):
    an obstacle ends the flight.
 
 At each tick the commander asks :meth:`World.estimate` what the vehicle knows (the state
-source), and the tick is written into the :class:`FlightLog` (preallocated for the whole flight:
-the series ``fly`` returns and the metrics read). :class:`ReferenceGrid` holds the task's
+source), and the tick goes into the :class:`FlightLog` (the series ``fly`` returns and the
+metrics read: commands in rows preallocated for the whole flight, states kept by reference and
+turned into columns on demand). :class:`ReferenceGrid` holds the task's
 reference on the control grid, computed once per task.
 """
 
@@ -237,6 +238,7 @@ class World:
     def reset(self, start: SlungState, rng: np.random.Generator) -> SlungState:
         """Put the vehicle at ``start`` and give the source the flight's Generator."""
         self.truth = self.sim.reset(start)
+        self.log = FlightLog(self.n_ticks, self.ref)
         self.cable_length = self.sim.cable_length_now
         self.source.reset(self.sim, self.task, rng)
         self.fresh = True
