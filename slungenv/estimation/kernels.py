@@ -87,7 +87,9 @@ def _process_noise_into(Q, h, accel_psd, rate_psd):
     q00 = accel_psd * h**3.0 / 3 + rate_psd * h  # float exponents: libm pow, as in CPython
     q01 = accel_psd * h**2.0 / 2
     q11 = accel_psd * h
-    Q[:, :] = 0.0
+    for i in range(6):
+        for j in range(6):
+            Q[i, j] = 0.0
     for i in range(3):
         Q[i, i] = q00
         Q[i, 3 + i] = q01
@@ -261,6 +263,15 @@ PREDICT_OK, PREDICT_NOT_FINITE, PREDICT_EARLIER, PREDICT_SAME_TIME, PREDICT_FULL
 
 
 @numba.njit(cache=True)
+def _put_sample(RR, OM, row, R, Om):
+    # Element loops, not RR[row, :, :] = R: numba's slicing setitem costs seconds to compile.
+    for i in range(3):
+        OM[row, i] = Om[i]
+        for j in range(3):
+            RR[row, i, j] = R[i, j]
+
+
+@numba.njit(cache=True)
 def ekf_predict(T, FS, RR, OM, X, PP, HAS, idx, t, f, R, Om, mQl, max_step, accel, rate, hist):
     """Append the input sample ``(t, f, R, Om)``, propagate the estimate onto it, drop the
     samples older than ``hist`` before it (keeping the last one at or before the cutoff).
@@ -281,14 +292,12 @@ def ekf_predict(T, FS, RR, OM, X, PP, HAS, idx, t, f, R, Om, mQl, max_step, acce
         if t < T[e - 1]:
             return PREDICT_EARLIER
         if t == T[e - 1]:
-            RR[e - 1, :, :] = R
-            OM[e - 1, :] = Om
+            _put_sample(RR, OM, e - 1, R, Om)
             return PREDICT_SAME_TIME
     if e == T.shape[0]:
         return PREDICT_FULL
     T[e], FS[e] = t, f
-    RR[e, :, :] = R
-    OM[e, :] = Om
+    _put_sample(RR, OM, e, R, Om)
     HAS[e] = False
     if e > s and HAS[e - 1]:
         ta = T[e - 1]
@@ -330,8 +339,10 @@ def ekf_replay(T, FS, RR, X, PP, HAS, x, P, i, tc, t_stop, mQl, max_step, accel,
                 x, P, x, P, RR[i], RR[i + 1], T[i], tb, FS[i + 1], tc, tb,
                 mQl, max_step, accel, rate, work,
             )  # fmt: skip
-        X[i + 1, :] = x
-        PP[i + 1, :, :] = P
+        for a in range(6):
+            X[i + 1, a] = x[a]
+            for b in range(6):
+                PP[i + 1, a, b] = P[a, b]
         HAS[i + 1] = True
         tc = tb
         i += 1
