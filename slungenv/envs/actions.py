@@ -43,8 +43,9 @@ CTBR_MAX_RATE = (10.0, 10.0, 5.0)
 """Body rates [rad/s] that a ctbr action of +-1 commands (roll, pitch, yaw)."""
 
 
-def check_action(action: object, dim: int) -> np.ndarray:
-    """The action as a float64 array of shape (dim,), clipped to [-1, 1].
+def check_action(action: object, dim: int, *, clipped: bool = False) -> Any:
+    """The action as a float64 array of shape (dim,), clipped to [-1, 1] (with ``clipped``:
+    and whether clipping changed it, as a pair).
 
     Raises ValueError naming the problem for a wrong shape or a NaN/inf entry.
     """
@@ -54,9 +55,10 @@ def check_action(action: object, dim: int) -> np.ndarray:
         raise ValueError(f"action must be {dim} numbers, got {action!r}") from exc
     if a.shape != (dim,):
         raise ValueError(f"action must have shape ({dim},), got shape {a.shape}: {action!r}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"action must be finite, got {a.tolist()}")
-    return np.clip(a, -1.0, 1.0)
+    c = a.clip(-1.0, 1.0)
+    return (c, bool((c != a).any())) if clipped else c
 
 
 def moment_limits(params: SystemParams) -> np.ndarray:

@@ -184,6 +184,12 @@ def _check_positive(name: str, value: object) -> float:
     return float(value)
 
 
+_ZERO3 = np.zeros(3)
+_EYE3 = np.eye(3)
+for _a in (_ZERO3, _EYE3):
+    _a.setflags(write=False)  # shared by every command record: nobody writes them
+
+
 class SlungEnv(gym.Env):
     """Base class: a quadrotor carrying a cable-suspended payload on one task.
 
@@ -270,6 +276,7 @@ class SlungEnv(gym.Env):
         self.randomization_ranges = RandomizationRanges()
 
         self.action_scaling = ActionScaling(params, residual_scale)
+        self._ainv_flat = np.ascontiguousarray(self.action_scaling.Ainv, dtype=float).reshape(16)
         self.rate_loop = RateLoop(params, self.physics_dt)
         self.obs_layout = ObsLayout(self.ref_samples, 4)
         self.episode_seconds = episode.EPISODE_SECONDS[self.env_id]
@@ -511,9 +518,7 @@ class SlungEnv(gym.Env):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self._done:
             raise RuntimeError("step() after the episode ended; call reset()")
-        raw = np.asarray(action, dtype=float) if isinstance(action, np.ndarray) else action
-        a = check_action(raw, 4)
-        clipped = bool(np.any(a != np.asarray(raw, dtype=float)))
+        a, clipped = check_action(action, 4, clipped=True)
         sc = self.action_scaling
         mode = self.action_mode
         sat = clipped
@@ -536,13 +541,13 @@ class SlungEnv(gym.Env):
         k = self.elapsed_steps
         world = self.world
         if u is not None:
-            sat = sat or bool(np.any(u < lo - 1e-12) or np.any(u > hi + 1e-12))
+            sat = sat or bool((u < lo - 1e-12).any() or (u > hi + 1e-12).any())
             world.hold(u)
         else:
             u, s = world.hold(rates=(f, rates, self.rate_loop))
             sat = sat or s
-        u_cmd = np.clip(np.asarray(u, dtype=float), lo, hi)
-        if mode == "residual" and not np.any(a):
+        u_cmd = np.asarray(u, dtype=float).clip(lo, hi)
+        if mode == "residual" and not a.any():
             self._last = self.expert_output
         else:
             self._last = self._command_record(u_cmd, sat, ctrl_mode)
@@ -576,7 +581,6 @@ class SlungEnv(gym.Env):
         if not finite:
             for name in ("tracking", "proximity", "swing", "slack"):
                 terms[name] = 0.0
-        terms = {name: float(v) for name, v in terms.items()}
         reward = float(total_reward(terms))
         self._prev_action = a
         if terminated or truncated:
@@ -592,18 +596,20 @@ class SlungEnv(gym.Env):
         return obs, reward, terminated, truncated, info
 
     def _allocate(self, f: float, M: np.ndarray) -> tuple[np.ndarray, bool]:
-        from slungenv.control.allocation import allocate
+        """Rotor thrusts for the wrench and whether a limit cut in (the one allocation)."""
+        from slungenv.control.kernels import allocate_into
 
         sc = self.action_scaling
-        u = sc.Ainv[:, 0] * f + sc.Ainv[:, 1:] @ M
-        if np.all(u >= sc.u_lo) and np.all(u <= sc.u_hi):
-            return u, False
-        return allocate(self.nominal_params, f, M, sc.Ainv), True
+        u = np.empty(4)
+        sat = allocate_into(
+            self._ainv_flat, sc.u_lo, sc.u_hi, float(f), float(M[0]), float(M[1]), float(M[2]), u
+        )
+        return u, bool(sat)
 
     def _command_record(self, u: np.ndarray, saturated: bool, mode: int) -> ControlOutput:
         """What the state source is told was commanded (it reads the collective thrust)."""
         w = self.nominal_params.allocation_matrix @ u
-        z = np.zeros(3)
+        z = _ZERO3
         return ControlOutput(
             f=float(w[0]),
             M=w[1:],
@@ -611,7 +617,7 @@ class SlungEnv(gym.Env):
             f_des=float(w[0]),
             M_des=w[1:],
             F=z,
-            R_c=np.eye(3),
+            R_c=_EYE3,
             Omega_c=z,
             Omega_c_dot=z,
             e_x=z,
