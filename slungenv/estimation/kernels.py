@@ -84,7 +84,8 @@ def _retraction_jacobian_into(Pi, x):
 @numba.njit(cache=True)
 def _process_noise_into(Q, h, accel_psd, rate_psd):
     """Discretised white-acceleration (+ white-rate) noise over ``h``: ``kron(q, I3)``."""
-    q00 = accel_psd * h**3.0 / 3 + rate_psd * h  # float exponents: libm pow, as in CPython
+    # h**3.0 is libm pow as in CPython; LLVM folds a constant **2.0 to h * h (correctly rounded)
+    q00 = accel_psd * h**3.0 / 3 + rate_psd * h
     q01 = accel_psd * h**2.0 / 2
     q11 = accel_psd * h
     for i in range(6):
@@ -440,7 +441,7 @@ def vehicle_predict(x, v, P, a, h, accel_psd):
         v1[i] = v[i] + h * a[i]
     F = np.empty((2, 2))
     F[0, 0], F[0, 1], F[1, 0], F[1, 1] = 1.0, h, 0.0, 1.0
-    q01 = accel_psd * (h**2.0 / 2)  # float exponents: libm pow, as in CPython
+    q01 = accel_psd * (h**2.0 / 2)  # h**2.0 is h * h (LLVM folds it)
     Q00, Q11 = accel_psd * (h**3.0 / 3), accel_psd * h
     P1 = _matmul2(_matmul2(F, P, False), F, True)
     P1[0, 0] += Q00
