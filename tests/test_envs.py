@@ -748,6 +748,19 @@ def test_image_observation() -> None:
     assert stats.accepted >= 2  # the rendered images went through the detector into the EKF
 
 
+def test_info_detail_off_keeps_the_minimal_keys_and_the_same_episode() -> None:
+    full, lean = (_make("slungenv/Hover-v0", obs_mode="ekf").unwrapped for _ in range(2))
+    lean.info_detail = False
+    for env in (full, lean):
+        env.reset(seed=5)
+    for _ in range(30):
+        o1, r1, _, _, i1 = full.step(np.zeros(4))
+        o2, r2, _, _, i2 = lean.step(np.zeros(4))
+        assert np.array_equal(o1, o2) and r1 == r2
+        assert set(i2) == set(i1) - {"truth", "estimate", "reference"}
+        assert all(i2[k] == i1[k] for k in i2)
+
+
 def test_image_mode_renders_once_per_camera_frame() -> None:
     """The detector's frame is the observation's: one render per exposure, none per tick."""
     from slungenv.envs.observation import image_observation

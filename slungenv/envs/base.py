@@ -152,8 +152,10 @@ COMMON_DOC = """
     ``elapsed_steps``, ``action_scaling``, ``obs_layout``, ``reference_point()``,
     ``expert_output`` (residual mode), ``state_source`` (the flight state source),
     ``sensor_seed``, ``draw`` (the randomisation), ``sim`` (the simulator), ``world_builder``
-    (what ``reset`` builds the simulator with; assign a wrapper to change it), and
-    ``episode_metrics()``. :mod:`baselines.policies` reads only the first few (its docstring).
+    (what ``reset`` builds the simulator with; assign a wrapper to change it), ``world`` (the
+    episode's :class:`slungenv.world.core.World`), ``info_detail`` (True; False leaves
+    ``truth``, ``estimate`` and ``reference`` out of the info, as the native vector env's
+    ``info_mode="minimal"`` does) and ``episode_metrics()``. :mod:`baselines.policies` reads only the first few (its docstring).
 
     ## Version History
 
@@ -304,6 +306,7 @@ class SlungEnv(gym.Env):
         self._obs_image: np.ndarray | None = None
         self._obs_frame: np.ndarray | None = None
         self.elapsed_steps = 0
+        self.info_detail = True
         self.expert_output: ControlOutput | None = None
         self.draw: Draw | None = None
         self.sensor_seed: int | None = None
@@ -671,9 +674,25 @@ class SlungEnv(gym.Env):
 
     # ------------------------------------------------------------------ info and metrics
     def _info(self, reward_terms_: dict[str, float] | None) -> dict[str, Any]:
+        if not self.info_detail:
+            info = {
+                "t": self.elapsed_steps * self.control_dt,
+                "task_seed": self.task.seed,
+                "crash_reason": None if self._crash is None else self._crash[0],
+            }
+        else:
+            info = self._detailed_info()
+        if reward_terms_ is not None:
+            for name in REWARD_TERMS:
+                info[f"reward_{name}"] = reward_terms_[name]
+        if self.draw is not None and self.elapsed_steps == 0:
+            info["randomization"] = dict(self.draw.factors)
+        return info
+
+    def _detailed_info(self) -> dict[str, Any]:
         T, est, ref = self._truth, self._est, self._ref
         k = min(self.elapsed_steps, len(ref.x) - 1)
-        info: dict[str, Any] = {
+        return {
             "t": self.elapsed_steps * self.control_dt,
             # The truth's arrays are fresh from Simulator.state: no copies needed. The estimate
             # may share the filter's storage and the reference rows are views of the shared
@@ -705,12 +724,6 @@ class SlungEnv(gym.Env):
             "task_seed": self.task.seed,
             "crash_reason": None if self._crash is None else self._crash[0],
         }
-        if reward_terms_ is not None:
-            for name in REWARD_TERMS:
-                info[f"reward_{name}"] = reward_terms_[name]
-        if self.draw is not None and self.elapsed_steps == 0:
-            info["randomization"] = dict(self.draw.factors)
-        return info
 
     def episode_metrics(self) -> dict[str, Any]:
         """The metrics of :func:`slungenv.flight.fly` for the episode so far (same keys, same

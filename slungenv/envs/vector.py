@@ -182,6 +182,8 @@ class SlungVectorEnv(VectorEnv):
         else:
             first = cls(**env_kwargs)
             self.envs = [first] + [cls(**env_kwargs) for _ in range(self.num_envs - 1)]
+            for env in self.envs:  # the minimal infos read none of the detailed keys
+                env.info_detail = info_mode == "full"
             if ranges is not None or first.randomize:
                 from slungenv.evaluate import configure_randomization
 
