@@ -500,17 +500,28 @@ def test_imu_kernel_matches_a_numpy_reference(imu_pos):
         R = expm_so3(rng.standard_normal(3))
         gyro, gp, acc, ap = (rng.standard_normal(3) * s for s in (3.0, 3.0, 10.0, 10.0))
         h = rng.choice([0.0, -1e-3, 10.0 ** rng.uniform(-4, -1)])
+        reading = np.concatenate([gyro, acc])
         for use_gp in (False, True):
             for use_ap in (False, True):
-                got = _imu_kernel(
-                    R, gyro, gp if use_gp else z, use_gp, h, acc, r, bool(r.any()), P.g,
-                    ap if use_ap else z, use_ap,
+                got = np.empty((3, 3)), np.empty(3), np.empty(3)
+                _imu_kernel(
+                    R, reading, gp if use_gp else z, use_gp, h, r, bool(r.any()), P.g,
+                    ap if use_ap else z, use_ap, *got,
                 )  # fmt: skip
                 ref = _imu_step_ref(
                     R, gyro, gp if use_gp else None, h, acc, r, P.g, ap if use_ap else None
                 )
                 for a, b in zip(got, ref, strict=True):
                     np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+                # In place, as the loop calls it (R_out is R, a_out is acc_prev): the same bits.
+                R2, ap2 = R.copy(), (ap if use_ap else z).copy()
+                u2 = np.empty(3)
+                _imu_kernel(
+                    R2, reading, gp if use_gp else z, use_gp, h, r, bool(r.any()), P.g,
+                    ap2, use_ap, R2, ap2, u2,
+                )  # fmt: skip
+                for a, b in zip((R2, ap2, u2), got, strict=True):
+                    assert np.array_equal(a, b)
 
 
 def test_sense_gate_keeps_every_sensor_schedule():
@@ -541,7 +552,7 @@ def test_sense_gate_keeps_every_sensor_schedule():
         expected += [(t, "imu")] if imu.due(t) else []
         expected += [(t, "pose")] if pose.due(t) else []
         cam.exposure_due(t)
-    assert [(t, k) for t, k, _ in src._pending] == expected
+    assert src.pending_samples == expected
     assert src.cam.stats.exposures == cam.stats.exposures == 12
     # Independent of the sensors' own bookkeeping: the first 1 ms step at or after j / rate (the
     # first step is at 1 ms: sense() follows a step).
@@ -550,4 +561,123 @@ def test_sense_gate_keeps_every_sensor_schedule():
         ref = [max(1, math.ceil(j / rate * 1000 - 1e-6)) / 1000 for j in range(len(times))]
         assert len(times) == math.floor(0.4 * rate) + 1
         assert times == pytest.approx(ref, abs=1e-12)
+    sim.close()
+
+
+def _reference_loop(sim, task, rng, n_ticks, thrusts):
+    """The sensing loop of the module docstring written with the public per-sample APIs
+    (Imu.measure, PoseSensor.measure, CameraSensor.arrived at every IMU sample,
+    VehicleFilter.predict/update, PayloadEstimator.step with its estimate at every step) and
+    fresh arrays everywhere; default settings (attitude gain 1, vehicle filter, IMU at the centre
+    of mass). Returns the samples and the estimate of every tick."""
+    from slungenv.estimation.estimator import PayloadEstimator
+    from slungenv.estimation.loop import FLIGHT_EKF_NOISE, _imu_kernel
+    from slungenv.sensors.imu import Imu, ImuNoise
+    from slungenv.sensors.pose import PoseNoise, PoseSensor
+
+    params = task.params
+    cam_rng, imu_rng, pose_rng = rng.spawn(3)
+    cam = CameraSensor(params, DEFAULT_CALIBRATION, rng=cam_rng)
+    imu, pose = Imu(ImuNoise(), rng=imu_rng), PoseSensor(PoseNoise(), rng=pose_rng)
+    for s in (cam, imu, pose):
+        s.reset(0.0)
+    noise = FLIGHT_EKF_NOISE.replace(attitude_sigma=PoseNoise().attitude_sigma)
+    est = PayloadEstimator(params, DEFAULT_CALIBRATION, noise)
+    vf = VehicleFilter(VehicleFilterNoise.from_sensors(ImuNoise(), PoseNoise(), g=params.g))
+    z = np.zeros(3)
+    R = gyro = acc_w = pm = None
+    t_att = 0.0
+    samples, estimates = [], []
+    for k in range(1, n_ticks + 1):
+        f_cmd = params.hover_thrust if k == 1 else float(np.sum(thrusts))
+        group_times = []
+        for _ in range(10):
+            sim.step_motors(thrusts)
+            t = round(sim.time, 9)
+            imu_due, pose_due, cam_due = imu.due(t), pose.due(t), cam.exposure_due(t)
+            s_imu = imu.measure(t, *sim.imu()) if imu_due else None
+            s_pose = None
+            if pose_due or cam_due:
+                st = sim.state
+                s_pose = pose.measure(t, st.x_Q, st.v_Q, st.R) if pose_due else None
+                if cam_due:
+                    cam.capture_geometry(t, st.x_Q, st.R, st.x_L)
+            if s_imu is None and s_pose is None:
+                continue
+            samples.append((t, s_imu, s_pose))
+            group_times.append(t)
+            if s_imu is not None:
+                if R is not None:
+                    Rn, a, u = np.empty((3, 3)), np.empty(3), np.empty(3)
+                    _imu_kernel(
+                        R, np.concatenate([s_imu.gyro, s_imu.accel]),
+                        z if gyro is None else gyro, gyro is not None, t - t_att, z, False,
+                        params.g, z if acc_w is None else acc_w, acc_w is not None, Rn, a, u,
+                    )  # fmt: skip
+                    R, acc_w, t_att = Rn, a, max(t_att, t)
+                    vf.predict(t, u)
+                gyro = s_imu.gyro.copy()
+            if s_pose is not None:
+                if acc_w is not None:
+                    vf.predict(t, acc_w)
+                pm, R, t_att = s_pose, s_pose.R.copy(), t
+                vf.update(t, pm.x_Q, pm.v_Q)
+                if acc_w is None and gyro is not None and s_imu is not None:
+                    a = np.empty(3)
+                    _imu_kernel(
+                        R, np.concatenate([s_imu.gyro, s_imu.accel]), z, False, 0.0, z, False,
+                        params.g, z, False, np.empty((3, 3)), a, np.empty(3),
+                    )  # fmt: skip
+                    acc_w = a
+            if s_imu is not None and R is not None:
+                x_Q, v_Q = (vf.x, vf.v) if vf.initialized else (pm.x_Q, pm.v_Q)
+                e = est.step(t, f_cmd, R, gyro, x_Q.copy(), v_Q.copy(), cam.arrived(t))
+        assert group_times and group_times[-1] == pytest.approx(k / 100, abs=1e-9)
+        estimates.append(e)
+    return samples, estimates
+
+
+def test_the_loop_replays_the_public_per_sample_api_bitwise():
+    """The loop's fast path (bare readings, one entry per physics step, in-place IMU kernel,
+    references instead of copies, arrived() only once a detection can have arrived) gives the
+    same samples and estimates, bit for bit, as the public per-sample APIs on a seeded flight
+    with camera detections (and their fusion) in it."""
+    task = make_task("hover", cable_angle_deg=20.0)
+    thrusts = np.full(4, P.hover_thrust / 4)
+    n_ticks = 30
+    from slungenv.sim import Simulator
+
+    sim = Simulator(task.params)
+    sim.reset(task.start)
+    ref_samples, ref_est = _reference_loop(sim, task, np.random.default_rng(7), n_ticks, thrusts)
+    sim.reset(task.start)
+    src = EstimatorSource()
+    src.reset(sim, task, np.random.default_rng(7))
+    got_samples, last = [], None
+    for k in range(1, n_ticks + 1):
+        for _ in range(10):
+            sim.step_motors(thrusts)
+            src.sense(sim)
+        # copies: the loop goes on to write its attitude into the pose reading's R
+        got_samples += [
+            (t, None if r is None else r.copy(), None if q is None else [a.copy() for a in q])
+            for t, r, q in src._pending
+        ]
+        src(sim, sim.state, last, k / 100)
+        last = type("Cmd", (), {"thrusts": thrusts})()
+        e, r = src.estimate, ref_est[k - 1]
+        for name in ("p", "p_dot", "P", "x_L", "v_L", "x_Q", "v_Q", "R", "Omega"):
+            assert np.array_equal(getattr(e, name), getattr(r, name)), (k, name)
+        assert (e.t, e.initialized, e.last_update) == (r.t, r.initialized, r.last_update)
+    assert src.estimator.stats.accepted >= 5  # detections were fused
+    assert len(got_samples) == len(ref_samples)
+    for (t, reading, pose), (tr, s_imu, s_pose) in zip(got_samples, ref_samples, strict=True):
+        assert (
+            t == tr and (reading is None) == (s_imu is None) and (pose is None) == (s_pose is None)
+        )
+        if s_imu is not None:
+            assert np.array_equal(reading, np.concatenate([s_imu.gyro, s_imu.accel]))
+        if s_pose is not None:
+            for a, b in zip(pose, (s_pose.x_Q, s_pose.v_Q, s_pose.R), strict=True):
+                assert np.array_equal(a, b)
     sim.close()

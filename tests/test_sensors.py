@@ -367,3 +367,39 @@ def test_camera_arrivals_out_of_order() -> None:
     cam.capture_geometry(1.0, s.x_Q, s.R, s.x_L)
     cam.reset(2.0)
     assert cam.pending == 0 and cam.arrived(5.0) == []
+
+
+def test_bare_readings_are_the_measurements_bitwise():
+    """Imu.reading / PoseSensor.reading (the sensing loop's samples) are the numbers of
+    Imu.measure / PoseSensor.measure on the same streams, and leave the streams in step."""
+    noise = ImuNoise(gyro_bias_init=1e-3, accel_bias_init=1e-2)
+    a, b = Imu(noise, rng=np.random.default_rng(5)), Imu(noise, rng=np.random.default_rng(5))
+    pa = PoseSensor(rng=np.random.default_rng(6))
+    pb = PoseSensor(rng=np.random.default_rng(6))
+    rng = np.random.default_rng(0)
+    for k in range(50):
+        g, f = rng.standard_normal(3), rng.standard_normal(3) * 10
+        s, r = a.measure(k * 2e-3, list(g), f), b.reading(g, f)
+        assert np.array_equal(r, np.concatenate([s.gyro, s.accel]))
+        R = rot_z(rng.uniform(-3, 3)) @ rot_x(rng.uniform(-1, 1))
+        x, v = rng.standard_normal(3), rng.standard_normal(3)
+        m, (x2, v2, R2) = pa.measure(k * 5e-3, x, v, R), pb.reading(x, v, R)
+        assert np.array_equal(m.x_Q, x2) and np.array_equal(m.v_Q, v2) and np.array_equal(m.R, R2)
+    assert np.array_equal(a.gyro_bias, b.gyro_bias) and np.array_equal(a.accel_bias, b.accel_bias)
+    with pytest.raises(ValueError):
+        b.reading(np.zeros(2), np.zeros(3))  # the kernel still checks the lengths
+    with pytest.raises(ValueError):
+        pb.reading(np.zeros(3), np.zeros(3), np.eye(2))
+
+
+def test_camera_first_arrival_gates_arrived():
+    """first_arrival is the earliest queued arrival (inf when none); arrived() pops nothing
+    below it, which lets the loop skip the call."""
+    cam = CameraSensor(P, DEFAULT_CALIBRATION, rng=np.random.default_rng(0))
+    cam.reset(0.0)
+    assert cam.first_arrival == math.inf
+    x_Q, R = np.array([0.0, 0.0, 1.0]), np.eye(3)
+    m = cam.capture_geometry(0.0, x_Q, R, x_Q - [0.0, 0.0, P.l])
+    assert m is not None and cam.first_arrival == m.t_arrival == DEFAULT_CALIBRATION.latency_s
+    assert cam.arrived(m.t_arrival - 2e-9) == [] and cam.pending == 1
+    assert cam.arrived(m.t_arrival) == [m] and cam.first_arrival == math.inf

@@ -191,10 +191,9 @@ def _native_vec_env(
     env_kwargs: dict[str, Any],
 ) -> Any:
     """slungenv's vector env for SB3, seeded like ``make_vec_env`` and monitored."""
+    from gymnasium.vector import AutoresetMode
     from stable_baselines3.common.monitor import ResultsWriter
     from stable_baselines3.common.vec_env import VecMonitor
-
-    from gymnasium.vector import AutoresetMode
 
     from slungenv.envs.vector import SB3VecEnv, SlungVectorEnv
 

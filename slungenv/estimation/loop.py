@@ -76,7 +76,7 @@ from slungenv.geometry import logm_so3, propagate_attitude_kernel
 from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
 from slungenv.sensors.imu import Imu, ImuNoise
 from slungenv.sensors.measurement import CameraSensor, check_windows
-from slungenv.sensors.pose import PoseMeasurement, PoseNoise, PoseSensor
+from slungenv.sensors.pose import PoseNoise, PoseSensor
 from slungenv.state import SlungState
 
 ATTITUDE_GAIN = 1.0
@@ -115,22 +115,29 @@ exact model, NEES 1.4: pessimistic there)."""
 
 
 @numba.njit(cache=True)
-def _imu_kernel(R, gyro, gyro_prev, mean_gyro, h, acc, r, lever, g, acc_prev, mean_acc):
-    """One IMU sample (``_process``): the attitude ``R expm(w h)`` with ``w`` the gyro rate
-    (trapezoidal, ``(gyro + gyro_prev) / 2``, with ``mean_gyro``; ``R`` unchanged for ``h <= 0``),
-    the world acceleration ``a = R (acc - gyro x (gyro x r)) - g e3`` of the centre of mass at
-    that attitude (the lever-arm term only with ``lever``) and the vehicle filter's input over the
-    interval, ``(a + acc_prev) / 2`` with ``mean_acc``, else ``a``. Returns ``(R', a, input)``."""
+def _imu_kernel(
+    R, reading, gyro_prev, mean_gyro, h, r, lever, g, acc_prev, mean_acc, R_out, a_out, u_out
+):
+    """One IMU sample (``_process``) for the reading ``(gyro, acc)`` (6 numbers, as
+    :meth:`~slungenv.sensors.Imu.reading` returns it): the attitude ``R expm(w h)`` with ``w``
+    the gyro rate (trapezoidal, ``(gyro + gyro_prev) / 2``, with ``mean_gyro``; ``R`` unchanged
+    for ``h <= 0``), the world acceleration ``a = R (acc - gyro x (gyro x r)) - g e3`` of the
+    centre of mass at that attitude (the lever-arm term only with ``lever``) and the vehicle
+    filter's input over the interval, ``(a + acc_prev) / 2`` with ``mean_acc``, else ``a``.
+
+    Writes ``R'``, ``a`` and the input into ``R_out``, ``a_out`` and ``u_out`` (no arrays to box
+    on return); ``R_out`` may be ``R`` and ``a_out`` may be ``acc_prev``: every input is read
+    before the outputs are written."""
     if h > 0.0:
         w = np.empty(3)
         for i in range(3):
-            w[i] = 0.5 * (gyro[i] + gyro_prev[i]) if mean_gyro else gyro[i]
+            w[i] = 0.5 * (reading[i] + gyro_prev[i]) if mean_gyro else reading[i]
         Rn = propagate_attitude_kernel(R, w, h)
     else:
-        Rn = R
-    f0, f1, f2 = acc[0], acc[1], acc[2]
+        Rn = R.copy()
+    f0, f1, f2 = reading[3], reading[4], reading[5]
     if lever:
-        w0, w1, w2 = gyro[0], gyro[1], gyro[2]
+        w0, w1, w2 = reading[0], reading[1], reading[2]
         c0 = w1 * r[2] - w2 * r[1]  # gyro x r
         c1 = w2 * r[0] - w0 * r[2]
         c2 = w0 * r[1] - w1 * r[0]
@@ -141,12 +148,14 @@ def _imu_kernel(R, gyro, gyro_prev, mean_gyro, h, acc, r, lever, g, acc_prev, me
     for i in range(3):  # R f in the order of the numpy (OpenBLAS gemv) product it replaces
         a[i] = dot3(Rn[i, 1], Rn[i, 0], Rn[i, 2], f1, f0, f2)
     a[2] -= g
-    if not mean_acc:
-        return Rn, a, a
     u = np.empty(3)
     for i in range(3):
-        u[i] = 0.5 * (a[i] + acc_prev[i])
-    return Rn, a, u
+        u[i] = 0.5 * (a[i] + acc_prev[i]) if mean_acc else a[i]
+    for i in range(3):
+        for j in range(3):
+            R_out[i, j] = Rn[i, j]
+        a_out[i] = a[i]
+        u_out[i] = u[i]
 
 
 class EstimatorSource:
@@ -346,12 +355,16 @@ class EstimatorSource:
         self._zero3 = np.zeros(3)  # placeholder input of _imu_kernel where none is used
         self._g = params.g
         self._hover = params.hover_thrust
-        self._pending: list[tuple[float, str, Any]] = []
-        self._R: np.ndarray | None = None  # attitude estimate and its time
+        # Samples taken since the last tick, one entry per physics step that sampled anything:
+        # (t, IMU reading (gyro, accel) or None, pose (x_Q, v_Q, R) or None).
+        self._pending: list[tuple[float, np.ndarray | None, tuple | None]] = []
+        self._R: np.ndarray | None = None  # attitude estimate (owned by the loop) and its time
         self._t_att = t0
         self._gyro: np.ndarray | None = None
-        self._acc_w: np.ndarray | None = None  # world acceleration at the last IMU sample
-        self._pose: PoseMeasurement | None = None
+        self._acc_w = np.zeros(3)  # world acceleration at the last IMU sample (in place) ...
+        self._has_acc = False  # ... once there is one
+        self._a_in = np.zeros(3)  # the vehicle filter's input of the current IMU sample
+        self._pose_xv: tuple[np.ndarray, np.ndarray] | None = None  # the last pose's x_Q, v_Q
         self._t_est: float | None = None
         self.estimate = None
         self.frame = None
@@ -361,6 +374,15 @@ class EstimatorSource:
         # Each sensor's due(t) is False, with no side effect, exactly while t + 1e-9 is below
         # its next sample time, so below the earliest of them sense() can skip all three.
         self._due = min(self.imu.next_sample, self.pose.next_sample, self.cam.next_exposure)
+
+    @property
+    def pending_samples(self) -> list[tuple[float, str]]:
+        """``(t, "imu" | "pose")`` of the samples buffered for the next tick, in time order."""
+        out = []
+        for t, imu, pose in self._pending:
+            out += [(t, "imu")] if imu is not None else []
+            out += [(t, "pose")] if pose is not None else []
+        return out
 
     def sense(self, sim: Any) -> None:
         """Sample the sensors due at the simulator's current time (call after each physics step)."""
@@ -374,36 +396,53 @@ class EstimatorSource:
         self._sample(sim, t, None)
 
     def _sample(self, sim: Any, t: float, truth: SlungState | None) -> None:
-        imu_due = self.imu.due(t)
-        pose_due = self.pose.due(t)
-        cam_due = self.cam.exposure_due(t)
-        self._update_due()
+        if t + 1e-9 < self._due:  # nothing due (see _update_due): e.g. a tick after sense()
+            return
+        imu, pose, cam = self.imu, self.pose, self.cam
+        imu_due = imu.due(t)
+        pose_due = pose.due(t)
+        cam_due = cam.exposure_due(t)
+        self._due = min(imu.next_sample, pose.next_sample, cam.next_exposure)  # _update_due
+        reading = pm = None
         if imu_due:
+            # sim.imu() returns fresh float64 3-vectors: the inputs Imu.reading wants (unchecked)
             gyro, acc = sim.imu()
-            s = self.imu.measure(t, gyro, acc)
-            self._pending.append((t, "imu", s))
-        if (pose_due or cam_due) and truth is None:
-            truth = sim.state
-        if pose_due:
-            self._pending.append((t, "pose", self.pose.measure(t, truth.x_Q, truth.v_Q, truth.R)))
-        if cam_due:
-            if self.camera == "geometry":
-                self.cam.capture_geometry(t, truth.x_Q, truth.R, truth.x_L)
-            else:
-                image = None
-                if not self.cam.forced_dropout(t):  # nothing to render in a forced window
-                    w, h = self.image_size
-                    try:
-                        image = sim.render("downward", width=w, height=h, shadows=self.shadows)
-                    except ValueError:
-                        raise
-                    except Exception as exc:  # GL context errors come in several types
-                        raise RuntimeError(
-                            f"rendering the downward camera failed ({exc}); offscreen rendering "
-                            "needs MUJOCO_GL=egl (or osmesa) set before mujoco is imported"
-                        ) from exc
-                    self.frame = image
-                self.cam.capture_image(t, image)
+            reading = imu.reading(gyro, acc)
+        if pose_due or cam_due:
+            if truth is None:
+                truth = sim.state
+            if pose_due:
+                pm = pose.reading(truth.x_Q, truth.v_Q, truth.R)
+            if cam_due:
+                self._capture(sim, t, truth)
+        if reading is None and pm is None:
+            return
+        pend = self._pending
+        if pend and t - pend[-1][0] < 1e-9:  # the same physics step as the last entry: one group
+            t0, r0, p0 = pend[-1]  # (the first sample of each sensor in a group counts)
+            pend[-1] = (t0, reading if r0 is None else r0, pm if p0 is None else p0)
+        else:
+            pend.append((t, reading, pm))
+
+    def _capture(self, sim: Any, t: float, truth: SlungState) -> None:
+        """The camera exposure at ``t``."""
+        if self.camera == "geometry":
+            self.cam.capture_geometry(t, truth.x_Q, truth.R, truth.x_L)
+            return
+        image = None
+        if not self.cam.forced_dropout(t):  # nothing to render in a forced window
+            w, h = self.image_size
+            try:
+                image = sim.render("downward", width=w, height=h, shadows=self.shadows)
+            except ValueError:
+                raise
+            except Exception as exc:  # GL context errors come in several types
+                raise RuntimeError(
+                    f"rendering the downward camera failed ({exc}); offscreen rendering "
+                    "needs MUJOCO_GL=egl (or osmesa) set before mujoco is imported"
+                ) from exc
+            self.frame = image
+        self.cam.capture_image(t, image)
 
     def __call__(self, sim: Any, truth: SlungState, last: Any, t: float) -> SlungState:
         """Replay the samples since the last tick and return the estimate at ``t``."""
@@ -414,13 +453,9 @@ class EstimatorSource:
         # The collective of the rotor commands sent at the previous tick, held since then.
         f_cmd = self._hover if last is None else float(np.sum(last.thrusts))
         pend, self._pending = self._pending, []
-        i = 0
-        while i < len(pend):  # groups of samples taken at the same physics step
-            t0, j = pend[i][0], i
-            while j < len(pend) and pend[j][0] - t0 < 1e-9:
-                j += 1
-            self._process(t if abs(t0 - t) < 1e-9 else min(t0, t), pend[i:j], f_cmd)
-            i = j
+        process = self._process
+        for t0, reading, pm in pend:  # one group per physics step, in time order
+            process(t if abs(t0 - t) < 1e-9 else min(t0, t), reading, pm, f_cmd)
         if self._t_est is None or self._t_est < t - 1e-9:
             self._advance(t)
             self._step(t, f_cmd)
@@ -433,71 +468,88 @@ class EstimatorSource:
         if self._R is not None and self._gyro is not None and t > self._t_att:
             self._R = propagate_attitude_kernel(self._R, self._gyro, t - self._t_att)
             self._t_att = t
-        if self._acc_w is not None:
+        if self._has_acc:
             self.vehicle.predict(t, self._acc_w)
 
-    def _process(self, t: float, group: list[tuple[float, str, Any]], f_cmd: float) -> None:
-        imu = next((s for _, k, s in group if k == "imu"), None)
-        pose = next((s for _, k, s in group if k == "pose"), None)
-        if imu is not None:
-            if self._R is not None:
+    def _process(
+        self, t: float, reading: np.ndarray | None, pose: tuple | None, f_cmd: float
+    ) -> None:
+        """One group: the IMU ``reading`` (gyro, accel) and the ``pose`` (x_Q, v_Q, R) sampled
+        at one physics step (either may be None), processed at ``t``."""
+        R = self._R
+        if reading is not None:
+            gyro = reading[0:3]
+            if R is not None:
                 # Attitude (trapezoidal rate) to t, world acceleration there, the filter's input
-                # (trapezoidal acceleration): one compiled call.
-                gp, ap, z = self._gyro, self._acc_w, self._zero3
-                self._R, a, a_in = _imu_kernel(
-                    self._R,
-                    imu.gyro,
-                    z if gp is None else gp,
+                # (trapezoidal acceleration): one compiled call, into the loop's own arrays (R is
+                # the loop's: a pose reading's, a kernel's result, or this buffer).
+                gp, acc, u = self._gyro, self._acc_w, self._a_in
+                t_att = self._t_att
+                _imu_kernel(
+                    R,
+                    reading,
+                    self._zero3 if gp is None else gp,
                     gp is not None,
-                    t - self._t_att,
-                    imu.accel,
+                    t - t_att,
                     self._imu_r,
                     self._lever,
                     self._g,
-                    z if ap is None else ap,
-                    ap is not None,
+                    acc,
+                    self._has_acc,
+                    R,
+                    acc,
+                    u,
                 )
-                self._t_att = max(self._t_att, t)
-                self.vehicle.predict(t, a_in)
-                self._acc_w = a
-            self._gyro = imu.gyro
+                if t > t_att:
+                    self._t_att = t
+                self._has_acc = True
+                self.vehicle.predict(t, u)
+            self._gyro = gyro
         if pose is not None:
             self._advance(t)
-            self._pose = pose
+            x_Q, v_Q, R_m = pose
+            self._pose_xv = (x_Q, v_Q)
             k = self.attitude_gain
             if self._R is None or k >= 1.0:
-                self._R = pose.R
+                self._R = R_m
             else:  # complementary filter: gyro-propagated attitude pulled towards the mocap's
-                self._R = propagate_attitude_kernel(self._R, logm_so3(self._R.T @ pose.R), k)
+                self._R = propagate_attitude_kernel(self._R, logm_so3(self._R.T @ R_m), k)
             self._t_att = t
             if self.vehicle_filter:
-                self.vehicle.update(t, pose.x_Q, pose.v_Q)
-            if self._acc_w is None and self._gyro is not None and imu is not None:
-                self._acc_w = self._world_accel(imu.accel, imu.gyro, self._R)
-        if imu is not None and self._R is not None:
+                self.vehicle.update(t, x_Q, v_Q)
+            if not self._has_acc and self._gyro is not None and reading is not None:
+                self._world_accel(reading, self._R)
+        if reading is not None and self._R is not None:
             self._step(t, f_cmd)
 
-    def _world_accel(self, acc: np.ndarray, gyro: np.ndarray, R: np.ndarray) -> np.ndarray:
-        """Centre-of-mass acceleration from the specific force at the IMU site (at ``R``)."""
+    def _world_accel(self, reading: np.ndarray, R: np.ndarray) -> None:
+        """Centre-of-mass acceleration from the reading's specific force at the IMU site (at
+        ``R``), into the loop's acceleration."""
         z = self._zero3
-        return _imu_kernel(
-            R, gyro, z, False, 0.0, acc, self._imu_r, self._lever, self._g, z, False
-        )[1]
+        _imu_kernel(
+            R, reading, z, False, 0.0, self._imu_r, self._lever, self._g, z, False,
+            np.empty((3, 3)), self._acc_w, self._a_in,
+        )  # fmt: skip
+        self._has_acc = True
 
     def _step(self, t: float, f_cmd: float) -> None:
-        if self._R is None or self._gyro is None or self._pose is None:
+        if self._R is None or self._gyro is None or self._pose_xv is None:
             # Before the first pose and IMU samples (only if their rates are below the control
             # rate and the first tick is off their schedules): the pose sensor reads now.
             raise RuntimeError("the sensing loop has no pose or IMU sample yet")
-        if self.vehicle_filter and self.vehicle.initialized:
-            x_Q, v_Q = self.vehicle.x, self.vehicle.v
+        vehicle = self.vehicle
+        if self.vehicle_filter and vehicle.initialized:
+            x_Q, v_Q = vehicle.x, vehicle.v
         else:
-            x_Q, v_Q = self._pose.x_Q, self._pose.v_Q
+            x_Q, v_Q = self._pose_xv
+        cam = self.cam
+        # arrived(t) is empty, with no side effect, while t + 1e-9 is below the first arrival
+        arrived = () if t + 1e-9 < cam.first_arrival else cam.arrived(t)
         # The estimate itself is built once per tick, in __call__, from the last step's inputs.
-        self.estimator.step(
-            t, f_cmd, self._R, self._gyro, x_Q, v_Q, self.cam.arrived(t), want_estimate=False
-        )
-        self._est_at = (np.array(x_Q, dtype=float), np.array(v_Q, dtype=float))  # as they are now
+        self.estimator.step(t, f_cmd, self._R, self._gyro, x_Q, v_Q, arrived, want_estimate=False)
+        # References, not copies: the vehicle filter replaces its x, v (never writes them in
+        # place) and a pose reading is the loop's own, so they keep their values until used.
+        self._est_at = (x_Q, v_Q)
         self._t_est = t
 
     # ------------------------------------------------------------------ diagnostics

@@ -97,6 +97,10 @@ class VehicleFilter:
 
     Call :meth:`predict` at each IMU sample with the world acceleration over the interval since
     the previous one, and :meth:`update` with each pose sample; it starts at the first update.
+
+    :attr:`x`, :attr:`v` and :attr:`P` are replaced by fresh arrays at each predict and update,
+    never written in place: a reference taken at some time keeps that time's value (the sensing
+    loop relies on it instead of copying them per IMU sample).
     """
 
     def __init__(self, noise: VehicleFilterNoise) -> None:
@@ -117,16 +121,18 @@ class VehicleFilter:
 
     def predict(self, t: float, a: np.ndarray) -> None:
         """Propagate to ``t`` with the world acceleration ``a`` held since the last time."""
-        if self.t is None:
+        t0 = self.t
+        if t0 is None:
             return
-        h = float(t) - self.t
-        if h < -1e-12:
-            raise ValueError(f"predict: time {t!r} precedes the filter time {self.t!r}")
+        t = float(t)
+        h = t - t0
         if h <= 0:
+            if h < -1e-12:
+                raise ValueError(f"predict: time {t!r} precedes the filter time {t0!r}")
             return
         a = np.asarray(a, dtype=float)
         self.x, self.v, self.P = vehicle_predict(self.x, self.v, self.P, a, h, self.noise.accel_psd)
-        self.t = float(t)
+        self.t = t
 
     def update(self, t: float, x: np.ndarray, v: np.ndarray) -> None:
         """Fuse a pose sample at the filter time (the first one initialises the filter)."""

@@ -8,7 +8,10 @@ density); ``w, w'`` standard normal.
 Per sample the four normal draws (gyro noise, accelerometer noise, gyro bias step, accelerometer
 bias step, three each) are one ``rng.standard_normal`` fill of 12 numbers (the same numbers, in
 the same order, as four draws of 3) that a compiled kernel (:func:`imu_sample_kernel`) turns
-into the reading (one fresh array of 6, whose halves the sample holds) and the bias step with the elementwise arithmetic written above.
+into the reading (one fresh array of 6, whose halves the sample holds) and the bias step with
+the elementwise arithmetic written above. :meth:`Imu.reading` is that sample as a bare array
+(for the sensing loop, which consumes it at once); :meth:`Imu.measure` checks its inputs and
+wraps the same reading in an :class:`ImuSample`.
 
 Default densities: the ADIS16448 MEMS IMU of the EuRoC MAV datasets (Burri et al., IJRR 2016,
 ``imu0/sensor.yaml``), a typical tactical-grade MEMS unit on research quadrotors.
@@ -229,13 +232,21 @@ class Imu:
         self._next += dt * (math.floor((t + 1e-9 - self._next) / dt) + 1)
         return True
 
-    def measure(self, t: float, gyro_true: np.ndarray, accel_true: np.ndarray) -> ImuSample:
-        """Corrupt one ideal reading (then advance the biases by one sample period)."""
+    def reading(self, gyro_true: np.ndarray, accel_true: np.ndarray) -> np.ndarray:
+        """Corrupt one ideal reading, unchecked: ``gyro_true`` and ``accel_true`` must be float64
+        3-vectors (:meth:`measure` checks them; the kernel still rejects other lengths). Returns
+        a fresh array ``(gyro, accel)`` of 6 and advances the biases by one sample period.
+
+        The sample itself (one fill of the Generator, one kernel call) without the
+        :class:`ImuSample` a caller that consumes the reading at once does not need."""
         self.rng.standard_normal(out=self._w)
         out = np.empty(6)  # a fresh array per sample: callers keep the readings
-        imu_sample_kernel(
-            _vec3("gyro_true", gyro_true), _vec3("accel_true", accel_true), self._st, out
-        )
+        imu_sample_kernel(gyro_true, accel_true, self._st, out)
+        return out
+
+    def measure(self, t: float, gyro_true: np.ndarray, accel_true: np.ndarray) -> ImuSample:
+        """Corrupt one ideal reading (then advance the biases by one sample period)."""
+        out = self.reading(_vec3("gyro_true", gyro_true), _vec3("accel_true", accel_true))
         return ImuSample(float(t), out[0:3], out[3:6])
 
 

@@ -343,6 +343,12 @@ class CameraSensor:
         return ready
 
     @property
+    def first_arrival(self) -> float:
+        """Earliest arrival time of the queued measurements [s] (inf when none): :meth:`arrived`
+        returns nothing, with no side effect, for every ``t`` with ``t + 1e-9`` below it."""
+        return self._first_arrival
+
+    @property
     def pending(self) -> int:
         """Measurements exposed but not yet arrived."""
         return len(self._queue)

@@ -11,8 +11,9 @@ The yaw reported is the one of the noisy attitude, so the two never disagree.
 Per sample the three normal draws (position, velocity, attitude, three each) are one
 ``rng.standard_normal`` fill of 9 numbers (the same numbers, in the same order, as three draws of
 3), which :func:`pose_noise_kernel` scales and adds; the rotation goes through
-:func:`slungenv.geometry.expm_so3` and is applied to ``R`` with numpy's ``@`` as
-before.
+:func:`slungenv.geometry.expm_so3` (its unchecked kernel) and is applied to ``R`` with
+numpy's ``@`` as before. :meth:`PoseSensor.reading` is that sample as bare arrays (for the sensing
+loop); :meth:`PoseSensor.measure` wraps the same reading in a :class:`PoseMeasurement`.
 
 Default noise: millimetre position and 0.2 deg attitude, the order of a calibrated Vicon/OptiTrack
 set-up on a small quadrotor; the velocity is the mocap's filtered derivative (1 cm/s).
@@ -27,7 +28,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from slungenv.geometry import expm_so3
+from slungenv.geometry import expm_so3_kernel
 from slungenv.params import finite_number
 
 
@@ -161,15 +162,25 @@ class PoseSensor:
         self._next += dt * (math.floor((t + 1e-9 - self._next) / dt) + 1)
         return True
 
-    def measure(self, t: float, x_Q: np.ndarray, v_Q: np.ndarray, R: np.ndarray) -> PoseMeasurement:
-        """Corrupt the true pose."""
+    def reading(
+        self, x_Q: np.ndarray, v_Q: np.ndarray, R: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Corrupt the true pose: the noisy ``(x_Q, v_Q, R)`` as fresh arrays (``x_Q`` and
+        ``v_Q`` views of one), without the :class:`PoseMeasurement` (time, yaw) a caller that
+        consumes the sample at once does not need. Inputs are checked as in :meth:`measure`."""
+        x_Q = _float_array("x_Q", x_Q, (3,))
+        v_Q = _float_array("v_Q", v_Q, (3,))
+        R = _float_array("R", R, (3, 3))
         self.rng.standard_normal(out=self._w)
         out = np.empty(9)  # fresh per sample: x_Q and v_Q are views of it
-        pose_noise_kernel(
-            _float_array("x_Q", x_Q, (3,)), _float_array("v_Q", v_Q, (3,)), self._st, out
-        )
-        Rm = _float_array("R", R, (3, 3)) @ expm_so3(out[6:9])
-        return PoseMeasurement(float(t), out[0:3], out[3:6], Rm, math.atan2(Rm[1, 0], Rm[0, 0]))
+        pose_noise_kernel(x_Q, v_Q, self._st, out)
+        # out[6:9] is a float64 3-vector by construction: the unchecked expm_so3
+        return out[0:3], out[3:6], R @ expm_so3_kernel(out[6:9])
+
+    def measure(self, t: float, x_Q: np.ndarray, v_Q: np.ndarray, R: np.ndarray) -> PoseMeasurement:
+        """Corrupt the true pose."""
+        x, v, Rm = self.reading(x_Q, v_Q, R)
+        return PoseMeasurement(float(t), x, v, Rm, math.atan2(Rm[1, 0], Rm[0, 0]))
 
 
 __all__ = ["PoseMeasurement", "PoseNoise", "PoseSensor", "yaw_of"]
