@@ -11,7 +11,8 @@ One run measures, on this machine and under its current load:
 (c) ``vector_env``: the native vector env (:mod:`slungenv.envs.vector`) for N in 1, 8, 64, 256,
     in one process; ``vector_env_workers``: N = 256 split over ``max(2, os.cpu_count())``
     processes;
-(d) ``expert``: the expert closed loop on the EKF estimate, as a real-time factor;
+(d) ``expert``: the expert closed loop on the EKF estimate, as a real-time factor, and
+    ``expert_truth`` the same on the true state;
 (e) ``planner``: planner solve times for 5, 10 and 20 segments (``segments``, from
     :mod:`slungenv.planning.benchmark`), and (``large``) one plan through 1000 waypoints (200 with
     ``--quick``) in a fresh process: wall and CPU time and peak RSS, against the target of
@@ -620,10 +621,11 @@ def run_bench(quick: bool = False, repeats: int | None = None) -> dict[str, Any]
         repeats=1 if quick else reps,
         workers=max(2, ncpu),
     )
-    try:
-        result["expert"] = expert_rtf(quick, 1 if quick else reps)
-    except Exception as exc:
-        result["expert"] = {"error": f"{type(exc).__name__}: {exc}"}
+    for key, source in (("expert", "ekf"), ("expert_truth", "truth")):
+        try:
+            result[key] = expert_rtf(quick, 1 if quick else reps, state_source=source)
+        except Exception as exc:
+            result[key] = {"error": f"{type(exc).__name__}: {exc}"}
     result["planner"] = planner_times(quick, reps)
     from slungenv.sensors.imu import ImuNoise
 
@@ -654,29 +656,49 @@ def _add_ratios(result: dict[str, Any]) -> None:
         if "env_steps_per_s" not in row:
             continue
         row["ratio_to_physics"] = row["env_steps_per_s"]["median"] / limit
-        row["ratio_to_batch_physics"] = (
-            row["env_steps_per_s"]["median"] / ph["batch"]["control_steps_per_s"]["median"]
-        )
+        batch = ph["batch"]["control_steps_per_s"]["median"]
+        row["ratio_to_batch_physics"] = row["env_steps_per_s"]["median"] / batch
         cpu = row.get("env_steps_per_cpu_s")
         row["ratio_to_physics_cpu"] = None if cpu is None else cpu["median"] / limit_cpu
-    ex = result["expert"]
-    if "real_time_factor" in ex:
-        # The physics limit as a real-time factor: control steps/s times the control period.
-        ex["physics_real_time_factor"] = limit / ex["control_hz"]
-        ex["ratio_to_physics"] = ex["real_time_factor"]["median"] / ex["physics_real_time_factor"]
-        ex["ratio_to_physics_cpu"] = ex["real_time_factor_cpu"]["median"] / (
-            limit_cpu / ex["control_hz"]
-        )
+        # The batch limit is multi-threaded: its CPU time is no reference; the wall one is.
+        row["ratio_to_batch_physics_cpu"] = None if cpu is None else cpu["median"] / batch
+    for key in ("expert", "expert_truth"):
+        ex = result.get(key, {})
+        if "real_time_factor" in ex:
+            # The physics limit as a real-time factor: control steps/s times the control period.
+            ex["physics_real_time_factor"] = limit / ex["control_hz"]
+            ex["ratio_to_physics"] = (
+                ex["real_time_factor"]["median"] / ex["physics_real_time_factor"]
+            )
+            ex["ratio_to_physics_cpu"] = ex["real_time_factor_cpu"]["median"] / (
+                limit_cpu / ex["control_hz"]
+            )
 
 
 TARGETS = (
     (
-        "single env, ekf obs, motors, 100 Hz [steps/s]",
-        ("single_env", "ekf/motors", "steps_per_s"),
-        5000.0,
+        "single env, ekf/motors [ratio to physics]",
+        ("single_env", "ekf/motors", "ratio_to_physics"),
+        0.25,
     ),
-    ("vector env, N=256 [env-steps/s]", ("vector_env", "256", "env_steps_per_s"), 50000.0),
+    (
+        "single env, state/motors [ratio to physics]",
+        ("single_env", "state/motors", "ratio_to_physics"),
+        0.5,
+    ),
+    (
+        "single env, ekf/residual [ratio to physics]",
+        ("single_env", "ekf/residual", "ratio_to_physics"),
+        0.2,
+    ),
+    (
+        "vector env, N=256, ekf/motors [ratio to the batch physics limit]",
+        ("vector_env", "256", "ratio_to_batch_physics"),
+        0.33,
+    ),
     ("expert closed loop on the EKF [x real time]", ("expert", "real_time_factor"), 50.0),
+    ("expert closed loop on truth [x real time]", ("expert_truth", "real_time_factor"), 100.0),
+    ("single env, image/motors [steps/s]", ("single_env", "image/motors", "steps_per_s"), 150.0),
     (
         "compile, cold numba cache [s]",
         ("compile", "cold", "compile_s"),
@@ -690,15 +712,17 @@ TARGETS = (
         "<=",
     ),
 )
-"""The issues' targets: (label, path into the result to a wall-clock figure, threshold on its
-median[, ``"<="`` where lower is better; ``">="`` when left out]). ``measured_cpu`` is the same
-figure on CPU time."""
+"""Issue 15's targets: (label, path into the result to a wall-clock figure (a median, or a ratio
+to the physics limit of the same run), threshold[, ``"<="`` where lower is better; ``">="`` when
+left out]). ``measured_cpu`` is the same figure on CPU time."""
 
 _CPU_KEY = {
     "steps_per_s": "steps_per_cpu_s",
     "env_steps_per_s": "env_steps_per_cpu_s",
     "real_time_factor": "real_time_factor_cpu",
     "compile_s": "compile_cpu_s",
+    "ratio_to_physics": "ratio_to_physics_cpu",
+    "ratio_to_batch_physics": "ratio_to_batch_physics_cpu",
 }
 
 
@@ -706,6 +730,8 @@ def _median_at(result: dict[str, Any], path: tuple[str, ...]) -> float | None:
     node: Any = result
     for key in path:
         node = node.get(key) if isinstance(node, dict) else None
+    if isinstance(node, (int, float)) and not isinstance(node, bool):
+        return float(node)  # a ratio
     return node.get("median") if isinstance(node, dict) else None
 
 
@@ -794,10 +820,13 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(
             f"    {label:<20} {rng(r['env_steps_per_s']):<32} {r['ratio_to_physics']:6.3f}{tail}"
         )
-    ex = result["expert"]
-    if "error" in ex:
-        lines.append(f"\n(d) expert closed loop: unavailable: {ex['error']}")
-    else:
+    for key in ("expert", "expert_truth"):
+        ex = result.get(key)
+        if ex is None:
+            continue
+        if "error" in ex:
+            lines.append(f"\n(d) expert closed loop: unavailable: {ex['error']}")
+            continue
         lines.append(
             f"\n(d) expert closed loop ({ex['task']}, {ex['state_source']}, "
             f"{ex['control_hz']:g} Hz): {rng(ex['real_time_factor'], '{:,.1f}')} x real "
@@ -866,11 +895,11 @@ def format_table(result: dict[str, Any]) -> str:
     lines.append("\ntargets (medians; wall clock, CPU time in brackets)")
     for t in result["targets"]:
         verdict = "n/a" if t["met"] is None else ("met" if t["met"] else "NOT met")
-        fmt = "{:,.2f}" if t["op"] == "<=" else "{:,.1f}"
+        fmt = "{:,.2f}" if t["op"] == "<=" else ("{:.3f}" if t["threshold"] < 1 else "{:,.1f}")
         val = "-" if t["measured"] is None else fmt.format(t["measured"])
         cpu = "-" if t["measured_cpu"] is None else fmt.format(t["measured_cpu"])
         lines.append(
-            f"    {t['target']:<48} {t['op']} {t['threshold']:>8,g}: {val:>10} ({cpu})  {verdict}"
+            f"    {t['target']:<64} {t['op']} {t['threshold']:>6,g}: {val:>8} ({cpu})  {verdict}"
         )
     return "\n".join(lines)
 

@@ -53,6 +53,7 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
         "vector_env",
         "vector_env_workers",
         "expert",
+        "expert_truth",
         "planner",
         "ekf",
         "compile",
@@ -100,13 +101,19 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
             assert row["env_steps_per_cpu_s"] is None and row["ratio_to_physics_cpu"] is None
     assert r["vector_env_workers"]["256"]["workers"] >= 2
 
-    ex = r["expert"]
-    assert "error" not in ex, ex.get("error")
-    _check_stats(ex["real_time_factor"])
-    _check_stats(ex["real_time_factor_cpu"])
-    assert ex["physics_real_time_factor"] == pytest.approx(limit / ex["control_hz"])
-    assert ex["ratio_to_physics"] == pytest.approx(
-        ex["real_time_factor"]["median"] / ex["physics_real_time_factor"]
+    for key, source in (("expert", "ekf"), ("expert_truth", "truth")):
+        ex = r[key]
+        assert "error" not in ex, ex.get("error")
+        assert ex["state_source"] == source
+        _check_stats(ex["real_time_factor"])
+        _check_stats(ex["real_time_factor_cpu"])
+        assert ex["physics_real_time_factor"] == pytest.approx(limit / ex["control_hz"])
+        assert ex["ratio_to_physics"] == pytest.approx(
+            ex["real_time_factor"]["median"] / ex["physics_real_time_factor"]
+        )
+    # The same loop without the sensors is faster (a truth flight has no sensing to do).
+    assert (
+        r["expert_truth"]["real_time_factor"]["median"] > r["expert"]["real_time_factor"]["median"]
     )
 
     assert set(r["planner"]) == {"segments", "large"}
@@ -231,7 +238,7 @@ def test_targets_compare_both_ways() -> None:
     assert warm["op"] == "<=" and warm["measured"] == warm["measured_cpu"] == 0.5
     assert warm["met"] is True and warm["threshold"] == bench.COMPILE_TARGET["warm_max_s"]
     assert rows["compile, cold numba cache [s]"]["met"] is None  # not measured: n/a
-    assert rows["vector env, N=256 [env-steps/s]"]["op"] == ">="
+    assert rows["vector env, N=256, ekf/motors [ratio to the batch physics limit]"]["op"] == ">="
 
 
 def test_first_use_compiles_into_the_given_cache_dir(tmp_path: Path) -> None:
@@ -254,3 +261,17 @@ def test_first_use_compiles_into_the_given_cache_dir(tmp_path: Path) -> None:
         assert any(name.startswith(kernel) for name in index), (kernel, index)
     with pytest.raises(RuntimeError, match="no-such-mode"):
         bench.first_use_in_subprocess("no-such-mode", tmp_path, steps=1)
+
+
+def test_ratio_targets_read_the_ratio_of_the_same_run() -> None:
+    """Issue 15's env targets are ratios to the physics limit: a plain float in the result."""
+    result = {
+        "single_env": {"ekf/motors": {"ratio_to_physics": 0.3, "ratio_to_physics_cpu": 0.2}},
+        "vector_env": {"256": {"ratio_to_batch_physics": 0.1, "ratio_to_batch_physics_cpu": 0.1}},
+    }
+    rows = {t["target"]: t for t in bench._targets(result)}
+    single = rows["single env, ekf/motors [ratio to physics]"]
+    assert single["measured"] == 0.3 and single["measured_cpu"] == 0.2 and single["met"] is True
+    vec = rows["vector env, N=256, ekf/motors [ratio to the batch physics limit]"]
+    assert vec["measured"] == 0.1 and vec["met"] is False
+    assert rows["single env, state/motors [ratio to physics]"]["met"] is None  # not measured
