@@ -262,7 +262,7 @@ def measure(
     code, d = measure_into(
         z, cov, dz, u, v, Rm, nt, float(tag_height), c_B, R_BC,
         np.asarray(params.attach_offset, dtype=float),
-        float(params.l), float(sigma2), calib._cam,
+        float(params.l), float(sigma2), calib.kernel_constants,
     )  # fmt: skip
     if code == BAD_RAY:
         raise ValueError(f"pixel {pixel!r} gives no finite ray")

@@ -500,6 +500,25 @@ class PayloadEKF:
             raise ValueError("update: t, z and S must be finite")
         return self._update(float(t), z, S)
 
+    def estimate_into(
+        self, out: np.ndarray, x_Q: np.ndarray, v_Q: np.ndarray, attach: np.ndarray, l: float
+    ) -> int:
+        """Fill ``out`` (``kernels.EST_SIZE``) with the estimate on the sensed ``x_Q``, ``v_Q``
+        (:func:`~slungenv.estimation.kernels.estimate_into`, its layout); returns 1 when
+        initialised, 0 before (the hanging-at-rest guess), -1 without any sample."""
+        return kernels.estimate_into(
+            out, self._X, self._PP, self._HAS, self._RR, self._OM, self._T, self._idx, x_Q, v_Q,
+            attach, l,
+        )  # fmt: skip
+
+    def update_at(
+        self, t: float, z: np.ndarray, S: np.ndarray, R: np.ndarray, Omega: np.ndarray
+    ) -> UpdateResult:
+        """:meth:`update` for a caller that already has the measurement's attitude
+        (:meth:`attitude_at` ``(t)``) and checked float64 ``z``, ``S``: nothing computed or
+        checked twice."""
+        return self._update(t, z, S, attitude=(R, Omega))
+
     def _update(
         self,
         t: float,

@@ -288,7 +288,7 @@ class PayloadEstimator:
         if not math.isfinite(t_e):
             raise ValueError(f"measurement exposure time must be finite, got {t_e!r}")
         # z, S finite by construction (measure checks them): skip update()'s checks
-        res = self.ekf._update(float(t_e), z, S, attitude=(R_e, Om_e))
+        res = self.ekf.update_at(float(t_e), z, S, R_e, Om_e)
         self._count(res.status)
         if res.status == "accepted":
             self.stats.accepted += 1
@@ -326,14 +326,10 @@ class PayloadEstimator:
         v_Q = np.ascontiguousarray(v_Q, dtype=float)
         if x_Q.shape != (3,) or v_Q.shape != (3,):
             raise ValueError(f"x_Q and v_Q must have shape (3,), got {x_Q.shape}, {v_Q.shape}")
-        ekf = self.ekf
         # One fresh vector per estimate, filled by one kernel call; the fields are disjoint views
         # of it, so an estimate a caller keeps never changes.
         out = np.empty(kernels.EST_SIZE)
-        init = kernels.estimate_into(
-            out, ekf._X, ekf._PP, ekf._HAS, ekf._RR, ekf._OM, ekf._T, ekf._idx, x_Q, v_Q,
-            self._attach, self.params.l,
-        )  # fmt: skip
+        init = self.ekf.estimate_into(out, x_Q, v_Q, self._attach, self.params.l)
         if init < 0:
             raise RuntimeError("call step() first")
         # Valid by construction: skip the frozen dataclass's per-field __setattr__ (as as_state).

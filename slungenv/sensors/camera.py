@@ -433,6 +433,12 @@ class CameraCalibration:
         object.__setattr__(self, "_dpoly", dpoly)
         object.__setattr__(self, "_cam", (center_arr, A_inv, a, dpoly))  # for the cable kernel
 
+    @property
+    def kernel_constants(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What the compiled back-projection reads (read-only arrays): the image centre, the
+        inverse of the affine (stretch) matrix, the lens polynomial and its derivative."""
+        return self._cam
+
     # ----------------------------------------------------------------------------------------
     def _find_rho_max(self) -> float:
         """Radius where theta(rho) reaches fov/2; theta must increase strictly up to it."""
