@@ -147,3 +147,22 @@ def test_world_checks_its_grid_and_period() -> None:
         World(sim, task, TruthSource(), 0.0105, 10, ReferenceGrid(task, 0.0105, 10))
     with pytest.raises(ValueError, match="reference grid"):
         World(sim, task, TruthSource(), 0.01, 10, ReferenceGrid(task, 0.01, 9))
+
+
+def test_slack_is_judged_against_the_simulated_cable() -> None:
+    """A randomised episode's cable is the drawn one: the log's slack flag compares the cable's
+    length with that l (not the nominal model's), as the env always did."""
+    env = gym.make("slungenv/Hover-v0", obs_mode="state", randomize=True).unwrapped
+    for seed in range(20):
+        env.reset(seed=seed)
+        if env.params.l < env.nominal_params.l - 0.01:
+            break
+    else:
+        pytest.fail("no drawn cable is 1 cm shorter than the nominal one")
+    w = env.world
+    assert w.sim.params is env.params
+    # The state at reset is taut on the drawn, shorter cable: not slack against it, while
+    # against the nominal length it would count as slack.
+    assert w.cable_length == pytest.approx(env.params.l, abs=1e-4)
+    assert not w.slack
+    assert env.world.log.arrays(("slack",))["slack"].tolist() == [False]
