@@ -624,6 +624,14 @@ def quad_loop(S, REF, P, G, mem, mass, dt, out):
         )
         put(mem[M_RC:], Rc)
         mem[M_HAS_RC] = 1.0
+    f_des, Md, eR = _thrust_and_moment(P, G, ga, F, R, Om, Rc, Omc, Omdc)
+    return _allocate_and_record(P, f_des, Md, sat, F, Rc, Omc, Omdc, e, eR, 0.0, mem, out)
+
+
+@numba.njit(cache=True)
+def _thrust_and_moment(P, G, ga, F, R, Om, Rc, Omc, Omdc):
+    """Collective ``F . b3`` and the SO(3) moment towards ``Rc`` (attitude gains at ``ga``):
+    ``(f_des, M_des, e_R)``, the common tail of both position loops."""
     f_des = dot3(F, (R[2], R[5], R[8]))
     Md, eR, _ = so3_moment(
         mat(P[P_J : P_J + 9]),
@@ -635,6 +643,13 @@ def quad_loop(S, REF, P, G, mem, mass, dt, out):
         Omc,
         Omdc,
     )
+    return f_des, Md, eR
+
+
+@numba.njit(cache=True)
+def _allocate_and_record(P, f_des, Md, sat, F, Rc, Omc, Omdc, e, eR, mode, mem, out):
+    """Allocate the wrench into ``out`` and record the loop's command there (ControlOutput's
+    fields) and its saturation in ``mem``; returns the allocation status."""
     out[O_FDES] = f_des
     put(out[O_MDES:], Md)
     st, msat = allocate_checked(P, f_des, Md, out)
@@ -648,7 +663,7 @@ def quad_loop(S, REF, P, G, mem, mass, dt, out):
     put(out[O_EX:], e)
     put(out[O_ER:], eR)
     out[O_SAT] = mem[M_SAT]
-    out[O_MODE] = 0.0
+    out[O_MODE] = mode
     return 0
 
 
@@ -780,17 +795,7 @@ def payload_law(S, REF, P, G, mem, dt, out):
         )
     put(mem[M_RC:], Rc)
     mem[M_HAS_RC] = 1.0
-    f_des = dot3(F, (R[2], R[5], R[8]))
-    Md, eR, _ = so3_moment(
-        mat(P[P_J : P_J + 9]),
-        vec(G[ga + G_KR : ga + G_KR + 3]),
-        vec(G[ga + G_KW : ga + G_KW + 3]),
-        R,
-        Om,
-        Rc,
-        Omc,
-        Omdc,
-    )
+    f_des, Md, eR = _thrust_and_moment(P, G, ga, F, R, Om, Rc, Omc, Omdc)
 
     # Lead the feed-forward by the motor lag.
     lag = G[G_LAG]
@@ -813,22 +818,11 @@ def payload_law(S, REF, P, G, mem, dt, out):
         Md = (Md[0] + lead * Mdot[0], Md[1] + lead * Mdot[1], Md[2] + lead * Mdot[2])
     _remember_plan(REF, mem)
 
-    out[O_FDES] = f_des
-    put(out[O_MDES:], Md)
-    st, msat = allocate_checked(P, f_des, Md, out)
+    st = _allocate_and_record(P, f_des, Md, sat, F, Rc, Omc, Omdc, e_x, eR, 1.0, mem, out)
     if st != 0:
         return st
-    mem[M_SAT] = 1.0 if (sat or msat) else 0.0
     mem[M_HAS_LF] = 1.0
     mem[M_LF] = out[O_F]
-    put(out[O_FV:], F)
-    put(out[O_RC:], Rc)
-    put(out[O_OMC:], Omc)
-    put(out[O_OMDC:], Omdc)
-    put(out[O_EX:], e_x)
-    put(out[O_ER:], eR)
-    out[O_SAT] = mem[M_SAT]
-    out[O_MODE] = 1.0
     put(out[O_PC:], p_c)
     put(out[O_EP:], e_p)
     out[O_NA] = nA
