@@ -588,6 +588,15 @@ def sphere_basis(u0, u1, u2):
 
 
 @numba.njit(cache=True)
+def _scaled_gram(T, A, c, H):
+    """``T = (c H) H^T`` (3 x 3; ``A`` scratch), scaled first as the numpy ``c * H @ H.T``."""
+    for i in range(3):
+        for j in range(3):
+            A[i, j] = c * H[i, j]
+    _mm(T, A, H, False, True)
+
+
+@numba.njit(cache=True)
 def measurement_cov(x, S, R, l, att2, gyro2, pos2, vel2):
     """``S`` (3 x 3 or 6 x 6) plus the attitude, gyro and floor terms at the state ``x``:
     ``att2 Hz Hz^T + pos2 I`` on the position block (``Hz = hat(l R^T p)``) and
@@ -597,10 +606,7 @@ def measurement_cov(x, S, R, l, att2, gyro2, pos2, vel2):
     b0, b1, b2 = _rt_times(R, x, 0)
     Hz, A, T = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     _hat_into(Hz, l * b0, l * b1, l * b2)
-    for i in range(3):
-        for j in range(3):
-            A[i, j] = att2 * Hz[i, j]
-    _mm(T, A, Hz, False, True)
+    _scaled_gram(T, A, att2, Hz)
     for i in range(3):
         for j in range(3):
             Sm[i, j] = S[i, j] + (T[i, j] + pos2 * (1.0 if i == j else 0.0))
@@ -608,14 +614,8 @@ def measurement_cov(x, S, R, l, att2, gyro2, pos2, vel2):
         v0, v1, v2 = _rt_times(R, x, 3)
         Hv, T2 = np.empty((3, 3)), np.empty((3, 3))
         _hat_into(Hv, l * v0, l * v1, l * v2)
-        for i in range(3):
-            for j in range(3):
-                A[i, j] = gyro2 * Hz[i, j]
-        _mm(T, A, Hz, False, True)
-        for i in range(3):
-            for j in range(3):
-                A[i, j] = att2 * Hv[i, j]
-        _mm(T2, A, Hv, False, True)
+        _scaled_gram(T, A, gyro2, Hz)
+        _scaled_gram(T2, A, att2, Hv)
         for i in range(3):
             for j in range(3):
                 e = vel2 * (1.0 if i == j else 0.0)
