@@ -31,7 +31,8 @@ Autoreset (Gymnasium 1.x, ``metadata["autoreset_mode"]``, chosen by ``autoreset_
 
 Infos (``info_mode``): ``"minimal"`` (default) gives, per world, ``t``, ``task_seed``,
 ``crash_reason`` and every ``reward_<term>``, plus ``metrics`` on the step that ends an episode
-(with its ``_metrics`` mask); ``"full"`` merges every key of the single env's info the way
+(with its ``_metrics`` mask), and its worlds skip building the rest
+(``SlungEnv.info_detail = False``); ``"full"`` merges every key of the single env's info the way
 Gymnasium's vector envs do (nested dicts become dicts of arrays), at a cost per key and world.
 
 Processes (``workers=W``): the worlds are split into W contiguous blocks, each stepped by an
