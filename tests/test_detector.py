@@ -75,6 +75,19 @@ def test_synthetic_tag_centre_is_subpixel(seed: int) -> None:
     assert 0 < det.quality <= 1
 
 
+@pytest.mark.parametrize("phi", [0.0, 0.4, 1.3, 2.0, 2.9])
+def test_outer_angle_is_the_major_axis_direction(phi: float) -> None:
+    """A tag drawn with its major axis at phi (from +u towards +v): outer_angle = phi."""
+    A = rot_z(phi)[:2, :2] @ np.diag([1.0, 0.6])
+    img = _u8(_draw((120, 160), (80.3, 60.6), A, 14.0, 7.0, np.full((120, 160), 150.0)))
+    det = DET.detect(img)
+    assert det is not None and 0.0 <= det.outer_angle < math.pi
+    gap = (det.outer_angle - phi + math.pi / 2) % math.pi - math.pi / 2
+    assert abs(gap) < 0.02
+    assert det.outer_axes[0] == pytest.approx(14.0, rel=0.03)
+    assert det.outer_axes[1] == pytest.approx(8.4, rel=0.05)
+
+
 def test_uint8_rgb_and_float_images_agree() -> None:
     shape = (80, 100)
     g = _draw(shape, (47.3, 38.8), np.eye(2), 9.0, 4.5, np.full(shape, 120.0))
@@ -346,7 +359,7 @@ class _NumpyReference(TagDetector):
         ell_out = _ref_moment_ellipse(outer)
         if ell_out is None:
             return None
-        c_out, a, b, _ = ell_out
+        c_out, a, b, cov_out = ell_out
         if b / a < self.min_axis_ratio:
             return None
         fill_err = abs(outer_area / (math.pi * a * b) - 1.0)
@@ -375,7 +388,14 @@ class _NumpyReference(TagDetector):
             area_ratio=ratio,
             quality=max(float(quality), 1e-6),
             threshold=t_out,
+            outer_angle=_ref_major_angle(cov_out),
         )
+
+
+def _ref_major_angle(cov: np.ndarray) -> float:
+    """Direction of the major axis (eigenvector of the largest eigenvalue), in [0, pi)."""
+    _, vec = np.linalg.eigh(cov)
+    return float(math.atan2(vec[1, 1], vec[0, 1]) % math.pi)
 
 
 # --------------------------------------------------------------------------- MuJoCo renders
@@ -456,6 +476,10 @@ def _assert_same_detections(found: list[TagDetection], ref: list[TagDetection], 
             assert d.area_ratio == pytest.approx(r.area_ratio, rel=1e-12)
             assert d.threshold == pytest.approx(r.threshold, rel=1e-12)
         np.testing.assert_allclose(d.outer_axes, r.outer_axes, rtol=1e-12)
+        # The orientation, on a circle of [0, pi) (a near-round blob's is ill-conditioned).
+        a, b = r.outer_axes
+        gap = (d.outer_angle - r.outer_angle + math.pi / 2) % math.pi - math.pi / 2
+        assert abs(gap) <= 1e-9 / max((a - b) / a, 1e-6)
         assert d.quality == pytest.approx(r.quality, rel=1e-12, abs=1e-15)
 
 

@@ -9,7 +9,13 @@ from slungenv.sensors.camera import (
 )
 from slungenv.sensors.detector import TagDetection, TagDetector
 from slungenv.sensors.imu import Imu, ImuNoise, ImuSample, imu_truth
-from slungenv.sensors.measurement import CameraMeasurement, CameraSensor, tag_center_world, view_tag
+from slungenv.sensors.measurement import (
+    CameraMeasurement,
+    CameraSensor,
+    tag_center_world,
+    tag_range,
+    view_tag,
+)
 from slungenv.sensors.pose import PoseMeasurement, PoseNoise, PoseSensor
 
 __all__ = [
@@ -29,6 +35,7 @@ __all__ = [
     "camera_extrinsics",
     "imu_truth",
     "tag_center_world",
+    "tag_range",
     "view_tag",
     "world_to_camera",
 ]

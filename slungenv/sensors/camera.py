@@ -292,6 +292,192 @@ def _back_project_rows(out, pix, center, Ai, poly):
         ray_into(out[i], pix[i, 0], pix[i, 1], center, Ai, poly)
 
 
+PINHOLE_SIZE_SIGMA = 0.16
+"""Default ``size_sigma`` of :meth:`CameraCalibration.pinhole` [px]: the RMS error of the
+detector's outer semi-major axis on 300 MuJoCo frames of the downward camera (752 x 480,
+fovy 140 deg, hover range ~0.53 m, a = 6.6 to 30 px, cable up to 40 deg, vehicle tilts up to
+0.3 rad): mean -0.08 px, std 0.13 px (the renderer's 28-sided tag accounts for ~-0.03 px),
+i.e. a per-frame range error of +1.5 % +- 1.6 % there (``tests/test_tag_size.py``)."""
+
+# ------------------------------------------------------------ apparent ellipse of a circle
+RIM_POINTS = 16
+"""Rim points :meth:`CameraCalibration.circle_ellipse` projects (equally spaced in angle)."""
+
+
+def _spectral_derivative(K: int) -> np.ndarray:
+    """Differentiation matrix of the trigonometric interpolant of K equally spaced samples of
+    a 2 pi-periodic function (K even; Trefethen, Spectral Methods in MATLAB, ch. 3)."""
+    j = np.arange(K)
+    diff = (j[:, None] - j[None, :]) % K
+    D = np.zeros((K, K))
+    off = diff != 0
+    D[off] = 0.5 * (-1.0) ** diff[off] / np.tan(diff[off] * math.pi / K)
+    D.setflags(write=False)
+    return D
+
+
+_RIM_ANGLES = 2 * np.pi * np.arange(RIM_POINTS) / RIM_POINTS
+_RIM_COS = np.cos(_RIM_ANGLES)
+_RIM_SIN = np.sin(_RIM_ANGLES)
+_RIM_D = _spectral_derivative(RIM_POINTS)
+
+
+@numba.njit(cache=True)
+def _closed_curve_ellipse(pix, D):
+    """Moment ellipse of the region inside the closed curve sampled at ``pix`` (K x 2, equally
+    spaced in the curve's periodic parameter): ``(ok, a, b, angle)``.
+
+    Green's theorem turns the area and the first and second moments into integrals over the
+    curve; the derivative along it is spectral (``D``) and the integrals the trapezoidal rule,
+    which converges geometrically for a smooth periodic curve (16 points: ~1e-6 relative on
+    the semi-axes of a projected disk, where the inscribed polygon would be ~1e-2 off). The
+    semi-axes are those of the uniform ellipse with the same second moments (``2 sqrt`` of the
+    covariance eigenvalues, as the detector's blob ellipse); angle: of the major axis, from
+    +u towards +v, in [0, pi).
+    """
+    K = pix.shape[0]
+    mu = 0.0
+    mv = 0.0
+    for i in range(K):
+        mu += pix[i, 0]
+        mv += pix[i, 1]
+    mu /= K
+    mv /= K
+    area = 0.0
+    su = 0.0
+    sv = 0.0
+    suu = 0.0
+    svv = 0.0
+    suv = 0.0
+    for i in range(K):
+        du = 0.0
+        dv = 0.0
+        for j in range(K):
+            du += D[i, j] * (pix[j, 0] - mu)
+            dv += D[i, j] * (pix[j, 1] - mv)
+        x = pix[i, 0] - mu
+        y = pix[i, 1] - mv
+        area += x * dv - y * du
+        su += x * x * dv
+        sv -= y * y * du
+        suu += x * x * x * dv
+        svv -= y * y * y * du
+        suv += x * x * y * dv
+    h = 2.0 * math.pi / K
+    area *= 0.5 * h
+    if not (math.isfinite(area) and area != 0.0):
+        return False, 0.0, 0.0, 0.0
+    cu = 0.5 * h * su / area
+    cv = 0.5 * h * sv / area
+    c00 = h * suu / (3.0 * area) - cu * cu
+    c11 = h * svv / (3.0 * area) - cv * cv
+    c01 = 0.5 * h * suv / area - cu * cv
+    m = 0.5 * (c00 + c11)
+    d = 0.5 * (c00 - c11)
+    rad = math.sqrt(d * d + c01 * c01)
+    ev0 = m - rad
+    ev1 = m + rad
+    if not ev0 > 0:
+        return False, 0.0, 0.0, 0.0
+    angle = 0.5 * math.atan2(2.0 * c01, c00 - c11)
+    if angle < 0.0:
+        angle += math.pi
+    if angle >= math.pi:
+        angle -= math.pi
+    return True, 2.0 * math.sqrt(ev1), 2.0 * math.sqrt(ev0), angle
+
+
+@numba.njit(cache=True)
+def _solve_rho(poly, m, rho_max, guess):
+    """The root of ``f(rho) = m rho`` in ``[0, rho_max]`` (unique there: theta(rho) increases
+    strictly), or -1 when there is none. Newton from ``guess``, safeguarded by bisection on the
+    bracket ``g(0) = a0 > 0 >= g(rho_max)``."""
+    n = poly.shape[0]
+    hi_val = _horner(poly, rho_max) - m * rho_max
+    if hi_val > 0.0:
+        return -1.0  # outside the field of view
+    lo, hi = 0.0, rho_max
+    rho = min(max(guess, 0.0), rho_max)
+    for _ in range(60):
+        g = _horner(poly, rho) - m * rho
+        if g > 0.0:
+            lo = rho
+        else:
+            hi = rho
+        der = poly[n - 1] * (n - 1)  # f'(rho) by Horner
+        for k in range(n - 2, 0, -1):
+            der = poly[k] * k + der * rho
+        dg = der - m
+        step = g / dg if dg != 0.0 else math.inf
+        nxt = rho - step
+        if not (nxt > lo and nxt < hi):
+            nxt = 0.5 * (lo + hi)
+        if abs(nxt - rho) <= 1e-14 * rho_max:
+            return nxt
+        rho = nxt
+    return rho
+
+
+@numba.njit(cache=True)
+def _disk_pixels(cx, cy, cz, e1, e2, radius, cosk, sink, poly, rho_max, A, center, width, height):
+    """Pixels of the rim points ``c + radius (cos t e1 + sin t e2)`` (camera frame C) and
+    whether all are imaged (in the field of view, on the sensor, none on the optical axis)."""
+    K = cosk.shape[0]
+    pix = np.empty((K, 2))
+    rho = rho_max * 0.5
+    first = True
+    for i in range(K):
+        x = cx + radius * (cosk[i] * e1[0] + sink[i] * e2[0])
+        y = cy + radius * (cosk[i] * e1[1] + sink[i] * e2[1])
+        z = cz + radius * (cosk[i] * e1[2] + sink[i] * e2[2])
+        r = math.hypot(x, y)
+        if not r > 1e-12 * math.sqrt(x * x + y * y + z * z):
+            return pix, False
+        m = z / r
+        if first:  # the pinhole guess for the first point, then the neighbour's root
+            rho = poly[0] / m if m > 0 else rho_max
+            first = False
+        rho = _solve_rho(poly, m, rho_max, rho)
+        if rho < 0.0:
+            return pix, False
+        s0 = x * (rho / r)
+        s1 = y * (rho / r)
+        u = A[0, 0] * s0 + A[0, 1] * s1 + center[0]
+        v = A[1, 0] * s0 + A[1, 1] * s1 + center[1]
+        if not (u >= -0.5 and u <= width - 0.5 and v >= -0.5 and v <= height - 0.5):
+            return pix, False
+        pix[i, 0] = u
+        pix[i, 1] = v
+    return pix, True
+
+
+@numba.njit(cache=True)
+def _disk_ellipse(
+    cx, cy, cz, nx, ny, nz, radius, cosk, sink, D, poly, rho_max, A, center, width, height
+):
+    """:meth:`CameraCalibration.circle_ellipse` in one call: the rim in an orthonormal basis
+    of the disk's plane, its pixels (:func:`_disk_pixels`), their moment ellipse."""
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    nx, ny, nz = nx / nn, ny / nn, nz / nn
+    hx, hy = (1.0, 0.0) if abs(nx) < 0.9 else (0.0, 1.0)  # a helper not along n
+    e1 = np.empty(3)  # n x helper (helper_z = 0)
+    e1[0] = -nz * hy
+    e1[1] = nz * hx
+    e1[2] = nx * hy - ny * hx
+    l1 = math.sqrt(e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2])
+    e1 /= l1
+    e2 = np.empty(3)  # n x e1
+    e2[0] = ny * e1[2] - nz * e1[1]
+    e2[1] = nz * e1[0] - nx * e1[2]
+    e2[2] = nx * e1[1] - ny * e1[0]
+    pix, ok = _disk_pixels(
+        cx, cy, cz, e1, e2, radius, cosk, sink, poly, rho_max, A, center, width, height
+    )
+    if not ok:
+        return False, 0.0, 0.0, 0.0
+    return _closed_curve_ellipse(pix, D)
+
+
 @dataclass(frozen=True)
 class CameraCalibration:
     """Intrinsics (OCamCalib model), timing and measurement-noise model of the downward camera.
@@ -314,6 +500,14 @@ class CameraCalibration:
         exposure_offset_s: time of the first exposure [s] (frames at ``offset + k / rate``).
         latency_s: time from exposure to the detection being available (transfer + processing) [s].
         pixel_sigma: standard deviation of the detected tag centre per axis [px].
+        size_sigma: standard deviation of each measured semi-axis of the tag's outer ellipse
+            [px] (geometric path; :func:`~slungenv.sensors.measurement.tag_range` turns it into
+            a range std). Default 0.15 px: a WhyCon-like detector takes the axes from the second
+            moments of the thresholded blob, so per-pixel quantisation averages out over the
+            ~2 pi a edge pixels (~0.03 px at a = 11 px) and what remains is the sub-pixel edge
+            error of a real lens and sensor (blur, noise, threshold placement), a few tenths of
+            a pixel on the radius, i.e. ~1.4 % of the range at hover (a ~ 11 px). The rendered
+            pinhole path measures its own (:meth:`pinhole`).
         outlier_prob: probability that a detection is a gross outlier (uniform over the view).
         dropout_prob: probability that the detector misses a frame in which the tag is visible
             (motion blur, glare; independent per frame).
@@ -331,6 +525,7 @@ class CameraCalibration:
     exposure_offset_s: float = 0.0
     latency_s: float = 0.030
     pixel_sigma: float = 0.5
+    size_sigma: float = 0.15
     outlier_prob: float = 0.01
     dropout_prob: float = 0.0
     max_incidence_deg: float = 80.0
@@ -384,6 +579,7 @@ class CameraCalibration:
             "latency_s",
             "exposure_offset_s",
             "pixel_sigma",
+            "size_sigma",
             "outlier_prob",
             "dropout_prob",
             "max_incidence_deg",
@@ -397,6 +593,8 @@ class CameraCalibration:
             raise ValueError(f"exposure_offset_s must be >= 0, got {self.exposure_offset_s!r}")
         if self.pixel_sigma < 0:
             raise ValueError(f"pixel_sigma must be >= 0, got {self.pixel_sigma!r}")
+        if self.size_sigma < 0:
+            raise ValueError(f"size_sigma must be >= 0, got {self.size_sigma!r}")
         if not 0 <= self.outlier_prob < 1:
             raise ValueError(f"outlier_prob must be in [0, 1), got {self.outlier_prob!r}")
         if not 0 <= self.dropout_prob < 1:
@@ -595,6 +793,29 @@ class CameraCalibration:
             return pix[0], bool(valid[0])
         return pix, valid
 
+    def circle_ellipse(
+        self, center: np.ndarray, normal: np.ndarray, radius: float
+    ) -> tuple[float, float, float] | None:
+        """Apparent ellipse of a disk: ``(a, b, angle)`` [px, px, rad], or None.
+
+        The disk (``center`` and unit ``normal`` in the camera frame C [m], ``radius`` [m]) is
+        imaged through this calibration by projecting :data:`RIM_POINTS` rim points
+        (:func:`_disk_pixels`: :meth:`project`'s root, found by a safeguarded Newton from the
+        neighbouring point's: ~10 us in all, where a batched :meth:`project` takes ~50); the
+        result is the moment ellipse of the imaged region (:func:`_closed_curve_ellipse`),
+        what the detector's blob moments measure: for a pinhole the exact image ellipse, for
+        the fisheye the ellipse of the same second moments. None when a rim point is not
+        imaged (outside the field of view or the sensor).
+        """
+        c = np.asarray(center, dtype=float).reshape(3)
+        n = np.asarray(normal, dtype=float).reshape(3)
+        ok, a, b, angle = _disk_ellipse(
+            float(c[0]), float(c[1]), float(c[2]), float(n[0]), float(n[1]), float(n[2]),
+            float(radius), _RIM_COS, _RIM_SIN, _RIM_D, self._poly, self._rho_max, self._A,
+            self._center, float(self.width), float(self.height),
+        )  # fmt: skip
+        return (a, b, angle) if ok else None
+
     # ----------------------------------------------------------------------------------------
     @classmethod
     def pinhole(cls, width: int, height: int, fovy_deg: float, **kwargs: Any) -> CameraCalibration:
@@ -603,8 +824,10 @@ class CameraCalibration:
         MuJoCo's ``fovy`` is the full vertical field of view, so the focal length is
         ``(height / 2) / tan(fovy / 2)`` [px] and the model is ``f(rho) = a0`` only. The field of
         view recorded is the one of the image corners (the widest imaged ray). Timing and noise
-        fields can be given as keyword arguments.
+        fields can be given as keyword arguments; ``size_sigma`` defaults to
+        :data:`PINHOLE_SIZE_SIGMA`, the detector's semi-axis error measured on MuJoCo frames.
         """
+        kwargs.setdefault("size_sigma", PINHOLE_SIZE_SIGMA)
         if not (isinstance(fovy_deg, (int, float)) and 0 < fovy_deg < 180):
             raise ValueError(f"fovy_deg must be in (0, 180), got {fovy_deg!r}")
         if isinstance(width, bool) or not isinstance(width, (int, np.integer)) or width <= 0:
@@ -698,6 +921,8 @@ DEFAULT_CALIBRATION = CameraCalibration()
 
 __all__ = [
     "DEFAULT_CALIBRATION",
+    "PINHOLE_SIZE_SIGMA",
+    "RIM_POINTS",
     "R_MC",
     "CameraCalibration",
     "camera_extrinsics",

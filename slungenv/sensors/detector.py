@@ -569,7 +569,7 @@ def _check_hole(gray, threshold, cu, cv, a_in, c00, c01, c11, rr, r0, r1, hole, 
     ratio_err = abs(ratio / r2 - 1.0)
     if ratio_err > ratio_tol:
         return False
-    ok, cou, cov, a, b, _, _, _ = _ellipse(n_outer, su, sv, suu, svv, suv)
+    ok, cou, cov, a, b, o00, o01, o11 = _ellipse(n_outer, su, sv, suu, svv, suv)
     if not ok or b / a < min_axis:
         return False
     fill_err = abs(outer_area / (math.pi * a * b) - 1.0)
@@ -617,14 +617,16 @@ def _check_hole(gray, threshold, cu, cv, a_in, c00, c01, c11, rr, r0, r1, hole, 
     out[6] = ratio
     out[7] = max(quality, 1e-6)
     out[8] = t_out
+    angle = 0.5 * math.atan2(2.0 * o01, o00 - o11)  # the major axis, from +u towards +v
+    out[9] = angle + math.pi if angle < 0.0 else (angle - math.pi if angle >= math.pi else angle)
     return True
 
 
 @numba.njit(cache=True)
 def _candidates(gray, threshold, min_inner, max_inner, reach, dirs, p):
     """Tags whose white disk is a hole of the dark mask ``gray < threshold``: one row per tag
-    (centre u, v, outer centre u, v, axes a, b, area ratio, quality, local threshold), in label
-    order."""
+    (centre u, v, outer centre u, v, axes a, b, area ratio, quality, local threshold, major
+    axis angle), in label order."""
     H, W = gray.shape
     rr, r0, r1, label, n = _label_runs(gray, threshold)
     area = np.zeros(n + 1, dtype=np.int64)
@@ -683,7 +685,7 @@ def _candidates(gray, threshold, min_inner, max_inner, reach, dirs, p):
     n_keep = 0
     for lb in range(1, n + 1):
         n_keep += keep[lb]
-    res = np.empty((n_keep, 9))
+    res = np.empty((n_keep, 10))
     found = 0
     for lb in range(1, n + 1):
         if not keep[lb]:
@@ -768,6 +770,9 @@ class TagDetection:
         center: sub-pixel centre ``(u, v)`` [px] (column, row; pixel centres at integers).
         outer_center: centre of the outer blob's moment ellipse [px] (a consistency check).
         outer_axes: semi-axes ``(a, b)`` of the outer ellipse [px], ``a >= b``.
+        outer_angle: direction of the outer ellipse's major axis [rad], from +u towards +v, in
+            ``[0, pi)`` (from the blob's moment covariance; arbitrary for a circle). None when
+            not computed (a detection built by hand).
         area_ratio: inner / outer blob area (``inner_ratio^2`` for a perfect tag).
         quality: in (0, 1]; 1 = perfect ratio and concentricity.
         threshold: the local grey level that segmented the outer edge.
@@ -779,6 +784,7 @@ class TagDetection:
     area_ratio: float
     quality: float
     threshold: float
+    outer_angle: float | None = None
 
     @property
     def outer_radius(self) -> float:
@@ -898,6 +904,7 @@ class TagDetector:
                     area_ratio=float(row[6]),
                     quality=float(row[7]),
                     threshold=float(row[8]),
+                    outer_angle=float(row[9]),
                 )
                 dup = [
                     i

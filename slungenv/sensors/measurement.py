@@ -13,6 +13,18 @@ latency, pixel centre, source), so the estimator cannot tell them apart:
   (:meth:`~slungenv.sensors.camera.CameraCalibration.pinhole` for MuJoCo); no noise is added: the
   detector's own error is the noise.
 
+Both paths also report the tag's apparent size, the semi-axes ``a >= b`` [px] and major-axis
+direction of its outer ellipse (``CameraMeasurement.axes``, ``axis_angle``), from which
+:func:`tag_range` gets the camera-to-tag distance (the payload estimator identifies the cable
+length from it). On the geometric path the size is the true moment ellipse of the projected
+rim (:meth:`~slungenv.sensors.camera.CameraCalibration.circle_ellipse`) plus Gaussian noise of
+``calib.size_sigma`` on each semi-axis (the semi-major one stays unbiased: ``b`` is clipped to
+``a`` rather than the two sorted, which would bias a near-circular tag's ``a`` up by
+``0.56 sigma``; the orientation is exact); an outlier gets a random size. These draws come from their own stream, spawned from the camera's Generator at
+construction (spawning does not advance it), so the pixel noise, outliers and dropouts are the
+same numbers as without the size. On the image path they are the detector's outer-ellipse axes
+and orientation; ``CameraCalibration.pinhole``'s ``size_sigma`` is the error measured there.
+
 Tag model: the tag lies on top of the payload sphere, its centre at ``x_L + payload_radius * n``
 with ``n = R_L e3`` the payload's up axis. In the simulator the cable and gravity act through the
 payload's centre, so the payload never rotates (``R_L = I``, ``n = e3``) unless it hits something.
@@ -53,6 +65,10 @@ class CameraMeasurement:
         pixel: tag centre ``(u, v)`` [px].
         source: ``"geometry"`` or ``"image"``.
         quality: detector quality in (0, 1] (1 for the geometric path).
+        axes: semi-axes ``(a, b)``, ``a >= b > 0``, of the tag's outer ellipse [px] (its
+            apparent size, for :func:`tag_range`), or None when not measured.
+        axis_angle: direction of the major axis [rad], from +u towards +v, in ``[0, pi)``;
+            given with ``axes`` (and only with them).
     """
 
     t_exposure: float
@@ -60,6 +76,8 @@ class CameraMeasurement:
     pixel: np.ndarray
     source: str
     quality: float = 1.0
+    axes: tuple[float, float] | None = None
+    axis_angle: float | None = None
 
     def __post_init__(self) -> None:
         pix = np.array(self.pixel, dtype=float).reshape(-1)  # a private copy
@@ -75,6 +93,27 @@ class CameraMeasurement:
             raise ValueError(
                 f"t_arrival {self.t_arrival!r} precedes t_exposure {self.t_exposure!r}"
             )
+        if (self.axes is None) != (self.axis_angle is None):
+            raise ValueError(
+                f"axes and axis_angle come together, got axes={self.axes!r} and "
+                f"axis_angle={self.axis_angle!r}"
+            )
+        if self.axes is not None:
+            try:
+                ax = np.array(self.axes, dtype=float).reshape(-1)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"axes must be 2 numbers (a, b), got {self.axes!r}") from exc
+            if ax.shape != (2,) or not (math.isfinite(ax[0]) and math.isfinite(ax[1])):
+                raise ValueError(f"axes must be 2 finite numbers (a, b), got {self.axes!r}")
+            if not ax[0] >= ax[1] > 0:
+                raise ValueError(f"axes (a, b) must have a >= b > 0 [px], got {self.axes!r}")
+            object.__setattr__(self, "axes", (float(ax[0]), float(ax[1])))
+            ang = self.axis_angle
+            if isinstance(ang, bool) or not isinstance(ang, (int, float, np.floating)):
+                raise ValueError(f"axis_angle must be a number, got {ang!r}")
+            if not (math.isfinite(ang) and 0.0 <= ang < math.pi):
+                raise ValueError(f"axis_angle must be finite and in [0, pi), got {ang!r}")
+            object.__setattr__(self, "axis_angle", float(ang))
 
 
 def tag_center_world(
@@ -196,7 +235,7 @@ class CameraSensor:
         params: system parameters (camera pose, tag geometry, frame box).
         calib: calibration, timing and noise model.
         rng: the numpy Generator for pixel noise, outliers and random dropouts (required: no
-            hidden randomness).
+            hidden randomness); the tag-size noise uses a stream spawned from it here.
         detector: tag detector for the image path (default: one for ``params``' tag).
         dropouts: forced dropout windows ``[(t0, t1), ...]``: no detection from exposures with
             ``t0 <= t < t1`` [s].
@@ -220,6 +259,9 @@ class CameraSensor:
         self.params = params
         self.calib = calib
         self.rng = rng
+        # The size draws' own stream: spawn() leaves rng's bit generator where it was, so the
+        # pixel noise, outliers and dropouts are the numbers they were before sizes existed.
+        self._size_rng = rng.spawn(1)[0]
         self.detector = detector if detector is not None else TagDetector.from_params(params)
         self.dropouts = check_windows(dropouts, "dropouts")
         self.stats = CameraStats()
@@ -268,13 +310,22 @@ class CameraSensor:
     def _drop(self, reason: str) -> None:
         self.stats.dropped[reason] = self.stats.dropped.get(reason, 0) + 1
 
-    def _emit(self, t: float, pixel: np.ndarray, source: str, quality: float) -> CameraMeasurement:
+    def _emit(
+        self,
+        t: float,
+        pixel: np.ndarray,
+        source: str,
+        quality: float,
+        size: tuple[float, float, float] | None = None,
+    ) -> CameraMeasurement:
         m = CameraMeasurement(
             t_exposure=float(t),
             t_arrival=float(t) + self.calib.latency_s,
             pixel=pixel,
             source=source,
             quality=quality,
+            axes=None if size is None else (size[0], size[1]),
+            axis_angle=None if size is None else size[2],
         )
         self._queue.append(m)
         self._first_arrival = min(self._first_arrival, m.t_arrival)
@@ -300,12 +351,50 @@ class CameraSensor:
         cal = self.calib
         if cal.outlier_prob > 0 and self.rng.random() < cal.outlier_prob:
             self.stats.outliers += 1
-            return self._emit(t, self._random_view_pixel(), "geometry", 1.0)
+            pix = self._random_view_pixel()
+            true = self._true_ellipse(x_Q, R, x_tag, n_tag)
+            return self._emit(t, pix, "geometry", 1.0, self._outlier_size(true))
         pix = view.pixel + cal.pixel_sigma * self.rng.standard_normal(2)
         if not cal.in_view(pix):
             self._drop("bounds")
             return None
-        return self._emit(t, pix, "geometry", 1.0)
+        true = self._true_ellipse(x_Q, R, x_tag, n_tag)
+        return self._emit(t, pix, "geometry", 1.0, None if true is None else self._noisy(true))
+
+    def _true_ellipse(
+        self, x_Q: np.ndarray, R: np.ndarray, x_tag: np.ndarray, n_tag: np.ndarray
+    ) -> tuple[float, float, float] | None:
+        """The tag rim's apparent ellipse ``(a, b, angle)`` (None when the rim leaves the view)."""
+        c_B, R_BC = camera_extrinsics(self.params)
+        R = np.asarray(R, dtype=float)
+        center = R_BC.T @ (R.T @ (np.asarray(x_tag, dtype=float) - np.asarray(x_Q)) - c_B)
+        normal = R_BC.T @ (R.T @ np.asarray(n_tag, dtype=float))
+        return self.calib.circle_ellipse(center, normal, self.params.tag_radius)
+
+    def _noisy(self, true: tuple[float, float, float]) -> tuple[float, float, float]:
+        """Size noise: N(0, size_sigma^2) on each semi-axis, ``b`` then clipped to ``a`` (which
+        stays unbiased; sorting would bias a near circle's ``a`` up by 0.56 sigma). The
+        orientation is kept: a rotation error would bias :func:`tag_range` on a near-circular
+        ellipse (the longest angular diameter of a misoriented ellipse is a maximum of noisy
+        lengths), and the range is stationary in the orientation where the ellipse has one."""
+        a, b, ang = true
+        sigma = self.calib.size_sigma
+        n1, n2 = self._size_rng.standard_normal(2)
+        floor = 1e-3 * a  # a, b > 0 even for an absurd sigma
+        a_m = max(a + sigma * n1, floor)
+        b_m = min(max(b + sigma * n2, floor), a_m)
+        return a_m, b_m, ang
+
+    def _outlier_size(
+        self, true: tuple[float, float, float] | None
+    ) -> tuple[float, float, float] | None:
+        """A false detection's size: semi-major axis log-uniform in [1/2, 2] times the tag's,
+        axis ratio uniform in [0.2, 1] (the detector's least), any orientation."""
+        if true is None:
+            return None
+        u1, u2, u3 = self._size_rng.random(3)
+        a = true[0] * 2.0 ** (2.0 * u1 - 1.0)
+        return a, a * (0.2 + 0.8 * u2), math.pi * u3
 
     def _random_view_pixel(self) -> np.ndarray:
         cal = self.calib
@@ -331,7 +420,9 @@ class CameraSensor:
         if not self.calib.in_view(det.center):
             self._drop("bounds")
             return None
-        return self._emit(t, det.center, "image", det.quality)
+        a, b = det.outer_axes
+        size = None if det.outer_angle is None else (a, b, det.outer_angle)
+        return self._emit(t, det.center, "image", det.quality, size)
 
     def arrived(self, t: float) -> list[CameraMeasurement]:
         """Pop the measurements whose arrival time is at or before ``t`` (oldest first)."""
@@ -354,6 +445,84 @@ class CameraSensor:
         return len(self._queue)
 
 
+def _range_of(
+    calib: CameraCalibration,
+    pixel: np.ndarray,
+    a: float,
+    b: float,
+    angle: float,
+    tag_radius: float,
+) -> float:
+    """Camera-to-tag distance of one ellipse (see :func:`tag_range`)."""
+    c, s = math.cos(angle), math.sin(angle)
+    A = np.array([[a * c, -b * s], [a * s, b * c]])  # unit circle -> the ellipse's offsets
+    J = calib.ray_jacobian(pixel)
+    M = A.T @ (J.T @ J) @ A  # squared angular length of the diameter A z, |z| = 1
+    # Top eigenvector of the symmetric 2 x 2 M (closed form; e1 when M is diagonal).
+    half = 0.5 * math.atan2(2.0 * M[0, 1], M[0, 0] - M[1, 1])
+    w = A @ np.array([math.cos(half), math.sin(half)])
+    rays = calib.back_project(np.array([pixel + w, pixel - w]))
+    n1, n2 = rays[0], rays[1]
+    alpha = 0.5 * math.atan2(float(np.linalg.norm(np.cross(n1, n2))), float(n1 @ n2))
+    if not 0 < alpha < math.pi / 2:
+        raise ValueError(f"the ellipse (a, b) = ({a!r}, {b!r}) px spans no usable angle")
+    return tag_radius / math.tan(alpha)
+
+
+def tag_range(
+    calib: CameraCalibration, measurement: CameraMeasurement, tag_radius: float
+) -> tuple[float, float]:
+    """Distance [m] from the camera centre to the tag centre, and its standard deviation [m].
+
+    The rim diameter perpendicular to the line of sight subtends ``2 atan(tag_radius / d)``
+    whatever the tag's tilt, and it is the rim's longest *angular* diameter: so ``d =
+    tag_radius / tan(alpha)`` with ``alpha`` the half angle between the back-projected rays
+    through the two ends of that diameter, laid through the measured centre pixel. Where the
+    camera's angular scale is isotropic (a pinhole near its axis) that diameter is the image's
+    major axis, ``pixel +- a (cos axis_angle, sin axis_angle)``; elsewhere (fisheye or pinhole
+    off axis, where the pixel major axis would be off by up to 1 % and 10 %) it is the ellipse
+    diameter of longest angular length under the local ray Jacobian, which reduces to the
+    major axis there. Noise-free, the result is the true distance to ~0.2 % up to 60 deg
+    incidence at the hover range (the centre pixel is the projected tag centre, not the
+    ellipse's; the error grows like ``(tag_radius / d)^2 sin^2(incidence) / 2``).
+
+    The standard deviation propagates ``calib.size_sigma`` on each semi-axis to first order
+    (differences in ``a`` and ``b`` within ``a >= b``); the centre pixel's noise is negligible.
+    Where the *angular* ellipse is near-circular but the camera's angular scale is not
+    isotropic (off axis), the longest diameter is a maximum over noisy lengths: the range is
+    then biased low by up to ~0.3 sigma (~0.3 % at the hover range, tested).
+
+    Raises:
+        ValueError: the measurement has no size (``axes`` None), a non-positive radius.
+    """
+    if measurement.axes is None or measurement.axis_angle is None:
+        raise ValueError(
+            f"measurement at t = {measurement.t_exposure!r} has no tag size (axes is None): "
+            "no range"
+        )
+    r = float(tag_radius)
+    if not (math.isfinite(r) and r > 0):
+        raise ValueError(f"tag_radius must be finite and > 0 [m], got {tag_radius!r}")
+    a, b = measurement.axes
+    ang = measurement.axis_angle
+    pix = measurement.pixel
+    d = _range_of(calib, pix, a, b, ang, r)
+    sigma = calib.size_sigma
+    if sigma == 0:
+        return d, 0.0
+    # Partial derivatives by differences inside the domain a >= b (one-sided at a = b, where
+    # the longest diameter switches axes and the two-sided ones would be meaningless).
+    h = 1e-4 * b
+    a_lo, b_hi = max(a - h, b), min(b + h, a)
+    dd_da = (_range_of(calib, pix, a + h, b, ang, r) - _range_of(calib, pix, a_lo, b, ang, r)) / (
+        a + h - a_lo
+    )
+    dd_db = (_range_of(calib, pix, a, b_hi, ang, r) - _range_of(calib, pix, a, b - h, ang, r)) / (
+        b_hi - b + h
+    )
+    return d, sigma * math.hypot(dd_da, dd_db)
+
+
 __all__ = [
     "SOURCES",
     "CameraMeasurement",
@@ -363,5 +532,6 @@ __all__ = [
     "check_windows",
     "frame_occludes",
     "tag_center_world",
+    "tag_range",
     "view_tag",
 ]
