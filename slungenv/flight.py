@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -27,6 +28,7 @@ import numpy as np
 
 from slungenv.control import ControlOutput, make_controller
 from slungenv.model import DEFAULT_TIMESTEP
+from slungenv.state import SlungState
 from slungenv.tasks import Task, make_task
 from slungenv.world.core import ReferenceGrid, World
 from slungenv.world.metrics import (
@@ -35,9 +37,11 @@ from slungenv.world.metrics import (
     NEES_BURN_IN_S,
     NEES_DOF,
     SLACK_TOLERANCE,
+    IdentificationLog,
     crash_reason,
     estimate_arrays,
     estimation_metrics,
+    identification_metrics,
     nees_band,
     segment_hits_box,
 )
@@ -103,12 +107,16 @@ def fly(
     video_size: tuple[int, int] = (640, 480),
     video_fps: float = 30.0,
     latency_compensation: bool = True,
+    plant: Mapping[str, Any] | None = None,
 ) -> FlightResult:
     """Fly ``task`` closed loop in MuJoCo and score it.
 
     Args:
         task: a :class:`Task` or a task name (built with ``make_task(name, seed)``).
-        controller: ``"payload"`` (geometric payload cascade) or ``"quad"`` (payload-unaware).
+        controller: ``"payload"`` (geometric payload cascade), ``"adaptive"`` (the cascade on
+            the payload mass and cable length identified in flight, :mod:`slungenv.estimation.
+            identification`; the state source feeds the identifier) or ``"quad"``
+            (payload-unaware).
         control_freq: controller rate [Hz]; the control period must be a whole number of
             physics steps.
         seed: seeds the state source (and the task when given by name).
@@ -123,6 +131,12 @@ def fly(
         latency_compensation: for an estimator source (one with a ``latency_compensation``
             attribute): replay late camera detections at their exposure time; False applies them
             on arrival as if current. ValueError for False with a source without it.
+        plant: fields of :class:`~slungenv.params.SystemParams` in which the simulated vehicle
+            differs from ``task.params``, the nominal model the controller, the estimator and
+            the plan are told (e.g. ``{"m_L": 0.2, "cable_length": 0.54}``): model error for one
+            flight. The start keeps the task's payload state and cable direction (the vehicle
+            moved to keep a different cable taut). A bad key or value is a ValueError/TypeError
+            naming it.
     """
     from slungenv.sim import Simulator
 
@@ -134,6 +148,7 @@ def fly(
         isinstance(control_freq, (int, float)) and math.isfinite(control_freq) and control_freq > 0
     ):
         raise ValueError(f"control_freq must be a positive number, got {control_freq!r}")
+    plant_params = task.params if plant is None else task.params.changed(plant, "plant")
     ctrl = make_controller(controller, task.params, gains)
     if isinstance(state_source, str):
         if state_source not in STATE_SOURCES:
@@ -152,15 +167,30 @@ def fly(
             f"latency_compensation=False needs an estimator state source; "
             f"{getattr(source, 'name', type(source).__name__)!r} has none"
         )
+    identifier = getattr(ctrl, "identifier", None)
+    if identifier is not None:
+        if not hasattr(source, "identifier"):
+            raise ValueError(
+                f"controller {controller!r} needs a state source that feeds an identifier; "
+                f"{getattr(source, 'name', type(source).__name__)!r} has none"
+            )
+        source.identifier = identifier
     dt = 1.0 / control_freq
-    sim = Simulator(task.params, timestep=physics_dt, obstacles=task.obstacles)
+    sim = Simulator(plant_params, timestep=physics_dt, obstacles=task.obstacles)
     n = int(math.ceil(task.duration * control_freq - 1e-9))
     try:
         world = World(sim, task, source, dt, n, ReferenceGrid(task, dt, n))
     except ValueError:
         sim.close()
         raise
-    world.reset(task.start, np.random.default_rng(seed))
+    start = task.start
+    if plant_params is not task.params:
+        start = SlungState.from_payload(
+            plant_params, start.x_L, start.v_L, start.p, start.p_dot, start.R, start.Omega,
+            t=start.t,
+        )  # fmt: skip
+    world.reset(start, np.random.default_rng(seed))
+    ident = IdentificationLog(n) if identifier is not None else None
     ref_grid, log_rows = world.ref, world.log
     frame_every = max(1, int(round(control_freq / video_fps))) if video else 0
     frames: list[np.ndarray] = []
@@ -169,6 +199,8 @@ def fly(
     try:
         for k in range(n):
             est = world.estimate(last)
+            if ident is not None:
+                ident.record(k, identifier)
             out = ctrl.compute(est, ref_grid.point(k), dt)
             last = out
             log_rows.command(
@@ -188,6 +220,12 @@ def fly(
     metrics = world.metrics(controller, seed, control_freq)
     log = log_rows.arrays()
     log.update(log_rows.estimate_arrays())
+    if plant is not None:
+        metrics["plant"] = {k: plant_params.to_dict()[k] for k in plant}
+    if ident is not None:
+        id_log = ident.arrays(log_rows.n)
+        log.update(id_log)
+        metrics.update(identification_metrics(log["t"], id_log, plant_params))
     if not record:
         keep = ("t", "x_L", "x_L_ref", "cable_angle")
         log = {k: log[k] for k in keep}

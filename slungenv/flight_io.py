@@ -19,6 +19,7 @@ import numpy as np
 
 from slungenv.files import atomic_path, atomic_write, check_out_dir
 from slungenv.flight import FlightResult, VideoError, fly
+from slungenv.params import DEFAULT_PARAMS
 from slungenv.provenance import provenance
 from slungenv.tasks import TASK_NAMES, load_waypoints, make_task
 from slungenv.world.metrics import NEES_DOF
@@ -99,8 +100,9 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
     log, m, task = result.log, result.metrics, result.task
     t = log["t"]
     with_est = "p_est" in log
-    rows = 3 if with_est else 2
-    fig = plt.figure(figsize=(13, 13 if with_est else 9))
+    with_id = "m_L_est" in log
+    rows = 2 + int(with_est) + int(with_id)
+    fig = plt.figure(figsize=(13, 4.5 * rows))
     grid = fig.add_gridspec(rows, 6)
     ax = fig.add_subplot(grid[0, :3], projection="3d")
     ax.plot(*log["x_L_ref"].T, "k--", lw=1, label="payload plan")
@@ -177,11 +179,48 @@ def plot_flight(result: FlightResult, path: str | Path) -> None:
     ax.grid(alpha=0.3)
     if with_est:
         _plot_estimate(fig, grid, log, m)
+    if with_id:
+        _plot_identification(fig, grid[rows - 1, :3], grid[rows - 1, 3:], log, m, result)
     try:
         fig.tight_layout()
         atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=110), "wb")
     finally:
         plt.close(fig)
+
+
+def _plot_identification(
+    fig: Any, cell_m: Any, cell_l: Any, log: dict[str, np.ndarray], m: dict[str, Any], res: Any
+) -> None:
+    """Last row of flight.png: the identified payload mass and cable length (+- 2 sigma) against
+    the simulated vehicle's and the nominal values."""
+    t = log["t"]
+    plant = m.get("plant", {})
+    nominal = res.task.params
+    for cell, key, sig, true_key, scale, unit, label in (
+        (cell_m, "m_L_est", "m_L_sigma", "m_L", 1000.0, "g", "payload mass"),
+        (cell_l, "l_est", "l_sigma", "cable_length", 100.0, "cm", "cable length"),
+    ):
+        ax = fig.add_subplot(cell)
+        est, s = scale * log[key], scale * log[sig]
+        ax.fill_between(t, est - 2 * s, est + 2 * s, color="C2", alpha=0.2, lw=0, label="+-2 sigma")
+        ax.plot(t, est, "C2", lw=1.5, label="identified")
+        nom = scale * getattr(nominal, "l" if true_key == "cable_length" else true_key)
+        ax.axhline(nom, color="k", ls=":", lw=1, label="nominal")
+        truth = scale * float(plant.get(true_key, nom / scale))
+        ax.axhline(truth, color="C0", ls="--", lw=1.2, label="true")
+        conv = m.get("est_mass_converged_s" if true_key == "m_L" else "est_length_converged_s")
+        ax.set_title(
+            f"{label}: {est[-1]:.1f} {unit} (true {truth:.1f}), converged "
+            + ("never" if conv is None else f"at {conv:.2f} s"),
+            fontsize=9,
+        )
+        ax.set_ylabel(f"{label} [{unit}]")
+        ax.set_xlabel("t [s]")
+        lo, hi = min(truth, nom, float(est.min())), max(truth, nom, float(est.max()))
+        pad = 0.15 * (hi - lo) + 0.02 * abs(truth)
+        ax.set_ylim(lo - pad, hi + pad)
+        ax.legend(fontsize=8, ncol=2)
+        ax.grid(alpha=0.3)
 
 
 def _plot_estimate(fig: Any, grid: Any, log: dict[str, np.ndarray], m: dict[str, Any]) -> None:
@@ -332,6 +371,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
         src.dropouts = check_windows(args.camera_dropout, "--camera-dropout")
         source = src
+    plant = None if args.plant is None else dict(args.plant)
+    if plant is not None:
+        DEFAULT_PARAMS.changed(plant, "--plant")  # a bad field or value fails before planning
     name = f"{args.task}_{args.controller}_s{args.seed}"
     if args.state_source != "truth":
         name += f"_{args.state_source}"
@@ -346,6 +388,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         video=args.video,
         state_source=source,
         latency_compensation=not args.no_latency_compensation,
+        plant=plant,
     )
     paths = save_results(res, out, video=args.video)
     print_summary(res, paths)
@@ -376,6 +419,19 @@ def _window_arg(text: str) -> tuple[float, float]:
     return t0, t1
 
 
+def _plant_arg(text: str) -> tuple[str, Any]:
+    """``FIELD=VALUE`` of ``--plant`` (the field and the value are checked by
+    :meth:`SystemParams.changed <slungenv.params.SystemParams.changed>`)."""
+    key, sep, val = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected FIELD=VALUE, got {text!r}")
+    try:
+        nums = [float(v) for v in val.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{key}: {val!r} is not a number") from None
+    return key, (nums[0] if len(nums) == 1 else tuple(nums))
+
+
 def add_cli(subparsers: Any) -> None:
     """Register ``fly`` and ``demo`` (picked up by :mod:`slungenv.cli`)."""
     p = subparsers.add_parser("fly", help="fly a task closed loop and write metrics, plots, video")
@@ -387,7 +443,17 @@ def add_cli(subparsers: Any) -> None:
         help='JSON file {"waypoints": [[x,y,z],...], "durations": [...]} (waypoints task)',
     )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--controller", choices=("payload", "quad"), default="payload")
+    p.add_argument("--controller", choices=("payload", "adaptive", "quad"), default="payload")
+    p.add_argument(
+        "--plant",
+        type=_plant_arg,
+        nargs="+",
+        default=None,
+        metavar="FIELD=VALUE",
+        help="simulate a vehicle that differs from the nominal model the controller and the "
+        "estimator are told, e.g. --plant m_L=0.2 cable_length=0.54 (SystemParams fields; "
+        "a vector as comma-separated numbers)",
+    )
     p.add_argument("--control-freq", type=float, default=100.0, help="controller rate [Hz]")
     p.add_argument(
         "--obs",

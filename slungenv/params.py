@@ -330,6 +330,21 @@ class SystemParams:
         """A validated copy with some fields changed."""
         return replace(self, **changes)
 
+    def changed(self, changes: Any, what: str = "changes") -> SystemParams:
+        """A validated copy with the fields of the mapping ``changes`` (``{"m_L": 0.2, ...}``)
+        changed; ``what`` names the mapping in the errors (ValueError naming an unknown field,
+        TypeError / ValueError naming a bad value, before anything is built)."""
+        if not hasattr(changes, "items"):
+            raise TypeError(f"{what} must be a mapping of SystemParams fields, got {changes!r}")
+        names = sorted(f.name for f in fields(self) if f.init)
+        bad = sorted(str(k) for k in changes if k not in names)
+        if bad:
+            raise ValueError(f"unknown {what} field(s) {bad}; valid: {', '.join(names)}")
+        try:
+            return replace(self, **dict(changes))
+        except (TypeError, ValueError) as exc:
+            raise type(exc)(f"{what}: {exc}") from None
+
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d.pop("_J", None)

@@ -18,12 +18,16 @@ from slungenv.control.attitude import (
     so3_moment,
 )
 from slungenv.control.gains import AttitudeGains, PayloadGains, QuadrotorGains
-from slungenv.control.payload import PayloadController
+from slungenv.control.payload import AdaptivePayloadController, PayloadController
 from slungenv.control.quadrotor import QuadrotorController
 from slungenv.control.reference import ReferencePoint, reference_at, yaw_from_rotation
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 
-CONTROLLERS = {"payload": PayloadController, "quad": QuadrotorController}
+CONTROLLERS = {
+    "payload": PayloadController,
+    "adaptive": AdaptivePayloadController,
+    "quad": QuadrotorController,
+}
 """Controller classes by the name the CLI and the envs use."""
 
 
@@ -32,8 +36,9 @@ def make_controller(
     params: SystemParams | None = None,
     gains: PayloadGains | QuadrotorGains | None = None,
 ) -> PayloadController | QuadrotorController:
-    """``PayloadController`` for ``"payload"``, ``QuadrotorController`` for ``"quad"`` (default
-    tuned gains when ``gains`` is None)."""
+    """``PayloadController`` for ``"payload"``, ``AdaptivePayloadController`` for ``"adaptive"``
+    (with a fresh identifier of ``params``, for the flight's source to feed),
+    ``QuadrotorController`` for ``"quad"`` (default tuned gains when ``gains`` is None)."""
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; valid: {sorted(CONTROLLERS)}")
     return CONTROLLERS[name](DEFAULT_PARAMS if params is None else params, gains)
@@ -41,6 +46,7 @@ def make_controller(
 
 __all__ = [
     "CONTROLLERS",
+    "AdaptivePayloadController",
     "AttitudeGains",
     "ControlOutput",
     "PayloadController",

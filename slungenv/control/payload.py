@@ -59,6 +59,8 @@ packed state, reference, parameters, gains and controller memory.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from slungenv.control import kernels as K
@@ -71,7 +73,7 @@ from slungenv.control.attitude import (
 )
 from slungenv.control.gains import PayloadGains, payload_gains_array
 from slungenv.control.quadrotor import QuadrotorPositionLoop, check_dt
-from slungenv.control.reference import ReferencePoint, reference_data
+from slungenv.control.reference import ReferencePoint, reference_data, reference_for_model
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
 
@@ -146,4 +148,62 @@ class PayloadController:
         return output_record(out, "payload" if out[K.O_MODE] else "quad")
 
 
-__all__ = ["PayloadController"]
+class AdaptivePayloadController(PayloadController):
+    """The payload cascade on the identified payload mass and cable length: the adaptive expert.
+
+    Before each step it reads ``identifier.m_L`` and ``identifier.l`` (a
+    :class:`~slungenv.estimation.identification.PayloadIdentifier`, fed by the flight's state
+    source) and flies the cascade with them: the lumped mass ``m_Q + m_L`` of the payload loop
+    and of the slack fallback, ``m_Q l`` of the cable loop, and the plan's force-level
+    feed-forward (``F`` and its two derivatives, the collective, ``x_Q`` and its derivatives)
+    recomputed for that model (:func:`~slungenv.control.reference.reference_for_model`). At the
+    nominal values it is the :class:`PayloadController` exactly (same kernel, same arrays).
+
+    The plan's attitude-level feed-forward (``R``, ``Omega``, ``Omega_dot`` and the moment
+    ``M`` whose rate the motor lead adds) is kept: the plan is time-scaled for the *nominal*
+    vehicle, and the identified model's moment lead drives a rotor to its limit at that plan's
+    feasibility edge (16 mismatch draws on ground truth, ``waypoints`` seeds 500-515: full
+    feed-forward 15 of 16 successes, mean RMSE 1.82 cm; force level 16 of 16, 0.24 cm; the
+    cascade's masses alone 16 of 16, 0.24 cm; the nominal expert 2 of 16, 9.95 cm).
+
+    Args:
+        params: the nominal vehicle (what the vehicle is told; ``m_Q``, inertia and motors are
+            taken as known).
+        gains: :class:`PayloadGains`.
+        identifier: the estimates to fly on (anything with ``m_L`` and ``l`` attributes);
+            ``None``: a new identifier of ``params``, which the flight's source must then feed.
+    """
+
+    name = "adaptive"
+
+    def __init__(
+        self,
+        params: SystemParams = DEFAULT_PARAMS,
+        gains: PayloadGains | None = None,
+        identifier: Any = None,
+    ) -> None:
+        super().__init__(params, gains)
+        if identifier is None:
+            from slungenv.estimation.identification import PayloadIdentifier
+
+            identifier = PayloadIdentifier(params)
+        for attr in ("m_L", "l"):
+            if not hasattr(identifier, attr):
+                raise TypeError(f"identifier must have an {attr!r} attribute, got {identifier!r}")
+        self.identifier = identifier
+        self._P_nominal = self._P
+
+    def compute(self, state: SlungState, ref: ReferencePoint, dt: float) -> ControlOutput:
+        nom = self.params
+        m_L, l = float(self.identifier.m_L), float(self.identifier.l)
+        if m_L == nom.m_L and l == nom.l:
+            self._P = self._P_nominal
+        else:
+            P = self._P_nominal.copy()
+            P[K.P_ML], P[K.P_MT], P[K.P_L] = m_L, nom.m_Q + m_L, l
+            self._P = P
+            ref = reference_for_model(ref, nom, m_L, l, attitude=False)
+        return super().compute(state, ref, dt)
+
+
+__all__ = ["AdaptivePayloadController", "PayloadController"]

@@ -324,6 +324,76 @@ def reference_data(ref: Any) -> np.ndarray:
     return ReferencePoint(**kw).data  # type: ignore[return-value]
 
 
+def reference_for_model(
+    ref: ReferencePoint,
+    nominal: SystemParams,
+    m_L: float,
+    cable_length: float,
+    attitude: bool = True,
+) -> ReferencePoint:
+    """``ref`` (a point of a plan flattened for ``nominal``) for another payload mass ``m_L``
+    [kg] and cable length ``cable_length`` [m], same ``m_Q`` and inertia: the adaptive expert's
+    feed-forward on its current estimates.
+
+    The payload path and the cable direction with its derivatives do not depend on the model
+    (``p = -(a_L + g e3) / |a_L + g e3|``); the rest is, in closed form,
+    ``F = m_T (a_L + g e3) - m_Q l p_ddot`` and its two derivatives (the 3rd and 4th derivative of
+    ``p`` recovered exactly from the nominal ``F_dot``, ``F_ddot``), ``x_Q = x_L - l p`` with its
+    derivatives, the tension ``m_L |a_L + g e3|``, the attitude, rates and moment from ``F``
+    (:func:`~slungenv.control.kernels.attitude_from_thrust`, the flatness map's last step).
+    ``attitude=False`` keeps the plan's attitude, rates and moment (the force level only).
+    """
+    D = reference_data(ref)
+    g, mQ, l0 = nominal.g, nominal.m_Q, nominal.l
+    mT0 = nominal.m_total
+    l = float(cable_length)
+    mT = mQ + float(m_L)
+
+    def v(name: str) -> np.ndarray:
+        o = _OFFSET[name]
+        return D[o : o + 3]
+
+    u = v("a_L") + g * E3
+    p, pd, pdd = v("p"), v("p_dot"), v("p_ddot")
+    p3 = (mT0 * v("j_L") - v("F_dot")) / (mQ * l0)
+    p4 = (mT0 * v("s_L") - v("F_ddot")) / (mQ * l0)
+    F = mT * u - mQ * l * pdd
+    Fd = mT * v("j_L") - mQ * l * p3
+    Fdd = mT * v("s_L") - mQ * l * p4
+    out = D.copy()
+    new = {
+        "x_Q": v("x_L") - l * p,
+        "v_Q": v("v_L") - l * pd,
+        "a_Q": v("a_L") - l * pdd,
+        "j_Q": v("j_L") - l * p3,
+        "s_Q": v("s_L") - l * p4,
+        "F": F,
+        "F_dot": Fd,
+        "F_ddot": Fdd,
+    }
+    if attitude:
+        status, Rt, Om, Omd, _ = K.attitude_from_thrust(
+            tuple(F.tolist()), tuple(Fd.tolist()), tuple(Fdd.tolist()), float(D[K.R_YAW])
+        )
+        if status:
+            raise ValueError(
+                f"no attitude for m_L = {m_L!r}, l = {cable_length!r}: thrust {F.tolist()} "
+                + ("has no direction" if status == 1 else "is parallel to the heading")
+            )
+        J = nominal.J
+        Om_a, Omd_a = np.array(Om), np.array(Omd)
+        new.update(Omega=Om_a, Omega_dot=Omd_a, M=J @ Omd_a + np.cross(Om_a, J @ Om_a))
+        out[K.R_R : K.R_R + 9] = np.array(Rt, dtype=float)
+    for name, val in new.items():
+        o = _OFFSET[name]
+        out[o : o + 3] = val
+    out[K.R_FC] = float(np.linalg.norm(F))
+    out[K.R_TEN] = float(m_L) * float(np.linalg.norm(u))
+    if K.check_reference(out) >= 0:
+        raise ValueError(f"reference for m_L = {m_L!r}, l = {cable_length!r} is not finite")
+    return ReferencePoint._from_data(out)
+
+
 def reference_at(
     trajectory: Any, t: float, params: SystemParams, yaw: float = 0.0
 ) -> ReferencePoint:
@@ -334,4 +404,10 @@ def reference_at(
     )
 
 
-__all__ = ["ReferencePoint", "reference_at", "reference_data", "yaw_from_rotation"]
+__all__ = [
+    "ReferencePoint",
+    "reference_at",
+    "reference_data",
+    "reference_for_model",
+    "yaw_from_rotation",
+]

@@ -275,8 +275,23 @@ class PayloadEKF:
         self.params = params
         self.noise = noise
         self.latency_compensation = bool(latency_compensation)
+        self._l = params.l
         self._mQl = params.m_Q * params.l
         self.reset()
+
+    @property
+    def cable_length(self) -> float:
+        """The cable length ``l`` of the process and measurement models [m]."""
+        return self._l
+
+    def set_cable_length(self, l: float) -> None:
+        """Use ``l`` [m] from the next prediction and update on (an identified length; the
+        buffered samples keep the mean and covariance they were propagated with)."""
+        l = float(l)
+        if not (math.isfinite(l) and l > 0):
+            raise ValueError(f"cable length must be a finite number > 0, got {l!r}")
+        self._l = l
+        self._mQl = self.params.m_Q * l
 
     def reset(self) -> None:
         """Forget every sample, measurement and the state."""
@@ -583,7 +598,7 @@ class PayloadEKF:
             np.ascontiguousarray(x, dtype=float),
             np.ascontiguousarray(S, dtype=float),
             np.ascontiguousarray(R, dtype=float),
-            self.params.l,
+            self._l,
             nz.attitude_sigma**2,
             nz.gyro_sigma**2,
             nz.position_floor**2,
@@ -604,7 +619,7 @@ class PayloadEKF:
         nz = self.noise
         dim = 5 if z.size == 6 else 2
         code, nis = kernels.ekf_update(
-            x, P, z, S, R, Omega, self.params.l,
+            x, P, z, S, R, Omega, self._l,
             nz.attitude_sigma**2, nz.gyro_sigma**2, nz.position_floor**2, nz.velocity_floor**2,
             nz.gate(dim),
         )  # fmt: skip

@@ -46,9 +46,10 @@ from slungenv.estimation.ekf import (
     PayloadEKF,
     nees,
 )
+from slungenv.estimation.identification import LENGTH_SYSTEMATIC_REL, PayloadIdentifier
 from slungenv.geometry import rot_z
 from slungenv.params import SystemParams
-from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
+from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration, camera_extrinsics
 from slungenv.sensors.measurement import CameraMeasurement
 from slungenv.sensors.pose import yaw_of
 from slungenv.state import SlungState
@@ -194,7 +195,15 @@ class PayloadEstimator:
         self.prior = prior
         self._attach = np.array(params.attach_offset, dtype=float)
         self._pixel_var = calib.pixel_sigma**2
+        self.identifier: PayloadIdentifier | None = None  # set by an adaptive loop
         self.reset()
+
+    def set_cable_length(self, l: float) -> None:
+        """Use the cable length ``l`` [m] (an identified one) in the cable solution, the EKF
+        and the estimates from now on."""
+        if l != self.params.l:
+            self.params = self.params.replace(cable_length=float(l))
+            self.ekf.set_cable_length(self.params.l)
 
     def reset(self) -> None:
         """Forget everything (state, buffers, counters)."""
@@ -240,15 +249,22 @@ class PayloadEstimator:
         yaw: float | None = None,
         *,
         want_estimate: bool = True,
+        specific_force: np.ndarray | None = None,
     ) -> PayloadEstimate | None:
         """Advance to ``t`` with the inputs, fuse the arrived detections, return the estimate
         (None with ``want_estimate=False``: a loop that reads only the last of several steps
-        builds it once, with :meth:`estimate`)."""
+        builds it once, with :meth:`estimate`). With an :attr:`identifier`, the world-frame
+        specific force at the centre of mass ``specific_force`` [m/s^2] (the IMU's) gives it a
+        mass sample, and each accepted detection with an apparent size a length sample."""
         t = float(t)
         if yaw is not None:
             R = with_yaw(R, yaw)
         f = self._thrust(t, float(f_cmd))
         self.ekf.predict(t, f, R, Omega)
+        idf = self.identifier
+        if idf is not None and specific_force is not None and self.ekf.initialized:
+            x = self.ekf.x
+            idf.add_imu_sample(t, f, R, specific_force, x[:3], x[3:])
         if self.prior is not None and not self.ekf.initialized:
             p0, v0, P0 = self.prior
             self.ekf.initialize(t, p0, v0, P0)
@@ -295,6 +311,8 @@ class PayloadEstimator:
             self._rejections = 0
             self.diff.push(t_e, z0, cov0)
             self._last_update = max(self._last_update or -math.inf, t_e)
+            if self.identifier is not None and m.axes is not None:
+                self._length_sample(m, R_e)
         elif res.status == "rejected":
             self.stats.rejected += 1
             self._rejections += 1
@@ -302,6 +320,26 @@ class PayloadEstimator:
                 self._initialize_from(t_e, z0, cov0, R_e)
         elif res.status == "too_old":
             self.stats.too_old += 1
+
+    def _length_sample(self, m: CameraMeasurement, R_e: np.ndarray) -> None:
+        """A cable-length sample from the detection's range (apparent size) and bearing: the
+        tag in the body frame without using ``l``, the payload centre ``tag_height`` below it
+        (the payload does not rotate), its distance from the attachment point."""
+        from slungenv.sensors import tag_range
+
+        idf = self.identifier
+        assert idf is not None
+        d, sd = tag_range(self.calib, m, self.params.tag_radius)
+        c_B, R_BC = camera_extrinsics(self.params)
+        n_B = R_BC @ self.calib.back_project(np.asarray(m.pixel, dtype=float).reshape(1, 2))[0]
+        r = c_B + d * n_B - self.tag_height * R_e[2] - self._attach  # R_e^T e3 = R_e's 3rd row
+        l_meas = float(np.linalg.norm(r))
+        if not l_meas > 0:
+            return
+        dl = float(n_B @ r) / l_meas
+        sys_rel = LENGTH_SYSTEMATIC_REL[m.source]
+        if idf.add_length_sample(m.t_exposure, l_meas, (sd * dl) ** 2 + 1e-12, sys_rel):
+            self.set_cable_length(idf.l)
 
     def _initialize_from(self, t_e: float, z: np.ndarray, cov: np.ndarray, R_e: np.ndarray) -> None:
         """Start the filter from one position measurement (p_dot = 0, wide)."""

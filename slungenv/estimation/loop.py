@@ -70,6 +70,7 @@ import numpy as np
 
 from slungenv.estimation.ekf import EkfNoise
 from slungenv.estimation.estimator import PayloadEstimate, PayloadEstimator
+from slungenv.estimation.identification import PayloadIdentifier
 from slungenv.estimation.vehicle import VehicleFilter, VehicleFilterNoise
 from slungenv.fma import dot3
 from slungenv.geometry import logm_so3, propagate_attitude_kernel
@@ -213,6 +214,7 @@ class EstimatorSource:
         self.pose_noise = PoseNoise() if pose_noise is None else pose_noise
         default_ekf = FLIGHT_EKF_NOISE if camera == "geometry" else IMAGE_EKF_NOISE
         self._ekf_given = ekf_noise is not None
+        self._ekf_default = default_ekf
         self.ekf_noise = default_ekf if ekf_noise is None else ekf_noise
         for name, v, cls in (
             ("imu_noise", self.imu_noise, ImuNoise),
@@ -243,22 +245,32 @@ class EstimatorSource:
         self.estimator: PayloadEstimator | None = None
         self.estimate: PayloadEstimate | None = None
         self.frame: np.ndarray | None = None  # the image path's latest rendered frame
+        # Online m_L / l identification (the adaptive expert sets one): fed by the estimator,
+        # whose cable constraint then uses the identified length.
+        self.identifier: PayloadIdentifier | None = None
         self._due = -math.inf  # earliest next sample time of the three sensors (sense's gate)
 
     # ------------------------------------------------------------------ configuration
-    def set_randomization(self, noise_scale: float = 1.0, latency_scale: float = 1.0) -> None:
+    def set_randomization(
+        self, noise_scale: float = 1.0, latency_scale: float = 1.0, model_error: bool = True
+    ) -> None:
         """Scale the sensors' noise standard deviations and the camera latency from the next
         reset; the filters keep their nominal models (the mismatch domain randomisation is for).
 
         A randomised vehicle differs from the nominal model the estimator is built on, so unless
-        an ``ekf_noise`` was given the EKF switches to :data:`ROBUST_EKF_NOISE`.
+        an ``ekf_noise`` was given the EKF switches to :data:`ROBUST_EKF_NOISE`;
+        ``model_error=False`` says the estimator's model is right after all (the draw changed
+        only what the :attr:`identifier` identifies: payload mass and cable length), and the
+        EKF keeps its default noise (the robust one would throw away the identified model:
+        on 6 mismatch episodes of Waypoints-v0 the adaptive expert's payload RMSE was 12-67 cm
+        with it, 0.2-39 cm without).
         """
         for name, v in (("noise_scale", noise_scale), ("latency_scale", latency_scale)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
         self.noise_scale, self.latency_scale = float(noise_scale), float(latency_scale)
         if not self._ekf_given:
-            self.ekf_noise = ROBUST_EKF_NOISE
+            self.ekf_noise = ROBUST_EKF_NOISE if model_error else self._ekf_default
 
     def _calibration(self, sim: Any) -> CameraCalibration:
         if self.calibration is not None:
@@ -346,6 +358,10 @@ class EstimatorSource:
             latency_compensation=self.latency_compensation,
             tag_height=self._tag_height(sim) if self.camera == "image" else None,
         )
+        if self.identifier is not None:
+            self.identifier.reset()
+            self.estimator.identifier = self.identifier
+            self.estimator.set_cable_length(self.identifier.l)
         vn = self.vehicle_noise or VehicleFilterNoise.from_sensors(
             self.imu_noise, self.pose_noise, g=params.g
         )
@@ -546,7 +562,14 @@ class EstimatorSource:
         # arrived(t) is empty, with no side effect, while t + 1e-9 is below the first arrival
         arrived = () if t + 1e-9 < cam.first_arrival else cam.arrived(t)
         # The estimate itself is built once per tick, in __call__, from the last step's inputs.
-        self.estimator.step(t, f_cmd, self._R, self._gyro, x_Q, v_Q, arrived, want_estimate=False)
+        s_w = None
+        if self.identifier is not None and self._has_acc:
+            s_w = self._acc_w.copy()  # specific force = world acceleration + g e3
+            s_w[2] += self._g
+        self.estimator.step(
+            t, f_cmd, self._R, self._gyro, x_Q, v_Q, arrived, want_estimate=False,
+            specific_force=s_w,
+        )  # fmt: skip
         # References, not copies: the vehicle filter replaces its x, v (never writes them in
         # place) and a pose reading is the loop's own, so they keep their values until used.
         self._est_at = (x_Q, v_Q)

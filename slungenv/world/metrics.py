@@ -45,6 +45,19 @@ est_initialized_s         time of the filter's first detection
 est_updates, ...          the source's counters (accepted and rejected detections,
 camera_dropouts           exposures, detections, outliers, dropped frames by reason)
 ========================  ===========================================================
+
+With online identification (``controller="adaptive"``; the truth is the simulated vehicle):
+
+===============================  ====================================================
+est_payload_mass_kg              the identified payload mass at the end of the flight
+est_cable_length_m               the identified cable length at the end
+est_payload_mass_err_kg, _pct    its error (estimate - truth), also in % of the truth
+est_cable_length_err_m           its error
+est_mass_converged_s             time from which the mass stays within 5 % (null: never)
+est_length_converged_s           time from which the length stays within 1 cm (null: never)
+est_mass_nees, est_length_nees   error squared over the stated variance at the end
+plant                            the simulated vehicle's fields that differ (``fly(plant=)``)
+===============================  ====================================================
 """
 
 from __future__ import annotations
@@ -66,6 +79,59 @@ SLACK_TOLERANCE = 1e-3
 
 ARENA_HALF_SIZE = 20.0
 """Leaving this cube around the origin (or going non-finite) ends the flight as a crash [m]."""
+
+
+MASS_CONVERGED_REL = 0.05
+"""The identified mass counts as converged within this fraction of the truth."""
+
+LENGTH_CONVERGED_M = 0.01
+"""The identified cable length counts as converged within this distance [m]."""
+
+ID_LOG_KEYS = ("m_L_est", "l_est", "m_L_sigma", "l_sigma")
+"""Per-tick series of the identification (``FlightResult.log``)."""
+
+
+class IdentificationLog:
+    """The identifier's estimates at each tick (preallocated for ``n`` ticks)."""
+
+    def __init__(self, n: int) -> None:
+        self.rows = np.full((int(n), 4), np.nan)
+
+    def record(self, k: int, identifier: Any) -> None:
+        r = identifier.record()
+        self.rows[k] = (r["m_L"], r["l"], r["m_L_sigma"], r["l_sigma"])
+
+    def arrays(self, n: int) -> dict[str, np.ndarray]:
+        return {key: self.rows[:n, i].copy() for i, key in enumerate(ID_LOG_KEYS)}
+
+
+def _converged_since(t: np.ndarray, ok: np.ndarray) -> float | None:
+    """First time from which ``ok`` holds to the end (None: not at the end)."""
+    if not len(ok) or not ok[-1]:
+        return None
+    bad = np.flatnonzero(~ok)
+    return float(t[0] if not len(bad) else t[min(bad[-1] + 1, len(t) - 1)])
+
+
+def identification_metrics(t: np.ndarray, log: dict[str, np.ndarray], plant: Any) -> dict[str, Any]:
+    """The ``est_payload_mass_*`` / ``est_cable_length_*`` metrics (module docstring) of the
+    identification series ``log`` (:data:`ID_LOG_KEYS`) against the simulated vehicle."""
+    m, l = log["m_L_est"], log["l_est"]
+    if not len(m):
+        return {}
+    m_true, l_true = float(plant.m_L), float(plant.l)
+    m_err, l_err = m - m_true, l - l_true
+    return {
+        "est_payload_mass_kg": float(m[-1]),
+        "est_cable_length_m": float(l[-1]),
+        "est_payload_mass_err_kg": float(m_err[-1]),
+        "est_payload_mass_err_pct": float(100.0 * m_err[-1] / m_true),
+        "est_cable_length_err_m": float(l_err[-1]),
+        "est_mass_converged_s": _converged_since(t, np.abs(m_err) <= MASS_CONVERGED_REL * m_true),
+        "est_length_converged_s": _converged_since(t, np.abs(l_err) <= LENGTH_CONVERGED_M),
+        "est_mass_nees": float(m_err[-1] ** 2 / log["m_L_sigma"][-1] ** 2),
+        "est_length_nees": float(l_err[-1] ** 2 / log["l_sigma"][-1] ** 2),
+    }
 
 
 # ---------------------------------------------------------------------------- crash geometry

@@ -44,16 +44,29 @@ class StateSource(Protocol):
 
 
 class TruthSource:
-    """The simulator's exact state (including the actual motor thrusts)."""
+    """The simulator's exact state (including the actual motor thrusts).
+
+    With an ``identifier`` (:class:`~slungenv.estimation.identification.PayloadIdentifier`, set
+    by the adaptive expert) each tick also feeds it the pair of successive true states."""
 
     name = "truth"
 
+    def __init__(self) -> None:
+        self.identifier: Any = None
+        self._prev: SlungState | None = None
+
     def reset(self, sim: Any, task: Task, rng: np.random.Generator) -> None:
-        pass
+        self._prev = None
+        if self.identifier is not None:
+            self.identifier.reset()
 
     def __call__(
         self, sim: Any, truth: SlungState, last: ControlOutput | None, t: float
     ) -> SlungState:
+        if self.identifier is not None:
+            if self._prev is not None:
+                self.identifier.add_state_pair(self._prev, truth)
+            self._prev = truth
         return truth
 
 

@@ -1,0 +1,205 @@
+"""Online identification of m_L and l, the adaptive expert and ``fly(plant=...)``.
+
+Each claim against something independent: the regression identity and the model feed-forward
+against the planner's jet flatness map, convergence and consistency on seeded flights against
+the simulated vehicle, the frozen adaptive expert against the nominal expert bitwise.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from slungenv.control import AdaptivePayloadController, PayloadController
+from slungenv.control.reference import ReferencePoint, reference_for_model
+from slungenv.estimation.identification import IdentificationConfig, PayloadIdentifier
+from slungenv.flight import fly
+from slungenv.params import DEFAULT_PARAMS as P0
+from slungenv.tasks import make_task
+
+E3 = np.array([0.0, 0.0, 1.0])
+
+
+@pytest.fixture(scope="module")
+def plan():
+    task = make_task("waypoints", seed=3)
+    ts = np.linspace(0.3, task.duration - 0.3, 9)
+    return task, ts
+
+
+def test_reference_for_model_matches_the_jet_flatness_map(plan):
+    task, ts = plan
+    P1 = P0.replace(m_L=P0.m_L * 1.4, cable_length=P0.l * 0.85)
+    f0 = task.flat(ts)
+    f1 = task.trajectory.flat(ts, P1, yaw=task.yaw)
+    force = ("x_Q", "v_Q", "a_Q", "j_Q", "s_Q", "F", "F_dot", "F_ddot", "f", "tension")
+    for i, t in enumerate(ts):
+        r0 = ReferencePoint.from_flat(f0, i, t=t, yaw=task.yaw)
+        r1 = ReferencePoint.from_flat(f1, i, t=t, yaw=task.yaw)
+        full = reference_for_model(r0, P0, P1.m_L, P1.l)
+        np.testing.assert_allclose(full.data, r1.data, rtol=1e-10, atol=1e-10)
+        assert np.abs(r0.data - r1.data).max() > 1e-2  # the model does change the reference
+        part = reference_for_model(r0, P0, P1.m_L, P1.l, attitude=False)
+        for name in force:
+            np.testing.assert_allclose(getattr(part, name), getattr(r1, name), atol=1e-10)
+        for name in ("R", "Omega", "Omega_dot", "M"):
+            np.testing.assert_array_equal(getattr(part, name), getattr(r0, name))
+        same = reference_for_model(r0, P0, P0.m_L, P0.l)
+        np.testing.assert_allclose(same.data, r0.data, rtol=1e-12, atol=1e-12)
+
+
+def test_cable_force_regression_is_exact_on_the_taut_model(plan):
+    """y = F - m_Q s_w equals m_L (a_L + g e3), with phi from the cable model at (p, p_dot):
+    the signs of the module docstring, on the flatness map's states of another vehicle."""
+    task, ts = plan
+    P1 = P0.replace(m_L=0.21, cable_length=0.55)
+    f1 = task.trajectory.flat(ts, P1, yaw=task.yaw)
+    idf = PayloadIdentifier(P0, IdentificationConfig(forget_s=float("inf")))
+    for i, t in enumerate(ts):
+        s_w = f1.a_Q[i] + P1.g * E3  # what an ideal accelerometer reads, in the world frame
+        y = f1.F[i] - P1.m_Q * s_w
+        phi_true = f1.a_L[i] + P1.g * E3
+        np.testing.assert_allclose(y, P1.m_L * phi_true, rtol=1e-9, atol=1e-9)
+        idf._l = P1.l  # the length is known here: the mass regression alone
+        assert idf.add_imu_sample(float(t), float(f1.f[i]), f1.R[i], s_w, f1.p[i], f1.p_dot[i])
+    # noise-free samples: the slope is the true mass up to the weak prior's pull
+    assert idf.m_L == pytest.approx(P1.m_L, rel=2e-4)
+
+
+def test_identifier_rejects_bad_samples_and_config():
+    idf = PayloadIdentifier(P0)
+    assert not idf.add_length_sample(0.0, float("nan"), 1e-6)
+    assert not idf.add_mass_sample(0.0, np.zeros(3), E3 * 9.81, -E3)  # no cable force
+    assert idf.m_L == P0.m_L and idf.l == P0.l
+    for _ in range(20):
+        assert idf.add_length_sample(0.0, 0.55, 1e-6)
+    assert not idf.add_length_sample(0.0, 0.9, 1e-6)  # an outlier beyond the gate
+    assert idf.samples["length_rejected"] == 1
+    with pytest.raises(ValueError, match="forget_s"):
+        IdentificationConfig(forget_s=0.0)
+    with pytest.raises(ValueError, match="mass_prior_sigma"):
+        IdentificationConfig(mass_prior_sigma=float("nan"))
+    with pytest.raises(TypeError, match="nominal"):
+        PayloadIdentifier("params")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    "fm, fl",
+    [(0.5, 0.8), (1.5, 1.2), (0.5, 1.2), (1.5, 0.8)],
+    ids=["m05l08", "m15l12", "m05l12", "m15l08"],
+)
+def test_identification_converges_on_the_camera_ekf(fm, fl):
+    plant = {"m_L": P0.m_L * fm, "cable_length": P0.l * fl}
+    r = fly("swing", "adaptive", seed=41, state_source="ekf", plant=plant, progress=False)
+    m, log = r.metrics, r.log
+    k = int(np.searchsorted(log["t"], 2.0))
+    assert abs(log["m_L_est"][k] - plant["m_L"]) <= 0.05 * plant["m_L"]
+    assert abs(log["l_est"][k] - plant["cable_length"]) <= 0.01
+    assert abs(m["est_payload_mass_err_pct"]) <= 5.0
+    assert abs(m["est_cable_length_err_m"]) <= 0.01
+    assert m["est_mass_converged_s"] is not None and m["est_mass_converged_s"] <= 2.0
+    assert m["est_length_converged_s"] is not None and m["est_length_converged_s"] <= 2.0
+    assert not m["crashed"]  # (the 63 deg swing planned for the nominal vehicle is not always
+    # flyable by the drawn one: m x0.5 on l x1.2 misses the RMSE criterion, both experts)
+    assert m["plant"] == plant
+
+
+def test_identification_uncertainty_is_consistent():
+    """Normalised squared errors of both estimates over seeded flights of random vehicles: the
+    mean is that of a chi-square(1) sample (1), within a wide band; over-confident variances
+    (a NEES of several) or useless ones (<< 1) fail."""
+    rng = np.random.default_rng(2024)
+    nm, nl = [], []
+    for i in range(6):
+        plant = {
+            "m_L": P0.m_L * rng.uniform(0.5, 1.5),
+            "cable_length": P0.l * rng.uniform(0.8, 1.2),
+        }
+        r = fly("swing", "adaptive", seed=70 + i, state_source="ekf", plant=plant, progress=False)
+        log = r.log
+        for ts in (1.0, 2.0, 3.0):
+            k = int(np.searchsorted(log["t"], ts))
+            nm.append((log["m_L_est"][k] - plant["m_L"]) ** 2 / log["m_L_sigma"][k] ** 2)
+            nl.append((log["l_est"][k] - plant["cable_length"]) ** 2 / log["l_sigma"][k] ** 2)
+    assert 0.2 < np.mean(nm) < 2.5, nm
+    assert 0.2 < np.mean(nl) < 2.5, nl
+
+
+def test_frozen_adaptive_expert_is_the_nominal_expert():
+    """At the nominal values the adaptive controller is the payload cascade, bitwise."""
+    a = fly("swing", "payload", seed=5, state_source="ekf", progress=False)
+    ctrl = AdaptivePayloadController(P0, identifier=PayloadIdentifier(P0, frozen=True))
+    assert isinstance(ctrl, PayloadController)
+    import slungenv.flight as F
+
+    orig = F.make_controller
+    F.make_controller = lambda name, params, gains: ctrl  # fly's controller factory
+    try:
+        b = fly("swing", "adaptive", seed=5, state_source="ekf", progress=False)
+    finally:
+        F.make_controller = orig
+    for key in ("x_L", "thrust_cmd", "x_L_est"):
+        np.testing.assert_array_equal(a.log[key], b.log[key])
+    assert b.metrics["est_payload_mass_kg"] == P0.m_L and b.metrics["est_cable_length_m"] == P0.l
+
+
+def test_adaptive_expert_beats_the_nominal_one_under_mismatch():
+    plant = {"m_L": P0.m_L * 1.4, "cable_length": P0.l * 1.15}
+    nom = fly("swing", "payload", seed=8, state_source="ekf", plant=plant, progress=False)
+    ad = fly("swing", "adaptive", seed=8, state_source="ekf", plant=plant, progress=False)
+    assert ad.metrics["payload_rmse_m"] < 0.015
+    assert ad.metrics["payload_rmse_m"] < 0.5 * nom.metrics["payload_rmse_m"]
+
+
+def test_plant_errors_name_the_bad_input():
+    with pytest.raises(ValueError, match="mL"):
+        fly("hover", plant={"mL": 0.2}, progress=False)
+    with pytest.raises(TypeError, match="m_L"):
+        fly("hover", plant={"m_L": "heavy"}, progress=False)
+    with pytest.raises(ValueError, match="cable_length"):
+        fly("hover", plant={"cable_length": -1.0}, progress=False)
+    with pytest.raises(ValueError, match="identifier"):
+        fly("hover", "adaptive", state_source=object(), progress=False)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    "arg, msg",
+    [("mL=0.2", "unknown --plant field"), ("m_L=abc", "not a number"), ("m_L", "FIELD=VALUE")],
+)
+def test_plant_cli_exits_2_with_the_bad_value(arg, msg, tmp_path):
+    p = subprocess.run(
+        [sys.executable, "-m", "slungenv", "fly", "--task", "hover", "--plant", arg,
+         "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert p.returncode == 2
+    assert msg in p.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_env_adaptive_expert_and_policy():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    from baselines.policies import AdaptiveExpertPolicy
+
+    env = gym.make("slungenv/Hover-v0", obs_mode="state", action_mode="residual", expert="adaptive")
+    check_env(env.unwrapped, skip_render_check=True)
+    u = env.unwrapped
+    assert u.state_source.identifier is u.expert.identifier
+    pol = AdaptiveExpertPolicy(env)
+    obs, _ = env.reset(seed=3)
+    a, _ = pol.predict(obs)
+    np.testing.assert_array_equal(a, np.zeros(4))
+    env.close()
+    with pytest.raises(ValueError, match="residual"):
+        gym.make("slungenv/Hover-v0", obs_mode="state", action_mode="motors", expert="adaptive")
+    with pytest.raises(ValueError, match="expert"):
+        gym.make("slungenv/Hover-v0", obs_mode="state", action_mode="residual", expert="oracle")
+    plain = gym.make("slungenv/Hover-v0", obs_mode="state", action_mode="residual")
+    with pytest.raises(ValueError, match="expert='adaptive'"):
+        AdaptiveExpertPolicy(plain)
+    plain.close()
