@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from slungenv.control import PayloadController, QuadrotorController
+from slungenv.control import AdaptivePayloadController, PayloadController, QuadrotorController
 from slungenv.control.attitude import ControlOutput
 from slungenv.envs.observation import rotation_from_6d
 from slungenv.state import SlungState
@@ -237,6 +237,47 @@ class OracleExpertPolicy(ExpertPolicy):
         self.last_output = None
 
 
+class AdaptiveExpertPolicy(ExpertPolicy):
+    """The adaptive expert (:class:`~slungenv.control.AdaptivePayloadController`): the payload
+    cascade on the payload mass and cable length identified in flight from the vehicle's own
+    sensors (:mod:`slungenv.estimation.identification`), with the nominal vehicle as its prior.
+
+    The identification needs the sensors themselves (IMU specific force, the camera's apparent
+    tag size; on ``obs_mode="state"`` the true velocities), not the observation: the policy
+    attaches its identifier to the env's state source, which feeds it at every sample (the
+    vehicle's onboard estimator; the env resets it with each episode). In
+    ``action_mode="residual"`` it needs the env's own expert to be the adaptive one
+    (``expert="adaptive"``) and then sends the zero residual.
+
+    Args:
+        env: a slungenv env whose state source can feed an identifier.
+        gains: as for :class:`ExpertPolicy`.
+    """
+
+    supports_residual = True
+
+    def __init__(self, env: Any, gains: Any = None) -> None:
+        u = _slung_env(env, type(self).__name__)
+        if u.action_mode == "residual" and getattr(u, "expert_kind", "nominal") != "adaptive":
+            raise ValueError(
+                f"{type(self).__name__} in action_mode='residual' needs the env's adaptive "
+                "expert (env kwarg expert='adaptive'); the nominal one is the env's base"
+            )
+        source = u.state_source
+        if not hasattr(source, "identifier"):
+            raise ValueError(
+                f"{type(self).__name__} needs a state source that feeds an identifier; "
+                f"{getattr(source, 'name', type(source).__name__)!r} has none"
+            )
+        _ControllerPolicy.__init__(self, env, AdaptivePayloadController(u.nominal_params, gains))
+        if u.action_mode == "residual":
+            self.controller = u.expert  # the env's, fed by its source
+        elif source.identifier is None:
+            source.identifier = self.controller.identifier
+        else:  # share the identifier another policy attached (one estimator per vehicle)
+            self.controller.identifier = source.identifier
+
+
 class QuadBaselinePolicy(_ControllerPolicy):
     """The payload-unaware SE(3) controller (:class:`~slungenv.control.QuadrotorController`),
     tracking the plan's quadrotor path with the lumped mass, as a policy.
@@ -251,4 +292,4 @@ class QuadBaselinePolicy(_ControllerPolicy):
         super().__init__(env, QuadrotorController(u.nominal_params, gains))
 
 
-__all__ = ["ExpertPolicy", "OracleExpertPolicy", "QuadBaselinePolicy"]
+__all__ = ["AdaptiveExpertPolicy", "ExpertPolicy", "OracleExpertPolicy", "QuadBaselinePolicy"]

@@ -7,6 +7,8 @@ the same for every policy; differences in the metrics come from the policies alo
 Policies (``--policy``, repeatable; ``LABEL=SPEC`` names a column):
 
 * ``expert``: the payload-aware geometric cascade (:class:`baselines.policies.ExpertPolicy`);
+* ``adaptive``: the expert on the payload mass and cable length it identifies in flight
+  (:class:`baselines.policies.AdaptiveExpertPolicy`);
 * ``quad``: the payload-unaware SE(3) baseline (:class:`baselines.policies.QuadBaselinePolicy`);
 * ``PATH.zip`` or a run directory: a trained SB3 model (:class:`baselines.sb3.SB3Policy`).
   Its training ``env_kwargs`` (observation and action mode, ...) come from the run's
@@ -236,7 +238,7 @@ class LoadedPolicy:
 
     label: str
     spec: str
-    kind: str  # "expert", "expert-oracle", "quad" or "sb3"
+    kind: str  # "expert", "expert-oracle", "adaptive", "quad" or "sb3"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     sb3: Any = None
 
@@ -244,13 +246,23 @@ class LoadedPolicy:
         """A policy object for ``env`` (controllers hold per-env state: one per env)."""
         if self.kind == "sb3":
             return self.sb3
-        from baselines.policies import ExpertPolicy, OracleExpertPolicy, QuadBaselinePolicy
-
-        cls = {"expert": ExpertPolicy, "expert-oracle": OracleExpertPolicy}.get(
-            self.kind, QuadBaselinePolicy
+        from baselines.policies import (
+            AdaptiveExpertPolicy,
+            ExpertPolicy,
+            OracleExpertPolicy,
+            QuadBaselinePolicy,
         )
+
+        cls = {
+            "expert": ExpertPolicy,
+            "expert-oracle": OracleExpertPolicy,
+            "adaptive": AdaptiveExpertPolicy,
+        }.get(self.kind, QuadBaselinePolicy)
         return cls(env)
 
+
+BUILTIN_POLICIES = ("expert", "expert-oracle", "adaptive", "quad")
+"""The controller policies ``--policy`` names (the rest are checkpoint paths)."""
 
 CONFIGLESS_KEYS = ("obs_mode", "action_mode", "control_freq")
 """Env settings a checkpoint without ``config.yml`` must be given explicitly: their defaults
@@ -282,14 +294,19 @@ def load_policy(
     extra = dict(env_kwargs or {})
     if not isinstance(spec, str) or not spec:
         raise ValueError(
-            f"policy must be 'expert', 'expert-oracle', 'quad' or a checkpoint path, got {spec!r}"
+            f"policy must be 'expert', 'expert-oracle', 'adaptive', 'quad' or a checkpoint path, got {spec!r}"
         )
-    if spec in ("expert", "expert-oracle", "quad"):
+    if spec in BUILTIN_POLICIES:
+        if spec == "adaptive":
+            # the residual env's base must be the adaptive expert (the zero residual on it)
+            merged = {**dict(common_env_kwargs or {}), **extra}
+            if merged.get("action_mode") == "residual":
+                extra.setdefault("expert", "adaptive")
         return LoadedPolicy(label or spec, spec, spec, extra)
     path = Path(spec)
     if not path.exists():
         raise FileNotFoundError(
-            f"policy {spec!r} is neither 'expert', 'expert-oracle', 'quad' nor an existing "
+            f"policy {spec!r} is neither 'expert', 'expert-oracle', 'adaptive', 'quad' nor an existing "
             "checkpoint path"
         )
     from baselines.sb3 import SB3Policy, vecnormalize_path
@@ -1104,7 +1121,7 @@ def add_cli(subparsers: Any) -> None:
         action="append",
         default=[],
         metavar="[LABEL=]SPEC",
-        help="expert | expert-oracle | quad | PATH.zip | run directory (repeatable); a zip "
+        help="expert | expert-oracle | adaptive | quad | PATH.zip | run directory (repeatable); a zip "
         "without its run's config.yml beside it needs obs_mode, action_mode and control_freq "
         "given in --env-kwargs",
     )

@@ -27,7 +27,7 @@ import numpy as np
 from gymnasium import spaces
 
 from slungenv.control.attitude import ControlOutput
-from slungenv.control.payload import PayloadController
+from slungenv.control.payload import AdaptivePayloadController, PayloadController
 from slungenv.control.reference import ReferencePoint
 from slungenv.envs import episode
 from slungenv.envs.actions import ACTION_MODES, ActionScaling, RateLoop, check_action
@@ -42,6 +42,9 @@ from slungenv.world.core import ReferenceGrid, World
 from slungenv.world.sources import STATE_SOURCES
 
 OBS_MODES = ("ekf", "state", "image")
+EXPERT_KINDS = ("nominal", "adaptive")
+IDENTIFIED_FACTORS = ("payload_mass", "cable_length")  # what the adaptive expert identifies
+SENSOR_FACTORS = ("sensor_noise", "camera_latency")  # randomisation that is not model error
 """Valid ``obs_mode`` values."""
 
 RENDER_MODES = ("human", "rgb_array")
@@ -126,7 +129,8 @@ COMMON_DOC = """
 
     ``gym.make(id, obs_mode="ekf", action_mode="motors", control_freq=100.0, randomize=False,
     render_mode=None, task_seed=None, image_size=64, ref_samples=5, ref_spacing=0.1,
-    residual_scale=0.2, reward_weights=None, params=None, render_size=(640, 480))``
+    residual_scale=0.2, reward_weights=None, params=None, render_size=(640, 480),
+    expert="nominal")``
 
     * ``obs_mode``: ``"ekf"`` | ``"state"`` | ``"image"``.
     * ``action_mode``: ``"motors"`` | ``"ctbr"`` | ``"wrench"`` | ``"residual"``.
@@ -146,6 +150,10 @@ COMMON_DOC = """
       number, or 4 (collective thrust, then the moment about each body axis).
     * ``reward_weights``: overrides of :class:`slungenv.envs.reward.RewardWeights` fields.
     * ``params``: the nominal vehicle (:class:`slungenv.params.SystemParams`).
+    * ``expert``: the base of ``action_mode="residual"``: ``"nominal"`` (the payload cascade on
+      the nominal vehicle) or ``"adaptive"`` (:class:`~slungenv.control.AdaptivePayloadController`:
+      the cascade on the payload mass and cable length the state source identifies in flight,
+      :mod:`slungenv.estimation.identification`).
 
     Documented attributes: ``nominal_params`` (what controllers, estimator and action scaling
     assume), ``params`` (this episode's physics), ``task``, ``control_dt``, ``time``,
@@ -220,6 +228,7 @@ class SlungEnv(gym.Env):
         reward_weights: Mapping[str, float] | RewardWeights | None = None,
         params: SystemParams | None = None,
         render_size: tuple[int, int] = (640, 480),
+        expert: str = "nominal",
     ) -> None:
         super().__init__()
         self.obs_mode = _check_choice("obs_mode", obs_mode, OBS_MODES)
@@ -294,7 +303,23 @@ class SlungEnv(gym.Env):
 
         self._source_name = STATE_SOURCE_OF_MODE[self.obs_mode]
         self.state_source = self._make_source()  # fails early when it is not available
-        self.expert = PayloadController(params) if self.action_mode == "residual" else None
+        self.expert_kind = _check_choice("expert", expert, EXPERT_KINDS)
+        if self.expert_kind == "adaptive" and self.action_mode != "residual":
+            raise ValueError(
+                f"expert='adaptive' is the base of action_mode='residual', not {action_mode!r}"
+            )
+        self.expert: PayloadController | None = None
+        if self.action_mode == "residual":
+            if self.expert_kind == "adaptive":
+                if not hasattr(self.state_source, "identifier"):
+                    raise ValueError(
+                        f"expert='adaptive' needs a state source that feeds an identifier; "
+                        f"{self._source_name!r} has none"
+                    )
+                self.expert = AdaptivePayloadController(params)
+                self.state_source.identifier = self.expert.identifier
+            else:
+                self.expert = PayloadController(params)
         self._task_cache = _TASK_CACHE  # the process-wide cache (keys hold the env's arguments)
         self.task: Task | None = None
         self._ref: ReferenceGrid | None = None
@@ -462,8 +487,17 @@ class SlungEnv(gym.Env):
     def _configure_source(self, source: Any) -> None:
         """Hook for sources with options (image size, noise scale under randomisation)."""
         if self.draw is not None and hasattr(source, "set_randomization"):
+            kw = {}
+            if getattr(source, "identifier", None) is not None:
+                # the identifier learns the payload mass and cable length: a draw that changed
+                # nothing else leaves the estimator's model right
+                kw["model_error"] = any(
+                    abs(f - 1.0) > 1e-12
+                    for k, f in self.draw.factors.items()
+                    if k not in IDENTIFIED_FACTORS + SENSOR_FACTORS
+                )
             source.set_randomization(
-                noise_scale=self.draw.noise_scale, latency_scale=self.draw.latency_scale
+                noise_scale=self.draw.noise_scale, latency_scale=self.draw.latency_scale, **kw
             )
 
     @staticmethod
