@@ -417,6 +417,14 @@ EPISODE_KEYS = (
 )
 """Flight metrics (``info["metrics"]``) kept per episode."""
 
+ID_EPISODE_KEYS = (
+    "est_payload_mass_err_pct",
+    "est_cable_length_err_m",
+    "est_mass_converged_s",
+    "est_length_converged_s",
+)
+"""Identification metrics kept per episode, for a policy that identifies (``adaptive``)."""
+
 
 def run_episodes(
     policy: LoadedPolicy,
@@ -502,6 +510,8 @@ def _episode(
         "length": n,
     }
     row.update({k: m.get(k) for k in EPISODE_KEYS})
+    if "est_payload_mass_err_pct" in m:
+        row.update({k: m.get(k) for k in ID_EPISODE_KEYS})
     if factors:
         row["payload_mass_factor"] = factors.get("payload_mass")
         row["cable_length_factor"] = factors.get("cable_length")

@@ -190,7 +190,7 @@ def fly(
             t=start.t,
         )  # fmt: skip
     world.reset(start, np.random.default_rng(seed))
-    ident = IdentificationLog(n) if identifier is not None else None
+
     ref_grid, log_rows = world.ref, world.log
     frame_every = max(1, int(round(control_freq / video_fps))) if video else 0
     frames: list[np.ndarray] = []
@@ -199,8 +199,6 @@ def fly(
     try:
         for k in range(n):
             est = world.estimate(last)
-            if ident is not None:
-                ident.record(k, identifier)
             out = ctrl.compute(est, ref_grid.point(k), dt)
             last = out
             log_rows.command(
@@ -222,10 +220,8 @@ def fly(
     log.update(log_rows.estimate_arrays())
     if plant is not None:
         metrics["plant"] = {k: plant_params.to_dict()[k] for k in plant}
-    if ident is not None:
-        id_log = ident.arrays(log_rows.n)
-        log.update(id_log)
-        metrics.update(identification_metrics(log["t"], id_log, plant_params))
+    if world.id_log is not None:
+        log.update(world.id_log.arrays(log_rows.n))
     if not record:
         keep = ("t", "x_L", "x_L_ref", "cable_angle")
         log = {k: log[k] for k in keep}

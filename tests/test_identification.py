@@ -194,6 +194,11 @@ def test_env_adaptive_expert_and_policy():
     obs, _ = env.reset(seed=3)
     a, _ = pol.predict(obs)
     np.testing.assert_array_equal(a, np.zeros(4))
+    for _ in range(20):
+        env.step(a)
+    m = u.episode_metrics()  # the world logs the identification: evaluate reports it
+    assert m["est_payload_mass_kg"] == pytest.approx(P0.m_L, rel=0.05)
+    assert abs(m["est_cable_length_err_m"]) < 0.01
     env.close()
     with pytest.raises(ValueError, match="residual"):
         gym.make("slungenv/Hover-v0", obs_mode="state", action_mode="motors", expert="adaptive")

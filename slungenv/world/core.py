@@ -31,6 +31,8 @@ from slungenv.control.reference import ReferencePoint
 from slungenv.estimation.estimator import PayloadEstimate
 from slungenv.geometry import rotmat_to_quat
 from slungenv.world.metrics import (
+    IdentificationLog,
+    identification_metrics,
     EST_LOG_KEYS,
     SLACK_TOLERANCE,
     crash_reason,
@@ -229,6 +231,7 @@ class World:
         self.n_ticks = int(n_ticks)
         self._sense = getattr(source, "sense", None)  # optional per-physics-step hook
         self.log = FlightLog(n_ticks, ref)
+        self.id_log: IdentificationLog | None = None  # with a source that feeds an identifier
         self.cable_length = math.nan  # of the current state (the slack test reads it)
         self.truth: SlungState | None = None
         self.fresh = False  # whether the last period ended with a finite state read
@@ -241,6 +244,8 @@ class World:
         self.log = FlightLog(self.n_ticks, self.ref)
         self.cable_length = self.sim.cable_length_now
         self.source.reset(self.sim, self.task, rng)
+        idf = getattr(self.source, "identifier", None)
+        self.id_log = None if idf is None else IdentificationLog(self.n_ticks)
         self.fresh = True
         self.crash = None
         self.ticks = 0
@@ -258,6 +263,8 @@ class World:
         pe = getattr(self.source, "estimate", None)
         if isinstance(pe, PayloadEstimate):
             log_estimate(self.log.est, pe, truth, t)
+        if self.id_log is not None:
+            self.id_log.record(k, self.source.identifier)
         return est
 
     def hold(
@@ -348,6 +355,9 @@ class World:
         est = self.log.estimate_arrays()
         if est:
             m.update(estimation_metrics(log, est))
+        if self.id_log is not None:
+            ids = self.id_log.arrays(self.log.n)
+            m.update(identification_metrics(log["t"], ids, self.sim.params))
         diag = getattr(self.source, "diagnostics", None)
         if callable(diag):
             m.update(diag())
