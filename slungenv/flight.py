@@ -37,11 +37,9 @@ from slungenv.world.metrics import (
     NEES_BURN_IN_S,
     NEES_DOF,
     SLACK_TOLERANCE,
-    IdentificationLog,
     crash_reason,
     estimate_arrays,
     estimation_metrics,
-    identification_metrics,
     nees_band,
     segment_hits_box,
 )

@@ -31,14 +31,14 @@ from slungenv.control.reference import ReferencePoint
 from slungenv.estimation.estimator import PayloadEstimate
 from slungenv.geometry import rotmat_to_quat
 from slungenv.world.metrics import (
-    IdentificationLog,
-    identification_metrics,
     EST_LOG_KEYS,
     SLACK_TOLERANCE,
+    IdentificationLog,
     crash_reason,
     estimate_arrays,
     estimation_metrics,
     flight_metrics,
+    identification_metrics,
     log_estimate,
 )
 
