@@ -58,12 +58,14 @@ def test_cable_force_regression_is_exact_on_the_taut_model(plan):
     P1 = P0.replace(m_L=0.21, cable_length=0.55)
     f1 = task.trajectory.flat(ts, P1, yaw=task.yaw)
     idf = PayloadIdentifier(P0, IdentificationConfig(forget_s=float("inf")))
+    for _ in range(idf.config.length_start_samples):  # mass samples wait for a length
+        assert idf.add_length_sample(0.0, P1.l, 1e-8)
+    assert idf.l == pytest.approx(P1.l, abs=1e-6)
     for i, t in enumerate(ts):
         s_w = f1.a_Q[i] + P1.g * E3  # what an ideal accelerometer reads, in the world frame
         y = f1.F[i] - P1.m_Q * s_w
         phi_true = f1.a_L[i] + P1.g * E3
         np.testing.assert_allclose(y, P1.m_L * phi_true, rtol=1e-9, atol=1e-9)
-        idf._l = P1.l  # the length is known here: the mass regression alone
         assert idf.add_imu_sample(float(t), float(f1.f[i]), f1.R[i], s_w, f1.p[i], f1.p_dot[i])
     # noise-free samples: the slope is the true mass up to the weak prior's pull
     assert idf.m_L == pytest.approx(P1.m_L, rel=2e-4)
@@ -78,6 +80,26 @@ def test_identifier_rejects_bad_samples_and_config():
         assert idf.add_length_sample(0.0, 0.55, 1e-6)
     assert not idf.add_length_sample(0.0, 0.9, 1e-6)  # an outlier beyond the gate
     assert idf.samples["length_rejected"] == 1
+    # robust start: a false detection first (a precise-looking 0.40 m) does not lock in
+    idf = PayloadIdentifier(P0)
+    idf.add_length_sample(0.0, 0.40, 1.4e-5)
+    for k in range(1, 12):
+        idf.add_length_sample(k / 30, 0.666 + 0.004 * (-1) ** k, 8e-5)
+    assert idf.l == pytest.approx(0.666, abs=2e-3)
+    # a mass estimate the data keep disagreeing with starts over instead of locking in
+    idf._m_L = 0.5 * P0.m_L
+    idf._mass.n = 50
+    idf._mass.s_pp, idf._mass.s_py, idf._mass.s_yy, idf._mass.s_w = (
+        50 * 96.0,
+        50 * 0.5 * P0.m_L * 96.0,
+        50 * (0.5 * P0.m_L) ** 2 * 96.0,
+        50.0,
+    )
+    phi = 9.81 * E3
+    for k in range(idf.config.mass_restart_after):
+        assert not idf.add_mass_sample(1.0 + k * 0.002, P0.m_L * phi, phi, -E3)
+    assert idf.samples["mass_restarts"] == 1 and idf.m_L == P0.m_L
+    assert idf.add_mass_sample(2.0, P0.m_L * phi, phi, -E3)
     with pytest.raises(ValueError, match="forget_s"):
         IdentificationConfig(forget_s=0.0)
     with pytest.raises(ValueError, match="mass_prior_sigma"):

@@ -143,6 +143,11 @@ class EstimatorStats:
     by_status: dict[str, int] = field(default_factory=dict)
 
 
+CONFIRMED_TRACK = 5
+"""Consecutive accepted detections (1/6 s at 30 Hz) before the filter's cable state feeds the
+mass identification."""
+
+
 class PayloadEstimator:
     """Camera + EKF payload estimator (see the module docstring).
 
@@ -213,6 +218,7 @@ class PayloadEstimator:
         self._f_act: float | None = None
         self._t_prev: float | None = None
         self._rejections = 0
+        self._confirmed = 0  # consecutive accepted detections since the last (re)start
         self._last_update: float | None = None
 
     @property
@@ -262,9 +268,16 @@ class PayloadEstimator:
         f = self._thrust(t, float(f_cmd))
         self.ekf.predict(t, f, R, Omega)
         idf = self.identifier
-        if idf is not None and specific_force is not None and self.ekf.initialized:
+        # mass samples need the filter's track confirmed: a start from a false detection
+        # is garbage until the gate has rejected it and the filter started over
+        if (
+            idf is not None
+            and specific_force is not None
+            and self._confirmed >= CONFIRMED_TRACK
+            and self.ekf.initialized
+        ):
             x = self.ekf.x
-            idf.add_imu_sample(t, f, R, specific_force, x[:3], x[3:])
+            idf.add_imu_sample(t, f, R, specific_force, x[:3], x[3:], self.ekf.P)
         if self.prior is not None and not self.ekf.initialized:
             p0, v0, P0 = self.prior
             self.ekf.initialize(t, p0, v0, P0)
@@ -290,6 +303,10 @@ class PayloadEstimator:
             self._count("no_solution")
             return
         z0, cov0 = cm[0], cm[1]
+        if self.identifier is not None and m.axes is not None:
+            # every detection with a solution, not only those the EKF accepts: with a wrong
+            # length the EKF rejects good detections (the identifier gates its own samples)
+            self._length_sample(m, R_e)
         if not self.ekf.initialized:
             self._initialize_from(t_e, z0, cov0, R_e)
             return
@@ -309,13 +326,13 @@ class PayloadEstimator:
         if res.status == "accepted":
             self.stats.accepted += 1
             self._rejections = 0
+            self._confirmed += 1
             self.diff.push(t_e, z0, cov0)
             self._last_update = max(self._last_update or -math.inf, t_e)
-            if self.identifier is not None and m.axes is not None:
-                self._length_sample(m, R_e)
         elif res.status == "rejected":
             self.stats.rejected += 1
             self._rejections += 1
+            self._confirmed = 0
             if self._rejections >= self.reinit_after:
                 self._initialize_from(t_e, z0, cov0, R_e)
         elif res.status == "too_old":
@@ -354,6 +371,7 @@ class PayloadEstimator:
         self.diff.reset()
         self.diff.push(t_e, z, cov)
         self._rejections = 0
+        self._confirmed = 0
         self._last_update = t_e
         self.stats.initializations += 1
         self._count("initialized")

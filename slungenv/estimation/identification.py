@@ -31,6 +31,14 @@ outliers first) gives one sample with its variance; the estimate is their forget
 inverse-variance mean with the nominal length as a weak prior. On ground truth the sample is the
 attachment-to-payload distance itself (while taut).
 
+**Robustness.** The estimates drive the feed-forward, so a bad sample must not move them: a
+mass sample waits for the length estimate, for the filter's cable rate to be known
+(``max_pdot_sigma``) and for its track to be confirmed by consecutive accepted detections
+(:data:`~slungenv.estimation.estimator.CONFIRMED_TRACK`: a filter started from a false detection
+is garbage until it starts over), and is gated on its residual (``mass_gate``); the length starts
+from the median of its first samples and is gated from then on (``length_gate``). A gate that
+keeps rejecting (the estimate, not the data, is off) restarts that estimate from its prior.
+
 **Uncertainty.** Each estimate carries its variance: the prior's and the samples' information,
 with the scatter of the residuals about the current estimate as the per-sample noise (estimated
 online, not assumed) and inflated by ``corr_samples``: successive IMU samples share the slowly
@@ -81,12 +89,19 @@ class IdentificationConfig:
         min_phi: a mass sample needs ``|a_L + g e3|`` of at least this fraction of ``g``.
         corr_samples: variance inflation for correlated IMU-rate samples (module docstring).
         min_samples: samples before the residual scatter replaces ``force_sigma``.
-        length_gate: a length sample further than this many standard deviations from the
-            estimate is rejected (after ``min_samples`` accepted ones).
+        length_gate: a length sample further than this many standard deviations (its own and
+            the estimate's, the prior's at first) from the estimate is rejected.
         mass_gate: a mass sample whose residual ``|y - m_L phi|`` exceeds this many times the
             residual scatter (per component) is rejected (after ``min_samples``): the cable
             snapping taut after a slack instant, when the filter's taut-cable ``p_ddot`` is
             wrong (it moved the mass 6 % on a 67 deg swing without the gate).
+        mass_restart_after: this many consecutive rejected mass samples restart the mass
+            estimate from its prior (the gate must not lock a wrong estimate in).
+        length_start_samples: camera length samples held back to start the length estimate
+            from their median.
+        max_pdot_sigma: mass samples wait until the filter's cable-rate uncertainty (RMS over
+            its two tangent directions) is below this [rad/s]: right after the filter starts
+            from one detection, ``p_dot`` is unknown and ``phi`` with it.
     """
 
     mass_prior_sigma: float = 0.5
@@ -99,9 +114,18 @@ class IdentificationConfig:
     min_samples: int = 10
     length_gate: float = 5.0
     mass_gate: float = 5.0
+    mass_restart_after: int = 100
+    length_start_samples: int = 3
+    max_pdot_sigma: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("mass_prior_sigma", "length_prior_sigma", "force_sigma", "corr_samples"):
+        for name in (
+            "mass_prior_sigma",
+            "length_prior_sigma",
+            "force_sigma",
+            "corr_samples",
+            "max_pdot_sigma",
+        ):
             v = getattr(self, name)
             if (
                 isinstance(v, bool)
@@ -117,12 +141,10 @@ class IdentificationConfig:
         f = self.forget_s
         if isinstance(f, bool) or not isinstance(f, (int, float)) or math.isnan(f) or f <= 0:
             raise ValueError(f"forget_s must be > 0 (inf: no forgetting), got {f!r}")
-        if (
-            isinstance(self.min_samples, bool)
-            or not isinstance(self.min_samples, int)
-            or self.min_samples < 1
-        ):
-            raise ValueError(f"min_samples must be an integer >= 1, got {self.min_samples!r}")
+        for name in ("min_samples", "mass_restart_after", "length_start_samples"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
         for name in ("length_gate", "mass_gate"):
             g = getattr(self, name)
             if isinstance(g, bool) or not isinstance(g, (int, float)) or not g > 0:
@@ -192,6 +214,11 @@ class PayloadIdentifier:
         self._l = nom.l
         self._len_rejected = 0
         self._mass_rejected = 0
+        self._mass_run = 0  # consecutive rejections
+        self._mass_restarts = 0
+        self._len_start: list[tuple[float, float, float]] = []  # held back (robust start)
+        self._len_run = 0
+        self._len_restarts = 0
         self._len_floor = 0.0  # the largest systematic relative error of the samples so far
         self._params: SystemParams | None = nom
         self._params_key = (nom.m_L, nom.l)
@@ -229,7 +256,9 @@ class PayloadIdentifier:
             "mass": self._mass.n,
             "length": self._len.n,
             "mass_rejected": self._mass_rejected,
+            "mass_restarts": self._mass_restarts,
             "length_rejected": self._len_rejected,
+            "length_restarts": self._len_restarts,
         }
 
     def params(self) -> SystemParams:
@@ -264,6 +293,8 @@ class PayloadIdentifier:
         """One cable-force sample at ``t``: ``y = F - m_Q s_w`` [N], ``phi = a_L + g e3``
         [m/s^2] and the cable direction ``p`` (module docstring). Returns whether it was used."""
         c, nom = self.config, self.nominal
+        if self._len.n == 0:
+            return False  # phi needs the cable direction, which a wrong length biases
         tension = -(y[0] * p[0] + y[1] * p[1] + y[2] * p[2])
         pp = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
         if not (math.isfinite(tension) and math.isfinite(pp)):
@@ -277,7 +308,15 @@ class PayloadIdentifier:
             3.0 * c.mass_gate**2 * self._mass_noise_var()
         ):
             self._mass_rejected += 1
+            self._mass_run += 1
+            if self._mass_run >= c.mass_restart_after:  # the estimate, not the data, is off
+                nom = self.nominal
+                self._mass = _Accumulator(nom.m_L, c.mass_prior_sigma * nom.m_L)
+                self._m_L = nom.m_L
+                self._mass_run = 0
+                self._mass_restarts += 1
             return False
+        self._mass_run = 0
         a.decay(t, c.forget_s)
         py = phi[0] * y[0] + phi[1] * y[1] + phi[2] * y[2]
         a.s_pp += pp
@@ -298,17 +337,52 @@ class PayloadIdentifier:
         self, t: float, l_meas: float, var: float, systematic_rel: float = 0.0
     ) -> bool:
         """One cable-length sample [m] with its (random) variance [m^2] and its systematic
-        relative error (:data:`LENGTH_SYSTEMATIC_REL`). Returns whether it was used (gated
-        against the estimate once ``min_samples`` samples are in)."""
+        relative error (:data:`LENGTH_SYSTEMATIC_REL`). Returns whether it was used.
+
+        Robust start: the first ``length_start_samples`` plausible samples (within
+        :data:`LENGTH_RANGE`) are held back, and those within ``length_gate`` of their median
+        start the estimate (one false detection among three cannot: its size is random);
+        after that a sample is gated against the estimate, and ``min_samples`` consecutive
+        rejections (the estimate, not the data, is off) start over."""
         c, nom = self.config, self.nominal
+        lo, hi = LENGTH_RANGE
         if not (math.isfinite(l_meas) and math.isfinite(var) and var > 0):
+            return False
+        if not lo * nom.l <= l_meas <= hi * nom.l:
+            self._len_rejected += 1
             return False
         self._len_floor = max(self._len_floor, float(systematic_rel))
         a = self._len
-        if a.n >= c.min_samples and (l_meas - self._l) ** 2 > c.length_gate**2 * (var + self.l_var):
+        if a.n == 0:  # the robust start
+            self._len_start.append((t, l_meas, var))
+            if len(self._len_start) < c.length_start_samples:
+                return True
+            med = float(np.median([s[1] for s in self._len_start]))
+            first, self._len_start = self._len_start, []
+            used = False
+            for ts, ls, vs in first:
+                if (ls - med) ** 2 <= c.length_gate**2 * vs:
+                    self._add_length(ts, ls, vs)
+                    used = True
+                else:
+                    self._len_rejected += 1
+            return used
+        if (l_meas - self._l) ** 2 > c.length_gate**2 * (var + self.l_var):
             # (the stated variance includes the systematic floor: the gate is not too tight)
             self._len_rejected += 1
+            self._len_run += 1
+            if self._len_run >= c.min_samples:
+                self._len = _Accumulator(nom.l, c.length_prior_sigma * nom.l)
+                self._l = nom.l
+                self._len_run = 0
+                self._len_restarts += 1
             return False
+        self._len_run = 0
+        self._add_length(t, l_meas, var)
+        return True
+
+    def _add_length(self, t: float, l_meas: float, var: float) -> None:
+        c, nom, a = self.config, self.nominal, self._len
         a.decay(t, c.forget_s)
         a.s_pp += 1.0 / var
         a.s_py += l_meas / var
@@ -319,7 +393,6 @@ class PayloadIdentifier:
             est = (a.prior * a.prior_info + a.s_py) / (a.prior_info + a.s_pp)
             lo, hi = LENGTH_RANGE
             self._l = min(max(est, lo * nom.l), hi * nom.l)
-        return True
 
     def add_imu_sample(
         self,
@@ -329,9 +402,13 @@ class PayloadIdentifier:
         s_w: np.ndarray,
         p: np.ndarray,
         p_dot: np.ndarray,
+        P: np.ndarray | None = None,
     ) -> bool:
         """A mass sample from the IMU: thrust ``f`` [N] along ``R e3``, the world specific force
-        ``s_w`` at the centre of mass [m/s^2] and the filter's cable state ``(p, p_dot)``."""
+        ``s_w`` at the centre of mass [m/s^2] and the filter's cable state ``(p, p_dot)`` with
+        its covariance ``P`` (6x6; the sample waits for ``max_pdot_sigma``)."""
+        if P is not None and P[3, 3] + P[4, 4] + P[5, 5] > 2.0 * self.config.max_pdot_sigma**2:
+            return False  # (the ambient 3x3 block of a 2-dof tangent covariance: trace / 2)
         mQ = self.nominal.m_Q
         F = f * np.asarray(R, dtype=float)[:, 2]
         y = F - mQ * s_w
