@@ -168,6 +168,18 @@ def test_frozen_adaptive_expert_is_the_nominal_expert():
     assert b.metrics["est_payload_mass_kg"] == P0.m_L and b.metrics["est_cable_length_m"] == P0.l
 
 
+def test_live_identification_on_exact_noise_free_data_flies_the_expert():
+    """Ground truth (no sensor noise), the nominal vehicle, the identifier live: it finds the
+    nominal values and the flight is the expert's to within 0.3 mm (the velocity-difference
+    mass estimate is 1e-4 off)."""
+    a = fly("swing", "payload", seed=2, progress=False)
+    b = fly("swing", "adaptive", seed=2, progress=False)
+    assert abs(b.metrics["est_payload_mass_err_pct"]) < 0.05
+    assert abs(b.metrics["est_cable_length_err_m"]) < 1e-5
+    assert np.abs(a.log["x_L"] - b.log["x_L"]).max() < 3e-4
+    assert abs(a.metrics["payload_rmse_m"] - b.metrics["payload_rmse_m"]) < 3e-5
+
+
 def test_adaptive_expert_beats_the_nominal_one_under_mismatch():
     plant = {"m_L": P0.m_L * 1.4, "cable_length": P0.l * 1.15}
     nom = fly("swing", "payload", seed=8, state_source="ekf", plant=plant, progress=False)
