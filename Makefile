@@ -51,14 +51,17 @@ bench: $(STAMP)
 # (torch's +cpu) are dropped: no public index serves them, and ==2.13.0 still matches the CPU
 # wheel where one is at hand (PEP 440).
 LOCKVENV := build/lock-venv
+# `make lock LOCK_KEEP="-c requirements/lock.txt"` resolves only what is new (an added extra)
+# and keeps every pin of the current lock.
+LOCK_KEEP ?=
 lock:
 	rm -rf $(LOCKVENV)
 	$(PYTHON) -m venv $(LOCKVENV)
 	$(LOCKVENV)/bin/python -m pip install -q --upgrade pip setuptools wheel
-	$(LOCKVENV)/bin/python -m pip install -q -c constraints.txt -e ".[rl,dev]"
+	$(LOCKVENV)/bin/python -m pip install -q -c constraints.txt $(LOCK_KEEP) -e ".[rl,dev,dist]"
 	mkdir -p $(dir $(LOCK))
 	{ echo "# Exact versions of every package 'make venv' installs (python $$($(LOCKVENV)/bin/python -c 'import platform; print(platform.python_version(), platform.machine())'))."; \
-	  echo "# Made by 'make lock' from pyproject.toml [rl,dev] and constraints.txt; do not edit by hand."; \
+	  echo "# Made by 'make lock' from pyproject.toml [rl,dev,dist] and constraints.txt; do not edit by hand."; \
 	  $(LOCKVENV)/bin/python -m pip freeze --all --exclude slungenv | sed -E 's/^([^=]+==[^+]+)[+].*$$/\1/'; } > $(LOCK).tmp
 	mv $(LOCK).tmp $(LOCK)
 	rm -rf $(LOCKVENV)

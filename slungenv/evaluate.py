@@ -529,6 +529,9 @@ def evaluate(
     out: str | Path | None = None,
     videos: int = 0,
     progress: bool | None = None,
+    backend: str = "local",
+    address: str | None = None,
+    workers: int | None = None,
 ) -> dict[str, Any]:
     """Evaluate every policy on the same seeded episodes; write the files if ``out`` is given.
 
@@ -541,7 +544,11 @@ def evaluate(
         mismatch: randomise payload mass and cable length (:data:`MISMATCH_RANGES`).
         out: directory for results.json, results.csv, comparison.png and videos.
         videos: render the first ``videos`` episodes of every policy.
-        progress: progress bar (default: when stderr is a terminal).
+        progress: progress bar of the finished episodes (default: when stderr is a terminal).
+        backend, address, workers: where the episodes run (:mod:`slungenv.dist`): ``local``
+            (default; ``workers`` processes, 1: this one, in order) or ``ray`` (every
+            (policy, episode) a Ray task; no ``address``: a local Ray instance for the call).
+            Every backend gives the same rows (each episode depends only on its seed).
 
     Everything is checked before the first episode: the arguments, ``out``
     (:func:`slungenv.files.check_out_dir`), every policy spec and checkpoint
@@ -555,10 +562,12 @@ def evaluate(
     _check_int("videos", videos, 0)
     if videos and out is None:
         raise ValueError(f"videos={videos} needs out= (the folder the videos go to)")
+    _check_where(backend, address, workers, videos)
     outdir = _out_dir(out)
     prov = _provenance()
     kw, loaded = _prepare(policies, env_id, env_kwargs, mismatch)
-    doc = _run(loaded, env_id, kw, episodes, seed, mismatch, videos, outdir, progress)
+    where = Where(backend, address, workers)
+    doc = _run(loaded, env_id, kw, episodes, seed, mismatch, videos, outdir, progress, where)
     doc = {"config": doc.pop("config"), "provenance": prov, **doc}
     if outdir is not None:
         write_results(doc, outdir)
@@ -626,6 +635,77 @@ def _prepare(
     return kw, loaded
 
 
+@dataclass(frozen=True)
+class Where:
+    """Where the episodes run (:func:`slungenv.dist.run_jobs`)."""
+
+    backend: str = "local"
+    address: str | None = None
+    workers: int | None = None
+
+    @property
+    def sequential(self) -> bool:
+        return self.backend == "local" and (self.workers or 1) == 1
+
+
+def _check_where(backend: str, address: str | None, workers: int | None, videos: int) -> None:
+    from slungenv.dist import check_backend
+
+    check_backend(backend, address, workers)
+    if videos and not Where(backend, address, workers).sequential:
+        raise ValueError("videos need backend 'local' with one worker (they are written here)")
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One (policy, episode) of an evaluation: what a worker needs to rebuild the policy and
+    its env and run the episode (picklable: specs and arguments, no loaded objects)."""
+
+    spec: str
+    label: str
+    policy_env_kwargs: dict[str, Any]
+    common_env_kwargs: dict[str, Any]
+    env_id: str
+    seed: int
+    index: int
+
+
+_WORKER_POLICIES: dict[str, LoadedPolicy] = {}
+_WORKER_ENVS: dict[str, Any] = {}
+
+
+def _key(*parts: Any) -> str:
+    return json.dumps(parts, sort_keys=True, default=repr)
+
+
+def run_episode_job(job: EpisodeJob) -> dict[str, Any]:
+    """One episode in a worker (a process of the local backend, or a Ray task): the policy is
+    loaded and the env built once per worker and kept for its next jobs, as the sequential
+    path keeps one env per policy (an episode depends only on its seed)."""
+    pk = _key(job.spec, job.label, job.policy_env_kwargs, job.common_env_kwargs)
+    pol = _WORKER_POLICIES.get(pk)
+    if pol is None:
+        pol = _WORKER_POLICIES[pk] = load_policy(
+            job.spec, job.label, job.policy_env_kwargs, job.common_env_kwargs
+        )
+    kw = {**job.common_env_kwargs, **pol.env_kwargs}
+    ek = _key(job.env_id, kw)
+    env = _WORKER_ENVS.get(ek)
+    if env is None:
+        env = _WORKER_ENVS[ek] = make_env(job.env_id, **kw)
+    return _episode(pol, env, job.seed, job.index, False, None, 25.0)
+
+
+def _jobs(
+    loaded: Sequence[LoadedPolicy], env_id: str, kw: dict[str, Any], episodes: int, seed: int
+) -> list[EpisodeJob]:
+    return [
+        EpisodeJob(p.spec, p.label, dict(p.env_kwargs), dict(kw), env_id, seed + i, i)
+        for p in loaded
+        for i in range(episodes)
+    ]
+
+
 def _run(
     loaded: Sequence[LoadedPolicy],
     env_id: str,
@@ -636,16 +716,25 @@ def _run(
     videos: int,
     outdir: Path | None,
     progress: bool | None,
+    where: Where = Where(),
+    rows: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """The episodes of every (checked) policy and the results document, without provenance."""
-    rows: list[dict[str, Any]] = []
+    """The episodes of every (checked) policy and the results document, without provenance
+    (``rows``: already run elsewhere, e.g. a suite's whole batch)."""
     t0 = time.perf_counter()
-    bar = _bar(len(loaded) * episodes, progress)
-    try:
-        for p in loaded:
-            rows += run_episodes(p, env_id, kw, episodes, seed, videos, outdir, progress=bar)
-    finally:
-        _close_bar(bar)
+    if rows is None:
+        bar = _bar(len(loaded) * episodes, progress)
+        try:
+            if where.sequential:
+                rows = []
+                for p in loaded:
+                    rows += run_episodes(
+                        p, env_id, kw, episodes, seed, videos, outdir, progress=bar
+                    )
+            else:
+                rows = _distributed(_jobs(loaded, env_id, kw, episodes, seed), where, bar)
+        finally:
+            _close_bar(bar)
     return {
         "config": {
             "env_id": env_id,
@@ -662,12 +751,21 @@ def _run(
             if Path(sys.argv[0]).name in ("__main__.py", "slungenv")
             else None,
             "wall_s": round(time.perf_counter() - t0, 2),
+            "backend": where.backend,
         },
         "summary": {
             p.label: summarize([r for r in rows if r["policy"] == p.label]) for p in loaded
         },
         "episodes": rows,
     }
+
+
+def _distributed(jobs: list[EpisodeJob], where: Where, bar: Any) -> list[dict[str, Any]]:
+    from slungenv.dist import run_jobs
+
+    return run_jobs(
+        run_episode_job, jobs, where.backend, where.address, where.workers, progress=bar
+    )
 
 
 def _bar(total: int, show: bool | None) -> Any:
@@ -830,6 +928,9 @@ def run_suite(
     episodes: int | None = None,
     seed: int | None = None,
     progress: bool | None = None,
+    backend: str = "local",
+    address: str | None = None,
+    workers: int | None = None,
 ) -> dict[str, Any]:
     """Evaluate a results suite (YAML file or mapping) and write the published files.
 
@@ -865,6 +966,8 @@ def run_suite(
         raise ValueError(f"{where}: env_kwargs must be a mapping, got {common!r}")
     if out is None:
         raise ValueError("a suite needs out= (the folder for its files)")
+    _check_where(backend, address, workers, 0)
+    where = Where(backend, address, workers)
     outdir = Path(_out_dir(out))
     prov = _provenance()
     # Every task's policies are loaded and checked before any episode runs.
@@ -909,8 +1012,23 @@ def run_suite(
     results: dict[str, Any] = {}
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
+    batch: dict[str, list[dict[str, Any]]] = {}
+    if not where.sequential:  # every episode of every task in one batch, split back by task
+        jobs = {task: _jobs(loaded, t["env"], kw, n, s0) for task, (kw, loaded, t) in plans.items()}
+        flat = [j for js in jobs.values() for j in js]
+        bar = _bar(len(flat), progress)
+        try:
+            done = _distributed(flat, where, bar)
+        finally:
+            _close_bar(bar)
+        k = 0
+        for task, js in jobs.items():
+            batch[task], k = done[k : k + len(js)], k + len(js)
     for task, (kw, loaded, t) in plans.items():
-        res = _run(loaded, t["env"], kw, n, s0, t.get("mismatch", False), 0, None, progress)
+        res = _run(
+            loaded, t["env"], kw, n, s0, t.get("mismatch", False), 0, None, progress, where,
+            batch.get(task),
+        )  # fmt: skip
         results[task] = res
         rows += [{"task": task, **r} for r in res["episodes"]]
         print(
@@ -1076,6 +1194,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             episodes=args.episodes,
             seed=args.seed,
             progress=None if not args.no_progress else False,
+            backend=args.backend,
+            address=args.address,
+            workers=args.workers,
         )
         print(Path(args.out) / "table.md")
         return 0
@@ -1092,6 +1213,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         out=args.out,
         videos=args.videos,
         progress=None if not args.no_progress else False,
+        backend=args.backend,
+        address=args.address,
+        workers=args.workers,
     )
     for label, sm in doc["summary"].items():
         print(
@@ -1168,12 +1292,33 @@ def add_cli(subparsers: Any) -> None:
     p.add_argument(
         "--out", required=True, help="output directory (created; checked before any episode)"
     )
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="where the episodes run: local (default; --workers processes) or ray (every "
+        "(task, policy, episode) a Ray task; without --address a local Ray instance is started "
+        "and stopped by the command); the results are the same",
+    )
+    p.add_argument(
+        "--address",
+        help="Ray cluster to join (auto, HOST:PORT or ray://HOST:10001; with --backend ray)",
+    )
+    p.add_argument(
+        "--workers",
+        type=_int_at_least(1),
+        help="worker processes of the local backend (default 1: this process), or the CPUs of "
+        "the local Ray instance (default: all)",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_evaluate)
 
 
 __all__ = [
     "CONFIGLESS_KEYS",
+    "EpisodeJob",
+    "Where",
+    "run_episode_job",
     "MISMATCH_RANGES",
     "LoadedPolicy",
     "add_cli",
