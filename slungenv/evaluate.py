@@ -32,6 +32,12 @@ confidence intervals) and, with ``--videos K``, ``<label>_ep<i>.mp4`` of the fir
 
 Confidence intervals: Student-t interval of the mean for continuous metrics, Wilson score
 interval for rates (success, crash), both at 95 %.
+
+Where the episodes run (``--backend``, :mod:`slungenv.dist`): ``local`` (default; ``--workers N``
+processes, 1: this one) or ``ray`` (every (task, policy, episode) a Ray task; without
+``--address`` a local Ray instance started and stopped by the command; ``--address auto`` joins
+a running cluster). Each episode depends only on its seed, so every backend writes the same rows;
+a Ray task whose worker dies is retried, and the files are written once every episode is in.
 """
 
 from __future__ import annotations

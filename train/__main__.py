@@ -7,6 +7,10 @@ Examples::
     python -m train --algo sac --env slungenv/Waypoints-v0 --residual --timesteps 30000 \\
         --out runs/rsac_waypoints
     python -m train --resume --out runs/sac_hover --timesteps 90000   # continue to 90k steps
+    python -m train sweep --config train/sweeps/tiny.yml --out runs/sweep_tiny   # seeds x grid
+
+``python -m train sweep`` runs a grid of seeds x hyperparameter overrides, one run per folder,
+with a summary across seeds (``python -m train sweep --help``, :mod:`train.sweep`).
 
 Hyperparameters come from ``train/hyperparams/<algo>.yml`` (entry keyed by env id, see
 :mod:`train.config`); ``--hyperparams key=value`` overrides any entry key (dotted keys nest,
@@ -82,6 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["sweep"]:
+        from train.sweep import main as sweep_main
+
+        return sweep_main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         if args.resume:
