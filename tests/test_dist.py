@@ -138,3 +138,31 @@ def test_cli_backend_errors_exit_2(tmp_path):
         )  # fmt: skip
         assert p.returncode == 2, (extra, p.stderr)
         assert msg in p.stderr, (extra, p.stderr)
+
+
+def test_suite_on_local_processes_writes_the_sequential_files(tmp_path):
+    """A whole suite as one batch of jobs over 2 processes: the same episodes file."""
+    from slungenv.evaluate import run_suite
+
+    suite = {
+        "seed": 3,
+        "episodes": 2,
+        "env_kwargs": {"obs_mode": "state"},
+        "tasks": {
+            "Hover": {
+                "env": "slungenv/Hover-v0",
+                "policies": {
+                    "expert": {"spec": "expert", "env_kwargs": {"action_mode": "residual"}},
+                    "quad": "quad",
+                },
+            },
+            "Waypoints": {"env": "slungenv/Waypoints-v0", "policies": {"quad": "quad"}},
+        },
+    }
+    run_suite(suite, tmp_path / "seq", progress=False)
+    run_suite(suite, tmp_path / "par", progress=False, workers=2)
+    a = (tmp_path / "seq" / "results.csv").read_bytes()
+    assert a == (tmp_path / "par" / "results.csv").read_bytes()
+    assert (tmp_path / "seq" / "table.md").read_text() == (
+        tmp_path / "par" / "table.md"
+    ).read_text()
