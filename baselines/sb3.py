@@ -34,7 +34,7 @@ def vecnormalize_path(model_path: str | Path) -> Path:
     return p.with_name(f"{p.stem}_vecnormalize.pkl")
 
 
-def _algo_class(name: str) -> Any:
+def algo_class(name: str) -> Any:
     from stable_baselines3 import PPO, SAC, TD3
 
     classes = {"ppo": PPO, "sac": SAC, "td3": TD3}
@@ -254,7 +254,7 @@ class SB3Policy:
         _check_model_zip(p)
         name = algo or config.get("algo") or _detect_algo(p)
         try:
-            algo_cls = _algo_class(name)
+            algo_cls = algo_class(name)
         except ValueError as exc:
             where = "algo=" if algo else f"'algo' of {str(cfg_file)!r}"
             raise ValueError(f"{where}: {exc}") from None
@@ -416,6 +416,7 @@ def init_residual_policy(model: Any, log_std: float = -3.0) -> None:
 
 __all__ = [
     "SB3Policy",
+    "algo_class",
     "init_policy_mean",
     "init_residual_policy",
     "read_config",

@@ -279,7 +279,7 @@ def test_evaluation_env_takes_eval_env_kwargs_over_the_training_ones(tmp_path):
 def test_init_from_starts_from_the_models_weights_and_observation_statistics(tmp_path):
     """Fine-tuning: a run with init_from has the source's policy parameters and observation
     normalisation before its first update, and refuses a model of other spaces."""
-    from baselines.sb3 import _algo_class
+    from baselines.sb3 import algo_class
     from train.trainer import _init_from, sb3_kwargs
 
     src_cfg = smoke_config(tmp_path, "ppo", "ctbr", timesteps=128, normalize={"norm_obs": True})
@@ -295,9 +295,9 @@ def test_init_from_starts_from_the_models_weights_and_observation_statistics(tmp
     )
     cfg.env_kwargs["reward_weights"] = {"tracking_scale": 0.1}  # e.g. a sharper reward
     venv = build_vec_env(cfg, 1, 0, None, normalize_training=True, subproc=False)
-    model = _algo_class("ppo")(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
+    model = algo_class("ppo")(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
     _init_from(model, cfg)
-    src = _algo_class("ppo").load(src_zip)
+    src = algo_class("ppo").load(src_zip)
     for k, v in src.policy.state_dict().items():
         assert torch.equal(model.policy.state_dict()[k], v), k
     saved = VecNormalize.load(str(Path(src_cfg.out) / "model_vecnormalize.pkl"), venv.venv)
@@ -320,12 +320,12 @@ def test_init_from_starts_from_the_models_weights_and_observation_statistics(tmp
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_save_load_round_trip_gives_identical_deterministic_actions(tmp_path, algo):
     """SB3Policy.load(dir).predict(raw obs) == the in-memory model on VecNormalize'd obs."""
-    from baselines.sb3 import _algo_class
+    from baselines.sb3 import algo_class
     from train.trainer import sb3_kwargs
 
     cfg = smoke_config(tmp_path, algo, "ctbr", timesteps=300, normalize={})
     venv = build_vec_env(cfg, 1, cfg.seed, None, normalize_training=True, subproc=False)
-    model = _algo_class(algo)(cfg.policy, venv, seed=cfg.seed, **sb3_kwargs(cfg, 4))
+    model = algo_class(algo)(cfg.policy, venv, seed=cfg.seed, **sb3_kwargs(cfg, 4))
     model.learn(300)
     out = Path(cfg.out)
     out.mkdir(parents=True)
@@ -390,12 +390,12 @@ def test_seeded_runs_reproduce_bit_for_bit(tmp_path):
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
 def test_residual_policy_starts_as_the_expert(tmp_path, algo):
     """Zero mean action (the expert unchanged) and exploration std exp(log_std)."""
-    from baselines.sb3 import _algo_class
+    from baselines.sb3 import algo_class
     from train.trainer import sb3_kwargs
 
     cfg = smoke_config(tmp_path, algo, "residual")
     venv = build_vec_env(cfg, 1, 0, None, normalize_training=True, subproc=False)
-    model = _algo_class(algo)(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
+    model = algo_class(algo)(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
     init_residual_policy(model, log_std=-3.0)
     obs = np.random.default_rng(1).uniform(-1, 1, (64,) + venv.observation_space.shape)
     a, _ = model.predict(obs.astype(np.float32), deterministic=True)
@@ -412,7 +412,7 @@ def test_residual_policy_starts_as_the_expert(tmp_path, algo):
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
 @pytest.mark.parametrize("mode", ["motors", "ctbr"])
 def test_hover_init_starts_every_observation_at_the_hover_command(tmp_path, algo, mode):
-    from baselines.sb3 import _algo_class, init_policy_mean
+    from baselines.sb3 import algo_class, init_policy_mean
     from train.trainer import hover_command, sb3_kwargs
 
     cfg = smoke_config(tmp_path, algo, mode)
@@ -425,7 +425,7 @@ def test_hover_init_starts_every_observation_at_the_hover_command(tmp_path, algo
         f, rates = sc.rates(a_hover)
         assert f == pytest.approx(P.hover_thrust, rel=1e-6) and not np.any(rates)
     venv = build_vec_env(cfg, 1, 0, None, normalize_training=True, subproc=False)
-    model = _algo_class(algo)(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
+    model = algo_class(algo)(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
     init_policy_mean(model, a_hover)
     obs = np.random.default_rng(1).uniform(-3, 3, (32,) + venv.observation_space.shape)
     a, _ = model.predict(obs.astype(np.float32), deterministic=True)
@@ -524,13 +524,13 @@ def test_publish_keeps_the_policy_and_drops_optimizer_state(tmp_path):
 
 def test_actor_warmup_trains_the_critic_only(tmp_path):
     """During ``actor_warmup`` the actor keeps its initial weights; the critic moves."""
-    from baselines.sb3 import _algo_class
+    from baselines.sb3 import algo_class
     from train.callbacks import FreezeActor
     from train.trainer import sb3_kwargs
 
     cfg = smoke_config(tmp_path, "sac", "residual", timesteps=300)
     venv = build_vec_env(cfg, 1, 0, None, normalize_training=True, subproc=False)
-    model = _algo_class("sac")(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
+    model = algo_class("sac")(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
     actor0 = {k: v.clone() for k, v in model.actor.state_dict().items()}
     critic0 = {k: v.clone() for k, v in model.critic.state_dict().items()}
     model.learn(300, callback=FreezeActor(300))

@@ -45,7 +45,7 @@ def _fresh_optimizers(model: Any) -> None:
 
 def publish(run: str | Path, dest: str | Path, which: str = "best") -> dict[str, Any]:
     """Write the checkpoint directory ``dest`` from run directory ``run`` (module docstring)."""
-    from baselines.sb3 import _algo_class, vecnormalize_path
+    from baselines.sb3 import algo_class, vecnormalize_path
 
     run, dest = Path(run), Path(dest)
     files = {
@@ -59,7 +59,7 @@ def publish(run: str | Path, dest: str | Path, which: str = "best") -> dict[str,
     if not src.is_file():
         raise FileNotFoundError(f"no {src.name} in {run}")
     cfg = yaml.safe_load((run / "config.yml").read_text())
-    model = _algo_class(cfg["algo"]).load(str(src), device="cpu")
+    model = algo_class(cfg["algo"]).load(str(src), device="cpu")
     _fresh_optimizers(model)
     dest.mkdir(parents=True, exist_ok=True)
     model.save(str(dest / "model.zip"))

@@ -232,7 +232,7 @@ def stack_frames(cfg: TrainConfig, venv: Any) -> Any:
     return VecFrameStack(venv, n_stack=cfg.frame_stack, channels_order="last")
 
 
-def _command_line() -> str:
+def command_line() -> str:
     argv = list(sys.argv)
     if argv and argv[0].endswith(os.path.join("train", "__main__.py")):
         argv[0] = "-m train"
@@ -244,7 +244,7 @@ def write_config(cfg: TrainConfig, out: Path, extra: dict[str, Any] | None = Non
     doc = cfg.to_dict()
     doc["meta"] = {
         "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "command": _command_line(),
+        "command": command_line(),
         **provenance(),
         "cpu_count": os.cpu_count(),
         **(extra or {}),
@@ -312,10 +312,10 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from baselines.sb3 import _algo_class, init_policy_mean, init_residual_policy
+    from baselines.sb3 import algo_class, init_policy_mean, init_residual_policy
 
-    cls = _algo_class(cfg.algo)
-    _check_algo_kwargs(cls, cfg.algo_kwargs)
+    cls = algo_class(cfg.algo)
+    check_algo_kwargs(cls, cfg.algo_kwargs)
     out = Path(cfg.out)
     ckpt = out / "checkpoints" / "last.zip"
     if not resume and (ckpt.exists() or (out / "model.zip").exists()):
@@ -418,9 +418,9 @@ def _init_from(model: Any, cfg: TrainConfig) -> None:
     reward may be another). The spaces must match."""
     import pickle
 
-    from baselines.sb3 import _algo_class, vecnormalize_path
+    from baselines.sb3 import algo_class, vecnormalize_path
 
-    src = _algo_class(cfg.algo).load(cfg.init_from, device=cfg.device)
+    src = algo_class(cfg.algo).load(cfg.init_from, device=cfg.device)
     for name in ("observation_space", "action_space"):
         a, b = getattr(src, name), getattr(model, name)
         if a.shape != b.shape:
@@ -451,7 +451,7 @@ def _sigterm_as_interrupt() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-def _check_algo_kwargs(cls: type, kwargs: dict[str, Any]) -> None:
+def check_algo_kwargs(cls: type, kwargs: dict[str, Any]) -> None:
     """Unknown constructor arguments -> ValueError before anything is built or written."""
     import inspect
 
@@ -529,6 +529,8 @@ def _summary(
 __all__ = [
     "EVAL_SEED_OFFSET",
     "build_vec_env",
+    "check_algo_kwargs",
+    "command_line",
     "linear_schedule",
     "make_env",
     "read_config",
