@@ -85,10 +85,36 @@ def run_jobs(
     return _run_ray(fn, jobs, address, workers, progress, max_retries)
 
 
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+"""One thread per worker for numpy's BLAS and torch, as Ray gives its one-CPU tasks: N workers
+with a thread pool each oversubscribe the cores (2 processes on 2 cores ran the published suite
+no faster than 1). The numbers do not change (tested: same rows on every backend)."""
+
+
 def _run_processes(
     fn: Callable[[Any], Any], jobs: list[Any], n: int, progress: Callable[[], None] | None
 ) -> list[Any]:
     out: list[Any] = [None] * len(jobs)
+    saved = {k: os.environ.get(k) for k in THREAD_VARS}
+    for k in THREAD_VARS:  # the spawned workers inherit them at their start
+        os.environ.setdefault(k, "1")
+    try:
+        return _pool(fn, jobs, n, progress, out)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _pool(
+    fn: Callable[[Any], Any],
+    jobs: list[Any],
+    n: int,
+    progress: Callable[[], None] | None,
+    out: list[Any],
+) -> list[Any]:
     with cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
         futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
         try:
