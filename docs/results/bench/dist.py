@@ -68,9 +68,19 @@ def ray_overhead(n: int) -> dict[str, float]:
     }
 
 
+def _ratio(runs: dict[str, float], a: str, b: str) -> float | None:
+    return runs[a] / runs[b] if a in runs and b in runs else None
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--episodes", type=int, default=10, help="episodes per policy (the suite: 50)")
+    ap.add_argument(
+        "--runs",
+        nargs="+",
+        default=["local/1", "local/2", "ray/1", "ray/2"],
+        help="backend/workers pairs to time",
+    )
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     if args.episodes < 1:
@@ -82,7 +92,11 @@ def main(argv: list[str] | None = None) -> int:
 
     runs = {}
     keys = set()
-    for backend, workers in (("local", 1), ("local", 2), ("ray", 1), ("ray", 2)):
+    for run in args.runs:
+        backend, _, w = run.partition("/")
+        if backend not in ("local", "ray") or not w.isdigit() or int(w) < 1:
+            ap.error(f"--runs takes backend/workers pairs like ray/2, got {run!r}")
+        workers = int(w)
         wall, key = suite_wall(backend, workers, args.episodes)
         keys.add(key)
         runs[f"{backend}/{workers}"] = round(wall, 2)
@@ -98,9 +112,9 @@ def main(argv: list[str] | None = None) -> int:
         "episodes_per_policy": args.episodes,
         "suite_wall_s": runs,
         "identical_rows": len(keys) == 1,
-        "ray_vs_local_2": runs["ray/2"] / runs["local/2"],
-        "scaling_local_1_to_2": runs["local/1"] / runs["local/2"],
-        "scaling_ray_1_to_2": runs["ray/1"] / runs["ray/2"],
+        "ray_vs_local_2": _ratio(runs, "ray/2", "local/2"),
+        "scaling_local_1_to_2": _ratio(runs, "local/1", "local/2"),
+        "scaling_ray_1_to_2": _ratio(runs, "ray/1", "ray/2"),
         "ray_task": over,
         "local_process_job_ms_incl_pool_start": local_job_ms,
         "provenance": provenance(),
