@@ -35,7 +35,8 @@ from slungenv.state import SlungState  # noqa: E402
 
 P = DEFAULT_PARAMS
 R_TAG = P.tag_radius
-PIN = CameraCalibration.pinhole(752, 480, 140.0)
+# The geometric checks use exact ellipses: no detector bias to calibrate out.
+PIN = CameraCalibration.pinhole(752, 480, 140.0, size_bias=0.0)
 CALS = {"fisheye": DEFAULT_CALIBRATION, "pinhole": PIN}
 
 
@@ -360,6 +361,9 @@ def test_size_sigma_defaults_and_replace() -> None:
     assert DEFAULT_CALIBRATION.size_sigma == 0.15
     assert PIN.size_sigma == PINHOLE_SIZE_SIGMA
     assert CameraCalibration.pinhole(64, 48, 90.0, size_sigma=0.3).size_sigma == 0.3
+    assert CameraCalibration.pinhole(64, 48, 90.0).size_bias == -0.08  # PINHOLE_SIZE_BIAS
+    with pytest.raises(ValueError, match="size_bias"):
+        CameraCalibration(size_bias=float("nan"))
     assert DEFAULT_CALIBRATION.replace(size_sigma=0.4).replace(rate_hz=60.0).size_sigma == 0.4
 
 
@@ -382,10 +386,11 @@ def test_rendered_range_from_the_detector(sim) -> None:
     ~0.53 m): the detector's semi-major axis against the true ellipse of the rendered rim, and
     tag_range against the true distance to the rim's plane.
 
-    Measured on 300 frames (PINHOLE_SIZE_SIGMA): axis error -0.08 +- 0.13 px, range error
-    +1.5 % +- 1.6 %, worst ~5 %. Asserted on 60 frames with margins: |mean axis error| < 0.2 px,
-    its std < 0.25 px, |mean range error| < 3 %, std < 3 %, every frame within 7 %, and the
-    stated std honest to a factor 2."""
+    Measured on 300 frames (PINHOLE_SIZE_SIGMA, PINHOLE_SIZE_BIAS): axis error -0.08 +- 0.13
+    px, which made the range +1.5 % +- 1.6 % long before the bias calibration; with it, on these
+    60 frames, +0.23 % +- 1.9 % (worst 5.1 %). Asserted with margins: |mean axis error| < 0.2
+    px, its std < 0.25 px, |mean range error| < 1 % (4 standard errors), std < 3 %, every frame
+    within 7 %, and the stated std honest to a factor 2."""
     import mujoco
 
     from slungenv.model import TAG_OUTER_GEOM
@@ -423,6 +428,16 @@ def test_rendered_range_from_the_detector(sim) -> None:
             assert _angle_gap(m.axis_angle, true[2]) < 0.35
     da, rel, z = np.array(da), np.array(rel), np.array(z)
     assert abs(da.mean()) < 0.2 and da.std() < 0.25
-    assert abs(rel.mean()) < 0.03 and rel.std() < 0.03 and np.abs(rel).max() < 0.07
+    assert abs(rel.mean()) < 0.01 and rel.std() < 0.03 and np.abs(rel).max() < 0.07
     assert 0.5 < math.sqrt(np.mean(z**2)) < 2.0
     assert TAG_THICKNESS / 2 < 0.01 * 0.53  # the rim plane vs tag_center_world: ~0.2 % of d
+
+
+def test_tag_range_removes_the_calibrated_size_bias() -> None:
+    """A calibration whose detector reads the semi-axes 0.08 px short: the range of (a, b) is
+    the bias-free range of (a + 0.08, b + 0.08), and it is shorter than the uncorrected one."""
+    biased = CameraCalibration.pinhole(752, 480, 140.0)
+    m = CameraMeasurement(0.0, 0.0, PIN.center, "image", axes=(11.0, 9.0), axis_angle=0.3)
+    m0 = CameraMeasurement(0.0, 0.0, PIN.center, "image", axes=(11.08, 9.08), axis_angle=0.3)
+    assert tag_range(biased, m, R_TAG)[0] == pytest.approx(tag_range(PIN, m0, R_TAG)[0], rel=1e-12)
+    assert tag_range(biased, m, R_TAG)[0] < tag_range(PIN, m, R_TAG)[0]

@@ -12,7 +12,7 @@ nominal expert on the same vehicle for comparison.
 
 Seeds: flight ``i`` of a task uses ``seed + i`` for both the draw and the flight; the published
 runs use seeds nobody tuned on (the identifier's settings were chosen on seeds 500-923 and the
-env seeds 31000-31049).
+env seeds 31000-31049; ekf: 90000, image: 92000).
 """
 
 from __future__ import annotations

@@ -64,14 +64,15 @@ command a wild feed-forward)."""
 LENGTH_RANGE = (0.5, 2.0)
 """Factor range of the length estimate about the nominal."""
 
-LENGTH_SYSTEMATIC_REL = {"geometry": 0.0015, "image": 0.015}
+LENGTH_SYSTEMATIC_REL = {"geometry": 0.0015, "image": 0.005}
 """Systematic error of a camera length sample, relative to the length, by camera path: what
 averaging does not remove (the apparent-size range's model error), added to the stated variance
 of the estimate. Geometric path: over 24 seeded flights of random vehicles (96 samples at 1-4 s)
 the length error has mean -0.08 % and standard deviation 0.18 % (0.15 % gives a mean NEES of
-about 0.9). Image path: the detector reads the rendered tag's semi-major axis about 0.08 px short
-(a 28-sided polygon, threshold placement), a range bias of +1.5 % (300 rendered frames,
-``tests/test_tag_size.py``)."""
+about 0.9). Image path: the detector reads the rendered tag's semi-major axis 0.08 px short (a
+28-sided polygon, threshold placement), which the pinhole calibration's ``size_bias`` removes;
+the range error left is +0.23 % +- 0.25 % (mean and its standard error over 60 rendered frames,
+``tests/test_tag_size.py``), so 0.5 %."""
 
 
 @dataclass(frozen=True)

@@ -299,6 +299,12 @@ fovy 140 deg, hover range ~0.53 m, a = 6.6 to 30 px, cable up to 40 deg, vehicle
 0.3 rad): mean -0.08 px, std 0.13 px (the renderer's 28-sided tag accounts for ~-0.03 px),
 i.e. a per-frame range error of +1.5 % +- 1.6 % there (``tests/test_tag_size.py``)."""
 
+PINHOLE_SIZE_BIAS = -0.08
+"""Default ``size_bias`` of :meth:`CameraCalibration.pinhole` [px]: the mean error of the
+detector's outer semi-major axis on the same 300 frames (it reads short: the renderer's 28-sided
+tag, about -0.03 px, and threshold placement), which made the range +1.5 % long on average;
+:func:`~slungenv.sensors.measurement.tag_range` removes it."""
+
 # ------------------------------------------------------------ apparent ellipse of a circle
 RIM_POINTS = 16
 """Rim points :meth:`CameraCalibration.circle_ellipse` projects (equally spaced in angle)."""
@@ -508,6 +514,9 @@ class CameraCalibration:
             error of a real lens and sensor (blur, noise, threshold placement), a few tenths of
             a pixel on the radius, i.e. ~1.4 % of the range at hover (a ~ 11 px). The rendered
             pinhole path measures its own (:meth:`pinhole`).
+        size_bias: mean error of each measured semi-axis [px], removed by
+            :func:`~slungenv.sensors.measurement.tag_range` (a calibration of the detector:
+            0 on the geometric path, :data:`PINHOLE_SIZE_BIAS` for rendered frames).
         outlier_prob: probability that a detection is a gross outlier (uniform over the view).
         dropout_prob: probability that the detector misses a frame in which the tag is visible
             (motion blur, glare; independent per frame).
@@ -526,6 +535,7 @@ class CameraCalibration:
     latency_s: float = 0.030
     pixel_sigma: float = 0.5
     size_sigma: float = 0.15
+    size_bias: float = 0.0
     outlier_prob: float = 0.01
     dropout_prob: float = 0.0
     max_incidence_deg: float = 80.0
@@ -580,6 +590,7 @@ class CameraCalibration:
             "exposure_offset_s",
             "pixel_sigma",
             "size_sigma",
+            "size_bias",
             "outlier_prob",
             "dropout_prob",
             "max_incidence_deg",
@@ -824,10 +835,12 @@ class CameraCalibration:
         MuJoCo's ``fovy`` is the full vertical field of view, so the focal length is
         ``(height / 2) / tan(fovy / 2)`` [px] and the model is ``f(rho) = a0`` only. The field of
         view recorded is the one of the image corners (the widest imaged ray). Timing and noise
-        fields can be given as keyword arguments; ``size_sigma`` defaults to
-        :data:`PINHOLE_SIZE_SIGMA`, the detector's semi-axis error measured on MuJoCo frames.
+        fields can be given as keyword arguments; ``size_sigma`` and ``size_bias`` default to
+        :data:`PINHOLE_SIZE_SIGMA` and :data:`PINHOLE_SIZE_BIAS`, the detector's semi-axis
+        error measured on MuJoCo frames.
         """
         kwargs.setdefault("size_sigma", PINHOLE_SIZE_SIGMA)
+        kwargs.setdefault("size_bias", PINHOLE_SIZE_BIAS)
         if not (isinstance(fovy_deg, (int, float)) and 0 < fovy_deg < 180):
             raise ValueError(f"fovy_deg must be in (0, 180), got {fovy_deg!r}")
         if isinstance(width, bool) or not isinstance(width, (int, np.integer)) or width <= 0:
@@ -921,6 +934,7 @@ DEFAULT_CALIBRATION = CameraCalibration()
 
 __all__ = [
     "DEFAULT_CALIBRATION",
+    "PINHOLE_SIZE_BIAS",
     "PINHOLE_SIZE_SIGMA",
     "RIM_POINTS",
     "R_MC",

@@ -486,7 +486,8 @@ def tag_range(
     incidence at the hover range (the centre pixel is the projected tag centre, not the
     ellipse's; the error grows like ``(tag_radius / d)^2 sin^2(incidence) / 2``).
 
-    The standard deviation propagates ``calib.size_sigma`` on each semi-axis to first order
+    The axes are first corrected by the calibrated mean error ``calib.size_bias``. The standard
+    deviation propagates ``calib.size_sigma`` on each semi-axis to first order
     (differences in ``a`` and ``b`` within ``a >= b``); the centre pixel's noise is negligible.
     Where the *angular* ellipse is near-circular but the camera's angular scale is not
     isotropic (off axis), the longest diameter is a maximum over noisy lengths: the range is
@@ -504,6 +505,13 @@ def tag_range(
     if not (math.isfinite(r) and r > 0):
         raise ValueError(f"tag_radius must be finite and > 0 [m], got {tag_radius!r}")
     a, b = measurement.axes
+    bias = calib.size_bias  # the detector's calibrated mean semi-axis error
+    if bias:
+        a, b = a - bias, b - bias
+        if not b > 0:
+            raise ValueError(
+                f"tag axes {measurement.axes!r} less the size bias {bias!r} px are not positive"
+            )
     ang = measurement.axis_angle
     pix = measurement.pixel
     d = _range_of(calib, pix, a, b, ang, r)
