@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from scipy.stats import trim_mean
 
 pytest.importorskip("stable_baselines3")
 import torch  # noqa: E402
@@ -146,6 +147,10 @@ def test_local_sweep_writes_the_runs_of_python_m_train_and_their_summary(local_s
                 assert got[k] == pytest.approx(want[k], rel=1e-12, abs=1e-15), (metric, k)
                 assert float(row[f"{metric}_{k}"]) == got[k]
             assert [float(row[f"{metric}_seed{s}"]) for s in (0, 1)] == values
+            # rliable's aggregate: the 25 % trimmed mean (of 2 seeds: their mean), in its interval
+            assert got["iqm"] == pytest.approx(float(trim_mean(values, 0.25)), rel=1e-12)
+            assert got["iqm_lo"] <= got["iqm"] <= got["iqm_hi"]
+            assert float(row[f"{metric}_iqm"]) == got["iqm"]
         assert c["stats"]["last_success_rate"]["n"] == 0 and row["last_success_rate_mean"] == ""
     # the two learning rates did train differently
     b0 = [r["best_return"] for c in doc["configs"] for r in c["runs"] if r["seed"] == 0]

@@ -45,8 +45,10 @@ Outputs::
     OUT/<name>/seed<k>/     one run: exactly what ``python -m train --out ...`` writes
                             (config.yml, model.zip, summary.json, eval/, checkpoints/, ...)
     OUT/sweep.json          per configuration: overrides, seeds, the per-seed figures and
-                            across seeds n, mean, std (population, ddof=0), min, max; plus the
-                            resolved sweep config, the command and provenance
+                            across seeds n, mean, std (population, ddof=0), min, max and the
+                            interquartile mean with its 95 % stratified-bootstrap interval
+                            (rliable's statistics, slungenv.stats); plus the resolved sweep
+                            config, the command and provenance
     OUT/sweep.csv           one row per configuration: the same numbers, flat
 
 The per-run figures: ``best_return`` / ``best_step`` (the run's ``summary.json`` ``best_eval``:
@@ -131,7 +133,7 @@ ENTRY_KEYS = {
 configuration's override of the key wins."""
 
 METRICS = ("best_return", "last_return", "last_success_rate")
-"""Per-run figures summarised across seeds (n, mean, std, min, max)."""
+"""Per-run figures summarised across seeds (:data:`STAT_KEYS`)."""
 
 RUN_FIELDS = ("best_return", "best_step", "last_return", "last_step", "last_success_rate",
               "timesteps", "wall_s")  # fmt: skip
@@ -519,19 +521,31 @@ def _run_one(job: dict[str, Any]) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------- summary
+STAT_KEYS = ("n", "mean", "std", "min", "max", "iqm", "iqm_lo", "iqm_hi")
+"""Across-seed statistics of a sweep configuration (:func:`stats`)."""
+
+
 def stats(values: list[Any]) -> dict[str, Any]:
-    """``n``, ``mean``, ``std`` (population, ddof=0), ``min``, ``max`` of the non-null values
-    (all None but ``n`` when there are none)."""
+    """``n``, ``mean``, ``std`` (population, ddof=0), ``min``, ``max`` of the non-null values,
+    and the field's reference aggregate (rliable): the interquartile mean with its 95 %
+    stratified-bootstrap interval ``iqm_lo``, ``iqm_hi`` (:mod:`slungenv.stats`, 2000
+    resamples, seeded); all None but ``n`` when there are none."""
+    from slungenv.stats import iqm_with_ci
+
     v = [float(x) for x in values if x is not None]
     if not v:
-        return {"n": 0, "mean": None, "std": None, "min": None, "max": None}
+        return {k: (0 if k == "n" else None) for k in STAT_KEYS}
     a = np.asarray(v)
+    q = iqm_with_ci(v)
     return {
         "n": len(v),
         "mean": float(a.mean()),
         "std": float(a.std()),
         "min": float(a.min()),
         "max": float(a.max()),
+        "iqm": q["iqm"],
+        "iqm_lo": q["ci"][0],
+        "iqm_hi": q["ci"][1],
     }
 
 
@@ -557,7 +571,7 @@ def summarize(config: Mapping[str, Any], runs: list[dict[str, Any]]) -> list[dic
 def _csv_text(configs: list[dict[str, Any]], seeds: list[int]) -> str:
     header = ["config", "overrides", "seeds"]
     for m in METRICS:
-        header += [f"{m}_{s}" for s in ("n", "mean", "std", "min", "max")]
+        header += [f"{m}_{s}" for s in STAT_KEYS]
         header += [f"{m}_seed{k}" for k in seeds]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -568,9 +582,7 @@ def _csv_text(configs: list[dict[str, Any]], seeds: list[int]) -> str:
         by_seed = {r["seed"]: r for r in c["runs"]}
         for m in METRICS:
             st = c["stats"][m]
-            row += [
-                "" if st[s] is None else repr(st[s]) for s in ("n", "mean", "std", "min", "max")
-            ]
+            row += ["" if st[s] is None else repr(st[s]) for s in STAT_KEYS]
             row += ["" if by_seed[k][m] is None else repr(by_seed[k][m]) for k in seeds]
         w.writerow(row)
     return buf.getvalue()
