@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from slungenv.params import SystemParams
+from slungenv.params import SystemParams, finite_number
 
 MASS_RANGE = (0.2, 3.0)
 """Factor range of the mass estimate about the nominal (clamped: a wild early sample must not
@@ -120,25 +120,13 @@ class IdentificationConfig:
     max_pdot_sigma: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in (
-            "mass_prior_sigma",
-            "length_prior_sigma",
-            "force_sigma",
-            "corr_samples",
-            "max_pdot_sigma",
-        ):
-            v = getattr(self, name)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float))
-                or not math.isfinite(v)
-                or v <= 0
-            ):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        positive = ("mass_prior_sigma", "length_prior_sigma", "force_sigma", "corr_samples")
+        for name in (*positive, "max_pdot_sigma", "length_gate", "mass_gate"):
+            if not finite_number(name, getattr(self, name)) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("min_tension_frac", "min_phi"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 <= v < 1):
-                raise ValueError(f"{name} must be in [0, 1), got {v!r}")
+            if not 0 <= finite_number(name, getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)!r}")
         f = self.forget_s
         if isinstance(f, bool) or not isinstance(f, (int, float)) or math.isnan(f) or f <= 0:
             raise ValueError(f"forget_s must be > 0 (inf: no forgetting), got {f!r}")
@@ -146,24 +134,20 @@ class IdentificationConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        for name in ("length_gate", "mass_gate"):
-            g = getattr(self, name)
-            if isinstance(g, bool) or not isinstance(g, (int, float)) or not g > 0:
-                raise ValueError(f"{name} must be > 0, got {g!r}")
 
 
 class _Accumulator:
     """Forgetting-weighted sums of one scalar regression ``y = theta phi`` (phi . phi, phi . y,
     y . y and the squared weights for the variance), with a fixed prior."""
 
-    __slots__ = ("prior", "prior_info", "t", "n", "s_pp", "s_py", "s_yy", "s_w2pp", "s_w", "s_w2")
+    __slots__ = ("prior", "prior_info", "t", "n", "s_pp", "s_py", "s_yy", "s_w2pp", "s_w")
 
     def __init__(self, prior: float, prior_sigma: float) -> None:
         self.prior = prior
         self.prior_info = 1.0 / prior_sigma**2
         self.t = -math.inf
         self.n = 0
-        self.s_pp = self.s_py = self.s_yy = self.s_w2pp = self.s_w = self.s_w2 = 0.0
+        self.s_pp = self.s_py = self.s_yy = self.s_w2pp = self.s_w = 0.0
 
     def decay(self, t: float, tau: float) -> None:
         if self.n and math.isfinite(tau) and t > self.t:
@@ -172,9 +156,7 @@ class _Accumulator:
             self.s_py *= lam
             self.s_yy *= lam
             self.s_w *= lam
-            lam2 = lam * lam
-            self.s_w2pp *= lam2
-            self.s_w2 *= lam2
+            self.s_w2pp *= lam * lam
         self.t = max(self.t, t)
 
 
@@ -208,21 +190,29 @@ class PayloadIdentifier:
 
     def reset(self) -> None:
         """Back to the nominal model, no samples."""
-        c, nom = self.config, self.nominal
-        self._mass = _Accumulator(nom.m_L, c.mass_prior_sigma * nom.m_L)
-        self._len = _Accumulator(nom.l, c.length_prior_sigma * nom.l)
-        self._m_L = nom.m_L
-        self._l = nom.l
-        self._len_rejected = 0
-        self._mass_rejected = 0
-        self._mass_run = 0  # consecutive rejections
-        self._mass_restarts = 0
-        self._len_start: list[tuple[float, float, float]] = []  # held back (robust start)
-        self._len_run = 0
-        self._len_restarts = 0
+        nom = self.nominal
+        self._restart_mass()
+        self._restart_length()
+        self._mass_rejected = self._mass_restarts = 0
+        self._len_rejected = self._len_restarts = 0
         self._len_floor = 0.0  # the largest systematic relative error of the samples so far
         self._params: SystemParams | None = nom
         self._params_key = (nom.m_L, nom.l)
+
+    def _restart_mass(self) -> None:
+        """The mass estimate back to its prior, no samples."""
+        m0 = self.nominal.m_L
+        self._mass = _Accumulator(m0, self.config.mass_prior_sigma * m0)
+        self._m_L = m0
+        self._mass_run = 0  # consecutive rejections
+
+    def _restart_length(self) -> None:
+        """The length estimate back to its prior, no samples (none held back either)."""
+        l0 = self.nominal.l
+        self._len = _Accumulator(l0, self.config.length_prior_sigma * l0)
+        self._l = l0
+        self._len_run = 0
+        self._len_start: list[tuple[float, float, float]] = []  # held back (robust start)
 
     # ------------------------------------------------------------------ estimates
     @property
@@ -311,10 +301,7 @@ class PayloadIdentifier:
             self._mass_rejected += 1
             self._mass_run += 1
             if self._mass_run >= c.mass_restart_after:  # the estimate, not the data, is off
-                nom = self.nominal
-                self._mass = _Accumulator(nom.m_L, c.mass_prior_sigma * nom.m_L)
-                self._m_L = nom.m_L
-                self._mass_run = 0
+                self._restart_mass()
                 self._mass_restarts += 1
             return False
         self._mass_run = 0
@@ -325,7 +312,6 @@ class PayloadIdentifier:
         a.s_yy += y[0] * y[0] + y[1] * y[1] + y[2] * y[2]
         a.s_w2pp += pp
         a.s_w += 1.0
-        a.s_w2 += 1.0
         a.n += 1
         if not self.frozen:
             nv = c.force_sigma**2  # a fixed weight: the slope does not depend on the noise
@@ -373,9 +359,7 @@ class PayloadIdentifier:
             self._len_rejected += 1
             self._len_run += 1
             if self._len_run >= c.min_samples:
-                self._len = _Accumulator(nom.l, c.length_prior_sigma * nom.l)
-                self._l = nom.l
-                self._len_run = 0
+                self._restart_length()
                 self._len_restarts += 1
             return False
         self._len_run = 0
