@@ -287,7 +287,9 @@ def load_policy(
     (zip or run directory).
 
     ``env_kwargs`` are this policy's own env arguments (over the common ones); a checkpoint's
-    interface keys (:data:`POLICY_ENV_KEYS`) from its training config come on top of both.
+    interface keys (:data:`POLICY_ENV_KEYS`) from its training config come on top of both,
+    except an ``obs_mode`` among the policy's own ``env_kwargs``: the checkpoint then runs on
+    that observation (e.g. a state-trained policy on the camera EKF's estimate).
 
     A checkpoint needs its run's ``config.yml`` beside the zip: it says the env settings the
     model was trained with. A zip without one (copied out of its run folder) is refused,
@@ -340,6 +342,11 @@ def load_policy(
                 stacklevel=2,
             )
     env_kw = {**extra, **{k: v for k, v in pol.env_kwargs.items() if k in POLICY_ENV_KEYS}}
+    if "obs_mode" in extra:
+        # The sensing gap: the policy's own obs_mode runs a checkpoint on another observation
+        # of the same layout (the EKF's estimate in place of the truth); check_policy_env
+        # refuses a layout that differs.
+        env_kw["obs_mode"] = extra["obs_mode"]
     return LoadedPolicy(label or _default_label(path), spec, "sb3", env_kw, pol)
 
 
@@ -572,6 +579,13 @@ def evaluate(
     outdir = _out_dir(out)
     prov = _provenance()
     kw, loaded = _prepare(policies, env_id, env_kwargs, mismatch)
+    for label, found in seed_overlaps(loaded, episodes, seed).items():
+        if found:  # allowed (e.g. a training-curve check), but never a held-out figure
+            print(
+                f"evaluate: warning: {label} is not evaluated on held-out episodes: "
+                + "; ".join(found),
+                file=sys.stderr,
+            )
     where = Where(backend, address, workers)
     doc = _run(loaded, env_id, kw, episodes, seed, mismatch, videos, outdir, progress, where)
     doc = {"config": doc.pop("config"), "provenance": prov, **doc}
@@ -712,6 +726,18 @@ def _jobs(
     ]
 
 
+def seed_overlaps(loaded: Sequence[LoadedPolicy], episodes: int, seed: int) -> dict[str, list[str]]:
+    """Per checkpoint label, where episodes ``seed .. seed + episodes - 1`` meet the seeds it
+    was trained or selected on (:func:`slungenv.protocol.overlaps`; empty lists: held out)."""
+    from slungenv.protocol import overlaps
+
+    return {
+        p.label: overlaps(p.sb3.config, (seed, seed + episodes))
+        for p in loaded
+        if p.kind == "sb3" and p.sb3.config_path is not None
+    }
+
+
 def _run(
     loaded: Sequence[LoadedPolicy],
     env_id: str,
@@ -758,6 +784,7 @@ def _run(
             else None,
             "wall_s": round(time.perf_counter() - t0, 2),
             "backend": where.backend,
+            "seed_overlaps": seed_overlaps(loaded, episodes, seed),
         },
         "summary": {
             p.label: summarize([r for r in rows if r["policy"] == p.label]) for p in loaded
@@ -950,7 +977,9 @@ def run_suite(
 
     Everything is checked before the first episode of the first task: the suite (unknown
     keys included), ``out``, every checkpoint and every policy on its task's env
-    (:func:`check_policy_env`); a bad one is a ValueError naming the task and policy.
+    (:func:`check_policy_env`); a bad one is a ValueError naming the task and policy. So is a
+    checkpoint whose training or selection seeds (``meta.seeds`` of its config,
+    :mod:`slungenv.protocol`) overlap the suite's episodes: the table is held out.
     """
     suite_path, doc = _read_suite(suite)
     where = f"suite {str(suite_path)!r}" if suite_path else "suite"
@@ -996,13 +1025,23 @@ def run_suite(
             raise ValueError(
                 f"suite task {task!r}: mismatch must be true or false, got {mismatch!r}"
             )
-        pols = [_suite_policy(task, label, spec) for label, spec in t["policies"].items()]
+        pols = [e for label, spec in t["policies"].items() for e in suite_policy(task, label, spec)]
         try:
             kw, loaded = _prepare(pols, t["env"], {**common, **own}, mismatch)
         except ValueError as exc:
             raise ValueError(f"suite task {task!r}: {exc}") from None
         plans[task] = (kw, loaded, t)
-    labels = list(dict.fromkeys(p.label for _, loaded, _ in plans.values() for p in loaded))
+    # The published table is on held-out episodes only (slungenv.protocol).
+    from slungenv.protocol import check_disjoint
+
+    for task, (_, loaded, _) in plans.items():
+        for p in loaded:
+            if p.kind == "sb3" and p.sb3.config_path is not None:
+                what = f"suite task {task!r}, policy {p.label!r} ({p.spec})"
+                check_disjoint(what, p.sb3.config, (s0, s0 + n))
+    labels = list(
+        dict.fromkeys(seed_group(p.label) for _, loaded, _ in plans.values() for p in loaded)
+    )
     columns = doc.get("columns")
     if columns is None:
         columns = labels
@@ -1035,6 +1074,12 @@ def run_suite(
             loaded, t["env"], kw, n, s0, t.get("mismatch", False), 0, None, progress, where,
             batch.get(task),
         )  # fmt: skip
+        groups: dict[str, list[str]] = {}
+        for p in loaded:
+            groups.setdefault(seed_group(p.label), []).append(p.label)
+        res["groups"] = {
+            g: group_summary(res["episodes"], labs) for g, labs in groups.items() if len(labs) > 1
+        }
         results[task] = res
         rows += [{"task": task, **r} for r in res["episodes"]]
         print(
@@ -1103,26 +1148,77 @@ def _read_suite(suite: str | Path | Mapping[str, Any]) -> tuple[Path | None, dic
     return path, doc
 
 
-def _suite_policy(task: str, label: str, spec: Any) -> tuple[str, str, dict[str, Any]]:
-    """A suite entry: ``label: spec`` or ``label: {spec: ..., env_kwargs: {...}}``."""
+def suite_policy(task: str, label: str, spec: Any) -> list[tuple[str, str, dict[str, Any]]]:
+    """A suite entry: ``label: spec``, ``label: {spec: ..., env_kwargs: {...}}`` or, for one
+    entry over several training seeds, ``label: {specs: [...], env_kwargs: {...}}``: one
+    policy per spec, labelled ``label #1``, ``label #2``, ... (:func:`seed_group`)."""
     if not isinstance(label, str) or not label:
         raise ValueError(f"suite task {task!r}: policy labels must be strings, got {label!r}")
+    if "#" in label:
+        raise ValueError(f"suite task {task!r}: policy label {label!r} must not contain '#'")
     if isinstance(spec, str):
-        return label, spec, {}
-    if isinstance(spec, dict) and isinstance(spec.get("spec"), str):
-        unknown = sorted(set(spec) - {"spec", "env_kwargs"})
+        return [(label, spec, {})]
+    where = f"suite task {task!r}, policy {label!r}"
+    if isinstance(spec, dict) and ("spec" in spec) != ("specs" in spec):
+        unknown = sorted(set(spec) - {"spec", "specs", "env_kwargs"})
         if unknown:
-            raise ValueError(f"suite task {task!r}, policy {label!r}: unknown keys {unknown}")
+            raise ValueError(f"{where}: unknown keys {unknown}")
         own = spec.get("env_kwargs") or {}
         if not isinstance(own, dict):
-            raise ValueError(
-                f"suite task {task!r}, policy {label!r}: env_kwargs must be a mapping, got {own!r}"
-            )
-        return label, spec["spec"], dict(own)
+            raise ValueError(f"{where}: env_kwargs must be a mapping, got {own!r}")
+        if isinstance(spec.get("spec"), str):
+            return [(label, spec["spec"], dict(own))]
+        specs = spec.get("specs")
+        if (
+            isinstance(specs, list)
+            and len(specs) >= 2
+            and all(isinstance(x, str) and x for x in specs)
+            and len(set(specs)) == len(specs)
+        ):
+            return [(f"{label} #{i + 1}", x, dict(own)) for i, x in enumerate(specs)]
+        raise ValueError(f"{where}: specs must be a list of >= 2 distinct specs, got {specs!r}")
     raise ValueError(
-        f"suite task {task!r}, policy {label!r}: want a spec string or "
-        f"{{spec, env_kwargs}}, got {spec!r}"
+        f"{where}: want a spec string, {{spec, env_kwargs}} or {{specs, env_kwargs}}, got {spec!r}"
     )
+
+
+def seed_group(label: str) -> str:
+    """The suite entry of a policy label: ``"PPO #2"`` (one training seed of a ``specs``
+    entry) -> ``"PPO"``; any other label is its own entry."""
+    head, sep, tail = label.rpartition(" #")
+    return head if sep and tail.isdigit() else label
+
+
+GROUP_METRICS = ("success", "payload_rmse_m", "crashed", "return")
+"""Metrics aggregated across the training seeds of a ``specs`` entry."""
+
+
+def group_summary(rows: Sequence[Mapping[str, Any]], labels: Sequence[str]) -> dict[str, Any]:
+    """One entry over its training seeds (``labels``, one per seed, on the same episodes):
+    per metric the mean over all episodes of all seeds (``mean``), each seed's mean
+    (``per_seed``) and the interquartile mean with its stratified bootstrap 95 % interval
+    (rliable's aggregate, Agarwal et al. 2021: the seeds are the runs, each episode a
+    stratum; :func:`slungenv.stats.iqm_with_ci`)."""
+    from slungenv.stats import iqm_with_ci
+
+    by = {
+        lab: sorted((r for r in rows if r["policy"] == lab), key=lambda r: r["seed"])
+        for lab in labels
+    }
+    seeds = [[r["seed"] for r in v] for v in by.values()]
+    if any(s != seeds[0] for s in seeds):
+        raise ValueError(f"the seeds of {list(labels)} did not run the same episodes")
+    out: dict[str, Any] = {"runs": list(labels), "episodes": len(seeds[0])}
+    for m in GROUP_METRICS:
+        mat = np.array([[float(r[m]) for r in by[lab]] for lab in labels], dtype=float)
+        q = iqm_with_ci(mat)
+        out[m] = {
+            "mean": float(mat.mean()),
+            "per_seed": [float(v) for v in mat.mean(axis=1)],
+            "iqm": q["iqm"],
+            "iqm_ci": q["ci"],
+        }
+    return out
 
 
 def _fmt_ci(s: Mapping[str, Any], scale: float, digits: int) -> str:
@@ -1136,6 +1232,17 @@ def _fmt_ci(s: Mapping[str, Any], scale: float, digits: int) -> str:
     return txt
 
 
+def _obs_of(res: Mapping[str, Any], label: str) -> str:
+    """The observation mode ``label`` ran on in a task's results (the env default: ekf)."""
+    pol = res.get("config", {}).get("policies", {}).get(label, {})
+    return str(pol.get("env_kwargs", {}).get("obs_mode", "ekf"))
+
+
+def _fmt_group(g: Mapping[str, Any], scale: float, digits: int) -> str:
+    per = " / ".join(f"{v * scale:.{digits}f}" for v in g["per_seed"])
+    return f"{g['mean'] * scale:.{digits}f} ({per})"
+
+
 def results_table(
     results: Mapping[str, Mapping[str, Any]],
     columns: Sequence[str],
@@ -1143,26 +1250,64 @@ def results_table(
     seed: int,
     command: str | None = None,
 ) -> str:
-    """Markdown table: one row per task and policy (in ``columns`` order), means with 95 %
-    intervals in brackets (Wilson for rates, Student-t for means)."""
+    """Markdown tables: one row per task and policy entry (in ``columns`` order) with the
+    observation it ran on; means with 95 % intervals in brackets (Wilson for rates,
+    Student-t for means). An entry over several training seeds shows the mean over all its
+    episodes and, in parentheses, each seed's mean; a second table gives its interquartile
+    mean with the stratified bootstrap interval (:func:`group_summary`)."""
     lines = [
         f"Same {episodes} seeded episodes per task for every policy (seeds {seed}-"
-        f"{seed + episodes - 1}); mean [95 % CI].",
+        f"{seed + episodes - 1}); mean [95 % CI]; for an entry of several training seeds, the "
+        "mean over all of them (each seed's mean).",
         "",
-        "| task | policy | success % | payload RMSE cm | max cable angle deg | crashes % | return |",
-        "|---|---|---|---|---|---|---|",
+        "| task | obs | policy | success % | payload RMSE cm | max cable angle deg | crashes % "
+        "| return |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+    agg = []
     for task, res in results.items():
-        summ = res["summary"]
+        summ, groups = res["summary"], res.get("groups", {})
         for pol in columns:
+            if pol in groups:
+                g = groups[pol]
+                n = len(g["runs"])
+                obs = _obs_of(res, g["runs"][0])
+                lines.append(
+                    f"| {task} | {obs} | {pol} ({n} seeds) | {_fmt_group(g['success'], 100, 0)} | "
+                    f"{_fmt_group(g['payload_rmse_m'], 100, 1)} | - | "
+                    f"{_fmt_group(g['crashed'], 100, 0)} | {_fmt_group(g['return'], 1, 2)} |"
+                )
+                agg.append((task, obs, pol, n, g))
+                continue
             if pol not in summ:
                 continue
             sm = summ[pol]
             lines.append(
-                f"| {task} | {pol} | {_fmt_ci(sm['success'], 100, 0)} | "
+                f"| {task} | {_obs_of(res, pol)} | {pol} | {_fmt_ci(sm['success'], 100, 0)} | "
                 f"{_fmt_ci(sm['payload_rmse_m'], 100, 1)} | "
                 f"{_fmt_ci(sm['max_swing_deg'], 1, 1)} | {_fmt_ci(sm['crashed'], 100, 0)} | "
                 f"{_fmt_ci(sm['return'], 1, 2)} |"
+            )
+    if agg:
+        lines += [
+            "",
+            "Across training seeds: interquartile mean [95 % stratified bootstrap interval] over "
+            "seeds x episodes (rliable's aggregate; the seeds resampled within each episode).",
+            "",
+            "| task | obs | policy | seeds | payload RMSE cm | return |",
+            "|---|---|---|---|---|---|",
+        ]
+
+        def iq(m: Mapping[str, Any], scale: float, digits: int) -> str:
+            lo, hi = m["iqm_ci"]
+            return (
+                f"{m['iqm'] * scale:.{digits}f} [{lo * scale:.{digits}f}, {hi * scale:.{digits}f}]"
+            )
+
+        for task, obs, pol, n, g in agg:
+            lines.append(
+                f"| {task} | {obs} | {pol} | {n} | {iq(g['payload_rmse_m'], 100, 1)} | "
+                f"{iq(g['return'], 1, 2)} |"
             )
     if command:
         lines += ["", f"Reproduce: `{command}`"]

@@ -8,6 +8,10 @@
   stratified bootstrap: each resample draws the runs of each task with replacement, task by task
   (so every task keeps its number of runs), as rliable's ``get_interval_estimates`` does.
 
+* :func:`paired_comparison`: one policy against another on the same episodes: the change of the
+  mean, the per-episode wins, and the two-sided Wilcoxon signed-rank test of the paired
+  differences (scipy), with the exact sign test beside it.
+
 Written out instead of depending on ``rliable`` (which brings ``arch``, pandas and seaborn for
 two functions); ``tests/test_stats.py`` checks both against independent computations (scipy's
 trimmed mean, hand counts, the coverage of the interval on data of known IQM).
@@ -92,4 +96,39 @@ def iqm_with_ci(
     return {"iqm": iqm(a), "ci": [lo, hi], "n": int(np.asarray(a, dtype=float).size)}
 
 
-__all__ = ["iqm", "iqm_with_ci", "stratified_bootstrap_ci"]
+def paired_comparison(a: Any, b: Any) -> dict[str, Any]:
+    """Policy ``a`` against baseline ``b`` on the same episodes (one value each, e.g. payload
+    RMSE, lower better): ``n``, both means, ``change`` = ``mean(a) / mean(b) - 1``, the mean
+    paired difference with its Student-t 95 % interval, the episodes ``a`` is lower /
+    higher / tied on, and the two-sided p-values of the Wilcoxon signed-rank test (zero
+    differences dropped, as scipy's default) and of the exact sign test."""
+    from scipy import stats as st
+
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if x.ndim != 1 or x.shape != y.shape or x.size < 2:
+        raise ValueError(f"need two equal-length vectors of >= 2 values, got {x.shape}, {y.shape}")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise ValueError("paired values must be finite")
+    d = x - y
+    n = int(d.size)
+    lower, higher = int(np.sum(d < 0)), int(np.sum(d > 0))
+    half = float(st.t.ppf(0.975, n - 1) * d.std(ddof=1) / math.sqrt(n))
+    nz = lower + higher
+    wil = float(st.wilcoxon(x, y).pvalue) if nz else 1.0
+    sign = float(st.binomtest(lower, nz, 0.5).pvalue) if nz else 1.0
+    return {
+        "n": n,
+        "mean": float(x.mean()),
+        "baseline_mean": float(y.mean()),
+        "change": float(x.mean() / y.mean() - 1.0) if y.mean() != 0 else None,
+        "mean_diff": float(d.mean()),
+        "mean_diff_ci": [float(d.mean()) - half, float(d.mean()) + half],
+        "lower": lower,
+        "higher": higher,
+        "tied": n - nz,
+        "wilcoxon_p": wil,
+        "sign_p": sign,
+    }
+
+
+__all__ = ["iqm", "iqm_with_ci", "paired_comparison", "stratified_bootstrap_ci"]

@@ -21,6 +21,8 @@ from slungenv.evaluate import (
     mean_ci,
     randomization_ranges,
     run_suite,
+    seed_group,
+    suite_policy,
     wilson_ci,
 )
 
@@ -241,9 +243,12 @@ def test_readme_table_command_on_a_short_episode_count(tmp_path):
     full = run_suite(SUITE, tmp_path / "run", episodes=1, progress=False)
     table = (tmp_path / "run" / "table.md").read_text()
     for task, t in suite["tasks"].items():
-        assert set(full["tasks"][task]["summary"]) == set(t["policies"])
+        assert {seed_group(p) for p in full["tasks"][task]["summary"]} == set(t["policies"])
         for label in t["policies"]:
-            assert f"| {task} | {label} |" in table
+            assert any(
+                line.startswith(f"| {task} | ") and f" | {label} " in line
+                for line in table.splitlines()
+            ), (task, label)
     assert "python -m slungenv evaluate --suite" in table
     assert (tmp_path / "run" / "comparison.png").is_file()
     _, err = twin.communicate(timeout=600)
@@ -282,7 +287,12 @@ def test_table_tolerances_come_from_the_committed_measurement():
     repro = _reproducibility_module()
     doc = json.loads(REPRO_JSON.read_text())
     suite = yaml.safe_load(SUITE.read_text())
-    rows = {f"{task}/{label}" for task, t in suite["tasks"].items() for label in t["policies"]}
+    rows = {
+        f"{task}/{label}"
+        for task, t in suite["tasks"].items()
+        for entry, spec in t["policies"].items()
+        for label, _, _ in suite_policy(task, entry, spec)
+    }
     assert set(doc["by_policy"]) == rows
     assert doc["episodes_per_policy"] >= 3 and len(doc["settings"]) >= 4
     assert doc["discrete_changes"] == []  # else a discrete column could not stay exact
@@ -416,7 +426,7 @@ def test_suite_results_carry_provenance_and_are_written_whole(tmp_path):
     assert saved["provenance"]["git"] == full["provenance"]["git"]
     assert "provenance" not in saved["tasks"]["Hover"]  # once, at the top
     assert saved["tasks"]["Hover"]["summary"]["expert"]["success"]["n"] == 1
-    assert "| Hover | expert |" in (tmp_path / "table.md").read_text()
+    assert "| Hover | state | expert |" in (tmp_path / "table.md").read_text()
     assert sorted(f.name for f in tmp_path.iterdir()) == [
         "comparison.png",
         "results.csv",

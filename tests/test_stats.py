@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy import stats as sps
@@ -64,3 +66,41 @@ def test_seeded_and_degenerate_cases():
         stratified_bootstrap_ci(x, reps=0)
     with pytest.raises(ValueError, match="confidence"):
         stratified_bootstrap_ci(x, confidence=1.5)
+
+
+def test_paired_comparison_counts_and_tests_against_hand_values():
+    from scipy import stats as st
+
+    from slungenv.stats import paired_comparison
+
+    base = np.array([10.0, 9.0, 8.0, 7.0, 6.0, 5.0, 4.0, 3.0])
+    new = base - np.array([1.0, 2.0, 0.5, 3.0, 0.0, -1.0, 1.5, 2.5])
+    r = paired_comparison(new, base)
+    assert (r["lower"], r["higher"], r["tied"], r["n"]) == (6, 1, 1, 8)
+    assert r["mean"] == pytest.approx(new.mean()) and r["baseline_mean"] == pytest.approx(6.5)
+    assert r["change"] == pytest.approx(new.mean() / 6.5 - 1)
+    # exact sign test, by hand: 6 of 7 non-zero differences one way, two-sided
+    p_sign = 2 * sum(math.comb(7, k) for k in (6, 7)) / 2**7
+    assert r["sign_p"] == pytest.approx(p_sign)
+    assert r["wilcoxon_p"] == pytest.approx(st.wilcoxon(new, base).pvalue)
+    # Without ties or zeros the signed-rank p is exact: enumerate all 2^8 sign patterns.
+    dd = np.array([-1.0, -2.0, -0.5, -3.0, -0.25, 0.75, -1.5, -2.5])
+    ranks = np.argsort(np.argsort(np.abs(dd))) + 1.0
+    w_plus = ranks[dd > 0].sum()
+    import itertools
+
+    signs = itertools.product((0, 1), repeat=8)
+    sums = [sum(rk for rk, s in zip(ranks, sg, strict=True) if s) for sg in signs]
+    tail = min(np.mean([v <= w_plus for v in sums]), np.mean([v >= w_plus for v in sums]))
+    got = paired_comparison(base + dd, base)
+    assert got["wilcoxon_p"] == pytest.approx(min(1.0, 2 * tail), rel=1e-9)
+    d = new - base
+    half = st.t.ppf(0.975, 7) * d.std(ddof=1) / math.sqrt(8)
+    assert r["mean_diff_ci"] == pytest.approx([d.mean() - half, d.mean() + half])
+    # no difference at all: nothing to test
+    same = paired_comparison(base, base)
+    assert same["wilcoxon_p"] == 1.0 and same["sign_p"] == 1.0 and same["tied"] == 8
+    with pytest.raises(ValueError, match="equal-length"):
+        paired_comparison([1.0, 2.0], [1.0])
+    with pytest.raises(ValueError, match="finite"):
+        paired_comparison([1.0, float("nan")], [1.0, 2.0])

@@ -294,6 +294,7 @@ def test_init_from_starts_from_the_models_weights_and_observation_statistics(tmp
         init_from=src_zip,
     )
     cfg.env_kwargs["reward_weights"] = {"tracking_scale": 0.1}  # e.g. a sharper reward
+    cfg.seed = 5
     venv = build_vec_env(cfg, 1, 0, None, normalize_training=True, subproc=False)
     model = algo_class("ppo")(cfg.policy, venv, seed=0, **sb3_kwargs(cfg, 4))
     _init_from(model, cfg)
@@ -306,6 +307,9 @@ def test_init_from_starts_from_the_models_weights_and_observation_statistics(tmp
     summary = train(cfg)  # and the whole run goes through
     assert summary["timesteps"] >= 128
     assert read_config(cfg.out).init_from == src_zip
+    # the source's training seeds are this model's too (slungenv.protocol)
+    doc = yaml.safe_load((Path(cfg.out) / "config.yml").read_text())
+    assert doc["meta"]["seeds"] == {"train": [[3, 4], [5, 6]], "selection": []}
     with pytest.raises(FileNotFoundError, match="init_from"):
         train(smoke_config(tmp_path / "none", "ppo", init_from=str(tmp_path / "no.zip")))
     with pytest.raises(ValueError, match="init_from"):
@@ -487,6 +491,10 @@ def test_resume_continues_steps_evaluations_and_replay_buffer(tmp_path):
     assert m.replay_buffer.size() == 450  # the first segment's transitions were kept
     with pytest.raises(ValueError, match="already holds a run"):
         train(cfg)
+    # Both starts' training env seeds are recorded (the resumed one from seed + 300), and the
+    # evaluation env's (slungenv.protocol).
+    seeds = yaml.safe_load((out / "config.yml").read_text())["meta"]["seeds"]
+    assert seeds == {"train": [[3, 4], [303, 304]], "selection": [[100003, 100004]]}
 
 
 def test_publish_keeps_the_policy_and_drops_optimizer_state(tmp_path):
@@ -520,6 +528,15 @@ def test_publish_keeps_the_policy_and_drops_optimizer_state(tmp_path):
     pub_cfg = yaml.safe_load((tmp_path / "pub" / "config.yml").read_text())
     assert pub_cfg["published"]["model"] == "model.zip"
     assert (tmp_path / "pub" / "eval" / "evaluations.npz").is_file()
+    # --selection adds the ranges the model was chosen on by hand (joined where they touch)
+    publish(run, tmp_path / "pub2", which="final", selection=[(7, 9), (9, 12)])
+    seeds = yaml.safe_load((tmp_path / "pub2" / "config.yml").read_text())["meta"]["seeds"]
+    assert seeds == {"train": [[3, 4]], "selection": [[7, 12], [100003, 100004]]}
+    from train.publish import main as publish_main
+
+    with pytest.raises(SystemExit) as exc:
+        publish_main([str(run), str(tmp_path / "pub3"), "--selection", "12:5"])
+    assert exc.value.code == 2 and not (tmp_path / "pub3").exists()
 
 
 def test_actor_warmup_trains_the_critic_only(tmp_path):

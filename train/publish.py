@@ -11,6 +11,12 @@ model and step it is), ``summary.json`` and ``eval/evaluations.npz`` (the learni
 The optimiser states are reset before saving: they are only needed to continue training
 (``--resume`` uses the run directory, not this copy) and would double the size. The result
 loads with :class:`baselines.sb3.SB3Policy` or the algorithm's own ``load``.
+
+The copied ``config.yml`` keeps the run's ``meta.seeds`` (:mod:`slungenv.protocol`): the reset
+seeds it was trained and selected on. ``--selection LO:HI`` (repeatable) adds a range of
+episodes on which this model was chosen by hand (checkpoints or settings compared), so that no
+published figure is measured there. A run written before the ranges were recorded gets those
+its config implies (training envs, evaluation env, and its ``init_from`` checkpoint's).
 """
 
 from __future__ import annotations
@@ -43,10 +49,37 @@ def _fresh_optimizers(model: Any) -> None:
         )
 
 
-def publish(run: str | Path, dest: str | Path, which: str = "best") -> dict[str, Any]:
-    """Write the checkpoint directory ``dest`` from run directory ``run`` (module docstring)."""
-    from baselines.sb3 import algo_class, vecnormalize_path
+def _seeds(cfg: dict[str, Any], selection: list[Any]) -> dict[str, Any]:
+    from slungenv.protocol import checkpoint_seeds, merge, run_seeds
 
+    meta = cfg.get("meta") or {}
+    if meta.get("seeds") is not None:
+        rec = {k: [list(r) for r in v] for k, v in checkpoint_seeds(cfg).items()}
+    else:
+        parent = None
+        init = cfg.get("init_from")
+        if init and (Path(init).parent / "config.yml").is_file():
+            pdoc = yaml.safe_load((Path(init).parent / "config.yml").read_text()) or {}
+            parent = checkpoint_seeds(pdoc)
+        rec = run_seeds(
+            int(cfg.get("seed", 0)),
+            int(cfg.get("n_envs", 1)),
+            bool(cfg.get("eval_freq", 1)),
+            parent=parent,
+        )
+    rec["selection"] = [list(r) for r in merge([*rec["selection"], *selection])]
+    return rec
+
+
+def publish(
+    run: str | Path, dest: str | Path, which: str = "best", selection: list[Any] | None = None
+) -> dict[str, Any]:
+    """Write the checkpoint directory ``dest`` from run directory ``run`` (module docstring);
+    ``selection``: extra ``[lo, hi)`` seed ranges this model was chosen on."""
+    from baselines.sb3 import algo_class, vecnormalize_path
+    from slungenv.protocol import seed_range
+
+    sel = [seed_range(r, "selection") for r in (selection or [])]
     run, dest = Path(run), Path(dest)
     files = {
         "best": run / "best_model.zip",
@@ -76,6 +109,7 @@ def publish(run: str | Path, dest: str | Path, which: str = "best") -> dict[str,
         "best_eval": summary.get("best_eval"),
     }
     cfg["published"] = note
+    cfg.setdefault("meta", {})["seeds"] = _seeds(cfg, sel)
     cfg["out"] = str(dest)
     (dest / "config.yml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     if summary:
@@ -103,8 +137,22 @@ def main(argv: list[str] | None = None) -> int:
         help="best by evaluation, the final model, or the last checkpoint (a run "
         "stopped early has no final model)",
     )
+    p.add_argument(
+        "--selection",
+        action="append",
+        default=[],
+        metavar="LO:HI",
+        help="seeds LO..HI-1 on which this model was chosen by hand (repeatable); recorded "
+        "in meta.seeds so no published figure is measured on them",
+    )
     args = p.parse_args(argv)
-    info = publish(args.run, args.dest, args.which)
+    from slungenv.protocol import seed_range
+
+    try:
+        sel = [seed_range(r, "--selection") for r in args.selection]
+    except ValueError as exc:
+        p.error(str(exc))
+    info = publish(args.run, args.dest, args.which, sel)
     print(json.dumps(info))
     return 0
 

@@ -14,7 +14,9 @@ A run directory (``--out``) ends up holding::
 
 Seeds: the algorithm gets ``seed``, training env ``i`` gets ``seed + i`` and the evaluation
 env ``seed + EVAL_SEED_OFFSET`` (reseeded before every evaluation, so each evaluation runs the
-same episodes), so evaluation episodes never repeat training ones.
+same episodes), so evaluation episodes never repeat training ones. ``config.yml`` records
+these ranges (``meta.seeds``, with those of earlier starts and of ``init_from``), which the
+published evaluation checks its test episodes against (:mod:`slungenv.protocol`).
 """
 
 from __future__ import annotations
@@ -33,11 +35,9 @@ import numpy as np
 import yaml
 
 from slungenv.files import atomic_write
+from slungenv.protocol import EVAL_SEED_OFFSET, checkpoint_seeds, run_seeds
 from slungenv.provenance import git_state, provenance
 from train.config import ACTIVATIONS, TrainConfig
-
-EVAL_SEED_OFFSET = 100_000
-"""Offset of the evaluation env's seed from the run's seed."""
 
 
 def make_env(env_id: str, **env_kwargs: Any) -> Any:
@@ -379,7 +379,8 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         elif cfg.hover_init:
             init_policy_mean(model, hover_command(cfg))
     model.set_logger(_logger(out))
-    write_config(cfg, out, {"resumed_from_step": done} if resume else None)
+    seeds = _seeds(cfg, out, done, resume)
+    write_config(cfg, out, {"resumed_from_step": done, **seeds} if resume else seeds)
 
     remaining = cfg.timesteps - done
     t0 = time.perf_counter()
@@ -410,6 +411,30 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     if eval_env is not None:
         eval_env.close()
     return summary
+
+
+def _seeds(cfg: TrainConfig, out: Path, done: int, resume: bool) -> dict[str, Any]:
+    """``{"seeds": ...}`` for ``meta``: the reset seeds this run trains and selects on
+    (:mod:`slungenv.protocol`), with those of its earlier starts and of its ``init_from``."""
+    previous = parent = None
+    if resume:
+        old = yaml.safe_load((out / "config.yml").read_text()) or {}
+        previous = checkpoint_seeds(old)
+    elif cfg.init_from is not None:
+        pcfg = Path(cfg.init_from).parent / "config.yml"
+        if pcfg.is_file():
+            parent = checkpoint_seeds(yaml.safe_load(pcfg.read_text()) or {})
+        else:
+            print(
+                f"train: {pcfg} not found: the seeds {cfg.init_from} was trained and selected "
+                "on are unknown and not recorded",
+                file=sys.stderr,
+            )
+    return {
+        "seeds": run_seeds(
+            cfg.seed, cfg.n_envs, cfg.eval_freq > 0, done, previous=previous, parent=parent
+        )
+    }
 
 
 def _init_from(model: Any, cfg: TrainConfig) -> None:

@@ -110,12 +110,14 @@ def policy_kinds(suite: Path = SUITE) -> dict[tuple[str, str], str]:
     kernels), the experts and the baseline are float64 numpy/MuJoCo code."""
     import yaml
 
+    from slungenv.evaluate import suite_policy
+
     doc = yaml.safe_load(suite.read_text(encoding="utf-8"))
     kinds = {}
     for task, t in doc["tasks"].items():
-        for label, spec in t["policies"].items():
-            spec = spec["spec"] if isinstance(spec, dict) else spec
-            kinds[(task, label)] = "network" if (ROOT / spec).is_dir() else "analytic"
+        for entry, given in t["policies"].items():
+            for label, spec, _ in suite_policy(task, entry, given):  # one per training seed
+                kinds[(task, label)] = "network" if (ROOT / spec).is_dir() else "analytic"
     return kinds
 
 

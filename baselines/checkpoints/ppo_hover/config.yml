@@ -68,6 +68,19 @@ meta:
     mujoco: 4.0.1
     slungenv: 0.1.0
   cpu_count: 2
+  seeds:
+    train:
+    - - 1
+      - 7
+    selection:
+    - - 1000
+      - 1050
+    - - 100001
+      - 100002
+    - - 100003
+      - 100004
+    - - 200000
+      - 200020
 published:
   from_run: runs/s3/ppo_hover_ft
   model: best_model.zip

@@ -55,6 +55,15 @@ meta:
     mujoco: 4.0.1
     slungenv: 0.1.0
   cpu_count: 2
+  seeds:
+    train:
+    - - 0
+      - 2
+    selection:
+    - - 1000
+      - 1050
+    - - 100000
+      - 100001
 published:
   from_run: runs/ppo_waypoints
   model: best_model.zip

@@ -71,6 +71,19 @@ meta:
     mujoco: 4.0.1
     slungenv: 0.1.0
   cpu_count: 2
+  seeds:
+    train:
+    - - 7
+      - 8
+    selection:
+    - - 1000
+      - 1050
+    - - 7100
+      - 7120
+    - - 20000
+      - 20050
+    - - 100007
+      - 100008
 published:
   from_run: runs/s4/rsac_d
   model: best_model.zip

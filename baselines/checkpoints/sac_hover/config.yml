@@ -55,6 +55,17 @@ meta:
     slungenv: 0.1.0
   cpu_count: 2
   resumed_from_step: 150000
+  seeds:
+    train:
+    - - 1
+      - 2
+    - - 150001
+      - 150002
+    selection:
+    - - 1000
+      - 1050
+    - - 100001
+      - 100002
 published:
   from_run: runs/s2/sac_hover_d
   model: model.zip

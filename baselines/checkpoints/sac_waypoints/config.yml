@@ -51,6 +51,15 @@ meta:
     mujoco: 4.0.1
     slungenv: 0.1.0
   cpu_count: 2
+  seeds:
+    train:
+    - - 0
+      - 1
+    selection:
+    - - 1000
+      - 1050
+    - - 100000
+      - 100001
 published:
   from_run: runs/sac_waypoints
   model: model.zip

@@ -67,6 +67,15 @@ meta:
     mujoco: 4.0.1
     slungenv: 0.1.0
   cpu_count: 2
+  seeds:
+    train:
+    - - 1
+      - 5
+    selection:
+    - - 1000
+      - 1050
+    - - 100001
+      - 100002
 published:
   from_run: runs/s3/ppo_hover_cur
   model: checkpoints/model_2100000_steps.zip (with the statistics saved at that step)
