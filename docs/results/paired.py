@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from slungenv.evaluate import seed_group  # noqa: E402
 from slungenv.files import atomic_write  # noqa: E402
-from slungenv.stats import paired_comparison  # noqa: E402
+from slungenv.stats import iqm_with_ci, paired_comparison  # noqa: E402
 
 COMPARISONS = (
     # (task, policy entry, baseline)
@@ -63,6 +63,9 @@ def compare(doc: dict, task: str, entry: str, base: str) -> dict:
         "seeds": len(labels),
         "recipe": paired_comparison(recipe, b),
         "per_seed": {lab: paired_comparison(v, b) for lab, v in per.items()},
+        # rliable's aggregate on both sides: seeds x episodes, and the baseline's episodes
+        "iqm": iqm_with_ci(np.stack(list(per.values()))),
+        "baseline_iqm": iqm_with_ci(b[None, :]),
         "crashes": {lab: int(_series(rows, task, lab, "crashed").sum()) for lab in labels},
         "baseline_crashes": int(_series(rows, task, base, "crashed").sum()),
     }
@@ -71,18 +74,20 @@ def compare(doc: dict, task: str, entry: str, base: str) -> dict:
 
 def table(results: list[dict]) -> str:
     lines = [
-        "| task | policy | baseline | seeds | RMSE cm (baseline) | change | per seed | lower/higher "
-        "| Wilcoxon p | sign p | crashes (baseline) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| task | policy | baseline | seeds | RMSE cm (baseline) | change | per seed | IQM cm "
+        "(baseline) | lower/higher | Wilcoxon p | sign p | crashes (baseline) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in results:
         r = c["recipe"]
         per = " / ".join(f"{100 * p['change']:+.0f} %" for p in c["per_seed"].values())
         crashes = "+".join(str(v) for v in c["crashes"].values())
+        q, qb = c["iqm"], c["baseline_iqm"]
+        iq = f"{100 * q['iqm']:.2f} [{100 * q['ci'][0]:.2f}, {100 * q['ci'][1]:.2f}] ({100 * qb['iqm']:.2f})"
         lines.append(
             f"| {c['task']} | {c['policy']} | {c['baseline']} | {c['seeds']} | "
             f"{100 * r['mean']:.2f} ({100 * r['baseline_mean']:.2f}) | {100 * r['change']:+.1f} % | "
-            f"{per} | {r['lower']}/{r['higher']} | {r['wilcoxon_p']:.2g} | {r['sign_p']:.2g} | "
+            f"{per} | {iq} | {r['lower']}/{r['higher']} | {r['wilcoxon_p']:.2g} | {r['sign_p']:.2g} | "
             f"{crashes} ({c['baseline_crashes']}) |"
         )
     return "\n".join(lines) + "\n"

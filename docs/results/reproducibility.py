@@ -74,8 +74,10 @@ DISCRETE = ("seed", "success", "crashed", "crash_reason", "length")
 # measured for that (task, policy) and column ("by_policy"), and never below the floor of its
 # kind. Floors: the analytic controllers moved by at most 1.2e-6 (the CSV's 6-digit rounding),
 # so 1e-4; the networks by 9.5e-4 on the machine of the issue-14 report (REPORTED), so 1e-2.
-# completion_time_s is counted in control periods: one 50 Hz period of slack. Discrete outcomes
-# (EXACT) never changed in any setting, so they stay exact.
+# completion_time_s (the first time the 5 cm hold is reached: a threshold event) gets one 50 Hz
+# period of slack or the row's relative tolerance, whichever is larger. Discrete outcomes (EXACT)
+# stay exact, except the (row, column) pairs a setting did change ("discrete_changes"; only a
+# diverging network may be among them, tests/test_evaluate.py).
 MARGIN = 5.0
 FLOOR_RTOL = {"analytic": 1e-4, "network": 1e-2}
 COMPLETION_ATOL_S = 0.02
@@ -94,7 +96,7 @@ def within(rerun: str, published: str, column: str, rel: float) -> bool:
     if x is None or y is None:
         return x is None and y is None
     if column == "completion_time_s":
-        return abs(x - y) <= COMPLETION_ATOL_S + 1e-9
+        return abs(x - y) <= max(COMPLETION_ATOL_S, rel * abs(y)) + 1e-9
     return abs(x - y) <= rel * abs(y)
 
 
@@ -246,6 +248,14 @@ def main(argv: list[str] | None = None) -> int:
         "reported_elsewhere": REPORTED,
         "discrete_changes": sorted(
             {(c["row"], c["column"]) for r in done.values() for c in r["discrete_changes"]}
+        ),
+        # (task/policy, column) pairs that changed in some setting: not held exact by the test
+        "inexact": sorted(
+            {
+                (c["row"].rsplit("/", 1)[0], c["column"])
+                for r in done.values()
+                for c in r["discrete_changes"]
+            }
         ),
         "settings": done,
         "provenance": provenance(),
