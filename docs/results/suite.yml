@@ -18,7 +18,7 @@
 seed: 500000
 episodes: 100
 env_kwargs: {obs_mode: state}
-columns: [expert, adaptive expert, "expert, true model", payload-unaware, PPO, PPO ekf-trained, SAC, residual SAC, residual SAC ekf-trained]
+columns: [expert, adaptive expert, "expert, true model", payload-unaware, PPO, PPO ekf-trained, "PPO ekf-trained, lr 1e-4", SAC, residual SAC, residual SAC ekf-trained]
 tasks:
   Hover:
     env: slungenv/Hover-v0
@@ -35,6 +35,8 @@ tasks:
       PPO: {spec: baselines/checkpoints/ppo_hover, env_kwargs: {obs_mode: ekf}}
       PPO ekf-trained:
         specs: [baselines/checkpoints/ppo_hover_ekf/seed20, baselines/checkpoints/ppo_hover_ekf/seed30, baselines/checkpoints/ppo_hover_ekf/seed40]
+      PPO ekf-trained, lr 1e-4:
+        specs: [baselines/checkpoints/ppo_hover_ekf_lr1e-4/seed20, baselines/checkpoints/ppo_hover_ekf_lr1e-4/seed30, baselines/checkpoints/ppo_hover_ekf_lr1e-4/seed40]
   Waypoints:
     env: slungenv/Waypoints-v0
     policies:

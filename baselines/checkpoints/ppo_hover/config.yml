@@ -81,6 +81,8 @@ meta:
       - 100004
     - - 200000
       - 200020
+    - - 200100
+      - 200200
 published:
   from_run: runs/s3/ppo_hover_ft
   model: best_model.zip

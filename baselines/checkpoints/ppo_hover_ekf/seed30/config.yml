@@ -102,6 +102,8 @@ meta:
       - 100031
     - - 200000
       - 200020
+    - - 200100
+      - 200200
 published:
   from_run: runs/ppo_hover_ekf_s30
   model: model.zip

@@ -102,6 +102,8 @@ meta:
       - 100041
     - - 200000
       - 200020
+    - - 200100
+      - 200200
 published:
   from_run: runs/ppo_hover_ekf_s40
   model: model.zip
