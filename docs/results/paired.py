@@ -36,6 +36,7 @@ COMPARISONS = (
     ("Waypoints, mismatch, ekf", "residual SAC ekf-trained", "adaptive expert"),
     ("Waypoints, mismatch, ekf", "adaptive expert", "expert"),
     ("Hover, ekf", "PPO ekf-trained", "PPO"),
+    ("Hover, ekf", "PPO ekf-trained, lr 1e-4", "PPO"),
 )
 
 
