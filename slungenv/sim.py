@@ -554,6 +554,22 @@ class Simulator:
         self._sync()
         return self._gyro_view.copy(), self._acc_view.copy()
 
+    def imu_into(self, out: np.ndarray) -> None:
+        """:meth:`imu` written into ``out`` (6 floats: gyro, accelerometer), for a loop that
+        buffers readings."""
+        self._sync()
+        out[0:3] = self._gyro_view
+        out[3:6] = self._acc_view
+
+    def pose_into(self, out: np.ndarray) -> None:
+        """The quadrotor's true ``x_Q``, ``v_Q`` and ``R`` (row-major) of :attr:`state` written
+        into ``out`` (15 floats), without building the state."""
+        self._sync()
+        qQ, vQ = self._qQ, self._vQ
+        out[0:3] = self._qpos[qQ : qQ + 3]
+        out[3:6] = self._qvel[vQ : vQ + 3]
+        out[6:15] = self._xmat[self._quad]
+
     # ------------------------------------------------------------------ rendering
     def render(
         self,

@@ -228,3 +228,93 @@ def test_replay_applies_simultaneous_measurements_like_the_current_filter() -> N
     assert np.allclose(late.x, now.x, rtol=0, atol=1e-13)
     assert np.allclose(late.P, now.P, rtol=0, atol=1e-13)
     assert [m.t for m in late._meas] == [0.02, 0.02]
+
+
+# ------------------------------------------------------------------ lag model, vehicle filter, NEES
+def test_thrust_lag_is_the_exact_mean_of_the_first_order_lag() -> None:
+    """``kernels.thrust_lag`` against the lag ODE ``tau f' = f_cmd - f`` integrated with small
+    RK4 steps: the returned mean over each interval and the state at its end."""
+    tau = 0.03
+    ts = np.full(2, math.nan)
+    assert kernels.thrust_lag(ts, 0.0, 10.0, tau) == 10.0  # the first command starts the lag
+    f, t = 10.0, 0.0
+    for t1, f_cmd in ((0.002, 14.0), (0.01, 14.0), (0.0125, 6.0), (0.05, 9.0)):
+        n = 4000
+        h = (t1 - t) / n
+        area, y = 0.0, f
+        for _ in range(n):  # RK4 on (y, area)' = ((f_cmd - y) / tau, y)
+            k1 = (f_cmd - y) / tau
+            k2 = (f_cmd - (y + 0.5 * h * k1)) / tau
+            k3 = (f_cmd - (y + 0.5 * h * k2)) / tau
+            k4 = (f_cmd - (y + h * k3)) / tau
+            area += h * (y + 2 * (y + 0.5 * h * k1) + 2 * (y + 0.5 * h * k2) + (y + h * k3)) / 6
+            y += h * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+        mean = kernels.thrust_lag(ts, t1, f_cmd, tau)
+        assert mean == pytest.approx(area / (t1 - t), rel=1e-6)
+        assert ts[0] == pytest.approx(y, rel=1e-12) and ts[1] == t1
+        f, t = y, t1
+    assert kernels.thrust_lag(ts, t, 3.0, tau) == ts[0]  # no time passed: the lag state
+    ts0 = np.full(2, math.nan)
+    kernels.thrust_lag(ts0, 0.0, 5.0, 0.0)
+    assert kernels.thrust_lag(ts0, 0.01, 7.0, 0.0) == 7.0  # tau = 0: the command itself
+
+
+def test_vehicle_state_kernels_are_the_kalman_filter() -> None:
+    """The vehicle filter's state-vector kernels against the textbook Kalman filter in numpy
+    (constant-acceleration model per axis, position and velocity measured)."""
+    rng = np.random.default_rng(3)
+    q, sx, sv = 0.2, 0.01, 0.05
+    s = np.zeros(kernels.VEHICLE_STATE_SIZE)
+    s[0] = math.nan
+    assert kernels.vehicle_predict_state(s, 0.1, np.ones(3), q) == 1  # not started
+    z0 = rng.normal(size=3), rng.normal(size=3)
+    assert kernels.vehicle_update_state(s, 0.0, z0[0], z0[1], sx**2, sv**2, 9.0) == 0
+    X = np.stack([z0[0], z0[1]])  # 2 x 3: rows x, v
+    Pm = np.diag([sx**2, 9.0])
+    t = 0.0
+    for _ in range(20):
+        h = rng.uniform(0.001, 0.01)
+        a = rng.normal(size=3)
+        t += h
+        assert kernels.vehicle_predict_state(s, t, a, q) == 0
+        F = np.array([[1.0, h], [0.0, 1.0]])
+        X = F @ X + np.array([[h * h / 2], [h]]) * a
+        Pm = F @ Pm @ F.T + q * np.array([[h**3 / 3, h**2 / 2], [h**2 / 2, h]])
+        zx, zv = rng.normal(size=3), rng.normal(size=3)
+        assert kernels.vehicle_update_state(s, t, zx, zv, sx**2, sv**2, 9.0) == 0
+        Rm = np.diag([sx**2, sv**2])
+        K = Pm @ np.linalg.inv(Pm + Rm)
+        X = X + K @ (np.stack([zx, zv]) - X)
+        Pm = (np.eye(2) - K) @ Pm
+        np.testing.assert_allclose(s[1:4], X[0], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(s[4:7], X[1], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(s[7:11].reshape(2, 2), Pm, rtol=1e-8, atol=1e-15)
+    assert kernels.vehicle_predict_state(s, t - 1e-6, np.zeros(3), q) == -1  # out of order
+    assert kernels.vehicle_update_state(s, t + 1e-6, zx, zv, sx**2, sv**2, 9.0) == -1
+
+
+def test_nees_batch_is_the_per_estimate_formula_in_any_tangent_basis() -> None:
+    """``nees_batch`` against ``e^T (B^T P B)^-1 e`` in numpy with a *different* orthonormal
+    tangent basis (the QR one rotated by a random orthogonal 4 x 4): the NEES does not depend on
+    the basis, so this is an independent check; and ``nees`` is its one-row case."""
+    from slungenv.estimation.ekf import nees, nees_batch
+
+    rng = np.random.default_rng(11)
+    xs, Ps, xt, ref = [], [], [], []
+    for _ in range(50):
+        x = _state(rng)
+        Q, _ = np.linalg.qr(rng.normal(size=(4, 4)))
+        B = tangent_basis(x) @ Q
+        A = rng.normal(size=(4, 4))
+        C = (A @ A.T + 0.1 * np.eye(4)) * 1e-3
+        Pm = B @ C @ B.T
+        truth = x + B @ rng.normal(size=4) * 0.05
+        e = B.T @ (truth - x)
+        ref.append(e @ np.linalg.solve(B.T @ Pm @ B, e))
+        xs.append(x), Ps.append(Pm), xt.append(truth)
+    got = nees_batch(xs, Ps, xt)
+    np.testing.assert_allclose(got, ref, rtol=1e-9)
+    assert nees(xs[3], Ps[3], xt[3]) == pytest.approx(ref[3], rel=1e-9)
+    assert nees_batch(np.zeros((0, 6)), np.zeros((0, 6, 6)), np.zeros((0, 6))).shape == (0,)
+    with pytest.raises(ValueError, match="estimates"):
+        nees_batch(xs[:2], Ps[:3], xt[:2])

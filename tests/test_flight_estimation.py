@@ -638,10 +638,10 @@ def _reference_loop(sim, task, rng, n_ticks, thrusts):
 
 
 def test_the_loop_replays_the_public_per_sample_api_bitwise():
-    """The loop's fast path (bare readings, one entry per physics step, in-place IMU kernel,
-    references instead of copies, arrived() only once a detection can have arrived) gives the
-    same samples and estimates, bit for bit, as the public per-sample APIs on a seeded flight
-    with camera detections (and their fusion) in it."""
+    """The loop's fast path (true readings buffered one row per physics step, their noise,
+    filters and EKF predictions replayed in one compiled call, arrived() only once a detection
+    can have arrived) gives the same sample schedule and estimates, bit for bit, as the public
+    per-sample APIs on a seeded flight with camera detections (and their fusion) in it."""
     task = make_task("hover", cable_angle_deg=20.0)
     thrusts = np.full(4, P.hover_thrust / 4)
     n_ticks = 30
@@ -658,11 +658,7 @@ def test_the_loop_replays_the_public_per_sample_api_bitwise():
         for _ in range(10):
             sim.step_motors(thrusts)
             src.sense(sim)
-        # copies: the loop goes on to write its attitude into the pose reading's R
-        got_samples += [
-            (t, None if r is None else r.copy(), None if q is None else [a.copy() for a in q])
-            for t, r, q in src._pending
-        ]
+        got_samples += src.pending_samples  # the true readings: the replay adds the noise
         src(sim, sim.state, last, k / 100)
         last = type("Cmd", (), {"thrusts": thrusts})()
         e, r = src.estimate, ref_est[k - 1]
@@ -670,14 +666,9 @@ def test_the_loop_replays_the_public_per_sample_api_bitwise():
             assert np.array_equal(getattr(e, name), getattr(r, name)), (k, name)
         assert (e.t, e.initialized, e.last_update) == (r.t, r.initialized, r.last_update)
     assert src.estimator.stats.accepted >= 5  # detections were fused
-    assert len(got_samples) == len(ref_samples)
-    for (t, reading, pose), (tr, s_imu, s_pose) in zip(got_samples, ref_samples, strict=True):
-        assert (
-            t == tr and (reading is None) == (s_imu is None) and (pose is None) == (s_pose is None)
-        )
-        if s_imu is not None:
-            assert np.array_equal(reading, np.concatenate([s_imu.gyro, s_imu.accel]))
-        if s_pose is not None:
-            for a, b in zip(pose, (s_pose.x_Q, s_pose.v_Q, s_pose.R), strict=True):
-                assert np.array_equal(a, b)
+    expected = []
+    for t, s_imu, s_pose in ref_samples:
+        expected += [(t, "imu")] if s_imu is not None else []
+        expected += [(t, "pose")] if s_pose is not None else []
+    assert got_samples == expected
     sim.close()

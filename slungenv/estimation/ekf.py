@@ -72,26 +72,53 @@ from slungenv.params import SystemParams, finite_number
 
 
 # ------------------------------------------------------------------------------------- model
+def _tangent_frames(X: np.ndarray) -> np.ndarray:
+    """``G`` (n x 6 x 4) for the states ``X`` (n x 6): the columns ``(b_i, -(v . b_i) p)`` and
+    ``(0, b_i)`` for the orthonormal pair ``b_i`` orthogonal to ``p`` of :func:`sphere_basis`."""
+    G = np.zeros((X.shape[0], 6, 4))
+    for x, g in zip(X, G, strict=True):
+        p, v = x[:3], x[3:]
+        B = sphere_basis(float(p[0]), float(p[1]), float(p[2]))
+        g[:3, :2] = B
+        g[3:, :2] = -np.outer(p, v @ B)
+        g[3:, 2:] = B
+    return G
+
+
 def tangent_basis(x: np.ndarray) -> np.ndarray:
     """Orthonormal basis (6 x 4) of the tangent space of ``TS^2`` at ``x``.
 
     Spanned by ``(b_i, -(v . b_i) p)`` and ``(0, b_i)`` for an orthonormal pair ``b_i`` orthogonal
     to ``p``; orthonormalised by QR.
     """
-    p, v = x[:3], x[3:]
-    B = sphere_basis(float(p[0]), float(p[1]), float(p[2]))
-    G = np.zeros((6, 4))
-    G[:3, :2] = B
-    G[3:, :2] = -np.outer(p, v @ B)
-    G[3:, 2:] = B
-    return np.linalg.qr(G)[0]
+    return np.linalg.qr(_tangent_frames(np.asarray(x, dtype=float).reshape(1, 6))[0])[0]
+
+
+def nees_batch(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray) -> np.ndarray:
+    """:func:`nees` of ``n`` estimates at once (``x_est``, ``x_true``: n x 6, ``P``: n x 6 x 6):
+    stacked QR and solves, for a flight's whole log."""
+    x_est = np.asarray(x_est, dtype=float).reshape(-1, 6)
+    x_true = np.asarray(x_true, dtype=float).reshape(-1, 6)
+    P = np.asarray(P, dtype=float).reshape(-1, 6, 6)
+    if not (len(x_est) == len(x_true) == len(P)):
+        raise ValueError(
+            f"nees_batch: {len(x_est)} estimates, {len(P)} covariances, {len(x_true)} truths"
+        )
+    if len(x_est) == 0:
+        return np.zeros(0)
+    B = np.linalg.qr(_tangent_frames(x_est))[0]
+    Bt = np.swapaxes(B, 1, 2)
+    e = np.einsum("nij,nj->ni", Bt, x_true - x_est)
+    S = Bt @ P @ B
+    return np.einsum("ni,ni->n", e, np.linalg.solve(S, e[:, :, None])[:, :, 0])
 
 
 def nees(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray) -> float:
-    """Normalised estimation error squared in the 4-D tangent coordinates at the estimate."""
-    B = tangent_basis(x_est)
-    e = B.T @ (np.asarray(x_true, dtype=float) - x_est)
-    return float(e @ np.linalg.solve(B.T @ P @ B, e))
+    """Normalised estimation error squared in the 4-D tangent coordinates at the estimate.
+
+    It does not depend on the basis of the tangent space chosen (``e^T (B^T P B)^-1 e`` is the
+    same for ``B Q``, ``Q`` orthogonal)."""
+    return float(nees_batch(x_est, P, x_true)[0])
 
 
 # ------------------------------------------------------------------------------------- noise
@@ -322,6 +349,38 @@ class PayloadEKF:
         ):
             dst[: e - s] = src[s:e]
         self._idx[:] = (0, e - s)
+
+    # ------------------------------------------------------------------ compiled callers
+    def predict_args(self, rows: int) -> tuple:
+        """The arguments of :func:`~slungenv.estimation.kernels.ekf_predict` after its ``t, f,
+        R, Omega``, with room for ``rows`` more samples: ``(T, F, RR, OM, X, PP, HAS, idx)``
+        and ``(mQl, max_step, accel_psd, rate_psd, history_s)``, for a compiled loop that
+        predicts several times in one call (the sensing loop's replay). Follow it with
+        :meth:`predicted`."""
+        if self._T.shape[0] - int(self._idx[1]) < rows:
+            self._make_room()
+            while self._T.shape[0] - int(self._idx[1]) < rows:  # a caller's many rows
+                old, e = self._buffers(), int(self._idx[1])
+                self._alloc(2 * self._T.shape[0])
+                for src, dst in zip(old, self._buffers(), strict=True):
+                    dst[:e] = src[:e]
+        nz = self.noise
+        return (*self._buffers(), self._idx), (
+            self._mQl, nz.max_step_s, nz.accel_psd, nz.rate_psd, nz.history_s,
+        )  # fmt: skip
+
+    def _buffers(self) -> tuple[np.ndarray, ...]:
+        return self._T, self._F, self._RR, self._OM, self._X, self._PP, self._HAS
+
+    def predicted(self, same_time: int) -> None:
+        """The bookkeeping of :meth:`predict` after samples were added by a compiled caller
+        (``same_time`` of them replaced the newest sample's attitude): forget the measurements
+        older than the buffer."""
+        self._att_gen += same_time
+        meas = self._meas
+        if meas and meas[0].t <= self._T[self._idx[0]]:
+            t0 = self._T[self._idx[0]]
+            self._meas = [m for m in meas if m.t > t0]
 
     # ------------------------------------------------------------------ properties
     @property
@@ -643,5 +702,6 @@ __all__ = [
     "retract",
     "retraction_jacobian",
     "sphere_basis",
+    "nees_batch",
     "tangent_basis",
 ]

@@ -215,8 +215,9 @@ class PayloadEstimator:
         self.ekf.reset()
         self.diff = CableDifferentiator(max_gap=2.5 * self.calib.frame_period)
         self.stats = EstimatorStats()
-        self._f_act: float | None = None
-        self._t_prev: float | None = None
+        # The motor-lag state [f_act, t_prev] (nan: none yet), advanced in place by
+        # kernels.thrust_lag (here and in the sensing loop's compiled replay).
+        self.thrust_state = np.full(2, math.nan)
         self._rejections = 0
         self._confirmed = 0  # consecutive accepted detections since the last (re)start
         self._last_update: float | None = None
@@ -226,22 +227,9 @@ class PayloadEstimator:
         return self.ekf.noise
 
     def _thrust(self, t: float, f_cmd: float) -> float:
-        """Mean motor thrust over ``[t_prev, t]`` for the command held since ``t_prev``.
-
-        The first-order lag ``tau f_dot = f_cmd - f`` integrated exactly over the interval; the
-        lag state starts at the first command.
-        """
-        t_prev, self._t_prev = self._t_prev, t
-        if self._f_act is None or t_prev is None or self.thrust_tau == 0:
-            self._f_act = f_cmd
-            return f_cmd
-        dt = t - t_prev
-        if dt <= 0:
-            return self._f_act
-        e = math.exp(-dt / self.thrust_tau)
-        mean = f_cmd + (self._f_act - f_cmd) * self.thrust_tau / dt * (1 - e)
-        self._f_act = f_cmd + (self._f_act - f_cmd) * e
-        return mean
+        """Mean motor thrust over ``[t_prev, t]`` for the command held since ``t_prev``
+        (:func:`~slungenv.estimation.kernels.thrust_lag`)."""
+        return kernels.thrust_lag(self.thrust_state, t, f_cmd, self.thrust_tau)
 
     def step(
         self,
@@ -267,6 +255,20 @@ class PayloadEstimator:
             R = with_yaw(R, yaw)
         f = self._thrust(t, float(f_cmd))
         self.ekf.predict(t, f, R, Omega)
+        self.after_predict(t, f, R, measurements, specific_force)
+        return self.estimate(x_Q, v_Q) if want_estimate else None
+
+    def after_predict(
+        self,
+        t: float,
+        f: float,
+        R: np.ndarray,
+        measurements: Iterable[CameraMeasurement] = (),
+        specific_force: np.ndarray | None = None,
+    ) -> None:
+        """The rest of :meth:`step` once the EKF has predicted to ``t`` with the mean thrust
+        ``f`` and attitude ``R``: the identifier's mass sample, the prior, the arrived
+        detections. The sensing loop's compiled replay predicts and calls this."""
         idf = self.identifier
         # mass samples need the filter's track confirmed: a start from a false detection
         # is garbage until the gate has rejected it and the filter started over
@@ -287,7 +289,6 @@ class PayloadEstimator:
                 if m.t_arrival > t + 1e-9:
                     raise ValueError(f"measurement arrives at {m.t_arrival!r}, after t = {t!r}")
                 self._fuse(m)
-        return self.estimate(x_Q, v_Q) if want_estimate else None
 
     def _count(self, status: str) -> None:
         self.stats.by_status[status] = self.stats.by_status.get(status, 0) + 1

@@ -755,3 +755,80 @@ def ekf_update(x, P, z, S, R, Om, l, att2, gyro2, pos2, vel2, gate):
         for j in range(6):
             P[i, j] = 0.5 * (B[i, j] + B[j, i])
     return UPDATE_ACCEPTED, nis
+
+
+# ------------------------------------------------------------------ thrust lag, vehicle filter state
+@numba.njit(cache=True)
+def thrust_lag(ts, t, f_cmd, tau):
+    """Mean motor thrust over ``[t_prev, t]`` for the collective ``f_cmd`` held since ``t_prev``
+    (:meth:`~slungenv.estimation.PayloadEstimator._thrust`): the first-order lag
+    ``tau f_dot = f_cmd - f`` integrated exactly. ``ts = [f_act, t_prev]`` (nan: none yet) is
+    advanced in place; the lag state starts at the first command."""
+    f_act, t_prev = ts[0], ts[1]
+    ts[1] = t
+    if math.isnan(f_act) or math.isnan(t_prev) or tau == 0:
+        ts[0] = f_cmd
+        return f_cmd
+    dt = t - t_prev
+    if dt <= 0:
+        return f_act
+    e = math.exp(-dt / tau)
+    mean = f_cmd + (f_act - f_cmd) * tau / dt * (1 - e)
+    ts[0] = f_cmd + (f_act - f_cmd) * e
+    return mean
+
+
+# Layout of VehicleFilter.state: time (nan before the first update), x (1:4), v (4:7), P (7:11,
+# row-major 2 x 2).
+VEHICLE_STATE_SIZE = 11
+
+
+@numba.njit(cache=True)
+def _vehicle_P(s):
+    P = np.empty((2, 2))
+    P[0, 0], P[0, 1], P[1, 0], P[1, 1] = s[7], s[8], s[9], s[10]
+    return P
+
+
+@numba.njit(cache=True)
+def _vehicle_put(s, x, v, P):
+    for i in range(3):
+        s[1 + i] = x[i]
+        s[4 + i] = v[i]
+    s[7], s[8], s[9], s[10] = P[0, 0], P[0, 1], P[1, 0], P[1, 1]
+
+
+@numba.njit(cache=True)
+def vehicle_predict_state(s, t, a, accel_psd):
+    """:func:`vehicle_predict` on the state vector ``s`` (``VEHICLE_STATE_SIZE``) to ``t``, in
+    place. Returns 0 (propagated), 1 (nothing to do: not started, or ``t`` at the filter time)
+    or -1 (``t`` precedes the filter time by more than 1e-12)."""
+    t0 = s[0]
+    if math.isnan(t0):
+        return 1
+    h = t - t0
+    if h <= 0:
+        return -1 if h < -1e-12 else 1
+    x1, v1, P1 = vehicle_predict(s[1:4], s[4:7], _vehicle_P(s), a, h, accel_psd)
+    _vehicle_put(s, x1, v1, P1)
+    s[0] = t
+    return 0
+
+
+@numba.njit(cache=True)
+def vehicle_update_state(s, t, zx, zv, position_var, velocity_var, init_velocity_var):
+    """:func:`vehicle_update` of the state vector ``s`` with the pose ``(zx, zv)`` at the filter
+    time, in place (``velocity_var < 0``: position only, ``zv`` not read). The first update
+    starts the filter at ``(zx, zv)`` with ``P = diag(position_var, init_velocity_var)``.
+    Returns 0, or -1 when ``t`` is more than 1e-9 from the filter time (predict first)."""
+    if math.isnan(s[0]):
+        s[0] = t
+        s[1:4] = zx
+        s[4:7] = zv
+        s[7], s[8], s[9], s[10] = position_var, 0.0, 0.0, init_velocity_var
+        return 0
+    if abs(t - s[0]) > 1e-9:
+        return -1
+    x1, v1, P1 = vehicle_update(s[1:4], s[4:7], _vehicle_P(s), zx, zv, position_var, velocity_var)
+    _vehicle_put(s, x1, v1, P1)
+    return 0

@@ -71,13 +71,22 @@ import numpy as np
 from slungenv.estimation.ekf import EkfNoise
 from slungenv.estimation.estimator import PayloadEstimate, PayloadEstimator
 from slungenv.estimation.identification import PayloadIdentifier
+from slungenv.estimation.kernels import (
+    PREDICT_NOT_FINITE,
+    PREDICT_OK,
+    PREDICT_SAME_TIME,
+    ekf_predict,
+    thrust_lag,
+    vehicle_predict_state,
+    vehicle_update_state,
+)
 from slungenv.estimation.vehicle import VehicleFilter, VehicleFilterNoise
 from slungenv.fma import dot3
 from slungenv.geometry import logm_so3, propagate_attitude_kernel
 from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
-from slungenv.sensors.imu import Imu, ImuNoise
+from slungenv.sensors.imu import Imu, ImuNoise, imu_sample_kernel
 from slungenv.sensors.measurement import CameraSensor, check_windows
-from slungenv.sensors.pose import PoseNoise, PoseSensor
+from slungenv.sensors.pose import PoseNoise, PoseSensor, pose_sample_kernel
 from slungenv.state import SlungState
 
 ATTITUDE_GAIN = 1.0
@@ -157,6 +166,193 @@ def _imu_kernel(
             R_out[i, j] = Rn[i, j]
         a_out[i] = a[i]
         u_out[i] = u[i]
+
+
+# Layout of the loop's float state (EstimatorSource._ls): the attitude estimate R (row-major),
+# the last gyro reading, the world acceleration at the last IMU sample, the vehicle filter's
+# input of the current sample, the last pose sample's x_Q and v_Q, the attitude's time, the last
+# step's time, the x_Q, v_Q of the last step (the estimate's), the current IMU reading and pose
+# attitude (scratch, kept for a resumed row).
+LS_R, LS_GYRO, LS_ACC, LS_AIN, LS_PX, LS_PV = 0, 9, 12, 15, 18, 21
+LS_TATT, LS_TEST, LS_XV, LS_READ, LS_RM, LS_SIZE = 24, 25, 26, 32, 38, 47
+# Flags (EstimatorSource._lf): has R, gyro, acceleration, pose, a step.
+LF_R, LF_GYRO, LF_ACC, LF_POSE, LF_STEP = 0, 1, 2, 3, 4
+# Rows of the samples buffered since the last tick (EstimatorSource._rows): time, IMU sampled,
+# pose sampled, the true gyro and specific force, the true x_Q, v_Q, R (row-major).
+ROW_T, ROW_IMU, ROW_POSE, ROW_GYRO, ROW_ACC, ROW_XQ, ROW_VQ, ROW_R, ROW_SIZE = (
+    0, 1, 2, 3, 6, 9, 12, 15, 24,
+)  # fmt: skip
+# Replay results: done; stopped after a step's EKF prediction (the caller finishes the step);
+# stopped before a pose sample's complementary filter; a step before any pose or IMU sample;
+# an EKF prediction that failed (its code in the result); the vehicle filter out of order.
+REPLAY_DONE, REPLAY_STEP, REPLAY_BLEND = 0, 1, 2
+REPLAY_NO_SAMPLE, REPLAY_PREDICT, REPLAY_VEHICLE = -1, -2, -3
+
+
+@numba.njit(cache=True)
+def _replay_step(ls, lf, t, f_cmd, vehicle, vehicle_filter, thrust, tau, ekf, ekf_par):
+    """The step at ``t`` up to the EKF prediction (``EstimatorSource._step``): the estimate's
+    x_Q, v_Q (the vehicle filter's, else the last pose sample's), the mean thrust of the lag
+    model, the prediction. Returns ``(status, predict code, mean thrust)``."""
+    if lf[LF_R] == 0 or lf[LF_GYRO] == 0 or lf[LF_POSE] == 0:
+        return REPLAY_NO_SAMPLE, 0, 0.0
+    use_vehicle = vehicle_filter and not math.isnan(vehicle[0])
+    for i in range(3):
+        ls[LS_XV + i] = vehicle[1 + i] if use_vehicle else ls[LS_PX + i]
+        ls[LS_XV + 3 + i] = vehicle[4 + i] if use_vehicle else ls[LS_PV + i]
+    f = thrust_lag(thrust, t, f_cmd, tau)
+    T, FS, RR, OM, X, PP, HAS, idx = ekf
+    R = ls[LS_R : LS_R + 9].reshape(3, 3)
+    code = ekf_predict(
+        T, FS, RR, OM, X, PP, HAS, idx, t, f, R, ls[LS_GYRO : LS_GYRO + 3],
+        ekf_par[0], ekf_par[1], ekf_par[2], ekf_par[3], ekf_par[4],
+    )  # fmt: skip
+    if code != PREDICT_OK and code != PREDICT_SAME_TIME:
+        return REPLAY_PREDICT, code, f
+    ls[LS_TEST] = t
+    lf[LF_STEP] = 1
+    return REPLAY_DONE, code, f
+
+
+@numba.njit(cache=True)
+def _replay_advance(ls, lf, t, vehicle, accel_psd):
+    """Attitude (gyro) and vehicle filter (last acceleration) forward to ``t``
+    (``EstimatorSource._advance``). Returns False if the vehicle filter is past ``t``."""
+    if lf[LF_R] and lf[LF_GYRO] and t > ls[LS_TATT]:
+        R = ls[LS_R : LS_R + 9].reshape(3, 3)
+        ls[LS_R : LS_R + 9] = propagate_attitude_kernel(
+            R, ls[LS_GYRO : LS_GYRO + 3], t - ls[LS_TATT]
+        ).reshape(9)
+        ls[LS_TATT] = t
+    if lf[LF_ACC]:
+        return vehicle_predict_state(vehicle, t, ls[LS_ACC : LS_ACC + 3], accel_psd) >= 0
+    return True
+
+
+@numba.njit(cache=True)
+def replay_kernel(
+    rows, n_rows, start, tick, f_cmd, ls, lf, cfg, draws, imu_st, pose_st, vehicle, thrust, ekf,
+    ekf_par,
+):  # fmt: skip
+    """Replay the samples buffered since the last tick (``rows[:n_rows]``, layout ``ROW_*``) and
+    the tick's own step, from ``start`` (``3 * row + stage``; ``3 * n_rows`` is the tick's step,
+    ``3 * n_rows + 1`` the end), in time order, as the module docstring says: the sensors'
+    noise, the attitude and world acceleration, the vehicle filter, the lag model and the EKF
+    predictions. One row is one physics step.
+
+    ``draws``: ``(imu, pose, used)``, the normal draws of the rows' IMU samples (12 each) and
+    pose samples (9 each) in their streams' order, and how many of each were used so far
+    (advanced in place); ``imu_st``, ``pose_st``: the sensors' state vectors.
+
+    ``cfg``: IMU lever arm (3), lever flag, g, attitude gain, vehicle-filter flag, the camera's
+    first arrival time, stop after every step (an identifier or a prior needs it), the vehicle
+    filter's accel PSD, position and velocity variances and initial velocity variance, the
+    motor time constant. ``ekf``: the EKF buffers of :meth:`PayloadEKF.predict_args`.
+
+    Returns ``(status, resume, same-time predictions, mean thrust, predict code)``: the caller
+    finishes a ``REPLAY_STEP`` (measurements arrived, or ``cfg`` asks for every step) and applies
+    a ``REPLAY_BLEND`` (the complementary filter) in Python, then calls again from ``resume``.
+    """
+    lever, g, k, vehicle_filter = cfg[3] != 0.0, cfg[4], cfg[5], cfg[6] != 0.0
+    first_arrival, every_step = cfg[7], cfg[8] != 0.0
+    accel_psd, pos_var, vel_var, init_vvar, tau = cfg[9], cfg[10], cfg[11], cfg[12], cfg[13]
+    r = cfg[0:3]
+    zero3 = np.zeros(3)
+    scratch = np.empty((3, 3))
+    same = 0
+    pos = start
+    while pos < 3 * n_rows:
+        i, stage = pos // 3, pos % 3
+        row = rows[i]
+        tr = row[ROW_T]
+        tr = tick if abs(tr - tick) < 1e-9 else min(tr, tick)
+        has_imu, has_pose = row[ROW_IMU] != 0.0, row[ROW_POSE] != 0.0
+        reading = ls[LS_READ : LS_READ + 6]
+        if stage == 0:
+            if has_imu:  # EstimatorSource._process, the IMU sample
+                imu_st[10:22] = draws[0][draws[2][0]]
+                draws[2][0] += 1
+                imu_sample_kernel(
+                    row[ROW_GYRO : ROW_GYRO + 3], row[ROW_ACC : ROW_ACC + 3], imu_st, reading
+                )
+                if lf[LF_R]:
+                    R = ls[LS_R : LS_R + 9].reshape(3, 3)
+                    gp = ls[LS_GYRO : LS_GYRO + 3]
+                    acc = ls[LS_ACC : LS_ACC + 3]
+                    _imu_kernel(
+                        R, reading, gp if lf[LF_GYRO] else zero3, lf[LF_GYRO] != 0,
+                        tr - ls[LS_TATT], r, lever, g, acc, lf[LF_ACC] != 0, R, acc,
+                        ls[LS_AIN : LS_AIN + 3],
+                    )  # fmt: skip
+                    if tr > ls[LS_TATT]:
+                        ls[LS_TATT] = tr
+                    lf[LF_ACC] = 1
+                    if vehicle_predict_state(vehicle, tr, ls[LS_AIN : LS_AIN + 3], accel_psd) < 0:
+                        return REPLAY_VEHICLE, pos, same, 0.0, 0
+                ls[LS_GYRO : LS_GYRO + 3] = reading[0:3]
+                lf[LF_GYRO] = 1
+            if has_pose:  # the pose sample
+                if not _replay_advance(ls, lf, tr, vehicle, accel_psd):
+                    return REPLAY_VEHICLE, pos, same, 0.0, 0
+                pm = np.empty(9)
+                Rm = ls[LS_RM : LS_RM + 9].reshape(3, 3)
+                pose_st[3:12] = draws[1][draws[2][1]]
+                draws[2][1] += 1
+                pose_sample_kernel(
+                    row[ROW_XQ : ROW_XQ + 3], row[ROW_VQ : ROW_VQ + 3],
+                    row[ROW_R : ROW_R + 9].reshape(3, 3), pose_st, pm, Rm,
+                )  # fmt: skip
+                ls[LS_PX : LS_PX + 3] = pm[0:3]
+                ls[LS_PV : LS_PV + 3] = pm[3:6]
+                lf[LF_POSE] = 1
+                if lf[LF_R] and k < 1.0:  # the blend of the attitudes: the caller's
+                    return REPLAY_BLEND, pos + 1, same, 0.0, 0
+                ls[LS_R : LS_R + 9] = ls[LS_RM : LS_RM + 9]
+                lf[LF_R] = 1
+            pos += 1
+        # stage 1: the rest of the row (after the attitude of a pose sample)
+        if has_pose:  # the rest of the pose sample, after the attitude
+            ls[LS_TATT] = tr
+            if vehicle_filter:
+                code = vehicle_update_state(
+                    vehicle, tr, ls[LS_PX : LS_PX + 3], ls[LS_PV : LS_PV + 3], pos_var,
+                    vel_var, init_vvar,
+                )  # fmt: skip
+                if code < 0:
+                    return REPLAY_VEHICLE, pos, same, 0.0, 0
+            if lf[LF_ACC] == 0 and lf[LF_GYRO] and has_imu:  # EstimatorSource._world_accel
+                _imu_kernel(
+                    ls[LS_R : LS_R + 9].reshape(3, 3), reading, zero3, False, 0.0, r, lever,
+                    g, zero3, False, scratch, ls[LS_ACC : LS_ACC + 3],
+                    ls[LS_AIN : LS_AIN + 3],
+                )  # fmt: skip
+                lf[LF_ACC] = 1
+        pos += 2  # the next row
+        if has_imu and lf[LF_R]:
+            status, code, f = _replay_step(
+                ls, lf, tr, f_cmd, vehicle, vehicle_filter, thrust, tau, ekf, ekf_par
+            )
+            if status != REPLAY_DONE:
+                return status, pos, same, f, code
+            if code == PREDICT_SAME_TIME:
+                same += 1
+            if every_step or tr + 1e-9 >= first_arrival:
+                return REPLAY_STEP, pos, same, f, code
+    if pos == 3 * n_rows:  # the tick's own step, unless a sample fell on it
+        pos += 1
+        if lf[LF_STEP] == 0 or ls[LS_TEST] < tick - 1e-9:
+            if not _replay_advance(ls, lf, tick, vehicle, accel_psd):
+                return REPLAY_VEHICLE, pos - 1, same, 0.0, 0
+            status, code, f = _replay_step(
+                ls, lf, tick, f_cmd, vehicle, vehicle_filter, thrust, tau, ekf, ekf_par
+            )
+            if status != REPLAY_DONE:
+                return status, pos, same, f, code
+            if code == PREDICT_SAME_TIME:
+                same += 1
+            if every_step or tick + 1e-9 >= first_arrival:
+                return REPLAY_STEP, pos, same, f, code
+    return REPLAY_DONE, pos, same, 0.0, 0
 
 
 class EstimatorSource:
@@ -366,22 +562,23 @@ class EstimatorSource:
             self.imu_noise, self.pose_noise, g=params.g
         )
         self.vehicle = VehicleFilter(vn)
-        self._imu_r = np.array(params.imu_pos, dtype=float)
-        self._lever = bool(self._imu_r.any())
-        self._zero3 = np.zeros(3)  # placeholder input of _imu_kernel where none is used
+        # The loop's state for the compiled replay (layouts LS_*, LF_*, ROW_*, replay_kernel).
+        vf = self.vehicle
+        self._ls = np.zeros(LS_SIZE)
+        self._lf = np.zeros(5, dtype=np.int64)
+        self._cfg = np.array(
+            [
+                *params.imu_pos, float(any(params.imu_pos)), params.g, self.attitude_gain,
+                float(self.vehicle_filter), math.inf, 0.0, vf.noise.accel_psd, vf.position_var,
+                vf.velocity_var, vf.init_velocity_var, self.estimator.thrust_tau,
+            ],
+            dtype=float,
+        )  # fmt: skip
+        self._ls[LS_TATT] = t0
+        self._rows = np.zeros((16, ROW_SIZE))  # the samples since the last tick, grown if needed
+        self._n_rows = self._n_imu = self._n_pose = 0
         self._g = params.g
         self._hover = params.hover_thrust
-        # Samples taken since the last tick, one entry per physics step that sampled anything:
-        # (t, IMU reading (gyro, accel) or None, pose (x_Q, v_Q, R) or None).
-        self._pending: list[tuple[float, np.ndarray | None, tuple | None]] = []
-        self._R: np.ndarray | None = None  # attitude estimate (owned by the loop) and its time
-        self._t_att = t0
-        self._gyro: np.ndarray | None = None
-        self._acc_w = np.zeros(3)  # world acceleration at the last IMU sample (in place) ...
-        self._has_acc = False  # ... once there is one
-        self._a_in = np.zeros(3)  # the vehicle filter's input of the current IMU sample
-        self._pose_xv: tuple[np.ndarray, np.ndarray] | None = None  # the last pose's x_Q, v_Q
-        self._t_est: float | None = None
         self.estimate = None
         self.frame = None
         self._update_due()
@@ -395,9 +592,10 @@ class EstimatorSource:
     def pending_samples(self) -> list[tuple[float, str]]:
         """``(t, "imu" | "pose")`` of the samples buffered for the next tick, in time order."""
         out = []
-        for t, imu, pose in self._pending:
-            out += [(t, "imu")] if imu is not None else []
-            out += [(t, "pose")] if pose is not None else []
+        for row in self._rows[: self._n_rows]:
+            t = float(row[ROW_T])
+            out += [(t, "imu")] if row[ROW_IMU] else []
+            out += [(t, "pose")] if row[ROW_POSE] else []
         return out
 
     def sense(self, sim: Any) -> None:
@@ -419,26 +617,34 @@ class EstimatorSource:
         pose_due = pose.due(t)
         cam_due = cam.exposure_due(t)
         self._due = min(imu.next_sample, pose.next_sample, cam.next_exposure)  # _update_due
-        reading = pm = None
-        if imu_due:
-            # sim.imu() returns fresh float64 3-vectors: the inputs Imu.reading wants (unchecked)
-            gyro, acc = sim.imu()
-            reading = imu.reading(gyro, acc)
-        if pose_due or cam_due:
-            if truth is None:
-                truth = sim.state
-            if pose_due:
-                pm = pose.reading(truth.x_Q, truth.v_Q, truth.R)
-            if cam_due:
-                self._capture(sim, t, truth)
-        if reading is None and pm is None:
+        if cam_due:
+            self._capture(sim, t, sim.state if truth is None else truth)
+        if not (imu_due or pose_due):
             return
-        pend = self._pending
-        if pend and t - pend[-1][0] < 1e-9:  # the same physics step as the last entry: one group
-            t0, r0, p0 = pend[-1]  # (the first sample of each sensor in a group counts)
-            pend[-1] = (t0, reading if r0 is None else r0, pm if p0 is None else p0)
+        rows, n = self._rows, self._n_rows
+        if n and t - rows[n - 1, ROW_T] < 1e-9:  # the same physics step as the last row: one row
+            row = rows[n - 1]
         else:
-            pend.append((t, reading, pm))
+            if n == rows.shape[0]:
+                self._rows = rows = np.concatenate([rows, np.zeros_like(rows)])
+            row = rows[n]
+            row[ROW_T], row[ROW_IMU], row[ROW_POSE] = t, 0.0, 0.0
+            self._n_rows = n + 1
+        # The true readings; each sensor's noise is drawn in the replay, in its own stream's
+        # order. (A sensor is due at most once per physics step: due() moves past t.)
+        if imu_due:
+            sim.imu_into(row[ROW_GYRO:ROW_XQ])
+            row[ROW_IMU] = 1.0
+            self._n_imu += 1
+        if pose_due:
+            self._n_pose += 1
+            if truth is None:
+                sim.pose_into(row[ROW_XQ:])
+            else:
+                row[ROW_XQ:ROW_VQ] = truth.x_Q
+                row[ROW_VQ:ROW_R] = truth.v_Q
+                row[ROW_R:] = truth.R.reshape(9)
+            row[ROW_POSE] = 1.0
 
     def _capture(self, sim: Any, t: float, truth: SlungState) -> None:
         """The camera exposure at ``t``."""
@@ -468,112 +674,63 @@ class EstimatorSource:
         self._sample(sim, t, truth)  # what is due at the tick itself (loops without sense())
         # The collective of the rotor commands sent at the previous tick, held since then.
         f_cmd = self._hover if last is None else float(np.sum(last.thrusts))
-        pend, self._pending = self._pending, []
-        process = self._process
-        for t0, reading, pm in pend:  # one group per physics step, in time order
-            process(t if abs(t0 - t) < 1e-9 else min(t0, t), reading, pm, f_cmd)
-        if self._t_est is None or self._t_est < t - 1e-9:
-            self._advance(t)
-            self._step(t, f_cmd)
-        self.estimate = self.estimator.estimate(*self._est_at)
+        self._replay(t, f_cmd)
+        ls = self._ls
+        self.estimate = self.estimator.estimate(ls[LS_XV : LS_XV + 3], ls[LS_XV + 3 : LS_XV + 6])
         return self.estimate.as_state()
 
     # ------------------------------------------------------------------ internals
-    def _advance(self, t: float) -> None:
-        """Attitude (gyro) and vehicle filter (last acceleration) forward to ``t``."""
-        if self._R is not None and self._gyro is not None and t > self._t_att:
-            self._R = propagate_attitude_kernel(self._R, self._gyro, t - self._t_att)
-            self._t_att = t
-        if self._has_acc:
-            self.vehicle.predict(t, self._acc_w)
-
-    def _process(
-        self, t: float, reading: np.ndarray | None, pose: tuple | None, f_cmd: float
-    ) -> None:
-        """One group: the IMU ``reading`` (gyro, accel) and the ``pose`` (x_Q, v_Q, R) sampled
-        at one physics step (either may be None), processed at ``t``."""
-        R = self._R
-        if reading is not None:
-            gyro = reading[0:3]
-            if R is not None:
-                # Attitude (trapezoidal rate) to t, world acceleration there, the filter's input
-                # (trapezoidal acceleration): one compiled call, into the loop's own arrays (R is
-                # the loop's: a pose reading's, a kernel's result, or this buffer).
-                gp, acc, u = self._gyro, self._acc_w, self._a_in
-                t_att = self._t_att
-                _imu_kernel(
-                    R,
-                    reading,
-                    self._zero3 if gp is None else gp,
-                    gp is not None,
-                    t - t_att,
-                    self._imu_r,
-                    self._lever,
-                    self._g,
-                    acc,
-                    self._has_acc,
-                    R,
-                    acc,
-                    u,
-                )
-                if t > t_att:
-                    self._t_att = t
-                self._has_acc = True
-                self.vehicle.predict(t, u)
-            self._gyro = gyro
-        if pose is not None:
-            self._advance(t)
-            x_Q, v_Q, R_m = pose
-            self._pose_xv = (x_Q, v_Q)
-            k = self.attitude_gain
-            if self._R is None or k >= 1.0:
-                self._R = R_m
-            else:  # complementary filter: gyro-propagated attitude pulled towards the mocap's
-                self._R = propagate_attitude_kernel(self._R, logm_so3(self._R.T @ R_m), k)
-            self._t_att = t
-            if self.vehicle_filter:
-                self.vehicle.update(t, x_Q, v_Q)
-            if not self._has_acc and self._gyro is not None and reading is not None:
-                self._world_accel(reading, self._R)
-        if reading is not None and self._R is not None:
-            self._step(t, f_cmd)
-
-    def _world_accel(self, reading: np.ndarray, R: np.ndarray) -> None:
-        """Centre-of-mass acceleration from the reading's specific force at the IMU site (at
-        ``R``), into the loop's acceleration."""
-        z = self._zero3
-        _imu_kernel(
-            R, reading, z, False, 0.0, self._imu_r, self._lever, self._g, z, False,
-            np.empty((3, 3)), self._acc_w, self._a_in,
-        )  # fmt: skip
-        self._has_acc = True
-
-    def _step(self, t: float, f_cmd: float) -> None:
-        if self._R is None or self._gyro is None or self._pose_xv is None:
-            # Before the first pose and IMU samples (only if their rates are below the control
-            # rate and the first tick is off their schedules): the pose sensor reads now.
-            raise RuntimeError("the sensing loop has no pose or IMU sample yet")
-        vehicle = self.vehicle
-        if self.vehicle_filter and vehicle.initialized:
-            x_Q, v_Q = vehicle.x, vehicle.v
-        else:
-            x_Q, v_Q = self._pose_xv
-        cam = self.cam
-        # arrived(t) is empty, with no side effect, while t + 1e-9 is below the first arrival
-        arrived = () if t + 1e-9 < cam.first_arrival else cam.arrived(t)
-        # The estimate itself is built once per tick, in __call__, from the last step's inputs.
-        s_w = None
-        if self.identifier is not None and self._has_acc:
-            s_w = self._acc_w.copy()  # specific force = world acceleration + g e3
-            s_w[2] += self._g
-        self.estimator.step(
-            t, f_cmd, self._R, self._gyro, x_Q, v_Q, arrived, want_estimate=False,
-            specific_force=s_w,
-        )  # fmt: skip
-        # References, not copies: the vehicle filter replaces its x, v (never writes them in
-        # place) and a pose reading is the loop's own, so they keep their values until used.
-        self._est_at = (x_Q, v_Q)
-        self._t_est = t
+    def _replay(self, t: float, f_cmd: float) -> None:
+        """The buffered rows and the tick's step through :func:`replay_kernel`; the parts it
+        leaves to Python (a step with arrived detections or an identifier, the complementary
+        filter) are finished here and the kernel resumed."""
+        n, self._n_rows = self._n_rows, 0
+        est, cam, ls, cfg = self.estimator, self.cam, self._ls, self._cfg
+        ekf = est.ekf
+        cfg[8] = float(self.identifier is not None or est.prior is not None)
+        imu, pose = self.imu, self.pose
+        # Each sensor's draws for all its samples at once: the same numbers as per sample.
+        n_imu, n_pose, self._n_imu, self._n_pose = self._n_imu, self._n_pose, 0, 0
+        draws = (
+            imu.rng.standard_normal((n_imu, 12)),
+            pose.rng.standard_normal((n_pose, 9)),
+            np.zeros(2, dtype=np.int64),
+        )
+        pos = 0
+        while True:
+            cfg[7] = cam.first_arrival
+            buffers, par = ekf.predict_args(n + 1)
+            status, pos, same, f, code = replay_kernel(
+                self._rows, n, pos, t, f_cmd, ls, self._lf, cfg, draws, imu.state, pose.state,
+                self.vehicle.state, est.thrust_state, buffers, par,
+            )  # fmt: skip
+            ekf.predicted(same)
+            if status == REPLAY_DONE:
+                return
+            if status == REPLAY_STEP:  # EstimatorSource's step after the prediction
+                ts = float(ls[LS_TEST])
+                arrived = () if ts + 1e-9 < cam.first_arrival else cam.arrived(ts)
+                s_w = None
+                if self.identifier is not None and self._lf[LF_ACC]:
+                    s_w = ls[LS_ACC : LS_ACC + 3].copy()  # specific force = acceleration + g e3
+                    s_w[2] += self._g
+                R = ls[LS_R : LS_R + 9].reshape(3, 3).copy()
+                est.after_predict(ts, f, R, arrived, s_w)
+            elif status == REPLAY_BLEND:  # gyro-propagated attitude pulled towards the mocap's
+                R = ls[LS_R : LS_R + 9].reshape(3, 3)
+                R_m = ls[LS_RM : LS_RM + 9].reshape(3, 3)
+                k = self.attitude_gain
+                ls[LS_R : LS_R + 9] = propagate_attitude_kernel(R, logm_so3(R.T @ R_m), k).ravel()
+            elif status == REPLAY_NO_SAMPLE:
+                # Before the first pose and IMU samples (only if their rates are below the
+                # control rate and the first tick is off their schedules).
+                raise RuntimeError("the sensing loop has no pose or IMU sample yet")
+            elif status == REPLAY_PREDICT:
+                if code == PREDICT_NOT_FINITE:
+                    raise ValueError("predict: t, f, R and Omega must be finite")
+                raise RuntimeError(f"the EKF prediction failed (kernels code {code})")
+            else:
+                raise RuntimeError("the vehicle filter's samples came out of order")
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self) -> dict[str, Any]:

@@ -22,7 +22,8 @@ covariance; the attitude error, which tilts ``R f_s`` horizontally only, is adde
 by ``bias_psd``.
 
 The prediction and update math is compiled (:func:`~slungenv.estimation.kernels.vehicle_predict`,
-:func:`~slungenv.estimation.kernels.vehicle_update`, its one implementation).
+:func:`~slungenv.estimation.kernels.vehicle_update`, its one implementation), on the filter's
+state vector (:func:`~slungenv.estimation.kernels.vehicle_predict_state` and ``_update_state``).
 """
 
 from __future__ import annotations
@@ -33,7 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from slungenv.estimation.kernels import vehicle_predict, vehicle_update
+from slungenv.estimation.kernels import (
+    VEHICLE_STATE_SIZE,
+    vehicle_predict_state,
+    vehicle_update_state,
+)
 from slungenv.sensors.imu import ImuNoise
 from slungenv.sensors.pose import PoseNoise
 
@@ -98,61 +103,71 @@ class VehicleFilter:
     Call :meth:`predict` at each IMU sample with the world acceleration over the interval since
     the previous one, and :meth:`update` with each pose sample; it starts at the first update.
 
-    :attr:`x`, :attr:`v` and :attr:`P` are replaced by fresh arrays at each predict and update,
-    never written in place: a reference taken at some time keeps that time's value (the sensing
-    loop relies on it instead of copying them per IMU sample).
+    The filter is its state vector :attr:`state` (layout
+    :data:`~slungenv.estimation.kernels.VEHICLE_STATE_SIZE`: time, x, v, P), advanced in place
+    by the compiled kernels, here and in the sensing loop's compiled replay. :attr:`x`,
+    :attr:`v` and :attr:`P` read copies of it.
     """
 
     def __init__(self, noise: VehicleFilterNoise) -> None:
         if not isinstance(noise, VehicleFilterNoise):
             raise TypeError(f"noise must be VehicleFilterNoise, got {type(noise).__name__}")
         self.noise = noise
+        sv = noise.velocity_sigma
+        # The kernels' variances (velocity < 0: position only); without velocity measurements
+        # the filter starts with a wide velocity (1 m/s).
+        self.position_var = noise.position_sigma**2
+        self.velocity_var = -1.0 if sv is None else sv**2
+        self.init_velocity_var = (sv if sv is not None else 1.0) ** 2
+        self.state = np.zeros(VEHICLE_STATE_SIZE)
         self.reset()
 
     def reset(self) -> None:
-        self.t: float | None = None
-        self.x = np.zeros(3)
-        self.v = np.zeros(3)
-        self.P = np.zeros((2, 2))
+        self.state[:] = 0.0
+        self.state[0] = math.nan
+
+    @property
+    def t(self) -> float | None:
+        """Filter time [s]; None before the first update."""
+        t = float(self.state[0])
+        return None if math.isnan(t) else t
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.state[1:4].copy()
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.state[4:7].copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.state[7:11].reshape(2, 2).copy()
 
     @property
     def initialized(self) -> bool:
-        return self.t is not None
+        return not math.isnan(self.state[0])
 
     def predict(self, t: float, a: np.ndarray) -> None:
         """Propagate to ``t`` with the world acceleration ``a`` held since the last time."""
-        t0 = self.t
-        if t0 is None:
-            return
-        t = float(t)
-        h = t - t0
-        if h <= 0:
-            if h < -1e-12:
-                raise ValueError(f"predict: time {t!r} precedes the filter time {t0!r}")
-            return
-        a = np.asarray(a, dtype=float)
-        self.x, self.v, self.P = vehicle_predict(self.x, self.v, self.P, a, h, self.noise.accel_psd)
-        self.t = t
+        a = np.ascontiguousarray(a, dtype=float)
+        if a.shape != (3,):
+            raise ValueError(f"predict: a must have shape (3,), got {a.shape}")
+        if vehicle_predict_state(self.state, float(t), a, self.noise.accel_psd) < 0:
+            raise ValueError(f"predict: time {t!r} precedes the filter time {self.t!r}")
 
     def update(self, t: float, x: np.ndarray, v: np.ndarray) -> None:
         """Fuse a pose sample at the filter time (the first one initialises the filter)."""
-        nz = self.noise
-        x = np.asarray(x, dtype=float)
-        v = np.asarray(v, dtype=float)
-        sv = nz.velocity_sigma
-        if self.t is None:
-            self.t = float(t)
-            self.x, self.v = x.copy(), v.copy()
-            # Without velocity measurements start with a wide velocity (1 m/s).
-            self.P = np.diag([nz.position_sigma**2, (sv if sv is not None else 1.0) ** 2])
-            return
-        if abs(float(t) - self.t) > 1e-9:
+        x = np.ascontiguousarray(x, dtype=float)
+        v = np.ascontiguousarray(v, dtype=float)
+        if x.shape != (3,) or v.shape != (3,):
+            raise ValueError(f"update: x and v must have shape (3,), got {x.shape}, {v.shape}")
+        code = vehicle_update_state(
+            self.state, float(t), x, v, self.position_var, self.velocity_var,
+            self.init_velocity_var,
+        )  # fmt: skip
+        if code < 0:
             raise ValueError(f"update at {t!r}: predict to it first (filter time {self.t!r})")
-        # velocity_var < 0 selects the position-only gain (v is then not read).
-        vv, zv = (-1.0, x) if sv is None else (sv**2, v)
-        self.x, self.v, self.P = vehicle_update(
-            self.x, self.v, self.P, x, zv, nz.position_sigma**2, vv
-        )
 
 
 __all__ = ["VehicleFilter", "VehicleFilterNoise"]

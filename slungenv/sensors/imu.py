@@ -202,6 +202,13 @@ class Imu:
         )
 
     @property
+    def state(self) -> np.ndarray:
+        """The sample state vector (layout ``_ST_SIZE``): a compiled caller puts a sample's 12
+        draws of :attr:`rng` into it and calls :func:`imu_sample_kernel`, which advances the
+        biases in place."""
+        return self._st
+
+    @property
     def gyro_bias(self) -> np.ndarray:
         """Current gyro bias [rad/s] (a copy)."""
         return self._st[0:3].copy()

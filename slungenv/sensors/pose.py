@@ -28,7 +28,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from slungenv.geometry import expm_so3_kernel
+from slungenv.geometry import propagate_attitude_kernel
 from slungenv.params import finite_number
 
 
@@ -100,6 +100,15 @@ def pose_noise_kernel(x_Q, v_Q, st, out):
         out[6 + i] = st[2] * st[9 + i]
 
 
+@numba.njit(cache=True)
+def pose_sample_kernel(x_Q, v_Q, R, st, out, R_out):
+    """One sample from the draws in ``st``: :func:`pose_noise_kernel` into ``out`` (noisy
+    ``x_Q``, ``v_Q``, then the attitude error's rotation vector) and the noisy attitude
+    ``R expm(w)`` into ``R_out``."""
+    pose_noise_kernel(x_Q, v_Q, st, out)
+    R_out[:, :] = propagate_attitude_kernel(R, out[6:9], 1.0)  # R @ expm(w): w * 1.0 is w
+
+
 _F64 = np.dtype(np.float64)
 
 
@@ -129,7 +138,6 @@ class PoseSensor:
             raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
         self.rng = rng
         self._st = np.zeros(_ST_SIZE)
-        self._w = self._st[3:]  # the draw buffer, filled in place by each sample
         self.noise = noise
         self._next = 0.0
 
@@ -144,6 +152,12 @@ class PoseSensor:
         self._noise = noise
         self._dt = 1.0 / noise.rate_hz
         self._st[0:3] = (noise.position_sigma, noise.velocity_sigma, noise.attitude_sigma)
+
+    @property
+    def state(self) -> np.ndarray:
+        """The sample state vector (layout ``_ST_SIZE``): a compiled caller puts a sample's 9
+        draws of :attr:`rng` into it and calls :func:`pose_sample_kernel`."""
+        return self._st
 
     def reset(self, t: float = 0.0) -> None:
         self._next = float(t)
@@ -171,11 +185,11 @@ class PoseSensor:
         x_Q = _float_array("x_Q", x_Q, (3,))
         v_Q = _float_array("v_Q", v_Q, (3,))
         R = _float_array("R", R, (3, 3))
-        self.rng.standard_normal(out=self._w)
+        self.rng.standard_normal(out=self._st[3:])
         out = np.empty(9)  # fresh per sample: x_Q and v_Q are views of it
-        pose_noise_kernel(x_Q, v_Q, self._st, out)
-        # out[6:9] is a float64 3-vector by construction: the unchecked expm_so3
-        return out[0:3], out[3:6], R @ expm_so3_kernel(out[6:9])
+        R_m = np.empty((3, 3))
+        pose_sample_kernel(x_Q, v_Q, R, self._st, out, R_m)
+        return out[0:3], out[3:6], R_m
 
     def measure(self, t: float, x_Q: np.ndarray, v_Q: np.ndarray, R: np.ndarray) -> PoseMeasurement:
         """Corrupt the true pose."""

@@ -67,6 +67,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from slungenv.estimation.ekf import nees_batch
 from slungenv.tasks import GOAL_TOLERANCE
 
 if TYPE_CHECKING:
@@ -297,8 +298,16 @@ def log_estimate(rows: dict[str, list[Any]], pe: Any, truth: SlungState, t: floa
 
 def estimate_arrays(rows: dict[str, list[Any]]) -> dict[str, np.ndarray]:
     """The estimate series logged by :func:`log_estimate` as arrays (NEES evaluated here)."""
-    nees = [v if isinstance(v, float) else v[0].nees(v[1], v[2]) for v in rows["est_nees"]]
-    out = {k: np.asarray(nees if k == "est_nees" else v, dtype=float) for k, v in rows.items()}
+    ops = rows["est_nees"]
+    nees = np.full(len(ops), math.nan)
+    idx = [i for i, v in enumerate(ops) if not isinstance(v, float)]
+    if idx:  # one stacked evaluation of the flight's NEES
+        nees[idx] = nees_batch(
+            [np.concatenate([ops[i][0].p, ops[i][0].p_dot]) for i in idx],
+            [ops[i][0].P for i in idx],
+            [np.concatenate([ops[i][1], ops[i][2]]) for i in idx],
+        )
+    out = {k: (nees if k == "est_nees" else np.asarray(v, dtype=float)) for k, v in rows.items()}
     out["est_initialized"] = out["est_initialized"].astype(bool)
     return out
 
