@@ -823,9 +823,7 @@ def vehicle_update_state(s, t, zx, zv, position_var, velocity_var, init_velocity
     Returns 0, or -1 when ``t`` is more than 1e-9 from the filter time (predict first)."""
     if math.isnan(s[0]):
         s[0] = t
-        s[1:4] = zx
-        s[4:7] = zv
-        s[7], s[8], s[9], s[10] = position_var, 0.0, 0.0, init_velocity_var
+        _vehicle_put(s, zx, zv, np.array([[position_var, 0.0], [0.0, init_velocity_var]]))
         return 0
     if abs(t - s[0]) > 1e-9:
         return -1

@@ -37,9 +37,17 @@ replays them in time order:
    exposure time; without it they are applied at ``t_i`` as if current).
 
 Cost: :meth:`~EstimatorSource.sense` compares the step's time with the earliest next sample time
-of the three sensors and returns at once below it (half the physics steps by default); an IMU
-sample's attitude propagation, world acceleration and filter input are one compiled call
-(``_imu_kernel``, on :func:`slungenv.geometry.propagate_attitude_kernel`).
+of the three sensors and returns at once below it (half the physics steps by default); a step
+with a sample due buffers the *true* readings (one row per physics step: gyro and specific force,
+the pose) and the camera exposes at once. At the tick, :func:`replay_kernel` replays the rows in
+one compiled call: each sensor's noise (its draws taken for all its samples at once, the same
+numbers as per sample: one stream per sensor), the attitude propagation and world acceleration
+(``_imu_kernel``), the vehicle filter, the motor-lag thrust and the EKF predictions. It returns
+to Python only where Python objects act: a step at which camera detections have arrived (the
+estimator fuses them, :meth:`~slungenv.estimation.PayloadEstimator.after_predict`), every step
+when an identifier or a prior needs it, and the complementary filter's attitude blend; then it
+resumes. The trajectories are bitwise those of the per-sample Python loop it replaced
+(``tests/fixtures``, and a test against the public per-sample APIs).
 
 A loop that does not call :meth:`~EstimatorSource.sense` (the Gymnasium envs step the physics of
 a control period in one call) gets every sensor sampled at the control ticks only, so at most at
@@ -190,16 +198,23 @@ REPLAY_NO_SAMPLE, REPLAY_PREDICT, REPLAY_VEHICLE = -1, -2, -3
 
 
 @numba.njit(cache=True)
+def _put(dst, d0, src, s0, n):
+    """``dst[d0:d0 + n] = src[s0:s0 + n]`` as a loop (slice assignments cost compile time)."""
+    for i in range(n):
+        dst[d0 + i] = src[s0 + i]
+
+
+@numba.njit(cache=True)
 def _replay_step(ls, lf, t, f_cmd, vehicle, vehicle_filter, thrust, tau, ekf, ekf_par):
     """The step at ``t`` up to the EKF prediction (``EstimatorSource._step``): the estimate's
     x_Q, v_Q (the vehicle filter's, else the last pose sample's), the mean thrust of the lag
     model, the prediction. Returns ``(status, predict code, mean thrust)``."""
     if lf[LF_R] == 0 or lf[LF_GYRO] == 0 or lf[LF_POSE] == 0:
         return REPLAY_NO_SAMPLE, 0, 0.0
-    use_vehicle = vehicle_filter and not math.isnan(vehicle[0])
-    for i in range(3):
-        ls[LS_XV + i] = vehicle[1 + i] if use_vehicle else ls[LS_PX + i]
-        ls[LS_XV + 3 + i] = vehicle[4 + i] if use_vehicle else ls[LS_PV + i]
+    if vehicle_filter and not math.isnan(vehicle[0]):
+        _put(ls, LS_XV, vehicle, 1, 6)
+    else:
+        _put(ls, LS_XV, ls, LS_PX, 6)
     f = thrust_lag(thrust, t, f_cmd, tau)
     T, FS, RR, OM, X, PP, HAS, idx = ekf
     R = ls[LS_R : LS_R + 9].reshape(3, 3)
@@ -215,28 +230,13 @@ def _replay_step(ls, lf, t, f_cmd, vehicle, vehicle_filter, thrust, tau, ekf, ek
 
 
 @numba.njit(cache=True)
-def _replay_advance(ls, lf, t, vehicle, accel_psd):
-    """Attitude (gyro) and vehicle filter (last acceleration) forward to ``t``
-    (``EstimatorSource._advance``). Returns False if the vehicle filter is past ``t``."""
-    if lf[LF_R] and lf[LF_GYRO] and t > ls[LS_TATT]:
-        R = ls[LS_R : LS_R + 9].reshape(3, 3)
-        ls[LS_R : LS_R + 9] = propagate_attitude_kernel(
-            R, ls[LS_GYRO : LS_GYRO + 3], t - ls[LS_TATT]
-        ).reshape(9)
-        ls[LS_TATT] = t
-    if lf[LF_ACC]:
-        return vehicle_predict_state(vehicle, t, ls[LS_ACC : LS_ACC + 3], accel_psd) >= 0
-    return True
-
-
-@numba.njit(cache=True)
 def replay_kernel(
     rows, n_rows, start, tick, f_cmd, ls, lf, cfg, draws, imu_st, pose_st, vehicle, thrust, ekf,
     ekf_par,
 ):  # fmt: skip
     """Replay the samples buffered since the last tick (``rows[:n_rows]``, layout ``ROW_*``) and
     the tick's own step, from ``start`` (``3 * row + stage``; ``3 * n_rows`` is the tick's step,
-    ``3 * n_rows + 1`` the end), in time order, as the module docstring says: the sensors'
+    past it the end), in time order, as the module docstring says: the sensors'
     noise, the attitude and world acceleration, the vehicle filter, the lag model and the EKF
     predictions. One row is one physics step.
 
@@ -261,57 +261,68 @@ def replay_kernel(
     scratch = np.empty((3, 3))
     same = 0
     pos = start
-    while pos < 3 * n_rows:
+    while pos <= 3 * n_rows:  # row n_rows: the tick's own step, unless a sample fell on it
         i, stage = pos // 3, pos % 3
-        row = rows[i]
-        tr = row[ROW_T]
-        tr = tick if abs(tr - tick) < 1e-9 else min(tr, tick)
-        has_imu, has_pose = row[ROW_IMU] != 0.0, row[ROW_POSE] != 0.0
+        tick_step = i == n_rows
+        if tick_step:
+            tr, has_imu, has_pose = tick, False, False
+            step = lf[LF_STEP] == 0 or ls[LS_TEST] < tick - 1e-9
+        else:
+            row = rows[i]
+            tr = row[ROW_T]
+            tr = tick if abs(tr - tick) < 1e-9 else min(tr, tick)
+            has_imu, has_pose = row[ROW_IMU] != 0.0, row[ROW_POSE] != 0.0
         reading = ls[LS_READ : LS_READ + 6]
-        if stage == 0:
-            if has_imu:  # EstimatorSource._process, the IMU sample
-                imu_st[10:22] = draws[0][draws[2][0]]
-                draws[2][0] += 1
-                imu_sample_kernel(
-                    row[ROW_GYRO : ROW_GYRO + 3], row[ROW_ACC : ROW_ACC + 3], imu_st, reading
-                )
-                if lf[LF_R]:
-                    R = ls[LS_R : LS_R + 9].reshape(3, 3)
-                    gp = ls[LS_GYRO : LS_GYRO + 3]
-                    acc = ls[LS_ACC : LS_ACC + 3]
-                    _imu_kernel(
-                        R, reading, gp if lf[LF_GYRO] else zero3, lf[LF_GYRO] != 0,
-                        tr - ls[LS_TATT], r, lever, g, acc, lf[LF_ACC] != 0, R, acc,
-                        ls[LS_AIN : LS_AIN + 3],
-                    )  # fmt: skip
-                    if tr > ls[LS_TATT]:
-                        ls[LS_TATT] = tr
-                    lf[LF_ACC] = 1
-                    if vehicle_predict_state(vehicle, tr, ls[LS_AIN : LS_AIN + 3], accel_psd) < 0:
-                        return REPLAY_VEHICLE, pos, same, 0.0, 0
-                ls[LS_GYRO : LS_GYRO + 3] = reading[0:3]
-                lf[LF_GYRO] = 1
-            if has_pose:  # the pose sample
-                if not _replay_advance(ls, lf, tr, vehicle, accel_psd):
-                    return REPLAY_VEHICLE, pos, same, 0.0, 0
-                pm = np.empty(9)
-                Rm = ls[LS_RM : LS_RM + 9].reshape(3, 3)
-                pose_st[3:12] = draws[1][draws[2][1]]
-                draws[2][1] += 1
-                pose_sample_kernel(
-                    row[ROW_XQ : ROW_XQ + 3], row[ROW_VQ : ROW_VQ + 3],
-                    row[ROW_R : ROW_R + 9].reshape(3, 3), pose_st, pm, Rm,
+        if stage == 0 and has_imu:  # EstimatorSource._process, the IMU sample
+            _put(imu_st, 10, draws[0][draws[2][0]], 0, 12)
+            draws[2][0] += 1
+            imu_sample_kernel(
+                row[ROW_GYRO : ROW_GYRO + 3], row[ROW_ACC : ROW_ACC + 3], imu_st, reading
+            )
+            if lf[LF_R]:
+                R = ls[LS_R : LS_R + 9].reshape(3, 3)
+                gp = ls[LS_GYRO : LS_GYRO + 3]
+                acc = ls[LS_ACC : LS_ACC + 3]
+                _imu_kernel(
+                    R, reading, gp if lf[LF_GYRO] else zero3, lf[LF_GYRO] != 0,
+                    tr - ls[LS_TATT], r, lever, g, acc, lf[LF_ACC] != 0, R, acc,
+                    ls[LS_AIN : LS_AIN + 3],
                 )  # fmt: skip
-                ls[LS_PX : LS_PX + 3] = pm[0:3]
-                ls[LS_PV : LS_PV + 3] = pm[3:6]
-                lf[LF_POSE] = 1
-                if lf[LF_R] and k < 1.0:  # the blend of the attitudes: the caller's
-                    return REPLAY_BLEND, pos + 1, same, 0.0, 0
-                ls[LS_R : LS_R + 9] = ls[LS_RM : LS_RM + 9]
-                lf[LF_R] = 1
-            pos += 1
+                if tr > ls[LS_TATT]:
+                    ls[LS_TATT] = tr
+                lf[LF_ACC] = 1
+                if vehicle_predict_state(vehicle, tr, ls[LS_AIN : LS_AIN + 3], accel_psd) < 0:
+                    return REPLAY_VEHICLE, pos, same, 0.0, 0
+            _put(ls, LS_GYRO, reading, 0, 3)
+            lf[LF_GYRO] = 1
+        if stage == 0 and (has_pose or (tick_step and step)):
+            # attitude (gyro) and vehicle filter (last acceleration) forward to the sample
+            if lf[LF_R] and lf[LF_GYRO] and tr > ls[LS_TATT]:
+                Rn = propagate_attitude_kernel(
+                    ls[LS_R : LS_R + 9].reshape(3, 3), ls[LS_GYRO : LS_GYRO + 3], tr - ls[LS_TATT]
+                )
+                _put(ls, LS_R, Rn.reshape(9), 0, 9)
+                ls[LS_TATT] = tr
+            if lf[LF_ACC]:
+                if vehicle_predict_state(vehicle, tr, ls[LS_ACC : LS_ACC + 3], accel_psd) < 0:
+                    return REPLAY_VEHICLE, pos, same, 0.0, 0
+        if stage == 0 and has_pose:  # the pose sample
+            pm = np.empty(9)
+            Rm = ls[LS_RM : LS_RM + 9].reshape(3, 3)
+            _put(pose_st, 3, draws[1][draws[2][1]], 0, 9)
+            draws[2][1] += 1
+            pose_sample_kernel(
+                row[ROW_XQ : ROW_XQ + 3], row[ROW_VQ : ROW_VQ + 3],
+                row[ROW_R : ROW_R + 9].reshape(3, 3), pose_st, pm, Rm,
+            )  # fmt: skip
+            _put(ls, LS_PX, pm, 0, 6)  # x_Q, v_Q
+            lf[LF_POSE] = 1
+            if lf[LF_R] and k < 1.0:  # the blend of the attitudes: the caller's
+                return REPLAY_BLEND, pos + 1, same, 0.0, 0
+            _put(ls, LS_R, ls, LS_RM, 9)
+            lf[LF_R] = 1
         # stage 1: the rest of the row (after the attitude of a pose sample)
-        if has_pose:  # the rest of the pose sample, after the attitude
+        if has_pose:
             ls[LS_TATT] = tr
             if vehicle_filter:
                 code = vehicle_update_state(
@@ -327,8 +338,10 @@ def replay_kernel(
                     ls[LS_AIN : LS_AIN + 3],
                 )  # fmt: skip
                 lf[LF_ACC] = 1
-        pos += 2  # the next row
-        if has_imu and lf[LF_R]:
+        pos = 3 * (i + 1)  # the next row
+        if not tick_step:
+            step = has_imu and lf[LF_R] != 0
+        if step:
             status, code, f = _replay_step(
                 ls, lf, tr, f_cmd, vehicle, vehicle_filter, thrust, tau, ekf, ekf_par
             )
@@ -337,20 +350,6 @@ def replay_kernel(
             if code == PREDICT_SAME_TIME:
                 same += 1
             if every_step or tr + 1e-9 >= first_arrival:
-                return REPLAY_STEP, pos, same, f, code
-    if pos == 3 * n_rows:  # the tick's own step, unless a sample fell on it
-        pos += 1
-        if lf[LF_STEP] == 0 or ls[LS_TEST] < tick - 1e-9:
-            if not _replay_advance(ls, lf, tick, vehicle, accel_psd):
-                return REPLAY_VEHICLE, pos - 1, same, 0.0, 0
-            status, code, f = _replay_step(
-                ls, lf, tick, f_cmd, vehicle, vehicle_filter, thrust, tau, ekf, ekf_par
-            )
-            if status != REPLAY_DONE:
-                return status, pos, same, f, code
-            if code == PREDICT_SAME_TIME:
-                same += 1
-            if every_step or tick + 1e-9 >= first_arrival:
                 return REPLAY_STEP, pos, same, f, code
     return REPLAY_DONE, pos, same, 0.0, 0
 

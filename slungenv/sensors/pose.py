@@ -106,7 +106,10 @@ def pose_sample_kernel(x_Q, v_Q, R, st, out, R_out):
     ``x_Q``, ``v_Q``, then the attitude error's rotation vector) and the noisy attitude
     ``R expm(w)`` into ``R_out``."""
     pose_noise_kernel(x_Q, v_Q, st, out)
-    R_out[:, :] = propagate_attitude_kernel(R, out[6:9], 1.0)  # R @ expm(w): w * 1.0 is w
+    Rm = propagate_attitude_kernel(R, out[6:9], 1.0)  # R @ expm(w): w * 1.0 is w
+    for i in range(3):  # loops, not a slice assignment: far less to compile
+        for j in range(3):
+            R_out[i, j] = Rm[i, j]
 
 
 _F64 = np.dtype(np.float64)
