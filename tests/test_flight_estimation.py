@@ -454,7 +454,13 @@ def _vehicle_update_ref(x, v, P, zx, zv, sx, sv):
 
 @pytest.mark.parametrize("sv", [None, 1e-2, 3.0])
 def test_vehicle_kernels_match_a_numpy_reference(sv):
-    from slungenv.estimation.kernels import vehicle_predict, vehicle_update
+    from slungenv.estimation.kernels import vehicle_predict_state, vehicle_update_state
+
+    def state(t, x, v, P):
+        return np.concatenate([[t], x, v, P.reshape(4)])
+
+    def parts(s):
+        return s[1:4], s[4:7], s[7:11].reshape(2, 2)
 
     rng = np.random.default_rng(7)
     for _ in range(200):
@@ -462,12 +468,14 @@ def test_vehicle_kernels_match_a_numpy_reference(sv):
         L = rng.standard_normal((2, 2)) * 10.0 ** rng.uniform(-4, 0)
         P = L @ L.T + 1e-9 * np.eye(2)
         h, q, sx = 10.0 ** rng.uniform(-4, -1), 10.0 ** rng.uniform(-8, 0), 1e-3
-        got = vehicle_predict(x, v, P, a, h, q)
-        for g, r in zip(got, _vehicle_predict_ref(x, v, P, a, h, q), strict=True):
+        s = state(1.0, x, v, P)
+        assert vehicle_predict_state(s, 1.0 + h, a, q) == 0
+        for g, r in zip(parts(s), _vehicle_predict_ref(x, v, P, a, h, q), strict=True):
             assert np.allclose(g, r, rtol=1e-12, atol=0.0)
         vv = -1.0 if sv is None else sv**2
-        got = vehicle_update(x, v, P, zx, zv, sx**2, vv)
-        for g, r in zip(got, _vehicle_update_ref(x, v, P, zx, zv, sx, sv), strict=True):
+        s = state(1.0, x, v, P)
+        assert vehicle_update_state(s, 1.0, zx, zv, sx**2, vv, 1.0) == 0
+        for g, r in zip(parts(s), _vehicle_update_ref(x, v, P, zx, zv, sx, sv), strict=True):
             scale = np.max(np.abs(r))
             assert np.allclose(g, r, rtol=1e-12, atol=1e-12 * scale)
 

@@ -427,84 +427,11 @@ def _matmul2(A, B, transpose_b):
 
 
 @numba.njit(cache=True)
-def vehicle_predict(x, v, P, a, h, accel_psd):
-    """:class:`~slungenv.estimation.vehicle.VehicleFilter` prediction over ``h > 0``.
-
-    ``x + h v + h^2 a / 2``, ``v + h a`` per axis and ``P <- F P F^T + Q`` with
-    ``F = [[1, h], [0, 1]]``, ``Q = q [[h^3/3, h^2/2], [h^2/2, h]]``. Returns new ``(x, v, P)``.
-    """
-    c = 0.5 * h * h
-    x1 = np.empty(3)
-    v1 = np.empty(3)
-    for i in range(3):
-        x1[i] = x[i] + h * v[i] + c * a[i]
-        v1[i] = v[i] + h * a[i]
-    F = np.empty((2, 2))
-    F[0, 0], F[0, 1], F[1, 0], F[1, 1] = 1.0, h, 0.0, 1.0
-    q01 = accel_psd * (h**2.0 / 2)  # h**2.0 is h * h (LLVM folds it)
-    Q00, Q11 = accel_psd * (h**3.0 / 3), accel_psd * h
-    P1 = _matmul2(_matmul2(F, P, False), F, True)
-    P1[0, 0] += Q00
-    P1[0, 1] += q01
-    P1[1, 0] += q01
-    P1[1, 1] += Q11
-    return x1, v1, P1
-
-
-@numba.njit(cache=True)
-def vehicle_update(x, v, P, zx, zv, position_var, velocity_var):
-    """:class:`~slungenv.estimation.vehicle.VehicleFilter` update with the pose ``(zx, zv)``.
-
-    ``velocity_var < 0``: position only, the scalar gain ``k = P[:, 0] / (P00 + sigma_x^2)``
-    per axis, ``P <- P - k P[0, :]``. Otherwise ``S = P + D``, ``D = diag(sigma_x^2, sigma_v^2)``,
-    ``K = P S^-1`` (LU with partial pivoting, as LAPACK's gesv), the Joseph form
-    ``P <- (I - K) P (I - K)^T + K D K^T``. Then ``P`` symmetrised. Returns new ``(x, v, P)``.
-    """
-    x1 = np.empty(3)
-    v1 = np.empty(3)
-    P1 = np.empty((2, 2))
-    if velocity_var < 0:
-        s = P[0, 0] + position_var
-        k0, k1 = P[0, 0] / s, P[1, 0] / s
-        for i in range(3):
-            y = zx[i] - x[i]
-            x1[i] = x[i] + k0 * y
-            v1[i] = v[i] + k1 * y
-        for j in range(2):
-            P1[0, j] = P[0, j] - k0 * P[0, j]
-            P1[1, j] = P[1, j] - k1 * P[0, j]
-    else:
-        D = np.zeros((2, 2))
-        D[0, 0], D[1, 1] = position_var, velocity_var
-        S = P + D
-        # X = S^-1 P by LU with partial pivoting; K = X^T (P, S symmetric).
-        r0, r1 = (1, 0) if abs(S[1, 0]) > abs(S[0, 0]) else (0, 1)
-        u00, u01 = S[r0, 0], S[r0, 1]
-        m = S[r1, 0] / u00
-        u11 = S[r1, 1] - m * u01
-        K = np.empty((2, 2))
-        for j in range(2):
-            b0 = P[r0, j]
-            b1 = P[r1, j] - m * b0
-            z1 = b1 / u11
-            K[j, 1] = z1
-            K[j, 0] = (b0 - u01 * z1) / u00
-        for i in range(3):
-            y0, y1 = zx[i] - x[i], zv[i] - v[i]
-            x1[i] = x[i] + (K[0, 0] * y0 + K[0, 1] * y1)
-            v1[i] = v[i] + (K[1, 0] * y0 + K[1, 1] * y1)
-        IK = np.empty((2, 2))
-        for i in range(2):
-            for j in range(2):
-                IK[i, j] = (1.0 if i == j else 0.0) - K[i, j]
-        A = _matmul2(_matmul2(IK, P, False), IK, True)
-        B = _matmul2(_matmul2(K, D, False), K, True)
-        P1 = A + B
-    P2 = np.empty((2, 2))
-    for i in range(2):
-        for j in range(2):
-            P2[i, j] = 0.5 * (P1[i, j] + P1[j, i])
-    return x1, v1, P2
+def _vehicle_P(s):
+    """The covariance of the vehicle filter's state vector ``s`` (a 2 x 2 copy)."""
+    P = np.empty((2, 2))
+    P[0, 0], P[0, 1], P[1, 0], P[1, 1] = s[7], s[8], s[9], s[10]
+    return P
 
 
 # ------------------------------------------------------------------ payload EKF measurement update
@@ -784,24 +711,9 @@ VEHICLE_STATE_SIZE = 11
 
 
 @numba.njit(cache=True)
-def _vehicle_P(s):
-    P = np.empty((2, 2))
-    P[0, 0], P[0, 1], P[1, 0], P[1, 1] = s[7], s[8], s[9], s[10]
-    return P
-
-
-@numba.njit(cache=True)
-def _vehicle_put(s, x, v, P):
-    for i in range(3):
-        s[1 + i] = x[i]
-        s[4 + i] = v[i]
-    s[7], s[8], s[9], s[10] = P[0, 0], P[0, 1], P[1, 0], P[1, 1]
-
-
-@numba.njit(cache=True)
 def vehicle_predict_state(s, t, a, accel_psd):
-    """:func:`vehicle_predict` on the state vector ``s`` (``VEHICLE_STATE_SIZE``) to ``t``, in
-    place. Returns 0 (propagated), 1 (nothing to do: not started, or ``t`` at the filter time)
+    """The vehicle filter's prediction of the state vector ``s`` (``VEHICLE_STATE_SIZE``) to
+    ``t``, in place. Returns 0 (propagated), 1 (nothing to do: not started, or ``t`` at the filter time)
     or -1 (``t`` precedes the filter time by more than 1e-12)."""
     t0 = s[0]
     if math.isnan(t0):
@@ -809,24 +721,83 @@ def vehicle_predict_state(s, t, a, accel_psd):
     h = t - t0
     if h <= 0:
         return -1 if h < -1e-12 else 1
-    x1, v1, P1 = vehicle_predict(s[1:4], s[4:7], _vehicle_P(s), a, h, accel_psd)
-    _vehicle_put(s, x1, v1, P1)
+    # x + h v + h^2 a / 2, v + h a per axis; P <- F P F^T + Q, F = [[1, h], [0, 1]],
+    # Q = q [[h^3/3, h^2/2], [h^2/2, h]]
+    c = 0.5 * h * h
+    for i in range(3):
+        x, v = s[1 + i], s[4 + i]
+        s[1 + i] = x + h * v + c * a[i]
+        s[4 + i] = v + h * a[i]
+    F = np.empty((2, 2))
+    F[0, 0], F[0, 1], F[1, 0], F[1, 1] = 1.0, h, 0.0, 1.0
+    q01 = accel_psd * (h**2.0 / 2)  # h**2.0 is h * h (LLVM folds it)
+    Q00, Q11 = accel_psd * (h**3.0 / 3), accel_psd * h
+    P1 = _matmul2(_matmul2(F, _vehicle_P(s), False), F, True)
+    s[7], s[8], s[9], s[10] = P1[0, 0] + Q00, P1[0, 1] + q01, P1[1, 0] + q01, P1[1, 1] + Q11
     s[0] = t
     return 0
 
 
 @numba.njit(cache=True)
 def vehicle_update_state(s, t, zx, zv, position_var, velocity_var, init_velocity_var):
-    """:func:`vehicle_update` of the state vector ``s`` with the pose ``(zx, zv)`` at the filter
-    time, in place (``velocity_var < 0``: position only, ``zv`` not read). The first update
+    """The vehicle filter's update of the state vector ``s`` with the pose ``(zx, zv)`` at the
+    filter time, in place (``velocity_var < 0``: position only, ``zv`` not read). The first update
     starts the filter at ``(zx, zv)`` with ``P = diag(position_var, init_velocity_var)``.
     Returns 0, or -1 when ``t`` is more than 1e-9 from the filter time (predict first)."""
     if math.isnan(s[0]):
         s[0] = t
-        _vehicle_put(s, zx, zv, np.array([[position_var, 0.0], [0.0, init_velocity_var]]))
+        for i in range(3):
+            s[1 + i] = zx[i]
+            s[4 + i] = zv[i]
+        s[7], s[8], s[9], s[10] = position_var, 0.0, 0.0, init_velocity_var
         return 0
     if abs(t - s[0]) > 1e-9:
         return -1
-    x1, v1, P1 = vehicle_update(s[1:4], s[4:7], _vehicle_P(s), zx, zv, position_var, velocity_var)
-    _vehicle_put(s, x1, v1, P1)
+    # velocity_var < 0: position only, the scalar gain k = P[:, 0] / (P00 + sigma_x^2) per
+    # axis, P <- P - k P[0, :]. Otherwise S = P + D, D = diag(sigma_x^2, sigma_v^2), K = P S^-1
+    # (LU with partial pivoting, as LAPACK's gesv), the Joseph form
+    # P <- (I - K) P (I - K)^T + K D K^T. Then P symmetrised.
+    P = _vehicle_P(s)
+    P1 = np.empty((2, 2))
+    if velocity_var < 0:
+        d = P[0, 0] + position_var
+        k0, k1 = P[0, 0] / d, P[1, 0] / d
+        for i in range(3):
+            y = zx[i] - s[1 + i]
+            s[1 + i] = s[1 + i] + k0 * y
+            s[4 + i] = s[4 + i] + k1 * y
+        for j in range(2):
+            P1[0, j] = P[0, j] - k0 * P[0, j]
+            P1[1, j] = P[1, j] - k1 * P[0, j]
+    else:
+        D = np.zeros((2, 2))
+        D[0, 0], D[1, 1] = position_var, velocity_var
+        S = P + D
+        # X = S^-1 P by LU with partial pivoting; K = X^T (P, S symmetric).
+        r0, r1 = (1, 0) if abs(S[1, 0]) > abs(S[0, 0]) else (0, 1)
+        u00, u01 = S[r0, 0], S[r0, 1]
+        m = S[r1, 0] / u00
+        u11 = S[r1, 1] - m * u01
+        K = np.empty((2, 2))
+        for j in range(2):
+            b0 = P[r0, j]
+            b1 = P[r1, j] - m * b0
+            z1 = b1 / u11
+            K[j, 1] = z1
+            K[j, 0] = (b0 - u01 * z1) / u00
+        for i in range(3):
+            x, v = s[1 + i], s[4 + i]
+            y0, y1 = zx[i] - x, zv[i] - v
+            s[1 + i] = x + (K[0, 0] * y0 + K[0, 1] * y1)
+            s[4 + i] = v + (K[1, 0] * y0 + K[1, 1] * y1)
+        IK = np.empty((2, 2))
+        for i in range(2):
+            for j in range(2):
+                IK[i, j] = (1.0 if i == j else 0.0) - K[i, j]
+        A = _matmul2(_matmul2(IK, P, False), IK, True)
+        B = _matmul2(_matmul2(K, D, False), K, True)
+        P1 = A + B
+    s[7], s[10] = 0.5 * (P1[0, 0] + P1[0, 0]), 0.5 * (P1[1, 1] + P1[1, 1])
+    s[8] = 0.5 * (P1[0, 1] + P1[1, 0])
+    s[9] = 0.5 * (P1[1, 0] + P1[0, 1])
     return 0

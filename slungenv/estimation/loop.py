@@ -136,7 +136,7 @@ exact model, NEES 1.4: pessimistic there)."""
 def _imu_kernel(
     R, reading, gyro_prev, mean_gyro, h, r, lever, g, acc_prev, mean_acc, R_out, a_out, u_out
 ):
-    """One IMU sample (``_process``) for the reading ``(gyro, acc)`` (6 numbers, as
+    """One IMU sample of the replay (:func:`replay_kernel`) for the reading ``(gyro, acc)`` (6 numbers, as
     :meth:`~slungenv.sensors.Imu.reading` returns it): the attitude ``R expm(w h)`` with ``w``
     the gyro rate (trapezoidal, ``(gyro + gyro_prev) / 2``, with ``mean_gyro``; ``R`` unchanged
     for ``h <= 0``), the world acceleration ``a = R (acc - gyro x (gyro x r)) - g e3`` of the
@@ -205,31 +205,6 @@ def _put(dst, d0, src, s0, n):
 
 
 @numba.njit(cache=True)
-def _replay_step(ls, lf, t, f_cmd, vehicle, vehicle_filter, thrust, tau, ekf, ekf_par):
-    """The step at ``t`` up to the EKF prediction (``EstimatorSource._step``): the estimate's
-    x_Q, v_Q (the vehicle filter's, else the last pose sample's), the mean thrust of the lag
-    model, the prediction. Returns ``(status, predict code, mean thrust)``."""
-    if lf[LF_R] == 0 or lf[LF_GYRO] == 0 or lf[LF_POSE] == 0:
-        return REPLAY_NO_SAMPLE, 0, 0.0
-    if vehicle_filter and not math.isnan(vehicle[0]):
-        _put(ls, LS_XV, vehicle, 1, 6)
-    else:
-        _put(ls, LS_XV, ls, LS_PX, 6)
-    f = thrust_lag(thrust, t, f_cmd, tau)
-    T, FS, RR, OM, X, PP, HAS, idx = ekf
-    R = ls[LS_R : LS_R + 9].reshape(3, 3)
-    code = ekf_predict(
-        T, FS, RR, OM, X, PP, HAS, idx, t, f, R, ls[LS_GYRO : LS_GYRO + 3],
-        ekf_par[0], ekf_par[1], ekf_par[2], ekf_par[3], ekf_par[4],
-    )  # fmt: skip
-    if code != PREDICT_OK and code != PREDICT_SAME_TIME:
-        return REPLAY_PREDICT, code, f
-    ls[LS_TEST] = t
-    lf[LF_STEP] = 1
-    return REPLAY_DONE, code, f
-
-
-@numba.njit(cache=True)
 def replay_kernel(
     rows, n_rows, start, tick, f_cmd, ls, lf, cfg, draws, imu_st, pose_st, vehicle, thrust, ekf,
     ekf_par,
@@ -273,7 +248,8 @@ def replay_kernel(
             tr = tick if abs(tr - tick) < 1e-9 else min(tr, tick)
             has_imu, has_pose = row[ROW_IMU] != 0.0, row[ROW_POSE] != 0.0
         reading = ls[LS_READ : LS_READ + 6]
-        if stage == 0 and has_imu:  # EstimatorSource._process, the IMU sample
+        vin = -1  # the vehicle filter predicts once per row, with ls[vin : vin + 3]
+        if stage == 0 and has_imu:  # the IMU sample
             _put(imu_st, 10, draws[0][draws[2][0]], 0, 12)
             draws[2][0] += 1
             imu_sample_kernel(
@@ -291,8 +267,7 @@ def replay_kernel(
                 if tr > ls[LS_TATT]:
                     ls[LS_TATT] = tr
                 lf[LF_ACC] = 1
-                if vehicle_predict_state(vehicle, tr, ls[LS_AIN : LS_AIN + 3], accel_psd) < 0:
-                    return REPLAY_VEHICLE, pos, same, 0.0, 0
+                vin = LS_AIN  # the vehicle filter's input over the interval
             _put(ls, LS_GYRO, reading, 0, 3)
             lf[LF_GYRO] = 1
         if stage == 0 and (has_pose or (tick_step and step)):
@@ -303,9 +278,10 @@ def replay_kernel(
                 )
                 _put(ls, LS_R, Rn.reshape(9), 0, 9)
                 ls[LS_TATT] = tr
-            if lf[LF_ACC]:
-                if vehicle_predict_state(vehicle, tr, ls[LS_ACC : LS_ACC + 3], accel_psd) < 0:
-                    return REPLAY_VEHICLE, pos, same, 0.0, 0
+            if vin < 0 and lf[LF_ACC]:  # (after an IMU sample the filter is already there)
+                vin = LS_ACC  # the last acceleration
+        if vin >= 0 and vehicle_predict_state(vehicle, tr, ls[vin : vin + 3], accel_psd) < 0:
+            return REPLAY_VEHICLE, pos, same, 0.0, 0
         if stage == 0 and has_pose:  # the pose sample
             pm = np.empty(9)
             Rm = ls[LS_RM : LS_RM + 9].reshape(3, 3)
@@ -331,7 +307,7 @@ def replay_kernel(
                 )  # fmt: skip
                 if code < 0:
                     return REPLAY_VEHICLE, pos, same, 0.0, 0
-            if lf[LF_ACC] == 0 and lf[LF_GYRO] and has_imu:  # EstimatorSource._world_accel
+            if lf[LF_ACC] == 0 and lf[LF_GYRO] and has_imu:  # the first world acceleration
                 _imu_kernel(
                     ls[LS_R : LS_R + 9].reshape(3, 3), reading, zero3, False, 0.0, r, lever,
                     g, zero3, False, scratch, ls[LS_ACC : LS_ACC + 3],
@@ -341,12 +317,24 @@ def replay_kernel(
         pos = 3 * (i + 1)  # the next row
         if not tick_step:
             step = has_imu and lf[LF_R] != 0
-        if step:
-            status, code, f = _replay_step(
-                ls, lf, tr, f_cmd, vehicle, vehicle_filter, thrust, tau, ekf, ekf_par
-            )
-            if status != REPLAY_DONE:
-                return status, pos, same, f, code
+        if step:  # the estimator's step up to the EKF prediction (after_predict: the rest)
+            if lf[LF_R] == 0 or lf[LF_GYRO] == 0 or lf[LF_POSE] == 0:
+                return REPLAY_NO_SAMPLE, pos, same, 0.0, 0
+            # the estimate's x_Q, v_Q: the vehicle filter's, else the last pose sample's
+            if vehicle_filter and not math.isnan(vehicle[0]):
+                _put(ls, LS_XV, vehicle, 1, 6)
+            else:
+                _put(ls, LS_XV, ls, LS_PX, 6)
+            f = thrust_lag(thrust, tr, f_cmd, tau)  # the mean thrust of the lag model
+            code = ekf_predict(
+                ekf[0], ekf[1], ekf[2], ekf[3], ekf[4], ekf[5], ekf[6], ekf[7], tr, f,
+                ls[LS_R : LS_R + 9].reshape(3, 3), ls[LS_GYRO : LS_GYRO + 3],
+                ekf_par[0], ekf_par[1], ekf_par[2], ekf_par[3], ekf_par[4],
+            )  # fmt: skip
+            if code != PREDICT_OK and code != PREDICT_SAME_TIME:
+                return REPLAY_PREDICT, pos, same, f, code
+            ls[LS_TEST] = tr
+            lf[LF_STEP] = 1
             if code == PREDICT_SAME_TIME:
                 same += 1
             if every_step or tr + 1e-9 >= first_arrival:

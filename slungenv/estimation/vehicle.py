@@ -21,9 +21,9 @@ covariance; the attitude error, which tilts ``R f_s`` horizontally only, is adde
 (no initial bias, random walk 3e-3 m/s^3/sqrt(Hz)) the drift is a few mm/s^2 per flight, covered
 by ``bias_psd``.
 
-The prediction and update math is compiled (:func:`~slungenv.estimation.kernels.vehicle_predict`,
-:func:`~slungenv.estimation.kernels.vehicle_update`, its one implementation), on the filter's
-state vector (:func:`~slungenv.estimation.kernels.vehicle_predict_state` and ``_update_state``).
+The prediction and update math is compiled, its one implementation, on the filter's state
+vector (:func:`~slungenv.estimation.kernels.vehicle_predict_state` and ``vehicle_update_state``):
+the same kernels the sensing loop's compiled replay calls.
 """
 
 from __future__ import annotations
