@@ -87,6 +87,8 @@ PAYLOAD_SITE = "payload_center"
 IMU_SITE = "imu"
 GYRO_SENSOR = "gyro"
 ACCEL_SENSOR = "accelerometer"
+CONTACT_SENSOR = "contacts"
+QUAD_AXIS_SENSORS = ("quad_xaxis", "quad_yaxis", "quad_zaxis")
 DOWNWARD_CAMERA = "downward"
 TRACK_CAMERA = "track"
 HOVER_KEY = "hover"
@@ -358,6 +360,29 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
         s.type = kind
         s.objtype = mujoco.mjtObj.mjOBJ_SITE
         s.objname = IMU_SITE
+    # For readouts of a recorded period (Simulator.rollout_motors): a step's sensordata is that of
+    # the state before it, so these give each intermediate state's contacts and attitude without
+    # an mj_forward: the number of active contacts (all geoms: data "found", num 1) and the
+    # columns of the quadrotor's xmat (frame sensors on the body's regular frame, XBODY).
+    c = spec.add_sensor()
+    c.name = CONTACT_SENSOR
+    c.type = mujoco.mjtSensor.mjSENS_CONTACT
+    c.intprm[0] = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)
+    c.intprm[2] = 1
+    for name, kind in zip(
+        QUAD_AXIS_SENSORS,
+        (
+            mujoco.mjtSensor.mjSENS_FRAMEXAXIS,
+            mujoco.mjtSensor.mjSENS_FRAMEYAXIS,
+            mujoco.mjtSensor.mjSENS_FRAMEZAXIS,
+        ),
+        strict=True,
+    ):
+        s = spec.add_sensor()
+        s.name = name
+        s.type = kind
+        s.objtype = mujoco.mjtObj.mjOBJ_XBODY
+        s.objname = QUAD_BODY
 
 
 def _look_at_quat(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -473,6 +498,8 @@ def build_model(
 
 __all__ = [
     "ACCEL_SENSOR",
+    "CONTACT_SENSOR",
+    "QUAD_AXIS_SENSORS",
     "ATTACH_SITE",
     "CABLE_STRETCH_TOLERANCE",
     "CABLE_TENDON",

@@ -40,6 +40,7 @@ from typing import NamedTuple
 import mujoco
 import numba
 import numpy as np
+from mujoco import rollout as mj_rollout
 
 from slungenv.control.allocation import allocate, allocation_inverse
 from slungenv.fma import dot3
@@ -50,11 +51,13 @@ from slungenv.model import (
     CABLE_STRETCH_TOLERANCE,
     CABLE_TENDON,
     CABLE_TENDON_GROUP,
+    CONTACT_SENSOR,
     DEFAULT_TIMESTEP,
     DOWNWARD_CAMERA,
     GYRO_SENSOR,
     HOVER_KEY,
     PAYLOAD_BODY,
+    QUAD_AXIS_SENSORS,
     QUAD_BODY,
     TAG_INNER_GEOM,
     TRACK_CAMERA,
@@ -143,6 +146,42 @@ def _state_kernel(qpos, qvel, xmat, motors, efc_type, efc_id, efc_force, idx, at
     b[6], b[7], b[8] = p0, p1, p2
     b[9], b[10], b[11] = (w0 - wp * p0) / dist, (w1 - wp * p1) / dist, (w2 - wp * p2) / dist
     return b, _limit_force(efc_type, efc_id, efc_force, limit_type, tendon)
+
+
+# Layout of a recorded period's readout rows (Simulator.rollout_motors): per intermediate state,
+# its time, the ideal gyro and specific force (Simulator.imu), the quadrotor's x_Q, v_Q and R
+# (row-major; Simulator.pose_into) and the payload's x_L.
+READ_T, READ_GYRO, READ_ACC, READ_XQ, READ_VQ, READ_R, READ_XL, READ_SIZE = (
+    0, 1, 4, 7, 10, 13, 22, 25,
+)  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _readout_kernel(states, sens, n, idx, out):
+    """The readout rows (``READ_*``) of the states after steps ``1 .. n - 1`` of a recorded
+    period: ``states[j]`` is the state after step ``j + 1`` and ``sens[j + 1]`` the sensors
+    computed at its start, i.e. of that state. ``idx``: the FULLPHYSICS offsets of qpos and
+    qvel, the quadrotor's and payload's qpos/qvel addresses, the gyro, accelerometer and axis
+    sensors' addresses. Returns the number of steps with a contact (``sens[:, contact]``)."""
+    oq, ov, qQ, vQ, qL, ag, aa, ax, ac = (
+        idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6], idx[7], idx[8],
+    )  # fmt: skip
+    contacts = 0
+    for j in range(n):
+        if sens[j, ac] > 0.0:
+            contacts += 1
+    for j in range(n - 1):
+        st, se, o = states[j], sens[j + 1], out[j]
+        o[READ_T] = st[0]
+        for i in range(3):
+            o[READ_GYRO + i] = se[ag + i]
+            o[READ_ACC + i] = se[aa + i]
+            o[READ_XQ + i] = st[oq + qQ + i]
+            o[READ_VQ + i] = st[ov + vQ + i]
+            o[READ_XL + i] = st[oq + qL + i]
+            for k in range(3):  # R[i, k] is the i-th entry of the k-th axis
+                o[READ_R + 3 * i + k] = se[ax + 3 * k + i]
+    return contacts
 
 
 @numba.njit(cache=True)
@@ -254,6 +293,33 @@ class Simulator:
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._stale = False  # True when data holds forces/sensors of the previous state
         self._warn_counts = self.data.warning.number  # a view: data lives as long as self
+        # A recorded period (rollout_motors): one rollout on this data, no thread pool.
+        full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self._full_spec = full
+        self._int_spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        self._rollout = mj_rollout.Rollout(nthread=0)
+        self._state0 = np.empty((1, mujoco.mj_stateSize(m, full)))
+        self._saved = np.empty(mujoco.mj_stateSize(m, self._int_spec))
+        axes = [name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, a) for a in QUAD_AXIS_SENSORS]
+        if [int(m.sensor_adr[a]) for a in axes] != [
+            int(m.sensor_adr[axes[0]]) + 3 * k for k in range(3)
+        ]:
+            raise RuntimeError("the quadrotor axis sensors must be consecutive")
+        self._read_idx = np.array(
+            [
+                1,  # FULLPHYSICS: time, qpos, qvel, ...
+                1 + m.nq,
+                self._qQ,
+                self._vQ,
+                self._qL,
+                self._gyro.start,
+                self._acc.start,
+                int(m.sensor_adr[axes[0]]),
+                int(m.sensor_adr[name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, CONTACT_SENSOR)]),
+            ],
+            dtype=np.int64,
+        )
+        self._ro_bufs: dict[int, tuple[np.ndarray, ...]] = {}
         self.reset()
 
     # ------------------------------------------------------------------ reset
@@ -385,6 +451,51 @@ class Simulator:
         if np.count_nonzero(warn):
             self._check_warnings()
         return n
+
+    def rollout_motors(
+        self, thrusts: Sequence[float] | np.ndarray, nsteps: int
+    ) -> np.ndarray | None:
+        """:meth:`step_motors` ``(thrusts, nsteps, stop_on_contact=True)`` as one recorded
+        ``mujoco.rollout`` on this data (the same trajectory, bitwise): returns the readouts of
+        the intermediate states (``nsteps - 1`` rows, layout ``READ_*``: what :meth:`imu`,
+        :meth:`pose_into` and :attr:`state` would read after each of steps ``1 .. nsteps - 1``),
+        from each step's own sensors, without an ``mj_forward``. The data ends at the last step
+        as after :meth:`step_motors`.
+
+        If a step of the period ends with a contact or a MuJoCo warning, the data is put back
+        as it was and None is returned: the caller steps the period with :meth:`step_motors`,
+        which stops at that step (or raises) exactly as before.
+        """
+        u = self._thrusts(thrusts)
+        n = self._check_nsteps(nsteps)
+        if not _clip_into(u, self._lo, self._hi, self._ctrl):
+            raise ValueError(f"thrusts must be finite, got {u.tolist()}")
+        m, d = self.model, self.data
+        bufs = self._ro_bufs.get(n)
+        if bufs is None:
+            bufs = (
+                np.empty((1, n, m.nu)),
+                np.empty((1, n, self._state0.shape[1])),
+                np.empty((1, n, m.nsensordata)),
+                np.empty((max(n - 1, 0), READ_SIZE)),
+            )
+            self._ro_bufs[n] = bufs
+        ctrl, states, sens, out = bufs
+        ctrl[0, :] = self._ctrl
+        mujoco.mj_getState(m, d, self._saved, self._int_spec)
+        mujoco.mj_getState(m, d, self._state0[0], self._full_spec)
+        warned = self._warn_counts.copy()
+        self._rollout.rollout(
+            [m], [d], self._state0, ctrl, skip_checks=True, nstep=n,
+            initial_warmstart=d.qacc_warmstart.reshape(1, -1), state=states, sensordata=sens,
+        )  # fmt: skip
+        self._stale = True
+        contacts = _readout_kernel(states[0], sens[0], n, self._read_idx, out)
+        if contacts or not np.array_equal(self._warn_counts, warned):
+            mujoco.mj_setState(m, d, self._saved, self._int_spec)
+            self._warn_counts[:] = warned
+            return None
+        return out
 
     def step_floats(self, thrusts: Sequence[float]) -> None:
         """One physics step with rotor commands given as 4 Python floats (clipped to the

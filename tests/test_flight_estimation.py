@@ -680,3 +680,29 @@ def test_the_loop_replays_the_public_per_sample_api_bitwise():
         expected += [(t, "pose")] if s_pose is not None else []
     assert got_samples == expected
     sim.close()
+
+
+def test_held_commands_are_stepped_as_recorded_periods_on_the_geometric_path(monkeypatch):
+    """With the geometric camera the world steps each held command as one recorded rollout
+    (no per-step hook); the image path (renders at its exposure steps) and a source without the
+    per-step hook keep the per-step loop. The fixtures check that both give the same numbers."""
+    from slungenv.sim import Simulator
+
+    calls = {"rollout": 0}
+    real = Simulator.rollout_motors
+
+    def counting(self, thrusts, nsteps):
+        calls["rollout"] += 1
+        return real(self, thrusts, nsteps)
+
+    monkeypatch.setattr(Simulator, "rollout_motors", counting)
+    task = replace(make_task("hover", cable_angle_deg=20.0), duration=0.2)
+    fly(task, state_source="ekf", progress=False)
+    assert calls["rollout"] == 20
+    assert EstimatorSource("image").sense_recorded is None
+    no_hook = EstimatorSource()
+    no_hook.sense = None
+    assert no_hook.sense_recorded is None
+    calls["rollout"] = 0
+    fly(task, state_source=no_hook, progress=False)
+    assert calls["rollout"] == 0

@@ -692,3 +692,61 @@ def test_imu_readout_is_a_copy(sim: Simulator) -> None:
     np.testing.assert_array_equal(gyro, g0)
     np.testing.assert_array_equal(acc, a0)
     assert not np.shares_memory(acc, sim.data.sensordata)
+
+
+# ------------------------------------------------------------------ recorded periods
+def _readout_after_step(sim: Simulator) -> np.ndarray:
+    """What the per-step readouts give after a step, in ``READ_*`` layout."""
+    from slungenv.sim import READ_SIZE
+
+    gyro, acc = sim.imu()
+    pose = np.empty(15)
+    sim.pose_into(pose)
+    row = np.concatenate([[sim.time], gyro, acc, pose, sim.state.x_L])
+    assert row.shape == (READ_SIZE,)
+    return row
+
+
+@pytest.mark.parametrize("params", [P, P0])
+def test_rollout_motors_is_step_motors_with_its_readouts(params):
+    """A recorded period is the same trajectory as the per-step loop, bit for bit, and its
+    readouts are what imu(), pose_into() and state read after each intermediate step (each from
+    an mj_forward there); a period with a contact is put back and refused (None), so the loop
+    that then steps it stops at the contact as before."""
+    from slungenv.tasks import make_task
+
+    task = make_task("hover", cable_angle_deg=20.0)
+    a = Simulator(task.params.replace(motor_tau=params.motor_tau))
+    b = Simulator(task.params.replace(motor_tau=params.motor_tau))
+    a.reset(task.start)
+    b.reset(task.start)
+    hover = task.params.hover_thrust / 4
+    refused = 0
+    for k in range(120):
+        u = hover * np.array([1.0, 1.02, 0.98, 1.0]) * (0.3 if k >= 40 else 1.0)  # then it falls
+        rec = b.rollout_motors(u, 10)
+        rows: list[np.ndarray] = []
+        n = a.step_motors(
+            u,
+            10,
+            stop_on_contact=True,
+            after_step=lambda s, r=rows: r.append(_readout_after_step(s)),
+        )
+        if rec is None:  # the contact: b was put back; stepped as a does, it stops there too
+            refused += 1
+            assert n < 10
+            assert b.step_motors(u, 10, stop_on_contact=True) == n
+        else:
+            assert n == 10
+            assert np.array_equal(rec, np.array(rows[:9]))
+        assert np.array_equal(a.state.x_L, b.state.x_L) and np.array_equal(a.state.R, b.state.R)
+        assert a.time == b.time and a.n_contacts == b.n_contacts
+        assert np.array_equal(a.data.qacc_warmstart, b.data.qacc_warmstart)
+        if n < 10:
+            assert crash_reason(a) == crash_reason(b) and crash_reason(a)
+            break
+    assert refused == 1
+    with pytest.raises(ValueError, match="finite"):
+        b.rollout_motors([1.0, math.nan, 1.0, 1.0], 10)
+    with pytest.raises(ValueError, match="nsteps"):
+        b.rollout_motors(u, 0)

@@ -95,6 +95,7 @@ from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
 from slungenv.sensors.imu import Imu, ImuNoise, imu_sample_kernel
 from slungenv.sensors.measurement import CameraSensor, check_windows
 from slungenv.sensors.pose import PoseNoise, PoseSensor, pose_sample_kernel
+from slungenv.sim import READ_GYRO, READ_R, READ_T, READ_VQ, READ_XL, READ_XQ
 from slungenv.state import SlungState
 
 ATTITUDE_GAIN = 1.0
@@ -596,7 +597,29 @@ class EstimatorSource:
             raise RuntimeError("call reset() first")
         self._sample(sim, t, None)
 
-    def _sample(self, sim: Any, t: float, truth: SlungState | None) -> None:
+    @property
+    def sense_recorded(self) -> Any:
+        """:meth:`_sense_recorded` for a loop that steps a control period as one recorded
+        rollout (:meth:`Simulator.rollout_motors <slungenv.sim.Simulator.rollout_motors>`);
+        None on the image path, whose camera renders at the exposure's own physics step, and
+        for a source whose per-step :meth:`sense` hook was taken away (sampled at ticks only)."""
+        per_step = callable(getattr(self, "sense", None))
+        return self._sense_recorded if self.camera == "geometry" and per_step else None
+
+    def _sense_recorded(self, sim: Any, readouts: np.ndarray) -> None:
+        """:meth:`sense` after each step of a recorded period: the intermediate states from
+        their ``readouts`` (``Simulator.rollout_motors``), the last one from ``sim``."""
+        for r in readouts:
+            t = round(float(r[READ_T]), 9)  # as sense(): the nanosecond grid
+            if t + 1e-9 >= self._due:
+                self._sample(sim, t, None, r)
+        self.sense(sim)
+
+    def _sample(
+        self, sim: Any, t: float, truth: SlungState | None, readout: np.ndarray | None = None
+    ) -> None:
+        """Sample the sensors due at ``t``: from ``readout`` (a recorded state's row), else
+        from ``truth`` (pose and camera) and ``sim``."""
         if t + 1e-9 < self._due:  # nothing due (see _update_due): e.g. a tick after sense()
             return
         imu, pose, cam = self.imu, self.pose, self.cam
@@ -605,7 +628,14 @@ class EstimatorSource:
         cam_due = cam.exposure_due(t)
         self._due = min(imu.next_sample, pose.next_sample, cam.next_exposure)  # _update_due
         if cam_due:
-            self._capture(sim, t, sim.state if truth is None else truth)
+            if readout is not None:
+                self._capture(
+                    sim, t, readout[READ_XQ:READ_VQ], readout[READ_R:READ_XL].reshape(3, 3),
+                    readout[READ_XL : READ_XL + 3],
+                )  # fmt: skip
+            else:
+                st = sim.state if truth is None else truth
+                self._capture(sim, t, st.x_Q, st.R, st.x_L)
         if not (imu_due or pose_due):
             return
         rows, n = self._rows, self._n_rows
@@ -620,12 +650,17 @@ class EstimatorSource:
         # The true readings; each sensor's noise is drawn in the replay, in its own stream's
         # order. (A sensor is due at most once per physics step: due() moves past t.)
         if imu_due:
-            sim.imu_into(row[ROW_GYRO:ROW_XQ])
+            if readout is not None:
+                row[ROW_GYRO:ROW_XQ] = readout[READ_GYRO:READ_XQ]
+            else:
+                sim.imu_into(row[ROW_GYRO:ROW_XQ])
             row[ROW_IMU] = 1.0
             self._n_imu += 1
         if pose_due:
             self._n_pose += 1
-            if truth is None:
+            if readout is not None:
+                row[ROW_XQ:] = readout[READ_XQ:READ_XL]
+            elif truth is None:
                 sim.pose_into(row[ROW_XQ:])
             else:
                 row[ROW_XQ:ROW_VQ] = truth.x_Q
@@ -633,10 +668,10 @@ class EstimatorSource:
                 row[ROW_R:] = truth.R.reshape(9)
             row[ROW_POSE] = 1.0
 
-    def _capture(self, sim: Any, t: float, truth: SlungState) -> None:
-        """The camera exposure at ``t``."""
+    def _capture(self, sim: Any, t: float, x_Q: np.ndarray, R: np.ndarray, x_L: np.ndarray) -> None:
+        """The camera exposure at ``t`` (the true pose ``x_Q``, ``R`` and payload ``x_L``)."""
         if self.camera == "geometry":
-            self.cam.capture_geometry(t, truth.x_Q, truth.R, truth.x_L)
+            self.cam.capture_geometry(t, x_Q, R, x_L)
             return
         image = None
         if not self.cam.forced_dropout(t):  # nothing to render in a forced window

@@ -230,6 +230,8 @@ class World:
         self.n_substeps = n_sub
         self.n_ticks = int(n_ticks)
         self._sense = getattr(source, "sense", None)  # optional per-physics-step hook
+        # ... and its form for a period stepped as one recorded rollout (held commands)
+        self._sense_recorded = getattr(source, "sense_recorded", None)
         self.log = FlightLog(n_ticks, ref)
         self.id_log: IdentificationLog | None = None  # with a source that feeds an identifier
         self.cable_length = math.nan  # of the current state (the slack test reads it)
@@ -285,8 +287,14 @@ class World:
         sat = False
         u = thrusts
         try:
-            if rates is None:  # the held command: steps and sensing in the simulator's loop
-                sim.step_motors(thrusts, n, stop_on_contact=True, after_step=sense)
+            if rates is None:  # the held command
+                readouts = None
+                if self._sense_recorded is not None:  # one rollout, then the sensing from it
+                    readouts = sim.rollout_motors(thrusts, n)
+                if readouts is not None:
+                    self._sense_recorded(sim, readouts)
+                else:  # steps and sensing in the simulator's loop (a contact: it stops there)
+                    sim.step_motors(thrusts, n, stop_on_contact=True, after_step=sense)
                 reason = crash_reason(sim)
                 if reason:
                     crash = (reason, sim.time)
