@@ -294,17 +294,19 @@ def test_vehicle_state_kernels_are_the_kalman_filter() -> None:
 
 
 def test_nees_batch_is_the_per_estimate_formula_in_any_tangent_basis() -> None:
-    """``nees_batch`` against ``e^T (B^T P B)^-1 e`` in numpy with a *different* orthonormal
-    tangent basis (the QR one rotated by a random orthogonal 4 x 4): the NEES does not depend on
-    the basis, so this is an independent check; and ``nees`` is its one-row case."""
+    """``nees_batch`` against ``e^T (B^T P B)^-1 e`` in numpy with an independent basis of the
+    tangent space of ``TS^2`` (the null space, by SVD, of the constraints' Jacobian
+    ``[[2 p, 0], [v, p]]``, mixed by a random invertible 4 x 4): the NEES does not depend on the
+    basis; and ``nees`` is its one-row case."""
     from slungenv.estimation.ekf import nees, nees_batch
 
     rng = np.random.default_rng(11)
     xs, Ps, xt, ref = [], [], [], []
     for _ in range(50):
         x = _state(rng)
-        Q, _ = np.linalg.qr(rng.normal(size=(4, 4)))
-        B = tangent_basis(x) @ Q
+        p, v = x[:3], x[3:]
+        J = np.block([[2 * p[None, :], np.zeros((1, 3))], [v[None, :], p[None, :]]])
+        B = np.linalg.svd(J)[2][2:].T @ (rng.normal(size=(4, 4)) + 3 * np.eye(4))
         A = rng.normal(size=(4, 4))
         C = (A @ A.T + 0.1 * np.eye(4)) * 1e-3
         Pm = B @ C @ B.T
@@ -313,8 +315,22 @@ def test_nees_batch_is_the_per_estimate_formula_in_any_tangent_basis() -> None:
         ref.append(e @ np.linalg.solve(B.T @ Pm @ B, e))
         xs.append(x), Ps.append(Pm), xt.append(truth)
     got = nees_batch(xs, Ps, xt)
-    np.testing.assert_allclose(got, ref, rtol=1e-9)
-    assert nees(xs[3], Ps[3], xt[3]) == pytest.approx(ref[3], rel=1e-9)
+    np.testing.assert_allclose(got, ref, rtol=1e-8)
+    assert nees(xs[3], Ps[3], xt[3]) == pytest.approx(ref[3], rel=1e-8)
     assert nees_batch(np.zeros((0, 6)), np.zeros((0, 6, 6)), np.zeros((0, 6))).shape == (0,)
     with pytest.raises(ValueError, match="estimates"):
         nees_batch(xs[:2], Ps[:3], xt[:2])
+
+
+def test_vehicle_filter_rejects_a_non_finite_time_and_reads_its_noise_live() -> None:
+    from slungenv.estimation.vehicle import VehicleFilter, VehicleFilterNoise
+
+    vf = VehicleFilter(VehicleFilterNoise(accel_psd=0.1, position_sigma=0.01))
+    with pytest.raises(ValueError, match="finite"):
+        vf.update(math.nan, np.zeros(3), np.zeros(3))
+    vf.update(0.0, np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match="finite"):
+        vf.predict(math.nan, np.zeros(3))
+    assert vf.velocity_var == -1.0  # position only
+    vf.noise = VehicleFilterNoise(accel_psd=0.1, position_sigma=0.02, velocity_sigma=0.5)
+    assert vf.position_var == 0.02**2 and vf.velocity_var == 0.25

@@ -572,7 +572,7 @@ def test_sense_gate_keeps_every_sensor_schedule():
     sim.close()
 
 
-def _reference_loop(sim, task, rng, n_ticks, thrusts):
+def _reference_loop(sim, task, rng, n_ticks, thrusts, substeps=10, vehicle_filter=True):
     """The sensing loop of the module docstring written with the public per-sample APIs
     (Imu.measure, PoseSensor.measure, CameraSensor.arrived at every IMU sample,
     VehicleFilter.predict/update, PayloadEstimator.step with its estimate at every step) and
@@ -599,7 +599,7 @@ def _reference_loop(sim, task, rng, n_ticks, thrusts):
     for k in range(1, n_ticks + 1):
         f_cmd = params.hover_thrust if k == 1 else float(np.sum(thrusts))
         group_times = []
-        for _ in range(10):
+        for _ in range(substeps):
             sim.step_motors(thrusts)
             t = round(sim.time, 9)
             imu_due, pose_due, cam_due = imu.due(t), pose.due(t), cam.exposure_due(t)
@@ -629,7 +629,8 @@ def _reference_loop(sim, task, rng, n_ticks, thrusts):
                 if acc_w is not None:
                     vf.predict(t, acc_w)
                 pm, R, t_att = s_pose, s_pose.R.copy(), t
-                vf.update(t, pm.x_Q, pm.v_Q)
+                if vehicle_filter:
+                    vf.update(t, pm.x_Q, pm.v_Q)
                 if acc_w is None and gyro is not None and s_imu is not None:
                     a = np.empty(3)
                     _imu_kernel(
@@ -640,34 +641,41 @@ def _reference_loop(sim, task, rng, n_ticks, thrusts):
             if s_imu is not None and R is not None:
                 x_Q, v_Q = (vf.x, vf.v) if vf.initialized else (pm.x_Q, pm.v_Q)
                 e = est.step(t, f_cmd, R, gyro, x_Q.copy(), v_Q.copy(), cam.arrived(t))
-        assert group_times and group_times[-1] == pytest.approx(k / 100, abs=1e-9)
+        assert group_times and group_times[-1] == pytest.approx(k * substeps / 1000, abs=1e-9)
         estimates.append(e)
     return samples, estimates
 
 
-def test_the_loop_replays_the_public_per_sample_api_bitwise():
+@pytest.mark.parametrize(
+    ("substeps", "vehicle_filter"), [(10, True), (50, True), (10, False)], ids=str
+)
+def test_the_loop_replays_the_public_per_sample_api_bitwise(substeps, vehicle_filter):
     """The loop's fast path (true readings buffered one row per physics step, their noise,
     filters and EKF predictions replayed in one compiled call, arrived() only once a detection
     can have arrived) gives the same sample schedule and estimates, bit for bit, as the public
-    per-sample APIs on a seeded flight with camera detections (and their fusion) in it."""
+    per-sample APIs on a seeded flight with camera detections (and their fusion) in it; at
+    100 Hz and at 20 Hz control (30 rows a tick: the buffer grows), and with the raw pose
+    instead of the vehicle filter."""
     task = make_task("hover", cable_angle_deg=20.0)
     thrusts = np.full(4, P.hover_thrust / 4)
-    n_ticks = 30
+    n_ticks = 300 // substeps
     from slungenv.sim import Simulator
 
     sim = Simulator(task.params)
     sim.reset(task.start)
-    ref_samples, ref_est = _reference_loop(sim, task, np.random.default_rng(7), n_ticks, thrusts)
+    ref_samples, ref_est = _reference_loop(
+        sim, task, np.random.default_rng(7), n_ticks, thrusts, substeps, vehicle_filter
+    )
     sim.reset(task.start)
-    src = EstimatorSource()
+    src = EstimatorSource(vehicle_filter=vehicle_filter)
     src.reset(sim, task, np.random.default_rng(7))
     got_samples, last = [], None
     for k in range(1, n_ticks + 1):
-        for _ in range(10):
+        for _ in range(substeps):
             sim.step_motors(thrusts)
             src.sense(sim)
         got_samples += src.pending_samples  # the true readings: the replay adds the noise
-        src(sim, sim.state, last, k / 100)
+        src(sim, sim.state, last, k * substeps / 1000)
         last = type("Cmd", (), {"thrusts": thrusts})()
         e, r = src.estimate, ref_est[k - 1]
         for name in ("p", "p_dot", "P", "x_L", "v_L", "x_Q", "v_Q", "R", "Omega"):
@@ -706,3 +714,40 @@ def test_held_commands_are_stepped_as_recorded_periods_on_the_geometric_path(mon
     calls["rollout"] = 0
     fly(task, state_source=no_hook, progress=False)
     assert calls["rollout"] == 0
+
+
+def test_a_tick_back_in_time_is_refused_naming_the_times():
+    """A tick earlier than the last one (a caller's bug) raises the filters' ValueError with
+    both times, not an opaque code from the compiled replay."""
+    from slungenv.sim import Simulator
+
+    task = make_task("hover", cable_angle_deg=20.0)
+    sim = Simulator(task.params)
+    sim.reset(task.start)
+    src = EstimatorSource()
+    src.reset(sim, task, np.random.default_rng(0))
+    thrusts = np.full(4, P.hover_thrust / 4)
+    for k in range(1, 6):
+        for _ in range(10):
+            sim.step_motors(thrusts)
+            src.sense(sim)
+        src(sim, sim.state, None, k / 100)
+    for _ in range(10):  # the samples of the next period, then a tick stamped before them
+        sim.step_motors(thrusts)
+        src.sense(sim)
+    with pytest.raises(ValueError, match=r"time 0\.03 precedes the filter time 0\.05"):
+        src(sim, sim.state, None, 0.03)
+    sim.reset(task.start)
+    src = EstimatorSource(vehicle_filter=False)  # no vehicle filter: the EKF's own message
+    src.reset(sim, task, np.random.default_rng(0))
+    src(sim, sim.state, None, 0.0)
+    for _ in range(10):
+        sim.step_motors(thrusts)
+        src.sense(sim)
+    src(sim, sim.state, None, 0.01)
+    for _ in range(10):
+        sim.step_motors(thrusts)
+        src.sense(sim)
+    with pytest.raises(ValueError, match=r"time 0\.005 precedes the last sample 0\.01"):
+        src(sim, sim.state, None, 0.005)
+    sim.close()

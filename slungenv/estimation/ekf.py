@@ -116,8 +116,8 @@ def nees_batch(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray) -> np.ndarr
 def nees(x_est: np.ndarray, P: np.ndarray, x_true: np.ndarray) -> float:
     """Normalised estimation error squared in the 4-D tangent coordinates at the estimate.
 
-    It does not depend on the basis of the tangent space chosen (``e^T (B^T P B)^-1 e`` is the
-    same for ``B Q``, ``Q`` orthogonal)."""
+    It does not depend on the basis of the tangent space chosen: ``e^T (B^T P B)^-1 e`` with
+    ``e = B^T dx`` is the same for ``B A``, any invertible ``A``."""
     return float(nees_batch(x_est, P, x_true)[0])
 
 
@@ -337,16 +337,15 @@ class PayloadEKF:
         self._PP = np.zeros((n, 6, 6))
         self._HAS = np.zeros(n, dtype=np.bool_)
 
-    def _make_room(self) -> None:
-        """Move the live rows to the front, doubling the arrays unless that frees half."""
+    def _make_room(self, grow: bool = False) -> None:
+        """Move the live rows to the front, doubling the arrays unless that frees half (or
+        doubling anyway with ``grow``)."""
         s, e = (int(i) for i in self._idx)
-        old = (self._T, self._F, self._RR, self._OM, self._X, self._PP, self._HAS)
+        old = self._buffers()
         n = old[0].shape[0]
-        if e - s > n // 2:
+        if grow or e - s > n // 2:
             self._alloc(2 * n)
-        for src, dst in zip(
-            old, (self._T, self._F, self._RR, self._OM, self._X, self._PP, self._HAS), strict=True
-        ):
+        for src, dst in zip(old, self._buffers(), strict=True):
             dst[: e - s] = src[s:e]
         self._idx[:] = (0, e - s)
 
@@ -357,13 +356,8 @@ class PayloadEKF:
         and ``(mQl, max_step, accel_psd, rate_psd, history_s)``, for a compiled loop that
         predicts several times in one call (the sensing loop's replay). Follow it with
         :meth:`predicted`."""
-        if self._T.shape[0] - int(self._idx[1]) < rows:
-            self._make_room()
-            while self._T.shape[0] - int(self._idx[1]) < rows:  # a caller's many rows
-                old, e = self._buffers(), int(self._idx[1])
-                self._alloc(2 * self._T.shape[0])
-                for src, dst in zip(old, self._buffers(), strict=True):
-                    dst[:e] = src[:e]
+        while self._T.shape[0] - int(self._idx[1]) < rows:
+            self._make_room(grow=self._idx[1] - self._idx[0] + rows > self._T.shape[0])
         nz = self.noise
         return (*self._buffers(), self._idx), (
             self._mQl, nz.max_step_s, nz.accel_psd, nz.rate_psd, nz.history_s,
@@ -378,7 +372,7 @@ class PayloadEKF:
         older than the buffer."""
         self._att_gen += same_time
         meas = self._meas
-        if meas and meas[0].t <= self._T[self._idx[0]]:
+        if meas and meas[0].t <= self._T[self._idx[0]]:  # sorted: drop the forgotten ones
             t0 = self._T[self._idx[0]]
             self._meas = [m for m in meas if m.t > t0]
 
@@ -518,12 +512,9 @@ class PayloadEKF:
                 break
             self._make_room()
         if code == kernels.PREDICT_SAME_TIME:
-            self._att_gen += 1
+            self.predicted(1)
         elif code == kernels.PREDICT_OK:
-            meas = self._meas
-            if meas and meas[0].t <= self._T[self._idx[0]]:  # sorted: drop the forgotten ones
-                t0 = self._T[self._idx[0]]
-                self._meas = [m for m in meas if m.t > t0]
+            self.predicted(0)
         elif code == kernels.PREDICT_NOT_FINITE:
             raise ValueError("predict: t, f, R and Omega must be finite")
         elif code == kernels.PREDICT_EARLIER:

@@ -688,7 +688,7 @@ def ekf_update(x, P, z, S, R, Om, l, att2, gyro2, pos2, vel2, gate):
 @numba.njit(cache=True)
 def thrust_lag(ts, t, f_cmd, tau):
     """Mean motor thrust over ``[t_prev, t]`` for the collective ``f_cmd`` held since ``t_prev``
-    (:meth:`~slungenv.estimation.PayloadEstimator._thrust`): the first-order lag
+    (the payload estimator's thrust input, its one implementation): the first-order lag
     ``tau f_dot = f_cmd - f`` integrated exactly. ``ts = [f_act, t_prev]`` (nan: none yet) is
     advanced in place; the lag state starts at the first command."""
     f_act, t_prev = ts[0], ts[1]

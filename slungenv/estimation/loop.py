@@ -64,6 +64,10 @@ inside the loop (its computing time does not delay anything beyond the fixed ``l
 Randomness: ``reset`` receives the flight's Generator and spawns one child stream per sensor
 (camera, IMU, pose), so the noise each sensor draws is independent of the others' schedules and
 of the estimator's settings (e.g. latency compensation on and off see the same noise streams).
+The IMU and pose noise of the samples since the last tick is drawn at the tick, all at once (the
+same numbers, in each stream's order), so between ticks the sensors' biases
+(:attr:`Imu.gyro_bias <slungenv.sensors.Imu.gyro_bias>`) are those of the last tick. The loop's
+settings (``attitude_gain``, ``vehicle_filter``, the filters' noise) are read at every tick.
 """
 
 from __future__ import annotations
@@ -80,6 +84,7 @@ from slungenv.estimation.ekf import EkfNoise
 from slungenv.estimation.estimator import PayloadEstimate, PayloadEstimator
 from slungenv.estimation.identification import PayloadIdentifier
 from slungenv.estimation.kernels import (
+    PREDICT_EARLIER,
     PREDICT_NOT_FINITE,
     PREDICT_OK,
     PREDICT_SAME_TIME,
@@ -92,9 +97,9 @@ from slungenv.estimation.vehicle import VehicleFilter, VehicleFilterNoise
 from slungenv.fma import dot3
 from slungenv.geometry import logm_so3, propagate_attitude_kernel
 from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
-from slungenv.sensors.imu import Imu, ImuNoise, imu_sample_kernel
+from slungenv.sensors.imu import IMU_DRAWS, Imu, ImuNoise, imu_sample_kernel
 from slungenv.sensors.measurement import CameraSensor, check_windows
-from slungenv.sensors.pose import PoseNoise, PoseSensor, pose_sample_kernel
+from slungenv.sensors.pose import POSE_DRAWS, PoseNoise, PoseSensor, pose_sample_kernel
 from slungenv.sim import READ_GYRO, READ_R, READ_T, READ_VQ, READ_XL, READ_XQ
 from slungenv.state import SlungState
 
@@ -195,7 +200,11 @@ ROW_T, ROW_IMU, ROW_POSE, ROW_GYRO, ROW_ACC, ROW_XQ, ROW_VQ, ROW_R, ROW_SIZE = (
 # stopped before a pose sample's complementary filter; a step before any pose or IMU sample;
 # an EKF prediction that failed (its code in the result); the vehicle filter out of order.
 REPLAY_DONE, REPLAY_STEP, REPLAY_BLEND = 0, 1, 2
-REPLAY_NO_SAMPLE, REPLAY_PREDICT, REPLAY_VEHICLE = -1, -2, -3
+REPLAY_NO_SAMPLE, REPLAY_PREDICT, REPLAY_VEHICLE, REPLAY_VEHICLE_UPDATE, REPLAY_DRAWS = (
+    -1, -2, -3, -4, -5,
+)  # fmt: skip
+_IMU_D0, _IMU_DN = IMU_DRAWS[0], IMU_DRAWS[1] - IMU_DRAWS[0]  # draws: start, count
+_POSE_D0, _POSE_DN = POSE_DRAWS[0], POSE_DRAWS[1] - POSE_DRAWS[0]
 
 
 @numba.njit(cache=True)
@@ -211,23 +220,25 @@ def replay_kernel(
     ekf_par,
 ):  # fmt: skip
     """Replay the samples buffered since the last tick (``rows[:n_rows]``, layout ``ROW_*``) and
-    the tick's own step, from ``start`` (``3 * row + stage``; ``3 * n_rows`` is the tick's step,
-    past it the end), in time order, as the module docstring says: the sensors'
-    noise, the attitude and world acceleration, the vehicle filter, the lag model and the EKF
-    predictions. One row is one physics step.
+    the tick's own step, in time order, as the module docstring says: the sensors' noise, the
+    attitude and world acceleration, the vehicle filter, the lag model and the EKF predictions.
+    One row is one physics step. ``start`` is ``3 * row + stage``: stage 0 begins a row, stage 1
+    resumes it after the attitude blend of its pose sample; row ``n_rows`` is the tick's step.
 
-    ``draws``: ``(imu, pose, used)``, the normal draws of the rows' IMU samples (12 each) and
-    pose samples (9 each) in their streams' order, and how many of each were used so far
-    (advanced in place); ``imu_st``, ``pose_st``: the sensors' state vectors.
+    ``draws``: ``(imu, pose, used)``, the normal draws of the rows' IMU and pose samples (one
+    row of ``IMU_DRAWS`` / ``POSE_DRAWS`` size each) in their streams' order, and how many of
+    each were used so far (advanced in place); ``imu_st``, ``pose_st``: the sensors' state
+    vectors.
 
     ``cfg``: IMU lever arm (3), lever flag, g, attitude gain, vehicle-filter flag, the camera's
     first arrival time, stop after every step (an identifier or a prior needs it), the vehicle
     filter's accel PSD, position and velocity variances and initial velocity variance, the
     motor time constant. ``ekf``: the EKF buffers of :meth:`PayloadEKF.predict_args`.
 
-    Returns ``(status, resume, same-time predictions, mean thrust, predict code)``: the caller
-    finishes a ``REPLAY_STEP`` (measurements arrived, or ``cfg`` asks for every step) and applies
-    a ``REPLAY_BLEND`` (the complementary filter) in Python, then calls again from ``resume``.
+    Returns ``(status, resume, same-time predictions, mean thrust or the failing time, predict
+    code)``: the caller finishes a ``REPLAY_STEP`` (measurements arrived, or ``cfg`` asks for
+    every step) and applies a ``REPLAY_BLEND`` (the complementary filter) in Python, then calls
+    again from ``resume``.
     """
     lever, g, k, vehicle_filter = cfg[3] != 0.0, cfg[4], cfg[5], cfg[6] != 0.0
     first_arrival, every_step = cfg[7], cfg[8] != 0.0
@@ -251,7 +262,9 @@ def replay_kernel(
         reading = ls[LS_READ : LS_READ + 6]
         vin = -1  # the vehicle filter predicts once per row, with ls[vin : vin + 3]
         if stage == 0 and has_imu:  # the IMU sample
-            _put(imu_st, 10, draws[0][draws[2][0]], 0, 12)
+            if draws[2][0] >= draws[0].shape[0]:
+                return REPLAY_DRAWS, pos, same, tr, 0
+            _put(imu_st, _IMU_D0, draws[0][draws[2][0]], 0, _IMU_DN)
             draws[2][0] += 1
             imu_sample_kernel(
                 row[ROW_GYRO : ROW_GYRO + 3], row[ROW_ACC : ROW_ACC + 3], imu_st, reading
@@ -282,11 +295,13 @@ def replay_kernel(
             if vin < 0 and lf[LF_ACC]:  # (after an IMU sample the filter is already there)
                 vin = LS_ACC  # the last acceleration
         if vin >= 0 and vehicle_predict_state(vehicle, tr, ls[vin : vin + 3], accel_psd) < 0:
-            return REPLAY_VEHICLE, pos, same, 0.0, 0
+            return REPLAY_VEHICLE, pos, same, tr, 0
         if stage == 0 and has_pose:  # the pose sample
             pm = np.empty(9)
             Rm = ls[LS_RM : LS_RM + 9].reshape(3, 3)
-            _put(pose_st, 3, draws[1][draws[2][1]], 0, 9)
+            if draws[2][1] >= draws[1].shape[0]:
+                return REPLAY_DRAWS, pos, same, tr, 0
+            _put(pose_st, _POSE_D0, draws[1][draws[2][1]], 0, _POSE_DN)
             draws[2][1] += 1
             pose_sample_kernel(
                 row[ROW_XQ : ROW_XQ + 3], row[ROW_VQ : ROW_VQ + 3],
@@ -307,7 +322,7 @@ def replay_kernel(
                     vel_var, init_vvar,
                 )  # fmt: skip
                 if code < 0:
-                    return REPLAY_VEHICLE, pos, same, 0.0, 0
+                    return REPLAY_VEHICLE_UPDATE, pos, same, tr, 0
             if lf[LF_ACC] == 0 and lf[LF_GYRO] and has_imu:  # the first world acceleration
                 _imu_kernel(
                     ls[LS_R : LS_R + 9].reshape(3, 3), reading, zero3, False, 0.0, r, lever,
@@ -333,7 +348,7 @@ def replay_kernel(
                 ekf_par[0], ekf_par[1], ekf_par[2], ekf_par[3], ekf_par[4],
             )  # fmt: skip
             if code != PREDICT_OK and code != PREDICT_SAME_TIME:
-                return REPLAY_PREDICT, pos, same, f, code
+                return REPLAY_PREDICT, pos, same, tr, code
             ls[LS_TEST] = tr
             lf[LF_STEP] = 1
             if code == PREDICT_SAME_TIME:
@@ -707,15 +722,21 @@ class EstimatorSource:
         leaves to Python (a step with arrived detections or an identifier, the complementary
         filter) are finished here and the kernel resumed."""
         n, self._n_rows = self._n_rows, 0
-        est, cam, ls, cfg = self.estimator, self.cam, self._ls, self._cfg
+        est, cam, ls, cfg, vf = self.estimator, self.cam, self._ls, self._cfg, self.vehicle
         ekf = est.ekf
+        # the settings as they are now (the kernel reads them from cfg)
+        cfg[5], cfg[6] = self.attitude_gain, float(self.vehicle_filter)
         cfg[8] = float(self.identifier is not None or est.prior is not None)
+        cfg[9], cfg[10], cfg[11], cfg[12] = (
+            vf.noise.accel_psd, vf.position_var, vf.velocity_var, vf.init_velocity_var,
+        )  # fmt: skip
+        cfg[13] = est.thrust_tau
         imu, pose = self.imu, self.pose
         # Each sensor's draws for all its samples at once: the same numbers as per sample.
         n_imu, n_pose, self._n_imu, self._n_pose = self._n_imu, self._n_pose, 0, 0
         draws = (
-            imu.rng.standard_normal((n_imu, 12)),
-            pose.rng.standard_normal((n_pose, 9)),
+            imu.rng.standard_normal((n_imu, _IMU_DN)),
+            pose.rng.standard_normal((n_pose, _POSE_DN)),
             np.zeros(2, dtype=np.int64),
         )
         pos = 0
@@ -728,10 +749,15 @@ class EstimatorSource:
             )  # fmt: skip
             ekf.predicted(same)
             if status == REPLAY_DONE:
+                if draws[2][0] != n_imu or draws[2][1] != n_pose:  # one draw set per sample
+                    raise RuntimeError(
+                        f"the replay used {draws[2].tolist()} of {[n_imu, n_pose]} IMU and pose "
+                        "samples"
+                    )
                 return
             if status == REPLAY_STEP:  # EstimatorSource's step after the prediction
                 ts = float(ls[LS_TEST])
-                arrived = () if ts + 1e-9 < cam.first_arrival else cam.arrived(ts)
+                arrived = cam.arrived(ts)
                 s_w = None
                 if self.identifier is not None and self._lf[LF_ACC]:
                     s_w = ls[LS_ACC : LS_ACC + 3].copy()  # specific force = acceleration + g e3
@@ -747,12 +773,18 @@ class EstimatorSource:
                 # Before the first pose and IMU samples (only if their rates are below the
                 # control rate and the first tick is off their schedules).
                 raise RuntimeError("the sensing loop has no pose or IMU sample yet")
-            elif status == REPLAY_PREDICT:
+            elif status == REPLAY_PREDICT:  # the messages of PayloadEKF.predict
                 if code == PREDICT_NOT_FINITE:
                     raise ValueError("predict: t, f, R and Omega must be finite")
-                raise RuntimeError(f"the EKF prediction failed (kernels code {code})")
+                if code == PREDICT_EARLIER:
+                    raise ValueError(f"predict: time {f!r} precedes the last sample {ekf.t!r}")
+                raise RuntimeError(f"the EKF prediction at {f!r} failed (kernels code {code})")
+            elif status == REPLAY_VEHICLE:  # ... and of VehicleFilter.predict / update
+                raise ValueError(f"predict: time {f!r} precedes the filter time {vf.t!r}")
+            elif status == REPLAY_VEHICLE_UPDATE:
+                raise ValueError(f"update at {f!r}: predict to it first (filter time {vf.t!r})")
             else:
-                raise RuntimeError("the vehicle filter's samples came out of order")
+                raise RuntimeError(f"the replay ran out of sensor draws at {f!r}")
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self) -> dict[str, Any]:

@@ -110,17 +110,25 @@ class VehicleFilter:
     """
 
     def __init__(self, noise: VehicleFilterNoise) -> None:
+        self.noise = noise
+        self.state = np.zeros(VEHICLE_STATE_SIZE)
+        self.reset()
+
+    @property
+    def noise(self) -> VehicleFilterNoise:
+        return self._noise
+
+    @noise.setter
+    def noise(self, noise: VehicleFilterNoise) -> None:
         if not isinstance(noise, VehicleFilterNoise):
             raise TypeError(f"noise must be VehicleFilterNoise, got {type(noise).__name__}")
-        self.noise = noise
+        self._noise = noise
         sv = noise.velocity_sigma
         # The kernels' variances (velocity < 0: position only); without velocity measurements
         # the filter starts with a wide velocity (1 m/s).
         self.position_var = noise.position_sigma**2
         self.velocity_var = -1.0 if sv is None else sv**2
         self.init_velocity_var = (sv if sv is not None else 1.0) ** 2
-        self.state = np.zeros(VEHICLE_STATE_SIZE)
-        self.reset()
 
     def reset(self) -> None:
         self.state[:] = 0.0
@@ -153,6 +161,8 @@ class VehicleFilter:
         a = np.ascontiguousarray(a, dtype=float)
         if a.shape != (3,):
             raise ValueError(f"predict: a must have shape (3,), got {a.shape}")
+        if not math.isfinite(t):
+            raise ValueError(f"predict: time must be finite, got {t!r}")
         if vehicle_predict_state(self.state, float(t), a, self.noise.accel_psd) < 0:
             raise ValueError(f"predict: time {t!r} precedes the filter time {self.t!r}")
 
@@ -162,6 +172,8 @@ class VehicleFilter:
         v = np.ascontiguousarray(v, dtype=float)
         if x.shape != (3,) or v.shape != (3,):
             raise ValueError(f"update: x and v must have shape (3,), got {x.shape}, {v.shape}")
+        if not math.isfinite(t):
+            raise ValueError(f"update: time must be finite, got {t!r}")
         code = vehicle_update_state(
             self.state, float(t), x, v, self.position_var, self.velocity_var,
             self.init_velocity_var,

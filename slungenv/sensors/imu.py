@@ -125,6 +125,8 @@ def imu_truth(
 # Layout of Imu._st: biases (gyro 0:3, accel 3:6), per-sample constants (6:10: gyro sigma,
 # accel sigma, gyro and accel bias step scales), then the 12 normal draws of the sample (10:22).
 _ST_SIZE = 22
+IMU_DRAWS = (10, 22)
+"""Where a sample's normal draws go in the IMU's state vector (:attr:`Imu.state`): start, end."""
 
 
 @numba.njit(cache=True)
@@ -178,7 +180,7 @@ class Imu:
             raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
         self.rng = rng
         self._st = np.zeros(_ST_SIZE)
-        self._w = self._st[10:]  # the draw buffer, filled in place by each sample
+        self._w = self._st[IMU_DRAWS[0] : IMU_DRAWS[1]]  # the draws, filled by each sample
         self.noise = noise
         self.reset()
 
@@ -203,9 +205,9 @@ class Imu:
 
     @property
     def state(self) -> np.ndarray:
-        """The sample state vector (layout ``_ST_SIZE``): a compiled caller puts a sample's 12
-        draws of :attr:`rng` into it and calls :func:`imu_sample_kernel`, which advances the
-        biases in place."""
+        """The sample state vector (layout ``_ST_SIZE``): a compiled caller puts a sample's
+        draws of :attr:`rng` into ``IMU_DRAWS`` of it and calls :func:`imu_sample_kernel`,
+        which advances the biases in place."""
         return self._st
 
     @property
@@ -257,4 +259,4 @@ class Imu:
         return ImuSample(float(t), out[0:3], out[3:6])
 
 
-__all__ = ["Imu", "ImuNoise", "ImuSample", "imu_truth"]
+__all__ = ["IMU_DRAWS", "Imu", "ImuNoise", "ImuSample", "imu_truth"]

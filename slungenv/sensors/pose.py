@@ -85,6 +85,8 @@ def yaw_of(R: np.ndarray) -> float:
 # Layout of PoseSensor._st: the sigmas (0:3: position, velocity, attitude), then the 9 normal
 # draws of the sample (3:12).
 _ST_SIZE = 12
+POSE_DRAWS = (3, 12)
+"""Where a sample's normal draws go in the pose sensor's state vector: start, end."""
 
 
 @numba.njit(cache=True)
@@ -158,8 +160,8 @@ class PoseSensor:
 
     @property
     def state(self) -> np.ndarray:
-        """The sample state vector (layout ``_ST_SIZE``): a compiled caller puts a sample's 9
-        draws of :attr:`rng` into it and calls :func:`pose_sample_kernel`."""
+        """The sample state vector (layout ``_ST_SIZE``): a compiled caller puts a sample's
+        draws of :attr:`rng` into ``POSE_DRAWS`` of it and calls :func:`pose_sample_kernel`."""
         return self._st
 
     def reset(self, t: float = 0.0) -> None:
@@ -188,7 +190,7 @@ class PoseSensor:
         x_Q = _float_array("x_Q", x_Q, (3,))
         v_Q = _float_array("v_Q", v_Q, (3,))
         R = _float_array("R", R, (3, 3))
-        self.rng.standard_normal(out=self._st[3:])
+        self.rng.standard_normal(out=self._st[POSE_DRAWS[0] : POSE_DRAWS[1]])
         out = np.empty(9)  # fresh per sample: x_Q and v_Q are views of it
         R_m = np.empty((3, 3))
         pose_sample_kernel(x_Q, v_Q, R, self._st, out, R_m)
@@ -200,4 +202,4 @@ class PoseSensor:
         return PoseMeasurement(float(t), x, v, Rm, math.atan2(Rm[1, 0], Rm[0, 0]))
 
 
-__all__ = ["PoseMeasurement", "PoseNoise", "PoseSensor", "yaw_of"]
+__all__ = ["POSE_DRAWS", "PoseMeasurement", "PoseNoise", "PoseSensor", "yaw_of"]
