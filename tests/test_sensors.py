@@ -403,3 +403,23 @@ def test_camera_first_arrival_gates_arrived():
     assert m is not None and cam.first_arrival == m.t_arrival == DEFAULT_CALIBRATION.latency_s
     assert cam.arrived(m.t_arrival - 2e-9) == [] and cam.pending == 1
     assert cam.arrived(m.t_arrival) == [m] and cam.first_arrival == math.inf
+
+
+def test_sample_schedule_is_the_first_step_at_or_after_each_sample_time():
+    """schedule_due (the IMU's and the pose sensor's due(), and the sensing loop's recorder):
+    on a 1 ms step grid a 500 Hz / 200 Hz / 30 Hz schedule samples at the first step at or after
+    each k / rate; a skipped stretch samples once and moves past it; no side effect when not
+    due."""
+    import math
+
+    from slungenv.sensors.schedule import schedule_due
+
+    for rate in (500.0, 200.0, 30.0):
+        sched = np.array([0.0, 1.0 / rate])
+        hits = [k for k in range(1000) if schedule_due(sched, round(k * 1e-3, 9))]
+        expected = sorted({math.ceil(j / rate * 1000 - 1e-6) for j in range(int(rate) + 1)})
+        assert hits == [h for h in expected if h < 1000]
+    sched = np.array([0.0, 0.002])
+    assert schedule_due(sched, 0.0) and sched[0] == 0.002
+    assert not schedule_due(sched, 0.0015) and sched[0] == 0.002  # not due: unchanged
+    assert schedule_due(sched, 0.0101) and sched[0] == pytest.approx(0.012)  # 4 samples skipped

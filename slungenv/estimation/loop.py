@@ -100,6 +100,7 @@ from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
 from slungenv.sensors.imu import IMU_DRAWS, Imu, ImuNoise, imu_sample_kernel
 from slungenv.sensors.measurement import CameraSensor, check_windows
 from slungenv.sensors.pose import POSE_DRAWS, PoseNoise, PoseSensor, pose_sample_kernel
+from slungenv.sensors.schedule import schedule_due
 from slungenv.sim import READ_GYRO, READ_R, READ_T, READ_VQ, READ_XL, READ_XQ
 from slungenv.state import SlungState
 
@@ -212,6 +213,35 @@ def _put(dst, d0, src, s0, n):
     """``dst[d0:d0 + n] = src[s0:s0 + n]`` as a loop (slice assignments cost compile time)."""
     for i in range(n):
         dst[d0 + i] = src[s0 + i]
+
+
+@numba.njit(cache=True)
+def record_kernel(readouts, times, start, rows, n_rows, imu_sched, pose_sched, cam_next, counts):
+    """The IMU and pose samples of a recorded period's intermediate states (``readouts``,
+    ``Simulator.rollout_motors``; ``times``: their times on the nanosecond grid) into the rows
+    from ``n_rows`` on, from readout ``start`` up to the first one at which the camera exposes
+    (``cam_next``): :meth:`EstimatorSource.sense` at each of those steps. ``rows`` must have room;
+    ``counts`` (IMU, pose samples) is advanced. Returns ``(readout reached, rows used)``."""
+    for j in range(start, readouts.shape[0]):
+        t = times[j]
+        if t + 1e-9 < min(imu_sched[0], pose_sched[0], cam_next):
+            continue  # no sensor due
+        if t + 1e-9 >= cam_next:
+            return j, n_rows  # the camera's exposure: the caller samples this step
+        imu_due = schedule_due(imu_sched, t)
+        pose_due = schedule_due(pose_sched, t)
+        if not (imu_due or pose_due):
+            continue
+        r, o = rows[n_rows], readouts[j]
+        r[ROW_T], r[ROW_IMU], r[ROW_POSE] = t, 1.0 if imu_due else 0.0, 1.0 if pose_due else 0.0
+        if imu_due:
+            _put(r, ROW_GYRO, o, READ_GYRO, 6)  # gyro, specific force
+            counts[0] += 1
+        if pose_due:
+            _put(r, ROW_XQ, o, READ_XQ, 15)  # x_Q, v_Q, R
+            counts[1] += 1
+        n_rows += 1
+    return readouts.shape[0], n_rows
 
 
 @numba.njit(cache=True)
@@ -579,7 +609,8 @@ class EstimatorSource:
         )  # fmt: skip
         self._ls[LS_TATT] = t0
         self._rows = np.zeros((16, ROW_SIZE))  # the samples since the last tick, grown if needed
-        self._n_rows = self._n_imu = self._n_pose = 0
+        self._n_rows = 0
+        self._counts = np.zeros(2, dtype=np.int64)  # IMU and pose samples in the rows
         self._g = params.g
         self._hover = params.hover_thrust
         self.estimate = None
@@ -623,11 +654,23 @@ class EstimatorSource:
 
     def _sense_recorded(self, sim: Any, readouts: np.ndarray) -> None:
         """:meth:`sense` after each step of a recorded period: the intermediate states from
-        their ``readouts`` (``Simulator.rollout_motors``), the last one from ``sim``."""
-        for r in readouts:
-            t = round(float(r[READ_T]), 9)  # as sense(): the nanosecond grid
-            if t + 1e-9 >= self._due:
-                self._sample(sim, t, None, r)
+        their ``readouts`` (``Simulator.rollout_motors``) in :func:`record_kernel`, a camera
+        exposure's step in :meth:`_sample`, the last step from ``sim``."""
+        n = len(readouts)
+        times = np.array([round(float(v), 9) for v in readouts[:, READ_T]])  # as sense()
+        if self._rows.shape[0] < self._n_rows + n:
+            grow = np.zeros((self._n_rows + n, ROW_SIZE))
+            self._rows = np.concatenate([self._rows, grow])
+        imu, pose, cam, counts = self.imu.schedule, self.pose.schedule, self.cam, self._counts
+        j = 0
+        while j < n:
+            j, self._n_rows = record_kernel(
+                readouts, times, j, self._rows, self._n_rows, imu, pose, cam.next_exposure, counts
+            )
+            if j < n:
+                self._sample(sim, float(times[j]), None, readouts[j])
+                j += 1
+        self._update_due()
         self.sense(sim)
 
     def _sample(
@@ -670,9 +713,9 @@ class EstimatorSource:
             else:
                 sim.imu_into(row[ROW_GYRO:ROW_XQ])
             row[ROW_IMU] = 1.0
-            self._n_imu += 1
+            self._counts[0] += 1
         if pose_due:
-            self._n_pose += 1
+            self._counts[1] += 1
             if readout is not None:
                 row[ROW_XQ:] = readout[READ_XQ:READ_XL]
             elif truth is None:
@@ -733,7 +776,8 @@ class EstimatorSource:
         cfg[13] = est.thrust_tau
         imu, pose = self.imu, self.pose
         # Each sensor's draws for all its samples at once: the same numbers as per sample.
-        n_imu, n_pose, self._n_imu, self._n_pose = self._n_imu, self._n_pose, 0, 0
+        n_imu, n_pose = (int(v) for v in self._counts)
+        self._counts[:] = 0
         draws = (
             imu.rng.standard_normal((n_imu, _IMU_DN)),
             pose.rng.standard_normal((n_pose, _POSE_DN)),

@@ -34,6 +34,7 @@ import numpy as np
 from slungenv.dynamics import accelerations
 from slungenv.geometry import E3
 from slungenv.params import SystemParams, finite_number
+from slungenv.sensors.schedule import schedule_due
 from slungenv.state import SlungState
 
 
@@ -179,6 +180,7 @@ class Imu:
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
         self.rng = rng
+        self._sched = np.zeros(2)  # [next sample time, period] (schedule_due)
         self._st = np.zeros(_ST_SIZE)
         self._w = self._st[IMU_DRAWS[0] : IMU_DRAWS[1]]  # the draws, filled by each sample
         self.noise = noise
@@ -193,7 +195,7 @@ class Imu:
         if not isinstance(noise, ImuNoise):
             raise TypeError(f"noise must be ImuNoise, got {type(noise).__name__}")
         self._noise = noise
-        self._dt = noise.dt
+        self._sched[1] = noise.dt
         sq = math.sqrt(noise.dt)
         # The scalar products the per-sample expressions formed first (same values).
         self._st[6:10] = (
@@ -225,21 +227,24 @@ class Imu:
         n = self._noise
         self._st[0:3] = n.gyro_bias_init * self.rng.standard_normal(3)
         self._st[3:6] = n.accel_bias_init * self.rng.standard_normal(3)
-        self._next = float(t)
+        self._sched[0] = float(t)
 
     @property
     def next_sample(self) -> float:
         """Time of the next sample [s]: :meth:`due` is False, with no side effect, for every
         ``t`` with ``t + 1e-9`` below it."""
-        return self._next
+        return float(self._sched[0])
+
+    @property
+    def schedule(self) -> np.ndarray:
+        """The sample schedule ``[next, dt]`` (:mod:`slungenv.sensors.schedule`), advanced in
+        place by :meth:`due` (and by a compiled caller's ``schedule_due``)."""
+        return self._sched
 
     def due(self, t: float) -> bool:
-        """True (once) when a sample falls at or before ``t``; missed samples are skipped."""
-        if t + 1e-9 < self._next:
-            return False
-        dt = self._dt
-        self._next += dt * (math.floor((t + 1e-9 - self._next) / dt) + 1)
-        return True
+        """True (once) when a sample falls at or before ``t``; missed samples are skipped
+        (:func:`~slungenv.sensors.schedule.schedule_due` on :attr:`schedule`)."""
+        return schedule_due(self._sched, float(t))
 
     def reading(self, gyro_true: np.ndarray, accel_true: np.ndarray) -> np.ndarray:
         """Corrupt one ideal reading, unchecked: ``gyro_true`` and ``accel_true`` must be float64

@@ -30,6 +30,7 @@ import numpy as np
 
 from slungenv.geometry import propagate_attitude_kernel
 from slungenv.params import finite_number
+from slungenv.sensors.schedule import schedule_due
 
 
 @dataclass(frozen=True)
@@ -142,9 +143,9 @@ class PoseSensor:
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
         self.rng = rng
+        self._sched = np.zeros(2)  # [next sample time, period] (schedule_due)
         self._st = np.zeros(_ST_SIZE)
         self.noise = noise
-        self._next = 0.0
 
     @property
     def noise(self) -> PoseNoise:
@@ -155,7 +156,7 @@ class PoseSensor:
         if not isinstance(noise, PoseNoise):
             raise TypeError(f"noise must be PoseNoise, got {type(noise).__name__}")
         self._noise = noise
-        self._dt = 1.0 / noise.rate_hz
+        self._sched[1] = 1.0 / noise.rate_hz
         self._st[0:3] = (noise.position_sigma, noise.velocity_sigma, noise.attitude_sigma)
 
     @property
@@ -165,21 +166,24 @@ class PoseSensor:
         return self._st
 
     def reset(self, t: float = 0.0) -> None:
-        self._next = float(t)
+        self._sched[0] = float(t)
 
     @property
     def next_sample(self) -> float:
         """Time of the next sample [s]: :meth:`due` is False, with no side effect, for every
         ``t`` with ``t + 1e-9`` below it."""
-        return self._next
+        return float(self._sched[0])
+
+    @property
+    def schedule(self) -> np.ndarray:
+        """The sample schedule ``[next, dt]`` (:mod:`slungenv.sensors.schedule`), advanced in
+        place by :meth:`due` (and by a compiled caller's ``schedule_due``)."""
+        return self._sched
 
     def due(self, t: float) -> bool:
-        """True (once) when a sample falls at or before ``t``; missed samples are skipped."""
-        if t + 1e-9 < self._next:
-            return False
-        dt = self._dt
-        self._next += dt * (math.floor((t + 1e-9 - self._next) / dt) + 1)
-        return True
+        """True (once) when a sample falls at or before ``t``; missed samples are skipped
+        (:func:`~slungenv.sensors.schedule.schedule_due` on :attr:`schedule`)."""
+        return schedule_due(self._sched, float(t))
 
     def reading(
         self, x_Q: np.ndarray, v_Q: np.ndarray, R: np.ndarray
