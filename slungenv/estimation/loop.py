@@ -198,9 +198,9 @@ ROW_T, ROW_IMU, ROW_POSE, ROW_GYRO, ROW_ACC, ROW_XQ, ROW_VQ, ROW_R, ROW_SIZE = (
     0, 1, 2, 3, 6, 9, 12, 15, 24,
 )  # fmt: skip
 # Replay results: done; stopped after a step's EKF prediction (the caller finishes the step);
-# stopped before a pose sample's complementary filter; a step before any pose or IMU sample;
+# stopped before a pose sample's complementary filter; before the first world acceleration; a step before any pose or IMU sample;
 # an EKF prediction that failed (its code in the result); the vehicle filter out of order.
-REPLAY_DONE, REPLAY_STEP, REPLAY_BLEND = 0, 1, 2
+REPLAY_DONE, REPLAY_STEP, REPLAY_BLEND, REPLAY_FIRST_ACC = 0, 1, 2, 3
 REPLAY_NO_SAMPLE, REPLAY_PREDICT, REPLAY_VEHICLE, REPLAY_VEHICLE_UPDATE, REPLAY_DRAWS = (
     -1, -2, -3, -4, -5,
 )  # fmt: skip
@@ -253,7 +253,8 @@ def replay_kernel(
     the tick's own step, in time order, as the module docstring says: the sensors' noise, the
     attitude and world acceleration, the vehicle filter, the lag model and the EKF predictions.
     One row is one physics step. ``start`` is ``3 * row + stage``: stage 0 begins a row, stage 1
-    resumes it after the attitude blend of its pose sample; row ``n_rows`` is the tick's step.
+    resumes it after the attitude blend of its pose sample, stage 2 after the first world
+    acceleration (both the caller's); row ``n_rows`` is the tick's step.
 
     ``draws``: ``(imu, pose, used)``, the normal draws of the rows' IMU and pose samples (one
     row of ``IMU_DRAWS`` / ``POSE_DRAWS`` size each) in their streams' order, and how many of
@@ -275,7 +276,6 @@ def replay_kernel(
     accel_psd, pos_var, vel_var, init_vvar, tau = cfg[9], cfg[10], cfg[11], cfg[12], cfg[13]
     r = cfg[0:3]
     zero3 = np.zeros(3)
-    scratch = np.empty((3, 3))
     same = 0
     pos = start
     while pos <= 3 * n_rows:  # row n_rows: the tick's own step, unless a sample fell on it
@@ -343,8 +343,8 @@ def replay_kernel(
                 return REPLAY_BLEND, pos + 1, same, 0.0, 0
             _put(ls, LS_R, ls, LS_RM, 9)
             lf[LF_R] = 1
-        # stage 1: the rest of the row (after the attitude of a pose sample)
-        if has_pose:
+        # stage 1: the rest of the pose sample (after its attitude)
+        if stage <= 1 and has_pose:
             ls[LS_TATT] = tr
             if vehicle_filter:
                 code = vehicle_update_state(
@@ -353,13 +353,9 @@ def replay_kernel(
                 )  # fmt: skip
                 if code < 0:
                     return REPLAY_VEHICLE_UPDATE, pos, same, tr, 0
-            if lf[LF_ACC] == 0 and lf[LF_GYRO] and has_imu:  # the first world acceleration
-                _imu_kernel(
-                    ls[LS_R : LS_R + 9].reshape(3, 3), reading, zero3, False, 0.0, r, lever,
-                    g, zero3, False, scratch, ls[LS_ACC : LS_ACC + 3],
-                    ls[LS_AIN : LS_AIN + 3],
-                )  # fmt: skip
-                lf[LF_ACC] = 1
+            if lf[LF_ACC] == 0 and lf[LF_GYRO] and has_imu:  # the first world acceleration:
+                return REPLAY_FIRST_ACC, 3 * i + 2, same, 0.0, 0  # the caller's (once a flight)
+        # stage 2: the step
         pos = 3 * (i + 1)  # the next row
         if not tick_step:
             step = has_imu and lf[LF_R] != 0
@@ -608,6 +604,7 @@ class EstimatorSource:
             dtype=float,
         )  # fmt: skip
         self._ls[LS_TATT] = t0
+        self._zero3 = np.zeros(3)
         self._rows = np.zeros((16, ROW_SIZE))  # the samples since the last tick, grown if needed
         self._n_rows = 0
         self._counts = np.zeros(2, dtype=np.int64)  # IMU and pose samples in the rows
@@ -808,6 +805,13 @@ class EstimatorSource:
                     s_w[2] += self._g
                 R = ls[LS_R : LS_R + 9].reshape(3, 3).copy()
                 est.after_predict(ts, f, R, arrived, s_w)
+            elif status == REPLAY_FIRST_ACC:  # the centre of mass's, from this IMU reading
+                _imu_kernel(
+                    ls[LS_R : LS_R + 9].reshape(3, 3), ls[LS_READ : LS_READ + 6], self._zero3,
+                    False, 0.0, cfg[0:3], bool(cfg[3] != 0.0), float(cfg[4]), self._zero3, False,
+                    np.empty((3, 3)), ls[LS_ACC : LS_ACC + 3], ls[LS_AIN : LS_AIN + 3],
+                )  # fmt: skip
+                self._lf[LF_ACC] = 1
             elif status == REPLAY_BLEND:  # gyro-propagated attitude pulled towards the mocap's
                 R = ls[LS_R : LS_R + 9].reshape(3, 3)
                 R_m = ls[LS_RM : LS_RM + 9].reshape(3, 3)
