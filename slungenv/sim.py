@@ -290,7 +290,7 @@ class Simulator:
         self._lo, self._hi = params.thrust_min, params.thrust_max
         self._Ainv = allocation_inverse(params)
         self._hover_u = np.full(4, params.hover_thrust / 4.0)
-        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._renderers: dict[tuple[int, int, int], mujoco.Renderer] = {}
         self._stale = False  # True when data holds forces/sensors of the previous state
         self._warn_counts = self.data.warning.number  # a view: data lives as long as self
         # A recorded period (rollout_motors): one rollout on this data, no thread pool.
@@ -690,11 +690,13 @@ class Simulator:
         *,
         show_cable: bool | None = None,
         shadows: bool = True,
+        samples: int | None = None,
     ) -> np.ndarray:
         """RGB image (height, width, 3) uint8 from a named camera.
 
         Needs an OpenGL backend; on a headless machine set ``MUJOCO_GL=egl`` (or ``osmesa``)
-        before ``mujoco`` is imported. One renderer per image size is cached until :meth:`close`.
+        before ``mujoco`` is imported. One renderer per image size and sample count is cached
+        until :meth:`close`.
 
         Args:
             camera: ``"track"`` (videos) or ``"downward"`` (the onboard camera), or any model camera.
@@ -704,7 +706,14 @@ class Simulator:
             shadows: draw shadows and reflections. Without them a frame costs far less on a
                 software OpenGL (llvmpipe: about 5 ms instead of 90 ms at 64 x 64, 50 instead of
                 240 ms at 752 x 480, dominated by the 4096 px shadow map).
+            samples: multisample anti-aliasing samples per pixel of the offscreen buffer (0:
+                one sample at each pixel centre); default the model's ``offsamples`` (4).
+                Without it a 752 x 480 frame costs about half on llvmpipe.
         """
+        if samples is not None and (
+            isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 0
+        ):
+            raise ValueError(f"samples must be an integer >= 0, got {samples!r}")
         if mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
             raise ValueError(f"unknown camera {camera!r}")
         vis = self.model.vis.global_
@@ -713,10 +722,16 @@ class Simulator:
                 f"image size {width}x{height} must be within 1..{vis.offwidth} x 1..{vis.offheight}"
             )
         self._sync()
-        key = (int(width), int(height))
+        quality = self.model.vis.quality
+        n = int(quality.offsamples if samples is None else samples)
+        key = (int(width), int(height), n)
         renderer = self._renderers.get(key)
-        if renderer is None:
-            renderer = mujoco.Renderer(self.model, height=key[1], width=key[0])
+        if renderer is None:  # the offscreen buffer takes its samples from the model at creation
+            default, quality.offsamples = quality.offsamples, n
+            try:
+                renderer = mujoco.Renderer(self.model, height=key[1], width=key[0])
+            finally:
+                quality.offsamples = default
             self._renderers[key] = renderer
         if show_cable is None:
             show_cable = camera != DOWNWARD_CAMERA

@@ -19,6 +19,7 @@ from slungenv.sensors.camera import (  # noqa: E402
     _RIM_D,
     _RIM_SIN,
     DEFAULT_CALIBRATION,
+    PINHOLE_SIZE_BIAS,
     PINHOLE_SIZE_SIGMA,
     CameraCalibration,
     _closed_curve_ellipse,
@@ -361,7 +362,7 @@ def test_size_sigma_defaults_and_replace() -> None:
     assert DEFAULT_CALIBRATION.size_sigma == 0.15
     assert PIN.size_sigma == PINHOLE_SIZE_SIGMA
     assert CameraCalibration.pinhole(64, 48, 90.0, size_sigma=0.3).size_sigma == 0.3
-    assert CameraCalibration.pinhole(64, 48, 90.0).size_bias == -0.08  # PINHOLE_SIZE_BIAS
+    assert CameraCalibration.pinhole(64, 48, 90.0).size_bias == PINHOLE_SIZE_BIAS
     with pytest.raises(ValueError, match="size_bias"):
         CameraCalibration(size_bias=float("nan"))
     assert DEFAULT_CALIBRATION.replace(size_sigma=0.4).replace(rate_hz=60.0).size_sigma == 0.4
@@ -386,13 +387,17 @@ def test_rendered_range_from_the_detector(sim) -> None:
     ~0.53 m): the detector's semi-major axis against the true ellipse of the rendered rim, and
     tag_range against the true distance to the rim's plane.
 
-    Measured on 300 frames (PINHOLE_SIZE_SIGMA, PINHOLE_SIZE_BIAS): axis error -0.08 +- 0.13
-    px, which made the range +1.5 % +- 1.6 % long before the bias calibration; with it, on these
-    60 frames, +0.23 % +- 1.9 % (worst 5.1 %). Asserted with margins: |mean axis error| < 0.2
+    Rendered as the image path renders (IMAGE_RENDER_SAMPLES). Measured on 300 frames
+    (PINHOLE_SIZE_SIGMA, PINHOLE_SIZE_BIAS): axis error +0.04 +- 0.09 px, range -0.2 % +- 0.9 %;
+    on these 60 frames +0.05 % +- 1.1 %. The orientation, where a - b > 1 px: on the 300 frames
+    within 0.32 rad (RMS 0.06 rad), and within 0.12 rad where a - b > 1.5 px; one sample per
+    pixel makes the nearly round ones noisier (4 samples: 0.20 rad, RMS 0.05), where the
+    orientation hardly moves the range. Asserted with margins: |mean axis error| < 0.2
     px, its std < 0.25 px, |mean range error| < 1 % (4 standard errors), std < 3 %, every frame
     within 7 %, and the stated std honest to a factor 2."""
     import mujoco
 
+    from slungenv.estimation.loop import IMAGE_RENDER_SAMPLES
     from slungenv.model import TAG_OUTER_GEOM
     from slungenv.params import TAG_THICKNESS
 
@@ -416,7 +421,9 @@ def test_rendered_range_from_the_detector(sim) -> None:
         X_C = world_to_camera(P, s.x_Q, s.R, top)
         _, R_BC = camera_extrinsics(P)
         true = cal.circle_ellipse(X_C, R_BC.T @ (s.R.T @ normal), P.tag_radius)
-        m = cam.capture_image(0.0, sim.render("downward", W, H, shadows=False))
+        m = cam.capture_image(
+            0.0, sim.render("downward", W, H, shadows=False, samples=IMAGE_RENDER_SAMPLES)
+        )
         cam.arrived(1.0)
         assert m is not None and true is not None and m.axes is not None
         d, std = tag_range(cal, m, P.tag_radius)
@@ -424,8 +431,8 @@ def test_rendered_range_from_the_detector(sim) -> None:
         da.append(m.axes[0] - true[0])
         rel.append(d / d_true - 1)
         z.append((d - d_true) / std)
-        if true[0] - true[1] > 1.0:  # the orientation, where the ellipse has one
-            assert _angle_gap(m.axis_angle, true[2]) < 0.35
+        if true[0] - true[1] > 1.0:  # the orientation, where the ellipse has one (see above)
+            assert _angle_gap(m.axis_angle, true[2]) < (0.35 if true[0] - true[1] > 1.5 else 0.5)
     da, rel, z = np.array(da), np.array(rel), np.array(z)
     assert abs(da.mean()) < 0.2 and da.std() < 0.25
     assert abs(rel.mean()) < 0.01 and rel.std() < 0.03 and np.abs(rel).max() < 0.07
@@ -436,7 +443,7 @@ def test_rendered_range_from_the_detector(sim) -> None:
 def test_tag_range_removes_the_calibrated_size_bias() -> None:
     """A calibration whose detector reads the semi-axes 0.08 px short: the range of (a, b) is
     the bias-free range of (a + 0.08, b + 0.08), and it is shorter than the uncorrected one."""
-    biased = CameraCalibration.pinhole(752, 480, 140.0)
+    biased = CameraCalibration.pinhole(752, 480, 140.0, size_bias=-0.08)
     m = CameraMeasurement(0.0, 0.0, PIN.center, "image", axes=(11.0, 9.0), axis_angle=0.3)
     m0 = CameraMeasurement(0.0, 0.0, PIN.center, "image", axes=(11.08, 9.08), axis_angle=0.3)
     assert tag_range(biased, m, R_TAG)[0] == pytest.approx(tag_range(PIN, m0, R_TAG)[0], rel=1e-12)

@@ -69,10 +69,10 @@ LENGTH_SYSTEMATIC_REL = {"geometry": 0.0015, "image": 0.005}
 averaging does not remove (the apparent-size range's model error), added to the stated variance
 of the estimate. Geometric path: over 24 seeded flights of random vehicles (96 samples at 1-4 s)
 the length error has mean -0.08 % and standard deviation 0.18 % (0.15 % gives a mean NEES of
-about 0.9). Image path: the detector reads the rendered tag's semi-major axis 0.08 px short (a
-28-sided polygon, threshold placement), which the pinhole calibration's ``size_bias`` removes;
-the range error left is +0.23 % +- 0.25 % (mean and its standard error over 60 rendered frames,
-``tests/test_tag_size.py``), so 0.5 %."""
+about 0.9). Image path: on the image path's renders (one sample per pixel) the detector's range
+from the tag's apparent size is -0.17 % +- 0.05 % off (mean and its standard error over 300
+rendered frames; +0.05 % +- 0.14 % over the 60 of ``tests/test_tag_size.py``), so 0.5 % (kept from 4-sample
+renders, where it was +0.23 % +- 0.25 % after the then size bias)."""
 
 
 @dataclass(frozen=True)

@@ -119,6 +119,15 @@ CAMERA_PATHS = ("geometry", "image")
 IMAGE_SIZE = (752, 480)
 """Rendered image size of the ``"image"`` path [px] (the default sensor's size)."""
 
+IMAGE_RENDER_SAMPLES = 0
+"""Anti-aliasing samples per pixel of the ``"image"`` path's renders: 0, one sample at each
+pixel centre. On llvmpipe a 752 x 480 frame costs about half of MuJoCo's default 4 samples
+(10.6 against 18.8 ms; the image env 155 against 86 steps/s), and the detector's sizes are
+better on it: over 300 frames (``tests/test_tag_size.py``'s poses) the outer semi-major axis
+error is +0.04 +- 0.09 px (4 samples: -0.09 +- 0.13 px) and the uncalibrated range -0.2 % +-
+0.9 % (+1.4 % +- 1.6 %); the centre's error grows from 0.155 to 0.187 px RMS, far below the
+EKF's 1 mm floor at the hover range (:data:`IMAGE_EKF_NOISE`)."""
+
 FLIGHT_EKF_NOISE = EkfNoise(accel_psd=3e-5, position_floor=1e-4)
 """The payload EKF's noise model in flights with the default sensors. The process model is
 nearly exact here (same taut-cable dynamics, thrust through the known motor lag, attitude at the
@@ -732,7 +741,10 @@ class EstimatorSource:
         if not self.cam.forced_dropout(t):  # nothing to render in a forced window
             w, h = self.image_size
             try:
-                image = sim.render("downward", width=w, height=h, shadows=self.shadows)
+                image = sim.render(
+                    "downward", width=w, height=h, shadows=self.shadows,
+                    samples=IMAGE_RENDER_SAMPLES,
+                )  # fmt: skip
             except ValueError:
                 raise
             except Exception as exc:  # GL context errors come in several types
@@ -859,6 +871,7 @@ __all__ = [
     "CAMERA_PATHS",
     "FLIGHT_EKF_NOISE",
     "IMAGE_EKF_NOISE",
+    "IMAGE_RENDER_SAMPLES",
     "IMAGE_SIZE",
     "ROBUST_EKF_NOISE",
     "EstimatorSource",

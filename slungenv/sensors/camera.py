@@ -292,18 +292,22 @@ def _back_project_rows(out, pix, center, Ai, poly):
         ray_into(out[i], pix[i, 0], pix[i, 1], center, Ai, poly)
 
 
-PINHOLE_SIZE_SIGMA = 0.16
+PINHOLE_SIZE_SIGMA = 0.10
 """Default ``size_sigma`` of :meth:`CameraCalibration.pinhole` [px]: the RMS error of the
-detector's outer semi-major axis on 300 MuJoCo frames of the downward camera (752 x 480,
-fovy 140 deg, hover range ~0.53 m, a = 6.6 to 30 px, cable up to 40 deg, vehicle tilts up to
-0.3 rad): mean -0.08 px, std 0.13 px (the renderer's 28-sided tag accounts for ~-0.03 px),
-i.e. a per-frame range error of +1.5 % +- 1.6 % there (``tests/test_tag_size.py``)."""
+detector's outer semi-major axis on 300 MuJoCo frames of the downward camera as the image path
+renders it (752 x 480, fovy 140 deg, one sample per pixel:
+:data:`~slungenv.estimation.loop.IMAGE_RENDER_SAMPLES`; hover range ~0.53 m, a = 6.6 to 30 px,
+cable up to 40 deg, vehicle tilts up to 0.3 rad): mean +0.04 px, std 0.09 px, i.e. a per-frame
+range error of -0.2 % +- 0.9 % there (``tests/test_tag_size.py``). With MuJoCo's default 4
+samples per pixel it was -0.08 +- 0.13 px and +1.4 % +- 1.6 %."""
 
-PINHOLE_SIZE_BIAS = -0.08
-"""Default ``size_bias`` of :meth:`CameraCalibration.pinhole` [px]: the mean error of the
-detector's outer semi-major axis on the same 300 frames (it reads short: the renderer's 28-sided
-tag, about -0.03 px, and threshold placement), which made the range +1.5 % long on average;
-:func:`~slungenv.sensors.measurement.tag_range` removes it."""
+PINHOLE_SIZE_BIAS = 0.0
+"""Default ``size_bias`` of :meth:`CameraCalibration.pinhole` [px], which
+:func:`~slungenv.sensors.measurement.tag_range` removes from the detector's semi-axes: none. On
+the same 300 frames the range is -0.17 % +- 0.05 % (standard error) off uncorrected, and a bias
+of +0.04 px (the semi-major axis's mean error) would make it +0.35 %: the minor axis reads
+differently, so the range is best left as it comes. (With 4 samples per pixel the detector read
+0.08 px short and the range +1.4 % long: this was -0.08.)"""
 
 # ------------------------------------------------------------ apparent ellipse of a circle
 RIM_POINTS = 16
