@@ -58,7 +58,8 @@ sample, :mod:`slungenv.sensors.pose`; an optional complementary filter with the 
 ``attitude_gain``, is off by default, see :data:`ATTITUDE_GAIN`); the thrust the EKF sees is the
 commanded collective through a first-order lag model (not measured rotor speeds); the camera's
 exposure is instantaneous (no rolling shutter or motion blur) and the rendered image sees a tag
-without shadows by default (``shadows=False``, 5x cheaper on software OpenGL); the detector runs
+without shadows by default (``shadows=False``, 5x cheaper on software OpenGL), sampled once at
+each pixel centre (:data:`IMAGE_RENDER_SAMPLES`: no anti-aliasing, half the cost); the detector runs
 inside the loop (its computing time does not delay anything beyond the fixed ``latency_s``).
 
 Randomness: ``reset`` receives the flight's Generator and spawns one child stream per sensor
