@@ -156,6 +156,17 @@ READ_T, READ_GYRO, READ_ACC, READ_XQ, READ_VQ, READ_R, READ_XL, READ_SIZE = (
 )  # fmt: skip
 
 
+_ROLLOUT: list[mj_rollout.Rollout] = []
+
+
+def _rollout() -> mj_rollout.Rollout:
+    """The process's rollout runner (no thread pool: it steps on the calling thread); one for
+    all simulators, so a Simulator holds nothing that cannot be copied."""
+    if not _ROLLOUT:
+        _ROLLOUT.append(mj_rollout.Rollout(nthread=0))
+    return _ROLLOUT[0]
+
+
 @numba.njit(cache=True)
 def _readout_kernel(states, sens, n, idx, out):
     """The readout rows (``READ_*``) of the states after steps ``1 .. n - 1`` of a recorded
@@ -297,7 +308,9 @@ class Simulator:
         full = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self._full_spec = full
         self._int_spec = mujoco.mjtState.mjSTATE_INTEGRATION
-        self._rollout = mj_rollout.Rollout(nthread=0)
+        # rollout() sets only the state and ctrl: applied forces, mocap and equality activity
+        # would be reset, so a model with mocap bodies or equalities never uses it
+        self._rollout_model_ok = m.nmocap == 0 and m.neq == 0
         self._state0 = np.empty((1, mujoco.mj_stateSize(m, full)))
         self._saved = np.empty(mujoco.mj_stateSize(m, self._int_spec))
         axes = [name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, a) for a in QUAD_AXIS_SENSORS]
@@ -464,13 +477,18 @@ class Simulator:
 
         If a step of the period ends with a contact or a MuJoCo warning, the data is put back
         as it was and None is returned: the caller steps the period with :meth:`step_motors`,
-        which stops at that step (or raises) exactly as before.
+        which stops at that step (or raises) exactly as before. None, without stepping, also
+        when forces are applied (``qfrc_applied``, ``xfrc_applied``: a rollout would zero them)
+        or the model has mocap bodies or equality constraints. The returned array is this
+        simulator's buffer, overwritten by the next call.
         """
         u = self._thrusts(thrusts)
         n = self._check_nsteps(nsteps)
         if not _clip_into(u, self._lo, self._hi, self._ctrl):
             raise ValueError(f"thrusts must be finite, got {u.tolist()}")
         m, d = self.model, self.data
+        if not self._rollout_model_ok or d.qfrc_applied.any() or d.xfrc_applied.any():
+            return None
         bufs = self._ro_bufs.get(n)
         if bufs is None:
             bufs = (
@@ -485,7 +503,7 @@ class Simulator:
         mujoco.mj_getState(m, d, self._saved, self._int_spec)
         mujoco.mj_getState(m, d, self._state0[0], self._full_spec)
         warned = self._warn_counts.copy()
-        self._rollout.rollout(
+        _rollout().rollout(
             [m], [d], self._state0, ctrl, skip_checks=True, nstep=n,
             initial_warmstart=d.qacc_warmstart.reshape(1, -1), state=states, sensordata=sens,
         )  # fmt: skip

@@ -539,6 +539,7 @@ def _mujoco_flight(seed: int, source: str, T: float) -> tuple[float, float, Payl
 
     Returns the payload position and velocity error RMS after 0.5 s [m, m/s] and the estimator.
     """
+    from slungenv.estimation.loop import IMAGE_RENDER_SAMPLES
     from slungenv.sensors import CameraCalibration, Imu, ImuNoise, PoseNoise, PoseSensor
     from slungenv.sim import Simulator
 
@@ -565,7 +566,7 @@ def _mujoco_flight(seed: int, source: str, T: float) -> tuple[float, float, Payl
                 if source == "geometry":
                     cam.capture_geometry(t, s.x_Q, s.R, s.x_L)
                 else:
-                    cam.capture_image(t, sim.render("downward", W, H))
+                    cam.capture_image(t, sim.render("downward", W, H, samples=IMAGE_RENDER_SAMPLES))
             e = est.step(t, f_cmd, pm.R, gyro, pm.x_Q, pm.v_Q, cam.arrived(t))
             if e.initialized and t >= 0.5:
                 assert s.taut

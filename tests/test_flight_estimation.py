@@ -715,6 +715,18 @@ def test_held_commands_are_stepped_as_recorded_periods_on_the_geometric_path(mon
     fly(task, state_source=no_hook, progress=False)
     assert calls["rollout"] == 0
 
+    class Counting(EstimatorSource):  # an overridden hook must see every physics step
+        steps = 0
+
+        def sense(self, sim):
+            Counting.steps += 1
+            super().sense(sim)
+
+    src = Counting()
+    assert src.sense_recorded is None
+    fly(task, state_source=src, progress=False)
+    assert calls["rollout"] == 0 and Counting.steps == 200
+
 
 def test_a_tick_back_in_time_is_refused_naming_the_times():
     """A tick earlier than the last one (a caller's bug) raises the filters' ValueError with

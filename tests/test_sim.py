@@ -750,3 +750,65 @@ def test_rollout_motors_is_step_motors_with_its_readouts(params):
         b.rollout_motors([1.0, math.nan, 1.0, 1.0], 10)
     with pytest.raises(ValueError, match="nsteps"):
         b.rollout_motors(u, 0)
+
+
+def _far_state(sim: Simulator) -> None:
+    """Move the vehicle and payload so that qpos crosses MuJoCo's 1e10 limit (a BADQPOS
+    warning) after about five steps of a period."""
+    d = sim.data
+    v = 0.9e9
+    for q0 in (sim._qQ, sim._qL):
+        d.qpos[q0] += 1e10 - 4.5 * v * sim.dt
+    for v0 in (sim._vQ, sim._vL):
+        d.qvel[v0] += v
+    mujoco.mj_forward(sim.model, d)
+
+
+def test_rollout_motors_refuses_a_warning_and_a_contact_at_the_first_step():
+    """A MuJoCo warning inside the period: the rollout puts the data (and the warning
+    counters) back, and the per-step loop then raises at the same step and time as it does
+    alone. A period that starts in contact is refused too (its first step ends with one)."""
+    from slungenv.tasks import make_task
+
+    task = make_task("hover")
+    u = np.full(4, task.params.hover_thrust / 4)
+    errors = []
+    for recorded in (False, True):
+        sim = Simulator(task.params)
+        sim.reset(task.start)
+        _far_state(sim)
+        calls: list[float] = []
+        if recorded:
+            assert sim.rollout_motors(u, 10) is None
+            assert not sim.data.warning.number.any()
+        with pytest.raises(SimulationError) as err:
+            sim.step_motors(
+                u, 10, stop_on_contact=True, after_step=lambda s, c=calls: c.append(s.time)
+            )
+        errors.append((str(err.value), sim.time, calls))
+        sim.close()
+    assert errors[0] == errors[1] and len(errors[0][2]) < 9
+    sim = Simulator(task.params)
+    start = task.start
+    sim.reset(
+        SlungState.from_payload(task.params, x_L=[0.0, 0.0, task.params.payload_radius], p=start.p)
+    )
+    assert sim.rollout_motors(np.zeros(4), 10) is None  # the payload rests on the floor
+    assert sim.step_motors(np.zeros(4), 10, stop_on_contact=True) == 1
+    sim.data.xfrc_applied[1, 2] = 0.1  # an applied force: a rollout would drop it
+    assert sim.rollout_motors(u, 10) is None
+    sim.close()
+
+
+def test_render_samples_are_validated_cached_and_restored():
+    sim = Simulator()
+    default = sim.model.vis.quality.offsamples
+    a = _renderer_or_skip(sim, "downward", width=64, height=48, shadows=False, samples=0)
+    b = sim.render("downward", 64, 48, shadows=False)
+    assert sim.model.vis.quality.offsamples == default  # put back after creating the renderer
+    assert {k[2] for k in sim._renderers} == {0, default}
+    assert a.shape == b.shape == (48, 64, 3) and not np.array_equal(a, b)  # anti-aliased edges
+    for bad in (-1, 1.5, True, "4"):
+        with pytest.raises(ValueError, match="samples"):
+            sim.render("downward", 64, 48, samples=bad)
+    sim.close()

@@ -655,9 +655,10 @@ class EstimatorSource:
         """:meth:`_sense_recorded` for a loop that steps a control period as one recorded
         rollout (:meth:`Simulator.rollout_motors <slungenv.sim.Simulator.rollout_motors>`);
         None on the image path, whose camera renders at the exposure's own physics step, and
-        for a source whose per-step :meth:`sense` hook was taken away (sampled at ticks only)."""
-        per_step = callable(getattr(self, "sense", None))
-        return self._sense_recorded if self.camera == "geometry" and per_step else None
+        when :meth:`sense` is not this class's own (taken away: sampled at ticks only; or
+        overridden, which must then see every physics step)."""
+        own = getattr(getattr(self, "sense", None), "__func__", None) is EstimatorSource.sense
+        return self._sense_recorded if self.camera == "geometry" and own else None
 
     def _sense_recorded(self, sim: Any, readouts: np.ndarray) -> None:
         """:meth:`sense` after each step of a recorded period: the intermediate states from

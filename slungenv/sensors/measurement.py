@@ -51,6 +51,7 @@ from slungenv.geometry import E3, norm3
 from slungenv.params import SystemParams
 from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration, camera_extrinsics
 from slungenv.sensors.detector import TagDetector
+from slungenv.sensors.schedule import schedule_due
 
 SOURCES = ("geometry", "image")
 
@@ -265,8 +266,7 @@ class CameraSensor:
         self.detector = detector if detector is not None else TagDetector.from_params(params)
         self.dropouts = check_windows(dropouts, "dropouts")
         self.stats = CameraStats()
-        self._period = calib.frame_period
-        self._next = calib.exposure_offset_s
+        self._sched = np.array([calib.exposure_offset_s, calib.frame_period])  # [next, period]
         self._queue: list[CameraMeasurement] = []
         self._first_arrival = math.inf  # earliest t_arrival in the queue (inf when empty)
 
@@ -275,20 +275,19 @@ class CameraSensor:
         self._queue.clear()
         self._first_arrival = math.inf
         self.stats = CameraStats()
-        self._period = T = self.calib.frame_period
+        T = self.calib.frame_period
         k = max(0, math.ceil((t - self.calib.exposure_offset_s) / T - 1e-9))
-        self._next = self.calib.exposure_offset_s + k * T
+        self._sched = np.array([self.calib.exposure_offset_s + k * T, T])  # schedule_due's
 
     @property
     def next_exposure(self) -> float:
-        return self._next
+        return float(self._sched[0])
 
     def exposure_due(self, t: float) -> bool:
-        """True (once) when an exposure falls at or before ``t``; frames missed are skipped."""
-        if t + 1e-9 < self._next:
+        """True (once) when an exposure falls at or before ``t``; frames missed are skipped
+        (:func:`~slungenv.sensors.schedule.schedule_due`)."""
+        if not schedule_due(self._sched, float(t)):
             return False
-        T = self._period
-        self._next += T * (math.floor((t + 1e-9 - self._next) / T) + 1)
         self.stats.exposures += 1
         return True
 

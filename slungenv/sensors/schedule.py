@@ -1,9 +1,11 @@
-"""Fixed-rate sample schedules of the IMU and the pose sensor, in one compiled function.
+"""Fixed-rate sample schedules of the IMU, the pose sensor and the camera, in one function.
 
 A schedule is a float64 array ``[next, dt]``: the next sample time and the period [s]. A sensor
 samples at the first physics step at or after each sample time; :func:`schedule_due` is its
 ``due(t)``, called by the sensors (:meth:`slungenv.sensors.Imu.due`,
-:meth:`slungenv.sensors.PoseSensor.due`) and by the sensing loop's compiled recorder.
+:meth:`slungenv.sensors.PoseSensor.due`, the camera's
+:meth:`~slungenv.sensors.CameraSensor.exposure_due`) and by the sensing loop's compiled
+recorder.
 """
 
 from __future__ import annotations
