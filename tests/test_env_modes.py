@@ -41,7 +41,9 @@ def test_env_checkers(env_id: str, obs_mode: str, action_mode: str) -> None:
         # on the action mode, so two action modes suffice there.
         if obs_mode != "image" or action_mode in ("motors", "residual"):
             sb3_check_env(env.unwrapped, warn=True)
-    assert not [str(w.message) for w in caught], [str(w.message) for w in caught]
+    # (a ResourceWarning is another test's file collected here by chance, not the checkers')
+    found = [str(w.message) for w in caught if not issubclass(w.category, ResourceWarning)]
+    assert not found, found
     # a few steps through the full wrapper stack of gym.make (checker, order, time limit)
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs)

@@ -114,7 +114,8 @@ def test_local_sweep_writes_the_runs_of_python_m_train_and_their_summary(local_s
     doc = json.loads((out / "sweep.json").read_text())
     assert doc["command"] == COMMAND and doc["provenance"]["versions"]["torch"]
     assert doc["config"]["grid"] == TINY["grid"] and doc["config"]["seeds"] == [0, 1]
-    rows = {r["config"]: r for r in csv.DictReader((out / "sweep.csv").open())}
+    with (out / "sweep.csv").open() as fh:
+        rows = {r["config"]: r for r in csv.DictReader(fh)}
     assert [c["name"] for c in doc["configs"]] == list(TINY["grid"]) == list(rows)
     for c in doc["configs"]:
         assert c["overrides"] == TINY["grid"][c["name"]] and c["seeds"] == [0, 1]

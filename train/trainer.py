@@ -410,6 +410,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     train_env.close()
     if eval_env is not None:
         eval_env.close()
+    model.logger.close()  # its CSV / log / TensorBoard files (else closed only at collection)
     return summary
 
 
