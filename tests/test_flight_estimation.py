@@ -482,7 +482,7 @@ def test_vehicle_kernels_match_a_numpy_reference(sv):
 
 # ------------------------------------------------------------------ the sensing loop's kernels
 def _imu_step_ref(R, gyro, gyro_prev, h, acc, r, g, acc_prev):
-    """NumPy reference of one IMU sample of the loop (the former implementation of _process)."""
+    """NumPy reference of one IMU sample of the loop (its former Python implementation)."""
     from slungenv.geometry import E3, hat
 
     w = gyro if gyro_prev is None else 0.5 * (gyro + gyro_prev)

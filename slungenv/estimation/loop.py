@@ -19,8 +19,9 @@ Camera paths:
   :class:`~slungenv.sim.Simulator` was created with), so the two always agree.
 
 Schedule (defaults: physics 1 kHz, IMU 500 Hz, pose 200 Hz, camera 30 Hz + 30 ms, control 100 Hz).
-:func:`slungenv.flight.fly` calls :meth:`EstimatorSource.sense` after every physics step; a
-sensor samples at the first physics step at or after each of its sample times (IMU every 2 ms,
+The world (:class:`slungenv.world.core.World`, for ``fly`` and the envs) calls
+:meth:`EstimatorSource.sense` after every physics step, or hands it a recorded period's
+readouts (:attr:`EstimatorSource.sense_recorded`: the same samples); a sensor samples at the first physics step at or after each of its sample times (IMU every 2 ms,
 pose every 5 ms, camera exposures at k/30 s rounded up to the 1 ms step, stamped with that step's
 time, the time of the state imaged). Samples are buffered; at each control tick ``t`` the source
 replays them in time order:
