@@ -661,15 +661,21 @@ class EstimatorSource:
         own = getattr(getattr(self, "sense", None), "__func__", None) is EstimatorSource.sense
         return self._sense_recorded if self.camera == "geometry" and own else None
 
+    def _reserve_rows(self, k: int) -> np.ndarray:
+        """The sample rows, grown (doubled at least) to hold ``k`` more."""
+        rows, need = self._rows, self._n_rows + k
+        if rows.shape[0] < need:
+            grow = np.zeros((max(need, 2 * rows.shape[0]) - rows.shape[0], ROW_SIZE))
+            self._rows = rows = np.concatenate([rows, grow])
+        return rows
+
     def _sense_recorded(self, sim: Any, readouts: np.ndarray) -> None:
         """:meth:`sense` after each step of a recorded period: the intermediate states from
         their ``readouts`` (``Simulator.rollout_motors``) in :func:`record_kernel`, a camera
         exposure's step in :meth:`_sample`, the last step from ``sim``."""
         n = len(readouts)
         times = np.array([round(float(v), 9) for v in readouts[:, READ_T]])  # as sense()
-        if self._rows.shape[0] < self._n_rows + n:
-            grow = np.zeros((self._n_rows + n, ROW_SIZE))
-            self._rows = np.concatenate([self._rows, grow])
+        self._reserve_rows(n)
         imu, pose, cam, counts = self.imu.schedule, self.pose.schedule, self.cam, self._counts
         j = 0
         while j < n:
@@ -709,8 +715,7 @@ class EstimatorSource:
         if n and t - rows[n - 1, ROW_T] < 1e-9:  # the same physics step as the last row: one row
             row = rows[n - 1]
         else:
-            if n == rows.shape[0]:
-                self._rows = rows = np.concatenate([rows, np.zeros_like(rows)])
+            rows = self._reserve_rows(1)
             row = rows[n]
             row[ROW_T], row[ROW_IMU], row[ROW_POSE] = t, 0.0, 0.0
             self._n_rows = n + 1
