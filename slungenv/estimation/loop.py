@@ -123,12 +123,13 @@ IMAGE_SIZE = (752, 480)
 
 IMAGE_RENDER_SAMPLES = 0
 """Anti-aliasing samples per pixel of the ``"image"`` path's renders: 0, one sample at each
-pixel centre. On llvmpipe a 752 x 480 frame costs about half of MuJoCo's default 4 samples
-(10.6 against 18.8 ms; the image env 155 against 86 steps/s), and the detector's sizes are
-better on it: over 300 frames (``tests/test_tag_size.py``'s poses) the outer semi-major axis
-error is +0.04 +- 0.09 px (4 samples: -0.09 +- 0.13 px) and the uncalibrated range -0.2 % +-
-0.9 % (+1.4 % +- 1.6 %); the centre's error grows from 0.155 to 0.187 px RMS, far below the
-EKF's 1 mm floor at the hover range (:data:`IMAGE_EKF_NOISE`)."""
+pixel centre. On llvmpipe a 752 x 480 frame costs less than half of MuJoCo's default 4 samples
+(10.2 against 22.8 ms), and the detector's sizes are better on it: over 300 frames (poses as
+in ``tests/test_tag_size.py``) the outer semi-major axis error is +0.04 +- 0.09 px (4 samples:
+-0.09 +- 0.13 px) and the uncalibrated range -0.2 % +- 0.9 % (+1.4 % +- 1.6 %); the centre's
+error grows from 0.155 to 0.187 px RMS, far below the EKF's 1 mm floor at the hover range
+(:data:`IMAGE_EKF_NOISE`). On 300 other poses: +0.04 +- 0.10 px, +0.0 % +- 1.0 %, centre 0.131
+-> 0.159 px RMS. ``python docs/results/camera_renders.py --seed 123`` (and ``--seed 777``)."""
 
 FLIGHT_EKF_NOISE = EkfNoise(accel_psd=3e-5, position_floor=1e-4)
 """The payload EKF's noise model in flights with the default sensors. The process model is

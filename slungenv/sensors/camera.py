@@ -292,19 +292,21 @@ def _back_project_rows(out, pix, center, Ai, poly):
         ray_into(out[i], pix[i, 0], pix[i, 1], center, Ai, poly)
 
 
-PINHOLE_SIZE_SIGMA = 0.10
+PINHOLE_SIZE_SIGMA = 0.11
 """Default ``size_sigma`` of :meth:`CameraCalibration.pinhole` [px]: the RMS error of the
-detector's outer semi-major axis on 300 MuJoCo frames of the downward camera as the image path
+detector's outer semi-major axis on MuJoCo frames of the downward camera as the image path
 renders it (752 x 480, fovy 140 deg, one sample per pixel:
 :data:`~slungenv.estimation.loop.IMAGE_RENDER_SAMPLES`; hover range ~0.53 m, a = 6.6 to 30 px,
-cable up to 40 deg, vehicle tilts up to 0.3 rad): mean +0.04 px, std 0.09 px, i.e. a per-frame
-range error of -0.2 % +- 0.9 % there (``tests/test_tag_size.py``). With MuJoCo's default 4
-samples per pixel it was -0.08 +- 0.13 px and +1.4 % +- 1.6 %."""
+cable up to 40 deg, vehicle tilts up to 0.3 rad): on 300 frames +0.04 +- 0.09 px (RMS 0.094),
+on 300 others +0.04 +- 0.10 px (RMS 0.111), i.e. a per-frame range error of about +- 1 %
+(``python docs/results/camera_renders.py --seed 123``, ``--seed 777``). With MuJoCo's default
+4 samples per pixel it was -0.09 +- 0.13 px and +1.4 % +- 1.6 %."""
 
 PINHOLE_SIZE_BIAS = 0.0
 """Default ``size_bias`` of :meth:`CameraCalibration.pinhole` [px], which
 :func:`~slungenv.sensors.measurement.tag_range` removes from the detector's semi-axes: none. On
-the same 300 frames the range is -0.17 % +- 0.05 % (standard error) off uncorrected, and a bias
+the first 300 frames the range is -0.17 % +- 0.05 % (standard error) off uncorrected (on the
+others +0.02 % +- 0.06 %), and a bias
 of +0.04 px (the semi-major axis's mean error) would make it +0.35 %: the minor axis reads
 differently, so the range is best left as it comes. (With 4 samples per pixel the detector read
 0.08 px short and the range +1.4 % long: this was -0.08.)"""
