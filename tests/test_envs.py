@@ -635,6 +635,36 @@ def test_hover_release_angle_validation_names_the_value(bad: object) -> None:
         _make(release_angle_deg=bad)
 
 
+def test_waypoints_aggressiveness_range_is_drawn_per_reset_and_planned() -> None:
+    """A (lo, hi) aggressiveness is drawn per reset from np_random (same seed, same value) and
+    the episode's reference is the course planned at it: T_min / aggressiveness long, where
+    T_min is the default (aggressiveness 1) plan of the same course."""
+    env = _make("slungenv/Waypoints-v0", aggressiveness=(0.75, 0.95)).unwrapped
+    seen = []
+    for seed in range(3):
+        _, info = env.reset(seed=seed)
+        a = info["aggressiveness"]
+        assert 0.75 <= a <= 0.95
+        fast = make_task("waypoints", seed=info["task_seed"]).trajectory.duration
+        assert env.task.trajectory.duration == pytest.approx(fast / a, rel=2e-3)
+        np.testing.assert_allclose(env.task.trajectory.waypoints, make_task(
+            "waypoints", seed=info["task_seed"]).trajectory.waypoints)  # fmt: skip
+        seen.append(a)
+    assert len(set(seen)) == len(seen)
+    assert env.reset(seed=1)[1]["aggressiveness"] == seen[1]
+    # the default draws nothing extra: the same first observation as an explicit 1
+    o1, i1 = _make("slungenv/Waypoints-v0").reset(seed=4)
+    o2, i2 = _make("slungenv/Waypoints-v0", aggressiveness=1).reset(seed=4)
+    np.testing.assert_array_equal(o1, o2)
+    assert i1["aggressiveness"] == 1.0 and i1["task_seed"] == i2["task_seed"]
+
+
+@pytest.mark.parametrize("bad", [(0.9, 0.8), 0.0, 1.5, (0.5, 1.2), "1", (1.0,), float("nan")])
+def test_waypoints_aggressiveness_validation_names_the_value(bad: object) -> None:
+    with pytest.raises(ValueError, match="aggressiveness"):
+        _make("slungenv/Waypoints-v0", aggressiveness=bad)
+
+
 # ------------------------------------------------------------------------------ randomisation
 def test_randomization_draws_a_consistent_vehicle() -> None:
     env = _make(randomize=True, action_mode="residual").unwrapped

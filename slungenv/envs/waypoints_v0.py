@@ -2,7 +2,29 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
 from slungenv.envs.base import COMMON_DOC, SlungEnv
+
+
+def _aggressiveness_range(value: object) -> tuple[float, float]:
+    """``aggressiveness`` as (lo, hi), 0 < lo <= hi <= 1."""
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        lo = hi = float(value)
+    elif isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2:
+        try:
+            lo, hi = (float(v) for v in value)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"aggressiveness must be numbers, got {value!r}") from exc
+    else:
+        raise ValueError(f"aggressiveness must be a number or a (lo, hi) pair, got {value!r}")
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi <= 1):
+        raise ValueError(f"aggressiveness must satisfy 0 < lo <= hi <= 1, got {value!r}")
+    return lo, hi
 
 
 class WaypointsEnv(SlungEnv):
@@ -17,12 +39,37 @@ class WaypointsEnv(SlungEnv):
     hold at the last waypoint. Episode: 10 s. Task success: no crash, payload RMSE <= 3 cm,
     every waypoint passed within 10 cm at its scheduled time, goal reached.
     ``task_seed=None`` plans a new course at every reset (0.1-0.3 s; the last 32 are cached per process).
+
+    Waypoints-only argument: ``aggressiveness`` (default 1: at the limits): the plan flies in
+    ``T_min / aggressiveness`` (:func:`slungenv.planning.plan_trajectory`), or a ``(lo, hi)``
+    range drawn uniformly at every reset from the reset's ``np_random`` stream (a training
+    curriculum; the published evaluations use the default). The slowest course at 1 lasts
+    about 6.2 s, so values below about 0.7 can make a plan longer than the episode (a
+    ValueError at that reset naming the seed). ``info["aggressiveness"]`` is the episode's.
     """
         + COMMON_DOC
     )
 
     env_id = "slungenv/Waypoints-v0"
     task_name = "waypoints"
+
+    def __init__(self, *, aggressiveness: float | Sequence[float] = 1.0, **kwargs: Any):
+        self.aggressiveness_range = _aggressiveness_range(aggressiveness)
+        self.episode_aggressiveness = self.aggressiveness_range[0]
+        super().__init__(**kwargs)
+
+    def _draw_task_options(self, draws: np.random.Generator) -> dict[str, Any]:
+        lo, hi = self.aggressiveness_range
+        # A fixed value draws nothing, so the default env's streams are those of v0.
+        self.episode_aggressiveness = lo if lo == hi else float(draws.uniform(lo, hi))
+        if self.episode_aggressiveness == 1.0:  # the default task (and its cache key)
+            return {}
+        return {"aggressiveness": self.episode_aggressiveness}
+
+    def _info(self, reward_terms_: Any) -> dict[str, Any]:
+        info = super()._info(reward_terms_)
+        info["aggressiveness"] = self.episode_aggressiveness
+        return info
 
 
 __all__ = ["WaypointsEnv"]

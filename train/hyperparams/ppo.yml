@@ -60,29 +60,38 @@ slungenv/Hover-v0:
     activation_fn: tanh
     log_std_init: -2.0
 
-# From scratch, as Hover-v0 (10 s episodes, a new random course per reset).
+# From scratch, with Hover-v0's recipe (ctbr at 50 Hz from the hover command, small action
+# std, the 0.2 m tracking term at weight 2 plus the proximity slope out to 2 m, gamma 0.995)
+# and a curriculum over the plan's speed: every reset draws aggressiveness in [0.75, 1]
+# (the course flown in T_min / a); the periodic evaluation that picks best_model flies the
+# task's plans at the limits (1). The first recipe (rotor thrusts, 64 x 64, the tracking term
+# alone at a 0.5 m scale) drifted away from the course: 2.3 M steps, 0 % success, 4.6 m RMSE
+# on the selection seeds, the tracking reward vanishing beyond about 1 m.
 slungenv/Waypoints-v0:
-  n_timesteps: 100000
-  n_envs: 2
+  n_timesteps: 6000000
+  n_envs: 4
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: true}
+  hover_init: true
   env_kwargs:
     obs_mode: state
-    action_mode: motors
+    action_mode: ctbr
     control_freq: 50.0
-    reward_weights: {tracking_scale: 0.5}
-  n_steps: 1024
-  batch_size: 256
+    aggressiveness: [0.75, 1.0]
+    reward_weights: {tracking: 2.0, proximity: 1.0, proximity_cap: 2.0}
+  eval_env_kwargs: {aggressiveness: 1.0}
+  n_steps: 2048
+  batch_size: 512
   n_epochs: 10
   learning_rate: 3.0e-4
-  gamma: 0.99
+  gamma: 0.995
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
-  eval_freq: 20000
-  eval_episodes: 5
-  checkpoint_freq: 50000
+  eval_freq: 200000
+  eval_episodes: 10
+  checkpoint_freq: 200000
   policy_kwargs:
-    net_arch: [64, 64]
+    net_arch: [128, 128]
     activation_fn: tanh
-    log_std_init: -1.0
+    log_std_init: -2.0
