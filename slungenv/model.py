@@ -360,7 +360,7 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
         s.type = kind
         s.objtype = mujoco.mjtObj.mjOBJ_SITE
         s.objname = IMU_SITE
-    # For readouts of a recorded period (Simulator.rollout_motors): a step's sensordata is that of
+    # For readouts of a recorded period (Simulator.step_period): a step's sensordata is that of
     # the state before it, so these give each intermediate state's contacts and attitude without
     # an mj_forward: the number of active contacts (all geoms: data "found", num 1) and the
     # columns of the quadrotor's xmat (frame sensors on the body's regular frame, XBODY).

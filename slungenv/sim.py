@@ -24,6 +24,12 @@ force of the *previous* state in ``data``, so readouts that need them run one ``
 first (once per step, only if read). ``mj_forward`` does not change the trajectory: the next
 ``mj_step`` recomputes the same quantities from the same state.
 
+Control periods: :meth:`Simulator.step_period` runs a period's physics steps in one compiled
+call (:func:`period_kernel`, which calls MuJoCo's C ``mj_step`` through :mod:`slungenv.mjc`):
+the held command or the ctbr rate loop at every step, the stop at the first contact, and the
+readouts of every intermediate state recorded for the sensing loop, bit for bit what the
+per-step bindings give.
+
 Speed: the sensing loop reads the state, the IMU and the tension up to every physics step, so
 the readouts go through views of the MuJoCo arrays taken once at construction (``data``'s arrays
 never move) and :attr:`Simulator.state` is assembled by one compiled kernel (numba, no fastmath,
@@ -40,11 +46,12 @@ from typing import NamedTuple
 import mujoco
 import numba
 import numpy as np
-from mujoco import rollout as mj_rollout
 
 from slungenv.control.allocation import allocate, allocation_inverse
+from slungenv.control.kernels import rate_loop as _rate_loop
 from slungenv.fma import dot3
 from slungenv.geometry import quat_to_rotmat, rotmat_to_quat
+from slungenv.mjc import address, mj_forward, mj_step
 from slungenv.model import (
     ACCEL_SENSOR,
     ATTACH_SITE,
@@ -67,6 +74,7 @@ from slungenv.model import (
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
 
+_ZERO3 = np.zeros(3)
 _LIMIT_TENDON = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON)
 _WARNING_NAMES = [
     w.name
@@ -148,51 +156,93 @@ def _state_kernel(qpos, qvel, xmat, motors, efc_type, efc_id, efc_force, idx, at
     return b, _limit_force(efc_type, efc_id, efc_force, limit_type, tendon)
 
 
-# Layout of a recorded period's readout rows (Simulator.rollout_motors): per intermediate state,
+# Layout of a recorded period's readout rows (Simulator.step_period): per intermediate state,
 # its time, the ideal gyro and specific force (Simulator.imu), the quadrotor's x_Q, v_Q and R
 # (row-major; Simulator.pose_into) and the payload's x_L.
 READ_T, READ_GYRO, READ_ACC, READ_XQ, READ_VQ, READ_R, READ_XL, READ_SIZE = (
     0, 1, 4, 7, 10, 13, 22, 25,
 )  # fmt: skip
 
-
-_ROLLOUT: list[mj_rollout.Rollout] = []
-
-
-def _rollout() -> mj_rollout.Rollout:
-    """The process's rollout runner (no thread pool: it steps on the calling thread); one for
-    all simulators, so a Simulator holds nothing that cannot be copied."""
-    if not _ROLLOUT:
-        _ROLLOUT.append(mj_rollout.Rollout(nthread=0))
-    return _ROLLOUT[0]
+# How period_kernel ended: all steps, a step with a contact, one with a MuJoCo warning, or a
+# non-finite rate-loop command (before its step).
+PERIOD_DONE, PERIOD_CONTACT, PERIOD_WARNING, PERIOD_NONFINITE = 0, 1, 2, 3
 
 
 @numba.njit(cache=True)
-def _readout_kernel(states, sens, n, idx, out):
-    """The readout rows (``READ_*``) of the states after steps ``1 .. n - 1`` of a recorded
-    period: ``states[j]`` is the state after step ``j + 1`` and ``sens[j + 1]`` the sensors
-    computed at its start, i.e. of that state. ``idx``: the FULLPHYSICS offsets of qpos and
-    qvel, the quadrotor's and payload's qpos/qvel addresses, the gyro, accelerometer and axis
-    sensors' addresses. Returns the number of steps with a contact (``sens[:, contact]``)."""
-    oq, ov, qQ, vQ, qL, ag, aa, ax, ac = (
-        idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6], idx[7], idx[8],
-    )  # fmt: skip
-    contacts = 0
-    for j in range(n):
-        if sens[j, ac] > 0.0:
-            contacts += 1
-    for j in range(n - 1):
-        st, se, o = states[j], sens[j + 1], out[j]
-        o[READ_T] = st[0]
-        for i in range(3):
-            o[READ_GYRO + i] = se[ag + i]
-            o[READ_ACC + i] = se[aa + i]
-            o[READ_XQ + i] = st[oq + qQ + i]
-            o[READ_VQ + i] = st[ov + vQ + i]
-            o[READ_XL + i] = st[oq + qL + i]
-            for k in range(3):  # R[i, k] is the i-th entry of the k-th axis
-                o[READ_R + 3 * i + k] = se[ax + 3 * k + i]
-    return contacts
+def _sensor_readouts(o, sens, ag, aa, ax):
+    """A readout row's gyro, specific force and R from the sensors (addresses ag, aa, ax)."""
+    for k in range(3):
+        o[READ_GYRO + k] = sens[ag + k]
+        o[READ_ACC + k] = sens[aa + k]
+        for j in range(3):  # R[k, j] is the k-th entry of the j-th axis
+            o[READ_R + 3 * k + j] = sens[ax + 3 * j + k]
+
+
+@numba.njit(cache=True)
+def period_kernel(
+    m_addr, d_addr, n, stop_on_contact, C, f, c0, c1, c2, ctrl, lo, hi, qpos, qvel, sens,
+    warn, t0, dt, idx, rows, last, forward_first,
+):  # fmt: skip
+    """Up to ``n`` physics steps of the model and data at ``m_addr``, ``d_addr``, in one call.
+
+    The command: ``ctrl`` as it is (a held command), or with ``C`` non-empty the ctbr rate loop
+    (:func:`slungenv.control.kernels.rate_loop` on ``C``, collective ``f``, rate command ``c``)
+    on the body rate in ``qvel`` before every step, clipped to ``[lo, hi]`` into ``ctrl`` (its
+    last unclipped command in ``last[:4]``, whether a limit cut in in ``last[4]``).
+
+    After every step: stop on a MuJoCo warning (``warn``: data.warning's counters) and, with
+    ``stop_on_contact``, on a contact (the contact sensor at ``idx[6]``: ``data.ncon > 0``).
+
+    With ``rows`` non-empty (``n - 1`` rows, layout ``READ_*``), row ``j`` gets the readouts of
+    the state after step ``j + 1``: time (``t0`` advanced by ``dt`` per step, as MuJoCo does),
+    x_Q, v_Q, x_L from ``qpos``, ``qvel`` before the next step, and gyro, specific force and
+    R from the sensors the next step computes at its start (that state's). ``idx``: the
+    quadrotor's qpos and qvel addresses, the payload's qpos address, the gyro, accelerometer,
+    axis and contact sensors' addresses. ``forward_first``: take the rows' sensors from an
+    ``mj_forward`` of each state with the command of the step that led to it instead (the rate
+    loop without motor lag: there the specific force depends on the command it replaces).
+    Returns (steps taken, ``PERIOD_*``): the rows of the first ``steps - 1`` states are filled.
+    """
+    qQ, vQ, qL, ag, aa, ax, ac = idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6]
+    rates = C.shape[0] > 0
+    record = rows.shape[0] > 0
+    sat = False
+    t = t0
+    for i in range(n):
+        if record and i > 0 and forward_first:
+            mj_forward(m_addr, d_addr)
+            _sensor_readouts(rows[i - 1], sens, ag, aa, ax)
+        if rates:
+            u0, u1, u2, u3, s = _rate_loop(
+                C, f, c0, c1, c2, qvel[vQ + 3], qvel[vQ + 4], qvel[vQ + 5]
+            )
+            sat = sat or s
+            last[0], last[1], last[2], last[3] = u0, u1, u2, u3
+            last[4] = 1.0 if sat else 0.0
+            if not (
+                math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2) and math.isfinite(u3)
+            ):
+                return i, PERIOD_NONFINITE
+            # min(max(.)): np.clip's value for finite floats
+            ctrl[0], ctrl[1] = min(max(u0, lo), hi), min(max(u1, lo), hi)
+            ctrl[2], ctrl[3] = min(max(u2, lo), hi), min(max(u3, lo), hi)
+        if record and i > 0:
+            o = rows[i - 1]
+            o[READ_T] = t
+            for k in range(3):
+                o[READ_XQ + k] = qpos[qQ + k]
+                o[READ_VQ + k] = qvel[vQ + k]
+                o[READ_XL + k] = qpos[qL + k]
+        mj_step(m_addr, d_addr)
+        t += dt
+        if record and i > 0 and not forward_first:
+            _sensor_readouts(rows[i - 1], sens, ag, aa, ax)
+        for k in range(warn.shape[0]):
+            if warn[k] != 0:
+                return i + 1, PERIOD_WARNING
+        if stop_on_contact and sens[ac] > 0.0:
+            return i + 1, PERIOD_CONTACT
+    return n, PERIOD_DONE
 
 
 @numba.njit(cache=True)
@@ -209,7 +259,24 @@ def _clip_into(u, lo, hi, out):
 
 
 class SimulationError(RuntimeError):
-    """MuJoCo raised a warning (unstable or invalid simulation); the data must be reset."""
+    """MuJoCo raised a warning (unstable or invalid simulation); the data must be reset.
+
+    ``readouts``: from :meth:`Simulator.step_period` with ``record=True``, the readout rows of
+    the period's states before the step that raised it (else None)."""
+
+    readouts: np.ndarray | None = None
+
+
+class Period(NamedTuple):
+    """What :meth:`Simulator.step_period` did."""
+
+    steps: int  # physics steps taken
+    contact: bool  # the last one ended with a contact (the flight stops there)
+    thrusts: np.ndarray  # the last rotor command sent, before the clip to the limits [N]
+    saturated: bool  # the rate loop's limits cut in at some step (held commands: False)
+    readouts: (
+        np.ndarray | None
+    )  # with record=True: rows READ_* of the states after steps 1 .. steps - 1
 
 
 class Contact(NamedTuple):
@@ -304,24 +371,17 @@ class Simulator:
         self._renderers: dict[tuple[int, int, int], mujoco.Renderer] = {}
         self._stale = False  # True when data holds forces/sensors of the previous state
         self._warn_counts = self.data.warning.number  # a view: data lives as long as self
-        # A recorded period (rollout_motors): one rollout on this data, no thread pool.
-        full = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        self._full_spec = full
+        # A control period in one compiled call (period_kernel): addresses and readout indices.
+        self._addr = (address(m), address(d))
         self._int_spec = mujoco.mjtState.mjSTATE_INTEGRATION
-        # rollout() sets only the state and ctrl: applied forces, mocap and equality activity
-        # would be reset, so a model with mocap bodies or equalities never uses it
-        self._rollout_model_ok = m.nmocap == 0 and m.neq == 0
-        self._state0 = np.empty((1, mujoco.mj_stateSize(m, full)))
         self._saved = np.empty(mujoco.mj_stateSize(m, self._int_spec))
         axes = [name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, a) for a in QUAD_AXIS_SENSORS]
         if [int(m.sensor_adr[a]) for a in axes] != [
             int(m.sensor_adr[axes[0]]) + 3 * k for k in range(3)
         ]:
             raise RuntimeError("the quadrotor axis sensors must be consecutive")
-        self._read_idx = np.array(
+        self._period_idx = np.array(
             [
-                1,  # FULLPHYSICS: time, qpos, qvel, ...
-                1 + m.nq,
                 self._qQ,
                 self._vQ,
                 self._qL,
@@ -332,7 +392,11 @@ class Simulator:
             ],
             dtype=np.int64,
         )
-        self._ro_bufs: dict[int, tuple[np.ndarray, ...]] = {}
+        self._sens = d.sensordata
+        self._no_rates = np.empty(0)
+        self._no_rows = np.empty((0, READ_SIZE))
+        self._rows: dict[int, np.ndarray] = {}
+        self._last = np.zeros(5)
         self.reset()
 
     # ------------------------------------------------------------------ reset
@@ -438,105 +502,144 @@ class Simulator:
         With ``motor_tau > 0`` the actual thrusts follow the command through the first-order lag.
         With ``stop_on_contact`` the steps stop after the first one that ends with a contact
         (``data.ncon > 0``), the same trajectory as single steps checked one by one.
-        ``after_step(sim)`` is called after every step that ends without a contact or warning
-        (a state source's per-step sensing). Returns the number of steps taken. Raises
-        ValueError for a wrong shape or non-finite value, SimulationError on a MuJoCo warning
-        (after the step that raised it).
+        ``after_step(sim)`` is called after every step that ends without a contact (with
+        ``stop_on_contact``) or warning (a state source's per-step sensing). Returns the number
+        of steps taken. Raises ValueError for a wrong shape or non-finite value,
+        SimulationError on a MuJoCo warning (after the step that raised it).
         """
         u = self._thrusts(thrusts)
         n = self._check_nsteps(nsteps)
         if not _clip_into(u, self._lo, self._hi, self._ctrl):
             raise ValueError(f"thrusts must be finite, got {u.tolist()}")
-        m, d = self.model, self.data
-        warn = self._warn_counts
-        if not stop_on_contact and after_step is None:
-            mujoco.mj_step(m, d, n)
+        if not stop_on_contact and after_step is None:  # nothing to look at between steps
+            mujoco.mj_step(self.model, self.data, n)
+            self._stale = True
+            if np.count_nonzero(self._warn_counts):
+                self._check_warnings()
+            return n
+        steps, status, _ = self._run(n, self._no_rates, 0.0, _ZERO3, stop_on_contact, after_step)
+        if status == PERIOD_WARNING:
+            self._check_warnings()
+        return steps
+
+    def step_period(
+        self,
+        nsteps: int,
+        thrusts: Sequence[float] | np.ndarray | None = None,
+        *,
+        rates: tuple[float, Sequence[float] | np.ndarray, object] | None = None,
+        record: bool = False,
+        after_step: Callable[[Simulator], None] | None = None,
+    ) -> Period:
+        """One control period of up to ``nsteps`` physics steps, in one compiled call
+        (:func:`period_kernel`); it stops after the first step that ends with a contact.
+
+        The command: ``thrusts`` [N] held (clipped to the limits, as :meth:`step_motors`), or
+        ``rates = (f, Omega_c, rate_loop)``: the ctbr rate loop (``rate_loop.state``, the
+        :class:`~slungenv.envs.actions.RateLoop`'s array, updated in place) turns the
+        collective ``f`` [N] and body-rate command ``Omega_c`` [rad/s] into rotor commands on the
+        true body rate before every step.
+
+        ``record``: also return the readouts of the intermediate states (:class:`Period`
+        ``readouts``, layout ``READ_*``: what :meth:`imu`, :meth:`pose_into`, :attr:`state` and
+        :attr:`time` would read after each of steps ``1 .. steps - 1``, from each next step's
+        own sensors, without an ``mj_forward``; a buffer of this simulator, overwritten by the
+        next call). ``after_step(sim)`` instead: called after every step that ends without a
+        contact or warning, with the data at that step (one compiled call per step).
+
+        Raises ValueError for a bad command (a non-finite rotor command of the rate loop: after
+        the steps before it), SimulationError on a MuJoCo warning, after the step that raised it
+        (with ``record``, its ``readouts`` are the rows of the states before that step).
+        """
+        n = self._check_nsteps(nsteps)
+        if (thrusts is None) == (rates is None):
+            raise ValueError("give either thrusts or rates")
+        if record and after_step is not None:
+            raise ValueError("record and after_step exclude each other")
+        if rates is None:
+            u = self._thrusts(thrusts)
+            if not _clip_into(u, self._lo, self._hi, self._ctrl):
+                raise ValueError(f"thrusts must be finite, got {u.tolist()}")
+            C, f, c = self._no_rates, 0.0, _ZERO3
         else:
-            for i in range(n):
-                mujoco.mj_step(m, d)
-                self._stale = True
-                if (stop_on_contact and d.ncon) or np.count_nonzero(warn):
-                    n = i + 1
-                    break
-                if after_step is not None:
-                    after_step(self)
-        self._stale = True
-        if np.count_nonzero(warn):
-            self._check_warnings()
-        return n
-
-    def rollout_motors(
-        self, thrusts: Sequence[float] | np.ndarray, nsteps: int
-    ) -> np.ndarray | None:
-        """:meth:`step_motors` ``(thrusts, nsteps, stop_on_contact=True)`` as one recorded
-        ``mujoco.rollout`` on this data (the same trajectory, bitwise): returns the readouts of
-        the intermediate states (``nsteps - 1`` rows, layout ``READ_*``: what :meth:`imu`,
-        :meth:`pose_into` and :attr:`state` would read after each of steps ``1 .. nsteps - 1``),
-        from each step's own sensors, without an ``mj_forward``. The data ends at the last step
-        as after :meth:`step_motors`.
-
-        If a step of the period ends with a contact or a MuJoCo warning, the data is put back
-        as it was and None is returned: the caller steps the period with :meth:`step_motors`,
-        which stops at that step (or raises) exactly as before. None, without stepping, also
-        when forces are applied (``qfrc_applied``, ``xfrc_applied``: a rollout would zero them)
-        or the model has mocap bodies or equality constraints. The returned array is this
-        simulator's buffer, overwritten by the next call.
-        """
-        u = self._thrusts(thrusts)
-        n = self._check_nsteps(nsteps)
-        if not _clip_into(u, self._lo, self._hi, self._ctrl):
-            raise ValueError(f"thrusts must be finite, got {u.tolist()}")
-        m, d = self.model, self.data
-        if not self._rollout_model_ok or d.qfrc_applied.any() or d.xfrc_applied.any():
-            return None
-        bufs = self._ro_bufs.get(n)
-        if bufs is None:
-            bufs = (
-                np.empty((1, n, m.nu)),
-                np.empty((1, n, self._state0.shape[1])),
-                np.empty((1, n, m.nsensordata)),
-                np.empty((max(n - 1, 0), READ_SIZE)),
-            )
-            self._ro_bufs[n] = bufs
-        ctrl, states, sens, out = bufs
-        ctrl[0, :] = self._ctrl
-        mujoco.mj_getState(m, d, self._saved, self._int_spec)
-        mujoco.mj_getState(m, d, self._state0[0], self._full_spec)
-        warned = self._warn_counts.copy()
-        _rollout().rollout(
-            [m], [d], self._state0, ctrl, skip_checks=True, nstep=n,
-            initial_warmstart=d.qacc_warmstart.reshape(1, -1), state=states, sensordata=sens,
-        )  # fmt: skip
-        self._stale = True
-        contacts = _readout_kernel(states[0], sens[0], n, self._read_idx, out)
-        if contacts or not np.array_equal(self._warn_counts, warned):
+            f, Omega_c, rate_loop = rates
+            C = getattr(rate_loop, "state", None)
+            if not (isinstance(C, np.ndarray) and C.dtype == np.float64 and C.ndim == 1 and C.size):
+                raise TypeError(f"rates[2] must be a RateLoop, got {type(rate_loop).__name__}")
+            c = np.asarray(Omega_c, dtype=float)
+            if c.shape != (3,):
+                raise ValueError(f"Omega_c must have shape (3,), got shape {c.shape}")
+            f = float(f)
+        if record:  # the start, to step again on a warning (below)
+            m, d = self.model, self.data
+            mujoco.mj_getState(m, d, self._saved, self._int_spec)
+            saved_C, warned = C.copy(), self._warn_counts.copy()
+        steps, status, rows = self._run(n, C, f, c, True, after_step, record)
+        readouts = rows[: max(steps - 1, 0)] if record else None
+        if status == PERIOD_WARNING and record:
+            # The warned step may have reset the data (a bad qpos), and with it the sensors of
+            # the state before it: stepped again from the start with each state's own readouts.
             mujoco.mj_setState(m, d, self._saved, self._int_spec)
+            C[:] = saved_C
             self._warn_counts[:] = warned
-            return None
-        return out
+            got: list[np.ndarray] = []
+            steps, status, _ = self._run(n, C, f, c, True, lambda s: got.append(s._readout()))
+            readouts = np.array(got).reshape(-1, READ_SIZE)
+        if status == PERIOD_NONFINITE:
+            raise ValueError(f"thrusts must be finite, got {self._last[:4].tolist()}")
+        if status == PERIOD_WARNING:
+            try:
+                self._check_warnings()
+            except SimulationError as exc:
+                exc.readouts = readouts
+                raise
+        sent = u if rates is None else self._last[:4].copy()
+        sat = rates is not None and bool(self._last[4])
+        return Period(steps, status == PERIOD_CONTACT, sent, sat, readouts)
 
-    def step_floats(self, thrusts: Sequence[float]) -> None:
-        """One physics step with rotor commands given as 4 Python floats (clipped to the
-        limits): :meth:`step_motors` ``(thrusts)`` without building a numpy array, for loops
-        that compute the command at every physics step (the ctbr rate loop). Raises ValueError
-        for a non-finite value, SimulationError on a MuJoCo warning."""
-        u0, u1, u2, u3 = thrusts
-        if not (
-            math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2) and math.isfinite(u3)
-        ):
-            raise ValueError(f"thrusts must be finite, got {list(thrusts)}")
-        lo, hi = self._lo, self._hi
-        # min(max(.)) is np.clip's value for finite floats: the same ctrl as step_motors.
-        self._ctrl[:] = (
-            min(max(u0, lo), hi),
-            min(max(u1, lo), hi),
-            min(max(u2, lo), hi),
-            min(max(u3, lo), hi),
-        )
-        mujoco.mj_step(self.model, self.data)
-        self._stale = True
-        if np.count_nonzero(self._warn_counts):
-            self._check_warnings()
+    def _run(
+        self,
+        n: int,
+        C: np.ndarray,
+        f: float,
+        c: np.ndarray,
+        stop_on_contact: bool,
+        after_step: Callable[[Simulator], None] | None,
+        record: bool = False,
+    ) -> tuple[int, int, np.ndarray]:
+        """:func:`period_kernel` on this data: ``n`` steps in one call, or one call per step
+        with ``after_step`` between (the rate loop's saturation then summed over the calls)."""
+        m_addr, d_addr = self._addr
+        c0, c1, c2 = float(c[0]), float(c[1]), float(c[2])
+        lo, hi, dt, idx, last = self._lo, self._hi, self.dt, self._period_idx, self._last
+        args = (self._ctrl, lo, hi, self._qpos, self._qvel, self._sens, self._warn_counts)
+        rows = self._no_rows
+        forward_first = C.shape[0] > 0 and self.model.na == 0
+        if record and n > 1:
+            rows = self._rows.get(n)
+            if rows is None:
+                rows = self._rows[n] = np.empty((n - 1, READ_SIZE))
+        if after_step is None:
+            self._stale = True
+            steps, status = period_kernel(
+                m_addr, d_addr, n, stop_on_contact, C, f, c0, c1, c2, *args,
+                float(self.data.time), dt, idx, rows, last, forward_first,
+            )  # fmt: skip
+            return steps, status, rows
+        steps, status, sat = 0, PERIOD_DONE, 0.0
+        for _ in range(n):
+            self._stale = True
+            k, status = period_kernel(
+                m_addr, d_addr, 1, stop_on_contact, C, f, c0, c1, c2, *args,
+                float(self.data.time), dt, idx, rows, last, False,
+            )  # fmt: skip
+            steps += k
+            sat = max(sat, last[4])
+            if status != PERIOD_DONE:
+                break
+            after_step(self)
+        last[4] = sat
+        return steps, status, rows
 
     def step_wrench(self, f: float, M: Sequence[float] | np.ndarray, nsteps: int = 1) -> np.ndarray:
         """Command a collective thrust ``f`` [N] and body moment ``M`` [N m] for ``nsteps`` steps.
@@ -690,6 +793,16 @@ class Simulator:
         out[0:3] = self._gyro_view
         out[3:6] = self._acc_view
 
+    def _readout(self) -> np.ndarray:
+        """The current state's readout row (``READ_*``) through :meth:`imu` and
+        :meth:`pose_into`: what a recorded period's row holds for its states."""
+        row = np.empty(READ_SIZE)
+        row[READ_T] = self.time
+        self.imu_into(row[READ_GYRO:READ_XQ])
+        self.pose_into(row[READ_XQ:READ_XL])
+        row[READ_XL:READ_SIZE] = self._qpos[self._qL : self._qL + 3]
+        return row
+
     def pose_into(self, out: np.ndarray) -> None:
         """The quadrotor's true ``x_Q``, ``v_Q`` and ``R`` (row-major) of :attr:`state` written
         into ``out`` (15 floats), without building the state."""
@@ -774,4 +887,4 @@ class Simulator:
         self.close()
 
 
-__all__ = ["Contact", "SimulationError", "Simulator"]
+__all__ = ["Contact", "Period", "SimulationError", "Simulator", "period_kernel"]

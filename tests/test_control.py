@@ -934,7 +934,7 @@ def test_rate_loop_equals_the_float_reference():
             d = np.array(reference_allocate(Ai, lo, hi, *W))
             sat = True
         T = a * t + (1 - a) * d
-        got, got_sat = loop.thrust_floats(f, *c.tolist(), *w.tolist())
+        got, got_sat = loop.thrusts(f, c, w)
         np.testing.assert_allclose(got, d, rtol=1e-12, atol=1e-12)
         assert got_sat == sat, i
         n_sat += sat

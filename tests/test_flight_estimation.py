@@ -690,20 +690,20 @@ def test_the_loop_replays_the_public_per_sample_api_bitwise(substeps, vehicle_fi
     sim.close()
 
 
-def test_held_commands_are_stepped_as_recorded_periods_on_the_geometric_path(monkeypatch):
-    """With the geometric camera the world steps each held command as one recorded rollout
-    (no per-step hook); the image path (renders at its exposure steps) and a source without the
-    per-step hook keep the per-step loop. The fixtures check that both give the same numbers."""
+def test_control_periods_are_stepped_as_recorded_periods_on_the_geometric_path(monkeypatch):
+    """With the geometric camera the world steps each control period as one recorded call (no
+    per-step hook); the image path (renders at its exposure steps) and a source without the
+    per-step hook keep the per-step hook. The fixtures check that both give the same numbers."""
     from slungenv.sim import Simulator
 
     calls = {"rollout": 0}
-    real = Simulator.rollout_motors
+    real = Simulator.step_period
 
-    def counting(self, thrusts, nsteps):
-        calls["rollout"] += 1
-        return real(self, thrusts, nsteps)
+    def counting(self, nsteps, thrusts=None, **kw):
+        calls["rollout"] += bool(kw.get("record"))
+        return real(self, nsteps, thrusts, **kw)
 
-    monkeypatch.setattr(Simulator, "rollout_motors", counting)
+    monkeypatch.setattr(Simulator, "step_period", counting)
     task = replace(make_task("hover", cable_angle_deg=20.0), duration=0.2)
     fly(task, state_source="ekf", progress=False)
     assert calls["rollout"] == 20

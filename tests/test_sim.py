@@ -405,30 +405,53 @@ def test_mujoco_warning_raises(
     sim.step_motors(np.full(4, P.hover_thrust / 4))
 
 
-def test_step_floats_is_step_motors_without_the_array(
+def test_rate_period_is_the_rate_loop_then_a_step_at_every_physics_step(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The float fast path clips like step_motors and gives the same trajectory bit for bit;
-    it refuses non-finite commands and raises on MuJoCo warnings too."""
-    a, b = Simulator(P), Simulator(P)
-    start = SlungState.from_payload(P, x_L=[0.1, -0.2, 1.0], v_L=[0.5, 0.0, -0.3])
-    a.reset(start)
-    b.reset(start)
-    rng = np.random.default_rng(4)
-    for _ in range(200):  # some commands beyond both limits, so the clip matters
-        u = rng.uniform(P.thrust_min - 1.0, P.thrust_max + 1.0, 4)
-        a.step_motors(u)
-        b.step_floats(u.tolist())
-        np.testing.assert_array_equal(a.data.ctrl, b.data.ctrl)
-    np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
-    np.testing.assert_array_equal(a.data.qvel, b.data.qvel)
-    np.testing.assert_array_equal(a.data.act, b.data.act)
+    """step_period(rates=...) is RateLoop.thrusts on the true body rate, then step_motors of
+    that command for one step, at every physics step: the same trajectory bit for bit, the
+    same last command (before the clip) and saturation flag, with commands beyond both limits
+    and with motor lag. A non-finite command and a MuJoCo warning raise as step_motors does."""
+    from slungenv.envs.actions import RateLoop
+
+    for params in (P, P.replace(motor_tau=0.02)):
+        a, b = Simulator(params), Simulator(params)
+        start = SlungState.from_payload(params, x_L=[0.1, -0.2, 1.0], v_L=[0.5, 0.0, -0.3])
+        a.reset(start)
+        b.reset(start)
+        la, lb = RateLoop(params, a.dt), RateLoop(params, b.dt)
+        rng = np.random.default_rng(4)
+        n_sat = 0
+        for _ in range(60):
+            f = rng.uniform(0.5, 1.5) * params.hover_thrust
+            c = rng.uniform(-2.0, 2.0, 3)
+            got = b.step_period(10, rates=(f, c, lb))
+            sat = False
+            for _ in range(10):
+                u, s = la.thrusts(f, c, a.omega_view)
+                sat = sat or s
+                a.step_motors(u)
+            assert got.steps == 10 and not got.contact and got.readouts is None
+            np.testing.assert_array_equal(got.thrusts, u)
+            assert got.saturated == sat
+            n_sat += sat
+            np.testing.assert_array_equal(a.data.ctrl, b.data.ctrl)
+            np.testing.assert_array_equal(la.state, lb.state)
+        assert 5 < n_sat < 60
+        np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
+        np.testing.assert_array_equal(a.data.qvel, b.data.qvel)
+        np.testing.assert_array_equal(a.data.act, b.data.act)
     with pytest.raises(ValueError, match="finite"):
-        b.step_floats([1.0, float("nan"), 1.0, 1.0])
+        b.step_period(10, rates=(math.nan, np.zeros(3), lb))
+    with pytest.raises(ValueError, match="either thrusts or rates"):
+        b.step_period(10)
+    with pytest.raises(TypeError, match="RateLoop"):
+        b.step_period(10, rates=(1.0, np.zeros(3), object()))
     monkeypatch.chdir(tmp_path)
     b.reset(SlungState.from_payload(P, x_L=[0, 0, 1.0], v_L=[1e11, 0.0, 0.0]))
     with pytest.raises(SimulationError, match="BADQVEL"):
-        b.step_floats([P.hover_thrust / 4] * 4)
+        b.step_period(10, rates=(P.hover_thrust, np.zeros(3), RateLoop(P, b.dt)))
+    assert b.time == pytest.approx(b.dt)  # after the step that raised it
 
 
 def test_payload_rests_on_obstacle() -> None:
@@ -708,11 +731,13 @@ def _readout_after_step(sim: Simulator) -> np.ndarray:
 
 
 @pytest.mark.parametrize("params", [P, P0])
-def test_rollout_motors_is_step_motors_with_its_readouts(params):
-    """A recorded period is the same trajectory as the per-step loop, bit for bit, and its
-    readouts are what imu(), pose_into() and state read after each intermediate step (each from
-    an mj_forward there); a period with a contact is put back and refused (None), so the loop
-    that then steps it stops at the contact as before."""
+@pytest.mark.parametrize("mode", ["held", "rates"])
+def test_recorded_period_is_the_per_step_loop_with_its_readouts(params, mode):
+    """A recorded period (one compiled call) is the same trajectory as the per-step loop, bit
+    for bit, and its readouts are what imu(), pose_into(), state and time read after each
+    intermediate step (each from an mj_forward there); a period with a contact stops at the
+    same step as the per-step loop, with the readouts of the steps before it."""
+    from slungenv.envs.actions import RateLoop
     from slungenv.tasks import make_task
 
     task = make_task("hover", cable_angle_deg=20.0)
@@ -720,36 +745,67 @@ def test_rollout_motors_is_step_motors_with_its_readouts(params):
     b = Simulator(task.params.replace(motor_tau=params.motor_tau))
     a.reset(task.start)
     b.reset(task.start)
+    la, lb = RateLoop(a.params, a.dt), RateLoop(b.params, b.dt)
     hover = task.params.hover_thrust / 4
-    refused = 0
+    stopped = 0
     for k in range(120):
-        u = hover * np.array([1.0, 1.02, 0.98, 1.0]) * (0.3 if k >= 40 else 1.0)  # then it falls
-        rec = b.rollout_motors(u, 10)
-        rows: list[np.ndarray] = []
-        n = a.step_motors(
-            u,
-            10,
-            stop_on_contact=True,
-            after_step=lambda s, r=rows: r.append(_readout_after_step(s)),
-        )
-        if rec is None:  # the contact: b was put back; stepped as a does, it stops there too
-            refused += 1
-            assert n < 10
-            assert b.step_motors(u, 10, stop_on_contact=True) == n
+        scale = 0.3 if k >= 40 else 1.0  # then it falls
+        if mode == "held":
+            cmd = {"thrusts": hover * np.array([1.0, 1.02, 0.98, 1.0]) * scale}
+            cmd_a = cmd
         else:
-            assert n == 10
-            assert np.array_equal(rec, np.array(rows[:9]))
-        assert np.array_equal(a.state.x_L, b.state.x_L) and np.array_equal(a.state.R, b.state.R)
+            Oc = np.array([0.2, -0.1, 0.05])
+            cmd = {"rates": (4 * hover * scale, Oc, lb)}
+            cmd_a = {"rates": (4 * hover * scale, Oc, la)}
+        rec = b.step_period(10, **cmd, record=True)
+        rows: list[np.ndarray] = []
+        per = a.step_period(
+            10, **cmd_a, after_step=lambda s, r=rows: r.append(_readout_after_step(s))
+        )
+        assert rec.steps == per.steps and rec.contact == per.contact
+        assert np.array_equal(rec.readouts, np.array(rows[: rec.steps - 1]).reshape(-1, 25))
+        assert len(rows) == rec.steps - rec.contact
+        np.testing.assert_array_equal(rec.thrusts, per.thrusts)
+        assert rec.saturated == per.saturated
+        assert np.array_equal(a.data.qpos, b.data.qpos) and np.array_equal(a.data.qvel, b.data.qvel)
         assert a.time == b.time and a.n_contacts == b.n_contacts
         assert np.array_equal(a.data.qacc_warmstart, b.data.qacc_warmstart)
-        if n < 10:
+        if rec.contact:
+            stopped += 1
             assert crash_reason(a) == crash_reason(b) and crash_reason(a)
             break
-    assert refused == 1
+    assert stopped == 1
     with pytest.raises(ValueError, match="finite"):
-        b.rollout_motors([1.0, math.nan, 1.0, 1.0], 10)
+        b.step_period(10, [1.0, math.nan, 1.0, 1.0], record=True)
     with pytest.raises(ValueError, match="nsteps"):
-        b.rollout_motors(u, 0)
+        b.step_period(0, np.ones(4))
+    with pytest.raises(ValueError, match="exclude"):
+        b.step_period(10, np.ones(4), record=True, after_step=lambda s: None)
+
+
+def test_held_period_stops_where_single_steps_see_the_first_contact():
+    """step_motors(stop_on_contact=True) (the compiled period) against single steps through
+    the bindings' mj_step, checked one by one through data.ncon: the same step and state."""
+    from slungenv.tasks import make_task
+
+    task = make_task("hover", cable_angle_deg=20.0)
+    a, b = Simulator(task.params), Simulator(task.params)
+    a.reset(task.start)
+    b.reset(task.start)
+    u = np.full(4, 0.2 * task.params.hover_thrust / 4)
+    for _ in range(200):
+        n = b.step_motors(u, 10, stop_on_contact=True)
+        k = 0
+        while k < 10:
+            a.step_motors(u)  # one step: mujoco.mj_step(m, d, 1)
+            k += 1
+            if a.data.ncon:
+                break
+        assert n == k
+        assert np.array_equal(a.data.qpos, b.data.qpos)
+        if n < 10:
+            break
+    assert n < 10 and b.n_contacts > 0
 
 
 def _far_state(sim: Simulator) -> None:
@@ -764,10 +820,10 @@ def _far_state(sim: Simulator) -> None:
     mujoco.mj_forward(sim.model, d)
 
 
-def test_rollout_motors_refuses_a_warning_and_a_contact_at_the_first_step():
-    """A MuJoCo warning inside the period: the rollout puts the data (and the warning
-    counters) back, and the per-step loop then raises at the same step and time as it does
-    alone. A period that starts in contact is refused too (its first step ends with one)."""
+def test_recorded_period_raises_a_warning_with_the_rows_before_it():
+    """A MuJoCo warning inside a recorded period raises at the same step and time, with the same
+    message, as the per-step loop, and the error carries the readouts of the states the
+    per-step loop sensed before it. A period that starts in contact stops after one step."""
     from slungenv.tasks import make_task
 
     task = make_task("hover")
@@ -777,26 +833,27 @@ def test_rollout_motors_refuses_a_warning_and_a_contact_at_the_first_step():
         sim = Simulator(task.params)
         sim.reset(task.start)
         _far_state(sim)
-        calls: list[float] = []
-        if recorded:
-            assert sim.rollout_motors(u, 10) is None
-            assert not sim.data.warning.number.any()
+        rows: list[np.ndarray] = []
         with pytest.raises(SimulationError) as err:
-            sim.step_motors(
-                u, 10, stop_on_contact=True, after_step=lambda s, c=calls: c.append(s.time)
-            )
-        errors.append((str(err.value), sim.time, calls))
+            if recorded:
+                sim.step_period(10, u, record=True)
+            else:
+                sim.step_motors(
+                    u, 10, stop_on_contact=True,
+                    after_step=lambda s, r=rows: r.append(_readout_after_step(s)),
+                )  # fmt: skip
+        got = np.array(rows) if not recorded else err.value.readouts
+        errors.append((str(err.value), sim.time, got))
         sim.close()
-    assert errors[0] == errors[1] and len(errors[0][2]) < 9
+    assert errors[0][:2] == errors[1][:2]
+    assert 0 < len(errors[0][2]) < 9 and np.array_equal(errors[0][2], errors[1][2])
     sim = Simulator(task.params)
     start = task.start
     sim.reset(
         SlungState.from_payload(task.params, x_L=[0.0, 0.0, task.params.payload_radius], p=start.p)
     )
-    assert sim.rollout_motors(np.zeros(4), 10) is None  # the payload rests on the floor
-    assert sim.step_motors(np.zeros(4), 10, stop_on_contact=True) == 1
-    sim.data.xfrc_applied[1, 2] = 0.1  # an applied force: a rollout would drop it
-    assert sim.rollout_motors(u, 10) is None
+    got = sim.step_period(10, np.zeros(4), record=True)  # the payload rests on the floor
+    assert got.steps == 1 and got.contact and got.readouts.shape == (0, 25)
     sim.close()
 
 
@@ -812,3 +869,39 @@ def test_render_samples_are_validated_cached_and_restored():
         with pytest.raises(ValueError, match="samples"):
             sim.render("downward", 64, 48, samples=bad)
     sim.close()
+
+
+def test_compiled_mj_step_and_forward_are_the_bindings_calls(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """slungenv.mjc calls the same C functions as mujoco.mj_step / mj_forward: a bouncing,
+    spinning free body stepped both ways is the same bit for bit (contacts included), and the
+    compiled mj_forward fills the same sensors; MuJoCo's warnings are counted in data.warning."""
+    from slungenv.mjc import address, mj_forward, mj_step
+
+    xml = """<mujoco><worldbody><geom type='plane' size='5 5 .1'/>
+      <body pos='0 0 0.3'><freejoint/><geom type='box' size='.1 .05 .02'/>
+      <site name='s'/></body></worldbody>
+      <sensor><accelerometer site='s'/><gyro site='s'/></sensor></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    a, b = mujoco.MjData(m), mujoco.MjData(m)
+    a.qvel[:] = b.qvel[:] = [0.3, 0.1, 0.0, 1.0, 2.0, 3.0]
+    ma, da = address(m), address(a)
+    touched = 0
+    for _ in range(600):
+        mj_step(ma, da)
+        mujoco.mj_step(m, b)
+        touched += a.ncon > 0
+        assert a.time == b.time and a.ncon == b.ncon
+    assert touched > 0
+    np.testing.assert_array_equal(a.qpos, b.qpos)
+    np.testing.assert_array_equal(a.qvel, b.qvel)
+    a.qvel[3] = b.qvel[3] = 5.0
+    mj_forward(ma, da)
+    mujoco.mj_forward(m, b)
+    np.testing.assert_array_equal(a.sensordata, b.sensordata)
+    assert np.any(a.sensordata != 0.0)
+    monkeypatch.chdir(tmp_path)  # MuJoCo also appends the warning to ./MUJOCO_LOG.TXT
+    a.qvel[:] = 1e12  # beyond MuJoCo's limit: a warning, not an exception
+    mj_step(ma, da)
+    assert a.warning.number.any()

@@ -111,10 +111,9 @@ def test_rate_command_is_the_rate_loop_at_every_physics_step() -> None:
     for _ in range(5):
         u_w, _ = w.hold(rates=(f, rates, loop_a))
         for _ in range(w.n_substeps):
-            W = ref.omega_view
-            u, _ = loop_b.thrust_floats(f, *rates.tolist(), float(W[0]), float(W[1]), float(W[2]))
-            ref.step_floats(u)
-        assert np.array_equal(u_w, np.asarray(u))
+            u, _ = loop_b.thrusts(f, rates, ref.omega_view)
+            ref.step_motors(u)
+        assert np.array_equal(u_w, u)
     assert np.array_equal(w.sim.data.qpos, ref.data.qpos)
     assert w.ticks == 5 and w.fresh and w.crash is None
 

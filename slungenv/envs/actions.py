@@ -188,8 +188,11 @@ class RateLoop:
         self.state[K.C_HAS_T :] = 0.0
 
     def thrusts(self, f: float, Omega_c: np.ndarray, Omega: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Rotor commands for the collective ``f`` and rate command; True when a limit cut in."""
-        u, sat = self.thrust_floats(
+        """Rotor commands for the collective ``f`` and rate command; True when a limit cut in.
+        (The env's control period runs the same kernel on :attr:`state` inside
+        :meth:`slungenv.sim.Simulator.step_period`.)"""
+        r = K.rate_loop(
+            self.state,
             float(f),
             float(Omega_c[0]),
             float(Omega_c[1]),
@@ -198,15 +201,7 @@ class RateLoop:
             float(Omega[1]),
             float(Omega[2]),
         )
-        return np.array(u), sat
-
-    def thrust_floats(
-        self, f: float, c0: float, c1: float, c2: float, w0: float, w1: float, w2: float
-    ) -> tuple[list[float], bool]:
-        """:meth:`thrusts` on Python floats (rate command ``c``, body rate ``w``): the env's
-        per-physics-step path, with no numpy array built or read."""
-        r = K.rate_loop(self.state, f, c0, c1, c2, w0, w1, w2)
-        return [r[0], r[1], r[2], r[3]], r[4]
+        return np.array(r[:4]), r[4]
 
 
 __all__ = [

@@ -230,7 +230,7 @@ def _put(dst, d0, src, s0, n):
 @numba.njit(cache=True)
 def record_kernel(readouts, times, start, rows, n_rows, imu_sched, pose_sched, cam_next, counts):
     """The IMU and pose samples of a recorded period's intermediate states (``readouts``,
-    ``Simulator.rollout_motors``; ``times``: their times on the nanosecond grid) into the rows
+    ``Simulator.step_period``; ``times``: their times on the nanosecond grid) into the rows
     from ``n_rows`` on, from readout ``start`` up to the first one at which the camera exposes
     (``cam_next``): :meth:`EstimatorSource.sense` at each of those steps. ``rows`` must have room;
     ``counts`` (IMU, pose samples) is advanced. Returns ``(readout reached, rows used)``."""
@@ -654,8 +654,8 @@ class EstimatorSource:
 
     @property
     def sense_recorded(self) -> Any:
-        """:meth:`_sense_recorded` for a loop that steps a control period as one recorded
-        rollout (:meth:`Simulator.rollout_motors <slungenv.sim.Simulator.rollout_motors>`);
+        """:meth:`_sense_recorded` for a loop that steps a control period in one recorded call
+        (:meth:`Simulator.step_period <slungenv.sim.Simulator.step_period>`);
         None on the image path, whose camera renders at the exposure's own physics step, and
         when :meth:`sense` is not this class's own (taken away: sampled at ticks only; or
         overridden, which must then see every physics step)."""
@@ -670,10 +670,11 @@ class EstimatorSource:
             self._rows = rows = np.concatenate([rows, grow])
         return rows
 
-    def _sense_recorded(self, sim: Any, readouts: np.ndarray) -> None:
+    def _sense_recorded(self, sim: Any, readouts: np.ndarray, last: bool = True) -> None:
         """:meth:`sense` after each step of a recorded period: the intermediate states from
-        their ``readouts`` (``Simulator.rollout_motors``) in :func:`record_kernel`, a camera
-        exposure's step in :meth:`_sample`, the last step from ``sim``."""
+        their ``readouts`` (``Simulator.step_period``) in :func:`record_kernel`, a camera
+        exposure's step in :meth:`_sample`, and with ``last`` the period's last step from
+        ``sim`` (not after a step that ended with a contact: the flight stops there)."""
         n = len(readouts)
         times = np.array([round(float(v), 9) for v in readouts[:, READ_T]])  # as sense()
         self._reserve_rows(n)
@@ -687,7 +688,8 @@ class EstimatorSource:
                 self._sample(sim, float(times[j]), None, readouts[j])
                 j += 1
         self._update_due()
-        self.sense(sim)
+        if last:
+            self.sense(sim)
 
     def _sample(
         self, sim: Any, t: float, truth: SlungState | None, readout: np.ndarray | None = None

@@ -230,7 +230,7 @@ class World:
         self.n_substeps = n_sub
         self.n_ticks = int(n_ticks)
         self._sense = getattr(source, "sense", None)  # optional per-physics-step hook
-        # ... and its form for a period stepped as one recorded rollout (held commands)
+        # ... and its form for a period stepped in one call, from the period's recorded rows
         self._sense_recorded = getattr(source, "sense_recorded", None)
         self.log = FlightLog(n_ticks, ref)
         self.id_log: IdentificationLog | None = None  # with a source that feeds an identifier
@@ -272,9 +272,12 @@ class World:
     def hold(
         self, thrusts: np.ndarray | None = None, rates: tuple[float, Any, Any] | None = None
     ) -> tuple[np.ndarray, bool]:
-        """Run one control period: hold ``thrusts`` [N], or with ``rates = (f, Omega_c,
-        rate_loop)`` let ``rate_loop.thrust_floats`` turn the collective ``f`` and body-rate
-        command into rotor thrusts at every physics step. Returns the last rotor command sent
+        """Run one control period (:meth:`Simulator.step_period
+        <slungenv.sim.Simulator.step_period>`, one compiled call): hold ``thrusts`` [N], or with
+        ``rates = (f, Omega_c, rate_loop)`` let the ctbr rate loop turn the collective ``f`` and
+        body-rate command into rotor thrusts at every physics step. The source senses every
+        step: from the period's recorded rows (``sense_recorded``), else after each step
+        (``sense``). Returns the last rotor command sent
         and whether the rate loop saturated. Sets :attr:`crash` (reason, time) when the flight
         ends. :attr:`truth` is the state at the end of the period (after a contact: at the
         physics step of the contact) and :attr:`fresh` True, unless the period ended in a
@@ -282,39 +285,27 @@ class World:
         and :attr:`fresh` is False)."""
         from slungenv.sim import SimulationError
 
-        sim, sense, n = self.sim, self._sense, self.n_substeps
+        sim, n = self.sim, self.n_substeps
+        recorded = self._sense_recorded
         crash = None
         sat = False
         u = thrusts
         try:
-            if rates is None:  # the held command
-                readouts = None
-                if self._sense_recorded is not None:  # one rollout, then the sensing from it
-                    readouts = sim.rollout_motors(thrusts, n)
-                if readouts is not None:
-                    self._sense_recorded(sim, readouts)
-                else:  # steps and sensing in the simulator's loop (a contact: it stops there)
-                    sim.step_motors(thrusts, n, stop_on_contact=True, after_step=sense)
-                reason = crash_reason(sim)
-                if reason:
-                    crash = (reason, sim.time)
-            else:
-                f, Omega_c, rate_loop = rates
-                W = sim.omega_view  # live view: Omega after each step
-                c0, c1, c2 = (float(v) for v in Omega_c)
-                for _ in range(n):
-                    uf, s = rate_loop.thrust_floats(
-                        f, c0, c1, c2, float(W[0]), float(W[1]), float(W[2])
-                    )
-                    sat = sat or s
-                    sim.step_floats(uf)
-                    u = uf
-                    reason = crash_reason(sim)
-                    if reason:
-                        crash = (reason, sim.time)
-                        break
-                    if sense is not None:
-                        sense(sim)
+            try:
+                if recorded is not None:  # one compiled call, then the sensing from its rows
+                    period = sim.step_period(n, thrusts, rates=rates, record=True)
+                    recorded(sim, period.readouts, not period.contact)
+                else:  # sensing (if any) after every step, with the data at that step
+                    period = sim.step_period(n, thrusts, rates=rates, after_step=self._sense)
+            except SimulationError as exc:  # what was sensed before the step that raised
+                if recorded is not None and exc.readouts is not None:
+                    recorded(sim, exc.readouts, False)
+                raise
+            if rates is not None:
+                u, sat = period.thrusts, period.saturated
+            reason = crash_reason(sim)
+            if reason:
+                crash = (reason, sim.time)
         except SimulationError as exc:
             crash = (f"simulation error: {exc}", sim.time)
             failed = True
