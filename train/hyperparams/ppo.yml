@@ -63,12 +63,13 @@ slungenv/Hover-v0:
 # From scratch, with Hover-v0's recipe (ctbr at 50 Hz from the hover command, small action
 # std, the 0.2 m tracking term at weight 2 plus the proximity slope out to 2 m, gamma 0.995)
 # and a curriculum over the plan's speed: every reset draws aggressiveness in [0.75, 1]
-# (the course flown in T_min / a); the periodic evaluation that picks best_model flies the
-# task's plans at the limits (1). The first recipe (rotor thrusts, 64 x 64, the tracking term
+# (the course flown in T_min / a); the periodic evaluation (selection seeds) flies the task's
+# plans at the limits (1). Published at the final step: the hover start scores the best
+# evaluation return early on (it survives the 10 s), so best_model is the untrained policy. The first recipe (rotor thrusts, 64 x 64, the tracking term
 # alone at a 0.5 m scale) drifted away from the course: 2.3 M steps, 0 % success, 4.6 m RMSE
 # on the selection seeds, the tracking reward vanishing beyond about 1 m.
 slungenv/Waypoints-v0:
-  n_timesteps: 6000000
+  n_timesteps: 4000000
   n_envs: 4
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: true}
