@@ -194,6 +194,25 @@ def _check_positive(name: str, value: object) -> float:
     return float(value)
 
 
+def number_or_range(
+    name: str, value: object, valid: Callable[[float, float], bool], rule: str
+) -> tuple[float, float]:
+    """A curriculum argument: a number (lo = hi) or a ``(lo, hi)`` pair, as floats with
+    ``valid(lo, hi)`` (``rule`` says it in the error); ValueError naming ``name`` otherwise."""
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        lo = hi = float(value)
+    elif isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2:
+        try:
+            lo, hi = (float(v) for v in value)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name} must be numbers, got {value!r}") from exc
+    else:
+        raise ValueError(f"{name} must be a number or a (lo, hi) pair, got {value!r}")
+    if not (math.isfinite(lo) and math.isfinite(hi) and valid(lo, hi)):
+        raise ValueError(f"{name} must satisfy {rule}, got {value!r}")
+    return lo, hi
+
+
 _ZERO3 = np.zeros(3)
 _EYE3 = np.eye(3)
 for _a in (_ZERO3, _EYE3):
@@ -825,4 +844,4 @@ class SlungEnv(gym.Env):
         super().close()
 
 
-__all__ = ["COMMON_DOC", "OBS_MODES", "RENDER_MODES", "SlungEnv"]
+__all__ = ["COMMON_DOC", "OBS_MODES", "RENDER_MODES", "SlungEnv", "number_or_range"]

@@ -2,31 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from slungenv.envs.base import COMMON_DOC, SlungEnv
-
-
-def _release_range(value: object) -> tuple[float, float]:
-    """``release_angle_deg`` as (lo, hi) degrees, both in [0, 90), lo <= hi."""
-    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
-        lo = hi = float(value)
-    elif isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2:
-        try:
-            lo, hi = (float(v) for v in value)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"release_angle_deg must be numbers, got {value!r}") from exc
-    else:
-        raise ValueError(
-            f"release_angle_deg must be a number or a (lo, hi) pair of degrees, got {value!r}"
-        )
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi < 90):
-        raise ValueError(f"release_angle_deg must satisfy 0 <= lo <= hi < 90, got {value!r}")
-    return lo, hi
+from slungenv.envs.base import COMMON_DOC, SlungEnv, number_or_range
 
 
 class HoverEnv(SlungEnv):
@@ -54,7 +35,12 @@ class HoverEnv(SlungEnv):
     task_name = "hover"
 
     def __init__(self, *, release_angle_deg: float | Sequence[float] = 60.0, **kwargs: Any):
-        self.release_angle_range = _release_range(release_angle_deg)
+        self.release_angle_range = number_or_range(
+            "release_angle_deg",
+            release_angle_deg,
+            lambda lo, hi: 0 <= lo <= hi < 90,
+            "0 <= lo <= hi < 90 (degrees)",
+        )
         super().__init__(**kwargs)
 
     def _draw_task_options(self, draws: np.random.Generator) -> dict[str, Any]:

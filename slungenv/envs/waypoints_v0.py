@@ -2,29 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from slungenv.envs.base import COMMON_DOC, SlungEnv
-
-
-def _aggressiveness_range(value: object) -> tuple[float, float]:
-    """``aggressiveness`` as (lo, hi), 0 < lo <= hi <= 1."""
-    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
-        lo = hi = float(value)
-    elif isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2:
-        try:
-            lo, hi = (float(v) for v in value)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"aggressiveness must be numbers, got {value!r}") from exc
-    else:
-        raise ValueError(f"aggressiveness must be a number or a (lo, hi) pair, got {value!r}")
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi <= 1):
-        raise ValueError(f"aggressiveness must satisfy 0 < lo <= hi <= 1, got {value!r}")
-    return lo, hi
+from slungenv.envs.base import COMMON_DOC, SlungEnv, number_or_range
 
 
 class WaypointsEnv(SlungEnv):
@@ -54,7 +37,9 @@ class WaypointsEnv(SlungEnv):
     task_name = "waypoints"
 
     def __init__(self, *, aggressiveness: float | Sequence[float] = 1.0, **kwargs: Any):
-        self.aggressiveness_range = _aggressiveness_range(aggressiveness)
+        self.aggressiveness_range = number_or_range(
+            "aggressiveness", aggressiveness, lambda lo, hi: 0 < lo <= hi <= 1, "0 < lo <= hi <= 1"
+        )
         self.episode_aggressiveness = self.aggressiveness_range[0]
         super().__init__(**kwargs)
 
