@@ -185,7 +185,7 @@ def period_kernel(
 ):  # fmt: skip
     """Up to ``n`` physics steps of the model and data at ``m_addr``, ``d_addr``, in one call.
 
-    The command: ``ctrl`` as it is (a held command), or with ``C`` non-empty the ctbr rate loop
+    The command: ``ctrl`` as it is (a held command, ``C`` None), or the ctbr rate loop
     (:func:`slungenv.control.kernels.rate_loop` on ``C``, collective ``f``, rate command ``c``)
     on the body rate in ``qvel`` before every step, clipped to ``[lo, hi]`` into ``ctrl`` (its
     last unclipped command in ``last[:4]``, whether a limit cut in in ``last[4]``).
@@ -204,7 +204,6 @@ def period_kernel(
     Returns (steps taken, ``PERIOD_*``): the rows of the first ``steps - 1`` states are filled.
     """
     qQ, vQ, qL, ag, aa, ax, ac = idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6]
-    rates = C.shape[0] > 0
     record = rows.shape[0] > 0
     sat = False
     t = t0
@@ -212,7 +211,7 @@ def period_kernel(
         if record and i > 0 and forward_first:
             mj_forward(m_addr, d_addr)
             _sensor_readouts(rows[i - 1], sens, ag, aa, ax)
-        if rates:
+        if C is not None:  # None: a held command (compiled without the rate loop)
             u0, u1, u2, u3, s = _rate_loop(
                 C, f, c0, c1, c2, qvel[vQ + 3], qvel[vQ + 4], qvel[vQ + 5]
             )
@@ -393,7 +392,6 @@ class Simulator:
             dtype=np.int64,
         )
         self._sens = d.sensordata
-        self._no_rates = np.empty(0)
         self._no_rows = np.empty((0, READ_SIZE))
         self._rows: dict[int, np.ndarray] = {}
         self._last = np.zeros(5)
@@ -517,7 +515,7 @@ class Simulator:
             if np.count_nonzero(self._warn_counts):
                 self._check_warnings()
             return n
-        steps, status, _ = self._run(n, self._no_rates, 0.0, _ZERO3, stop_on_contact, after_step)
+        steps, status, _ = self._run(n, None, 0.0, _ZERO3, stop_on_contact, after_step)
         if status == PERIOD_WARNING:
             self._check_warnings()
         return steps
@@ -560,7 +558,7 @@ class Simulator:
             u = self._thrusts(thrusts)
             if not _clip_into(u, self._lo, self._hi, self._ctrl):
                 raise ValueError(f"thrusts must be finite, got {u.tolist()}")
-            C, f, c = self._no_rates, 0.0, _ZERO3
+            C, f, c = None, 0.0, _ZERO3
         else:
             f, Omega_c, rate_loop = rates
             C = getattr(rate_loop, "state", None)
@@ -573,14 +571,16 @@ class Simulator:
         if record:  # the start, to step again on a warning (below)
             m, d = self.model, self.data
             mujoco.mj_getState(m, d, self._saved, self._int_spec)
-            saved_C, warned = C.copy(), self._warn_counts.copy()
+            saved_C = None if C is None else C.copy()
+            warned = self._warn_counts.copy()
         steps, status, rows = self._run(n, C, f, c, True, after_step, record)
         readouts = rows[: max(steps - 1, 0)] if record else None
         if status == PERIOD_WARNING and record:
             # The warned step may have reset the data (a bad qpos), and with it the sensors of
             # the state before it: stepped again from the start with each state's own readouts.
             mujoco.mj_setState(m, d, self._saved, self._int_spec)
-            C[:] = saved_C
+            if C is not None:
+                C[:] = saved_C
             self._warn_counts[:] = warned
             got: list[np.ndarray] = []
             steps, status, _ = self._run(n, C, f, c, True, lambda s: got.append(s._readout()))
@@ -600,7 +600,7 @@ class Simulator:
     def _run(
         self,
         n: int,
-        C: np.ndarray,
+        C: np.ndarray | None,
         f: float,
         c: np.ndarray,
         stop_on_contact: bool,
@@ -614,7 +614,7 @@ class Simulator:
         lo, hi, dt, idx, last = self._lo, self._hi, self.dt, self._period_idx, self._last
         args = (self._ctrl, lo, hi, self._qpos, self._qvel, self._sens, self._warn_counts)
         rows = self._no_rows
-        forward_first = C.shape[0] > 0 and self.model.na == 0
+        forward_first = C is not None and self.model.na == 0
         if record and n > 1:
             rows = self._rows.get(n)
             if rows is None:
