@@ -880,6 +880,14 @@ class Simulator:
             r.close()
         self._renderers.clear()
 
+    def __getstate__(self) -> None:
+        # The compiled period steps the data through its C address and the readouts read
+        # views of its arrays: a copy would still point at this simulator's data.
+        raise TypeError(
+            "a Simulator cannot be copied or pickled (its kernels hold its MuJoCo data's "
+            "address); build a new one with the same parameters"
+        )
+
     def __enter__(self) -> Simulator:
         return self
 

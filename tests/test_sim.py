@@ -905,3 +905,14 @@ def test_compiled_mj_step_and_forward_are_the_bindings_calls(
     a.qvel[:] = 1e12  # beyond MuJoCo's limit: a warning, not an exception
     mj_step(ma, da)
     assert a.warning.number.any()
+
+
+def test_a_simulator_refuses_to_be_copied() -> None:
+    """A copy would step the original's data through its address: refused with a clear error."""
+    import copy
+    import pickle
+
+    sim = Simulator(P)
+    for f in (copy.copy, copy.deepcopy, pickle.dumps):
+        with pytest.raises(TypeError, match="cannot be copied"):
+            f(sim)

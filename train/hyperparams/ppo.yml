@@ -69,7 +69,7 @@ slungenv/Hover-v0:
 # alone at a 0.5 m scale) drifted away from the course: 2.3 M steps, 0 % success, 4.6 m RMSE
 # on the selection seeds, the tracking reward vanishing beyond about 1 m.
 slungenv/Waypoints-v0:
-  n_timesteps: 4000000
+  n_timesteps: 3000000
   n_envs: 4
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: true}
