@@ -537,7 +537,7 @@ def test_corrupt_checkpoint_is_a_value_error_naming_the_file(tmp_path, case):
 
     name, corrupt, what = CORRUPTIONS[case]
     run = tmp_path / "run"
-    shutil.copytree(CHECKPOINTS / "ppo_waypoints", run)
+    shutil.copytree(CHECKPOINTS / "ppo_waypoints" / "seed11", run)
     corrupt(run / name)
     with pytest.raises(ValueError, match=what) as err:
         load_policy(str(run))
@@ -547,7 +547,7 @@ def test_corrupt_checkpoint_is_a_value_error_naming_the_file(tmp_path, case):
 def test_corrupt_checkpoint_on_the_cli_exits_2_naming_the_file(tmp_path, capsys, monkeypatch):
     calls = _count_episodes(monkeypatch)
     run = tmp_path / "run"
-    shutil.copytree(CHECKPOINTS / "ppo_waypoints", run)
+    shutil.copytree(CHECKPOINTS / "ppo_waypoints" / "seed11", run)
     _flip_byte_in(run / "model.zip", "policy.pth")
     rc = _cli(
         ["evaluate", "--policy", "expert", "--policy", str(run), "--env", HOVER]
@@ -555,7 +555,9 @@ def test_corrupt_checkpoint_on_the_cli_exits_2_naming_the_file(tmp_path, capsys,
     )
     err = capsys.readouterr().err
     assert rc == 2 and str(run / "model.zip") in err and "CRC" in err and not calls
-    (run / "model.zip").write_bytes((CHECKPOINTS / "ppo_waypoints" / "model.zip").read_bytes())
+    (run / "model.zip").write_bytes(
+        (CHECKPOINTS / "ppo_waypoints" / "seed11" / "model.zip").read_bytes()
+    )
     (run / "config.yml").write_text("algo: [ppo\n")
     rc = _cli(["evaluate", "--policy", str(run), "--env", HOVER, "--out", str(tmp_path / "out")])
     assert rc == 2 and str(run / "config.yml") in capsys.readouterr().err

@@ -91,7 +91,7 @@ def test_published_suite_is_held_out_from_every_checkpoint_it_evaluates():
 
 def test_suite_refuses_a_checkpoint_that_saw_its_episodes(tmp_path):
     """Before any episode runs: a checkpoint selected on the suite's seeds is refused."""
-    src = CHECKPOINTS / "ppo_waypoints"
+    src = CHECKPOINTS / "ppo_waypoints" / "seed11"
     ck = tmp_path / "ck"
     shutil.copytree(src, ck)
     cfg = yaml.safe_load((ck / "config.yml").read_text())

@@ -43,7 +43,8 @@ tasks:
       expert: {spec: expert, env_kwargs: {action_mode: residual}}
       adaptive expert: {spec: adaptive, env_kwargs: {action_mode: residual}}
       payload-unaware: quad
-      PPO: baselines/checkpoints/ppo_waypoints
+      PPO:
+        specs: [baselines/checkpoints/ppo_waypoints/seed11, baselines/checkpoints/ppo_waypoints/seed12, baselines/checkpoints/ppo_waypoints/seed13]
       SAC: baselines/checkpoints/sac_waypoints
   Waypoints, mismatch:
     env: slungenv/Waypoints-v0

@@ -2,7 +2,8 @@
 
 ``python docs/results/bench/step_time.py ekf motors`` prints the CPU microseconds per step of
 4,000 seeded near-hover steps of ``slungenv/Hover-v0`` (the bench's actions, autoreset
-included). For an A/B, run it alternately in a worktree of the old commit and in this one::
+included); ``--env slungenv/Waypoints-v0 --control-freq 50 state ctbr`` times the PPO
+Waypoints training env. For an A/B, run it alternately in a worktree of the old commit and in this one::
 
     git worktree add /tmp/old fdb7cee
     for i in 1 2 3; do
@@ -31,10 +32,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("obs_mode", nargs="?", default="ekf")
     ap.add_argument("action_mode", nargs="?", default="motors")
     ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--env", default="slungenv/Hover-v0", help="env id (default Hover-v0)")
+    ap.add_argument("--control-freq", type=float, default=None, help="control rate [Hz]")
     a = ap.parse_args(argv)
     if a.steps < 1:
         ap.error(f"--steps must be >= 1, got {a.steps}")
-    env = gym.make("slungenv/Hover-v0", obs_mode=a.obs_mode, action_mode=a.action_mode)
+    kw = {} if a.control_freq is None else {"control_freq": a.control_freq}
+    env = gym.make(a.env, obs_mode=a.obs_mode, action_mode=a.action_mode, **kw)
     acts = _hover_actions(
         env.unwrapped.action_scaling, a.action_mode, a.steps, np.random.default_rng(0)
     )
@@ -44,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         for u in batch:
             _, _, term, trunc, _ = env.step(u)
             if term or trunc:
-                env.reset()
+                env.reset(seed=0)  # the same episode again (no new plan on Waypoints)
 
     run(acts[: max(1, a.steps // 10)])  # warm-up: compiled, loaded
     t = time.process_time()

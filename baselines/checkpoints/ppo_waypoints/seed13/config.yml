@@ -1,0 +1,101 @@
+algo: ppo
+env_id: slungenv/Waypoints-v0
+out: baselines/checkpoints/ppo_waypoints/seed13
+timesteps: 3000000
+seed: 13
+residual: false
+env_kwargs:
+  obs_mode: state
+  action_mode: ctbr
+  control_freq: 50.0
+  aggressiveness:
+  - 0.75
+  - 1.0
+  reward_weights:
+    tracking: 2.0
+    proximity: 1.0
+    proximity_cap: 2.0
+eval_env_kwargs:
+  aggressiveness: 1.0
+algo_kwargs:
+  n_steps: 2048
+  batch_size: 512
+  n_epochs: 10
+  learning_rate: 0.0003
+  gamma: 0.995
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  policy_kwargs:
+    net_arch:
+    - 128
+    - 128
+    activation_fn: tanh
+    log_std_init: -2.0
+policy: MlpPolicy
+n_envs: 4
+vec_env: dummy
+normalize:
+  norm_obs: true
+  norm_reward: true
+eval_freq: 200000
+eval_episodes: 10
+checkpoint_freq: 200000
+residual_log_std: -3.0
+actor_warmup: 0
+hover_init: true
+frame_stack: 1
+noise_type: null
+noise_std: null
+init_from: null
+threads: 1
+device: cpu
+progress_bar: false
+meta:
+  written: '2026-12-17T18:15:20+00:00'
+  command: python -m train --resume --out runs/ppo_wp_curr_s13 --timesteps 3000000
+    --threads 1 --no-progress
+  versions:
+    python: 3.11.7
+    numpy: 2.4.6
+    mujoco: 4.1.0
+    torch: 2.13.0+cpu
+    stable_baselines3: 2.9.2
+    gymnasium: 1.4.0
+    osqp: 1.1.3
+    scipy: 1.17.1
+    numba: 0.68.1
+    llvmlite: 0.50.0
+    slungenv: 0.1.0
+  cpu: Intel(R) Xeon(R) Processor
+  cpu_features:
+  - sse4_2
+  - avx
+  - avx2
+  - fma
+  - avx512f
+  - avx512_vnni
+  - amx_tile
+  platform: Linux-6.18.44-fc-v2771-x86_64-with-glibc2.36
+  git:
+    commit: 7031d261a3029163d39c992abbca0098917995ac
+    dirty: false
+  lock_matches: true
+  cpu_count: 2
+  resumed_from_step: 471568
+  seeds:
+    train:
+    - - 13
+      - 17
+    - - 471581
+      - 471585
+    selection:
+    - - 100013
+      - 100014
+published:
+  from_run: runs/ppo_wp_curr_s13
+  model: model.zip
+  step: 3002896
+  best_eval:
+    step: 2871568
+    mean_return: 11.279866100000001
