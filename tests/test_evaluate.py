@@ -270,6 +270,8 @@ def test_readme_table_command_on_a_short_episode_count(tmp_path):
             if ("/".join(key[:2]), col) not in inexact:
                 assert row[col] == ref[col], (key, col)
         for col in ("return", "payload_rmse_m", "completion_time_s"):
+            if col in repro.THRESHOLD and ("/".join(key[:2]), col) in inexact:
+                continue  # reached in one setting and not in another (a recorded change)
             rel = repro.rtol(measured, "/".join(key[:2]), col)
             assert repro.within(row[col], ref[col], col, rel), (key, col, row[col], ref[col], rel)
 
@@ -301,7 +303,7 @@ def test_table_tolerances_come_from_the_committed_measurement():
     # (chaotic by nature: it fails every episode anyway); the model-based rows stay exact.
     for row, col in doc["inexact"]:
         assert doc["by_policy"][row]["kind"] == "network", (row, col)
-        assert col in repro.EXACT
+        assert col in repro.EXACT + repro.THRESHOLD
     assert {tuple(x) for x in doc["inexact"]} == {
         (r.rsplit("/", 1)[0], c) for r, c in doc["discrete_changes"]
     }

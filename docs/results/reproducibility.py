@@ -82,6 +82,10 @@ MARGIN = 5.0
 FLOOR_RTOL = {"analytic": 1e-4, "network": 1e-2}
 COMPLETION_ATOL_S = 0.02
 EXACT = ("seed", "success", "crashed", "crash_reason", "length")
+# Continuous columns whose presence is itself an outcome: the completion time is empty when the
+# hold is never reached, so a setting can turn it from empty to a time (a "discrete change" of
+# that column, allowed for a network like those of EXACT).
+THRESHOLD = ("completion_time_s",)
 
 
 def rtol(measured: dict[str, dict[str, object]], row: str, column: str) -> float:
