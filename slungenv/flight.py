@@ -90,6 +90,10 @@ class FlightResult:
 
 
 # ---------------------------------------------------------------------------- the loop
+UNRECORDED_KEYS = ("t", "x_L", "x_L_ref", "cable_angle")
+"""The series :func:`fly` returns in ``log`` with ``record=False``."""
+
+
 def fly(
     task: Task | str,
     controller: str = "payload",
@@ -118,8 +122,8 @@ def fly(
         control_freq: controller rate [Hz]; the control period must be a whole number of
             physics steps.
         seed: seeds the state source (and the task when given by name).
-        record: keep the full time series in ``log`` (the metrics need only a few of them;
-            False drops the rest to save memory).
+        record: return every series in ``log``; False: only :data:`UNRECORDED_KEYS` (the
+            others are never built: the metrics read their own few).
         video: render the ``track`` camera at ``video_fps`` (offscreen; MUJOCO_GL=egl).
         gains: controller gains (:class:`~slungenv.control.PayloadGains` /
             :class:`~slungenv.control.QuadrotorGains`), default tuned ones if None.
@@ -214,15 +218,15 @@ def fly(
             bar.close()
         sim.close()
     metrics = world.metrics(controller, seed, control_freq)
-    log = log_rows.arrays()
-    log.update(log_rows.estimate_arrays())
+    if record:
+        log = log_rows.arrays()
+        log.update(log_rows.estimate_arrays())
+        if world.id_log is not None:
+            log.update(world.id_log.arrays(log_rows.n))
+    else:  # only the series kept (the others are not computed)
+        log = log_rows.arrays(UNRECORDED_KEYS)
     if plant is not None:
         metrics["plant"] = {k: plant_params.to_dict()[k] for k in plant}
-    if world.id_log is not None:
-        log.update(world.id_log.arrays(log_rows.n))
-    if not record:
-        keep = ("t", "x_L", "x_L_ref", "cable_angle")
-        log = {k: log[k] for k in keep}
     return FlightResult(
         task=task,
         controller=controller,
@@ -284,6 +288,7 @@ __all__ = [
     "NEES_DOF",
     "SLACK_TOLERANCE",
     "STATE_SOURCES",
+    "UNRECORDED_KEYS",
     "FlightResult",
     "StateSource",
     "TruthSource",

@@ -62,9 +62,11 @@ random held (f, M), no motor lag); max payload position error over 1 s and mj_st
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -88,6 +90,7 @@ IMU_SITE = "imu"
 GYRO_SENSOR = "gyro"
 ACCEL_SENSOR = "accelerometer"
 CONTACT_SENSOR = "contacts"
+CABLE_TENSION_SENSOR = "cable_tension"  # the tendon-limit force: the cable tension [N]
 QUAD_AXIS_SENSORS = ("quad_xaxis", "quad_yaxis", "quad_zaxis")
 DOWNWARD_CAMERA = "downward"
 TRACK_CAMERA = "track"
@@ -364,6 +367,11 @@ def _add_sensors(spec: mujoco.MjSpec) -> None:
     # the state before it, so these give each intermediate state's contacts and attitude without
     # an mj_forward: the number of active contacts (all geoms: data "found", num 1) and the
     # columns of the quadrotor's xmat (frame sensors on the body's regular frame, XBODY).
+    t = spec.add_sensor()
+    t.name = CABLE_TENSION_SENSOR
+    t.type = mujoco.mjtSensor.mjSENS_TENDONLIMITFRC
+    t.objtype = mujoco.mjtObj.mjOBJ_TENDON
+    t.objname = CABLE_TENDON
     c = spec.add_sensor()
     c.name = CONTACT_SENSOR
     c.type = mujoco.mjtSensor.mjSENS_CONTACT
@@ -490,14 +498,34 @@ def build_model(
     obstacles: Sequence[Box] = (),
     camera_fovy: float = 140.0,
 ) -> mujoco.MjModel:
-    """Compile :func:`build_spec` into a :class:`mujoco.MjModel`."""
-    return build_spec(
-        params, timestep=timestep, obstacles=obstacles, camera_fovy=camera_fovy
-    ).compile()
+    """Compile :func:`build_spec` into a :class:`mujoco.MjModel`: a fresh copy, owned by the
+    caller (changing it changes no other model).
+
+    The compiled models of the last :data:`MODEL_CACHE_SIZE` distinct argument sets are kept
+    process-wide and copied (``copy.copy``, MuJoCo's ``mj_copyModel``: about 0.5 ms against
+    6 ms for a compile), so the flights and episodes of one task compile its model once.
+    """
+    key = (params, float(timestep), tuple(obstacles), float(camera_fovy))
+    model = _MODELS.pop(key, None)
+    if model is None:
+        model = build_spec(
+            params, timestep=timestep, obstacles=obstacles, camera_fovy=camera_fovy
+        ).compile()
+        while len(_MODELS) >= MODEL_CACHE_SIZE:
+            _MODELS.pop(next(iter(_MODELS)))
+    _MODELS[key] = model  # most recently used last
+    return copy.copy(model)
+
+
+MODEL_CACHE_SIZE = 64
+"""How many compiled models :func:`build_model` keeps (least recently used dropped first)."""
+
+_MODELS: dict[tuple[Any, ...], mujoco.MjModel] = {}
 
 
 __all__ = [
     "ACCEL_SENSOR",
+    "CABLE_TENSION_SENSOR",
     "CONTACT_SENSOR",
     "QUAD_AXIS_SENSORS",
     "ATTACH_SITE",
@@ -521,6 +549,7 @@ __all__ = [
     "THRUST_ACTUATORS",
     "TRACK_CAMERA",
     "Box",
+    "MODEL_CACHE_SIZE",
     "build_model",
     "build_spec",
 ]

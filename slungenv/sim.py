@@ -50,14 +50,14 @@ import numpy as np
 from slungenv.control.allocation import allocate, allocation_inverse
 from slungenv.control.kernels import rate_loop as _rate_loop
 from slungenv.fma import dot3
-from slungenv.geometry import quat_to_rotmat, rotmat_to_quat
+from slungenv.geometry import rotmat_to_quat
 from slungenv.mjc import address, mj_forward, mj_step
 from slungenv.model import (
     ACCEL_SENSOR,
     ATTACH_SITE,
     CABLE_STRETCH_TOLERANCE,
-    CABLE_TENDON,
     CABLE_TENDON_GROUP,
+    CABLE_TENSION_SENSOR,
     CONTACT_SENSOR,
     DEFAULT_TIMESTEP,
     DOWNWARD_CAMERA,
@@ -75,7 +75,6 @@ from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
 
 _ZERO3 = np.zeros(3)
-_LIMIT_TENDON = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON)
 _WARNING_NAMES = [
     w.name
     for w in sorted(mujoco.mjtWarning.__members__.values(), key=int)
@@ -83,7 +82,8 @@ _WARNING_NAMES = [
 ]
 
 
-# Layout of the buffer _state_kernel fills (one fresh buffer per state; the fields are views).
+# Layout of the buffer _state_into fills (one fresh buffer per state; the fields are views),
+# then the tension and the attachment-payload distance.
 _X_L, _V_L, _P, _P_DOT, _R, _OMEGA, _X_Q, _V_Q, _MOTORS = (
     slice(0, 3),
     slice(3, 6),
@@ -95,33 +95,16 @@ _X_L, _V_L, _P, _P_DOT, _R, _OMEGA, _X_Q, _V_Q, _MOTORS = (
     slice(27, 30),
     slice(30, 34),
 )
+_TENSION, _LENGTH, STATE_SIZE = 34, 35, 36
 
 
 @numba.njit(cache=True)
-def _limit_force(efc_type, efc_id, efc_force, limit_type, tendon):
-    """Force of the first constraint row of type ``limit_type`` on ``tendon``; 0 if none."""
-    for i in range(efc_type.shape[0]):
-        if efc_type[i] == limit_type and efc_id[i] == tendon:
-            return efc_force[i]
-    return 0.0
-
-
-@numba.njit(cache=True)
-def _state_kernel(qpos, qvel, xmat, motors, efc_type, efc_id, efc_force, idx, attach):
-    """The fields of :attr:`Simulator.state` in one fresh buffer (layout ``_X_L`` ...) and the
-    tension. ``idx``: qpos/qvel addresses of the quadrotor and the payload, the quadrotor body,
-    the cable tendon, the tendon-limit constraint type, whether ``attach`` is nonzero."""
-    qQ, qL, vQ, vL, quad, tendon, limit_type, offset = (
-        idx[0],
-        idx[1],
-        idx[2],
-        idx[3],
-        idx[4],
-        idx[5],
-        idx[6],
-        idx[7],
-    )
-    b = np.empty(34)
+def _state_into(b, qpos, qvel, xmat, motors, sens, idx, attach):
+    """The fields of :attr:`Simulator.state` into ``b`` (layout ``_X_L`` ...), the tension (the
+    cable-tension sensor) and the attachment-payload distance. ``idx``: qpos/qvel addresses
+    of the quadrotor and the payload, the quadrotor body, the tension sensor's address,
+    whether ``attach`` is nonzero. The data must be synced (``mj_forward``)."""
+    qQ, qL, vQ, vL, quad, tension, offset = idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6]
     for k in range(3):
         b[k] = qpos[qL + k]  # x_L
         b[3 + k] = qvel[vL + k]  # v_L
@@ -153,7 +136,8 @@ def _state_kernel(qpos, qvel, xmat, motors, efc_type, efc_id, efc_force, idx, at
     wp = dot3(w0, w1, w2, p0, p1, p2)
     b[6], b[7], b[8] = p0, p1, p2
     b[9], b[10], b[11] = (w0 - wp * p0) / dist, (w1 - wp * p1) / dist, (w2 - wp * p2) / dist
-    return b, _limit_force(efc_type, efc_id, efc_force, limit_type, tendon)
+    b[_TENSION] = sens[tension]
+    b[_LENGTH] = dist
 
 
 # Layout of a recorded period's readout rows (Simulator.step_period): per intermediate state,
@@ -181,7 +165,7 @@ def _sensor_readouts(o, sens, ag, aa, ax):
 @numba.njit(cache=True)
 def period_kernel(
     m_addr, d_addr, n, stop_on_contact, C, f, c0, c1, c2, ctrl, lo, hi, qpos, qvel, sens,
-    warn, t0, dt, idx, rows, last, forward_first,
+    warn, t0, dt, idx, rows, last, forward_first, fin, xmat, motors, sidx, attach,
 ):  # fmt: skip
     """Up to ``n`` physics steps of the model and data at ``m_addr``, ``d_addr``, in one call.
 
@@ -201,6 +185,9 @@ def period_kernel(
     axis and contact sensors' addresses. ``forward_first``: take the rows' sensors from an
     ``mj_forward`` of each state with the command of the step that led to it instead (the rate
     loop without motor lag: there the specific force depends on the command it replaces).
+    With ``fin`` non-empty (``STATE_SIZE``), a period that took all its steps ends with an
+    ``mj_forward`` and the state read into ``fin`` (:func:`_state_into` with ``xmat``,
+    ``motors``, ``sidx``, ``attach``): what :attr:`Simulator.state` would read next.
     Returns (steps taken, ``PERIOD_*``): the rows of the first ``steps - 1`` states are filled.
     """
     qQ, vQ, qL, ag, aa, ax, ac = idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6]
@@ -241,6 +228,9 @@ def period_kernel(
                 return i + 1, PERIOD_WARNING
         if stop_on_contact and sens[ac] > 0.0:
             return i + 1, PERIOD_CONTACT
+    if fin.shape[0] > 0:
+        mj_forward(m_addr, d_addr)
+        _state_into(fin, qpos, qvel, xmat, motors, sens, sidx, attach)
     return n, PERIOD_DONE
 
 
@@ -276,6 +266,9 @@ class Period(NamedTuple):
     readouts: (
         np.ndarray | None
     )  # with record=True: rows READ_* of the states after steps 1 .. steps - 1
+    # with read_state=True and all steps taken: the state at the end, and its cable length [m]
+    state: SlungState | None = None
+    cable_length: float = math.nan
 
 
 class Contact(NamedTuple):
@@ -324,9 +317,7 @@ class Simulator:
         self._qQ, self._qL = int(m.jnt_qposadr[jq]), int(m.jnt_qposadr[jl])
         self._vQ, self._vL = int(m.jnt_dofadr[jq]), int(m.jnt_dofadr[jl])
         self._quad = quad
-        self._tendon = name2id(m, mujoco.mjtObj.mjOBJ_TENDON, CABLE_TENDON)
         self._attach = np.array(m.site_pos[name2id(m, mujoco.mjtObj.mjOBJ_SITE, ATTACH_SITE)])
-        self._has_offset = bool(np.any(self._attach != 0.0))
         gyro = name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, GYRO_SENSOR)
         acc = name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, ACCEL_SENSOR)
         self._gyro = slice(int(m.sensor_adr[gyro]), int(m.sensor_adr[gyro]) + 3)
@@ -337,6 +328,7 @@ class Simulator:
         self._qpos, self._qvel, self._xmat, self._ctrl = d.qpos, d.qvel, d.xmat, d.ctrl
         self._motors = d.act if m.na else d.ctrl
         self._gyro_view, self._acc_view = d.sensordata[self._gyro], d.sensordata[self._acc]
+        tension = name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, CABLE_TENSION_SENSOR)
         self._state_idx = np.array(
             [
                 self._qQ,
@@ -344,8 +336,7 @@ class Simulator:
                 self._vQ,
                 self._vL,
                 quad,
-                self._tendon,
-                _LIMIT_TENDON,
+                int(m.sensor_adr[tension]),
                 int(np.any(self._attach != 0.0)),
             ],
             dtype=np.int64,
@@ -393,6 +384,7 @@ class Simulator:
         )
         self._sens = d.sensordata
         self._no_rows = np.empty((0, READ_SIZE))
+        self._no_state = np.empty(0)
         self._rows: dict[int, np.ndarray] = {}
         self._last = np.zeros(5)
         self.reset()
@@ -528,6 +520,7 @@ class Simulator:
         rates: tuple[float, Sequence[float] | np.ndarray, object] | None = None,
         record: bool = False,
         after_step: Callable[[Simulator], None] | None = None,
+        read_state: bool = False,
     ) -> Period:
         """One control period of up to ``nsteps`` physics steps, in one compiled call
         (:func:`period_kernel`); it stops after the first step that ends with a contact.
@@ -544,6 +537,9 @@ class Simulator:
         own sensors, without an ``mj_forward``; a buffer of this simulator, overwritten by the
         next call). ``after_step(sim)`` instead: called after every step that ends without a
         contact or warning, with the data at that step (one compiled call per step).
+        ``read_state``: a period that takes all its steps also returns the state at its end
+        (:class:`Period` ``state``, what :attr:`state` reads; the data synced in the same
+        compiled call) and its attachment-payload distance (``cable_length``).
 
         Raises ValueError for a bad command (a non-finite rotor command of the rate loop: after
         the steps before it), SimulationError on a MuJoCo warning, after the step that raised it
@@ -573,7 +569,8 @@ class Simulator:
             mujoco.mj_getState(m, d, self._saved, self._int_spec)
             saved_C = None if C is None else C.copy()
             warned = self._warn_counts.copy()
-        steps, status, rows = self._run(n, C, f, c, True, after_step, record)
+        fin = np.empty(STATE_SIZE) if read_state else self._no_state
+        steps, status, rows = self._run(n, C, f, c, True, after_step, record, fin)
         readouts = rows[: max(steps - 1, 0)] if record else None
         if status == PERIOD_WARNING and record:
             # The warned step may have reset the data (a bad qpos), and with it the sensors of
@@ -583,7 +580,9 @@ class Simulator:
                 C[:] = saved_C
             self._warn_counts[:] = warned
             got: list[np.ndarray] = []
-            steps, status, _ = self._run(n, C, f, c, True, lambda s: got.append(s._readout()))
+            steps, status, _ = self._run(
+                n, C, f, c, True, lambda s: got.append(s._readout()), fin=fin
+            )
             readouts = np.array(got).reshape(-1, READ_SIZE)
         if status == PERIOD_NONFINITE:
             raise ValueError(f"thrusts must be finite, got {self._last[:4].tolist()}")
@@ -595,6 +594,9 @@ class Simulator:
                 raise
         sent = u if rates is None else self._last[:4].copy()
         sat = rates is not None and bool(self._last[4])
+        if read_state and status == PERIOD_DONE:
+            st = self._state_of(fin)
+            return Period(steps, False, sent, sat, readouts, st, float(fin[_LENGTH]))
         return Period(steps, status == PERIOD_CONTACT, sent, sat, readouts)
 
     def _run(
@@ -606,13 +608,17 @@ class Simulator:
         stop_on_contact: bool,
         after_step: Callable[[Simulator], None] | None,
         record: bool = False,
+        fin: np.ndarray | None = None,
     ) -> tuple[int, int, np.ndarray]:
         """:func:`period_kernel` on this data: ``n`` steps in one call, or one call per step
-        with ``after_step`` between (the rate loop's saturation then summed over the calls)."""
+        with ``after_step`` between (the rate loop's saturation then summed over the calls;
+        the state read into a non-empty ``fin`` by the last, before its ``after_step``)."""
         m_addr, d_addr = self._addr
         c0, c1, c2 = float(c[0]), float(c[1]), float(c[2])
         lo, hi, dt, idx, last = self._lo, self._hi, self.dt, self._period_idx, self._last
         args = (self._ctrl, lo, hi, self._qpos, self._qvel, self._sens, self._warn_counts)
+        fin = self._no_state if fin is None else fin
+        tail = (self._xmat, self._motors, self._state_idx, self._attach)
         rows = self._no_rows
         forward_first = C is not None and self.model.na == 0
         if record and n > 1:
@@ -623,20 +629,25 @@ class Simulator:
             self._stale = True
             steps, status = period_kernel(
                 m_addr, d_addr, n, stop_on_contact, C, f, c0, c1, c2, *args,
-                float(self.data.time), dt, idx, rows, last, forward_first,
+                float(self.data.time), dt, idx, rows, last, forward_first, fin, *tail,
             )  # fmt: skip
+            if status == PERIOD_DONE and fin.shape[0]:
+                self._stale = False
             return steps, status, rows
         steps, status, sat = 0, PERIOD_DONE, 0.0
-        for _ in range(n):
+        for i in range(n):
             self._stale = True
+            fin_i = fin if i == n - 1 else self._no_state
             k, status = period_kernel(
                 m_addr, d_addr, 1, stop_on_contact, C, f, c0, c1, c2, *args,
-                float(self.data.time), dt, idx, rows, last, False,
+                float(self.data.time), dt, idx, rows, last, False, fin_i, *tail,
             )  # fmt: skip
             steps += k
             sat = max(sat, last[4])
             if status != PERIOD_DONE:
                 break
+            if fin_i.shape[0]:
+                self._stale = False
             after_step(self)
         last[4] = sat
         return steps, status, rows
@@ -686,10 +697,9 @@ class Simulator:
 
     @property
     def tension(self) -> float:
-        """Cable tension [N] from the tendon-limit constraint force; 0 when slack."""
+        """Cable tension [N]: the tendon-limit constraint force (its sensor); 0 when slack."""
         self._sync()
-        d = self.data
-        return float(_limit_force(d.efc_type, d.efc_id, d.efc_force, _LIMIT_TENDON, self._tendon))
+        return float(self._sens[self._state_idx[5]])
 
     @property
     def motor_thrusts(self) -> np.ndarray:
@@ -700,18 +710,16 @@ class Simulator:
     def state(self) -> SlungState:
         """The current state (a fresh object; see the module docstring for the cable geometry)."""
         self._sync()
-        d = self.data
-        b, T = _state_kernel(
-            self._qpos,
-            self._qvel,
-            self._xmat,
-            self._motors,
-            d.efc_type,
-            d.efc_id,
-            d.efc_force,
-            self._state_idx,
+        b = np.empty(STATE_SIZE)
+        _state_into(
+            b, self._qpos, self._qvel, self._xmat, self._motors, self._sens, self._state_idx,
             self._attach,
-        )
+        )  # fmt: skip
+        return self._state_of(b)
+
+    def _state_of(self, b: np.ndarray) -> SlungState:
+        """The :class:`SlungState` of a buffer filled by :func:`_state_into` (views of it)."""
+        T = float(b[_TENSION])
         s = object.__new__(SlungState)  # fields are valid by construction: skip re-validation
         s.__dict__.update(
             x_L=b[_X_L],
@@ -724,7 +732,7 @@ class Simulator:
             v_Q=b[_V_Q],
             tension=T,
             taut=T > 0.0,
-            t=float(d.time),
+            t=float(self.data.time),
             motor_thrusts=b[_MOTORS],
         )
         return s
@@ -732,13 +740,13 @@ class Simulator:
     @property
     def cable_length_now(self) -> float:
         """Distance between the attachment point and the payload centre [m] (<= l up to the stretch)."""
-        d = self.data
-        qQ, qL = self._qQ, self._qL
-        x_A = d.qpos[qQ : qQ + 3]
-        if self._has_offset:
-            x_A = x_A + quat_to_rotmat(d.qpos[qQ + 3 : qQ + 7]) @ self._attach
-        r = d.qpos[qL : qL + 3] - x_A
-        return math.sqrt(r @ r)
+        self._sync()
+        b = np.empty(STATE_SIZE)
+        _state_into(
+            b, self._qpos, self._qvel, self._xmat, self._motors, self._sens, self._state_idx,
+            self._attach,
+        )  # fmt: skip
+        return float(b[_LENGTH])
 
     @property
     def omega_view(self) -> np.ndarray:

@@ -18,6 +18,12 @@ def _vec(name: str, v: object, shape: tuple[int, ...]) -> np.ndarray:
     return a
 
 
+def cable_angle(p_z: float | np.ndarray) -> float | np.ndarray:
+    """Angle of the cable from the downward vertical [rad] from the z entry of the cable
+    direction ``p`` (any shape; NaN stays NaN)."""
+    return np.arccos(np.clip(-np.asarray(p_z, dtype=float), -1.0, 1.0))
+
+
 @dataclass
 class SlungState:
     """State of the system in the inertial frame (z up). ``p`` points from quadrotor to payload.
@@ -99,7 +105,7 @@ class SlungState:
     @property
     def cable_angle(self) -> float:
         """Angle of the cable from the downward vertical [rad]."""
-        return float(np.arccos(np.clip(-self.p[2], -1.0, 1.0)))
+        return float(cable_angle(self.p[2]))
 
     def copy(self) -> SlungState:
         return SlungState(

@@ -224,3 +224,18 @@ def test_flight_reexports_what_moved():
     assert {"save_results", "crash_reason", "STATE_SOURCES"} <= set(dir(flight))
     with pytest.raises(AttributeError):
         flight.no_such_name  # noqa: B018
+
+
+def test_unrecorded_flight_returns_its_few_series_with_the_same_numbers() -> None:
+    """record=False returns only UNRECORDED_KEYS, equal to the recorded flight's series, and
+    the same metrics."""
+    from slungenv.flight import UNRECORDED_KEYS, fly
+
+    task = make_task("hover", seed=4)
+    full = fly(task, "payload", record=True, progress=False)
+    few = fly(task, "payload", record=False, progress=False)
+    assert tuple(few.log) == UNRECORDED_KEYS
+    for k in UNRECORDED_KEYS:
+        np.testing.assert_array_equal(few.log[k], full.log[k], err_msg=k)
+    assert json.dumps(few.metrics, sort_keys=True) == json.dumps(full.metrics, sort_keys=True)
+    assert len(full.log) > len(few.log)

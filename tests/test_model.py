@@ -239,3 +239,39 @@ def test_obstacles() -> None:
 def test_bad_options(kw: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         mdl.build_spec(P, **kw)
+
+
+def test_build_model_is_a_fresh_copy_of_one_compile() -> None:
+    """build_model hands out copies of one cached compile: each equal to a fresh compile of the
+    same spec (fields and a stepped trajectory, bit for bit), each changed without changing
+    another, and other arguments give another model."""
+    obstacles = (mdl.Box("wall", (1.0, 0.0, 1.0), (0.1, 1.0, 1.0)),)
+    a = mdl.build_model(P, obstacles=obstacles)
+    b = mdl.build_model(P, obstacles=obstacles)
+    fresh = mdl.build_spec(P, obstacles=obstacles).compile()
+    assert a is not b
+    for name in ("body_mass", "body_inertia", "geom_size", "tendon_range", "actuator_dynprm"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(fresh, name), err_msg=name)
+        assert not np.shares_memory(getattr(a, name), getattr(b, name))
+    trajectories = []
+    for m in (a, fresh):
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        d.ctrl[:] = [1.0, 1.2, 0.9, 1.1]
+        mujoco.mj_step(m, d, 200)
+        trajectories.append(np.concatenate([d.qpos, d.qvel, d.sensordata]))
+    np.testing.assert_array_equal(trajectories[0], trajectories[1])
+    a.body_mass[1] += 1.0
+    assert b.body_mass[1] == fresh.body_mass[1]
+    assert mdl.build_model(P, obstacles=obstacles).body_mass[1] == fresh.body_mass[1]
+    assert mdl.build_model(P, timestep=0.002, obstacles=obstacles).opt.timestep == 0.002
+    assert mdl.build_model(P).ngeom == fresh.ngeom - 1
+    cam = mujoco.mj_name2id(fresh, mujoco.mjtObj.mjOBJ_CAMERA, mdl.DOWNWARD_CAMERA)
+    assert mdl.build_model(P, camera_fovy=90.0).cam_fovy[cam] == 90.0
+    assert mdl.build_model(P).cam_fovy[cam] == 140.0
+
+
+def test_model_cache_is_bounded() -> None:
+    for k in range(mdl.MODEL_CACHE_SIZE + 5):
+        mdl.build_model(P, camera_fovy=60.0 + 0.5 * k)
+    assert len(mdl._MODELS) <= mdl.MODEL_CACHE_SIZE

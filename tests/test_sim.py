@@ -673,6 +673,8 @@ def test_state_kernel_matches_a_numpy_reference(offset) -> None:
             else:
                 assert got == pytest.approx(v, rel=1e-12, abs=1e-12), name
         assert s.tension == st.tension
+        x_A = ref["x_Q"] + ref["R"] @ np.asarray(offset)
+        assert s.cable_length_now == pytest.approx(np.linalg.norm(ref["x_L"] - x_A), abs=1e-12)
         taut += st.taut
         slack += not st.taut
         previous = st
@@ -916,3 +918,53 @@ def test_a_simulator_refuses_to_be_copied() -> None:
     for f in (copy.copy, copy.deepcopy, pickle.dumps):
         with pytest.raises(TypeError, match="cannot be copied"):
             f(sim)
+
+
+@pytest.mark.parametrize("mode", ["held", "rates", "after_step"])
+def test_period_read_state_is_the_state_read_after_it(mode):
+    """step_period(read_state=True) returns, for a period that takes all its steps, exactly
+    what .state and .cable_length_now read after it (synced in the same call), in fresh
+    memory; the trajectory is the one without read_state; a period that stops on a contact
+    returns no state."""
+    from slungenv.envs.actions import RateLoop
+    from slungenv.tasks import make_task
+
+    task = make_task("hover", cable_angle_deg=30.0)
+    a, b = Simulator(task.params), Simulator(task.params)
+    a.reset(task.start)
+    b.reset(task.start)
+    la, lb = RateLoop(a.params, a.dt), RateLoop(b.params, b.dt)
+    hover = task.params.hover_thrust / 4
+    seen: list[float] = []
+    previous = None
+    for k in range(200):
+        scale = 0.3 if k >= 60 else 1.0  # then it falls to the floor
+        kw_a: dict = {"thrusts": hover * np.array([1.0, 1.03, 0.97, 1.0]) * scale}
+        kw_b = dict(kw_a)
+        if mode == "rates":
+            kw_a = {"rates": (4 * hover * scale, np.array([0.3, -0.2, 0.1]), la)}
+            kw_b = {"rates": (4 * hover * scale, np.array([0.3, -0.2, 0.1]), lb)}
+        if mode == "after_step":
+            kw_a["after_step"] = lambda s: seen.append(s.imu()[1][2])
+            kw_b["after_step"] = lambda s: seen.append(s.imu()[1][2])
+        pa = a.step_period(10, **kw_a, read_state=True)
+        pb = b.step_period(10, **kw_b)
+        assert np.array_equal(a.data.qpos, b.data.qpos) and np.array_equal(a.data.qvel, b.data.qvel)
+        if pb.contact:
+            assert pa.contact and pa.state is None and math.isnan(pa.cable_length)
+            break
+        assert not pa.contact and pa.state is not None
+        ref = b.state
+        for name in ("x_L", "v_L", "p", "p_dot", "R", "Omega", "x_Q", "v_Q", "motor_thrusts"):
+            assert np.array_equal(getattr(pa.state, name), getattr(ref, name)), name
+            assert not np.shares_memory(getattr(pa.state, name), a.data.qpos)
+            if previous is not None:
+                assert not np.shares_memory(getattr(pa.state, name), getattr(previous, name))
+        assert (pa.state.tension, pa.state.taut, pa.state.t) == (ref.tension, ref.taut, ref.t)
+        assert pa.cable_length == b.cable_length_now
+        assert np.array_equal(a.imu()[1], b.imu()[1])  # a's data is synced: the same sensors
+        previous = pa.state
+    else:
+        pytest.fail("the vehicle never reached the floor")
+    if mode == "after_step":
+        assert len(seen) > 500 and len(set(seen)) > 100

@@ -165,3 +165,59 @@ def test_slack_is_judged_against_the_simulated_cable() -> None:
     assert w.cable_length == pytest.approx(env.params.l, abs=1e-4)
     assert not w.slack
     assert env.world.log.arrays(("slack",))["slack"].tolist() == [False]
+
+
+def _slab_reference(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """The segment-box slab test in plain Python (the former implementation)."""
+    d = b - a
+    t0, t1 = 0.0, 1.0
+    for i in range(3):
+        if abs(d[i]) < 1e-15:
+            if a[i] < lo[i] or a[i] > hi[i]:
+                return False
+            continue
+        u0, u1 = (lo[i] - a[i]) / d[i], (hi[i] - a[i]) / d[i]
+        if u0 > u1:
+            u0, u1 = u1, u0
+        t0, t1 = max(t0, u0), min(t1, u1)
+        if t0 > t1:
+            return False
+    return True
+
+
+def test_crash_geometry_against_a_python_reference() -> None:
+    """The compiled segment-box test equals the plain slab method on random segments (axis-
+    parallel ones included), and crash_reason names the arena and the first box crossed."""
+    from slungenv.model import Box
+    from slungenv.world.metrics import ARENA_HALF_SIZE, crash_reason, segment_hits_box
+
+    rng = np.random.default_rng(3)
+    box = Box("frame", (0.5, -0.2, 1.0), (0.3, 0.1, 0.6))
+    lo = np.asarray(box.pos) - np.asarray(box.half_size)
+    hi = np.asarray(box.pos) + np.asarray(box.half_size)
+    hits = 0
+    for _ in range(3000):
+        a, b = rng.uniform(-1.0, 2.0, 3), rng.uniform(-1.0, 2.0, 3)
+        if rng.random() < 0.2:
+            b[rng.integers(3)] = a[rng.integers(3)] = a[0]  # a component parallel to an axis
+        got = segment_hits_box(a, b, box)
+        assert got == _slab_reference(a, b, lo, hi)
+        hits += got
+    assert 100 < hits < 2900  # both outcomes well represented
+
+    class NoContact:
+        n_contacts = 0
+
+    sim = NoContact()
+    state = SlungState.from_payload(DEFAULT_PARAMS, x_L=[0.5, -0.2, 1.0])
+    other = Box("other", (5.0, 5.0, 1.0), (0.1, 0.1, 0.1))
+    assert crash_reason(sim, state, (other, box)) == "cable through frame"
+    assert crash_reason(sim, state, (other,)) is None
+    assert crash_reason(sim, state) is None
+    far = SlungState.from_payload(DEFAULT_PARAMS, x_L=[0.0, ARENA_HALF_SIZE + 0.01, 1.0])
+    assert crash_reason(sim, far, (box,)) == "left the arena"
+    edge = SlungState.from_payload(DEFAULT_PARAMS, x_L=[0.0, 0.0, -ARENA_HALF_SIZE])
+    assert crash_reason(sim, edge) is None
+    bad = SlungState.from_payload(DEFAULT_PARAMS, x_L=[0.0, 0.0, 1.0])
+    bad.x_L = np.array([0.0, math.nan, 1.0])
+    assert crash_reason(sim, bad, (box,)) == "left the arena"

@@ -30,6 +30,7 @@ from slungenv.control.attitude import tilt_angle
 from slungenv.control.reference import ReferencePoint
 from slungenv.estimation.estimator import PayloadEstimate
 from slungenv.geometry import rotmat_to_quat
+from slungenv.state import cable_angle
 from slungenv.world.metrics import (
     EST_LOG_KEYS,
     SLACK_TOLERANCE,
@@ -120,7 +121,6 @@ class FlightLog:
         "p": lambda s: s.p,
         "quat": lambda s: rotmat_to_quat(s.R),
         "Omega": lambda s: s.Omega,
-        "cable_angle": lambda s: s.cable_angle,
         "tilt": lambda s: tilt_angle(s.R),
         "tension": lambda s: s.tension,
         "thrust_actual": lambda s: s.motor_thrusts,
@@ -169,6 +169,8 @@ class FlightLog:
                 out[k] = self.rows[k][:n].copy()
             elif k in self._FROM_REF:
                 out[k] = np.array(getattr(self.ref, self._FROM_REF[k])[:n], dtype=dtype)
+            elif k == "cable_angle":  # from the stacked directions, in one call
+                out[k] = cable_angle(np.array([s.p[2] for s in self._truth], dtype=float))
             elif k in self._FROM_STATE:
                 get = self._FROM_STATE[k]
                 vals = [get(s) for s in self._truth]
@@ -293,19 +295,20 @@ class World:
         try:
             try:
                 if recorded is not None:  # one compiled call, then the sensing from its rows
-                    period = sim.step_period(n, thrusts, rates=rates, record=True)
+                    period = sim.step_period(n, thrusts, rates=rates, record=True, read_state=True)
                     recorded(sim, period.readouts, not period.contact)
                 else:  # sensing (if any) after every step, with the data at that step
-                    period = sim.step_period(n, thrusts, rates=rates, after_step=self._sense)
+                    period = sim.step_period(
+                        n, thrusts, rates=rates, after_step=self._sense, read_state=True
+                    )
             except SimulationError as exc:  # what was sensed before the step that raised
                 if recorded is not None and exc.readouts is not None:
                     recorded(sim, exc.readouts, False)
                 raise
             if rates is not None:
                 u, sat = period.thrusts, period.saturated
-            reason = crash_reason(sim)
-            if reason:
-                crash = (reason, sim.time)
+            if period.contact:  # the contacts of the step that stopped the period
+                crash = (crash_reason(sim), sim.time)
         except SimulationError as exc:
             crash = (f"simulation error: {exc}", sim.time)
             failed = True
@@ -314,14 +317,17 @@ class World:
         self.ticks += 1
         self.fresh = False
         if not failed:  # after a contact too: the state at the contact is the last one
-            truth = sim.state
-            if crash is None:
+            truth, length = period.state, period.cable_length
+            if truth is None:  # ended on a contact: read now
+                truth, length = sim.state, sim.cable_length_now
+            if crash is None:  # the end state's contacts (synced with it), arena, obstacles
                 reason = crash_reason(sim, truth, self.task.obstacles)
                 if reason:
                     crash = (reason, sim.time)
-            if np.all(np.isfinite(truth.x_L)):
+            x = truth.x_L
+            if math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2]):
                 self.truth, self.fresh = truth, True
-                self.cable_length = sim.cable_length_now
+                self.cable_length = length
         self.crash = crash
         return np.asarray(u, dtype=float), sat
 

@@ -65,6 +65,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
+import numba
 import numpy as np
 
 from slungenv.estimation.ekf import nees_batch
@@ -136,24 +137,68 @@ def identification_metrics(t: np.ndarray, log: dict[str, np.ndarray], plant: Any
 
 
 # ---------------------------------------------------------------------------- crash geometry
-def segment_hits_box(a: np.ndarray, b: np.ndarray, box: Box) -> bool:
-    """True if the segment a-b meets the axis-aligned box (slab method)."""
-    c, h = np.asarray(box.pos), np.asarray(box.half_size)
-    lo, hi = c - h, c + h
-    d = b - a
+@numba.njit(cache=True)
+def _segment_hits(a, b, lo, hi):
+    """The slab test of :func:`segment_hits_box` on 3-vectors, the box as its corners."""
     t0, t1 = 0.0, 1.0
     for i in range(3):
-        if abs(d[i]) < 1e-15:
+        d = b[i] - a[i]
+        if abs(d) < 1e-15:
             if a[i] < lo[i] or a[i] > hi[i]:
                 return False
             continue
-        u0, u1 = (lo[i] - a[i]) / d[i], (hi[i] - a[i]) / d[i]
+        u0, u1 = (lo[i] - a[i]) / d, (hi[i] - a[i]) / d
         if u0 > u1:
             u0, u1 = u1, u0
         t0, t1 = max(t0, u0), min(t1, u1)
         if t0 > t1:
             return False
     return True
+
+
+@numba.njit(cache=True)
+def _geometry_crash(x_L, x_Q, lo, hi, arena):
+    """-1: the payload is non-finite or out of the arena; else the first box ``j`` (corners
+    ``lo[j]``, ``hi[j]``) that the segment x_Q-x_L meets, or -2 for none."""
+    for c in range(3):
+        if not math.isfinite(x_L[c]):
+            return -1
+    for c in range(3):
+        if abs(x_L[c]) > arena:
+            return -1
+    for j in range(lo.shape[0]):
+        if _segment_hits(x_Q, x_L, lo[j], hi[j]):
+            return j
+    return -2
+
+
+def _corners(box: Box) -> tuple[np.ndarray, np.ndarray]:
+    c, h = np.asarray(box.pos, dtype=float), np.asarray(box.half_size, dtype=float)
+    return c - h, c + h
+
+
+_NO_BOXES = (np.empty((0, 3)), np.empty((0, 3)))
+_CORNERS: dict[tuple[Box, ...], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _box_corners(obstacles: tuple[Box, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The boxes' lower and upper corners as (n, 3) arrays (kept per obstacle tuple)."""
+    got = _CORNERS.get(obstacles)
+    if got is None:
+        if len(_CORNERS) > 256:
+            _CORNERS.clear()
+        got = _NO_BOXES
+        if obstacles:
+            pairs = [_corners(b) for b in obstacles]
+            got = (np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs]))
+        _CORNERS[obstacles] = got
+    return got
+
+
+def segment_hits_box(a: np.ndarray, b: np.ndarray, box: Box) -> bool:
+    """True if the segment a-b meets the axis-aligned box (slab method)."""
+    lo, hi = _corners(box)
+    return bool(_segment_hits(np.asarray(a, dtype=float), np.asarray(b, dtype=float), lo, hi))
 
 
 def crash_reason(
@@ -166,11 +211,15 @@ def crash_reason(
     if sim.n_contacts:
         return _contact_name(sim)
     if truth is not None:
-        if not np.all(np.isfinite(truth.x_L)) or np.abs(truth.x_L).max() > ARENA_HALF_SIZE:
+        obstacles = tuple(obstacles)
+        lo, hi = _box_corners(obstacles) if truth.x_Q is not None else _NO_BOXES
+        x_L = np.asarray(truth.x_L, dtype=float)
+        x_Q = x_L if truth.x_Q is None else np.asarray(truth.x_Q, dtype=float)
+        j = _geometry_crash(x_L, x_Q, lo, hi, ARENA_HALF_SIZE)
+        if j == -1:
             return "left the arena"
-        for box in obstacles:
-            if truth.x_Q is not None and segment_hits_box(truth.x_Q, truth.x_L, box):
-                return f"cable through {box.name}"
+        if j >= 0:
+            return f"cable through {obstacles[j].name}"
     return None
 
 
