@@ -345,21 +345,28 @@ def _reference_solve_rho(cal: CameraCalibration, m: np.ndarray) -> np.ndarray:
     ids=[*CALIBRATIONS, "trailing_zero"],
 )
 def test_project_kernels_equal_the_numpy_reference(cal: CameraCalibration) -> None:
-    """Same pixels and masks, bit for bit, as the numpy version (one point and batches), over all
-    directions: behind the camera, past the field of view, on the axis both ways, the origin."""
+    """The same masks and image/no-image pattern as the numpy version (LAPACK eigenvalues of the
+    companion matrix, then the same three Newton steps), and pixels within 2 ulps of the sensor
+    size (Newton from another start can end one ulp apart), one point and batches, over all
+    directions: behind the camera, past the field of view, on the axis both ways, the origin.
+    A linear f (pinhole) is solved in closed form: bit for bit."""
     rng = np.random.default_rng(11)
     X = rng.standard_normal((3000, 3)) * rng.uniform(0.01, 10.0, (3000, 1))
     X[::50, :2] = 0.0  # on the optical axis, in front and behind
     X[7] = 0.0
     pix, valid = cal.project(X)
     ref_pix, ref_valid = _reference_project(cal, X)
-    np.testing.assert_array_equal(pix, ref_pix)
+    np.testing.assert_array_equal(np.isnan(pix), np.isnan(ref_pix))
+    ulp2 = 2.0 * np.spacing(float(max(cal.width, cal.height)))
+    np.testing.assert_allclose(pix, ref_pix, rtol=0.0, atol=ulp2)
+    if len(cal.poly) == 2:
+        np.testing.assert_array_equal(pix, ref_pix)
     np.testing.assert_array_equal(valid, ref_valid)
     assert valid.any() and not valid.all() and np.isnan(pix).any()
     for p in X[:300]:
         one, ok = cal.project(p)
         r_pix, r_ok = _reference_project(cal, p)
-        np.testing.assert_array_equal(one, r_pix[0])
+        np.testing.assert_allclose(one, r_pix[0], rtol=0.0, atol=ulp2)
         assert type(ok) is bool and ok == bool(r_ok[0])
     # Lists and integer arrays go through the same kernels.
     assert np.array_equal(cal.project([0, 0, 2])[0], cal.project(np.array([0.0, 0.0, 2.0]))[0])
@@ -439,3 +446,26 @@ def test_back_projection_validation() -> None:
     with pytest.raises(ValueError, match="pixel"):
         cal.ray_jacobian(np.zeros(3))
     assert np.all(np.isnan(cal.back_project([np.nan, 1.0])))  # no image: a NaN ray, as before
+
+
+@pytest.mark.parametrize("cal", list(CALIBRATIONS.values()), ids=list(CALIBRATIONS))
+def test_view_flags_equal_the_numpy_reference(cal: CameraCalibration) -> None:
+    """in_bounds, in_fov and in_view (one compiled pass) against their numpy expressions on
+    pixels on and off the sensor, inside and outside the field of view, NaN included; one
+    pixel gives a numpy bool, batches keep their shape."""
+    rng = np.random.default_rng(0)
+    P = rng.uniform(-200.0, 1000.0, (20000, 2))
+    P[::97] = np.nan
+    u, v = P[:, 0], P[:, 1]
+    bounds = (u >= -0.5) & (u <= cal.width - 0.5) & (v >= -0.5) & (v <= cal.height - 0.5)
+    rho = np.linalg.norm((P - np.asarray(cal.center)) @ np.linalg.inv(cal.affine).T, axis=-1)
+    fov = rho <= cal.rho_max * (1 + 1e-12)
+    np.testing.assert_array_equal(cal.in_bounds(P), bounds)
+    np.testing.assert_array_equal(cal.in_fov(P), fov)
+    np.testing.assert_array_equal(cal.in_view(P), bounds & fov)
+    assert 0.05 < fov.mean() < 0.95 and 0.05 < bounds.mean() < 0.95
+    one = cal.in_view(P[1])
+    assert isinstance(one, np.bool_) and one == (bounds & fov)[1]
+    assert cal.in_view(P.reshape(100, 200, 2)).shape == (100, 200)
+    with pytest.raises(ValueError, match="shape"):
+        cal.in_view([1.0, 2.0, 3.0])

@@ -423,3 +423,41 @@ def test_sample_schedule_is_the_first_step_at_or_after_each_sample_time():
     assert schedule_due(sched, 0.0) and sched[0] == 0.002
     assert not schedule_due(sched, 0.0015) and sched[0] == 0.002  # not due: unchanged
     assert schedule_due(sched, 0.0101) and sched[0] == pytest.approx(0.012)  # 4 samples skipped
+
+
+def _occludes_reference(half, a, b) -> bool:
+    """The frame-box slab test in plain Python (the former implementation)."""
+    enter, leave, leave_axis = -math.inf, math.inf, 0
+    for axis in range(3):
+        d = b[axis] - a[axis]
+        if d == 0:
+            if abs(a[axis]) > half[axis]:
+                return False
+            continue
+        t1, t2 = (-half[axis] - a[axis]) / d, (half[axis] - a[axis]) / d
+        enter = max(enter, min(t1, t2))
+        hi = max(t1, t2)
+        if hi < leave:
+            leave, leave_axis = hi, axis
+    if enter > leave or leave <= 0.0 or enter >= 1.0:
+        return False
+    if enter < 0.0:
+        return not (leave_axis == 2 and b[2] - a[2] < 0) and leave < 1.0
+    return True
+
+
+def test_frame_occludes_against_a_python_reference() -> None:
+    """The compiled slab test equals the plain one on random segments from inside and outside
+    the frame box (axis-parallel ones included)."""
+    rng = np.random.default_rng(8)
+    half = (P.frame_radius, P.frame_radius, P.frame_height)
+    hits = 0
+    for k in range(4000):
+        a = rng.uniform(-0.3, 0.3, 3) * (0.2 if k % 2 else 1.0)
+        b = rng.uniform(-1.0, 1.0, 3)
+        if k % 7 == 0:
+            b[k % 3] = a[k % 3]
+        got = frame_occludes(P, a, b)
+        assert got == _occludes_reference(half, [float(v) for v in a], [float(v) for v in b])
+        hits += got
+    assert 200 < hits < 3800

@@ -114,65 +114,44 @@ def _dpoly_t(B, n, t):
 
 
 @numba.njit(cache=True)
-def _project_setup(X, b, n, a1, s):
-    """Per point of ``X`` (N x 3): its class and, for the off-axis ones, the companion matrix.
-
-    ``state`` holds per point: 0 on the optical axis in front (``rho = 0``), -1 on the axis
-    behind or at the origin (no image), ``k + 1`` for the k-th off-axis point; all -1 after a
-    non-finite entry. ``C[k]`` is the companion matrix of ``f(t s) - m t s`` (``m = z / r``,
-    ``s = rho_max``) made monic, of the k-th off-axis point (for n >= 2; a linear ``f`` needs
-    none).
-    """
-    N = X.shape[0]
-    state = np.empty(N, dtype=np.int64)
-    for i in range(N):
-        for j in range(3):
-            if not math.isfinite(X[i, j]):
-                state[:] = -1
-                return np.zeros((0, max(n, 1), max(n, 1))), state, False
-    k = 0
-    for i in range(N):
-        x, y, z = X[i, 0], X[i, 1], X[i, 2]
-        nrm = math.sqrt(x * x + y * y + z * z)
-        if math.hypot(x, y) <= 1e-14 * max(nrm, 1e-300):  # on the optical axis
-            state[i] = 0 if z > 0 else -1
-        else:
-            k += 1
-            state[i] = k
-    if n < 2:
-        return np.zeros((0, 1, 1)), state, True
-    C = np.zeros((k, n, n))
-    for i in range(N):
-        if state[i] > 0:
-            c = C[state[i] - 1]
-            b1 = (a1 - X[i, 2] / math.hypot(X[i, 0], X[i, 1])) * s
-            for j in range(1, n):
-                c[j, j - 1] = 1.0
-            for j in range(n):
-                c[j, n - 1] = -((b1 if j == 1 else b[j]) / b[n])
-    return C, state, True
+def _pixel_of(s0, s1, A, center):
+    """Pixel ``A s + centre`` of a sensor point: numpy's ``s @ A.T + centre`` on OpenBLAS (one
+    rounded product plus a fused multiply-add per entry)."""
+    return fma(s0, A[0, 0], s1 * A[0, 1]) + center[0], fma(s0, A[1, 0], s1 * A[1, 1]) + center[1]
 
 
 @numba.njit(cache=True)
-def _project_polish(X, b, n, a1, s, state, roots):
-    """Sensor points (N x 2) and a code per point: 0 no image point, 1 an image point of a
-    zero-length vector, 2 an image point to check against the sensor bounds.
+def _project_rows(X, poly, b, n, rho_max, A, center, width, height, pix, valid):
+    """:meth:`CameraCalibration.project` of the points ``X`` (N x 3, camera frame) into ``pix``
+    (N x 2, NaN where there is no image point) and ``valid`` (in the field of view and on the
+    sensor). False (nothing written) when an entry is not finite.
 
-    ``roots[k]``: the eigenvalues of ``_project_setup``'s ``C[k]``; the smallest real one in
-    ``[-1e-9, 1 + 1e-6]`` gets three Newton steps and is kept if in ``[-1e-12, 1 + 1e-12]``.
-    """
+    Off the optical axis ``rho`` solves ``f(rho) = m rho`` (``m = z / r``): for a linear ``f``
+    directly, else :func:`_solve_rho`'s root from the pinhole guess, then three Newton steps on
+    the polynomial in ``t = rho / rho_max`` (``b``: its coefficients to degree ``n``, the
+    ``t`` term replaced per point) polish it to machine precision; kept if ``t`` is in
+    ``[-1e-12, 1 + 1e-12]``. On the axis in front ``rho = 0``; on the axis behind, at the
+    origin and outside the field of view no image."""
     N = X.shape[0]
-    sensor = np.zeros((N, 2))
-    code = np.zeros(N, dtype=np.int8)
+    for i in range(N):
+        for j in range(3):
+            if not math.isfinite(X[i, j]):
+                return False
+    a1 = poly[1] if poly.shape[0] > 1 else 0.0
+    s = rho_max
     B = b.copy()
     for i in range(N):
         x, y, z = X[i, 0], X[i, 1], X[i, 2]
-        st = state[i]
-        if st < 0:
-            continue
-        rho = 0.0
-        if st > 0:
-            r = math.hypot(x, y)
+        valid[i] = False
+        pix[i, 0] = math.nan
+        pix[i, 1] = math.nan
+        nrm = math.sqrt(x * x + y * y + z * z)
+        r = math.hypot(x, y)
+        if r <= 1e-14 * max(nrm, 1e-300):  # on the optical axis
+            if not z > 0:
+                continue
+            s0, s1 = x * 0.0, y * 0.0
+        else:
             m = z / r
             if n <= 1:  # f(rho) = a0 + a1 rho: one linear root
                 denom = m - a1
@@ -182,14 +161,10 @@ def _project_polish(X, b, n, a1, s, state, roots):
                 if not rho <= s * (1 + 1e-12):
                     continue
             else:
-                t = math.inf
-                for q in range(n):
-                    w = roots[st - 1, q]
-                    c = w.real
-                    if abs(w.imag) < 1e-6 and c > -1e-9 and c < 1 + 1e-6 and c < t:
-                        t = c
-                if t == math.inf:
-                    continue
+                rho = _solve_rho(poly, m, s, poly[0] / m if m > 0 else s)
+                if rho < 0.0:
+                    continue  # outside the field of view
+                t = rho / s
                 B[1] = (a1 - m) * s
                 for _ in range(3):
                     val = _poly_t(B, n, t)
@@ -199,27 +174,11 @@ def _project_polish(X, b, n, a1, s, state, roots):
                     continue
                 rho = (t if t >= 0.0 else 0.0) * s
             scale = rho / r
-            sensor[i, 0] = x * scale
-            sensor[i, 1] = y * scale
-        else:  # on the axis in front: scale 0
-            sensor[i, 0] = x * 0.0
-            sensor[i, 1] = y * 0.0
-        code[i] = 2 if math.sqrt(x * x + y * y + z * z) > 0 else 1
-    return sensor, code
-
-
-@numba.njit(cache=True)
-def _project_finish(pix, code, width, height):
-    """NaN pixels where there is no image point; True where the pixel is on the sensor."""
-    valid = np.zeros(pix.shape[0], dtype=np.bool_)
-    for i in range(pix.shape[0]):
-        if code[i] == 0:
-            pix[i, 0] = math.nan
-            pix[i, 1] = math.nan
-        elif code[i] == 2:
-            u, v = pix[i, 0], pix[i, 1]
-            valid[i] = u >= -0.5 and u <= width - 0.5 and v >= -0.5 and v <= height - 0.5
-    return valid
+            s0, s1 = x * scale, y * scale
+        u, v = _pixel_of(s0, s1, A, center)
+        pix[i, 0], pix[i, 1] = u, v
+        valid[i] = u >= -0.5 and u <= width - 0.5 and v >= -0.5 and v <= height - 0.5
+    return True
 
 
 # --------------------------------------------------------- back-projection kernels (numba)
@@ -290,6 +249,25 @@ def ray_jacobian_into(J, u, v, center, Ai, poly, dpoly):
 def _back_project_rows(out, pix, center, Ai, poly):
     for i in range(pix.shape[0]):
         ray_into(out[i], pix[i, 0], pix[i, 1], center, Ai, poly)
+
+
+_BOUNDS, _FOV = 1, 2  # the tests of _view_flags
+
+
+@numba.njit(cache=True)
+def _view_flags(pix, center, Ai, rho_max, width, height, which, out):
+    """Per pixel (N x 2): on the sensor (``which & _BOUNDS``) and inside the field of view
+    (``which & _FOV``: the sensor point's radius, :func:`_sensor_point`, at most ``rho_max``);
+    False for a NaN pixel."""
+    for i in range(pix.shape[0]):
+        u, v = pix[i, 0], pix[i, 1]
+        ok = True
+        if which & _BOUNDS:
+            ok = u >= -0.5 and u <= width - 0.5 and v >= -0.5 and v <= height - 0.5
+        if ok and which & _FOV:
+            s0, s1 = _sensor_point(u, v, center, Ai)
+            ok = math.sqrt(s0 * s0 + s1 * s1) <= rho_max * (1 + 1e-12)
+        out[i] = ok
 
 
 PINHOLE_SIZE_SIGMA = 0.11
@@ -546,11 +524,11 @@ class CameraCalibration:
     dropout_prob: float = 0.0
     max_incidence_deg: float = 80.0
     _rho_max: float = field(init=False, repr=False, compare=False)
+    _b: Any = field(init=False, repr=False, compare=False)
+    _n: int = field(init=False, repr=False, compare=False)
     _A: Any = field(init=False, repr=False, compare=False)
     _A_inv: Any = field(init=False, repr=False, compare=False)
     _center: Any = field(init=False, repr=False, compare=False)
-    _b: Any = field(init=False, repr=False, compare=False)
-    _n: int = field(init=False, repr=False, compare=False)
     _poly: Any = field(init=False, repr=False, compare=False)
     _dpoly: Any = field(init=False, repr=False, compare=False)
     _cam: Any = field(init=False, repr=False, compare=False)
@@ -630,8 +608,8 @@ class CameraCalibration:
         center_arr = np.array(self.center)
         center_arr.setflags(write=False)
         object.__setattr__(self, "_center", center_arr)
-        # Root-finding constants of project(): the degree without trailing zeros and the
-        # coefficients in t = rho / rho_max (the a1 term is replaced per point).
+        # Root-polishing constants of project(): the degree without trailing zeros and the
+        # coefficients in t = rho / rho_max (the t term is replaced per point).
         a = np.array(self.poly, dtype=float)
         n = len(a) - 1
         while n >= 2 and a[n] == 0.0:
@@ -750,20 +728,29 @@ class CameraCalibration:
         )
         return J
 
+    def _flags(self, pixels: np.ndarray, which: int) -> np.ndarray:
+        pix = np.asarray(pixels, dtype=float)
+        if pix.ndim < 1 or pix.shape[-1] != 2:
+            raise ValueError(f"pixels must have shape (..., 2), got {pix.shape}")
+        flat = np.ascontiguousarray(pix.reshape(-1, 2))
+        out = np.empty(flat.shape[0], dtype=np.bool_)
+        _view_flags(
+            flat, self._center, self._A_inv, self._rho_max, float(self.width),
+            float(self.height), which, out,
+        )  # fmt: skip
+        return out.reshape(pix.shape[:-1])[()]
+
     def in_bounds(self, pixels: np.ndarray) -> np.ndarray:
         """Whether pixels lie on the sensor (``[-0.5, W - 0.5] x [-0.5, H - 0.5]``)."""
-        pix = np.asarray(pixels, dtype=float)
-        u, v = pix[..., 0], pix[..., 1]
-        return (u >= -0.5) & (u <= self.width - 0.5) & (v >= -0.5) & (v <= self.height - 0.5)
+        return self._flags(pixels, _BOUNDS)
 
     def in_fov(self, pixels: np.ndarray) -> np.ndarray:
         """Whether pixels lie inside the field of view (``rho <= rho_max``)."""
-        rho = np.linalg.norm(self.pixel_to_sensor(pixels), axis=-1)
-        return rho <= self._rho_max * (1 + 1e-12)
+        return self._flags(pixels, _FOV)
 
     def in_view(self, pixels: np.ndarray) -> np.ndarray:
         """Whether pixels are imaged: on the sensor and inside the field of view."""
-        return self.in_bounds(pixels) & self.in_fov(pixels)
+        return self._flags(pixels, _BOUNDS | _FOV)
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Project points given in the camera frame C to pixels (vectorised).
@@ -776,12 +763,11 @@ class CameraCalibration:
             a boolean mask (scalar or (N,)): True where the point is inside the field of view
             and its pixel on the sensor.
 
-        ``rho`` solves ``f(rho) = m rho`` (``m = z / r``): the smallest real root in
-        ``[0, rho_max]``. Roots in the scaled variable ``t = rho / rho_max`` come from numpy's
-        batched companion-matrix eigenvalues (LAPACK, between the two kernels
-        :func:`_project_setup` and :func:`_project_polish`), then three Newton steps polish them
-        to machine precision; a linear ``f`` is solved directly. The affine map to pixels is
-        numpy's ``@`` as well.
+        ``rho`` solves ``f(rho) = m rho`` (``m = z / r``) in ``[0, rho_max]``, where the root is
+        unique (the ray angle increases strictly with ``rho``, checked on construction): one
+        compiled call (:func:`_project_rows`): each root by :func:`_solve_rho`, the package's
+        one solver of it (the rim points of :meth:`circle_ellipse` use it too: Newton
+        safeguarded by bisection), polished by three Newton steps to machine precision.
         """
         X = points
         if not (type(X) is np.ndarray and X.dtype is _F64 and X.flags.c_contiguous):
@@ -794,18 +780,13 @@ class CameraCalibration:
             X = X.reshape(1, -1)
         if X.ndim != 2 or X.shape[-1] != 3:
             raise ValueError(f"points must have shape (3,) or (N, 3), got {np.shape(points)}")
-        n, s, b = self._n, self._rho_max, self._b
-        a1 = self.poly[1] if len(self.poly) > 1 else 0.0
-        C, state, finite = _project_setup(X, b, n, a1, s)
-        if not finite:
+        pix = np.empty((X.shape[0], 2))
+        valid = np.empty(X.shape[0], dtype=np.bool_)
+        if not _project_rows(
+            X, self._poly, self._b, self._n, self._rho_max, self._A, self._center,
+            float(self.width), float(self.height), pix, valid,
+        ):  # fmt: skip
             raise ValueError("points must be finite")
-        if len(C):
-            roots = np.linalg.eigvals(C).astype(np.complex128, copy=False)
-        else:
-            roots = np.zeros((0, max(n, 1)), dtype=np.complex128)
-        sensor, code = _project_polish(X, b, n, a1, s, state, roots)
-        pix = sensor @ self._A.T + self._center
-        valid = _project_finish(pix, code, float(self.width), float(self.height))
         if single:
             return pix[0], bool(valid[0])
         return pix, valid

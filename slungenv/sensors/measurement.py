@@ -45,6 +45,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from slungenv.geometry import E3, norm3
@@ -132,19 +133,23 @@ def frame_occludes(params: SystemParams, start_B: np.ndarray, end_B: np.ndarray)
     the body origin (the model's collision box). A camera inside the box looks out through its
     bottom face: only segments leaving through a side or the top are occluded.
     """
-    half = (params.frame_radius, params.frame_radius, params.frame_height)
     a0, a1, a2 = (float(v) for v in np.asarray(start_B, dtype=float).reshape(3))
     b0, b1, b2 = (float(v) for v in np.asarray(end_B, dtype=float).reshape(3))
-    # Slab test, one axis at a time (scalar floats: the same IEEE operations as array ones).
+    r, h = float(params.frame_radius), float(params.frame_height)
+    return bool(_frame_occludes((a0, a1, a2), (b0, b1, b2), (r, r, h)))
+
+
+@numba.njit(cache=True)
+def _frame_occludes(a, b, half):
+    """:func:`frame_occludes` on 3-tuples: the slab test, one axis at a time."""
     enter, leave, leave_axis = -math.inf, math.inf, 0
-    for axis, (a, d, h) in enumerate(
-        ((a0, b0 - a0, half[0]), (a1, b1 - a1, half[1]), (a2, b2 - a2, half[2]))
-    ):
+    for axis in range(3):
+        d = b[axis] - a[axis]
         if d == 0:
-            if abs(a) > h:  # along an axis the segment does not move on: inside that slab or never
+            if abs(a[axis]) > half[axis]:  # the segment does not move along it: inside or never
                 return False
             continue
-        t1, t2 = (-h - a) / d, (h - a) / d
+        t1, t2 = (-half[axis] - a[axis]) / d, (half[axis] - a[axis]) / d
         enter = max(enter, min(t1, t2))
         hi = max(t1, t2)
         if hi < leave:  # the first axis of the minimum, as argmin
@@ -152,7 +157,7 @@ def frame_occludes(params: SystemParams, start_B: np.ndarray, end_B: np.ndarray)
     if enter > leave or leave <= 0.0 or enter >= 1.0:
         return False
     if enter < 0.0:  # the camera is inside the box
-        through_bottom = leave_axis == 2 and b2 - a2 < 0
+        through_bottom = leave_axis == 2 and b[2] - a[2] < 0
         return not through_bottom and leave < 1.0
     return True
 
@@ -166,11 +171,13 @@ class TagView:
         visible: True when the detector could see the tag.
         reason: ``"visible"``, ``"fov"`` (outside the field of view, e.g. behind the camera),
             ``"bounds"`` (inside the field of view but off the sensor), ``"facing_away"``, ``"incidence"`` or ``"occluded"``.
+        point: the tag centre in the camera frame C [m] (what was projected).
     """
 
     pixel: np.ndarray
     visible: bool
     reason: str
+    point: np.ndarray | None = None  # the tag centre in the camera frame C [m]
 
 
 def view_tag(
@@ -189,18 +196,18 @@ def view_tag(
     X_C = R_BC.T @ (tag_B - c_B)
     pix, ok = calib.project(X_C)
     if not (math.isfinite(pix[0]) and math.isfinite(pix[1])):
-        return TagView(pix, False, "fov")
+        return TagView(pix, False, "fov", X_C)
     if not ok:
-        return TagView(pix, False, "bounds" if calib.in_fov(pix) else "fov")
+        return TagView(pix, False, "bounds" if calib.in_fov(pix) else "fov", X_C)
     to_cam = (x_Q + R @ c_B) - np.asarray(x_tag, dtype=float)
     cos_inc = float(np.dot(n_tag, to_cam) / norm3(to_cam))
     if cos_inc <= 0:
-        return TagView(pix, False, "facing_away")
+        return TagView(pix, False, "facing_away", X_C)
     if cos_inc < math.cos(math.radians(calib.max_incidence_deg)):
-        return TagView(pix, False, "incidence")
+        return TagView(pix, False, "incidence", X_C)
     if frame_occludes(params, c_B, tag_B):
-        return TagView(pix, False, "occluded")
-    return TagView(pix, True, "visible")
+        return TagView(pix, False, "occluded", X_C)
+    return TagView(pix, True, "visible", X_C)
 
 
 def check_windows(
@@ -351,23 +358,22 @@ class CameraSensor:
         if cal.outlier_prob > 0 and self.rng.random() < cal.outlier_prob:
             self.stats.outliers += 1
             pix = self._random_view_pixel()
-            true = self._true_ellipse(x_Q, R, x_tag, n_tag)
+            true = self._true_ellipse(view.point, R, n_tag)
             return self._emit(t, pix, "geometry", 1.0, self._outlier_size(true))
         pix = view.pixel + cal.pixel_sigma * self.rng.standard_normal(2)
         if not cal.in_view(pix):
             self._drop("bounds")
             return None
-        true = self._true_ellipse(x_Q, R, x_tag, n_tag)
+        true = self._true_ellipse(view.point, R, n_tag)
         return self._emit(t, pix, "geometry", 1.0, None if true is None else self._noisy(true))
 
     def _true_ellipse(
-        self, x_Q: np.ndarray, R: np.ndarray, x_tag: np.ndarray, n_tag: np.ndarray
+        self, center: np.ndarray, R: np.ndarray, n_tag: np.ndarray
     ) -> tuple[float, float, float] | None:
-        """The tag rim's apparent ellipse ``(a, b, angle)`` (None when the rim leaves the view)."""
-        c_B, R_BC = camera_extrinsics(self.params)
-        R = np.asarray(R, dtype=float)
-        center = R_BC.T @ (R.T @ (np.asarray(x_tag, dtype=float) - np.asarray(x_Q)) - c_B)
-        normal = R_BC.T @ (R.T @ np.asarray(n_tag, dtype=float))
+        """The tag rim's apparent ellipse ``(a, b, angle)`` (None when the rim leaves the view)
+        for the tag centre ``center`` in the camera frame (:class:`TagView` ``point``)."""
+        _, R_BC = camera_extrinsics(self.params)
+        normal = R_BC.T @ (np.asarray(R, dtype=float).T @ np.asarray(n_tag, dtype=float))
         return self.calib.circle_ellipse(center, normal, self.params.tag_radius)
 
     def _noisy(self, true: tuple[float, float, float]) -> tuple[float, float, float]:
