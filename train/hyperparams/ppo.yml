@@ -68,8 +68,11 @@ slungenv/Hover-v0:
 # evaluation return early on (it survives the 10 s), so best_model is the untrained policy. The first recipe (rotor thrusts, 64 x 64, the tracking term
 # alone at a 0.5 m scale) drifted away from the course: 2.3 M steps, 0 % success, 4.6 m RMSE
 # on the selection seeds, the tracking reward vanishing beyond about 1 m.
+# 6M steps (the published runs: 3M, then resumed to 6M at stop 19, because their evaluation
+# return on the selection seeds was still rising at 3M: 7.0, 8.7, 10.5, 11.1 over the last
+# 0.8M steps of seed 11; the test range was not flown for that choice).
 slungenv/Waypoints-v0:
-  n_timesteps: 3000000
+  n_timesteps: 6000000
   n_envs: 4
   policy: MlpPolicy
   normalize: {norm_obs: true, norm_reward: true}

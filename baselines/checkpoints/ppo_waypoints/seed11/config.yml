@@ -1,7 +1,7 @@
 algo: ppo
 env_id: slungenv/Waypoints-v0
 out: baselines/checkpoints/ppo_waypoints/seed11
-timesteps: 3000000
+timesteps: 6000000
 seed: 11
 residual: false
 env_kwargs:
@@ -52,8 +52,8 @@ threads: 1
 device: cpu
 progress_bar: false
 meta:
-  written: '2026-12-17T18:15:20+00:00'
-  command: python -m train --resume --out runs/ppo_wp_curr_s11 --timesteps 3000000
+  written: '2026-12-17T20:34:57+00:00'
+  command: python -m train --resume --out runs/ppo_wp_curr_s11 --timesteps 6000000
     --threads 1 --no-progress
   versions:
     python: 3.11.7
@@ -78,11 +78,11 @@ meta:
   - amx_tile
   platform: Linux-6.18.44-fc-v2771-x86_64-with-glibc2.36
   git:
-    commit: 7031d261a3029163d39c992abbca0098917995ac
+    commit: 146a76390a33e47febad95bea9bcdd2171a34945
     dirty: false
   lock_matches: true
   cpu_count: 2
-  resumed_from_step: 1989140
+  resumed_from_step: 3004948
   seeds:
     train:
     - - 11
@@ -91,13 +91,15 @@ meta:
       - 1490959
     - - 1989151
       - 1989155
+    - - 3004959
+      - 3004963
     selection:
     - - 100011
       - 100012
 published:
   from_run: runs/ppo_wp_curr_s11
   model: model.zip
-  step: 3004948
+  step: 6003220
   best_eval:
-    step: 2789140
-    mean_return: 11.0904358
+    step: 5404948
+    mean_return: 15.034470000000002

@@ -1,7 +1,7 @@
 algo: ppo
 env_id: slungenv/Waypoints-v0
 out: baselines/checkpoints/ppo_waypoints/seed12
-timesteps: 3000000
+timesteps: 6000000
 seed: 12
 residual: false
 env_kwargs:
@@ -52,8 +52,8 @@ threads: 1
 device: cpu
 progress_bar: false
 meta:
-  written: '2026-12-17T18:15:20+00:00'
-  command: python -m train --resume --out runs/ppo_wp_curr_s12 --timesteps 3000000
+  written: '2026-12-17T20:34:57+00:00'
+  command: python -m train --resume --out runs/ppo_wp_curr_s12 --timesteps 6000000
     --threads 1 --no-progress
   versions:
     python: 3.11.7
@@ -78,24 +78,26 @@ meta:
   - amx_tile
   platform: Linux-6.18.44-fc-v2771-x86_64-with-glibc2.36
   git:
-    commit: 7031d261a3029163d39c992abbca0098917995ac
+    commit: 146a76390a33e47febad95bea9bcdd2171a34945
     dirty: false
   lock_matches: true
   cpu_count: 2
-  resumed_from_step: 461388
+  resumed_from_step: 3000908
   seeds:
     train:
     - - 12
       - 16
     - - 461400
       - 461404
+    - - 3000920
+      - 3000924
     selection:
     - - 100012
       - 100013
 published:
   from_run: runs/ppo_wp_curr_s12
   model: model.zip
-  step: 3000908
+  step: 6007372
   best_eval:
-    step: 2661388
-    mean_return: 11.0840891
+    step: 5400908
+    mean_return: 14.719529600000001

@@ -1,7 +1,7 @@
 algo: ppo
 env_id: slungenv/Waypoints-v0
 out: baselines/checkpoints/ppo_waypoints/seed13
-timesteps: 3000000
+timesteps: 6000000
 seed: 13
 residual: false
 env_kwargs:
@@ -52,8 +52,8 @@ threads: 1
 device: cpu
 progress_bar: false
 meta:
-  written: '2026-12-17T18:15:20+00:00'
-  command: python -m train --resume --out runs/ppo_wp_curr_s13 --timesteps 3000000
+  written: '2026-12-17T20:34:57+00:00'
+  command: python -m train --resume --out runs/ppo_wp_curr_s13 --timesteps 6000000
     --threads 1 --no-progress
   versions:
     python: 3.11.7
@@ -78,24 +78,26 @@ meta:
   - amx_tile
   platform: Linux-6.18.44-fc-v2771-x86_64-with-glibc2.36
   git:
-    commit: 7031d261a3029163d39c992abbca0098917995ac
+    commit: 146a76390a33e47febad95bea9bcdd2171a34945
     dirty: false
   lock_matches: true
   cpu_count: 2
-  resumed_from_step: 471568
+  resumed_from_step: 3002896
   seeds:
     train:
     - - 13
       - 17
     - - 471581
       - 471585
+    - - 3002909
+      - 3002913
     selection:
     - - 100013
       - 100014
 published:
   from_run: runs/ppo_wp_curr_s13
   model: model.zip
-  step: 3002896
+  step: 6001168
   best_eval:
-    step: 2871568
-    mean_return: 11.279866100000001
+    step: 5602896
+    mean_return: 16.2572556
