@@ -709,13 +709,17 @@ class Simulator:
     @property
     def state(self) -> SlungState:
         """The current state (a fresh object; see the module docstring for the cable geometry)."""
+        return self._state_of(self._read())
+
+    def _read(self) -> np.ndarray:
+        """The synced data's state buffer (:func:`_state_into`), fresh."""
         self._sync()
         b = np.empty(STATE_SIZE)
         _state_into(
             b, self._qpos, self._qvel, self._xmat, self._motors, self._sens, self._state_idx,
             self._attach,
         )  # fmt: skip
-        return self._state_of(b)
+        return b
 
     def _state_of(self, b: np.ndarray) -> SlungState:
         """The :class:`SlungState` of a buffer filled by :func:`_state_into` (views of it)."""
@@ -740,13 +744,7 @@ class Simulator:
     @property
     def cable_length_now(self) -> float:
         """Distance between the attachment point and the payload centre [m] (<= l up to the stretch)."""
-        self._sync()
-        b = np.empty(STATE_SIZE)
-        _state_into(
-            b, self._qpos, self._qvel, self._xmat, self._motors, self._sens, self._state_idx,
-            self._attach,
-        )  # fmt: skip
-        return float(b[_LENGTH])
+        return float(self._read()[_LENGTH])
 
     @property
     def omega_view(self) -> np.ndarray:
