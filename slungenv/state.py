@@ -105,7 +105,8 @@ class SlungState:
     @property
     def cable_angle(self) -> float:
         """Angle of the cable from the downward vertical [rad]."""
-        return float(cable_angle(self.p[2]))
+        # cable_angle's value (np.arccos of the clipped float) without np.clip's scalar cost
+        return float(np.arccos(min(max(-float(self.p[2]), -1.0), 1.0)))
 
     def copy(self) -> SlungState:
         return SlungState(

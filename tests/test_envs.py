@@ -852,3 +852,30 @@ def test_crash_step_reward_includes_the_crash_penalty_and_terms_follow_their_for
     assert n_tracking > 5
     assert info["reward_crash"] == -23.0
     assert r < -23.0 + (1.5 + RewardWeights().waypoint) * dt  # nothing else can pay for it
+
+
+def test_action_clip_and_thrust_limits_equal_numpy() -> None:
+    """check_action's compiled clip and limit_thrusts against np.clip and the numpy tests they
+    replaced (values at, inside and beyond the bounds, signed zeros, NaN), bit for bit."""
+    from slungenv.envs.actions import check_action, limit_thrusts
+
+    rng = np.random.default_rng(2)
+    edge = [-1.0, 1.0, -0.0, 0.0, np.nextafter(1.0, 2.0), np.nextafter(-1.0, -2.0)]
+    for k in range(3000):
+        a = rng.uniform(-1.5, 1.5, 4)
+        a[rng.integers(4)] = edge[k % len(edge)]
+        for arr in (a, a.astype(np.float32), a.tolist()):
+            c, changed = check_action(arr, 4, clipped=True)
+            want = np.asarray(arr, dtype=float).clip(-1.0, 1.0)
+            assert c.dtype == np.float64 and c.tobytes() == want.tobytes()
+            assert changed is bool((want != np.asarray(arr, dtype=float)).any())
+        lo, hi = 0.2, 5.5
+        u = rng.uniform(0.0, 6.0, 4)
+        u[rng.integers(4)] = [lo, hi, lo - 1e-12, hi + 2e-12, np.nan, lo - 5e-12][k % 6]
+        out = np.empty(4)
+        beyond = limit_thrusts(u, lo, hi, out)
+        assert out.tobytes() == np.clip(u, lo, hi).tobytes()
+        assert beyond == bool((u < lo - 1e-12).any() or (u > hi + 1e-12).any())
+    for bad in ([0.0, np.nan, 0.0, 0.0], [np.inf, 0, 0, 0]):
+        with pytest.raises(ValueError, match="action must be finite"):
+            check_action(bad, 4)

@@ -463,3 +463,67 @@ def test_batch_entry_point_checks_its_arguments() -> None:
         reward_terms_batch(W, DT, *flat)
     with pytest.raises(ValueError, match="last axis"):
         total_reward(np.zeros((2, 7)))
+
+
+def _step_reference(
+    w, dt, x_L, x_ref, p, p_ref, u, u_hover, span, a, prev, slack, pts, nxt, crashed, finite
+):
+    """The env's per-step reward written out with numpy: waypoints passed in order within the
+    radius, the terms of reward_terms, the state's terms zeroed after a non-finite step."""
+    passed = 0
+    while finite and nxt < len(pts):
+        d = x_L - pts[nxt]
+        if float(d @ d) > w.waypoint_radius**2:
+            break
+        nxt += 1
+        passed += 1
+    terms = reward_terms(
+        w, dt, x_L - x_ref, p, p_ref, (u - u_hover) / span, a, prev,
+        slack and finite, passed, crashed,
+    )  # fmt: skip
+    if not finite:
+        for name in ("tracking", "proximity", "swing", "slack"):
+            terms[name] = 0.0
+    return terms, float(total_reward(terms)), nxt
+
+
+def test_env_step_reward_equals_the_terms_and_the_waypoint_rule() -> None:
+    """step_reward (the env's one call per step) against reward_terms and a numpy waypoint
+    loop: the same bits, waypoints passed in order (two in one step, none out of order)."""
+    from slungenv.envs.reward import step_reward
+
+    rng = np.random.default_rng(5)
+    pts = np.array([[0.0, 0.0, 1.0], [0.05, 0.0, 1.0], [1.0, 1.0, 1.0], [0.0, 0.0, 1.02]])
+    seen_passed = set()
+    for k in range(400):
+        w = W if k % 2 else _random_weights(rng)
+        nxt = int(rng.integers(0, len(pts) + 1))
+        x_L = pts[min(nxt, len(pts) - 1)] + rng.normal(0, 0.12, 3)
+        c = (
+            x_L, rng.normal(0, 0.3, 3) + x_L, _tilted(rng.uniform(0, 60)), _tilted(rng.uniform(0, 30)),
+            rng.uniform(0.0, 6.0, 4), 1.9, 5.8, rng.uniform(-1, 1, 4), rng.uniform(-1, 1, 4),
+            bool(rng.integers(2)), pts, nxt, bool(rng.integers(2)), bool(k % 7),
+        )  # fmt: skip
+        want, total, want_next = _step_reference(w, DT, *c)
+        out = np.empty(len(REWARD_TERMS))
+        got_total, got_next = step_reward(out, w.as_array(), DT, *c)
+        assert got_next == want_next
+        seen_passed.add(want_next - nxt)
+        for j, name in enumerate(REWARD_TERMS):
+            assert out[j] == want[name], (k, name, out[j], want[name])
+        assert got_total == total
+    assert {0, 1, 2} <= seen_passed  # none, one and two waypoints in a step all happened
+    # a crash step: the crash price is in the total
+    out = np.empty(len(REWARD_TERMS))
+    calm = step_reward(out, W.as_array(), DT, *(_CALM_STEP[:-2] + (False, True)))[0]
+    crash = step_reward(out, W.as_array(), DT, *(_CALM_STEP[:-2] + (True, True)))[0]
+    assert crash == pytest.approx(calm - 37.0) and out[-1] == -37.0
+    # no waypoints at all: nothing is passed
+    none = _CALM_STEP[:10] + (np.empty((0, 3)), 0) + _CALM_STEP[12:]
+    assert step_reward(out, W.as_array(), DT, *none)[1] == 0
+
+
+_CALM_STEP = (
+    np.array([0.0, 0.0, 1.0]), np.array([0.05, 0.0, 1.0]), DOWN, DOWN, np.full(4, 1.9), 1.9, 5.8,
+    np.zeros(4), np.zeros(4), False, np.array([[3.0, 0.0, 1.0]]), 0, False, True,
+)  # fmt: skip

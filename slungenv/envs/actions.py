@@ -29,6 +29,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import numba
 import numpy as np
 
 from slungenv.control import kernels as K
@@ -43,6 +44,24 @@ CTBR_MAX_RATE = (10.0, 10.0, 5.0)
 """Body rates [rad/s] that a ctbr action of +-1 commands (roll, pitch, yaw)."""
 
 
+@numba.njit(cache=True)
+def _clip_unit(a, out):
+    """``out = np.clip(a, -1, 1)``; -1 if an entry is not finite (``out`` then partly
+    written), else whether the clip changed an entry (1) or not (0)."""
+    changed = 0
+    for i in range(a.shape[0]):
+        v = a[i]
+        if not math.isfinite(v):
+            return -1
+        if v < -1.0:
+            out[i], changed = -1.0, 1
+        elif v > 1.0:
+            out[i], changed = 1.0, 1
+        else:
+            out[i] = v
+    return changed
+
+
 def check_action(action: object, dim: int, *, clipped: bool = False) -> Any:
     """The action as a float64 array of shape (dim,), clipped to [-1, 1] (with ``clipped``:
     and whether clipping changed it, as a pair).
@@ -55,10 +74,28 @@ def check_action(action: object, dim: int, *, clipped: bool = False) -> Any:
         raise ValueError(f"action must be {dim} numbers, got {action!r}") from exc
     if a.shape != (dim,):
         raise ValueError(f"action must have shape ({dim},), got shape {a.shape}: {action!r}")
-    if not np.isfinite(a).all():
+    c = np.empty(dim)
+    changed = _clip_unit(a, c)
+    if changed < 0:
         raise ValueError(f"action must be finite, got {a.tolist()}")
-    c = a.clip(-1.0, 1.0)
-    return (c, bool((c != a).any())) if clipped else c
+    return (c, bool(changed)) if clipped else c
+
+
+@numba.njit(cache=True)
+def limit_thrusts(u, lo, hi, out):
+    """``out = np.clip(u, lo, hi)`` (NaN stays NaN); returns whether an entry of ``u`` is
+    outside the limits by more than 1e-12 N (a command the rotors cannot make)."""
+    out_of = False
+    for i in range(u.shape[0]):
+        v = u[i]
+        if v < lo - 1e-12 or v > hi + 1e-12:
+            out_of = True
+        if v < lo:
+            v = lo
+        if v > hi:
+            v = hi
+        out[i] = v
+    return out_of
 
 
 def moment_limits(params: SystemParams) -> np.ndarray:
@@ -210,6 +247,7 @@ __all__ = [
     "ActionScaling",
     "RateLoop",
     "check_action",
+    "limit_thrusts",
     "moment_limits",
     "residual_scales",
 ]

@@ -30,10 +30,16 @@ from slungenv.control.attitude import ControlOutput
 from slungenv.control.payload import AdaptivePayloadController, PayloadController
 from slungenv.control.reference import ReferencePoint
 from slungenv.envs import episode
-from slungenv.envs.actions import ACTION_MODES, ActionScaling, RateLoop, check_action
+from slungenv.envs.actions import (
+    ACTION_MODES,
+    ActionScaling,
+    RateLoop,
+    check_action,
+    limit_thrusts,
+)
 from slungenv.envs.observation import ObsLayout, build_observation, image_observation
 from slungenv.envs.randomization import Draw, RandomizationRanges, sample
-from slungenv.envs.reward import REWARD_TERMS, RewardWeights, reward_terms, total_reward
+from slungenv.envs.reward import REWARD_TERMS, RewardWeights, step_reward
 from slungenv.model import DEFAULT_TIMESTEP, TRACK_CAMERA
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
@@ -215,6 +221,7 @@ def number_or_range(
 
 _ZERO3 = np.zeros(3)
 _EYE3 = np.eye(3)
+_INFO_REWARD_KEYS = tuple(f"reward_{name}" for name in REWARD_TERMS)
 for _a in (_ZERO3, _EYE3):
     _a.setflags(write=False)  # shared by every command record: nobody writes them
 
@@ -524,7 +531,7 @@ class SlungEnv(gym.Env):
         times, points = task.waypoint_schedule
         if task.trajectory is not None:  # the start point is not a target
             times, points = times[1:], points[1:]
-        return np.asarray(times, dtype=float), np.asarray(points, dtype=float)
+        return np.asarray(times, dtype=float), np.asarray(points, dtype=float).reshape(-1, 3)
 
     # ------------------------------------------------------------------ sensing
     def _observe(self) -> Any:
@@ -596,13 +603,14 @@ class SlungEnv(gym.Env):
         lo, hi = self.params.thrust_min, self.params.thrust_max
         k = self.elapsed_steps
         world = self.world
+        u_cmd = np.empty(4)
         if u is not None:
-            sat = sat or bool((u < lo - 1e-12).any() or (u > hi + 1e-12).any())
+            sat = limit_thrusts(u, lo, hi, u_cmd) or sat
             world.hold(u)
         else:
             u, s = world.hold(rates=(f, rates, self.rate_loop))
+            limit_thrusts(u, lo, hi, u_cmd)
             sat = sat or s
-        u_cmd = np.asarray(u, dtype=float).clip(lo, hi)
         if mode == "residual" and not a.any():
             self._last = self.expert_output
         else:
@@ -617,34 +625,35 @@ class SlungEnv(gym.Env):
         self._crash = crash
         terminated = crash is not None
         truncated = not terminated and self.elapsed_steps >= self.max_episode_steps
-        thrust_dev = (u_cmd - self.nominal_params.hover_thrust / 4) / (hi - lo)
-        passed = self._waypoints_passed(self._truth.x_L) if finite else 0
         k1 = min(self.elapsed_steps, len(self._ref.x) - 1)
         T = self._truth
-        terms = reward_terms(
-            self.reward_weights,
+        terms = np.empty(len(REWARD_TERMS))
+        reward, self._wp_next = step_reward(
+            terms,
+            self.reward_weights.as_array(),
             self.control_dt,
-            T.x_L - self._ref.x[k1],
+            T.x_L,
+            self._ref.x[k1],
             T.p,
             self._ref.p[k1],
-            thrust_dev,
+            u_cmd,
+            self.nominal_params.hover_thrust / 4,
+            hi - lo,
             a,
             self._prev_action,
             world.slack if finite else False,
-            passed,
+            self._wp_points,
+            self._wp_next,
             terminated,
+            finite,
         )
-        if not finite:
-            for name in ("tracking", "proximity", "swing", "slack"):
-                terms[name] = 0.0
-        reward = float(total_reward(terms))
         self._prev_action = a
         if terminated or truncated:
             self._done = True
             obs = self._final_observation(a)
         else:
             obs = self._observe()
-        info = self._info(terms)
+        info = self._info(terms.tolist())
         if self._done:
             info["metrics"] = self.episode_metrics()
         if self.render_mode == "human":
@@ -682,18 +691,6 @@ class SlungEnv(gym.Env):
             mode="payload" if mode else "quad",
         )
 
-    def _waypoints_passed(self, x_L: np.ndarray) -> int:
-        n = 0
-        pts = self._wp_points
-        r2 = self.reward_weights.waypoint_radius**2
-        while self._wp_next < len(pts):
-            d = x_L - pts[self._wp_next]
-            if float(d @ d) > r2:
-                break
-            self._wp_next += 1
-            n += 1
-        return n
-
     def _final_observation(self, a: np.ndarray) -> Any:
         """Observation on the last step: from the final truth through the layout, no estimator
         call (the episode is over; after a simulator failure the last finite state is used)."""
@@ -726,7 +723,7 @@ class SlungEnv(gym.Env):
         return obs
 
     # ------------------------------------------------------------------ info and metrics
-    def _info(self, reward_terms_: dict[str, float] | None) -> dict[str, Any]:
+    def _info(self, reward_terms_: list[float] | None) -> dict[str, Any]:
         if not self.info_detail:
             info = {
                 "t": self.elapsed_steps * self.control_dt,
@@ -735,9 +732,8 @@ class SlungEnv(gym.Env):
             }
         else:
             info = self._detailed_info()
-        if reward_terms_ is not None:
-            for name in REWARD_TERMS:
-                info[f"reward_{name}"] = reward_terms_[name]
+        if reward_terms_ is not None:  # the terms in REWARD_TERMS order
+            info.update(zip(_INFO_REWARD_KEYS, reward_terms_, strict=True))
         if self.draw is not None and self.elapsed_steps == 0:
             info["randomization"] = dict(self.draw.factors)
         return info

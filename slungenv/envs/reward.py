@@ -28,9 +28,11 @@ crash penalty adds a fixed price. All terms use the ground truth (the reward is 
 measure, not something the vehicle senses).
 
 The terms have one implementation, ``_reward_into`` (numba, no fastmath, sums left to right as
-``np.sum`` does on rows this short; inlined into both entry kernels): :func:`reward_row` fills one
+``np.sum`` does on rows this short; inlined into every entry kernel): :func:`reward_row` fills one
 world's 8 terms, :func:`reward_terms_batch` ``N`` worlds' ``(N, 8)`` array in one compiled loop,
-and :func:`reward_terms` is the per-env wrapper that returns the terms by name. Weights enter the
+:func:`reward_terms` is the wrapper that returns the terms by name, and :func:`step_reward` is
+the env's whole per-step reward in one call (the waypoints passed, the thrust deviation, the
+terms and their sum). Weights enter the
 kernels as :meth:`RewardWeights.as_array` (the fields in declaration order). ``exp`` and
 ``arccos`` are libm's (numpy's own SIMD versions, which the numpy formulas used, differ from
 them in the last bit now and then: the ``tracking`` and ``swing`` terms).
@@ -46,6 +48,7 @@ import numba
 import numpy as np
 from numba.core.errors import TypingError
 
+from slungenv.fma import dot3
 from slungenv.world.metrics import ARENA_HALF_SIZE
 
 REWARD_TERMS = (
@@ -139,7 +142,7 @@ class RewardWeights:
 _N_WEIGHTS = len(fields(RewardWeights))
 # Indices into RewardWeights.as_array() (declaration order; a test checks them by name).
 _W_TRACKING, _W_TRACKING_SCALE, _W_PROXIMITY, _W_PROXIMITY_CAP = 0, 1, 2, 3
-_W_WAYPOINT, _W_EFFORT, _W_SMOOTHNESS, _W_SWING, _W_SWING_TOL = 4, 6, 7, 8, 9
+_W_WAYPOINT, _W_WAYPOINT_RADIUS, _W_EFFORT, _W_SMOOTHNESS, _W_SWING, _W_SWING_TOL = 4, 5, 6, 7, 8, 9
 _W_SLACK, _W_CRASH = 10, 11
 
 
@@ -239,6 +242,58 @@ def _reward_batch(out, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, sl
         _reward_into(
             out, i, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, slack, n, crashed
         )
+
+
+@numba.njit(cache=True)
+def step_reward(
+    out, w, dt, x_L, x_ref, p, p_ref, u_cmd, u_hover, u_span, action, prev_action, slack,
+    wp_points, wp_next, crashed, finite,
+):  # fmt: skip
+    """An env step's reward in one call: the terms into ``out`` (REWARD_TERMS order) from the
+    true end state (payload ``x_L``, cable ``p``), the reference (``x_ref``, ``p_ref``), the
+    rotor commands ``u_cmd`` (``thrust_dev = (u_cmd - u_hover) / u_span``) and the actions.
+
+    The waypoints: ``wp_points[wp_next:]`` are the ones still to pass, in order; each one
+    within ``waypoint_radius`` of ``x_L`` is passed (``|d|^2`` as OpenBLAS's ``d @ d``).
+    ``finite``: the step ended with a finite state; if not, nothing is passed and the terms
+    of the state (tracking, proximity, swing, slack) are 0. Returns (the reward: the terms
+    summed left to right from 0, as :func:`total_reward`; the next ``wp_next``).
+    """
+    nu = u_cmd.shape[0]
+    dev = np.empty((1, nu))
+    for c in range(nu):
+        dev[0, c] = (u_cmd[c] - u_hover) / u_span
+    passed = 0
+    if finite:
+        r2 = w[_W_WAYPOINT_RADIUS] ** 2.0
+        while wp_next < wp_points.shape[0]:
+            d0 = x_L[0] - wp_points[wp_next, 0]
+            d1 = x_L[1] - wp_points[wp_next, 1]
+            d2 = x_L[2] - wp_points[wp_next, 2]
+            if dot3(d0, d1, d2, d0, d1, d2) > r2:
+                break
+            wp_next += 1
+            passed += 1
+    e_x = np.empty((1, 3))
+    for c in range(3):
+        e_x[0, c] = x_L[c] - x_ref[c]
+    flags = np.empty((3, 1))
+    flags[0, 0] = 1.0 if (slack and finite) else 0.0
+    flags[1, 0], flags[2, 0] = float(passed), 1.0 if crashed else 0.0
+    s, k, cr = flags[0], flags[1], flags[2]
+    o = out[None, :]
+    pp, pr, a, ap = p[None, :], p_ref[None, :], action[None, :], prev_action[None, :]
+    _check_shapes(o, w, e_x, pp, pr, dev, a, ap, s, k, cr)
+    _reward_into(o, 0, w, dt, e_x, pp, pr, dev, a, ap, s, k, cr)
+    if not finite:
+        out[0] = 0.0  # tracking
+        out[1] = 0.0  # proximity
+        out[5] = 0.0  # swing
+        out[6] = 0.0  # slack
+    total = 0.0
+    for j in range(out.shape[0]):
+        total = total + out[j]
+    return total, wp_next
 
 
 def _weights(w: RewardWeights | np.ndarray) -> np.ndarray:
@@ -402,5 +457,6 @@ __all__ = [
     "reward_row",
     "reward_terms",
     "reward_terms_batch",
+    "step_reward",
     "total_reward",
 ]
