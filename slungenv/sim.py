@@ -187,7 +187,9 @@ def period_kernel(
     loop without motor lag: there the specific force depends on the command it replaces).
     With ``fin`` non-empty (``STATE_SIZE``), a period that took all its steps ends with an
     ``mj_forward`` and the state read into ``fin`` (:func:`_state_into` with ``xmat``,
-    ``motors``, ``sidx``, ``attach``): what :attr:`Simulator.state` would read next.
+    ``motors``, ``sidx``, ``attach``): what :attr:`Simulator.state` would read next; with ``n``
+    rows, row ``n - 1`` gets that end state's readouts, from the same forward (what
+    :meth:`Simulator.imu` and :meth:`Simulator.pose_into` would read next).
     Returns (steps taken, ``PERIOD_*``): the rows of the first ``steps - 1`` states are filled.
     """
     qQ, vQ, qL, ag, aa, ax, ac = idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6]
@@ -231,6 +233,14 @@ def period_kernel(
     if fin.shape[0] > 0:
         mj_forward(m_addr, d_addr)
         _state_into(fin, qpos, qvel, xmat, motors, sens, sidx, attach)
+        if rows.shape[0] >= n:  # the end state's row too, from the same forward
+            o = rows[n - 1]
+            o[READ_T] = t
+            for k in range(3):
+                o[READ_XQ + k] = qpos[qQ + k]
+                o[READ_VQ + k] = qvel[vQ + k]
+                o[READ_XL + k] = qpos[qL + k]
+            _sensor_readouts(o, sens, ag, aa, ax)
     return n, PERIOD_DONE
 
 
@@ -265,7 +275,8 @@ class Period(NamedTuple):
     saturated: bool  # the rate loop's limits cut in at some step (held commands: False)
     readouts: (
         np.ndarray | None
-    )  # with record=True: rows READ_* of the states after steps 1 .. steps - 1
+    )  # with record=True: rows READ_* of the states after steps 1 .. steps - 1, and with
+    # read_state=True and all steps taken (state not None) the end state's row last
     # with read_state=True and all steps taken: the state at the end, and its cable length [m]
     state: SlungState | None = None
     cable_length: float = math.nan
@@ -539,7 +550,8 @@ class Simulator:
         contact or warning, with the data at that step (one compiled call per step).
         ``read_state``: a period that takes all its steps also returns the state at its end
         (:class:`Period` ``state``, what :attr:`state` reads; the data synced in the same
-        compiled call) and its attachment-payload distance (``cable_length``).
+        compiled call) and its attachment-payload distance (``cable_length``); with ``record``
+        its readouts then end with the end state's row (``steps`` rows in all).
 
         Raises ValueError for a bad command (a non-finite rotor command of the rate loop: after
         the steps before it), SimulationError on a MuJoCo warning, after the step that raised it
@@ -571,7 +583,8 @@ class Simulator:
             warned = self._warn_counts.copy()
         fin = np.empty(STATE_SIZE) if read_state else self._no_state
         steps, status, rows = self._run(n, C, f, c, True, after_step, record, fin)
-        readouts = rows[: max(steps - 1, 0)] if record else None
+        done = status == PERIOD_DONE and fin.shape[0] > 0  # with the end state's row
+        readouts = (rows[:steps] if done else rows[: max(steps - 1, 0)]) if record else None
         if status == PERIOD_WARNING and record:
             # The warned step may have reset the data (a bad qpos), and with it the sensors of
             # the state before it: stepped again from the start with each state's own readouts.
@@ -584,6 +597,7 @@ class Simulator:
                 n, C, f, c, True, lambda s: got.append(s._readout()), fin=fin
             )
             readouts = np.array(got).reshape(-1, READ_SIZE)
+            # no end row: a warned period is not done (the retry stops at the warning)
         if status == PERIOD_NONFINITE:
             raise ValueError(f"thrusts must be finite, got {self._last[:4].tolist()}")
         if status == PERIOD_WARNING:
@@ -621,10 +635,10 @@ class Simulator:
         tail = (self._xmat, self._motors, self._state_idx, self._attach)
         rows = self._no_rows
         forward_first = C is not None and self.model.na == 0
-        if record and n > 1:
+        if record:  # n rows: the states after steps 1 .. n - 1, and the end state's
             rows = self._rows.get(n)
             if rows is None:
-                rows = self._rows[n] = np.empty((n - 1, READ_SIZE))
+                rows = self._rows[n] = np.empty((n, READ_SIZE))
         if after_step is None:
             self._stale = True
             steps, status = period_kernel(

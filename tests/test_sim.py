@@ -737,7 +737,8 @@ def _readout_after_step(sim: Simulator) -> np.ndarray:
 def test_recorded_period_is_the_per_step_loop_with_its_readouts(params, mode):
     """A recorded period (one compiled call) is the same trajectory as the per-step loop, bit
     for bit, and its readouts are what imu(), pose_into(), state and time read after each
-    intermediate step (each from an mj_forward there); a period with a contact stops at the
+    intermediate step (each from an mj_forward there), with read_state the end state's row
+    too; a period with a contact stops at the
     same step as the per-step loop, with the readouts of the steps before it."""
     from slungenv.envs.actions import RateLoop
     from slungenv.tasks import make_task
@@ -759,13 +760,16 @@ def test_recorded_period_is_the_per_step_loop_with_its_readouts(params, mode):
             Oc = np.array([0.2, -0.1, 0.05])
             cmd = {"rates": (4 * hover * scale, Oc, lb)}
             cmd_a = {"rates": (4 * hover * scale, Oc, la)}
-        rec = b.step_period(10, **cmd, record=True)
+        read_state = k % 2 == 1  # then the readouts end with the end state's row
+        rec = b.step_period(10, **cmd, record=True, read_state=read_state)
         rows: list[np.ndarray] = []
         per = a.step_period(
             10, **cmd_a, after_step=lambda s, r=rows: r.append(_readout_after_step(s))
         )
         assert rec.steps == per.steps and rec.contact == per.contact
-        assert np.array_equal(rec.readouts, np.array(rows[: rec.steps - 1]).reshape(-1, 25))
+        n_rows = rec.steps if (read_state and not rec.contact) else rec.steps - 1
+        assert (rec.state is not None) == (read_state and not rec.contact)
+        assert np.array_equal(rec.readouts, np.array(rows[:n_rows]).reshape(-1, 25))
         assert len(rows) == rec.steps - rec.contact
         np.testing.assert_array_equal(rec.thrusts, per.thrusts)
         assert rec.saturated == per.saturated

@@ -296,7 +296,9 @@ class World:
             try:
                 if recorded is not None:  # one compiled call, then the sensing from its rows
                     period = sim.step_period(n, thrusts, rates=rates, record=True, read_state=True)
-                    recorded(sim, period.readouts, not period.contact)
+                    # a period that took all its steps has its end state's row; after a
+                    # contact the flight stops at that step, which is not sensed
+                    recorded(sim, period.readouts, False)
                 else:  # sensing (if any) after every step, with the data at that step
                     period = sim.step_period(
                         n, thrusts, rates=rates, after_step=self._sense, read_state=True
