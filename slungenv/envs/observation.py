@@ -359,9 +359,11 @@ def rotation_from_6d(c1: np.ndarray, c2: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------- image
 @numba.njit(cache=True)
 def _square_area_resize(frame, n, out):
-    """Centre square of ``frame`` (H, W, C uint8, H <= W) averaged down to ``n x n`` by area:
-    output pixel ``(i, j)`` is the mean of the source square it covers, fractional edge pixels
-    weighted by their covered fraction; sums in a fixed order, rounded half up."""
+    """Centre square of ``frame`` (H, W, C uint8, H <= W, C >= 3) averaged down to ``n x n`` by
+    area: output pixel ``(i, j)`` is the mean of the source square it covers, fractional edge
+    pixels weighted by their covered fraction; each channel's sum over the source pixels in a
+    fixed order (rows, then columns), rounded half up. The channels are summed side by side,
+    which reads the frame in memory order and leaves each channel's sum as it is."""
     H, W, C = frame.shape
     side = H
     x0 = (W - side) // 2
@@ -370,19 +372,22 @@ def _square_area_resize(frame, n, out):
         r0, r1 = i * s, (i + 1) * s
         for j in range(n):
             c0, c1 = j * s, (j + 1) * s
-            for ch in range(C):
-                acc = 0.0
-                r = int(r0)
-                while r < r1:
-                    wr = min(r + 1.0, r1) - max(float(r), r0)
-                    c = int(c0)
-                    while c < c1:
-                        wc = min(c + 1.0, c1) - max(float(c), c0)
-                        acc += wr * wc * frame[r, x0 + c, ch]
-                        c += 1
-                    r += 1
-                v = acc / (s * s)
-                out[i, j, ch] = min(255, int(v + 0.5))
+            a0 = a1 = a2 = 0.0
+            r = int(r0)
+            while r < r1:
+                wr = min(r + 1.0, r1) - max(float(r), r0)
+                c = int(c0)
+                while c < c1:
+                    w = wr * (min(c + 1.0, c1) - max(float(c), c0))
+                    a0 += w * frame[r, x0 + c, 0]
+                    a1 += w * frame[r, x0 + c, 1]
+                    a2 += w * frame[r, x0 + c, 2]
+                    c += 1
+                r += 1
+            ss = s * s
+            out[i, j, 0] = min(255, int(a0 / ss + 0.5))
+            out[i, j, 1] = min(255, int(a1 / ss + 0.5))
+            out[i, j, 2] = min(255, int(a2 / ss + 0.5))
 
 
 def image_observation(frame: np.ndarray, size: int) -> np.ndarray:
@@ -399,7 +404,7 @@ def image_observation(frame: np.ndarray, size: int) -> np.ndarray:
     if h > w:
         raise ValueError(f"frame must be at least as wide as high, got {w} x {h}")
     out = np.empty((int(size), int(size), 3), np.uint8)
-    _square_area_resize(frame[:, :, :3].copy(), int(size), out)
+    _square_area_resize(frame, int(size), out)
     return out
 
 
