@@ -259,10 +259,9 @@ def step_reward(
     of the state (tracking, proximity, swing, slack) are 0. Returns (the reward: the terms
     summed left to right from 0, as :func:`total_reward`; the next ``wp_next``).
     """
-    nu = u_cmd.shape[0]
-    dev = np.empty((1, nu))
-    for c in range(nu):
-        dev[0, c] = (u_cmd[c] - u_hover) / u_span
+    dev = np.empty(u_cmd.shape[0])
+    for c in range(u_cmd.shape[0]):
+        dev[c] = (u_cmd[c] - u_hover) / u_span
     passed = 0
     if finite:
         r2 = w[_W_WAYPOINT_RADIUS] ** 2.0
@@ -274,17 +273,12 @@ def step_reward(
                 break
             wp_next += 1
             passed += 1
-    e_x = np.empty((1, 3))
+    e_x = np.empty(3)
     for c in range(3):
-        e_x[0, c] = x_L[c] - x_ref[c]
-    flags = np.empty((3, 1))
-    flags[0, 0] = 1.0 if (slack and finite) else 0.0
-    flags[1, 0], flags[2, 0] = float(passed), 1.0 if crashed else 0.0
-    s, k, cr = flags[0], flags[1], flags[2]
-    o = out[None, :]
-    pp, pr, a, ap = p[None, :], p_ref[None, :], action[None, :], prev_action[None, :]
-    _check_shapes(o, w, e_x, pp, pr, dev, a, ap, s, k, cr)
-    _reward_into(o, 0, w, dt, e_x, pp, pr, dev, a, ap, s, k, cr)
+        e_x[c] = x_L[c] - x_ref[c]
+    s = 1.0 if (slack and finite) else 0.0
+    hit = 1.0 if crashed else 0.0
+    reward_row(out, w, dt, e_x, p, p_ref, dev, action, prev_action, s, float(passed), hit)
     if not finite:
         out[0] = 0.0  # tracking
         out[1] = 0.0  # proximity
