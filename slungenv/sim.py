@@ -26,9 +26,10 @@ first (once per step, only if read). ``mj_forward`` does not change the trajecto
 
 Control periods: :meth:`Simulator.step_period` runs a period's physics steps in one compiled
 call (:func:`period_kernel`, which calls MuJoCo's C ``mj_step`` through :mod:`slungenv.mjc`):
-the held command or the ctbr rate loop at every step, the stop at the first contact, and the
-readouts of every intermediate state recorded for the sensing loop, bit for bit what the
-per-step bindings give.
+the held command or the ctbr rate loop at every step, the stop at the first contact, the
+readouts of every intermediate state recorded for the sensing loop, and (``read_state``) the
+end state and its readouts after one final ``mj_forward``, bit for bit what the per-step
+bindings give.
 
 Speed: the sensing loop reads the state, the IMU and the tension up to every physics step, so
 the readouts go through views of the MuJoCo arrays taken once at construction (``data``'s arrays

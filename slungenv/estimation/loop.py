@@ -671,10 +671,11 @@ class EstimatorSource:
         return rows
 
     def _sense_recorded(self, sim: Any, readouts: np.ndarray, last: bool = True) -> None:
-        """:meth:`sense` after each step of a recorded period: the intermediate states from
-        their ``readouts`` (``Simulator.step_period``) in :func:`record_kernel`, a camera
-        exposure's step in :meth:`_sample`, and with ``last`` the period's last step from
-        ``sim`` (not after a step that ended with a contact: the flight stops there)."""
+        """:meth:`sense` after each step of a recorded period: the states of its ``readouts``
+        (``Simulator.step_period``; with ``read_state`` they end with the end state's row) in
+        :func:`record_kernel`, a camera exposure's step in :meth:`_sample`, and with ``last``
+        the step after the last row from ``sim`` (for readouts without the end state's row;
+        not after a step that ended with a contact: the flight stops there)."""
         n = len(readouts)
         times = np.array([round(float(v), 9) for v in readouts[:, READ_T]])  # as sense()
         self._reserve_rows(n)
