@@ -334,3 +334,30 @@ def test_vehicle_filter_rejects_a_non_finite_time_and_reads_its_noise_live() -> 
     assert vf.velocity_var == -1.0  # position only
     vf.noise = VehicleFilterNoise(accel_psd=0.1, position_sigma=0.02, velocity_sigma=0.5)
     assert vf.position_var == 0.02**2 and vf.velocity_var == 0.25
+
+
+def test_tangent_frames_kernel_equals_the_numpy_construction() -> None:
+    """tangent_frames_into against the per-state numpy construction it replaced (sphere_basis,
+    then ``-outer(p, v @ B)``), on both branches of sphere_basis; the frames span the tangent
+    space of TS^2: orthogonal to the constraint gradients ``(p, 0)`` and ``(v, p)``."""
+    from slungenv.estimation.kernels import sphere_basis, tangent_frames_into
+
+    rng = np.random.default_rng(4)
+    p = rng.normal(size=(500, 3))
+    p[:100] = [0.95, 0.1, 0.2] + 0.01 * rng.normal(size=(100, 3))  # |p_0| >= 0.9 branch
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    v = rng.normal(size=(500, 3))
+    v -= np.sum(v * p, axis=1, keepdims=True) * p  # p . v = 0 on TS^2
+    X = np.hstack([p, v])
+    G = np.empty((500, 6, 4))
+    tangent_frames_into(X, G)
+    for k in range(500):
+        B = sphere_basis(*p[k])
+        want = np.zeros((6, 4))
+        want[:3, :2] = B
+        want[3:, :2] = -np.outer(p[k], v[k] @ B)
+        want[3:, 2:] = B
+        np.testing.assert_allclose(G[k], want, rtol=1e-15, atol=1e-15)  # an ulp of v . b
+        # d(p . p) = 2 p . dp and d(p . v) = v . dp + p . dv vanish along every column
+        np.testing.assert_allclose(p[k] @ G[k, :3], 0.0, atol=1e-15)
+        np.testing.assert_allclose(v[k] @ G[k, :3] + p[k] @ G[k, 3:], 0.0, atol=1e-14)

@@ -74,14 +74,11 @@ from slungenv.params import SystemParams, finite_number
 # ------------------------------------------------------------------------------------- model
 def _tangent_frames(X: np.ndarray) -> np.ndarray:
     """``G`` (n x 6 x 4) for the states ``X`` (n x 6): the columns ``(b_i, -(v . b_i) p)`` and
-    ``(0, b_i)`` for the orthonormal pair ``b_i`` orthogonal to ``p`` of :func:`sphere_basis`."""
-    G = np.zeros((X.shape[0], 6, 4))
-    for x, g in zip(X, G, strict=True):
-        p, v = x[:3], x[3:]
-        B = sphere_basis(float(p[0]), float(p[1]), float(p[2]))
-        g[:3, :2] = B
-        g[3:, :2] = -np.outer(p, v @ B)
-        g[3:, 2:] = B
+    ``(0, b_i)`` for the orthonormal pair ``b_i`` orthogonal to ``p`` of :func:`sphere_basis`
+    (:func:`~slungenv.estimation.kernels.tangent_frames_into`, one compiled loop)."""
+    X = np.ascontiguousarray(X, dtype=float)
+    G = np.empty((X.shape[0], 6, 4))
+    kernels.tangent_frames_into(X, G)
     return G
 
 

@@ -515,6 +515,22 @@ def sphere_basis(u0, u1, u2):
 
 
 @numba.njit(cache=True)
+def tangent_frames_into(X, G):
+    """``G[k]`` (6 x 4) for each state ``X[k] = (p, v)``: the columns ``(b_i, -(v . b_i) p)``
+    and ``(0, b_i)`` for the pair ``b_i`` of :func:`sphere_basis` (unnormalised: QR follows)."""
+    for k in range(X.shape[0]):
+        p0, p1, p2 = X[k, 0], X[k, 1], X[k, 2]
+        B = sphere_basis(p0, p1, p2)
+        for j in range(2):
+            w = X[k, 3] * B[0, j] + X[k, 4] * B[1, j] + X[k, 5] * B[2, j]
+            for i in range(3):
+                G[k, i, j] = B[i, j]
+                G[k, i, j + 2] = 0.0
+                G[k, 3 + i, j + 2] = B[i, j]
+            G[k, 3, j], G[k, 4, j], G[k, 5, j] = -(p0 * w), -(p1 * w), -(p2 * w)
+
+
+@numba.njit(cache=True)
 def _scaled_gram(T, A, c, H):
     """``T = (c H) H^T`` (3 x 3; ``A`` scratch), scaled first as the numpy ``c * H @ H.T``."""
     for i in range(3):

@@ -351,10 +351,11 @@ def estimate_arrays(rows: dict[str, list[Any]]) -> dict[str, np.ndarray]:
     nees = np.full(len(ops), math.nan)
     idx = [i for i, v in enumerate(ops) if not isinstance(v, float)]
     if idx:  # one stacked evaluation of the flight's NEES
+        sel = [ops[i] for i in idx]
         nees[idx] = nees_batch(
-            [np.concatenate([ops[i][0].p, ops[i][0].p_dot]) for i in idx],
-            [ops[i][0].P for i in idx],
-            [np.concatenate([ops[i][1], ops[i][2]]) for i in idx],
+            np.hstack([np.array([o[0].p for o in sel]), np.array([o[0].p_dot for o in sel])]),
+            np.array([o[0].P for o in sel]),
+            np.hstack([np.array([o[1] for o in sel]), np.array([o[2] for o in sel])]),
         )
     out = {k: (nees if k == "est_nees" else np.asarray(v, dtype=float)) for k, v in rows.items()}
     out["est_initialized"] = out["est_initialized"].astype(bool)
