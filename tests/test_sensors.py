@@ -461,3 +461,132 @@ def test_frame_occludes_against_a_python_reference() -> None:
         assert got == _occludes_reference(half, [float(v) for v in a], [float(v) for v in b])
         hits += got
     assert 200 < hits < 3800
+
+
+def _view_tag_numpy(params, calib, x_Q, R, x_tag, n_tag):
+    """view_tag as numpy formulas (the reference of the compiled kernel): reason, pixel,
+    camera-frame centre and normal."""
+    from slungenv.sensors.camera import camera_extrinsics
+    from slungenv.sensors.measurement import frame_occludes
+
+    c_B, R_BC = camera_extrinsics(params)
+    tag_B = R.T @ (x_tag - x_Q)
+    X_C = R_BC.T @ (tag_B - c_B)
+    normal = R_BC.T @ (R.T @ n_tag)
+    pix, ok = calib.project(X_C)
+    if not (math.isfinite(pix[0]) and math.isfinite(pix[1])):
+        return "fov", pix, X_C, normal
+    if not ok:
+        return ("bounds" if calib.in_fov(pix) else "fov"), pix, X_C, normal
+    to_cam = (x_Q + R @ c_B) - x_tag
+    cos_inc = float(np.dot(n_tag, to_cam) / np.linalg.norm(to_cam))
+    if cos_inc <= 0:
+        return "facing_away", pix, X_C, normal
+    if cos_inc < math.cos(math.radians(calib.max_incidence_deg)):
+        return "incidence", pix, X_C, normal
+    if frame_occludes(params, c_B, tag_B):
+        return "occluded", pix, X_C, normal
+    return "visible", pix, X_C, normal
+
+
+@pytest.mark.parametrize("pinhole", [False, True])
+def test_view_tag_kernel_equals_the_numpy_formulas(pinhole: bool) -> None:
+    """The compiled view_tag against its numpy formulas on random poses: the reasons (each
+    one occurs), the pixel, the camera-frame centre and normal, bit for bit."""
+    rng = np.random.default_rng(8)
+    params = SystemParams(camera_pos=(0.02, -0.01, -0.03))
+    cal = CameraCalibration.pinhole(320, 240, 70.0) if pinhole else DEFAULT_CALIBRATION
+    seen = set()
+    for k in range(3000):
+        R = rot_z(rng.uniform(-3, 3)) @ rot_y(rng.normal(0, 0.8)) @ rot_x(rng.normal(0, 0.8))
+        x_Q = rng.normal(0, 0.3, 3) + [0, 0, 1.5]
+        x_tag = x_Q + rng.normal(0, 0.4, 3) + [0, 0, -0.8]
+        if k % 10 == 0:  # a camera inside the frame box looking at a tag beside the frame
+            x_tag = x_Q + R @ np.array([0.3, 0.0, 0.01])
+        n_tag = rot_x(rng.normal(0, 0.6)) @ rot_y(rng.normal(0, 0.6)) @ np.array([0, 0, 1.0])
+        if k % 7 == 0:
+            n_tag = -n_tag
+        v = view_tag(params, cal, x_Q, R, x_tag, n_tag)
+        reason, pix, X_C, normal = _view_tag_numpy(params, cal, x_Q, R, x_tag, n_tag)
+        seen.add(reason)
+        assert v.reason == reason and v.visible == (reason == "visible"), k
+        assert v.point.tobytes() == X_C.tobytes() and v.normal.tobytes() == normal.tobytes()
+        assert v.pixel.tobytes() == pix.tobytes()  # the same projection kernel
+    # the fisheye's image circle lies on the sensor (no "bounds"); the pinhole sees no frame
+    assert seen >= {"visible", "fov", "facing_away", "incidence"} | (
+        {"bounds"} if pinhole else {"occluded"}
+    )
+    with pytest.raises(ValueError, match="finite"):
+        view_tag(params, cal, x_Q, R, np.array([np.nan, 0.0, 0.0]), n_tag)
+
+
+def _capture_numpy(cam, t, x_Q, R, x_L):
+    """CameraSensor.capture_geometry as numpy formulas and the sensor's Generators (the
+    reference of the compiled exposure): ``(kind, pixel, size)`` or ``(drop reason,)``."""
+    cal, params = cam.calib, cam.params
+    x_tag, n_tag = tag_center_world(params, x_L)
+    reason, pix0, X_C, normal = _view_tag_numpy(params, cal, x_Q, R, x_tag, n_tag)
+    if reason != "visible":
+        return (reason,)
+    if cam.forced_dropout(t):
+        return ("forced",)
+    if cal.dropout_prob > 0 and cam.rng.random() < cal.dropout_prob:
+        return ("missed",)
+    true = cal.circle_ellipse(X_C, normal, params.tag_radius)
+    if cal.outlier_prob > 0 and cam.rng.random() < cal.outlier_prob:
+        while True:
+            pix = cam.rng.uniform([-0.5, -0.5], [cal.width - 0.5, cal.height - 0.5])
+            if cal.in_view(pix):
+                break
+        if true is None:
+            return ("outlier", pix, None)
+        u1, u2, u3 = cam._size_rng.random(3)
+        a = true[0] * 2.0 ** (2.0 * u1 - 1.0)
+        return ("outlier", pix, (a, a * (0.2 + 0.8 * u2), math.pi * u3))
+    pix = pix0 + cal.pixel_sigma * cam.rng.standard_normal(2)
+    if not cal.in_view(pix):
+        return ("bounds",)
+    if true is None:
+        return ("detection", pix, None)
+    a, b, ang = true
+    n1, n2 = cam._size_rng.standard_normal(2)
+    a_m = max(a + cal.size_sigma * n1, 1e-3 * a)
+    return ("detection", pix, (a_m, min(max(b + cal.size_sigma * n2, 1e-3 * a), a_m), ang))
+
+
+@pytest.mark.parametrize("pinhole", [False, True])
+def test_compiled_exposure_equals_the_numpy_capture(pinhole: bool) -> None:
+    """capture_geometry (one compiled call drawing from the sensor's own Generators) against
+    the numpy reference on twin sensors: the same outcome per exposure (every kind occurs),
+    the same pixel and size bits, the same counters, and the Generators left in the same
+    state, so every later draw is the same too."""
+    rng = np.random.default_rng(9)
+    base = CameraCalibration.pinhole(320, 240, 70.0) if pinhole else DEFAULT_CALIBRATION
+    cal = base.replace(outlier_prob=0.2, dropout_prob=0.15, pixel_sigma=3.0)
+    a = CameraSensor(P, cal, rng=np.random.default_rng(1), dropouts=[(0.5, 0.6)])
+    b = CameraSensor(P, cal, rng=np.random.default_rng(1), dropouts=[(0.5, 0.6)])
+    kinds = {}
+    for k in range(2500):
+        t = k * 0.001
+        R = rot_z(rng.uniform(-3, 3)) @ rot_y(rng.normal(0, 0.5)) @ rot_x(rng.normal(0, 0.5))
+        x_Q = rng.normal(0, 0.2, 3) + [0, 0, 1.5]
+        x_L = x_Q + rng.normal(0, 0.25, 3) + [0, 0, -0.9]
+        want = _capture_numpy(b, t, x_Q, R, x_L)
+        got = a.capture_geometry(t, x_Q, R, x_L)
+        kinds[want[0]] = kinds.get(want[0], 0) + 1
+        if len(want) == 1:
+            assert got is None, (k, want)
+            continue
+        assert got is not None and got.pixel.tobytes() == np.asarray(want[1]).tobytes(), k
+        if want[2] is None:
+            assert got.axes is None
+        else:
+            assert (got.axes, got.axis_angle) == (want[2][:2], want[2][2]), k
+    assert a.rng.bit_generator.state == b.rng.bit_generator.state
+    assert a._size_rng.bit_generator.state == b._size_rng.bit_generator.state
+    assert {"detection", "outlier", "missed", "forced", "fov", "bounds"} <= set(kinds), kinds
+    assert a.stats.outliers == kinds["outlier"] and a.stats.detections == (
+        kinds["outlier"] + kinds["detection"]
+    )
+    drops = {k: v for k, v in kinds.items() if k not in ("detection", "outlier")}
+    assert a.stats.dropped == drops

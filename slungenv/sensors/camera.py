@@ -270,6 +270,30 @@ def _view_flags(pix, center, Ai, rho_max, width, height, which, out):
         out[i] = ok
 
 
+@numba.njit(cache=True)
+def project_point(x, y, z, poly, b, n, rho_max, A, center, Ai, width, height, pix):
+    """:meth:`CameraCalibration.project` of one camera-frame point into ``pix`` (2,), and why
+    it is not imaged (the reason codes of :func:`~slungenv.sensors.measurement.view_tag`):
+    0 imaged on the sensor, 1 no image point or one outside the field of view (``"fov"``),
+    2 inside the field of view but off the sensor (``"bounds"``); -1 for a non-finite point
+    (``pix`` NaN). The constants after the point: :attr:`CameraCalibration.projection_constants`."""
+    X = np.empty((1, 3))
+    X[0, 0], X[0, 1], X[0, 2] = x, y, z
+    P = np.empty((1, 2))
+    V = np.empty(1, dtype=np.bool_)
+    ok = _project_rows(X, poly, b, n, rho_max, A, center, width, height, P, V)
+    pix[0], pix[1] = P[0, 0], P[0, 1]
+    if not ok:
+        pix[0], pix[1] = math.nan, math.nan
+        return -1
+    if not (math.isfinite(P[0, 0]) and math.isfinite(P[0, 1])):
+        return 1
+    if V[0]:
+        return 0
+    _view_flags(P, center, Ai, rho_max, width, height, _FOV, V)
+    return 2 if V[0] else 1
+
+
 PINHOLE_SIZE_SIGMA = 0.11
 """Default ``size_sigma`` of :meth:`CameraCalibration.pinhole` [px]: the RMS error of the
 detector's outer semi-major axis on MuJoCo frames of the downward camera as the image path
@@ -468,6 +492,30 @@ def _disk_ellipse(
     return _closed_curve_ellipse(pix, D)
 
 
+@numba.njit(cache=True)
+def disk_ellipse(cx, cy, cz, nx, ny, nz, radius, proj):
+    """:meth:`CameraCalibration.circle_ellipse` from a kernel: ``(ok, a, b, angle)`` of the disk
+    with centre ``c`` and normal ``n`` (camera frame), ``proj`` the calibration's
+    :attr:`~CameraCalibration.projection_constants`."""
+    poly, _, _, rho_max, A, center, _, width, height = proj
+    return _disk_ellipse(
+        cx, cy, cz, nx, ny, nz, radius, _RIM_COS, _RIM_SIN, _RIM_D, poly, rho_max, A, center,
+        width, height,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def pixel_in_view(u, v, proj):
+    """:meth:`CameraCalibration.in_view` of one pixel from a kernel (``proj``:
+    :attr:`~CameraCalibration.projection_constants`)."""
+    _, _, _, rho_max, _, center, Ai, width, height = proj
+    P = np.empty((1, 2))
+    P[0, 0], P[0, 1] = u, v
+    out = np.empty(1, dtype=np.bool_)
+    _view_flags(P, center, Ai, rho_max, width, height, _BOUNDS | _FOV, out)
+    return out[0]
+
+
 @dataclass(frozen=True)
 class CameraCalibration:
     """Intrinsics (OCamCalib model), timing and measurement-noise model of the downward camera.
@@ -532,6 +580,7 @@ class CameraCalibration:
     _poly: Any = field(init=False, repr=False, compare=False)
     _dpoly: Any = field(init=False, repr=False, compare=False)
     _cam: Any = field(init=False, repr=False, compare=False)
+    _proj: Any = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("width", "height"):
@@ -625,12 +674,23 @@ class CameraCalibration:
         object.__setattr__(self, "_poly", a)
         object.__setattr__(self, "_dpoly", dpoly)
         object.__setattr__(self, "_cam", (center_arr, A_inv, a, dpoly))  # for the cable kernel
+        object.__setattr__(
+            self, "_proj",
+            (a, b, n, self._rho_max, A, center_arr, A_inv, float(self.width), float(self.height)),
+        )  # fmt: skip
 
     @property
     def kernel_constants(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """What the compiled back-projection reads (read-only arrays): the image centre, the
         inverse of the affine (stretch) matrix, the lens polynomial and its derivative."""
         return self._cam
+
+    @property
+    def projection_constants(self) -> tuple[Any, ...]:
+        """What :func:`project_point` reads after the point (read-only arrays and numbers): the
+        lens polynomial, its coefficients in ``rho / rho_max`` and their degree, ``rho_max``,
+        the affine matrix, the image centre, the affine's inverse, the sensor width and height."""
+        return self._proj
 
     # ----------------------------------------------------------------------------------------
     def _find_rho_max(self) -> float:
@@ -807,10 +867,9 @@ class CameraCalibration:
         """
         c = np.asarray(center, dtype=float).reshape(3)
         n = np.asarray(normal, dtype=float).reshape(3)
-        ok, a, b, angle = _disk_ellipse(
+        ok, a, b, angle = disk_ellipse(
             float(c[0]), float(c[1]), float(c[2]), float(n[0]), float(n[1]), float(n[2]),
-            float(radius), _RIM_COS, _RIM_SIN, _RIM_D, self._poly, self._rho_max, self._A,
-            self._center, float(self.width), float(self.height),
+            float(radius), self._proj,
         )  # fmt: skip
         return (a, b, angle) if ok else None
 
@@ -927,5 +986,8 @@ __all__ = [
     "R_MC",
     "CameraCalibration",
     "camera_extrinsics",
+    "disk_ellipse",
+    "pixel_in_view",
+    "project_point",
     "world_to_camera",
 ]

@@ -48,9 +48,17 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from slungenv.geometry import E3, norm3
+from slungenv.fma import dot3
+from slungenv.geometry import E3
 from slungenv.params import SystemParams
-from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration, camera_extrinsics
+from slungenv.sensors.camera import (
+    DEFAULT_CALIBRATION,
+    CameraCalibration,
+    camera_extrinsics,
+    disk_ellipse,
+    pixel_in_view,
+    project_point,
+)
 from slungenv.sensors.detector import TagDetector
 from slungenv.sensors.schedule import schedule_due
 
@@ -172,12 +180,59 @@ class TagView:
         reason: ``"visible"``, ``"fov"`` (outside the field of view, e.g. behind the camera),
             ``"bounds"`` (inside the field of view but off the sensor), ``"facing_away"``, ``"incidence"`` or ``"occluded"``.
         point: the tag centre in the camera frame C [m] (what was projected).
+        normal: the tag's normal in the camera frame C.
     """
 
     pixel: np.ndarray
     visible: bool
     reason: str
     point: np.ndarray | None = None  # the tag centre in the camera frame C [m]
+    normal: np.ndarray | None = None  # the tag normal in the camera frame C
+
+
+VIEW_REASONS = ("visible", "fov", "bounds", "facing_away", "incidence", "occluded")
+""":attr:`TagView.reason` by the code of :func:`_view_kernel`."""
+
+
+@numba.njit(cache=True)
+def _view_kernel(x_Q, R, x_tag, n_tag, c_B, R_BC, cos_max, half, proj, pix, out):
+    """:func:`view_tag` in one call: the pixel into ``pix``, the tag centre and normal in the
+    camera frame into ``out[:3]``, ``out[3:]``; returns the index of the reason in
+    :data:`VIEW_REASONS` (-1: a non-finite point). ``proj``:
+    :attr:`~slungenv.sensors.camera.CameraCalibration.projection_constants`; ``half`` the
+    frame box's half extents. The products keep numpy's order on OpenBLAS (``R.T @ v`` and a
+    dot product: fused from the first pair on; ``R @ v``: pairs (1, 0, 2)), so the pixel is
+    the numpy formulas' to the bit."""
+    d0, d1, d2 = x_tag[0] - x_Q[0], x_tag[1] - x_Q[1], x_tag[2] - x_Q[2]
+    # tag_B = R.T @ (x_tag - x_Q), X_C = R_BC.T @ (tag_B - c_B), normal_C = R_BC.T @ (R.T @ n)
+    tB = np.empty(3)
+    nB = np.empty(3)
+    for r in range(3):
+        tB[r] = dot3(R[0, r], R[1, r], R[2, r], d0, d1, d2)
+        nB[r] = dot3(R[0, r], R[1, r], R[2, r], n_tag[0], n_tag[1], n_tag[2])
+    e0, e1, e2 = tB[0] - c_B[0], tB[1] - c_B[1], tB[2] - c_B[2]
+    for r in range(3):
+        out[r] = dot3(R_BC[0, r], R_BC[1, r], R_BC[2, r], e0, e1, e2)
+        out[3 + r] = dot3(R_BC[0, r], R_BC[1, r], R_BC[2, r], nB[0], nB[1], nB[2])
+    poly, b, n, rho_max, A, center, Ai, width, height = proj
+    code = project_point(
+        out[0], out[1], out[2], poly, b, n, rho_max, A, center, Ai, width, height, pix
+    )
+    if code != 0:
+        return code
+    # to_cam = (x_Q + R @ c_B) - x_tag; cos_inc = n . to_cam / |to_cam|
+    t = np.empty(3)
+    for r in range(3):
+        t[r] = (x_Q[r] + dot3(R[r, 1], R[r, 0], R[r, 2], c_B[1], c_B[0], c_B[2])) - x_tag[r]
+    norm = math.sqrt(dot3(t[0], t[1], t[2], t[0], t[1], t[2]))
+    cos_inc = dot3(n_tag[0], n_tag[1], n_tag[2], t[0], t[1], t[2]) / norm
+    if cos_inc <= 0:
+        return 3
+    if cos_inc < cos_max:
+        return 4
+    if _frame_occludes((c_B[0], c_B[1], c_B[2]), (tB[0], tB[1], tB[2]), half):
+        return 5
+    return 0
 
 
 def view_tag(
@@ -188,26 +243,77 @@ def view_tag(
     x_tag: np.ndarray,
     n_tag: np.ndarray = E3,
 ) -> TagView:
-    """Geometric visibility and pixel of the tag centre for the quadrotor at ``(x_Q, R)``."""
+    """Geometric visibility and pixel of the tag centre for the quadrotor at ``(x_Q, R)``
+    (one compiled call, :func:`_view_kernel`)."""
     c_B, R_BC = camera_extrinsics(params)
-    R = np.asarray(R, dtype=float)
-    x_Q = np.asarray(x_Q, dtype=float)
-    tag_B = R.T @ (np.asarray(x_tag, dtype=float) - x_Q)
-    X_C = R_BC.T @ (tag_B - c_B)
-    pix, ok = calib.project(X_C)
-    if not (math.isfinite(pix[0]) and math.isfinite(pix[1])):
-        return TagView(pix, False, "fov", X_C)
-    if not ok:
-        return TagView(pix, False, "bounds" if calib.in_fov(pix) else "fov", X_C)
-    to_cam = (x_Q + R @ c_B) - np.asarray(x_tag, dtype=float)
-    cos_inc = float(np.dot(n_tag, to_cam) / norm3(to_cam))
-    if cos_inc <= 0:
-        return TagView(pix, False, "facing_away", X_C)
-    if cos_inc < math.cos(math.radians(calib.max_incidence_deg)):
-        return TagView(pix, False, "incidence", X_C)
-    if frame_occludes(params, c_B, tag_B):
-        return TagView(pix, False, "occluded", X_C)
-    return TagView(pix, True, "visible", X_C)
+    pix = np.empty(2)
+    out = np.empty(6)
+    half = (float(params.frame_radius), float(params.frame_radius), float(params.frame_height))
+    code = _view_kernel(
+        np.asarray(x_Q, dtype=float), np.asarray(R, dtype=float), np.asarray(x_tag, dtype=float),
+        np.asarray(n_tag, dtype=float), c_B, R_BC, math.cos(math.radians(calib.max_incidence_deg)),
+        half, calib.projection_constants, pix, out,
+    )  # fmt: skip
+    if code < 0:
+        raise ValueError("points must be finite")
+    return TagView(pix, code == 0, VIEW_REASONS[code], out[:3], out[3:])
+
+
+# What _expose_kernel did with an exposure (view reasons 1..5 are codes 1..5 too).
+EXPOSE_DETECTION, EXPOSE_FORCED, EXPOSE_MISSED, EXPOSE_OUTLIER, EXPOSE_BOUNDS = 0, 6, 7, 8, 9
+_EXPOSE_DROPS = {**dict(enumerate(VIEW_REASONS)), 6: "forced", 7: "missed", 9: "bounds"}
+
+
+@numba.njit(cache=True)
+def _expose_kernel(
+    x_Q, R, x_L, n_tag, payload_radius, c_B, R_BC, cos_max, half, proj, forced, dropout_prob,
+    outlier_prob, pixel_sigma, size_sigma, tag_radius, rng, size_rng, out,
+):  # fmt: skip
+    """:meth:`CameraSensor.capture_geometry` up to its bookkeeping, in one call, with the
+    sensor's own Generators (numba draws the numbers numpy would, in the same order): the view
+    of the tag (centre ``x_L + payload_radius n_tag``), the forced (``forced``) or random
+    dropout, the gross outlier (a pixel uniform over the view), the pixel noise and the view
+    test after it, the rim's true ellipse and its size noise. Returns the code
+    (``EXPOSE_*``, or the view's reason 1..5); ``out``: the pixel, then the ellipse ``(a, b,
+    angle)`` with ``out[5]`` 1 when there is one (noisy on a detection, true on an outlier,
+    whose size :meth:`CameraSensor._outlier_size` draws)."""
+    x_tag = np.empty(3)
+    for k in range(3):
+        x_tag[k] = x_L[k] + payload_radius * n_tag[k]
+    pix = np.empty(2)
+    cam = np.empty(6)
+    code = _view_kernel(x_Q, R, x_tag, n_tag, c_B, R_BC, cos_max, half, proj, pix, cam)
+    if code != 0:
+        return code
+    if forced:
+        return EXPOSE_FORCED
+    if dropout_prob > 0 and rng.random() < dropout_prob:
+        return EXPOSE_MISSED
+    outlier = outlier_prob > 0 and rng.random() < outlier_prob
+    if outlier:
+        width, height = proj[7], proj[8]
+        while True:  # rejection sampling over the sensor, keeping pixels inside the view
+            u = rng.uniform(-0.5, width - 0.5)
+            v = rng.uniform(-0.5, height - 0.5)
+            if pixel_in_view(u, v, proj):
+                break
+    else:
+        u = pix[0] + pixel_sigma * rng.standard_normal()
+        v = pix[1] + pixel_sigma * rng.standard_normal()
+        if not pixel_in_view(u, v, proj):
+            return EXPOSE_BOUNDS
+    out[0], out[1] = u, v
+    ok, a, b, ang = disk_ellipse(cam[0], cam[1], cam[2], cam[3], cam[4], cam[5], tag_radius, proj)
+    out[5] = 1.0 if ok else 0.0
+    if ok and not outlier:  # the size noise (CameraSensor.capture_geometry)
+        n1 = size_rng.standard_normal()
+        n2 = size_rng.standard_normal()
+        floor = 1e-3 * a
+        a_m = max(a + size_sigma * n1, floor)
+        b = min(max(b + size_sigma * n2, floor), a_m)
+        a = a_m
+    out[2], out[3], out[4] = a, b, ang
+    return EXPOSE_OUTLIER if outlier else EXPOSE_DETECTION
 
 
 def check_windows(
@@ -346,49 +452,40 @@ class CameraSensor:
         x_L: np.ndarray,
         R_L: np.ndarray | None = None,
     ) -> CameraMeasurement | None:
-        """Expose at ``t`` from the true poses; returns (and queues) the measurement or None."""
-        x_tag, n_tag = tag_center_world(self.params, x_L, R_L)
-        view = view_tag(self.params, self.calib, x_Q, R, x_tag, n_tag)
-        if not view.visible:
-            self._drop(view.reason)
-            return None
-        if self._lost(t):
-            return None
-        cal = self.calib
-        if cal.outlier_prob > 0 and self.rng.random() < cal.outlier_prob:
-            self.stats.outliers += 1
-            pix = self._random_view_pixel()
-            true = self._true_ellipse(view.point, R, n_tag)
-            return self._emit(t, pix, "geometry", 1.0, self._outlier_size(true))
-        pix = view.pixel + cal.pixel_sigma * self.rng.standard_normal(2)
-        if not cal.in_view(pix):
-            self._drop("bounds")
-            return None
-        true = self._true_ellipse(view.point, R, n_tag)
-        return self._emit(t, pix, "geometry", 1.0, None if true is None else self._noisy(true))
+        """Expose at ``t`` from the true poses; returns (and queues) the measurement or None.
 
-    def _true_ellipse(
-        self, center: np.ndarray, R: np.ndarray, n_tag: np.ndarray
-    ) -> tuple[float, float, float] | None:
-        """The tag rim's apparent ellipse ``(a, b, angle)`` (None when the rim leaves the view)
-        for the tag centre ``center`` in the camera frame (:class:`TagView` ``point``)."""
-        _, R_BC = camera_extrinsics(self.params)
-        normal = R_BC.T @ (np.asarray(R, dtype=float).T @ np.asarray(n_tag, dtype=float))
-        return self.calib.circle_ellipse(center, normal, self.params.tag_radius)
-
-    def _noisy(self, true: tuple[float, float, float]) -> tuple[float, float, float]:
-        """Size noise: N(0, size_sigma^2) on each semi-axis, ``b`` then clipped to ``a`` (which
-        stays unbiased; sorting would bias a near circle's ``a`` up by 0.56 sigma). The
-        orientation is kept: a rotation error would bias :func:`tag_range` on a near-circular
-        ellipse (the longest angular diameter of a misoriented ellipse is a maximum of noisy
-        lengths), and the range is stationary in the orientation where the ellipse has one."""
-        a, b, ang = true
-        sigma = self.calib.size_sigma
-        n1, n2 = self._size_rng.standard_normal(2)
-        floor = 1e-3 * a  # a, b > 0 even for an absurd sigma
-        a_m = max(a + sigma * n1, floor)
-        b_m = min(max(b + sigma * n2, floor), a_m)
-        return a_m, b_m, ang
+        In order (:func:`_expose_kernel`, one compiled call with this sensor's Generators):
+        the tag must be in view (:func:`view_tag`); a forced window or a random miss
+        (``dropout_prob``) drops it; with ``outlier_prob`` the detection is a gross outlier,
+        uniform over the view, its size log-uniform around the true one
+        (:meth:`_outlier_size`); else the pixel gets N(0, ``pixel_sigma^2``) per axis and must
+        still be in view, and the size noise is N(0, ``size_sigma^2``) on each semi-axis,
+        ``b`` then clipped to ``a`` (which stays unbiased; sorting would bias a near circle's
+        ``a`` up by 0.56 sigma). The orientation is kept: a rotation error would bias
+        :func:`tag_range` on a near-circular ellipse (the longest angular diameter of a
+        misoriented ellipse is a maximum of noisy lengths), and the range is stationary in the
+        orientation where the ellipse has one. No size when the rim leaves the view."""
+        cal, params = self.calib, self.params
+        n_tag = E3 if R_L is None else np.asarray(R_L, dtype=float)[:, 2]
+        c_B, R_BC = camera_extrinsics(params)
+        out = np.empty(6)
+        code = _expose_kernel(
+            np.asarray(x_Q, dtype=float), np.asarray(R, dtype=float),
+            np.asarray(x_L, dtype=float), n_tag, float(params.payload_radius), c_B, R_BC,
+            math.cos(math.radians(cal.max_incidence_deg)),
+            (float(params.frame_radius), float(params.frame_radius), float(params.frame_height)),
+            cal.projection_constants, self.forced_dropout(t), float(cal.dropout_prob),
+            float(cal.outlier_prob), float(cal.pixel_sigma), float(cal.size_sigma),
+            float(params.tag_radius), self.rng, self._size_rng, out,
+        )  # fmt: skip
+        if code == EXPOSE_DETECTION or code == EXPOSE_OUTLIER:
+            size = (out[2], out[3], out[4]) if out[5] else None
+            if code == EXPOSE_OUTLIER:
+                self.stats.outliers += 1
+                size = self._outlier_size(size)
+            return self._emit(t, out[:2], "geometry", 1.0, size)
+        self._drop(_EXPOSE_DROPS[code])
+        return None
 
     def _outlier_size(
         self, true: tuple[float, float, float] | None
@@ -400,13 +497,6 @@ class CameraSensor:
         u1, u2, u3 = self._size_rng.random(3)
         a = true[0] * 2.0 ** (2.0 * u1 - 1.0)
         return a, a * (0.2 + 0.8 * u2), math.pi * u3
-
-    def _random_view_pixel(self) -> np.ndarray:
-        cal = self.calib
-        while True:  # rejection sampling over the sensor, keeping pixels inside the view
-            pix = self.rng.uniform([-0.5, -0.5], [cal.width - 0.5, cal.height - 0.5])
-            if cal.in_view(pix):
-                return pix
 
     def capture_image(self, t: float, image: np.ndarray | None) -> CameraMeasurement | None:
         """Expose at ``t`` with a rendered image: run the detector; returns (and queues) or None.
