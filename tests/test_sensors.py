@@ -556,10 +556,10 @@ def _capture_numpy(cam, t, x_Q, R, x_L):
 
 @pytest.mark.parametrize("pinhole", [False, True])
 def test_compiled_exposure_equals_the_numpy_capture(pinhole: bool) -> None:
-    """capture_geometry (one compiled call drawing from the sensor's own Generators) against
-    the numpy reference on twin sensors: the same outcome per exposure (every kind occurs),
-    the same pixel and size bits, the same counters, and the Generators left in the same
-    state, so every later draw is the same too."""
+    """capture_geometry (its geometry in one compiled call) against the numpy reference on
+    twin sensors: the same outcome per exposure (every kind occurs), the same pixel and size
+    bits, the same counters, and the Generators left in the same state, so every later draw
+    is the same too."""
     rng = np.random.default_rng(9)
     base = CameraCalibration.pinhole(320, 240, 70.0) if pinhole else DEFAULT_CALIBRATION
     cal = base.replace(outlier_prob=0.2, dropout_prob=0.15, pixel_sigma=3.0)

@@ -259,61 +259,27 @@ def view_tag(
     return TagView(pix, code == 0, VIEW_REASONS[code], out[:3], out[3:])
 
 
-# What _expose_kernel did with an exposure (view reasons 1..5 are codes 1..5 too).
-EXPOSE_DETECTION, EXPOSE_FORCED, EXPOSE_MISSED, EXPOSE_OUTLIER, EXPOSE_BOUNDS = 0, 6, 7, 8, 9
-_EXPOSE_DROPS = {**dict(enumerate(VIEW_REASONS)), 6: "forced", 7: "missed", 9: "bounds"}
-
-
 @numba.njit(cache=True)
-def _expose_kernel(
-    x_Q, R, x_L, n_tag, payload_radius, c_B, R_BC, cos_max, half, proj, forced, dropout_prob,
-    outlier_prob, pixel_sigma, size_sigma, tag_radius, rng, size_rng, out,
+def _exposure_kernel(
+    x_Q, R, x_L, n_tag, payload_radius, c_B, R_BC, cos_max, half, proj, tag_radius, pix, ell
 ):  # fmt: skip
-    """:meth:`CameraSensor.capture_geometry` up to its bookkeeping, in one call, with the
-    sensor's own Generators (numba draws the numbers numpy would, in the same order): the view
-    of the tag (centre ``x_L + payload_radius n_tag``), the forced (``forced``) or random
-    dropout, the gross outlier (a pixel uniform over the view), the pixel noise and the view
-    test after it, the rim's true ellipse and its size noise. Returns the code
-    (``EXPOSE_*``, or the view's reason 1..5); ``out``: the pixel, then the ellipse ``(a, b,
-    angle)`` with ``out[5]`` 1 when there is one (noisy on a detection, true on an outlier,
-    whose size :meth:`CameraSensor._outlier_size` draws)."""
+    """The geometry of a geometric-camera exposure in one call: :func:`_view_kernel` of the tag
+    (centre ``x_L + payload_radius n_tag``; its code returned, the pixel into ``pix``) and, when
+    it is visible, its rim's true ellipse into ``ell`` (``a, b, angle``, then 1 if the rim is
+    imaged, else 0). No draws: numba could draw from the sensor's Generators, but handing one
+    to a kernel costs ~7 us, more than the few draws an exposure makes."""
     x_tag = np.empty(3)
     for k in range(3):
         x_tag[k] = x_L[k] + payload_radius * n_tag[k]
-    pix = np.empty(2)
     cam = np.empty(6)
     code = _view_kernel(x_Q, R, x_tag, n_tag, c_B, R_BC, cos_max, half, proj, pix, cam)
-    if code != 0:
-        return code
-    if forced:
-        return EXPOSE_FORCED
-    if dropout_prob > 0 and rng.random() < dropout_prob:
-        return EXPOSE_MISSED
-    outlier = outlier_prob > 0 and rng.random() < outlier_prob
-    if outlier:
-        width, height = proj[7], proj[8]
-        while True:  # rejection sampling over the sensor, keeping pixels inside the view
-            u = rng.uniform(-0.5, width - 0.5)
-            v = rng.uniform(-0.5, height - 0.5)
-            if pixel_in_view(u, v, proj):
-                break
-    else:
-        u = pix[0] + pixel_sigma * rng.standard_normal()
-        v = pix[1] + pixel_sigma * rng.standard_normal()
-        if not pixel_in_view(u, v, proj):
-            return EXPOSE_BOUNDS
-    out[0], out[1] = u, v
-    ok, a, b, ang = disk_ellipse(cam[0], cam[1], cam[2], cam[3], cam[4], cam[5], tag_radius, proj)
-    out[5] = 1.0 if ok else 0.0
-    if ok and not outlier:  # the size noise (CameraSensor.capture_geometry)
-        n1 = size_rng.standard_normal()
-        n2 = size_rng.standard_normal()
-        floor = 1e-3 * a
-        a_m = max(a + size_sigma * n1, floor)
-        b = min(max(b + size_sigma * n2, floor), a_m)
-        a = a_m
-    out[2], out[3], out[4] = a, b, ang
-    return EXPOSE_OUTLIER if outlier else EXPOSE_DETECTION
+    ell[3] = 0.0
+    if code == 0:
+        ok, a, b, ang = disk_ellipse(
+            cam[0], cam[1], cam[2], cam[3], cam[4], cam[5], tag_radius, proj
+        )
+        ell[0], ell[1], ell[2], ell[3] = a, b, ang, 1.0 if ok else 0.0
+    return code
 
 
 def check_windows(
@@ -454,38 +420,54 @@ class CameraSensor:
     ) -> CameraMeasurement | None:
         """Expose at ``t`` from the true poses; returns (and queues) the measurement or None.
 
-        In order (:func:`_expose_kernel`, one compiled call with this sensor's Generators):
-        the tag must be in view (:func:`view_tag`); a forced window or a random miss
-        (``dropout_prob``) drops it; with ``outlier_prob`` the detection is a gross outlier,
-        uniform over the view, its size log-uniform around the true one
-        (:meth:`_outlier_size`); else the pixel gets N(0, ``pixel_sigma^2``) per axis and must
-        still be in view, and the size noise is N(0, ``size_sigma^2``) on each semi-axis,
-        ``b`` then clipped to ``a`` (which stays unbiased; sorting would bias a near circle's
-        ``a`` up by 0.56 sigma). The orientation is kept: a rotation error would bias
-        :func:`tag_range` on a near-circular ellipse (the longest angular diameter of a
-        misoriented ellipse is a maximum of noisy lengths), and the range is stationary in the
-        orientation where the ellipse has one. No size when the rim leaves the view."""
+        The tag must be in view (:func:`view_tag`; with the rim's true ellipse, one compiled
+        call, :func:`_exposure_kernel`); a forced window or a random miss (``dropout_prob``)
+        drops it; with ``outlier_prob`` the detection is a gross outlier, uniform over the
+        view, of a random size (:meth:`_outlier_size`); else the pixel gets N(0,
+        ``pixel_sigma^2``) per axis and must still be in view, and the size its noise
+        (:meth:`_noisy`; none when the rim leaves the view)."""
         cal, params = self.calib, self.params
         n_tag = E3 if R_L is None else np.asarray(R_L, dtype=float)[:, 2]
         c_B, R_BC = camera_extrinsics(params)
-        out = np.empty(6)
-        code = _expose_kernel(
+        pix, ell = np.empty(2), np.empty(4)
+        code = _exposure_kernel(
             np.asarray(x_Q, dtype=float), np.asarray(R, dtype=float),
             np.asarray(x_L, dtype=float), n_tag, float(params.payload_radius), c_B, R_BC,
             math.cos(math.radians(cal.max_incidence_deg)),
             (float(params.frame_radius), float(params.frame_radius), float(params.frame_height)),
-            cal.projection_constants, self.forced_dropout(t), float(cal.dropout_prob),
-            float(cal.outlier_prob), float(cal.pixel_sigma), float(cal.size_sigma),
-            float(params.tag_radius), self.rng, self._size_rng, out,
+            cal.projection_constants, float(params.tag_radius), pix, ell,
         )  # fmt: skip
-        if code == EXPOSE_DETECTION or code == EXPOSE_OUTLIER:
-            size = (out[2], out[3], out[4]) if out[5] else None
-            if code == EXPOSE_OUTLIER:
-                self.stats.outliers += 1
-                size = self._outlier_size(size)
-            return self._emit(t, out[:2], "geometry", 1.0, size)
-        self._drop(_EXPOSE_DROPS[code])
-        return None
+        if code != 0:
+            if code < 0:
+                raise ValueError("points must be finite")
+            self._drop(VIEW_REASONS[code])
+            return None
+        if self._lost(t):
+            return None
+        true = (float(ell[0]), float(ell[1]), float(ell[2])) if ell[3] else None
+        if cal.outlier_prob > 0 and self.rng.random() < cal.outlier_prob:
+            self.stats.outliers += 1
+            pix = self._random_view_pixel()
+            return self._emit(t, pix, "geometry", 1.0, self._outlier_size(true))
+        pix = pix + cal.pixel_sigma * self.rng.standard_normal(2)
+        if not pixel_in_view(pix[0], pix[1], cal.projection_constants):
+            self._drop("bounds")
+            return None
+        return self._emit(t, pix, "geometry", 1.0, None if true is None else self._noisy(true))
+
+    def _noisy(self, true: tuple[float, float, float]) -> tuple[float, float, float]:
+        """Size noise: N(0, size_sigma^2) on each semi-axis, ``b`` then clipped to ``a`` (which
+        stays unbiased; sorting would bias a near circle's ``a`` up by 0.56 sigma). The
+        orientation is kept: a rotation error would bias :func:`tag_range` on a near-circular
+        ellipse (the longest angular diameter of a misoriented ellipse is a maximum of noisy
+        lengths), and the range is stationary in the orientation where the ellipse has one."""
+        a, b, ang = true
+        sigma = self.calib.size_sigma
+        n1, n2 = self._size_rng.standard_normal(2)
+        floor = 1e-3 * a  # a, b > 0 even for an absurd sigma
+        a_m = max(a + sigma * n1, floor)
+        b_m = min(max(b + sigma * n2, floor), a_m)
+        return a_m, b_m, ang
 
     def _outlier_size(
         self, true: tuple[float, float, float] | None
@@ -497,6 +479,13 @@ class CameraSensor:
         u1, u2, u3 = self._size_rng.random(3)
         a = true[0] * 2.0 ** (2.0 * u1 - 1.0)
         return a, a * (0.2 + 0.8 * u2), math.pi * u3
+
+    def _random_view_pixel(self) -> np.ndarray:
+        cal = self.calib
+        while True:  # rejection sampling over the sensor, keeping pixels inside the view
+            pix = self.rng.uniform([-0.5, -0.5], [cal.width - 0.5, cal.height - 0.5])
+            if cal.in_view(pix):
+                return pix
 
     def capture_image(self, t: float, image: np.ndarray | None) -> CameraMeasurement | None:
         """Expose at ``t`` with a rendered image: run the detector; returns (and queues) or None.
