@@ -220,7 +220,7 @@ _IMU_D0, _IMU_DN = IMU_DRAWS[0], IMU_DRAWS[1] - IMU_DRAWS[0]  # draws: start, co
 _POSE_D0, _POSE_DN = POSE_DRAWS[0], POSE_DRAWS[1] - POSE_DRAWS[0]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _put(dst, d0, src, s0, n):
     """``dst[d0:d0 + n] = src[s0:s0 + n]`` as a loop (slice assignments cost compile time)."""
     for i in range(n):
