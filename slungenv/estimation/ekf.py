@@ -49,6 +49,7 @@ at the newest sample as if it were current.
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 from dataclasses import dataclass, field, replace
@@ -252,6 +253,10 @@ class _Meas:
     gen: int = -1
 
 
+def _meas_key(m: _Meas) -> tuple[float, int]:
+    return (m.t, m.seq)
+
+
 def _interp_attitude(
     Ra: np.ndarray, Wa: np.ndarray, ta: float, Rb: np.ndarray, Wb: np.ndarray, tb: float, t: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -442,8 +447,8 @@ class PayloadEKF:
 
     def _index_before(self, t: float) -> int:
         """Largest row with ``T[j] < t`` (``_idx[0] - 1`` if none); the times are increasing."""
-        s, e = (int(i) for i in self._idx)
-        return s + int(np.searchsorted(self._T[s:e], t, side="left")) - 1
+        s, e = int(self._idx[0]), int(self._idx[1])
+        return s + int(self._T[s:e].searchsorted(t, side="left")) - 1
 
     # ------------------------------------------------------------------ initialise
     def initialize(self, t: float, p: np.ndarray, p_dot: np.ndarray, P: np.ndarray) -> None:
@@ -607,9 +612,8 @@ class PayloadEKF:
             m.R, m.Omega = attitude
             m.gen = self._att_gen
         self._seq += 1
-        self._meas.append(m)
-        if len(self._meas) > 1:
-            self._meas.sort(key=lambda q: (q.t, q.seq))
+        # kept in (t, seq) order: seq grows, so m goes after every stored one of its time
+        bisect.insort(self._meas, m, key=_meas_key)
         self._replay_from(j)
         return m.result
 
