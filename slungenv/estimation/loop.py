@@ -774,7 +774,8 @@ class EstimatorSource:
         t = float(t)
         self._sample(sim, t, truth)  # what is due at the tick itself (loops without sense())
         # The collective of the rotor commands sent at the previous tick, held since then.
-        f_cmd = self._hover if last is None else float(np.sum(last.thrusts))
+        # (np.sum's value: numpy adds fewer than 8 numbers in order, from the first)
+        f_cmd = self._hover if last is None else float(sum(np.asarray(last.thrusts).tolist()))
         self._replay(t, f_cmd)
         ls = self._ls
         self.estimate = self.estimator.estimate(ls[LS_XV : LS_XV + 3], ls[LS_XV + 3 : LS_XV + 6])
