@@ -466,11 +466,13 @@ def _disk_pixels(cx, cy, cz, e1, e2, radius, cosk, sink, poly, rho_max, A, cente
 
 
 @numba.njit(cache=True)
-def _disk_ellipse(
-    cx, cy, cz, nx, ny, nz, radius, cosk, sink, D, poly, rho_max, A, center, width, height
-):
-    """:meth:`CameraCalibration.circle_ellipse` in one call: the rim in an orthonormal basis
-    of the disk's plane, its pixels (:func:`_disk_pixels`), their moment ellipse."""
+def disk_ellipse(cx, cy, cz, nx, ny, nz, radius, proj):
+    """:meth:`CameraCalibration.circle_ellipse` in one call (also from other kernels):
+    ``(ok, a, b, angle)`` of the disk with centre ``c`` and normal ``n`` (camera frame),
+    ``proj`` the calibration's :attr:`~CameraCalibration.projection_constants`: the rim in an
+    orthonormal basis of the disk's plane, its pixels (:func:`_disk_pixels`), their moment
+    ellipse."""
+    poly, _, _, rho_max, A, center, _, width, height = proj
     nn = math.sqrt(nx * nx + ny * ny + nz * nz)
     nx, ny, nz = nx / nn, ny / nn, nz / nn
     hx, hy = (1.0, 0.0) if abs(nx) < 0.9 else (0.0, 1.0)  # a helper not along n
@@ -485,23 +487,11 @@ def _disk_ellipse(
     e2[1] = nz * e1[0] - nx * e1[2]
     e2[2] = nx * e1[1] - ny * e1[0]
     pix, ok = _disk_pixels(
-        cx, cy, cz, e1, e2, radius, cosk, sink, poly, rho_max, A, center, width, height
+        cx, cy, cz, e1, e2, radius, _RIM_COS, _RIM_SIN, poly, rho_max, A, center, width, height
     )
     if not ok:
         return False, 0.0, 0.0, 0.0
-    return _closed_curve_ellipse(pix, D)
-
-
-@numba.njit(cache=True)
-def disk_ellipse(cx, cy, cz, nx, ny, nz, radius, proj):
-    """:meth:`CameraCalibration.circle_ellipse` from a kernel: ``(ok, a, b, angle)`` of the disk
-    with centre ``c`` and normal ``n`` (camera frame), ``proj`` the calibration's
-    :attr:`~CameraCalibration.projection_constants`."""
-    poly, _, _, rho_max, A, center, _, width, height = proj
-    return _disk_ellipse(
-        cx, cy, cz, nx, ny, nz, radius, _RIM_COS, _RIM_SIN, _RIM_D, poly, rho_max, A, center,
-        width, height,
-    )  # fmt: skip
+    return _closed_curve_ellipse(pix, _RIM_D)
 
 
 @numba.njit(cache=True)
