@@ -84,6 +84,8 @@ meta:
       - 20050
     - - 100007
       - 100008
+    - - 300200
+      - 300250
 published:
   from_run: runs/s4/rsac_d
   model: best_model.zip

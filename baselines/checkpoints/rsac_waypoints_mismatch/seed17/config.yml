@@ -93,6 +93,8 @@ meta:
     selection:
     - - 100017
       - 100018
+    - - 300200
+      - 300250
 published:
   from_run: runs/rsac_state_s17
   model: best_model.zip

@@ -93,6 +93,8 @@ meta:
     selection:
     - - 100027
       - 100028
+    - - 300200
+      - 300250
 published:
   from_run: runs/rsac_state_s27
   model: best_model.zip
