@@ -163,6 +163,16 @@ def _sensor_readouts(o, sens, ag, aa, ax):
             o[READ_R + 3 * k + j] = sens[ax + 3 * j + k]
 
 
+@numba.njit(cache=True, inline="always")
+def _pose_readouts(o, t, qpos, qvel, qQ, vQ, qL):
+    """A readout row's time, x_Q, v_Q and x_L from the state in ``qpos``, ``qvel``."""
+    o[READ_T] = t
+    for k in range(3):
+        o[READ_XQ + k] = qpos[qQ + k]
+        o[READ_VQ + k] = qvel[vQ + k]
+        o[READ_XL + k] = qpos[qL + k]
+
+
 @numba.njit(cache=True)
 def period_kernel(
     m_addr, d_addr, n, stop_on_contact, C, f, c0, c1, c2, ctrl, lo, hi, qpos, qvel, sens,
@@ -216,12 +226,7 @@ def period_kernel(
             ctrl[0], ctrl[1] = min(max(u0, lo), hi), min(max(u1, lo), hi)
             ctrl[2], ctrl[3] = min(max(u2, lo), hi), min(max(u3, lo), hi)
         if record and i > 0:
-            o = rows[i - 1]
-            o[READ_T] = t
-            for k in range(3):
-                o[READ_XQ + k] = qpos[qQ + k]
-                o[READ_VQ + k] = qvel[vQ + k]
-                o[READ_XL + k] = qpos[qL + k]
+            _pose_readouts(rows[i - 1], t, qpos, qvel, qQ, vQ, qL)
         mj_step(m_addr, d_addr)
         t += dt
         if record and i > 0 and not forward_first:
@@ -235,13 +240,8 @@ def period_kernel(
         mj_forward(m_addr, d_addr)
         _state_into(fin, qpos, qvel, xmat, motors, sens, sidx, attach)
         if rows.shape[0] >= n:  # the end state's row too, from the same forward
-            o = rows[n - 1]
-            o[READ_T] = t
-            for k in range(3):
-                o[READ_XQ + k] = qpos[qQ + k]
-                o[READ_VQ + k] = qvel[vQ + k]
-                o[READ_XL + k] = qpos[qL + k]
-            _sensor_readouts(o, sens, ag, aa, ax)
+            _pose_readouts(rows[n - 1], t, qpos, qvel, qQ, vQ, qL)
+            _sensor_readouts(rows[n - 1], sens, ag, aa, ax)
     return n, PERIOD_DONE
 
 
