@@ -12,7 +12,10 @@ Policies (``--policy``, repeatable; ``LABEL=SPEC`` names a column):
 * ``quad``: the payload-unaware SE(3) baseline (:class:`baselines.policies.QuadBaselinePolicy`);
 * ``PATH.zip`` or a run directory: a trained SB3 model (:class:`baselines.sb3.SB3Policy`).
   Its training ``env_kwargs`` (observation and action mode, ...) come from the run's
-  ``config.yml`` beside the zip, on top of the command line's ``--env-kwargs``. A zip without
+  ``config.yml`` beside the zip, on top of the command line's ``--env-kwargs``, except an
+  ``obs_mode`` given there: every policy then flies on that observation (a state-trained
+  checkpoint with ``obs_mode=ekf``: the sensing gap; one whose observation has another layout
+  is refused). A zip without
   its config is refused unless ``--env-kwargs`` gives ``obs_mode``, ``action_mode`` and
   ``control_freq`` (:func:`load_policy`).
 
@@ -1354,8 +1357,14 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if not args.policy or not args.env_id:
         raise ValueError("give --policy (one or more) and --env, or --suite FILE")
     check_out_dir(args.out, "--out")
+    policies: list[tuple[str | None, str, dict[str, Any]]] = [
+        (label, spec, {}) for label, spec in parse_policy_args(args.policy)
+    ]
+    if "obs_mode" in kw:  # asked for on the command line: every policy flies on it
+        for _, _, own in policies:
+            own["obs_mode"] = kw["obs_mode"]
     doc = evaluate(
-        parse_policy_args(args.policy),
+        policies,
         args.env_id,
         kw,
         episodes=50 if args.episodes is None else args.episodes,

@@ -170,7 +170,7 @@ def test_committed_checkpoints_are_small_and_complete():
     models = _committed()
     assert len(models) >= 14, "PPO and SAC on Hover and Waypoints, 3 seeds per new entry"
     total = sum(f.stat().st_size for f in CHECKPOINTS.rglob("*") if f.is_file())
-    assert total < 8 * 1024 * 1024  # about 0.2 MB per PPO and 0.5 MB per SAC checkpoint
+    assert total < 10 * 1024 * 1024  # about 0.2 MB per PPO and 0.5 MB per SAC checkpoint
     for m in models:
         assert (m.parent / "config.yml").is_file(), m
 
@@ -585,3 +585,25 @@ def test_model_zip_without_its_config_needs_the_env_settings_given(tmp_path, mon
     with pytest.raises(ValueError, match="observations have shape"):
         evaluate([(None, spec)], HOVER, {**settings, "ref_samples": 3}, episodes=1)
     assert not calls
+
+
+def test_cli_obs_mode_flies_every_policy_on_it(tmp_path, monkeypatch):
+    """``--env-kwargs obs_mode=ekf`` on the command line flies a state-trained checkpoint on the
+    EKF too (it used to keep its training obs_mode silently); without it the checkpoint's
+    own; its other interface keys (action mode, rate) stay its training ones."""
+    import slungenv.evaluate as ev
+
+    ckpt = str(CHECKPOINTS / "sac_hover")  # trained on obs_mode=state
+    for given, want in ((["obs_mode=ekf"], "ekf"), ([], "state")):
+        seen = {}
+
+        def fake(policies, env_id, kw, seen=seen, **rest):
+            _, loaded = ev._prepare(policies, env_id, kw, False)
+            seen.update({p.label: p.env_kwargs for p in loaded})
+            return {"summary": {}}
+
+        monkeypatch.setattr(ev, "evaluate", fake)
+        args = ["evaluate", "--policy", "expert", "--policy", f"SAC={ckpt}", "--env", HOVER]
+        args += (["--env-kwargs", *given] if given else []) + ["--out", str(tmp_path / want)]
+        assert _cli(args) == 0
+        assert seen["SAC"]["obs_mode"] == want and seen["SAC"]["action_mode"] == "ctbr"

@@ -18,7 +18,7 @@
 seed: 500000
 episodes: 100
 env_kwargs: {obs_mode: state}
-columns: [expert, adaptive expert, "expert, true model", payload-unaware, PPO, PPO ekf-trained, "PPO ekf-trained, lr 1e-4", SAC, residual SAC, residual SAC ekf-trained]
+columns: [expert, adaptive expert, "expert, true model", payload-unaware, PPO, PPO ekf-trained, "PPO ekf-trained, lr 1e-4", SAC, residual SAC, residual SAC ekf-trained, residual SAC ekf fine-tuned]
 tasks:
   Hover:
     env: slungenv/Hover-v0
@@ -75,3 +75,5 @@ tasks:
         env_kwargs: {obs_mode: ekf}
       residual SAC ekf-trained:
         specs: [baselines/checkpoints/rsac_waypoints_mismatch_ekf/seed7, baselines/checkpoints/rsac_waypoints_mismatch_ekf/seed17, baselines/checkpoints/rsac_waypoints_mismatch_ekf/seed27]
+      residual SAC ekf fine-tuned:
+        specs: [baselines/checkpoints/rsac_waypoints_mismatch_ekf_ft/seed7, baselines/checkpoints/rsac_waypoints_mismatch_ekf_ft/seed17, baselines/checkpoints/rsac_waypoints_mismatch_ekf_ft/seed27]
