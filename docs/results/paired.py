@@ -34,6 +34,9 @@ COMPARISONS = (
     ("Waypoints, mismatch, ekf", "residual SAC ekf-trained", "expert"),
     ("Waypoints, mismatch, ekf", "residual SAC", "expert"),
     ("Waypoints, mismatch, ekf", "residual SAC ekf-trained", "adaptive expert"),
+    ("Waypoints, mismatch, ekf", "residual SAC ekf fine-tuned", "expert"),
+    ("Waypoints, mismatch, ekf", "residual SAC ekf fine-tuned", "residual SAC"),
+    ("Waypoints, mismatch, ekf", "residual SAC ekf fine-tuned", "adaptive expert"),
     ("Waypoints, mismatch, ekf", "adaptive expert", "expert"),
     ("Hover, ekf", "PPO ekf-trained", "PPO"),
     ("Hover, ekf", "PPO ekf-trained, lr 1e-4", "PPO"),
@@ -52,9 +55,13 @@ def compare(doc: dict, task: str, entry: str, base: str) -> dict:
     )
     if not labels:
         raise ValueError(f"{task!r} has no policy {entry!r}")
-    b = _series(rows, task, base, "payload_rmse_m")
-    if b.size == 0:
+    # a baseline of several training seeds: its recipe, the per-episode mean over them
+    base_labels = sorted(
+        {r["policy"] for r in rows if r["task"] == task and seed_group(r["policy"]) == base}
+    )
+    if not base_labels:
         raise ValueError(f"{task!r} has no policy {base!r}")
+    b = np.mean(np.stack([_series(rows, task, lab, "payload_rmse_m") for lab in base_labels]), 0)
     per = {lab: _series(rows, task, lab, "payload_rmse_m") for lab in labels}
     recipe = np.mean(np.stack(list(per.values())), axis=0)
     out = {
@@ -66,9 +73,13 @@ def compare(doc: dict, task: str, entry: str, base: str) -> dict:
         "per_seed": {lab: paired_comparison(v, b) for lab, v in per.items()},
         # rliable's aggregate on both sides: seeds x episodes, and the baseline's episodes
         "iqm": iqm_with_ci(np.stack(list(per.values()))),
-        "baseline_iqm": iqm_with_ci(b[None, :]),
+        "baseline_iqm": iqm_with_ci(
+            np.stack([_series(rows, task, lab, "payload_rmse_m") for lab in base_labels])
+        ),
         "crashes": {lab: int(_series(rows, task, lab, "crashed").sum()) for lab in labels},
-        "baseline_crashes": int(_series(rows, task, base, "crashed").sum()),
+        "baseline_crashes": int(
+            sum(_series(rows, task, lab, "crashed").sum() for lab in base_labels)
+        ),
     }
     return out
 
