@@ -262,9 +262,11 @@ class SimulationError(RuntimeError):
     """MuJoCo raised a warning (unstable or invalid simulation); the data must be reset.
 
     ``readouts``: from :meth:`Simulator.step_period` with ``record=True``, the readout rows of
-    the period's states before the step that raised it (else None)."""
+    the period's states before the step that raised it (else None). ``thrusts``: from a period
+    with the rate loop, its last rotor command, before the clip (else None)."""
 
     readouts: np.ndarray | None = None
+    thrusts: np.ndarray | None = None
 
 
 class Period(NamedTuple):
@@ -606,6 +608,7 @@ class Simulator:
                 self._check_warnings()
             except SimulationError as exc:
                 exc.readouts = readouts
+                exc.thrusts = None if rates is None else self._last[:4].copy()
                 raise
         sent = u if rates is None else self._last[:4].copy()
         sat = rates is not None and bool(self._last[4])

@@ -879,3 +879,33 @@ def test_action_clip_and_thrust_limits_equal_numpy() -> None:
     for bad in ([0.0, np.nan, 0.0, 0.0], [np.inf, 0, 0, 0]):
         with pytest.raises(ValueError, match="action must be finite"):
             check_action(bad, 4)
+
+
+@pytest.mark.parametrize("obs_mode", ["state", "ekf"])
+@pytest.mark.parametrize("action_mode", ["motors", "ctbr"])
+def test_a_simulator_failure_ends_the_episode_with_finite_numbers(
+    obs_mode: str, action_mode: str, tmp_path, monkeypatch
+) -> None:
+    """A MuJoCo warning in the period (a blown-up velocity) terminates the step with a
+    "simulation error" crash, the crash price and finite observation, reward and info, in the
+    held and the rate-loop modes (the rate loop's last command is the step's record)."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends the warning to ./MUJOCO_LOG.TXT
+    env = gym.make("slungenv/Hover-v0", obs_mode=obs_mode, action_mode=action_mode).unwrapped
+    env.reset(seed=0)
+    a = env.action_scaling
+    hover = (
+        a.from_thrusts(np.full(4, a.params.hover_thrust / 4))
+        if action_mode == "motors"
+        else a.from_rates(a.params.hover_thrust, np.zeros(3))
+    )
+    env.step(hover)
+    env.world.sim.data.qvel[:] = 1e11  # MuJoCo's BADQVEL at the next step
+    obs, r, term, trunc, info = env.step(hover)
+    assert term and not trunc
+    assert info["crash_reason"].startswith("simulation error") and "BADQVEL" in info["crash_reason"]
+    assert np.isfinite(obs).all() and math.isfinite(r) and r < -9.0  # the crash price, 10
+    assert all(math.isfinite(info[f"reward_{k}"]) for k in REWARD_TERMS)
+    m = info["metrics"]
+    assert m["crashed"] and math.isfinite(m["payload_rmse_m"])
+    with pytest.raises(RuntimeError, match="after the episode ended"):
+        env.step(hover)

@@ -314,6 +314,8 @@ class World:
         except SimulationError as exc:
             crash = (f"simulation error: {exc}", sim.time)
             failed = True
+            if rates is not None:  # the rate loop's last command, else the collective split
+                u = exc.thrusts if exc.thrusts is not None else np.full(4, float(rates[0]) / 4)
         else:
             failed = False
         self.ticks += 1
