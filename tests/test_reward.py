@@ -469,7 +469,8 @@ def _step_reference(
     w, dt, x_L, x_ref, p, p_ref, u, u_hover, span, a, prev, slack, pts, nxt, crashed, finite
 ):
     """The env's per-step reward written out with numpy: waypoints passed in order within the
-    radius, the terms of reward_terms, the state's terms zeroed after a non-finite step."""
+    radius, the numpy terms (_numpy_reward_terms), the state's terms zeroed after a non-finite
+    step, their sum from the first."""
     passed = 0
     while finite and nxt < len(pts):
         d = x_L - pts[nxt]
@@ -477,19 +478,23 @@ def _step_reference(
             break
         nxt += 1
         passed += 1
-    terms = reward_terms(
-        w, dt, x_L - x_ref, p, p_ref, (u - u_hover) / span, a, prev,
-        slack and finite, passed, crashed,
-    )  # fmt: skip
+    terms = {
+        k: float(v)
+        for k, v in _numpy_reward_terms(
+            w, dt, x_L - x_ref, p, p_ref, (u - u_hover) / span, a, prev,
+            slack and finite, passed, crashed,
+        ).items()
+    }  # fmt: skip
     if not finite:
         for name in ("tracking", "proximity", "swing", "slack"):
             terms[name] = 0.0
-    return terms, float(total_reward(terms)), nxt
+    return terms, float(sum(terms[k] for k in REWARD_TERMS)), nxt
 
 
 def test_env_step_reward_equals_the_terms_and_the_waypoint_rule() -> None:
-    """step_reward (the env's one call per step) against reward_terms and a numpy waypoint
-    loop: the same bits, waypoints passed in order (two in one step, none out of order)."""
+    """step_reward (the env's one call per step) against the numpy terms and a numpy waypoint
+    loop: the same bits (exp and arccos, libm's in the kernel, to their ulps), waypoints passed
+    in order (two in one step, none out of order)."""
     from slungenv.envs.reward import step_reward
 
     rng = np.random.default_rng(5)
@@ -510,8 +515,15 @@ def test_env_step_reward_equals_the_terms_and_the_waypoint_rule() -> None:
         assert got_next == want_next
         seen_passed.add(want_next - nxt)
         for j, name in enumerate(REWARD_TERMS):
-            assert out[j] == want[name], (k, name, out[j], want[name])
-        assert got_total == total
+            g, r = out[j], want[name]
+            if name == "tracking":  # w exp(.) dt: an ulp of exp, two roundings after it
+                assert abs(g - r) <= 2 * np.spacing(abs(r)), (k, g, r)
+            elif name == "swing":  # acos(.) - tol cancels: an ulp of acos, absolute
+                assert abs(g - r) <= 4 * np.spacing(w.swing * math.pi * DT), (k, g, r)
+            else:
+                assert g == r, (k, name, g, r)
+        assert abs(got_total - total) <= 1e-12 * (1.0 + abs(total))
+        assert got_total == sum(out.tolist())  # the kernel's terms summed from the first
     assert {0, 1, 2} <= seen_passed  # none, one and two waypoints in a step all happened
     # a crash step: the crash price is in the total
     out = np.empty(len(REWARD_TERMS))
