@@ -276,10 +276,9 @@ class Period(NamedTuple):
     contact: bool  # the last one ended with a contact (the flight stops there)
     thrusts: np.ndarray  # the last rotor command sent, before the clip to the limits [N]
     saturated: bool  # the rate loop's limits cut in at some step (held commands: False)
-    readouts: (
-        np.ndarray | None
-    )  # with record=True: rows READ_* of the states after steps 1 .. steps - 1, and with
-    # read_state=True and all steps taken (state not None) the end state's row last
+    # with record=True: rows READ_* of the states after steps 1 .. steps - 1, then (with
+    # read_state=True and all steps taken, state not None) the end state's row
+    readouts: np.ndarray | None
     # with read_state=True and all steps taken: the state at the end, and its cable length [m]
     state: SlungState | None = None
     cable_length: float = math.nan

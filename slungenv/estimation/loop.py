@@ -670,12 +670,12 @@ class EstimatorSource:
             self._rows = rows = np.concatenate([rows, grow])
         return rows
 
-    def _sense_recorded(self, sim: Any, readouts: np.ndarray, last: bool = True) -> None:
-        """:meth:`sense` after each step of a recorded period: the states of its ``readouts``
-        (``Simulator.step_period``; with ``read_state`` they end with the end state's row) in
-        :func:`record_kernel`, a camera exposure's step in :meth:`_sample`, and with ``last``
-        the step after the last row from ``sim`` (for readouts without the end state's row;
-        not after a step that ended with a contact: the flight stops there)."""
+    def _sense_recorded(self, sim: Any, readouts: np.ndarray) -> None:
+        """:meth:`sense` after each step of a recorded period, from the states of its
+        ``readouts`` (``Simulator.step_period`` with ``read_state``: they end with the end
+        state's row; after a contact, or before a step that raised, they stop before that
+        step, which is not sensed: the flight ends there) in :func:`record_kernel`, a camera
+        exposure's step in :meth:`_sample`."""
         n = len(readouts)
         times = np.array([round(float(v), 9) for v in readouts[:, READ_T]])  # as sense()
         self._reserve_rows(n)
@@ -689,8 +689,6 @@ class EstimatorSource:
                 self._sample(sim, float(times[j]), None, readouts[j])
                 j += 1
         self._update_due()
-        if last:
-            self.sense(sim)
 
     def _sample(
         self, sim: Any, t: float, truth: SlungState | None, readout: np.ndarray | None = None

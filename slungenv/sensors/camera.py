@@ -494,18 +494,6 @@ def disk_ellipse(cx, cy, cz, nx, ny, nz, radius, proj):
     return _closed_curve_ellipse(pix, _RIM_D)
 
 
-@numba.njit(cache=True)
-def pixel_in_view(u, v, proj):
-    """:meth:`CameraCalibration.in_view` of one pixel from a kernel (``proj``:
-    :attr:`~CameraCalibration.projection_constants`)."""
-    _, _, _, rho_max, _, center, Ai, width, height = proj
-    P = np.empty((1, 2))
-    P[0, 0], P[0, 1] = u, v
-    out = np.empty(1, dtype=np.bool_)
-    _view_flags(P, center, Ai, rho_max, width, height, _BOUNDS | _FOV, out)
-    return out[0]
-
-
 @dataclass(frozen=True)
 class CameraCalibration:
     """Intrinsics (OCamCalib model), timing and measurement-noise model of the downward camera.
@@ -977,7 +965,6 @@ __all__ = [
     "CameraCalibration",
     "camera_extrinsics",
     "disk_ellipse",
-    "pixel_in_view",
     "project_point",
     "world_to_camera",
 ]

@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numba
 import numpy as np
@@ -56,7 +57,6 @@ from slungenv.sensors.camera import (
     CameraCalibration,
     camera_extrinsics,
     disk_ellipse,
-    pixel_in_view,
     project_point,
 )
 from slungenv.sensors.detector import TagDetector
@@ -235,6 +235,15 @@ def _view_kernel(x_Q, R, x_tag, n_tag, c_B, R_BC, cos_max, half, proj, pix, out)
     return 0
 
 
+def _view_constants(params: SystemParams, calib: CameraCalibration) -> tuple[Any, ...]:
+    """What :func:`_view_kernel` reads after the poses: the camera extrinsics, the cosine of the
+    largest incidence, the frame box's half extents, the projection constants."""
+    c_B, R_BC = camera_extrinsics(params)
+    r, h = float(params.frame_radius), float(params.frame_height)
+    cos_max = math.cos(math.radians(calib.max_incidence_deg))
+    return c_B, R_BC, cos_max, (r, r, h), calib.projection_constants
+
+
 def view_tag(
     params: SystemParams,
     calib: CameraCalibration,
@@ -245,14 +254,11 @@ def view_tag(
 ) -> TagView:
     """Geometric visibility and pixel of the tag centre for the quadrotor at ``(x_Q, R)``
     (one compiled call, :func:`_view_kernel`)."""
-    c_B, R_BC = camera_extrinsics(params)
     pix = np.empty(2)
     out = np.empty(6)
-    half = (float(params.frame_radius), float(params.frame_radius), float(params.frame_height))
     code = _view_kernel(
         np.asarray(x_Q, dtype=float), np.asarray(R, dtype=float), np.asarray(x_tag, dtype=float),
-        np.asarray(n_tag, dtype=float), c_B, R_BC, math.cos(math.radians(calib.max_incidence_deg)),
-        half, calib.projection_constants, pix, out,
+        np.asarray(n_tag, dtype=float), *_view_constants(params, calib), pix, out,
     )  # fmt: skip
     if code < 0:
         raise ValueError("points must be finite")
@@ -260,17 +266,12 @@ def view_tag(
 
 
 @numba.njit(cache=True)
-def _exposure_kernel(
-    x_Q, R, x_L, n_tag, payload_radius, c_B, R_BC, cos_max, half, proj, tag_radius, pix, ell
-):  # fmt: skip
+def _exposure_kernel(x_Q, R, x_tag, n_tag, c_B, R_BC, cos_max, half, proj, tag_radius, pix, ell):
     """The geometry of a geometric-camera exposure in one call: :func:`_view_kernel` of the tag
-    (centre ``x_L + payload_radius n_tag``; its code returned, the pixel into ``pix``) and, when
-    it is visible, its rim's true ellipse into ``ell`` (``a, b, angle``, then 1 if the rim is
-    imaged, else 0). No draws: numba could draw from the sensor's Generators, but handing one
-    to a kernel costs ~7 us, more than the few draws an exposure makes."""
-    x_tag = np.empty(3)
-    for k in range(3):
-        x_tag[k] = x_L[k] + payload_radius * n_tag[k]
+    (its code returned, the pixel into ``pix``) and, when it is visible, its rim's true ellipse
+    into ``ell`` (``a, b, angle``, then 1 if the rim is imaged, else 0). No draws: numba could
+    draw from the sensor's Generators, but handing one to a kernel costs ~7 us, more than the
+    few draws an exposure makes."""
     cam = np.empty(6)
     code = _view_kernel(x_Q, R, x_tag, n_tag, c_B, R_BC, cos_max, half, proj, pix, cam)
     ell[3] = 0.0
@@ -427,15 +428,11 @@ class CameraSensor:
         ``pixel_sigma^2``) per axis and must still be in view, and the size its noise
         (:meth:`_noisy`; none when the rim leaves the view)."""
         cal, params = self.calib, self.params
-        n_tag = E3 if R_L is None else np.asarray(R_L, dtype=float)[:, 2]
-        c_B, R_BC = camera_extrinsics(params)
+        x_tag, n_tag = tag_center_world(params, x_L, R_L)
         pix, ell = np.empty(2), np.empty(4)
         code = _exposure_kernel(
-            np.asarray(x_Q, dtype=float), np.asarray(R, dtype=float),
-            np.asarray(x_L, dtype=float), n_tag, float(params.payload_radius), c_B, R_BC,
-            math.cos(math.radians(cal.max_incidence_deg)),
-            (float(params.frame_radius), float(params.frame_radius), float(params.frame_height)),
-            cal.projection_constants, float(params.tag_radius), pix, ell,
+            np.asarray(x_Q, dtype=float), np.asarray(R, dtype=float), x_tag, n_tag,
+            *_view_constants(params, cal), float(params.tag_radius), pix, ell,
         )  # fmt: skip
         if code != 0:
             if code < 0:
@@ -450,7 +447,7 @@ class CameraSensor:
             pix = self._random_view_pixel()
             return self._emit(t, pix, "geometry", 1.0, self._outlier_size(true))
         pix = pix + cal.pixel_sigma * self.rng.standard_normal(2)
-        if not pixel_in_view(pix[0], pix[1], cal.projection_constants):
+        if not cal.in_view(pix):
             self._drop("bounds")
             return None
         return self._emit(t, pix, "geometry", 1.0, None if true is None else self._noisy(true))

@@ -296,16 +296,14 @@ class World:
             try:
                 if recorded is not None:  # one compiled call, then the sensing from its rows
                     period = sim.step_period(n, thrusts, rates=rates, record=True, read_state=True)
-                    # a period that took all its steps has its end state's row; after a
-                    # contact the flight stops at that step, which is not sensed
-                    recorded(sim, period.readouts, False)
+                    recorded(sim, period.readouts)
                 else:  # sensing (if any) after every step, with the data at that step
                     period = sim.step_period(
                         n, thrusts, rates=rates, after_step=self._sense, read_state=True
                     )
             except SimulationError as exc:  # what was sensed before the step that raised
                 if recorded is not None and exc.readouts is not None:
-                    recorded(sim, exc.readouts, False)
+                    recorded(sim, exc.readouts)
                 raise
             if rates is not None:
                 u, sat = period.thrusts, period.saturated
