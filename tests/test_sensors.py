@@ -425,6 +425,33 @@ def test_sample_schedule_is_the_first_step_at_or_after_each_sample_time():
     assert schedule_due(sched, 0.0101) and sched[0] == pytest.approx(0.012)  # 4 samples skipped
 
 
+def test_ns_time_is_pythons_round_to_nine_digits_bit_for_bit():
+    """ns_time (the sensing loop's nanosecond grid, compiled) against CPython's round(t, 9), the
+    independent reference: on accumulated simulator clocks long enough for the drift to reach
+    half a nanosecond (ties of the product, at 180 s for 1 ms steps), on random times, on exact
+    decimal ties (half to even) and on edge values."""
+    from slungenv.sensors.schedule import ns_time
+
+    rng = np.random.default_rng(3)
+    samples = [rng.uniform(0.0, 100.0, 20000), rng.uniform(0.0, 1e6, 20000)]
+    for dt in (1e-3, 2e-3, 1.0 / 600.0):
+        t, clock = 0.0, []
+        for _ in range(200000):
+            t += dt
+            clock.append(t)
+        samples.append(np.array(clock))
+    k = rng.integers(0, 10**12, 20000)
+    samples.append((k + 0.5) / 1e9)
+    samples.append(np.array([0.0, 5e-10, 1.5e-9, 2.5e-9, 1e-300, 180.9600000005]))
+    ties = 0
+    for xs in samples:
+        for v in xs.tolist():
+            got, want = ns_time(v), round(v, 9)
+            assert got == want and math.copysign(1, got) == math.copysign(1, want), v
+            ties += abs((v * 1e9) % 1.0 - 0.5) < 1e-6
+    assert ties > 1000  # the tie-breaking is exercised
+    assert math.copysign(1.0, ns_time(-0.0)) == -1.0
+
 def _occludes_reference(half, a, b) -> bool:
     """The frame-box slab test in plain Python (the former implementation)."""
     enter, leave, leave_axis = -math.inf, math.inf, 0

@@ -102,7 +102,7 @@ from slungenv.sensors.camera import DEFAULT_CALIBRATION, CameraCalibration
 from slungenv.sensors.imu import IMU_DRAWS, Imu, ImuNoise, imu_sample_kernel
 from slungenv.sensors.measurement import CameraSensor, check_windows
 from slungenv.sensors.pose import POSE_DRAWS, PoseNoise, PoseSensor, pose_sample_kernel
-from slungenv.sensors.schedule import schedule_due
+from slungenv.sensors.schedule import ns_time, schedule_due
 from slungenv.sim import READ_GYRO, READ_R, READ_T, READ_VQ, READ_XL, READ_XQ
 from slungenv.state import SlungState
 
@@ -228,18 +228,19 @@ def _put(dst, d0, src, s0, n):
 
 
 @numba.njit(cache=True)
-def record_kernel(readouts, times, start, rows, n_rows, imu_sched, pose_sched, cam_next, counts):
+def record_kernel(readouts, start, rows, n_rows, imu_sched, pose_sched, cam_next, counts):
     """The IMU and pose samples of a recorded period's intermediate states (``readouts``,
-    ``Simulator.step_period``; ``times``: their times on the nanosecond grid) into the rows
-    from ``n_rows`` on, from readout ``start`` up to the first one at which the camera exposes
-    (``cam_next``): :meth:`EstimatorSource.sense` at each of those steps. ``rows`` must have room;
-    ``counts`` (IMU, pose samples) is advanced. Returns ``(readout reached, rows used)``."""
+    ``Simulator.step_period``; their times taken to the nanosecond grid, :func:`ns_time`) into
+    the rows from ``n_rows`` on, from readout ``start`` up to the first one at which the camera
+    exposes (``cam_next``): :meth:`EstimatorSource.sense` at each of those steps. ``rows`` must
+    have room; ``counts`` (IMU, pose samples) is advanced. Returns ``(readout reached, rows
+    used, its time)`` (the time 0 when all were read)."""
     for j in range(start, readouts.shape[0]):
-        t = times[j]
+        t = ns_time(readouts[j, READ_T])
         if t + 1e-9 < min(imu_sched[0], pose_sched[0], cam_next):
             continue  # no sensor due
         if t + 1e-9 >= cam_next:
-            return j, n_rows  # the camera's exposure: the caller samples this step
+            return j, n_rows, t  # the camera's exposure: the caller samples this step
         imu_due = schedule_due(imu_sched, t)
         pose_due = schedule_due(pose_sched, t)
         if not (imu_due or pose_due):
@@ -253,7 +254,7 @@ def record_kernel(readouts, times, start, rows, n_rows, imu_sched, pose_sched, c
             _put(r, ROW_XQ, o, READ_XQ, 15)  # x_Q, v_Q, R
             counts[1] += 1
         n_rows += 1
-    return readouts.shape[0], n_rows
+    return readouts.shape[0], n_rows, 0.0
 
 
 @numba.njit(cache=True)
@@ -645,7 +646,7 @@ class EstimatorSource:
         """Sample the sensors due at the simulator's current time (call after each physics step)."""
         # Nanosecond grid: sim.time accumulates rounding (k * dt summed), while the sensor
         # schedules and dropout windows are exact decimal times.
-        t = round(float(sim.time), 9)
+        t = ns_time(float(sim.time))
         if t + 1e-9 < self._due:  # no sensor due: the common case, nearly free
             return
         if self.estimator is None:
@@ -677,16 +678,15 @@ class EstimatorSource:
         step, which is not sensed: the flight ends there) in :func:`record_kernel`, a camera
         exposure's step in :meth:`_sample`."""
         n = len(readouts)
-        times = np.array([round(float(v), 9) for v in readouts[:, READ_T]])  # as sense()
         self._reserve_rows(n)
         imu, pose, cam, counts = self.imu.schedule, self.pose.schedule, self.cam, self._counts
         j = 0
         while j < n:
-            j, self._n_rows = record_kernel(
-                readouts, times, j, self._rows, self._n_rows, imu, pose, cam.next_exposure, counts
+            j, self._n_rows, t = record_kernel(
+                readouts, j, self._rows, self._n_rows, imu, pose, cam.next_exposure, counts
             )
             if j < n:
-                self._sample(sim, float(times[j]), None, readouts[j])
+                self._sample(sim, t, None, readouts[j])
                 j += 1
         self._update_due()
 
@@ -796,7 +796,7 @@ class EstimatorSource:
         cfg[13] = est.thrust_tau
         imu, pose = self.imu, self.pose
         # Each sensor's draws for all its samples at once: the same numbers as per sample.
-        n_imu, n_pose = (int(v) for v in self._counts)
+        n_imu, n_pose = self._counts.tolist()
         self._counts[:] = 0
         draws = (
             imu.rng.standard_normal((n_imu, _IMU_DN)),

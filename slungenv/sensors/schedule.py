@@ -13,6 +13,9 @@ from __future__ import annotations
 import math
 
 import numba
+import numpy as np
+
+from slungenv.fma import fma
 
 
 @numba.njit(cache=True)
@@ -27,4 +30,20 @@ def schedule_due(sched, t):
     return True
 
 
-__all__ = ["schedule_due"]
+@numba.njit(cache=True)
+def ns_time(t):
+    """``t`` [s] on the nanosecond grid: Python's ``round(t, 9)``, bit for bit (the double
+    nearest the decimal rounding, half to even, of ``t``'s exact value), for ``|t| < 9e6``.
+
+    The sensors' schedules and dropout windows are exact decimal times, while the simulator's
+    clock accumulates rounding (``k * dt`` summed); both are compared on this grid."""
+    p = t * 1e9
+    e = fma(t, 1e9, -p)  # t * 1e9 - p, exactly: decides a product that rounded onto a tie
+    n = np.floor(p)  # a float (math.floor: an int, without -0.0)
+    d = p - n  # exact below 2**52
+    if d > 0.5 or (d == 0.5 and (e > 0.0 or (e == 0.0 and n % 2.0 == 1.0))):
+        n += 1.0
+    return n / 1e9
+
+
+__all__ = ["ns_time", "schedule_due"]
