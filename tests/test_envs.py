@@ -881,6 +881,27 @@ def test_action_clip_and_thrust_limits_equal_numpy() -> None:
             check_action(bad, 4)
 
 
+def test_motor_action_scaling_equals_the_numpy_formula_and_inverts() -> None:
+    """ActionScaling.thrusts (a compiled loop) against its numpy formula ``u_lo + 0.5 (a + 1)
+    (u_hi - u_lo)`` bit for bit, on single actions, batches and edges; from_thrusts inverts
+    it."""
+    from slungenv.envs.actions import ActionScaling
+    from slungenv.params import DEFAULT_PARAMS
+
+    sc = ActionScaling(DEFAULT_PARAMS, 0.2)
+    lo, hi = DEFAULT_PARAMS.thrust_min, DEFAULT_PARAMS.thrust_max
+    rng = np.random.default_rng(5)
+    cases = [rng.uniform(-1.0, 1.0, 4) for _ in range(2000)]
+    cases += [np.array([-1.0, 1.0, -0.0, 0.0]), rng.uniform(-1, 1, (7, 4)), np.float64(0.3)]
+    for a in cases:
+        got = sc.thrusts(a)
+        want = lo + 0.5 * (np.asarray(a) + 1.0) * (hi - lo)
+        assert got.shape == np.shape(a) and got.tobytes() == np.asarray(want).tobytes()
+    assert sc.thrusts(np.array([-1.0, 1.0, 0.0, 0.0]))[:2].tolist() == [lo, hi]
+    a = rng.uniform(-1, 1, 4)
+    np.testing.assert_allclose(sc.from_thrusts(sc.thrusts(a)), a, rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("obs_mode", ["state", "ekf"])
 @pytest.mark.parametrize("action_mode", ["motors", "ctbr"])
 def test_a_simulator_failure_ends_the_episode_with_finite_numbers(

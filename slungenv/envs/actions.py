@@ -82,6 +82,14 @@ def check_action(action: object, dim: int, *, clipped: bool = False) -> Any:
 
 
 @numba.njit(cache=True)
+def _unit_to_range(a, lo, hi, out):
+    """``out = lo + 0.5 * (a + 1) * (hi - lo)``, numpy's operations in numpy's order."""
+    span = hi - lo
+    for i in range(a.shape[0]):
+        out[i] = lo + 0.5 * (a[i] + 1.0) * span
+
+
+@numba.njit(cache=True)
 def limit_thrusts(u, lo, hi, out):
     """``out = np.clip(u, lo, hi)`` (NaN stays NaN); returns whether an entry of ``u`` is
     outside the limits by more than 1e-12 N (a command the rotors cannot make)."""
@@ -145,7 +153,11 @@ class ActionScaling:
 
     # normalised -> physical
     def thrusts(self, a: np.ndarray) -> np.ndarray:
-        return self.u_lo + 0.5 * (a + 1.0) * (self.u_hi - self.u_lo)
+        """Rotor thrusts [N] of motors actions in [-1, 1] (any shape, float64)."""
+        a = np.asarray(a, dtype=float)
+        u = np.empty(a.shape)
+        _unit_to_range(a.reshape(-1), self.u_lo, self.u_hi, u.reshape(-1))
+        return u
 
     def collective(self, a0: float) -> float:
         return self.f_lo + 0.5 * (a0 + 1.0) * (self.f_hi - self.f_lo)

@@ -349,6 +349,7 @@ class SlungEnv(gym.Env):
         self._task_cache = _TASK_CACHE  # the process-wide cache (keys hold the env's arguments)
         self.task: Task | None = None
         self._ref: ReferenceGrid | None = None
+        self._ref_ahead: np.ndarray | None = None  # the look-ahead points of each tick
         self.world: World | None = None
         self.sim: Any = None
         self._sim_key: Any = None
@@ -472,6 +473,10 @@ class SlungEnv(gym.Env):
         else:
             task_seed = _check_int("task_seed", task_seed, 0)
         self.task, self._ref = self._task_for(task_seed, self._draw_task_options(draws))
+        # each tick's look-ahead reference points, one contiguous row per tick (not a fancy
+        # index per step); the grid has them up to the last tick
+        ahead = self._ahead_index
+        self._ref_ahead = self._ref.x[np.arange(len(self._ref.x) - ahead[-1])[:, None] + ahead]
         if self.randomize:
             self.draw = sample(self.nominal_params, draws, self.randomization_ranges)
             self.params = self.draw.params
@@ -555,7 +560,7 @@ class SlungEnv(gym.Env):
             ref.x[k],
             ref.v[k],
             ref.a[k],
-            ref.x[k + self._ahead_index],
+            self._ref_ahead[k],
             self._prev_action,
         )
         self._obs_vec = obs
@@ -675,21 +680,14 @@ class SlungEnv(gym.Env):
         """What the state source is told was commanded (it reads the collective thrust)."""
         w = self.nominal_params.allocation_matrix @ u
         z = _ZERO3
-        return ControlOutput(
-            f=float(w[0]),
-            M=w[1:],
-            thrusts=u,
-            f_des=float(w[0]),
-            M_des=w[1:],
-            F=z,
-            R_c=_EYE3,
-            Omega_c=z,
-            Omega_c_dot=z,
-            e_x=z,
-            e_R=z,
-            saturated=saturated,
-            mode="payload" if mode else "quad",
-        )
+        f = float(w[0])
+        rec = object.__new__(ControlOutput)  # every field given: skip the dataclass __init__
+        rec.__dict__.update(
+            f=f, M=w[1:], thrusts=u, f_des=f, M_des=w[1:], F=z, R_c=_EYE3, Omega_c=z,
+            Omega_c_dot=z, e_x=z, e_R=z, saturated=saturated, mode="payload" if mode else "quad",
+            p_c=None, e_p=None, extra={},
+        )  # fmt: skip
+        return rec
 
     def _final_observation(self, a: np.ndarray) -> Any:
         """Observation on the last step: from the final truth through the layout, no estimator
@@ -709,7 +707,7 @@ class SlungEnv(gym.Env):
             ref.x[k],
             ref.v[k],
             ref.a[k],
-            ref.x[k + self._ahead_index],
+            self._ref_ahead[k],
             a,
         )
         self._obs_vec = obs

@@ -30,6 +30,7 @@ from slungenv.control.attitude import tilt_angle
 from slungenv.control.reference import ReferencePoint
 from slungenv.estimation.estimator import PayloadEstimate
 from slungenv.geometry import rotmat_to_quat
+from slungenv.sim import SimulationError
 from slungenv.state import cable_angle
 from slungenv.world.metrics import (
     EST_LOG_KEYS,
@@ -285,8 +286,6 @@ class World:
         physics step of the contact) and :attr:`fresh` True, unless the period ended in a
         simulator failure or a non-finite state (then :attr:`truth` stays the last finite one
         and :attr:`fresh` is False)."""
-        from slungenv.sim import SimulationError
-
         sim, n = self.sim, self.n_substeps
         recorded = self._sense_recorded
         crash = None
