@@ -33,7 +33,6 @@ from slungenv.geometry import rotmat_to_quat
 from slungenv.sim import SimulationError
 from slungenv.state import cable_angle
 from slungenv.world.metrics import (
-    EST_LOG_KEYS,
     SLACK_TOLERANCE,
     IdentificationLog,
     crash_reason,
@@ -137,7 +136,7 @@ class FlightLog:
         self._truth: list[SlungState] = []
         self._x_L_est: list[np.ndarray] = []
         self._slack: list[bool] = []
-        self.est: dict[str, list[Any]] = {k: [] for k in EST_LOG_KEYS}
+        self.est: list[tuple[float, Any, SlungState]] = []  # log_estimate's ticks
 
     def state(self, k: int, t: float, truth: SlungState, est: SlungState, slack: bool) -> None:
         """Tick ``k`` (time ``t``): the true state, the estimate and whether the cable is slack."""
@@ -183,7 +182,7 @@ class FlightLog:
 
     def estimate_arrays(self) -> dict[str, np.ndarray]:
         """The estimate series (empty dict without an estimator)."""
-        return estimate_arrays(self.est) if self.est["t_est"] else {}
+        return estimate_arrays(self.est) if self.est else {}
 
 
 METRIC_KEYS = (

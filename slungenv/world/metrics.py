@@ -326,40 +326,47 @@ NEES_BURN_IN_S = 0.5
 (``p_dot`` unknown to 1 rad/s, the payload at rest) is deliberately wide."""
 
 
-def log_estimate(rows: dict[str, list[Any]], pe: Any, truth: SlungState, t: float) -> None:
-    """Append one sample of the estimate ``pe`` (a :class:`~slungenv.estimation.PayloadEstimate`) and the truth it
-    is scored against to ``rows`` (keys :data:`EST_LOG_KEYS`)."""
-    rows["t_est"].append(t)
-    rows["est_initialized"].append(pe.initialized)
-    rows["p_est"].append(pe.p)
-    rows["p_dot_est"].append(pe.p_dot)
-    rows["v_L_est"].append(pe.v_L)
-    rows["x_Q_est"].append(pe.x_Q)
-    rows["v_Q_est"].append(pe.v_Q)
-    rows["R_est"].append(pe.R)
-    rows["est_P"].append(pe.P)
-    # Logging only: keep the operands and compute the NEES in estimate_arrays (~0.2 ms a step).
-    rows["est_nees"].append((pe, truth.p, truth.p_dot) if pe.initialized else math.nan)
-    rows["est_update_age"].append(math.nan if pe.last_update is None else t - pe.last_update)
-    rows["p_dot"].append(truth.p_dot)
-    rows["v_Q"].append(truth.v_Q)
+def log_estimate(rows: list[tuple[float, Any, SlungState]], pe: Any, truth: SlungState, t: float) -> None:
+    """Append one sample of the estimate ``pe`` (a :class:`~slungenv.estimation.PayloadEstimate`)
+    and the truth it is scored against to ``rows``. The estimate and the truth are fresh objects
+    that nothing changes later, so the tick keeps them; :func:`estimate_arrays` makes the series
+    (one append per tick instead of one per series)."""
+    rows.append((t, pe, truth))
 
 
-def estimate_arrays(rows: dict[str, list[Any]]) -> dict[str, np.ndarray]:
-    """The estimate series logged by :func:`log_estimate` as arrays (NEES evaluated here)."""
-    ops = rows["est_nees"]
-    nees = np.full(len(ops), math.nan)
-    idx = [i for i, v in enumerate(ops) if not isinstance(v, float)]
-    if idx:  # one stacked evaluation of the flight's NEES
-        sel = [ops[i] for i in idx]
+def estimate_arrays(rows: list[tuple[float, Any, SlungState]]) -> dict[str, np.ndarray]:
+    """The estimate series (keys :data:`EST_LOG_KEYS`) of the ticks logged by
+    :func:`log_estimate`, as arrays (the NEES evaluated here, in one stacked call)."""
+    pes = [r[1] for r in rows]
+    truths = [r[2] for r in rows]
+    nees = np.full(len(rows), math.nan)
+    idx = [i for i, pe in enumerate(pes) if pe.initialized]
+    if idx:
+        sel = [(pes[i], truths[i]) for i in idx]
         nees[idx] = nees_batch(
-            np.hstack([np.array([o[0].p for o in sel]), np.array([o[0].p_dot for o in sel])]),
-            np.array([o[0].P for o in sel]),
-            np.hstack([np.array([o[1] for o in sel]), np.array([o[2] for o in sel])]),
+            np.hstack([np.array([e.p for e, _ in sel]), np.array([e.p_dot for e, _ in sel])]),
+            np.array([e.P for e, _ in sel]),
+            np.hstack([np.array([x.p for _, x in sel]), np.array([x.p_dot for _, x in sel])]),
         )
-    out = {k: (nees if k == "est_nees" else np.asarray(v, dtype=float)) for k, v in rows.items()}
-    out["est_initialized"] = out["est_initialized"].astype(bool)
-    return out
+    f = float
+    return {
+        "t_est": np.asarray([r[0] for r in rows], dtype=f),
+        "est_initialized": np.asarray([pe.initialized for pe in pes], dtype=bool),
+        "p_est": np.asarray([pe.p for pe in pes], dtype=f),
+        "p_dot_est": np.asarray([pe.p_dot for pe in pes], dtype=f),
+        "v_L_est": np.asarray([pe.v_L for pe in pes], dtype=f),
+        "x_Q_est": np.asarray([pe.x_Q for pe in pes], dtype=f),
+        "v_Q_est": np.asarray([pe.v_Q for pe in pes], dtype=f),
+        "R_est": np.asarray([pe.R for pe in pes], dtype=f),
+        "est_P": np.asarray([pe.P for pe in pes], dtype=f),
+        "est_nees": nees,
+        "est_update_age": np.asarray(
+            [math.nan if pe.last_update is None else t - pe.last_update for t, pe, _ in rows],
+            dtype=f,
+        ),
+        "p_dot": np.asarray([x.p_dot for x in truths], dtype=f),
+        "v_Q": np.asarray([x.v_Q for x in truths], dtype=f),
+    }
 
 
 def nees_band(dof: int, runs: int = 1, probability: float = 0.95) -> tuple[float, float]:
