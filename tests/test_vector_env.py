@@ -289,3 +289,63 @@ def test_sb3_adapter() -> None:
         assert venv.reset_infos[i]["t"] == 0.0
     assert venv.get_attr("control_dt") == [0.01, 0.01]
     assert venv.env_method("reference_point", 0, indices=[1])[0].t == 0.0
+
+
+def test_info_merge_equals_gymnasiums_add_info() -> None:
+    """SlungVectorEnv._add (its per-world info merge) against Gymnasium's VectorEnv._add_info,
+    the reference: the same keys in the same order, dtypes, values and masks, on random
+    sequences of infos with floats, ints, numpy scalars, None and strings, arrays, nested
+    dicts, missing keys and final_obs."""
+    from gymnasium.vector import VectorEnv
+
+    venv = _make_vec(5, info_mode="full")  # full: _select passes every key through
+    rng = np.random.default_rng(4)
+
+    def one_info() -> dict:
+        info: dict = {}
+        for key in ("t", "task_seed", "crash_reason", "reward_x", "arr", "nested", "np_f"):
+            if rng.random() < 0.3:
+                continue
+            if key == "t":
+                info[key] = float(rng.normal())
+            elif key == "task_seed":
+                info[key] = int(rng.integers(100))
+            elif key == "crash_reason":
+                info[key] = None if rng.random() < 0.5 else "floor"
+            elif key == "reward_x":
+                info[key] = float(rng.normal())
+            elif key == "arr":
+                info[key] = rng.normal(size=3)
+            elif key == "nested":
+                info[key] = {"a": float(rng.normal()), "b": {"c": int(rng.integers(9))}}
+            else:
+                info[key] = np.float32(rng.normal())
+        if rng.random() < 0.2:
+            info["final_obs"] = rng.normal(size=2)
+        return info
+
+    for _ in range(200):
+        ours: dict = {}
+        ref: dict = {}
+        for i in rng.permutation(5)[: rng.integers(1, 6)]:
+            info = one_info()
+            ours = venv._add(ours, info, int(i))
+            ref = VectorEnv._add_info(venv, ref, info, int(i))
+
+        def same(a: dict, b: dict) -> None:
+            assert list(a) == list(b)
+            for k in a:
+                if isinstance(a[k], dict):
+                    same(a[k], b[k])
+                else:
+                    assert a[k].dtype == b[k].dtype and a[k].shape == b[k].shape, k
+                    if a[k].dtype == object:
+                        assert all(
+                            (x is None and y is None) or np.array_equal(x, y)
+                            for x, y in zip(a[k], b[k], strict=True)
+                        ), k
+                    else:
+                        assert a[k].tobytes() == b[k].tobytes(), k
+
+        same(ours, ref)
+    venv.close()

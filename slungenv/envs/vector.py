@@ -64,6 +64,7 @@ INFO_MODES = ("minimal", "full")
 """Valid ``info_mode`` values."""
 
 _MINIMAL_KEYS = ("t", "task_seed", "crash_reason")
+_MASK_KEYS: dict[str, str] = {}  # info key -> its mask's key, "_" + key
 
 
 def _env_class(env_id: str) -> type[SlungEnv]:
@@ -234,7 +235,30 @@ class SlungVectorEnv(VectorEnv):
         return small
 
     def _add(self, infos: dict[str, Any], info: dict[str, Any], i: int) -> dict[str, Any]:
-        return self._add_info(infos, self._select(info), i)
+        """Gymnasium's ``VectorEnv._add_info`` of world ``i``'s selected info, the same arrays,
+        masks and key order: a leaf key's array and mask are made once per step (Gymnasium
+        allocates a mask per key and world), nested dicts and ``final_obs`` go to it."""
+        n = self.num_envs
+        for key, value in self._select(info).items():
+            if key == "final_obs" or isinstance(value, dict):
+                self._add_info(infos, {key: value}, i)
+                continue
+            array = infos.get(key)
+            if array is None:  # the batch type of the first world that has the key
+                if type(value) in (int, float, bool) or issubclass(type(value), np.number):
+                    array = np.zeros(n, dtype=type(value))
+                elif isinstance(value, np.ndarray):
+                    array = np.zeros((n, *value.shape), dtype=value.dtype)
+                else:
+                    array = np.full(n, fill_value=None, dtype=object)
+                infos[key] = array
+            array[i] = value
+            mkey = _MASK_KEYS.get(key) or _MASK_KEYS.setdefault(key, "_" + key)
+            mask = infos.get(mkey)
+            if mask is None:
+                mask = infos[mkey] = np.zeros(n, dtype=np.bool_)
+            mask[i] = True
+        return infos
 
     def _seeds(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
         if seed is None:
