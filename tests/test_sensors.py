@@ -452,6 +452,7 @@ def test_ns_time_is_pythons_round_to_nine_digits_bit_for_bit():
     assert ties > 1000  # the tie-breaking is exercised
     assert math.copysign(1.0, ns_time(-0.0)) == -1.0
 
+
 def _occludes_reference(half, a, b) -> bool:
     """The frame-box slab test in plain Python (the former implementation)."""
     enter, leave, leave_axis = -math.inf, math.inf, 0

@@ -326,7 +326,9 @@ NEES_BURN_IN_S = 0.5
 (``p_dot`` unknown to 1 rad/s, the payload at rest) is deliberately wide."""
 
 
-def log_estimate(rows: list[tuple[float, Any, SlungState]], pe: Any, truth: SlungState, t: float) -> None:
+def log_estimate(
+    rows: list[tuple[float, Any, SlungState]], pe: Any, truth: SlungState, t: float
+) -> None:
     """Append one sample of the estimate ``pe`` (a :class:`~slungenv.estimation.PayloadEstimate`)
     and the truth it is scored against to ``rows``. The estimate and the truth are fresh objects
     that nothing changes later, so the tick keeps them; :func:`estimate_arrays` makes the series
