@@ -25,8 +25,14 @@ def allocation_inverse(params: SystemParams) -> np.ndarray:
 
 
 def wrench_from_thrusts(params: SystemParams, thrusts: np.ndarray) -> np.ndarray:
-    """[f, Mx, My, Mz] produced by the 4 rotor thrusts."""
-    return params.allocation_matrix @ np.asarray(thrusts, dtype=float)
+    """[f, Mx, My, Mz] produced by the 4 rotor thrusts (the controllers' compiled
+    :func:`~slungenv.control.kernels.wrench_into`)."""
+    u = np.ascontiguousarray(thrusts, dtype=float)
+    if u.shape != (4,):
+        raise ValueError(f"thrusts must have shape (4,), got shape {u.shape}")
+    w = np.empty(4)
+    K.wrench_into(np.ascontiguousarray(params.allocation_matrix, dtype=float).reshape(16), u, w)
+    return w
 
 
 def allocate(

@@ -27,6 +27,7 @@ import numpy as np
 from gymnasium import spaces
 
 from slungenv.control.attitude import ControlOutput
+from slungenv.control.kernels import wrench_into
 from slungenv.control.payload import AdaptivePayloadController, PayloadController
 from slungenv.control.reference import ReferencePoint
 from slungenv.envs import episode
@@ -314,6 +315,7 @@ class SlungEnv(gym.Env):
 
         self.action_scaling = ActionScaling(params, residual_scale)
         self._ainv_flat = np.ascontiguousarray(self.action_scaling.Ainv, dtype=float).reshape(16)
+        self._a_flat = np.ascontiguousarray(params.allocation_matrix, dtype=float).reshape(16)
         self.rate_loop = RateLoop(params, self.physics_dt)
         self.obs_layout = ObsLayout(self.ref_samples, 4)
         self.episode_seconds = episode.EPISODE_SECONDS[self.env_id]
@@ -678,7 +680,8 @@ class SlungEnv(gym.Env):
 
     def _command_record(self, u: np.ndarray, saturated: bool, mode: int) -> ControlOutput:
         """What the state source is told was commanded (it reads the collective thrust)."""
-        w = self.nominal_params.allocation_matrix @ u
+        w = np.empty(4)
+        wrench_into(self._a_flat, u, w)  # the controllers' one wrench of rotor thrusts
         z = _ZERO3
         f = float(w[0])
         rec = object.__new__(ControlOutput)  # every field given: skip the dataclass __init__
