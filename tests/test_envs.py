@@ -665,6 +665,91 @@ def test_waypoints_aggressiveness_validation_names_the_value(bad: object) -> Non
         _make("slungenv/Waypoints-v0", aggressiveness=bad)
 
 
+def test_task_pool_draws_fixed_tasks_each_planned_once(monkeypatch) -> None:
+    """task_pool=K: every reset flies one of K fixed tasks, entry k's seed and options from
+    default_rng([task_pool_seed, k]), each planned once per env even after the process-wide
+    cache of 32 dropped it; the episode is the one of that task seed and options (its reference
+    at every tick, the info's aggressiveness); the same seeds give the same tasks, another
+    pool seed other ones."""
+    from slungenv.envs.base import SlungEnv
+
+    built = []
+    orig = SlungEnv._build_task
+
+    def counting(self, seed, options=None):
+        built.append((id(self), seed))
+        return orig(self, seed, options)
+
+    monkeypatch.setattr(SlungEnv, "_build_task", counting)
+    kw = dict(aggressiveness=(0.75, 1.0), task_pool=3, task_pool_seed=901)
+    env = _make("slungenv/Waypoints-v0", control_freq=50, **kw).unwrapped
+    entries = [env.task_pool_entry(k) for k in range(3)]
+    assert entries == [env.task_pool_entry(k) for k in range(3)]  # a pure function of k
+    assert len({seed for seed, _ in entries}) == 3
+    for seed in range(10):
+        _, info = env.reset(seed=seed)
+        k = [e[0] for e in entries].index(info["task_seed"])
+        opts = entries[k][1]
+        assert info["aggressiveness"] == opts.get("aggressiveness", 1.0)
+        direct = _make(
+            "slungenv/Waypoints-v0", task_seed=info["task_seed"], control_freq=50,
+            aggressiveness=opts.get("aggressiveness", 1.0),
+        ).unwrapped  # fmt: skip
+        direct.reset(seed=seed)
+        for tick in (0, 17, 200, direct.max_episode_steps):
+            a, b = env.reference_point(tick), direct.reference_point(tick)
+            assert a.x_L.tobytes() == b.x_L.tobytes() and a.p.tobytes() == b.p.tobytes()
+    mine = [seed for who, seed in built if who == id(env)]
+    assert len(mine) == len(set(mine)) <= 3  # each entry planned at most once
+    same = _make("slungenv/Waypoints-v0", **kw).unwrapped
+    assert [same.task_pool_entry(k) for k in range(3)] == entries
+    other = _make("slungenv/Waypoints-v0", task_pool=3, task_pool_seed=902).unwrapped
+    assert {s for s, _ in (other.task_pool_entry(k) for k in range(3))}.isdisjoint(
+        {s for s, _ in entries}
+    )
+    # more tasks than the process-wide cache holds: still one plan each (Hover: cheap tasks)
+    built.clear()
+    hover = _make(release_angle_deg=(10.0, 40.0), task_pool=40, task_pool_seed=903).unwrapped
+    seeds = set()
+    for seed in range(150):
+        seeds.add(hover.reset(seed=seed)[1]["task_seed"])
+    assert len(seeds) == 40  # every entry drawn in 150 resets ...
+    assert len([1 for who, _ in built if who == id(hover)]) == 40  # ... each planned once
+    # a second env of the same pool (a vector env's next world) plans none of them again
+    twin = _make(release_angle_deg=(10.0, 40.0), task_pool=40, task_pool_seed=903).unwrapped
+    for seed in range(150, 200):
+        twin.reset(seed=seed)
+    assert not [1 for who, _ in built if who == id(twin)]
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"task_pool": 0}, "task_pool"),
+        ({"task_pool": 2.5}, "task_pool"),
+        ({"task_pool": True}, "task_pool"),
+        ({"task_pool": 3, "task_pool_seed": -1}, "task_pool_seed"),
+        ({"task_pool": 3, "task_seed": 7}, "task_seed=7 fixes the task"),
+    ],
+)
+def test_task_pool_validation_names_the_value(kw: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        _make(**kw)
+
+
+def test_task_pool_entry_checks_its_index_and_the_pool() -> None:
+    env = _make(task_pool=4).unwrapped
+    with pytest.raises(ValueError, match="below task_pool=4"):
+        env.task_pool_entry(4)
+    with pytest.raises(ValueError, match="k must be an integer"):
+        env.task_pool_entry(-1)
+    with pytest.raises(ValueError, match="needs an env made with task_pool"):
+        _make().unwrapped.task_pool_entry(0)
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(_make(task_pool=4).unwrapped, skip_render_check=True)
+
+
 # ------------------------------------------------------------------------------ randomisation
 def test_randomization_draws_a_consistent_vehicle() -> None:
     env = _make(randomize=True, action_mode="residual").unwrapped

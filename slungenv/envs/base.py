@@ -62,6 +62,9 @@ STATE_SOURCE_OF_MODE = {"state": "truth", "ekf": "ekf", "image": "image"}
 
 _TASK_CACHE_SIZE = 32  # planned tasks kept per process (a waypoint plan costs 0.1-0.3 s)
 _TASK_CACHE: OrderedDict[tuple[Any, ...], tuple[Task, ReferenceGrid]] = OrderedDict()
+# Every task a ``task_pool`` env planned, kept for the process (a plan is about 5 kB; the grids
+# are rebuilt): the worlds of a vector env share their pool's plans.
+_POOL_TASKS: dict[tuple[Any, ...], Task] = {}
 """Tasks and their reference grids, shared by the envs of a process (both are read-only)."""
 
 
@@ -137,7 +140,7 @@ COMMON_DOC = """
     ``gym.make(id, obs_mode="ekf", action_mode="motors", control_freq=100.0, randomize=False,
     render_mode=None, task_seed=None, image_size=64, ref_samples=5, ref_spacing=0.1,
     residual_scale=0.2, reward_weights=None, params=None, render_size=(640, 480),
-    expert="nominal")``
+    expert="nominal", task_pool=None, task_pool_seed=0)``
 
     * ``obs_mode``: ``"ekf"`` | ``"state"`` | ``"image"``.
     * ``action_mode``: ``"motors"`` | ``"ctbr"`` | ``"wrench"`` | ``"residual"``.
@@ -151,6 +154,13 @@ COMMON_DOC = """
       (``mujoco.viewer``, needs a display).
     * ``task_seed``: seeds the task (hover: swing direction; waypoints: the course). None: a new
       one per reset, drawn from the env's ``np_random`` (a new waypoint course is planned then).
+    * ``task_pool``, ``task_pool_seed``: for training, ``task_pool=K`` makes every reset (without
+      a ``task_seed``) draw one of K fixed tasks from the reset's ``np_random`` stream instead of
+      a new one. Task ``k`` (its seed and drawn options, e.g. the Waypoints aggressiveness) comes
+      from ``np.random.default_rng([task_pool_seed, k])``; each is planned once per process (the
+      worlds of a vector env share the plans), then a reset only rebuilds its reference grid (about 2 ms at 50 Hz instead of the 0.1-0.3 s of a
+      Waypoints plan). None (default): a new task at every reset. ``task_pool_entry(k)`` gives
+      entry ``k``'s task seed and options.
     * ``image_size``: side of the square camera image of ``obs_mode="image"`` [px].
     * ``ref_samples``, ``ref_spacing``: K future reference samples, h apart [s].
     * ``residual_scale``: size of a full residual action as a fraction of the wrench range: a
@@ -256,6 +266,8 @@ class SlungEnv(gym.Env):
         params: SystemParams | None = None,
         render_size: tuple[int, int] = (640, 480),
         expert: str = "nominal",
+        task_pool: int | None = None,
+        task_pool_seed: int = 0,
     ) -> None:
         super().__init__()
         self.obs_mode = _check_choice("obs_mode", obs_mode, OBS_MODES)
@@ -279,6 +291,17 @@ class SlungEnv(gym.Env):
         if task_seed is not None:
             _check_int("task_seed", task_seed, 0)
         self.task_seed = None if task_seed is None else int(task_seed)
+        if task_pool is not None:
+            _check_int("task_pool", task_pool, 1)
+            if task_seed is not None:
+                raise ValueError(
+                    f"task_seed={task_seed!r} fixes the task and task_pool={task_pool!r} draws "
+                    "it from a pool: give one of them"
+                )
+        self.task_pool = None if task_pool is None else int(task_pool)
+        self.task_pool_seed = _check_int("task_pool_seed", task_pool_seed, 0)
+        self._pool_tasks = _POOL_TASKS  # the pools' planned tasks (process-wide)
+        self.task_options_drawn: dict[str, Any] | None = None  # this episode's drawn options
         self.image_size = _check_int("image_size", image_size, 8)
         from slungenv.estimation.loop import IMAGE_SIZE
 
@@ -384,9 +407,26 @@ class SlungEnv(gym.Env):
             )
         return replace(task, duration=self.episode_seconds)
 
+    def task_pool_entry(self, k: int) -> tuple[int, dict[str, Any]]:
+        """Task ``k`` of the pool (``task_pool``): its task seed and drawn options, from
+        ``np.random.default_rng([task_pool_seed, k])``, drawn as a reset draws them."""
+        if self.task_pool is None:
+            raise ValueError("task_pool_entry needs an env made with task_pool=K")
+        k = _check_int("k", k, 0)
+        if k >= self.task_pool:
+            raise ValueError(f"k must be below task_pool={self.task_pool}, got {k}")
+        g = np.random.default_rng([self.task_pool_seed, k])
+        seed = int(g.integers(2**31)) if self.seeded_task else 0
+        return seed, self._draw_task_options(g)
+
     def _task_for(
-        self, seed: int, options: Mapping[str, Any] | None = None
+        self,
+        seed: int,
+        options: Mapping[str, Any] | None = None,
+        keep: dict[tuple[Any, ...], Task] | None = None,
     ) -> tuple[Task, ReferenceGrid]:
+        """The task and its reference grid, from the process-wide cache of the last ones; else
+        planned (or taken from ``keep``, which keeps every task planned into it: the pool's)."""
         key = (
             type(self),
             seed if self.seeded_task else 0,
@@ -402,7 +442,11 @@ class SlungEnv(gym.Env):
         if hit is not None:
             cache.move_to_end(key)
             return hit
-        task = self._build_task(seed, options)
+        task = None if keep is None else keep.get(key)
+        if task is None:
+            task = self._build_task(seed, options)
+            if keep is not None:
+                keep[key] = task
         n_grid = self.max_episode_steps + 1 + self.ref_samples * self._ref_stride
         ref = ReferenceGrid(task, self.control_dt, n_grid)
         cache[key] = (task, ref)
@@ -470,11 +514,18 @@ class SlungEnv(gym.Env):
         if opts:
             raise ValueError(f"unknown reset options {sorted(opts)}; valid: ['task_seed']")
         draws = self.np_random.spawn(1)[0]
-        if task_seed is None:
-            task_seed = int(draws.integers(2**31)) if self.seeded_task else 0
+        keep = None
+        if task_seed is None and self.task_pool is not None:
+            task_seed, task_opts = self.task_pool_entry(int(draws.integers(self.task_pool)))
+            keep = self._pool_tasks
         else:
-            task_seed = _check_int("task_seed", task_seed, 0)
-        self.task, self._ref = self._task_for(task_seed, self._draw_task_options(draws))
+            if task_seed is None:
+                task_seed = int(draws.integers(2**31)) if self.seeded_task else 0
+            else:
+                task_seed = _check_int("task_seed", task_seed, 0)
+            task_opts = self._draw_task_options(draws)
+        self.task_options_drawn = task_opts
+        self.task, self._ref = self._task_for(task_seed, task_opts, keep=keep)
         # each tick's look-ahead reference points, one contiguous row per tick (not a fancy
         # index per step); the grid has them up to the last tick
         ahead = self._ahead_index

@@ -21,7 +21,9 @@ class WaypointsEnv(SlungEnv):
     minimum-6th-derivative plan through them, time-scaled to the feasibility limits, then a
     hold at the last waypoint. Episode: 10 s. Task success: no crash, payload RMSE <= 3 cm,
     every waypoint passed within 10 cm at its scheduled time, goal reached.
-    ``task_seed=None`` plans a new course at every reset (0.1-0.3 s; the last 32 are cached per process).
+    ``task_seed=None`` plans a new course at every reset (0.1-0.3 s; the last 32 are cached per
+    process); ``task_pool=K`` draws one of K fixed courses instead, each planned once per process
+    (for training: a pooled reset costs about 1-3 ms).
 
     Waypoints-only argument: ``aggressiveness`` (default 1: at the limits): the plan flies in
     ``T_min / aggressiveness`` (:func:`slungenv.planning.plan_trajectory`), or a ``(lo, hi)``
@@ -40,16 +42,23 @@ class WaypointsEnv(SlungEnv):
         self.aggressiveness_range = number_or_range(
             "aggressiveness", aggressiveness, lambda lo, hi: 0 < lo <= hi <= 1, "0 < lo <= hi <= 1"
         )
-        self.episode_aggressiveness = self.aggressiveness_range[0]
         super().__init__(**kwargs)
 
     def _draw_task_options(self, draws: np.random.Generator) -> dict[str, Any]:
         lo, hi = self.aggressiveness_range
         # A fixed value draws nothing, so the default env's streams are those of v0.
-        self.episode_aggressiveness = lo if lo == hi else float(draws.uniform(lo, hi))
-        if self.episode_aggressiveness == 1.0:  # the default task (and its cache key)
+        value = lo if lo == hi else float(draws.uniform(lo, hi))
+        if value == 1.0:  # the default task (and its cache key)
             return {}
-        return {"aggressiveness": self.episode_aggressiveness}
+        return {"aggressiveness": value}
+
+    @property
+    def episode_aggressiveness(self) -> float:
+        """The aggressiveness of the current episode's plan (the range's low end before the
+        first reset)."""
+        if self.task_options_drawn is None:
+            return self.aggressiveness_range[0]
+        return float(self.task_options_drawn.get("aggressiveness", 1.0))
 
     def _info(self, reward_terms_: Any) -> dict[str, Any]:
         info = super()._info(reward_terms_)
