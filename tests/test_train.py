@@ -593,3 +593,24 @@ def test_native_vector_env_trains_exactly_as_sb3_s_dummy_vec_env(tmp_path):
     assert np.array_equal(stats["dummy"].mean, stats["native"].mean)
     assert np.array_equal(stats["dummy"].var, stats["native"].var)
     assert TrainConfig(algo="ppo", env_id=HOVER, out="x", timesteps=10).vec_env == "native"
+
+
+def test_the_periodic_evaluation_flies_no_task_pool() -> None:
+    """A training task pool (env_kwargs task_pool, task_pool_seed) stays out of the periodic
+    evaluation's env, which flies its selection seeds' own tasks; eval_env_kwargs can still
+    set one explicitly."""
+    from train.config import TrainConfig
+    from train.trainer import eval_env_kwargs
+
+    kw = {"obs_mode": "state", "task_pool": 8, "task_pool_seed": 3}
+    cfg = TrainConfig(
+        algo="ppo", env_id="slungenv/Waypoints-v0", out="x", timesteps=10, env_kwargs=kw,
+        eval_env_kwargs={"aggressiveness": 1.0},
+    )  # fmt: skip
+    assert eval_env_kwargs(cfg) == {"obs_mode": "state", "aggressiveness": 1.0}
+    cfg = TrainConfig(
+        algo="ppo", env_id="slungenv/Waypoints-v0", out="x", timesteps=10, env_kwargs=kw,
+        eval_env_kwargs={"task_pool": 2},
+    )  # fmt: skip
+    assert eval_env_kwargs(cfg) == {"obs_mode": "state", "task_pool": 2}
+    assert cfg.env_kwargs == kw  # the training env keeps its pool

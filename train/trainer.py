@@ -117,6 +117,19 @@ def sb3_kwargs(cfg: TrainConfig, action_dim: int) -> dict[str, Any]:
     return kw
 
 
+TRAINING_ONLY_ENV_KEYS = ("task_pool", "task_pool_seed")
+"""``env_kwargs`` the periodic evaluation leaves out unless ``eval_env_kwargs`` sets them: a
+task pool is the training's, and selection flies its seeds' own tasks (the held-out protocol,
+:mod:`slungenv.protocol`)."""
+
+
+def eval_env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """The periodic evaluation env's arguments: ``env_kwargs`` without
+    :data:`TRAINING_ONLY_ENV_KEYS`, then ``eval_env_kwargs`` over them."""
+    base = {k: v for k, v in cfg.env_kwargs.items() if k not in TRAINING_ONLY_ENV_KEYS}
+    return {**base, **cfg.eval_env_kwargs}
+
+
 def build_vec_env(
     cfg: TrainConfig,
     n_envs: int,
@@ -349,7 +362,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
             None,
             normalize_training=False,
             subproc=False,
-            env_kwargs={**cfg.env_kwargs, **cfg.eval_env_kwargs},
+            env_kwargs=eval_env_kwargs(cfg),
         )
     action_dim = int(np.prod(train_env.action_space.shape))
     if resume:
