@@ -209,6 +209,13 @@ def test_wrench_is_newton_euler_of_the_rotor_thrusts(params: SystemParams) -> No
         np.testing.assert_allclose(
             wrench_from_thrusts(params, u), _newton_euler(params, u), atol=1e-12
         )
+    U = rng.uniform(params.thrust_min, params.thrust_max, (4, 5))  # commands as columns
+    W = wrench_from_thrusts(params, U)
+    assert W.shape == (4, 5)
+    for j in range(5):
+        assert W[:, j].tobytes() == wrench_from_thrusts(params, U[:, j]).tobytes()
+    with pytest.raises(ValueError, match="thrusts must have shape"):
+        wrench_from_thrusts(params, np.ones(3))
     # One rotor alone, worked by hand: front-left (a, a) gives Mx = a u, My = -a u.
     a = params.arm_length / np.sqrt(2.0)
     w = wrench_from_thrusts(params, np.array([1.0, 0.0, 0.0, 0.0]))

@@ -691,14 +691,12 @@ def test_task_pool_draws_fixed_tasks_each_planned_once(monkeypatch) -> None:
         k = [e[0] for e in entries].index(info["task_seed"])
         opts = entries[k][1]
         assert info["aggressiveness"] == opts.get("aggressiveness", 1.0)
-        direct = _make(
-            "slungenv/Waypoints-v0", task_seed=info["task_seed"], control_freq=50,
-            aggressiveness=opts.get("aggressiveness", 1.0),
-        ).unwrapped  # fmt: skip
-        direct.reset(seed=seed)
-        for tick in (0, 17, 200, direct.max_episode_steps):
-            a, b = env.reference_point(tick), direct.reference_point(tick)
-            assert a.x_L.tobytes() == b.x_L.tobytes() and a.p.tobytes() == b.p.tobytes()
+        # the course planned on its own from that seed and aggressiveness
+        indep = make_task("waypoints", seed=info["task_seed"], **opts)
+        t = np.linspace(0.0, env.task.duration, 23)
+        a, b = env.task.flat(t), indep.flat(t)
+        assert a.x_L.tobytes() == b.x_L.tobytes() and a.p.tobytes() == b.p.tobytes()
+        assert env.reference_point(0).x_L.tobytes() == indep.flat(np.zeros(1)).x_L[0].tobytes()
     mine = [seed for who, seed in built if who == id(env)]
     assert len(mine) == len(set(mine)) <= 3  # each entry planned at most once
     same = _make("slungenv/Waypoints-v0", **kw).unwrapped
@@ -720,6 +718,16 @@ def test_task_pool_draws_fixed_tasks_each_planned_once(monkeypatch) -> None:
     for seed in range(150, 200):
         twin.reset(seed=seed)
     assert not [1 for who, _ in built if who == id(twin)]
+    # an entry another env planned first (found in the 32-task cache) is kept by the pool too
+    solo = _make(task_pool=1, task_pool_seed=904).unwrapped
+    first = _make(task_seed=solo.task_pool_entry(0)[0]).unwrapped
+    first.reset(seed=0)
+    solo.reset(seed=0)
+    for s in range(40):  # other tasks push it out of the 32-task cache
+        _make(task_seed=10_000 + s).reset(seed=0)
+    built.clear()
+    solo.reset(seed=1)
+    assert not [1 for who, _ in built if who == id(solo)]
 
 
 @pytest.mark.parametrize(

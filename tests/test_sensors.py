@@ -443,6 +443,7 @@ def test_ns_time_is_pythons_round_to_nine_digits_bit_for_bit():
     k = rng.integers(0, 10**12, 20000)
     samples.append((k + 0.5) / 1e9)
     samples.append(np.array([0.0, 5e-10, 1.5e-9, 2.5e-9, 1e-300, 180.9600000005]))
+    samples.append(-np.concatenate([samples[0], samples[-1], [1e-12, 4e-10, 6e-10]]))
     ties = 0
     for xs in samples:
         for v in xs.tolist():

@@ -26,13 +26,17 @@ def allocation_inverse(params: SystemParams) -> np.ndarray:
 
 def wrench_from_thrusts(params: SystemParams, thrusts: np.ndarray) -> np.ndarray:
     """[f, Mx, My, Mz] produced by the 4 rotor thrusts (the controllers' compiled
-    :func:`~slungenv.control.kernels.wrench_into`)."""
-    u = np.ascontiguousarray(thrusts, dtype=float)
-    if u.shape != (4,):
-        raise ValueError(f"thrusts must have shape (4,), got shape {u.shape}")
-    w = np.empty(4)
-    K.wrench_into(np.ascontiguousarray(params.allocation_matrix, dtype=float).reshape(16), u, w)
-    return w
+    :func:`~slungenv.control.kernels.wrench_into`); ``thrusts`` (4,), or (4, N) for N
+    commands as columns (then (4, N))."""
+    u = np.asarray(thrusts, dtype=float)
+    if u.ndim not in (1, 2) or u.shape[0] != 4:
+        raise ValueError(f"thrusts must have shape (4,) or (4, N), got shape {u.shape}")
+    A = np.ascontiguousarray(params.allocation_matrix, dtype=float).reshape(16)
+    cols = np.ascontiguousarray(u.reshape(4, -1).T)
+    w = np.empty((cols.shape[0], 4))
+    for i in range(cols.shape[0]):
+        K.wrench_into(A, cols[i], w[i])
+    return w[0] if u.ndim == 1 else np.ascontiguousarray(w.T)
 
 
 def allocate(

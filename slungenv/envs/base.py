@@ -62,10 +62,11 @@ STATE_SOURCE_OF_MODE = {"state": "truth", "ekf": "ekf", "image": "image"}
 
 _TASK_CACHE_SIZE = 32  # planned tasks kept per process (a waypoint plan costs 0.1-0.3 s)
 _TASK_CACHE: OrderedDict[tuple[Any, ...], tuple[Task, ReferenceGrid]] = OrderedDict()
-# Every task a ``task_pool`` env planned, kept for the process (a plan is about 5 kB; the grids
-# are rebuilt): the worlds of a vector env share their pool's plans.
-_POOL_TASKS: dict[tuple[Any, ...], Task] = {}
 """Tasks and their reference grids, shared by the envs of a process (both are read-only)."""
+_POOL_TASKS: dict[tuple[Any, ...], Task] = {}
+"""Every task of a ``task_pool`` drawn in this process, kept for it (a plan is about 5 kB; the
+grids are rebuilt): the envs of one process, e.g. a vector env's worlds without worker
+processes, share their pool's plans; each worker process keeps its own."""
 
 
 COMMON_DOC = """
@@ -158,7 +159,8 @@ COMMON_DOC = """
       a ``task_seed``) draw one of K fixed tasks from the reset's ``np_random`` stream instead of
       a new one. Task ``k`` (its seed and drawn options, e.g. the Waypoints aggressiveness) comes
       from ``np.random.default_rng([task_pool_seed, k])``; each is planned once per process (the
-      worlds of a vector env share the plans), then a reset only rebuilds its reference grid (about 2 ms at 50 Hz instead of the 0.1-0.3 s of a
+      envs of a process share the plans; each worker process of a vector env or of
+      ``python -m train`` plans its own), then a reset only rebuilds its reference grid (about 2 ms at 50 Hz instead of the 0.1-0.3 s of a
       Waypoints plan). None (default): a new task at every reset. ``task_pool_entry(k)`` gives
       entry ``k``'s task seed and options.
     * ``image_size``: side of the square camera image of ``obs_mode="image"`` [px].
@@ -441,6 +443,8 @@ class SlungEnv(gym.Env):
         hit = cache.get(key)
         if hit is not None:
             cache.move_to_end(key)
+            if keep is not None:  # planned by another env first: the pool keeps it too
+                keep.setdefault(key, hit[0])
             return hit
         task = None if keep is None else keep.get(key)
         if task is None:

@@ -37,13 +37,14 @@ def ns_time(t):
 
     The sensors' schedules and dropout windows are exact decimal times, while the simulator's
     clock accumulates rounding (``k * dt`` summed); both are compared on this grid."""
-    p = t * 1e9
-    e = fma(t, 1e9, -p)  # t * 1e9 - p, exactly: decides a product that rounded onto a tie
-    n = np.floor(p)  # a float (math.floor: an int, without -0.0)
+    a = abs(t)  # round is odd in t: the magnitude, then t's sign (-0.0 included)
+    p = a * 1e9
+    e = fma(a, 1e9, -p)  # a * 1e9 - p, exactly: decides a product that rounded onto a tie
+    n = np.floor(p)
     d = p - n  # exact below 2**52
     if d > 0.5 or (d == 0.5 and (e > 0.0 or (e == 0.0 and n % 2.0 == 1.0))):
         n += 1.0
-    return n / 1e9
+    return math.copysign(n / 1e9, t)
 
 
 __all__ = ["ns_time", "schedule_due"]
