@@ -12,6 +12,7 @@ controller that knows the model.
     python docs/results/ctbr_proxy.py --seeds 200200:200210
     python docs/results/ctbr_proxy.py --rate-max 25    # a wider rate range
     python docs/results/ctbr_proxy.py --gain 40        # one gain on every axis
+    python docs/results/ctbr_proxy.py --control-freq 200 --rate-max 25   # a faster command
 
 Prints the payload RMSE and the crash reason per episode, then the mean and the crash count.
 """
