@@ -178,6 +178,10 @@ def make_env(env_id: str, **env_kwargs: Any) -> Any:
     ``randomization={quantity: [low, high], ...}`` randomises only the named quantities
     (:func:`randomization_ranges`; e.g. :data:`MISMATCH_RANGES`) at every reset, instead of
     the full default set that ``randomize=True`` draws.
+
+    Above 100 Hz (``control_freq``) without a ``max_episode_steps`` it passes
+    ``max_episode_steps=-1``: the registered step limits count 100 Hz steps, and the env ends
+    its episode at its duration by itself at any rate.
     """
     import gymnasium as gym
 
@@ -186,9 +190,23 @@ def make_env(env_id: str, **env_kwargs: Any) -> Any:
 
         register_envs()
     ranges = randomization_kwargs(env_kwargs)
+    if "max_episode_steps" not in env_kwargs and _faster_than_registered(env_kwargs):
+        # the registered TimeLimit counts 100 Hz steps; the env ends its own episode on time
+        env_kwargs["max_episode_steps"] = -1
     env = gym.make(env_id, **env_kwargs)
     configure_randomization(env.unwrapped, ranges)
     return env
+
+
+def _faster_than_registered(env_kwargs: Mapping[str, Any]) -> bool:
+    """Whether ``control_freq`` is above the 100 Hz the registered step limits count in."""
+    from slungenv.envs.episode import DEFAULT_CONTROL_FREQ
+
+    f = env_kwargs.get("control_freq")
+    try:
+        return f is not None and float(f) > DEFAULT_CONTROL_FREQ
+    except (TypeError, ValueError):
+        return False  # gym.make's env names the bad value
 
 
 def randomization_kwargs(env_kwargs: dict[str, Any]) -> Any:

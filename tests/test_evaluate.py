@@ -607,3 +607,28 @@ def test_cli_obs_mode_flies_every_policy_on_it(tmp_path, monkeypatch):
         args += (["--env-kwargs", *given] if given else []) + ["--out", str(tmp_path / want)]
         assert _cli(args) == 0
         assert seen["SAC"]["obs_mode"] == want and seen["SAC"]["action_mode"] == "ctbr"
+
+
+def test_make_env_above_100_hz_runs_the_whole_episode() -> None:
+    """At 200 Hz make_env leaves out the registered 100 Hz step limit (500 steps for Hover),
+    so the episode lasts its 5 s (1000 steps) and ends with its metrics; an explicit
+    max_episode_steps still applies."""
+    from slungenv.envs.episode import EPISODE_SECONDS, EPISODE_STEPS
+    from slungenv.evaluate import make_env
+
+    assert EPISODE_STEPS["slungenv/Hover-v0"] == 500
+
+    env = make_env("slungenv/Hover-v0", obs_mode="state", action_mode="motors", control_freq=200)
+    sc = env.unwrapped.action_scaling
+    a = sc.from_thrusts(np.full(4, sc.params.hover_thrust / 4)).astype(np.float32)
+    env.reset(seed=0)
+    steps, done, info = 0, False, {}
+    while not done:
+        _, _, term, trunc, info = env.step(a)
+        steps += 1
+        done = term or trunc
+    assert steps == round(EPISODE_SECONDS["slungenv/Hover-v0"] * 200) == 1000
+    assert "metrics" in info
+    short = make_env("slungenv/Hover-v0", obs_mode="state", control_freq=200, max_episode_steps=7)
+    short.reset(seed=0)
+    assert [short.step(a)[3] for _ in range(7)][-1]  # truncated at 7
