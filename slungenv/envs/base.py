@@ -160,9 +160,9 @@ COMMON_DOC = """
       a new one. Task ``k`` (its seed and drawn options, e.g. the Waypoints aggressiveness) comes
       from ``np.random.default_rng([task_pool_seed, k])``; each is planned once per process (the
       envs of a process share the plans; each worker process of a vector env or of
-      ``python -m train`` plans its own), then a reset only rebuilds its reference grid (about 2 ms at 50 Hz instead of the 0.1-0.3 s of a
-      Waypoints plan). None (default): a new task at every reset. ``task_pool_entry(k)`` gives
-      entry ``k``'s task seed and options.
+      ``python -m train`` plans its own), then a reset only rebuilds its reference grid
+      (milliseconds instead of the 0.1-0.3 s of a Waypoints plan). None (default): a new task
+      at every reset. ``task_pool_entry(k)`` gives entry ``k``'s task seed and options.
     * ``image_size``: side of the square camera image of ``obs_mode="image"`` [px].
     * ``ref_samples``, ``ref_spacing``: K future reference samples, h apart [s].
     * ``residual_scale``: size of a full residual action as a fraction of the wrench range: a

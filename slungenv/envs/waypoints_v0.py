@@ -23,7 +23,8 @@ class WaypointsEnv(SlungEnv):
     every waypoint passed within 10 cm at its scheduled time, goal reached.
     ``task_seed=None`` plans a new course at every reset (0.1-0.3 s; the last 32 are cached per
     process); ``task_pool=K`` draws one of K fixed courses instead, each planned once per process
-    (for training: a pooled reset costs about 1-3 ms).
+    (for training: a pooled reset costs milliseconds, not a plan;
+    ``docs/results/bench/reset_cost.py``).
 
     Waypoints-only argument: ``aggressiveness`` (default 1: at the limits): the plan flies in
     ``T_min / aggressiveness`` (:func:`slungenv.planning.plan_trajectory`), or a ``(lo, hi)``
