@@ -667,10 +667,11 @@ def test_waypoints_aggressiveness_validation_names_the_value(bad: object) -> Non
 
 def test_task_pool_draws_fixed_tasks_each_planned_once(monkeypatch) -> None:
     """task_pool=K: every reset flies one of K fixed tasks, entry k's seed and options from
-    default_rng([task_pool_seed, k]), each planned once per env even after the process-wide
-    cache of 32 dropped it; the episode is the one of that task seed and options (its reference
-    at every tick, the info's aggressiveness); the same seeds give the same tasks, another
-    pool seed other ones."""
+    default_rng([task_pool_seed, k]), each planned once per process (also after the 32-task
+    cache dropped it, for a second env of the pool, and when another env planned it first);
+    the episode's course is the one planned on its own from that task seed and options (and
+    the info's aggressiveness); the same seeds give the same tasks, another pool seed other
+    ones."""
     from slungenv.envs.base import SlungEnv
 
     built = []
