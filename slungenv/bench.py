@@ -9,8 +9,9 @@ One run measures, on this machine and under its current load:
 (b) ``single_env``: ``env.step`` throughput of one environment per observation mode and action
     mode (random actions from a seeded action space, autoreset included);
 (c) ``vector_env``: the native vector env (:mod:`slungenv.envs.vector`) for N in 1, 8, 64, 256,
-    in one process; ``vector_env_workers``: N = 256 split over ``max(2, os.cpu_count())``
-    processes;
+    in one process (its worlds' physics batched over its default ``threads``, the CPU count);
+    ``vector_env_workers``: N = 256 split over ``max(2, os.cpu_count())`` processes (one
+    thread each on this many CPUs);
 (d) ``expert``: the expert closed loop on the EKF estimate, as a real-time factor, and
     ``expert_truth`` the same on the true state;
 (e) ``planner``: planner solve times for 5, 10 and 20 segments (``segments``, from
@@ -308,6 +309,7 @@ def vector_env_rates(
             "obs_mode": obs_mode,
             "action_mode": action_mode,
             "workers": venv.workers,
+            "threads": venv.threads,
             "vector_steps": k,
             "env_steps_per_s": _stats(rates),
             "env_steps_per_cpu_s": _stats(cpu) if venv.workers == 1 else None,

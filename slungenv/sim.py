@@ -29,7 +29,9 @@ call (:func:`period_kernel`, which calls MuJoCo's C ``mj_step`` through :mod:`sl
 the held command or the ctbr rate loop at every step, the stop at the first contact, the
 readouts of every intermediate state recorded for the sensing loop, and (``read_state``) the
 end state and its readouts after one final ``mj_forward``, bit for bit what the per-step
-bindings give.
+bindings give. :meth:`Simulator.period_steps` is the same period as a generator that yields
+that compiled call (:class:`PeriodCall`), so a vector env can run many worlds' calls together
+(:mod:`slungenv.world.batch`).
 
 Speed: the sensing loop reads the state, the IMU and the tension up to every physics step, so
 the readouts go through views of the MuJoCo arrays taken once at construction (``data``'s arrays
@@ -41,8 +43,8 @@ with ``data`` or with another state.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from typing import NamedTuple
+from collections.abc import Callable, Generator, Sequence
+from typing import Any, NamedTuple
 
 import mujoco
 import numba
@@ -282,6 +284,26 @@ class Period(NamedTuple):
     # with read_state=True and all steps taken: the state at the end, and its cable length [m]
     state: SlungState | None = None
     cable_length: float = math.nan
+
+
+class PeriodCall(NamedTuple):
+    """The compiled call of one control period, as :meth:`Simulator.period_steps` yields it:
+    ``period_kernel(*args)``, whose ``(steps, status)`` goes back to the generator."""
+
+    sim: Simulator  # whose model and data the call steps
+    args: tuple  # period_kernel's arguments, in its order
+
+
+def drive(steps: Generator[PeriodCall, Any, Any], result: Sequence[int] | None = None) -> Any:
+    """Run a generator of :class:`PeriodCall` (:meth:`Simulator.period_steps`) to its end here,
+    each call by :func:`period_kernel`; returns the generator's value. ``result``: a generator
+    waiting at a call that was run elsewhere, and that call's ``(steps, status)``."""
+    try:
+        call = next(steps) if result is None else steps.send(result)
+        while True:
+            call = steps.send(period_kernel(*call.args))
+    except StopIteration as stop:
+        return stop.value
 
 
 class Contact(NamedTuple):
@@ -559,6 +581,30 @@ class Simulator:
         the steps before it), SimulationError on a MuJoCo warning, after the step that raised it
         (with ``record``, its ``readouts`` are the rows of the states before that step).
         """
+        return drive(
+            self.period_steps(
+                nsteps, thrusts, rates=rates, record=record, after_step=after_step,
+                read_state=read_state,
+            )
+        )  # fmt: skip
+
+    def period_steps(
+        self,
+        nsteps: int,
+        thrusts: Sequence[float] | np.ndarray | None = None,
+        *,
+        rates: tuple[float, Sequence[float] | np.ndarray, object] | None = None,
+        record: bool = False,
+        after_step: Callable[[Simulator], None] | None = None,
+        read_state: bool = False,
+    ) -> Generator[PeriodCall, tuple[int, int], Period]:
+        """:meth:`step_period` as a generator, for a caller that runs the compiled call itself:
+        it yields the period's :class:`PeriodCall` (none with ``after_step``), takes back that
+        call's ``(steps, status)`` and returns the :class:`Period`. :func:`drive` runs it
+        alone; :func:`slungenv.world.batch.run_periods` runs the calls of many simulators
+        together. The call's arrays, except the rate loop's state, the readout rows and the
+        end state's buffer, are this simulator's own, bound once at construction (the batch
+        reads their addresses once per simulator)."""
         n = self._check_nsteps(nsteps)
         if (thrusts is None) == (rates is None):
             raise ValueError("give either thrusts or rates")
@@ -584,7 +630,7 @@ class Simulator:
             saved_C = None if C is None else C.copy()
             warned = self._warn_counts.copy()
         fin = np.empty(STATE_SIZE) if read_state else self._no_state
-        steps, status, rows = self._run(n, C, f, c, True, after_step, record, fin)
+        steps, status, rows = yield from self._run_steps(n, C, f, c, True, after_step, record, fin)
         done = status == PERIOD_DONE and fin.shape[0] > 0  # with the end state's row
         readouts = (rows[:steps] if done else rows[: max(steps - 1, 0)]) if record else None
         if status == PERIOD_WARNING and record:
@@ -627,9 +673,25 @@ class Simulator:
         record: bool = False,
         fin: np.ndarray | None = None,
     ) -> tuple[int, int, np.ndarray]:
-        """:func:`period_kernel` on this data: ``n`` steps in one call, or one call per step
-        with ``after_step`` between (the rate loop's saturation then summed over the calls;
-        the state read into a non-empty ``fin`` by the last, before its ``after_step``)."""
+        """:meth:`_run_steps` run here (:func:`drive`)."""
+        return drive(self._run_steps(n, C, f, c, stop_on_contact, after_step, record, fin))
+
+    def _run_steps(
+        self,
+        n: int,
+        C: np.ndarray | None,
+        f: float,
+        c: np.ndarray,
+        stop_on_contact: bool,
+        after_step: Callable[[Simulator], None] | None,
+        record: bool = False,
+        fin: np.ndarray | None = None,
+    ) -> Generator[PeriodCall, tuple[int, int], tuple[int, int, np.ndarray]]:
+        """:func:`period_kernel` on this data: ``n`` steps in one call (yielded as a
+        :class:`PeriodCall`, its ``(steps, status)`` sent back), or one call per step with
+        ``after_step`` between, run here (the rate loop's saturation then summed over the
+        calls; the state read into a non-empty ``fin`` by the last, before its
+        ``after_step``)."""
         m_addr, d_addr = self._addr
         c0, c1, c2 = float(c[0]), float(c[1]), float(c[2])
         lo, hi, dt, idx, last = self._lo, self._hi, self.dt, self._period_idx, self._last
@@ -644,9 +706,12 @@ class Simulator:
                 rows = self._rows[n] = np.empty((n, READ_SIZE))
         if after_step is None:
             self._stale = True
-            steps, status = period_kernel(
-                m_addr, d_addr, n, stop_on_contact, C, f, c0, c1, c2, *args,
-                float(self.data.time), dt, idx, rows, last, forward_first, fin, *tail,
+            steps, status = yield PeriodCall(
+                self,
+                (
+                    m_addr, d_addr, n, stop_on_contact, C, f, c0, c1, c2, *args,
+                    float(self.data.time), dt, idx, rows, last, forward_first, fin, *tail,
+                ),
             )  # fmt: skip
             if status == PERIOD_DONE and fin.shape[0]:
                 self._stale = False

@@ -238,6 +238,33 @@ def test_worker_processes_give_the_same_results() -> None:
     assert not any(s.proc.is_alive() for s in two._shards)
 
 
+def test_physics_threads_give_the_same_results() -> None:
+    """The batched physics over 1 or 2 threads, and by blocks of worlds (more worlds than one
+    block): the same results bitwise; a bad thread count is refused."""
+    from slungenv.envs.vector import PHYSICS_BLOCK
+
+    kw = dict(obs_mode="state", action_mode="ctbr", max_episode_steps=LIMIT)
+    n, steps = PHYSICS_BLOCK + 3, 90
+    acts = _actions(np.random.default_rng(9), steps, n, "ctbr")
+    one, two = _make_vec(n, threads=1, **kw), _make_vec(n, threads=2, **kw)
+    assert (one.threads, two.threads) == (1, 2)
+    o1, _ = one.reset(seed=4)
+    o2, _ = two.reset(seed=4)
+    assert np.array_equal(o1, o2)
+    ended = 0
+    for a in acts:
+        r1, r2 = one.step(a), two.step(a)
+        for x, y in zip(r1[:4], r2[:4], strict=True):
+            assert np.array_equal(x, y)
+        ended += int(r1[2].sum())
+    assert ended >= 1  # world 0 cut its thrust: a crash, then the next-step reset
+    one.close()
+    two.close()
+    for bad in (0, True, 2.0, 10_000):
+        with pytest.raises(ValueError, match="threads"):
+            SlungVectorEnv(1, env_id=ENV_ID, threads=bad)
+
+
 def test_rejects_bad_arguments() -> None:
     with pytest.raises(ValueError, match="num_envs"):
         SlungVectorEnv(0, env_id=ENV_ID)
@@ -257,6 +284,10 @@ def test_rejects_bad_arguments() -> None:
         venv.step(np.zeros((3, 4)))
     with pytest.raises(ValueError, match="finite"):
         venv.step(np.full((2, 4), np.nan))
+    t0 = venv.envs[0].time
+    with pytest.raises(ValueError, match="world 1"):  # found before any world steps
+        venv.step(np.array([[0.1] * 4, [0.1, np.inf, 0.1, 0.1]]))
+    assert venv.envs[0].time == t0
     with pytest.raises(ValueError, match="seed list"):
         venv.reset(seed=[1, 2, 3])
 

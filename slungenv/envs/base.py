@@ -18,7 +18,7 @@ import math
 import os
 import sys
 from collections import OrderedDict
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Generator, Mapping, Sequence
 from dataclasses import replace
 from typing import Any, ClassVar
 
@@ -43,6 +43,7 @@ from slungenv.envs.randomization import Draw, RandomizationRanges, sample
 from slungenv.envs.reward import REWARD_TERMS, RewardWeights, step_reward
 from slungenv.model import DEFAULT_TIMESTEP, TRACK_CAMERA
 from slungenv.params import DEFAULT_PARAMS, SystemParams
+from slungenv.sim import PeriodCall, drive
 from slungenv.state import SlungState
 from slungenv.tasks import Task, make_task
 from slungenv.world.core import ReferenceGrid, World
@@ -641,6 +642,16 @@ class SlungEnv(gym.Env):
 
     # ------------------------------------------------------------------ step
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        return drive(self.step_steps(action))
+
+    def step_steps(
+        self, action: Any
+    ) -> Generator[PeriodCall, tuple[int, int], tuple[Any, float, bool, bool, dict[str, Any]]]:
+        """:meth:`step` as a generator: it yields the control period's compiled physics call
+        (:class:`~slungenv.sim.PeriodCall`), takes back its ``(steps, status)`` and returns
+        what :meth:`step` returns. :meth:`step` runs the call at once
+        (:func:`~slungenv.sim.drive`); the vector env runs its worlds' calls together
+        (:func:`slungenv.world.batch.run_periods`). One step, written once."""
         if self._done:
             raise RuntimeError("step() after the episode ended; call reset()")
         a, clipped = check_action(action, 4, clipped=True)
@@ -668,9 +679,9 @@ class SlungEnv(gym.Env):
         u_cmd = np.empty(4)
         if u is not None:
             sat = limit_thrusts(u, lo, hi, u_cmd) or sat
-            world.hold(u)
+            yield from world.hold_steps(u)
         else:
-            u, s = world.hold(rates=(f, rates, self.rate_loop))
+            u, s = yield from world.hold_steps(rates=(f, rates, self.rate_loop))
             limit_thrusts(u, lo, hi, u_cmd)
             sat = sat or s
         if mode == "residual" and not a.any():

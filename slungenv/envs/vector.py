@@ -10,12 +10,17 @@ it: the wrapper stack of ``gym.make`` (checker, order enforcing, time limit), pe
 merging of every nested info dict and the observation copies; actions are checked once for the
 batch. (Planned tasks are cached process-wide by the single env, so worlds share them.)
 
-The worlds are stepped one after the other, not as batched numpy arrays: the sensors and the
-payload EKF are event-driven per world (camera exposures, dropouts and outliers drawn from each
-world's generator, latency replay over a per-world buffer), and re-implementing them in batched
-form would duplicate that code and its numerics. Running the single env's code keeps the
-equivalence exact by construction; the price is per-world Python cost, which
-``python -m slungenv bench`` reports against the physics-only limit.
+A step is the single env's step in two halves around its physics (``SlungEnv.step_steps``,
+the one step function, a generator): every world runs its step up to its control period's
+compiled physics call, then the worlds' calls run as one batch
+(:func:`slungenv.world.batch.run_periods`: each world's period kernel on its own MuJoCo data,
+the worlds spread over ``threads`` numba threads, outside the GIL), then every world finishes
+its step (sensing, estimator, reward, observation), in world order. The sensors and the
+payload EKF stay per world and in Python: they are event-driven (camera exposures, dropouts and
+outliers drawn from each world's generator, latency replay over a per-world buffer), and a
+batched re-implementation would duplicate that code and its numerics. Running the single env's
+code keeps the equivalence exact by construction; the price is the per-world Python cost,
+which ``python -m slungenv bench`` reports against the physics-only limit.
 
 Seeding (as Gymnasium's ``SyncVectorEnv``): ``reset(seed=s)`` resets world ``i`` with
 ``seed=s + i``; a list gives one seed per world; None leaves each world's generator as it is.
@@ -54,11 +59,18 @@ from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import gymnasium as gym
+import numba
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from slungenv.envs.base import SlungEnv
+from slungenv.sim import PeriodCall, drive, period_kernel
+from slungenv.world.batch import run_periods
+
+PHYSICS_BLOCK = 64
+"""Worlds per batched physics call of a step (their data stays in the CPU caches from one half
+of their step to the other; each call costs a hand-off to the threads)."""
 
 INFO_MODES = ("minimal", "full")
 """Valid ``info_mode`` values."""
@@ -93,6 +105,8 @@ class SlungVectorEnv(VectorEnv):
             (``make_vec`` passes the registered value; None or -1: the env's own duration only).
         workers: number of processes the worlds are split over (contiguous blocks, module
             docstring); 1 steps them in this process.
+        threads: numba threads of each process's batched physics (module docstring); default
+            numba's ``NUMBA_NUM_THREADS`` (the CPU count) divided by ``workers``, at least 1.
         **env_kwargs: the single env's arguments (``obs_mode``, ``action_mode``, ...), the same
             for every world.
 
@@ -111,6 +125,7 @@ class SlungVectorEnv(VectorEnv):
         info_mode: str = "minimal",
         max_episode_steps: int | None = None,
         workers: int = 1,
+        threads: int | None = None,
         **env_kwargs: Any,
     ) -> None:
         super().__init__()
@@ -156,6 +171,19 @@ class SlungVectorEnv(VectorEnv):
             )
         self.env_id = env_id
         self.workers = int(workers)
+        most = numba.config.NUMBA_NUM_THREADS
+        if threads is None:
+            threads = max(1, most // self.workers)
+        if (
+            isinstance(threads, bool)
+            or not isinstance(threads, (int, np.integer))
+            or not (1 <= threads <= most)
+        ):
+            raise ValueError(
+                f"threads must be an integer in [1, {most}] (numba's NUMBA_NUM_THREADS), "
+                f"got {threads!r}"
+            )
+        self.threads = int(threads)
         cls = _env_class(env_id)
         ranges = None
         if "randomization" in env_kwargs:
@@ -170,6 +198,7 @@ class SlungVectorEnv(VectorEnv):
             sizes = [len(b) for b in np.array_split(np.arange(self.num_envs), self.workers)]
             common = dict(
                 env_id=env_id,
+                threads=self.threads,
                 autoreset_mode=self.autoreset_mode,
                 info_mode=info_mode,
                 max_episode_steps=self.max_episode_steps,
@@ -282,6 +311,13 @@ class SlungVectorEnv(VectorEnv):
         shape = (self.num_envs, *self.single_action_space.shape)
         if a.shape != shape:
             raise ValueError(f"actions must have shape {shape}, got {a.shape}")
+        bad = ~np.isfinite(a).all(axis=1)
+        if bad.any():  # before any world steps
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"actions must be finite, got {a[i].tolist()} for world {i} "
+                f"({int(bad.sum())} world(s) with a non-finite action)"
+            )
         return a
 
     # ------------------------------------------------------------------ API
@@ -337,20 +373,27 @@ class SlungVectorEnv(VectorEnv):
         infos: dict[str, Any] = {}
         mode = self.autoreset_mode
         limit = self.max_episode_steps
+        # Each world's step up to its physics (a reset instead where one is due), the worlds'
+        # physics in one call over the threads, then each step's rest; by blocks of worlds,
+        # whose data then stays in the CPU caches from one half of their step to the other.
+        # Every world is stepped by its own generator on its own data, so the order does not
+        # matter; the results are merged in world order below.
+        results: list[Any] = [None] * n
+        resets: dict[int, tuple[Any, dict[str, Any]]] = {}
+        for lo in range(0, n, PHYSICS_BLOCK):
+            block = self._begin(range(lo, min(lo + PHYSICS_BLOCK, n)), a, results, resets)
+            outs = self._physics([c for _, _, c in block])
+            for (i, steps, _), out in zip(block, outs, strict=True):
+                results[i] = drive(steps, out)
         for i, env in enumerate(self.envs):
-            if mode is AutoresetMode.NEXT_STEP and self._autoreset[i]:
-                obs, info = env.reset()
+            if i in resets:  # NEXT_STEP's reset
+                obs, info = resets[i]
                 self._steps[i] = 0
                 self._put(self._obs, i, obs)
                 infos = self._add(infos, info, i)
                 self._autoreset[i] = False
                 continue
-            if self._needs_reset[i]:
-                raise RuntimeError(
-                    f"world {i}: step() after its episode ended; with "
-                    "autoreset_mode=DISABLED reset it with options['reset_mask']"
-                )
-            obs, r, te, tr, info = env.step(a[i])
+            obs, r, te, tr, info = results[i]
             self._steps[i] += 1
             if limit is not None and self._steps[i] >= limit:
                 tr = True
@@ -373,6 +416,45 @@ class SlungVectorEnv(VectorEnv):
                         self._needs_reset[i] = True
             self._put(self._obs, i, obs)
         return self._copy_obs(), rewards, terms, truncs, infos
+
+    def _begin(
+        self,
+        worlds: range,
+        a: np.ndarray,
+        results: list[Any],
+        resets: dict[int, tuple[Any, dict[str, Any]]],
+    ) -> list[tuple[int, Any, PeriodCall]]:
+        """Start the step of each of ``worlds`` (or reset it, NEXT_STEP): run it to its
+        control period's physics call; returns (world, its step's generator, the call)."""
+        pending = []
+        for i in worlds:
+            env = self.envs[i]
+            if self.autoreset_mode is AutoresetMode.NEXT_STEP and self._autoreset[i]:
+                resets[i] = env.reset()
+                continue
+            if self._needs_reset[i]:
+                raise RuntimeError(
+                    f"world {i}: step() after its episode ended; with "
+                    "autoreset_mode=DISABLED reset it with options['reset_mask']"
+                )
+            steps = env.step_steps(a[i])
+            try:
+                pending.append((i, steps, next(steps)))
+            except StopIteration as stop:  # a step without a compiled period (none so far)
+                results[i] = stop.value
+        return pending
+
+    def _physics(self, calls: list[PeriodCall]) -> list[Any]:
+        """The calls' control periods, in one compiled call over :attr:`threads` numba
+        threads (:func:`~slungenv.world.batch.run_periods`); a single call at once."""
+        if len(calls) < 2:
+            return [period_kernel(*c.args) for c in calls]
+        before = numba.get_num_threads()
+        numba.set_num_threads(self.threads)
+        try:
+            return run_periods(calls)
+        finally:
+            numba.set_num_threads(before)
 
     def render(self) -> tuple[Any, ...] | None:
         """Every world's frame (``render_mode="rgb_array"``), as Gymnasium's vector envs do."""

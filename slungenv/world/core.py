@@ -22,6 +22,7 @@ reference on the control grid, computed once per task.
 from __future__ import annotations
 
 import math
+from collections.abc import Generator
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -30,7 +31,7 @@ from slungenv.control.attitude import tilt_angle
 from slungenv.control.reference import ReferencePoint
 from slungenv.estimation.estimator import PayloadEstimate
 from slungenv.geometry import rotmat_to_quat
-from slungenv.sim import SimulationError
+from slungenv.sim import PeriodCall, SimulationError, drive
 from slungenv.state import cable_angle
 from slungenv.world.metrics import (
     SLACK_TOLERANCE,
@@ -285,6 +286,14 @@ class World:
         physics step of the contact) and :attr:`fresh` True, unless the period ended in a
         simulator failure or a non-finite state (then :attr:`truth` stays the last finite one
         and :attr:`fresh` is False)."""
+        return drive(self.hold_steps(thrusts, rates))
+
+    def hold_steps(
+        self, thrusts: np.ndarray | None = None, rates: tuple[float, Any, Any] | None = None
+    ) -> Generator[PeriodCall, tuple[int, int], tuple[np.ndarray, bool]]:
+        """:meth:`hold` as a generator that yields the period's compiled call
+        (:meth:`Simulator.period_steps <slungenv.sim.Simulator.period_steps>`): a vector env
+        runs its worlds' calls together."""
         sim, n = self.sim, self.n_substeps
         recorded = self._sense_recorded
         crash = None
@@ -293,10 +302,12 @@ class World:
         try:
             try:
                 if recorded is not None:  # one compiled call, then the sensing from its rows
-                    period = sim.step_period(n, thrusts, rates=rates, record=True, read_state=True)
+                    period = yield from sim.period_steps(
+                        n, thrusts, rates=rates, record=True, read_state=True
+                    )
                     recorded(sim, period.readouts)
                 else:  # sensing (if any) after every step, with the data at that step
-                    period = sim.step_period(
+                    period = yield from sim.period_steps(
                         n, thrusts, rates=rates, after_step=self._sense, read_state=True
                     )
             except SimulationError as exc:  # what was sensed before the step that raised

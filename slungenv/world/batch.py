@@ -1,0 +1,177 @@
+"""Many worlds' control periods in one compiled call: the physics of the vector env.
+
+A vector env step runs each world's step up to its control period's physics
+(:meth:`SlungEnv.step_steps <slungenv.envs.base.SlungEnv.step_steps>` yields a
+:class:`~slungenv.sim.PeriodCall`), then :func:`run_periods` runs all those calls at once
+(:func:`periods_kernel`: :func:`~slungenv.sim.period_kernel` for each world, the worlds spread
+over numba's threads with ``prange``; MuJoCo's ``mj_step`` is thread-safe on separate data),
+and each world's step goes on from its own result. A world's period is the single env's kernel
+on that world's own arrays, so every trajectory is the single env's bit for bit (tested); what
+changes is only that the worlds' physics runs side by side, outside the GIL.
+
+The kernel gets each world's arrays as addresses and rebuilds them with ``numba.carray``: the
+simulator's views of its MuJoCo data never move (:mod:`slungenv.mjc`), and the other arrays of
+a call (the rate loop's state, the readout rows, the end state's buffer) live while the call
+waits. Shapes travel with the addresses, so worlds may differ in model size.
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Sequence
+
+import numba
+import numpy as np
+from numba import carray, types
+from numba.extending import intrinsic
+
+from slungenv.sim import READ_SIZE, PeriodCall, Simulator, period_kernel
+
+# Columns of the per-world address table (ptr) ...
+(P_M, P_D, P_CTRL, P_QPOS, P_QVEL, P_SENS, P_WARN, P_IDX, P_LAST, P_XMAT, P_MOTORS, P_SIDX,
+ P_ATTACH, P_C, P_ROWS, P_FIN, N_PTR) = range(17)  # fmt: skip
+# ... of the float values (val) ...
+V_F, V_C0, V_C1, V_C2, V_LO, V_HI, V_T0, V_DT, N_VAL = range(9)
+# ... and of the sizes and flags (dim).
+(D_N, D_STOP, D_FORWARD, D_HAS_C, D_NU, D_NQ, D_NV, D_NSENS, D_NWARN, D_NIDX, D_NLAST,
+ D_NBODY, D_NMOTORS, D_NSIDX, D_NATTACH, D_NC, D_ROWS, D_FIN, N_DIM) = range(19)  # fmt: skip
+
+
+def _pointer_intrinsic(dtype: types.Type):  # noqa: ANN202 (numba intrinsic)
+    @intrinsic
+    def as_pointer(typingctx, address):  # noqa: ARG001 (numba's intrinsic signature)
+        ptr = types.CPointer(dtype)
+        sig = ptr(address)
+
+        def codegen(context, builder, signature, args):  # noqa: ARG001
+            return builder.inttoptr(args[0], context.get_value_type(ptr))
+
+        return sig, codegen
+
+    return as_pointer
+
+
+_f64 = _pointer_intrinsic(types.float64)
+_i32 = _pointer_intrinsic(types.int32)
+_i64 = _pointer_intrinsic(types.int64)
+
+
+@intrinsic
+def _data_address(typingctx, arr):  # noqa: ARG001 (numba's intrinsic signature)
+    sig = types.intp(arr)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        return builder.ptrtoint(ary.data, context.get_value_type(types.intp))
+
+    return sig, codegen
+
+
+@numba.njit(cache=True)
+def address_of(a):
+    """The address of an array's first element (cheaper than ``a.ctypes.data``)."""
+    return _data_address(a)
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def periods_kernel(ptr, val, dim, out):
+    """:func:`~slungenv.sim.period_kernel` for every row of the tables (module docstring), the
+    rows over numba's threads; ``out[w]``: world ``w``'s ``(steps, status)``."""
+    for w in numba.prange(ptr.shape[0]):
+        p, v, d = ptr[w], val[w], dim[w]
+        ctrl = carray(_f64(p[P_CTRL]), d[D_NU])
+        qpos = carray(_f64(p[P_QPOS]), d[D_NQ])
+        qvel = carray(_f64(p[P_QVEL]), d[D_NV])
+        sens = carray(_f64(p[P_SENS]), d[D_NSENS])
+        # data.warning[k].number: every other int32 of the warning structs (lastinfo, number)
+        warn = carray(_i32(p[P_WARN]), 2 * d[D_NWARN] - 1)[::2]
+        idx = carray(_i64(p[P_IDX]), d[D_NIDX])
+        last = carray(_f64(p[P_LAST]), d[D_NLAST])
+        xmat = carray(_f64(p[P_XMAT]), (d[D_NBODY], 9))
+        motors = carray(_f64(p[P_MOTORS]), d[D_NMOTORS])
+        sidx = carray(_i64(p[P_SIDX]), d[D_NSIDX])
+        attach = carray(_f64(p[P_ATTACH]), d[D_NATTACH])
+        rows = carray(_f64(p[P_ROWS]), (d[D_ROWS], READ_SIZE))
+        fin = carray(_f64(p[P_FIN]), d[D_FIN])
+        stop, forward = d[D_STOP] != 0, d[D_FORWARD] != 0
+        if d[D_HAS_C] != 0:
+            C = carray(_f64(p[P_C]), d[D_NC])
+            steps, status = period_kernel(
+                p[P_M], p[P_D], d[D_N], stop, C, v[V_F], v[V_C0], v[V_C1], v[V_C2], ctrl,
+                v[V_LO], v[V_HI], qpos, qvel, sens, warn, v[V_T0], v[V_DT], idx, rows, last,
+                forward, fin, xmat, motors, sidx, attach,
+            )  # fmt: skip
+        else:
+            steps, status = period_kernel(
+                p[P_M], p[P_D], d[D_N], stop, None, v[V_F], v[V_C0], v[V_C1], v[V_C2], ctrl,
+                v[V_LO], v[V_HI], qpos, qvel, sens, warn, v[V_T0], v[V_DT], idx, rows, last,
+                forward, fin, xmat, motors, sidx, attach,
+            )  # fmt: skip
+        out[w, 0] = steps
+        out[w, 1] = status
+
+
+# The arrays of a simulator that every call passes: its views of the MuJoCo data and its own
+# index and buffer arrays, bound once at its construction (Simulator's contract, tested), so
+# their addresses and sizes are read once per simulator.
+_STATIC = ((P_CTRL, D_NU, 9), (P_QPOS, D_NQ, 12), (P_QVEL, D_NV, 13), (P_SENS, D_NSENS, 14),
+           (P_IDX, D_NIDX, 18), (P_LAST, D_NLAST, 20), (P_MOTORS, D_NMOTORS, 24),
+           (P_SIDX, D_NSIDX, 25), (P_ATTACH, D_NATTACH, 26))  # fmt: skip
+_cache: weakref.WeakKeyDictionary[Simulator, tuple[np.ndarray, np.ndarray]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def static_rows(call: PeriodCall) -> tuple[np.ndarray, np.ndarray]:
+    """The address and size rows of ``call``'s fixed arrays (the columns ``P_*``, ``D_*``)."""
+    a = call.args
+    ptr = np.zeros(N_PTR, dtype=np.int64)
+    dim = np.zeros(N_DIM, dtype=np.int64)
+    ptr[P_M], ptr[P_D] = a[0], a[1]
+    for col, size, i in _STATIC:
+        x = a[i]
+        if not (isinstance(x, np.ndarray) and x.flags.c_contiguous and x.ndim == 1):
+            raise TypeError(f"period argument {i} must be a contiguous vector")
+        ptr[col], dim[size] = address_of(x), x.shape[0]
+    warn, xmat = a[15], a[23]
+    if warn.dtype != np.int32 or warn.strides != (8,):
+        raise TypeError("the warning counters must be data.warning.number (int32, stride 8)")
+    ptr[P_WARN], dim[D_NWARN] = warn.__array_interface__["data"][0], warn.shape[0]
+    if not (xmat.flags.c_contiguous and xmat.ndim == 2 and xmat.shape[1] == 9):
+        raise TypeError("xmat must be a contiguous (nbody, 9) array")
+    ptr[P_XMAT], dim[D_NBODY] = address_of(xmat), xmat.shape[0]
+    return ptr, dim
+
+
+def run_periods(calls: Sequence[PeriodCall]) -> list[list[int]]:
+    """Run the control periods of ``calls`` (each a different simulator) in one compiled call,
+    over numba's threads (``numba.set_num_threads`` sets how many); returns each call's
+    ``[steps, status]``, what :func:`~slungenv.sim.period_kernel` returns for it alone."""
+    n = len(calls)
+    if len({id(c.sim) for c in calls}) != n:
+        raise ValueError("run_periods: two calls step the same simulator")
+    ptr = np.empty((n, N_PTR), dtype=np.int64)
+    dim = np.empty((n, N_DIM), dtype=np.int64)
+    val = np.empty((n, N_VAL))
+    cache = _cache
+    for w, call in enumerate(calls):
+        a = call.args
+        rows = cache.get(call.sim)
+        if rows is None:
+            rows = cache[call.sim] = static_rows(call)
+        p, d = ptr[w], dim[w]
+        p[:], d[:] = rows
+        C, out_rows, fin = a[4], a[19], a[22]
+        d[D_N], d[D_STOP], d[D_FORWARD] = a[2], a[3], a[21]
+        if C is not None:
+            d[D_HAS_C], d[D_NC], p[P_C] = 1, C.shape[0], address_of(C)
+        p[P_ROWS], d[D_ROWS] = address_of(out_rows), out_rows.shape[0]
+        p[P_FIN], d[D_FIN] = address_of(fin), fin.shape[0]
+        val[w] = a[5], a[6], a[7], a[8], a[10], a[11], a[16], a[17]
+    out = np.empty((n, 2), dtype=np.int64)
+    if n:
+        periods_kernel(ptr, val, dim, out)
+    return out.tolist()
+
+
+__all__ = ["address_of", "periods_kernel", "run_periods", "static_rows"]
