@@ -16,7 +16,7 @@ from slungenv.envs.actions import RateLoop
 from slungenv.params import DEFAULT_PARAMS as P
 from slungenv.sim import PeriodCall, SimulationError, Simulator, drive
 from slungenv.state import SlungState
-from slungenv.world.batch import _STATIC, run_periods
+from slungenv.world.batch import _STATIC, PhysicsThreads, run_periods
 
 P0 = P.replace(motor_tau=0.0)
 
@@ -66,6 +66,8 @@ def test_run_periods_is_each_simulators_own_period(
         for case, (a, b) in zip(CASES, pairs, strict=True)
     ]
     live = list(range(len(CASES)))
+    # this thread alone, and the worlds split over 2 and over 4 threads (slices of 1 or 2)
+    threads = [None, PhysicsThreads(2), PhysicsThreads(4)]
     seen = {"contact": 0, "warning": 0, "full": 0}
     for k in range(30):
         want, gens, calls = {}, {}, []
@@ -80,7 +82,7 @@ def test_run_periods_is_each_simulators_own_period(
             call = next(gens[w])
             assert isinstance(call, PeriodCall) and call.sim is b
             calls.append(call)
-        outs = run_periods(calls)
+        outs = run_periods(calls, threads[k % 3])
         for w, out in zip(live, outs, strict=True):
             got = _outcome(lambda g=gens[w], out=out: drive(g, out))
             (a, b), (la, lb) = pairs[w], loops[w]
@@ -112,6 +114,10 @@ def test_run_periods_is_each_simulators_own_period(
         # a world that crashed or warned is not stepped again (its flight would end there)
         live = [w for w in live if want[w][0] == "ok" and not want[w][1].contact]
     assert seen["contact"] == 1 and seen["warning"] == 1 and seen["full"] > 100
+    for t in threads[1:]:
+        t.close()
+    with pytest.raises(ValueError, match="threads"):
+        PhysicsThreads(0)
 
 
 def test_run_periods_refuses_a_simulator_twice() -> None:

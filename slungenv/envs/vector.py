@@ -14,7 +14,7 @@ A step is the single env's step in two halves around its physics (``SlungEnv.ste
 the one step function, a generator): every world runs its step up to its control period's
 compiled physics call, then the worlds' calls run as one batch
 (:func:`slungenv.world.batch.run_periods`: each world's period kernel on its own MuJoCo data,
-the worlds spread over ``threads`` numba threads, outside the GIL), then every world finishes
+the worlds split over ``threads`` threads, outside the GIL), then every world finishes
 its step (sensing, estimator, reward, observation), in world order. The sensors and the
 payload EKF stay per world and in Python: they are event-driven (camera exposures, dropouts and
 outliers drawn from each world's generator, latency replay over a per-world buffer), and a
@@ -55,18 +55,18 @@ interface (``terminal_observation`` in the infos, ``TimeLimit.truncated``), see 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import gymnasium as gym
-import numba
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from slungenv.envs.base import SlungEnv
 from slungenv.sim import PeriodCall, drive, period_kernel
-from slungenv.world.batch import run_periods
+from slungenv.world.batch import PhysicsThreads, run_periods
 
 PHYSICS_BLOCK = 64
 """Worlds per batched physics call of a step (their data stays in the CPU caches from one half
@@ -105,8 +105,8 @@ class SlungVectorEnv(VectorEnv):
             (``make_vec`` passes the registered value; None or -1: the env's own duration only).
         workers: number of processes the worlds are split over (contiguous blocks, module
             docstring); 1 steps them in this process.
-        threads: numba threads of each process's batched physics (module docstring); default
-            numba's ``NUMBA_NUM_THREADS`` (the CPU count) divided by ``workers``, at least 1.
+        threads: threads of each process's batched physics (module docstring); default the
+            CPU count divided by ``workers``, at least 1.
         **env_kwargs: the single env's arguments (``obs_mode``, ``action_mode``, ...), the same
             for every world.
 
@@ -171,19 +171,19 @@ class SlungVectorEnv(VectorEnv):
             )
         self.env_id = env_id
         self.workers = int(workers)
-        most = numba.config.NUMBA_NUM_THREADS
+        most = 4 * (os.cpu_count() or 1)
         if threads is None:
-            threads = max(1, most // self.workers)
+            threads = max(1, (os.cpu_count() or 1) // self.workers)
         if (
             isinstance(threads, bool)
             or not isinstance(threads, (int, np.integer))
             or not (1 <= threads <= most)
         ):
             raise ValueError(
-                f"threads must be an integer in [1, {most}] (numba's NUMBA_NUM_THREADS), "
-                f"got {threads!r}"
+                f"threads must be an integer in [1, {most}] (4 x the CPU count), got {threads!r}"
             )
         self.threads = int(threads)
+        self._threads: PhysicsThreads | None = None  # started at the first batched step
         cls = _env_class(env_id)
         ranges = None
         if "randomization" in env_kwargs:
@@ -445,16 +445,13 @@ class SlungVectorEnv(VectorEnv):
         return pending
 
     def _physics(self, calls: list[PeriodCall]) -> list[Any]:
-        """The calls' control periods, in one compiled call over :attr:`threads` numba
-        threads (:func:`~slungenv.world.batch.run_periods`); a single call at once."""
+        """The calls' control periods, in one compiled call over :attr:`threads` threads
+        (:func:`~slungenv.world.batch.run_periods`); a single call at once."""
         if len(calls) < 2:
             return [period_kernel(*c.args) for c in calls]
-        before = numba.get_num_threads()
-        numba.set_num_threads(self.threads)
-        try:
-            return run_periods(calls)
-        finally:
-            numba.set_num_threads(before)
+        if self._threads is None and self.threads > 1:
+            self._threads = PhysicsThreads(self.threads)
+        return run_periods(calls, self._threads)
 
     def render(self) -> tuple[Any, ...] | None:
         """Every world's frame (``render_mode="rgb_array"``), as Gymnasium's vector envs do."""
@@ -521,6 +518,9 @@ class SlungVectorEnv(VectorEnv):
         )
 
     def close_extras(self, **kwargs: Any) -> None:
+        if self._threads is not None:
+            self._threads.close()
+            self._threads = None
         for shard in self._shards:
             shard.close()
         for env in self.envs:

@@ -3,11 +3,16 @@
 A vector env step runs each world's step up to its control period's physics
 (:meth:`SlungEnv.step_steps <slungenv.envs.base.SlungEnv.step_steps>` yields a
 :class:`~slungenv.sim.PeriodCall`), then :func:`run_periods` runs all those calls at once
-(:func:`periods_kernel`: :func:`~slungenv.sim.period_kernel` for each world, the worlds spread
-over numba's threads with ``prange``; MuJoCo's ``mj_step`` is thread-safe on separate data),
-and each world's step goes on from its own result. A world's period is the single env's kernel
-on that world's own arrays, so every trajectory is the single env's bit for bit (tested); what
-changes is only that the worlds' physics runs side by side, outside the GIL.
+(:func:`periods_kernel`: :func:`~slungenv.sim.period_kernel` for each world, outside the GIL;
+with a :class:`PhysicsThreads` the worlds are split into contiguous slices, one per thread,
+this one included: MuJoCo's ``mj_step`` is thread-safe on separate data), and each world's
+step goes on from its own result. A world's period is the single env's kernel on that world's
+own arrays, so every trajectory is the single env's bit for bit (tested); what changes is only
+that the worlds' physics runs side by side.
+
+Threads, not numba's ``prange``: numba's OpenMP pool spins between parallel regions, which cost
+a second core's time for nothing while this thread runs the worlds' Python; these threads block
+on a queue between calls.
 
 The kernel gets each world's arrays as addresses and rebuilds them with ``numba.carray``: the
 simulator's views of its MuJoCo data never move (:mod:`slungenv.mjc`), and the other arrays of
@@ -19,6 +24,7 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -73,11 +79,11 @@ def address_of(a):
     return _data_address(a)
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
+@numba.njit(cache=True, nogil=True)
 def periods_kernel(ptr, val, dim, out):
-    """:func:`~slungenv.sim.period_kernel` for every row of the tables (module docstring), the
-    rows over numba's threads; ``out[w]``: world ``w``'s ``(steps, status)``."""
-    for w in numba.prange(ptr.shape[0]):
+    """:func:`~slungenv.sim.period_kernel` for every row of the tables (module docstring), in
+    order, without the GIL; ``out[w]``: world ``w``'s ``(steps, status)``."""
+    for w in range(ptr.shape[0]):
         p, v, d = ptr[w], val[w], dim[w]
         ctrl = carray(_f64(p[P_CTRL]), d[D_NU])
         qpos = carray(_f64(p[P_QPOS]), d[D_NQ])
@@ -143,10 +149,49 @@ def static_rows(call: PeriodCall) -> tuple[np.ndarray, np.ndarray]:
     return ptr, dim
 
 
-def run_periods(calls: Sequence[PeriodCall]) -> list[list[int]]:
+class PhysicsThreads:
+    """``n`` threads for :func:`run_periods`: the calling one and ``n - 1`` workers, which wait
+    (blocked, not spinning) for a slice of the worlds. :meth:`close` ends the workers."""
+
+    def __init__(self, n: int) -> None:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"threads must be an integer >= 1, got {n!r}")
+        self.n = int(n)
+        self._pool = (
+            ThreadPoolExecutor(self.n - 1, thread_name_prefix="slungenv-physics")
+            if self.n > 1
+            else None
+        )
+
+    def run(self, ptr: np.ndarray, val: np.ndarray, dim: np.ndarray, out: np.ndarray) -> None:
+        """:func:`periods_kernel` on the tables, their rows split over the threads."""
+        n = ptr.shape[0]
+        if self._pool is None or n < 2:
+            periods_kernel(ptr, val, dim, out)
+            return
+        edges = np.linspace(0, n, min(self.n, n) + 1).astype(np.int64).tolist()
+        parts = [
+            self._pool.submit(periods_kernel, ptr[a:b], val[a:b], dim[a:b], out[a:b])
+            for a, b in zip(edges[1:-1], edges[2:], strict=True)
+        ]
+        try:
+            periods_kernel(ptr[: edges[1]], val[: edges[1]], dim[: edges[1]], out[: edges[1]])
+        finally:  # every slice done before the worlds' data is touched again
+            for f in parts:
+                f.result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+
+def run_periods(
+    calls: Sequence[PeriodCall], threads: PhysicsThreads | None = None
+) -> list[list[int]]:
     """Run the control periods of ``calls`` (each a different simulator) in one compiled call,
-    over numba's threads (``numba.set_num_threads`` sets how many); returns each call's
-    ``[steps, status]``, what :func:`~slungenv.sim.period_kernel` returns for it alone."""
+    over ``threads`` (default: this thread alone); returns each call's ``[steps, status]``,
+    what :func:`~slungenv.sim.period_kernel` returns for it alone."""
     n = len(calls)
     if len({id(c.sim) for c in calls}) != n:
         raise ValueError("run_periods: two calls step the same simulator")
@@ -170,8 +215,11 @@ def run_periods(calls: Sequence[PeriodCall]) -> list[list[int]]:
         val[w] = a[5], a[6], a[7], a[8], a[10], a[11], a[16], a[17]
     out = np.empty((n, 2), dtype=np.int64)
     if n:
-        periods_kernel(ptr, val, dim, out)
+        if threads is None:
+            periods_kernel(ptr, val, dim, out)
+        else:
+            threads.run(ptr, val, dim, out)
     return out.tolist()
 
 
-__all__ = ["address_of", "periods_kernel", "run_periods", "static_rows"]
+__all__ = ["PhysicsThreads", "address_of", "periods_kernel", "run_periods", "static_rows"]
