@@ -697,13 +697,13 @@ def test_control_periods_are_stepped_as_recorded_periods_on_the_geometric_path(m
     from slungenv.sim import Simulator
 
     calls = {"rollout": 0}
-    real = Simulator.step_period
+    real = Simulator.period_steps  # what World.hold steps a period with (step_period's body)
 
     def counting(self, nsteps, thrusts=None, **kw):
         calls["rollout"] += bool(kw.get("record"))
         return real(self, nsteps, thrusts, **kw)
 
-    monkeypatch.setattr(Simulator, "step_period", counting)
+    monkeypatch.setattr(Simulator, "period_steps", counting)
     task = replace(make_task("hover", cable_angle_deg=20.0), duration=0.2)
     fly(task, state_source="ekf", progress=False)
     assert calls["rollout"] == 20

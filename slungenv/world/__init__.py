@@ -2,6 +2,10 @@
 
 * :mod:`.sources`: state sources (truth, EKF, image) and their registry, :data:`STATE_SOURCES`.
 * :mod:`.metrics`: crash geometry, the flight metrics and the estimate log with its metrics.
+* :mod:`.core`: :class:`~slungenv.world.core.World`, the one control-period loop, the flight
+  log and the reference grid.
+* :mod:`.batch`: many worlds' control periods in one compiled call over threads (the vector
+  env's physics).
 """
 
 from __future__ import annotations
