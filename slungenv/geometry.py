@@ -7,8 +7,9 @@ The SO(3) exponential runs at the IMU rate inside the sensing loop, so its one i
 compiled (numba, in the style of :mod:`slungenv.estimation.kernels`: no fastmath, sums in a
 fixed order, not BLAS): :func:`expm_so3` and :func:`propagate_attitude` (``R expm_so3(w h)`` in
 one call) validate their input and call the kernels; loops that own their arrays call the
-``*_kernel`` functions directly. :func:`logm_so3` stays numpy: it is off the per-step path, and
-numpy's ``arccos`` (its own SIMD code) differs from libm's in the last bit.
+``*_kernel`` functions directly. :func:`logm_so3` stays numpy: numpy's ``arccos`` and ``sin``
+(its own SIMD code) differ from libm's in the last bit. :func:`geodesic` (the EKF's attitude
+interpolation, at every camera detection) compiles the rest around those two numpy calls.
 
 Their 3-term sums (dot products, 3 x 3 products) are :func:`dot3`: fused multiply-adds, left to
 right, the order numpy's ``@`` (OpenBLAS) used for them on the machine that recorded the
@@ -191,6 +192,55 @@ def expm_so3(w: np.ndarray) -> np.ndarray:
 def propagate_attitude(R: np.ndarray, w: np.ndarray, h: float) -> np.ndarray:
     """``R @ expm_so3(w * h)``: the attitude after a body rate ``w`` held for ``h`` (compiled)."""
     return propagate_attitude_kernel(_mat3("R", R), _vec3("w", w), float(h))
+
+
+@numba.njit(cache=True)
+def _relative_cos_into(M, Ra, Rb):
+    """``M = Ra^T Rb`` (numpy's product order, :func:`dot3`); returns :func:`logm_so3`'s cosine
+    of its angle, ``clip((trace(M) - 1) / 2, -1, 1)`` (a NaN stays NaN, as with ``np.clip``)."""
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = dot3(Ra[0, i], Ra[1, i], Ra[2, i], Rb[0, j], Rb[1, j], Rb[2, j])
+    c = ((M[0, 0] + M[1, 1]) + M[2, 2] - 1.0) / 2.0
+    if c < -1.0:
+        return -1.0
+    if c > 1.0:
+        return 1.0
+    return c
+
+
+@numba.njit(cache=True)
+def _geodesic_into(R, Ra, M, k, s):
+    """``R = Ra expm_so3(s w)`` with ``w = k vee(M)`` (``k`` 0: ``w = vee(M)``), as numpy's
+    ``Ra @ expm_so3(s * (k * vee(M)))``."""
+    w0 = 0.5 * (M[2, 1] - M[1, 2])
+    w1 = 0.5 * (M[0, 2] - M[2, 0])
+    w2 = 0.5 * (M[1, 0] - M[0, 1])
+    if k != 0.0:
+        w0, w1, w2 = k * w0, k * w1, k * w2
+    E = np.empty((3, 3))
+    _expm_into(E, s * w0, s * w1, s * w2)
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = dot3(Ra[i, 0], Ra[i, 1], Ra[i, 2], E[0, j], E[1, j], E[2, j])
+
+
+def geodesic(Ra: np.ndarray, Rb: np.ndarray, s: float) -> np.ndarray:
+    """The rotation a fraction ``s`` of the way from ``Ra`` to ``Rb`` along the geodesic,
+    ``Ra @ expm_so3(s * logm_so3(Ra.T @ Rb))`` (float64 3 x 3 inputs, unchecked), with the same
+    bits: the products and sums compiled in numpy's order, the angle's ``arccos`` and ``sin``
+    numpy's own (see the module docstring); near pi, that formula itself."""
+    M = np.empty((3, 3))
+    th = np.arccos(_relative_cos_into(M, Ra, Rb))
+    if th < 1e-8:
+        k = 0.0  # logm_so3's small-angle branch: vee(M)
+    elif np.pi - th < 1e-6:
+        return Ra @ expm_so3(s * logm_so3(M))
+    else:
+        k = float(th / np.sin(th))
+    R = np.empty((3, 3))
+    _geodesic_into(R, Ra, M, k, float(s))
+    return R
 
 
 def logm_so3(R: np.ndarray) -> np.ndarray:

@@ -13,10 +13,12 @@ from slungenv.fma import dot3, fma
 from slungenv.geometry import (
     expm_so3,
     expm_so3_kernel,
+    geodesic,
     hat,
     logm_so3,
     propagate_attitude,
     propagate_attitude_kernel,
+    rot_angle,
 )
 
 
@@ -110,3 +112,45 @@ def test_bad_shapes_raise_naming_the_argument() -> None:
         propagate_attitude(np.eye(3), np.zeros(4), 0.1)
     with pytest.raises(ValueError):
         expm_so3("abc")
+
+
+def _numpy_products_are_fused_chains() -> bool:
+    """Whether this machine's numpy 3 x 3 ``@`` (its BLAS) sums as :func:`dot3` does (the
+    recording machine's order), so compiled products can equal numpy's bit for bit here."""
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        A, B = rng.standard_normal((3, 3)), rng.standard_normal((3, 3))
+        C = A.T @ B
+        if any(C[i, j] != dot3(*A[:, i], *B[:, j]) for i in range(3) for j in range(3)):
+            return False
+    return True
+
+
+def test_geodesic_is_the_numpy_formula_and_a_geodesic() -> None:
+    """geodesic(Ra, Rb, s) against its numpy formula Ra @ expm(s logm(Ra^T Rb)) (bitwise where
+    numpy's products are the recording machine's fused chains; else to 1e-15), on steps from
+    zero to near pi; and against the geometry: the ends, and the angle from Ra growing as s."""
+    rng = np.random.default_rng(12)
+    exact = _numpy_products_are_fused_chains()
+    for k in range(3000):
+        Ra = expm_so3(rng.standard_normal(3))
+        step = rng.standard_normal(3)
+        step *= 10.0 ** rng.uniform(-12, 0) / np.linalg.norm(step) if k % 50 else 0.0
+        if k % 97 == 1:  # near pi: the formula's own branch
+            step = rng.standard_normal(3)
+            step *= (np.pi - 1e-8) / np.linalg.norm(step)
+        Rb = Ra @ expm_so3(step)
+        s = float(rng.uniform(0.0, 1.0))
+        ref = Ra @ expm_so3(s * logm_so3(Ra.T @ Rb))
+        got = geodesic(Ra, Rb, s)
+        if exact:
+            assert np.array_equal(got, ref), k
+        else:
+            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-15)
+        th = np.linalg.norm(step)
+        if 1e-3 < th < 3.0:  # (rot_angle is an arccos: coarse at small angles)
+            assert rot_angle(Ra, got) == pytest.approx(s * th, rel=1e-7, abs=1e-10)
+        np.testing.assert_array_equal(geodesic(Ra, Rb, 0.0), Ra)
+        # (near pi, logm_so3's axis from the symmetric part is good to about sqrt(eps))
+        tol = 1e-7 if np.pi - th < 1e-6 else 1e-12
+        np.testing.assert_allclose(geodesic(Ra, Rb, 1.0), Rb, rtol=0, atol=tol)

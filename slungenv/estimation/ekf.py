@@ -68,7 +68,7 @@ from slungenv.estimation.kernels import (  # compiled: the one implementation of
     retraction_jacobian,
     sphere_basis,
 )
-from slungenv.geometry import expm_so3, logm_so3
+from slungenv.geometry import geodesic
 from slungenv.params import SystemParams, finite_number
 
 
@@ -266,8 +266,7 @@ def _interp_attitude(
     if t <= ta:
         return Ra, Wa
     s = (t - ta) / (tb - ta)
-    R = Ra @ expm_so3(s * logm_so3(Ra.T @ Rb))
-    return R, (1 - s) * Wa + s * Wb
+    return geodesic(Ra, Rb, s), (1 - s) * Wa + s * Wb
 
 
 _BUFFER_ROWS = 512  # initial rows of the sample buffer (0.5 s at 500 Hz); doubled when full

@@ -255,19 +255,24 @@ _BOUNDS, _FOV = 1, 2  # the tests of _view_flags
 
 
 @numba.njit(cache=True)
+def _pixel_ok(u, v, center, Ai, rho_max, width, height, which):
+    """One pixel of :func:`_view_flags`."""
+    ok = True
+    if which & _BOUNDS:
+        ok = u >= -0.5 and u <= width - 0.5 and v >= -0.5 and v <= height - 0.5
+    if ok and which & _FOV:
+        s0, s1 = _sensor_point(u, v, center, Ai)
+        ok = math.sqrt(s0 * s0 + s1 * s1) <= rho_max * (1 + 1e-12)
+    return ok
+
+
+@numba.njit(cache=True)
 def _view_flags(pix, center, Ai, rho_max, width, height, which, out):
     """Per pixel (N x 2): on the sensor (``which & _BOUNDS``) and inside the field of view
     (``which & _FOV``: the sensor point's radius, :func:`_sensor_point`, at most ``rho_max``);
     False for a NaN pixel."""
     for i in range(pix.shape[0]):
-        u, v = pix[i, 0], pix[i, 1]
-        ok = True
-        if which & _BOUNDS:
-            ok = u >= -0.5 and u <= width - 0.5 and v >= -0.5 and v <= height - 0.5
-        if ok and which & _FOV:
-            s0, s1 = _sensor_point(u, v, center, Ai)
-            ok = math.sqrt(s0 * s0 + s1 * s1) <= rho_max * (1 + 1e-12)
-        out[i] = ok
+        out[i] = _pixel_ok(pix[i, 0], pix[i, 1], center, Ai, rho_max, width, height, which)
 
 
 @numba.njit(cache=True)
@@ -789,6 +794,13 @@ class CameraCalibration:
     def in_view(self, pixels: np.ndarray) -> np.ndarray:
         """Whether pixels are imaged: on the sensor and inside the field of view."""
         return self._flags(pixels, _BOUNDS | _FOV)
+
+    def pixel_in_view(self, u: float, v: float) -> bool:
+        """:meth:`in_view` of the one pixel ``(u, v)`` (a float each), without arrays."""
+        return _pixel_ok(
+            u, v, self._center, self._A_inv, self._rho_max, float(self.width),
+            float(self.height), _BOUNDS | _FOV,
+        )  # fmt: skip
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Project points given in the camera frame C to pixels (vectorised).

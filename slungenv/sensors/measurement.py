@@ -126,6 +126,66 @@ class CameraMeasurement:
             object.__setattr__(self, "axis_angle", float(ang))
 
 
+def _measurement(
+    t: float,
+    t_arrival: float,
+    pixel: np.ndarray,
+    source: str,
+    quality: float,
+    size: tuple[float, float, float] | None,
+) -> CameraMeasurement:
+    """A sensor's :class:`CameraMeasurement`: the dataclass's fields as its ``__post_init__``
+    leaves them, built directly when the values already are what it checks (a finite float64
+    pixel pair, finite times in order, a size with ``a >= b > 0`` and an angle in ``[0, pi)``),
+    else through the checking constructor (which names the bad value)."""
+    ok = (
+        type(pixel) is np.ndarray
+        and pixel.dtype == np.float64
+        and pixel.shape == (2,)
+        and math.isfinite(pixel[0])
+        and math.isfinite(pixel[1])
+        and math.isfinite(t)
+        and math.isfinite(t_arrival)
+        and t_arrival >= t
+        and source in SOURCES
+    )
+    axes = angle = None
+    if ok and size is not None:
+        a, b, ang = size
+        ok = (
+            isinstance(a, float)  # numpy's float64 too
+            and isinstance(b, float)
+            and isinstance(ang, float)
+            and math.isfinite(a)
+            and a >= b > 0
+            and 0.0 <= ang < math.pi
+        )
+        axes, angle = (float(a), float(b)), float(ang)
+    if not ok:
+        return CameraMeasurement(
+            t_exposure=t,
+            t_arrival=t_arrival,
+            pixel=pixel,
+            source=source,
+            quality=quality,
+            axes=None if size is None else (size[0], size[1]),
+            axis_angle=None if size is None else size[2],
+        )
+    pix = pixel.copy()  # a private, read-only copy, as __post_init__ makes
+    pix.setflags(write=False)
+    m = object.__new__(CameraMeasurement)  # frozen: the fields go in through __dict__
+    m.__dict__.update(
+        t_exposure=t,
+        t_arrival=t_arrival,
+        pixel=pix,
+        source=source,
+        quality=quality,
+        axes=axes,
+        axis_angle=angle,
+    )
+    return m
+
+
 def tag_center_world(
     params: SystemParams, x_L: np.ndarray, R_L: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -349,6 +409,7 @@ class CameraSensor:
         self._sched = np.array([calib.exposure_offset_s, calib.frame_period])  # [next, period]
         self._queue: list[CameraMeasurement] = []
         self._first_arrival = math.inf  # earliest t_arrival in the queue (inf when empty)
+        self._consts: tuple[Any, ...] = (None, None, ())  # capture_geometry's, per params/calib
 
     def reset(self, t: float = 0.0) -> None:
         """Clear the queue and the counters; the next exposure is the first one at or after t."""
@@ -397,15 +458,8 @@ class CameraSensor:
         quality: float,
         size: tuple[float, float, float] | None = None,
     ) -> CameraMeasurement:
-        m = CameraMeasurement(
-            t_exposure=float(t),
-            t_arrival=float(t) + self.calib.latency_s,
-            pixel=pixel,
-            source=source,
-            quality=quality,
-            axes=None if size is None else (size[0], size[1]),
-            axis_angle=None if size is None else size[2],
-        )
+        t = float(t)
+        m = _measurement(t, t + self.calib.latency_s, pixel, source, quality, size)
         self._queue.append(m)
         self._first_arrival = min(self._first_arrival, m.t_arrival)
         self.stats.detections += 1
@@ -428,11 +482,16 @@ class CameraSensor:
         ``pixel_sigma^2``) per axis and must still be in view, and the size its noise
         (:meth:`_noisy`; none when the rim leaves the view)."""
         cal, params = self.calib, self.params
+        consts = self._consts
+        if consts[0] is not params or consts[1] is not cal:  # read once per params and calib
+            consts = self._consts = (
+                params, cal, (*_view_constants(params, cal), float(params.tag_radius))
+            )  # fmt: skip
         x_tag, n_tag = tag_center_world(params, x_L, R_L)
         pix, ell = np.empty(2), np.empty(4)
         code = _exposure_kernel(
-            np.asarray(x_Q, dtype=float), np.asarray(R, dtype=float), x_tag, n_tag,
-            *_view_constants(params, cal), float(params.tag_radius), pix, ell,
+            np.asarray(x_Q, dtype=float), np.asarray(R, dtype=float), x_tag, n_tag, *consts[2],
+            pix, ell,
         )  # fmt: skip
         if code != 0:
             if code < 0:
@@ -447,7 +506,7 @@ class CameraSensor:
             pix = self._random_view_pixel()
             return self._emit(t, pix, "geometry", 1.0, self._outlier_size(true))
         pix = pix + cal.pixel_sigma * self.rng.standard_normal(2)
-        if not cal.in_view(pix):
+        if not cal.pixel_in_view(float(pix[0]), float(pix[1])):
             self._drop("bounds")
             return None
         return self._emit(t, pix, "geometry", 1.0, None if true is None else self._noisy(true))
