@@ -410,6 +410,7 @@ class CameraSensor:
         self._queue: list[CameraMeasurement] = []
         self._first_arrival = math.inf  # earliest t_arrival in the queue (inf when empty)
         self._consts: tuple[Any, ...] = (None, None, ())  # capture_geometry's, per params/calib
+        self._e3 = E3.copy()  # the tag normal of an unrotated payload (never written)
 
     def reset(self, t: float = 0.0) -> None:
         """Clear the queue and the counters; the next exposure is the first one at or after t."""
@@ -485,9 +486,15 @@ class CameraSensor:
         consts = self._consts
         if consts[0] is not params or consts[1] is not cal:  # read once per params and calib
             consts = self._consts = (
-                params, cal, (*_view_constants(params, cal), float(params.tag_radius))
+                params, cal, (*_view_constants(params, cal), float(params.tag_radius)),
+                float(params.payload_radius),
             )  # fmt: skip
-        x_tag, n_tag = tag_center_world(params, x_L, R_L)
+        if R_L is None:  # tag_center_world's x_L + r e3, without its numpy temporaries
+            r = consts[3]
+            n_tag = self._e3
+            x_tag = np.array([x_L[0] + r * 0.0, x_L[1] + r * 0.0, x_L[2] + r * 1.0])
+        else:
+            x_tag, n_tag = tag_center_world(params, x_L, R_L)
         pix, ell = np.empty(2), np.empty(4)
         code = _exposure_kernel(
             np.asarray(x_Q, dtype=float), np.asarray(R, dtype=float), x_tag, n_tag, *consts[2],
