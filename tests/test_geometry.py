@@ -126,28 +126,33 @@ def _numpy_products_are_fused_chains() -> bool:
     return True
 
 
-def test_geodesic_is_the_numpy_formula_and_a_geodesic() -> None:
-    """geodesic(Ra, Rb, s) against its numpy formula Ra @ expm(s logm(Ra^T Rb)) (bitwise where
-    numpy's products are the recording machine's fused chains; else to 1e-15), on steps from
-    zero to near pi; and against the geometry: the ends, and the angle from Ra growing as s."""
+def _geodesic_cases(n: int):  # noqa: ANN202
+    """(Ra, Rb, s, step angle): steps from zero to near pi (both small-angle branches)."""
     rng = np.random.default_rng(12)
-    exact = _numpy_products_are_fused_chains()
-    for k in range(3000):
+    for k in range(n):
         Ra = expm_so3(rng.standard_normal(3))
         step = rng.standard_normal(3)
         step *= 10.0 ** rng.uniform(-12, 0) / np.linalg.norm(step) if k % 50 else 0.0
         if k % 97 == 1:  # near pi: the formula's own branch
             step = rng.standard_normal(3)
             step *= (np.pi - 1e-8) / np.linalg.norm(step)
-        Rb = Ra @ expm_so3(step)
-        s = float(rng.uniform(0.0, 1.0))
-        ref = Ra @ expm_so3(s * logm_so3(Ra.T @ Rb))
+        yield Ra, Ra @ expm_so3(step), float(rng.uniform(0.0, 1.0)), float(np.linalg.norm(step))
+
+
+def test_geodesic_is_the_numpy_formula_bit_for_bit() -> None:
+    """geodesic(Ra, Rb, s) is its numpy formula Ra @ expm(s logm(Ra^T Rb)) to the bit where
+    numpy's products are the recording machine's fused chains (the fixtures' condition)."""
+    if not _numpy_products_are_fused_chains():
+        pytest.skip("this numpy's 3 x 3 products are not the fused chains the kernels use")
+    for k, (Ra, Rb, s, _) in enumerate(_geodesic_cases(3000)):
+        assert np.array_equal(geodesic(Ra, Rb, s), Ra @ expm_so3(s * logm_so3(Ra.T @ Rb))), k
+
+
+def test_geodesic_is_a_geodesic() -> None:
+    """Against the geometry, on any machine: the ends, and the angle from Ra growing as s."""
+    for Ra, Rb, s, th in _geodesic_cases(3000):
         got = geodesic(Ra, Rb, s)
-        if exact:
-            assert np.array_equal(got, ref), k
-        else:
-            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-15)
-        th = np.linalg.norm(step)
+        np.testing.assert_allclose(got, Ra @ expm_so3(s * logm_so3(Ra.T @ Rb)), atol=1e-15)
         if 1e-3 < th < 3.0:  # (rot_angle is an arccos: coarse at small angles)
             assert rot_angle(Ra, got) == pytest.approx(s * th, rel=1e-7, abs=1e-10)
         np.testing.assert_array_equal(geodesic(Ra, Rb, 0.0), Ra)

@@ -173,6 +173,38 @@ def test_disabled_autoreset_needs_reset_mask() -> None:
     assert obs.shape == (2, venv.single_observation_space.shape[0])
     with pytest.raises(ValueError, match="reset_mask"):
         venv.reset(options={"reset_mask": np.array([False, False])})
+    # only world 1 ended: the refusal comes before world 0 steps
+    venv.step(a)
+    venv.reset(options={"reset_mask": np.array([True, False])})
+    venv.step(a)
+    venv.step(a)
+    assert venv._needs_reset.tolist() == [False, True]
+    t0 = venv.envs[0].time
+    with pytest.raises(RuntimeError, match="world 1"):
+        venv.step(a)
+    assert venv.envs[0].time == t0
+
+
+def test_an_error_in_one_world_lets_the_others_finish_their_step(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A world whose step raises after its physics (here its observation): the other worlds
+    of the batch finish and record their step, and the error reaches the caller."""
+    venv = _make_vec(4, obs_mode="state", max_episode_steps=LIMIT)
+    venv.reset(seed=0)
+    a = np.zeros((4, 4), dtype=np.float32)
+    venv.step(a)
+
+    def broken() -> None:
+        raise ArithmeticError("world 2's observation")
+
+    monkeypatch.setattr(venv.envs[2], "_observe", broken)
+    with pytest.raises(ArithmeticError, match="world 2"):
+        venv.step(a)
+    for i in (0, 1, 3):  # stepped twice, and the vector env counted both
+        assert venv.envs[i].elapsed_steps == 2 and venv._steps[i] == 2
+        assert venv.envs[i].time == pytest.approx(venv.envs[i].sim.time)
+    assert venv._steps[2] == 1
 
 
 @pytest.mark.parametrize("obs_mode", ["ekf", "image"])

@@ -106,7 +106,7 @@ class SlungVectorEnv(VectorEnv):
         workers: number of processes the worlds are split over (contiguous blocks, module
             docstring); 1 steps them in this process.
         threads: threads of each process's batched physics (module docstring); default the
-            CPU count divided by ``workers``, at least 1.
+            CPUs this process may run on divided by ``workers``, at least 1.
         **env_kwargs: the single env's arguments (``obs_mode``, ``action_mode``, ...), the same
             for every world.
 
@@ -171,9 +171,9 @@ class SlungVectorEnv(VectorEnv):
             )
         self.env_id = env_id
         self.workers = int(workers)
-        most = 4 * (os.cpu_count() or 1)
+        most = 4 * _cpus()
         if threads is None:
-            threads = max(1, (os.cpu_count() or 1) // self.workers)
+            threads = max(1, _cpus() // self.workers)
         if (
             isinstance(threads, bool)
             or not isinstance(threads, (int, np.integer))
@@ -378,14 +378,33 @@ class SlungVectorEnv(VectorEnv):
         # whose data then stays in the CPU caches from one half of their step to the other.
         # Every world is stepped by its own generator on its own data, so the order does not
         # matter; the results are merged in world order below.
+        # An error in a world (the first is raised at the end) stops the blocks after its own;
+        # the worlds started before it finish their steps and are merged, the others are not
+        # touched, as when the worlds were stepped one after the other.
+        stuck = self._needs_reset.copy()
+        if mode is AutoresetMode.NEXT_STEP:
+            stuck &= ~self._autoreset
+        if stuck.any():  # before any world steps
+            raise RuntimeError(
+                f"world {int(np.flatnonzero(stuck)[0])}: step() after its episode ended; with "
+                "autoreset_mode=DISABLED reset it with options['reset_mask']"
+            )
         results: list[Any] = [None] * n
         resets: dict[int, tuple[Any, dict[str, Any]]] = {}
+        error: Exception | None = None
         for lo in range(0, n, PHYSICS_BLOCK):
-            block = self._begin(range(lo, min(lo + PHYSICS_BLOCK, n)), a, results, resets)
+            block, error = self._begin(range(lo, min(lo + PHYSICS_BLOCK, n)), a, results, resets)
             outs = self._physics([c for _, _, c in block])
             for (i, steps, _), out in zip(block, outs, strict=True):
-                results[i] = drive(steps, out)
+                try:
+                    results[i] = drive(steps, out)
+                except Exception as exc:  # the block's other steps still finish
+                    error = error or exc
+            if error is not None:
+                break
         for i, env in enumerate(self.envs):
+            if i not in resets and results[i] is None:  # not stepped: after an error
+                continue
             if i in resets:  # NEXT_STEP's reset
                 obs, info = resets[i]
                 self._steps[i] = 0
@@ -415,6 +434,8 @@ class SlungVectorEnv(VectorEnv):
                     else:
                         self._needs_reset[i] = True
             self._put(self._obs, i, obs)
+        if error is not None:
+            raise error
         return self._copy_obs(), rewards, terms, truncs, infos
 
     def _begin(
@@ -423,26 +444,25 @@ class SlungVectorEnv(VectorEnv):
         a: np.ndarray,
         results: list[Any],
         resets: dict[int, tuple[Any, dict[str, Any]]],
-    ) -> list[tuple[int, Any, PeriodCall]]:
+    ) -> tuple[list[tuple[int, Any, PeriodCall]], Exception | None]:
         """Start the step of each of ``worlds`` (or reset it, NEXT_STEP): run it to its
-        control period's physics call; returns (world, its step's generator, the call)."""
+        control period's physics call. Returns (world, its step's generator, the call) for
+        each, and the error that stopped the block there (None: every world started)."""
         pending = []
         for i in worlds:
             env = self.envs[i]
-            if self.autoreset_mode is AutoresetMode.NEXT_STEP and self._autoreset[i]:
-                resets[i] = env.reset()
-                continue
-            if self._needs_reset[i]:
-                raise RuntimeError(
-                    f"world {i}: step() after its episode ended; with "
-                    "autoreset_mode=DISABLED reset it with options['reset_mask']"
-                )
-            steps = env.step_steps(a[i])
             try:
-                pending.append((i, steps, next(steps)))
-            except StopIteration as stop:  # a step without a compiled period (none so far)
-                results[i] = stop.value
-        return pending
+                if self.autoreset_mode is AutoresetMode.NEXT_STEP and self._autoreset[i]:
+                    resets[i] = env.reset()
+                    continue
+                steps = env.step_steps(a[i])
+                try:
+                    pending.append((i, steps, next(steps)))
+                except StopIteration as stop:  # a source sensed at every physics step
+                    results[i] = stop.value
+            except Exception as exc:
+                return pending, exc
+        return pending, None
 
     def _physics(self, calls: list[PeriodCall]) -> list[Any]:
         """The calls' control periods, in one compiled call over :attr:`threads` threads
@@ -578,6 +598,14 @@ class SlungVectorEnv(VectorEnv):
         te = np.concatenate([p[2] for p in parts])
         tr = np.concatenate([p[3] for p in parts])
         return obs, r, te, tr, infos
+
+
+def _cpus() -> int:
+    """The CPUs this process may run on (its affinity; the CPU count where there is none)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on this platform
+        return os.cpu_count() or 1
 
 
 def _merge_info(out: dict[str, Any], part: dict[str, Any], lo: int, n: int) -> None:

@@ -492,7 +492,8 @@ class CameraSensor:
         if R_L is None:  # tag_center_world's x_L + r e3, without its numpy temporaries
             r = consts[3]
             n_tag = self._e3
-            x_tag = np.array([x_L[0] + r * 0.0, x_L[1] + r * 0.0, x_L[2] + r * 1.0])
+            x0, x1, x2 = float(x_L[0]), float(x_L[1]), float(x_L[2])  # np.asarray(x_L, float)
+            x_tag = np.array([x0 + r * 0.0, x1 + r * 0.0, x2 + r * 1.0])
         else:
             x_tag, n_tag = tag_center_world(params, x_L, R_L)
         pix, ell = np.empty(2), np.empty(4)

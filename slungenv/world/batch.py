@@ -136,15 +136,21 @@ def static_rows(call: PeriodCall) -> tuple[np.ndarray, np.ndarray]:
     ptr[P_M], ptr[P_D] = a[0], a[1]
     for col, size, i in _STATIC:
         x = a[i]
-        if not (isinstance(x, np.ndarray) and x.flags.c_contiguous and x.ndim == 1):
-            raise TypeError(f"period argument {i} must be a contiguous vector")
+        want = np.int64 if col in (P_IDX, P_SIDX) else np.float64
+        if not (isinstance(x, np.ndarray) and x.flags.c_contiguous and x.ndim == 1) or (
+            x.dtype != want
+        ):
+            raise TypeError(f"period argument {i} must be a contiguous {want.__name__} vector")
         ptr[col], dim[size] = address_of(x), x.shape[0]
     warn, xmat = a[15], a[23]
     if warn.dtype != np.int32 or warn.strides != (8,):
         raise TypeError("the warning counters must be data.warning.number (int32, stride 8)")
     ptr[P_WARN], dim[D_NWARN] = warn.__array_interface__["data"][0], warn.shape[0]
-    if not (xmat.flags.c_contiguous and xmat.ndim == 2 and xmat.shape[1] == 9):
-        raise TypeError("xmat must be a contiguous (nbody, 9) array")
+    if (
+        not (xmat.flags.c_contiguous and xmat.ndim == 2 and xmat.shape[1] == 9)
+        or xmat.dtype != np.float64
+    ):
+        raise TypeError("xmat must be a contiguous float64 (nbody, 9) array")
     ptr[P_XMAT], dim[D_NBODY] = address_of(xmat), xmat.shape[0]
     return ptr, dim
 
@@ -209,6 +215,8 @@ def run_periods(
         C, out_rows, fin = a[4], a[19], a[22]
         d[D_N], d[D_STOP], d[D_FORWARD] = a[2], a[3], a[21]
         if C is not None:
+            if not C.flags.c_contiguous:  # (float64 and 1-D: checked by period_steps)
+                raise TypeError("the rate loop's state must be a contiguous array")
             d[D_HAS_C], d[D_NC], p[P_C] = 1, C.shape[0], address_of(C)
         p[P_ROWS], d[D_ROWS] = address_of(out_rows), out_rows.shape[0]
         p[P_FIN], d[D_FIN] = address_of(fin), fin.shape[0]
