@@ -15,7 +15,10 @@ the one step function, a generator): every world runs its step up to its control
 compiled physics call, then the worlds' calls run as one batch
 (:func:`slungenv.world.batch.run_periods`: each world's period kernel on its own MuJoCo data,
 the worlds split over ``threads`` threads, outside the GIL), then every world finishes
-its step (sensing, estimator, reward, observation), in world order. The sensors and the
+its step (sensing, estimator, reward, observation), in world order. If a world's step
+raises, the worlds already started finish theirs and are recorded, the rest are not touched,
+and the error reaches the caller (a world that must be reset, DISABLED, is refused before any
+world steps). The sensors and the
 payload EKF stay per world and in Python: they are event-driven (camera exposures, dropouts and
 outliers drawn from each world's generator, latency replay over a per-world buffer), and a
 batched re-implementation would duplicate that code and its numerics. Running the single env's
