@@ -13,6 +13,7 @@ Units are SI throughout. Quaternions are MuJoCo's (w, x, y, z).
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 import numbers
@@ -136,6 +137,16 @@ def _cable_clearance(p: Any) -> tuple[float, float]:
     return reach, payload
 
 
+def _check_cable_length(l: float, reach: float, payload: float) -> None:
+    if not l > reach + payload:
+        raise ValueError(
+            f"cable_length = {l!r} m is too short: it must exceed "
+            f"{reach + payload:.4f} m = {reach:.4f} m (the vehicle's frame box, rotors and "
+            f"camera from the attachment) + {payload:.4f} m (payload sphere and tag), or a "
+            "taut cable can put the payload inside the vehicle"
+        )
+
+
 @dataclass(frozen=True)
 class SystemParams:
     """Quadrotor, cable and payload. Frozen and validated on construction.
@@ -214,14 +225,7 @@ class SystemParams:
                 f"camera_quat must be a unit quaternion (w, x, y, z), got {self.camera_quat!r}"
             )
         object.__setattr__(self, "camera_quat", tuple(float(v) for v in q))
-        reach, payload = _cable_clearance(self)
-        if not self.cable_length > reach + payload:
-            raise ValueError(
-                f"cable_length = {self.cable_length!r} m is too short: it must exceed "
-                f"{reach + payload:.4f} m = {reach:.4f} m (the vehicle's frame box, rotors and "
-                f"camera from the attachment) + {payload:.4f} m (payload sphere and tag), or a "
-                "taut cable can put the payload inside the vehicle"
-            )
+        _check_cable_length(self.cable_length, *_cable_clearance(self))
         # Inertia: 3 diagonal entries or a full symmetric 3x3.
         inertia = np.asarray(_check_vec("inertia", self.inertia, (3, 9)))
         if inertia.size == 3:
@@ -329,6 +333,22 @@ class SystemParams:
     def replace(self, **changes: Any) -> SystemParams:
         """A validated copy with some fields changed."""
         return replace(self, **changes)
+
+    @functools.cached_property
+    def _clearance(self) -> tuple[float, float]:
+        # (no field of the clearance is the cable length: a copy with another length keeps it)
+        return _cable_clearance(self)
+
+    def with_cable_length(self, cable_length: float) -> SystemParams:
+        """``replace(cable_length=...)``: the same validated copy, for a loop that changes only
+        the length (an identified one, at every camera detection). The other fields were
+        checked with this instance, so only the length's own checks run again."""
+        l = _real("cable_length", cable_length)
+        _check_positive("cable_length", l)
+        _check_cable_length(l, *self._clearance)
+        new = copy.copy(self)  # the fields, _J and the cached allocation matrix: none uses l
+        object.__setattr__(new, "cable_length", l)
+        return new
 
     def changed(self, changes: Any, what: str = "changes") -> SystemParams:
         """A validated copy with the fields of the mapping ``changes`` (``{"m_L": 0.2, ...}``)

@@ -242,3 +242,31 @@ def test_env_adaptive_expert_and_policy():
     with pytest.raises(ValueError, match="expert='adaptive'"):
         AdaptiveExpertPolicy(plain)
     plain.close()
+
+
+def test_imu_regressor_is_the_numpy_formula() -> None:
+    """The compiled IMU regressor of add_imu_sample against its numpy formula, bit for bit
+    where numpy's dot products are fused chains (as on the recording machine), else to 1e-12."""
+    from slungenv.estimation.identification import _imu_regressor
+    from slungenv.fma import dot3
+    from slungenv.geometry import expm_so3
+
+    rng = np.random.default_rng(3)
+    probe = [rng.standard_normal((2, 3)) for _ in range(200)]
+    exact = all(float(a @ b) == dot3(*a, *b) for a, b in probe)
+    for _ in range(5000):
+        f, R = float(rng.uniform(0.0, 40.0)), expm_so3(rng.standard_normal(3))
+        s_w = rng.standard_normal(3) * 10.0
+        p = rng.standard_normal(3)
+        p /= np.linalg.norm(p)
+        p_dot = rng.standard_normal(3) * 10.0 ** rng.uniform(-3, 1)
+        mQ, l = float(rng.uniform(0.5, 2.0)), float(rng.uniform(0.4, 1.5))
+        F = f * R[:, 2]
+        y_ref = F - mQ * s_w
+        phi_ref = s_w + (float(p @ F) * p - F) / mQ - l * float(p_dot @ p_dot) * p
+        y, phi = np.empty(3), np.empty(3)
+        _imu_regressor(f, R, s_w, p, p_dot, mQ, l, y, phi)
+        if exact:
+            assert np.array_equal(y, y_ref) and np.array_equal(phi, phi_ref)
+        else:
+            np.testing.assert_allclose(np.r_[y, phi], np.r_[y_ref, phi_ref], rtol=1e-12)

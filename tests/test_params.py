@@ -262,3 +262,27 @@ def test_values_at_the_floors_compile_and_hover() -> None:
             below = tuple(0.99 * v for v in value) if isinstance(value, tuple) else 0.99 * value
             with pytest.raises(ValueError, match=name):
                 DEFAULT_PARAMS.replace(**{name: below})
+
+
+def test_with_cable_length_is_replace() -> None:
+    """with_cable_length (the identified length's update) against replace(cable_length=...):
+    equal parameters, the same derived quantities and the same errors for a bad length."""
+    rng = np.random.default_rng(5)
+    bases = [DEFAULT_PARAMS, DEFAULT_PARAMS.replace(arm_length=0.2, inertia=(0.01, 0.02, 0.03))]
+    for p in bases:
+        for l in [*rng.uniform(p.min_cable_length + 1e-9, 3.0, 50), np.float64(0.9), 2]:
+            a, b = p.replace(cable_length=l), p.with_cable_length(l)
+            assert a == b and a.to_dict() == b.to_dict() and type(b.cable_length) is float
+            assert np.array_equal(a.J, b.J)
+            assert np.array_equal(a.allocation_matrix, b.allocation_matrix)
+            assert (a.swing_frequency, a.min_cable_length) == (
+                b.swing_frequency,
+                b.min_cable_length,
+            )
+        assert p.cable_length == DEFAULT_PARAMS.cable_length  # the original is unchanged
+        for bad in (p.min_cable_length * 0.99, -1.0, 0.0, math.nan, math.inf, True, "0.6"):
+            with pytest.raises((ValueError, TypeError)) as want:
+                p.replace(cable_length=bad)
+            with pytest.raises(want.type, match="cable_length") as got:
+                p.with_cable_length(bad)
+            assert str(got.value) == str(want.value)

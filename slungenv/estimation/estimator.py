@@ -207,7 +207,7 @@ class PayloadEstimator:
         """Use the cable length ``l`` [m] (an identified one) in the cable solution, the EKF
         and the estimates from now on."""
         if l != self.params.l:
-            self.params = self.params.replace(cable_length=float(l))
+            self.params = self.params.with_cable_length(float(l))
             self.ekf.set_cable_length(self.params.l)
 
     def reset(self) -> None:

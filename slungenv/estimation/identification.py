@@ -53,8 +53,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
+from slungenv.fma import dot3
 from slungenv.params import SystemParams, finite_number
 
 MASS_RANGE = (0.2, 3.0)
@@ -158,6 +160,19 @@ class _Accumulator:
             self.s_w *= lam
             self.s_w2pp *= lam * lam
         self.t = max(self.t, t)
+
+
+@numba.njit(cache=True)
+def _imu_regressor(f, R, s_w, p, p_dot, mQ, l, y, phi):
+    """An IMU sample's regressor, numpy's ``F = f R e3``, ``y = F - m_Q s_w`` and
+    ``phi = s_w + (p.F p - F) / m_Q - l |p_dot|^2 p`` in its order (the dot products as
+    ``@`` sums them: :func:`~slungenv.fma.dot3`), one call at the IMU rate."""
+    F0, F1, F2 = f * R[0, 2], f * R[1, 2], f * R[2, 2]
+    pF = dot3(p[0], p[1], p[2], F0, F1, F2)
+    k = l * dot3(p_dot[0], p_dot[1], p_dot[2], p_dot[0], p_dot[1], p_dot[2])
+    for i, Fi in enumerate((F0, F1, F2)):
+        y[i] = Fi - mQ * s_w[i]
+        phi[i] = (s_w[i] + (pF * p[i] - Fi) / mQ) - k * p[i]
 
 
 class PayloadIdentifier:
@@ -394,11 +409,12 @@ class PayloadIdentifier:
         its covariance ``P`` (6x6; the sample waits for ``max_pdot_sigma``)."""
         if P is not None and P[3, 3] + P[4, 4] + P[5, 5] > 2.0 * self.config.max_pdot_sigma**2:
             return False  # (the ambient 3x3 block of a 2-dof tangent covariance: trace / 2)
-        mQ = self.nominal.m_Q
-        F = f * np.asarray(R, dtype=float)[:, 2]
-        y = F - mQ * s_w
-        pF = float(p @ F)
-        phi = s_w + (pF * p - F) / mQ - self._l * float(p_dot @ p_dot) * p
+        y, phi = np.empty(3), np.empty(3)
+        _imu_regressor(
+            float(f), np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(s_w, dtype=float),
+            np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(p_dot, dtype=float),
+            self.nominal.m_Q, self._l, y, phi,
+        )  # fmt: skip
         return self.add_mass_sample(t, y, phi, p)
 
     def add_state_pair(self, prev: Any, cur: Any) -> None:
