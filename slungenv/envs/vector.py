@@ -109,7 +109,8 @@ class SlungVectorEnv(VectorEnv):
         workers: number of processes the worlds are split over (contiguous blocks, module
             docstring); 1 steps them in this process.
         threads: threads of each process's batched physics (module docstring); default the
-            CPUs this process may run on divided by ``workers``, at least 1.
+            CPUs this process may run on divided by ``workers``, at least 1. Several vector envs
+            stepped side by side (one per process, say) should pass ``threads=1``.
         **env_kwargs: the single env's arguments (``obs_mode``, ``action_mode``, ...), the same
             for every world.
 
