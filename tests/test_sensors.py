@@ -619,3 +619,25 @@ def test_compiled_exposure_equals_the_numpy_capture(pinhole: bool) -> None:
     )
     drops = {k: v for k, v in kinds.items() if k not in ("detection", "outlier")}
     assert a.stats.dropped == drops
+
+
+def test_tag_centre_is_x_plus_r_n() -> None:
+    """tag_center_world against its vector formula x_L + r n (n = R_L e3, e3 without R_L), bit
+    for bit, signed zeros and float32 input included."""
+    from slungenv.geometry import expm_so3
+
+    rng = np.random.default_rng(9)
+    r = P.payload_radius
+    e3 = np.array([0.0, 0.0, 1.0])
+    xs = [np.array([-0.0, 0.0, -0.0]), np.float32([0.1, -0.2, 0.3])]
+    xs += list(rng.standard_normal((500, 3)) * 10.0 ** rng.uniform(-10, 2, (500, 1)))
+    for x in xs:
+        got, n = tag_center_world(P, x)
+        want = np.asarray(x, dtype=float) + r * e3
+        assert np.array_equal(got.view(np.int64), want.view(np.int64)) and got.dtype == np.float64
+        assert np.array_equal(n, e3)
+        n[0] = 5.0  # a fresh normal each call
+        R_L = expm_so3(rng.standard_normal(3))
+        got, n = tag_center_world(P, x, R_L)
+        assert np.array_equal(got, np.asarray(x, dtype=float) + r * R_L[:, 2])
+    assert tag_center_world(P, xs[0])[1][0] == 0.0

@@ -190,8 +190,12 @@ def tag_center_world(
     params: SystemParams, x_L: np.ndarray, R_L: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Tag centre and normal in the world frame: ``x_L + r n`` and ``n = R_L e3``."""
-    n = E3.copy() if R_L is None else np.asarray(R_L, dtype=float)[:, 2]
-    return np.asarray(x_L, dtype=float) + params.payload_radius * n, n
+    r = float(params.payload_radius)
+    if R_L is None:  # n = e3: the same IEEE sums as the vector expression, as plain floats
+        x0, x1, x2 = float(x_L[0]), float(x_L[1]), float(x_L[2])
+        return np.array([x0 + r * 0.0, x1 + r * 0.0, x2 + r * 1.0]), E3.copy()
+    n = np.asarray(R_L, dtype=float)[:, 2]
+    return np.asarray(x_L, dtype=float) + r * n, n
 
 
 def frame_occludes(params: SystemParams, start_B: np.ndarray, end_B: np.ndarray) -> bool:
@@ -410,7 +414,6 @@ class CameraSensor:
         self._queue: list[CameraMeasurement] = []
         self._first_arrival = math.inf  # earliest t_arrival in the queue (inf when empty)
         self._consts: tuple[Any, ...] = (None, None, ())  # capture_geometry's, per params/calib
-        self._e3 = E3.copy()  # the tag normal of an unrotated payload (never written)
 
     def reset(self, t: float = 0.0) -> None:
         """Clear the queue and the counters; the next exposure is the first one at or after t."""
@@ -486,16 +489,9 @@ class CameraSensor:
         consts = self._consts
         if consts[0] is not params or consts[1] is not cal:  # read once per params and calib
             consts = self._consts = (
-                params, cal, (*_view_constants(params, cal), float(params.tag_radius)),
-                float(params.payload_radius),
+                params, cal, (*_view_constants(params, cal), float(params.tag_radius))
             )  # fmt: skip
-        if R_L is None:  # tag_center_world's x_L + r e3, without its numpy temporaries
-            r = consts[3]
-            n_tag = self._e3
-            x0, x1, x2 = float(x_L[0]), float(x_L[1]), float(x_L[2])  # np.asarray(x_L, float)
-            x_tag = np.array([x0 + r * 0.0, x1 + r * 0.0, x2 + r * 1.0])
-        else:
-            x_tag, n_tag = tag_center_world(params, x_L, R_L)
+        x_tag, n_tag = tag_center_world(params, x_L, R_L)
         pix, ell = np.empty(2), np.empty(4)
         code = _exposure_kernel(
             np.asarray(x_Q, dtype=float), np.asarray(R, dtype=float), x_tag, n_tag, *consts[2],
