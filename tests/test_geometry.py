@@ -8,6 +8,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
+from numpy_order import matrix_products_fused
 
 from slungenv.fma import dot3, fma
 from slungenv.geometry import (
@@ -114,18 +115,6 @@ def test_bad_shapes_raise_naming_the_argument() -> None:
         expm_so3("abc")
 
 
-def _numpy_products_are_fused_chains() -> bool:
-    """Whether this machine's numpy 3 x 3 ``@`` (its BLAS) sums as :func:`dot3` does (the
-    recording machine's order), so compiled products can equal numpy's bit for bit here."""
-    rng = np.random.default_rng(11)
-    for _ in range(200):
-        A, B = rng.standard_normal((3, 3)), rng.standard_normal((3, 3))
-        C = A.T @ B
-        if any(C[i, j] != dot3(*A[:, i], *B[:, j]) for i in range(3) for j in range(3)):
-            return False
-    return True
-
-
 def _geodesic_cases(n: int):  # noqa: ANN202
     """(Ra, Rb, s, step angle): steps from zero to near pi (both small-angle branches)."""
     rng = np.random.default_rng(12)
@@ -142,7 +131,7 @@ def _geodesic_cases(n: int):  # noqa: ANN202
 def test_geodesic_is_the_numpy_formula_bit_for_bit() -> None:
     """geodesic(Ra, Rb, s) is its numpy formula Ra @ expm(s logm(Ra^T Rb)) to the bit where
     numpy's products are the recording machine's fused chains (the fixtures' condition)."""
-    if not _numpy_products_are_fused_chains():
+    if not matrix_products_fused():
         pytest.skip("this numpy's 3 x 3 products are not the fused chains the kernels use")
     for k, (Ra, Rb, s, _) in enumerate(_geodesic_cases(3000)):
         assert np.array_equal(geodesic(Ra, Rb, s), Ra @ expm_so3(s * logm_so3(Ra.T @ Rb))), k

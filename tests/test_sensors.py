@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from numpy_order import assert_same, recording_order
 from scipy.stats import chi2
 
 from slungenv.dynamics import rk4_step
@@ -521,7 +522,9 @@ def _view_tag_numpy(params, calib, x_Q, R, x_tag, n_tag):
 @pytest.mark.parametrize("pinhole", [False, True])
 def test_view_tag_kernel_equals_the_numpy_formulas(pinhole: bool) -> None:
     """The compiled view_tag against its numpy formulas on random poses: the reasons (each
-    one occurs), the pixel, the camera-frame centre and normal, bit for bit."""
+    one occurs), the pixel, the camera-frame centre and normal, bit for bit where numpy sums
+    its products in the kernels' order (:mod:`numpy_order`), else to its RTOL."""
+    exact = recording_order()
     rng = np.random.default_rng(8)
     params = SystemParams(camera_pos=(0.02, -0.01, -0.03))
     cal = CameraCalibration.pinhole(320, 240, 70.0) if pinhole else DEFAULT_CALIBRATION
@@ -539,8 +542,9 @@ def test_view_tag_kernel_equals_the_numpy_formulas(pinhole: bool) -> None:
         reason, pix, X_C, normal = _view_tag_numpy(params, cal, x_Q, R, x_tag, n_tag)
         seen.add(reason)
         assert v.reason == reason and v.visible == (reason == "visible"), k
-        assert v.point.tobytes() == X_C.tobytes() and v.normal.tobytes() == normal.tobytes()
-        assert v.pixel.tobytes() == pix.tobytes()  # the same projection kernel
+        assert_same(v.point, X_C, exact, k)
+        assert_same(v.normal, normal, exact, k)
+        assert_same(v.pixel, pix, exact, k)  # the same projection kernel
     # the fisheye's image circle lies on the sensor (no "bounds"); the pinhole sees no frame
     assert seen >= {"visible", "fov", "facing_away", "incidence"} | (
         {"bounds"} if pinhole else {"occluded"}
@@ -587,8 +591,10 @@ def _capture_numpy(cam, t, x_Q, R, x_L):
 def test_compiled_exposure_equals_the_numpy_capture(pinhole: bool) -> None:
     """capture_geometry (its geometry in one compiled call) against the numpy reference on
     twin sensors: the same outcome per exposure (every kind occurs), the same pixel and size
-    bits, the same counters, and the Generators left in the same state, so every later draw
-    is the same too."""
+    bits (where numpy sums its products in the kernels' order, :mod:`numpy_order`; else to
+    its RTOL), the same counters, and the Generators left in the same state, so every later
+    draw is the same too."""
+    exact = recording_order()
     rng = np.random.default_rng(9)
     base = CameraCalibration.pinhole(320, 240, 70.0) if pinhole else DEFAULT_CALIBRATION
     cal = base.replace(outlier_prob=0.2, dropout_prob=0.15, pixel_sigma=3.0)
@@ -606,11 +612,18 @@ def test_compiled_exposure_equals_the_numpy_capture(pinhole: bool) -> None:
         if len(want) == 1:
             assert got is None, (k, want)
             continue
-        assert got is not None and got.pixel.tobytes() == np.asarray(want[1]).tobytes(), k
+        assert got is not None
+        assert_same(got.pixel, want[1], exact, k)
         if want[2] is None:
             assert got.axes is None
         else:
-            assert (got.axes, got.axis_angle) == (want[2][:2], want[2][2]), k
+            assert_same(got.axes, want[2][:2], exact, k)
+            # a near-circle's orientation is ill-conditioned: where the orders differ, its
+            # angle only to what the axes' last-bit differences allow
+            a_, b_ = want[2][:2]
+            if exact or (a_ - b_) > 1e-6 * a_:
+                tol = 0.0 if exact else 1e-9 * a_ / (a_ - b_)
+                assert got.axis_angle == pytest.approx(want[2][2], rel=0.0, abs=tol), k
     assert a.rng.bit_generator.state == b.rng.bit_generator.state
     assert a._size_rng.bit_generator.state == b._size_rng.bit_generator.state
     assert {"detection", "outlier", "missed", "forced", "fov", "bounds"} <= set(kinds), kinds
