@@ -12,6 +12,7 @@ import sys
 
 import numpy as np
 import pytest
+from numpy_order import vector_dots_fused
 
 from slungenv.control import AdaptivePayloadController, PayloadController
 from slungenv.control.reference import ReferencePoint, reference_for_model
@@ -49,6 +50,49 @@ def test_reference_for_model_matches_the_jet_flatness_map(plan):
             np.testing.assert_array_equal(getattr(part, name), getattr(r0, name))
         same = reference_for_model(r0, P0, P0.m_L, P0.l)
         np.testing.assert_allclose(same.data, r0.data, rtol=1e-12, atol=1e-12)
+
+
+def _numpy_force_reference(ref, nominal, m_L, l, dots_fused):  # noqa: ANN001, ANN202
+    """The numpy formulas force_reference_into replaced (the kernel's reference): the field
+    values of reference_for_model's force level; the two norms as numpy takes them, or as dot3
+    sums them (``dots_fused``, the recording machine's order)."""
+    from slungenv.fma import dot3
+
+    g, mQ, l0, mT0, mT = nominal.g, nominal.m_Q, nominal.l, nominal.m_total, nominal.m_Q + m_L
+    u = ref.a_L + g * E3
+    p3 = (mT0 * ref.j_L - ref.F_dot) / (mQ * l0)
+    p4 = (mT0 * ref.s_L - ref.F_ddot) / (mQ * l0)
+    F = mT * u - mQ * l * ref.p_ddot
+
+    def norm(x):  # noqa: ANN001, ANN202
+        return np.sqrt(dot3(*x, *x)) if dots_fused else float(np.linalg.norm(x))
+
+    return {
+        "x_Q": ref.x_L - l * ref.p, "v_Q": ref.v_L - l * ref.p_dot,
+        "a_Q": ref.a_L - l * ref.p_ddot, "j_Q": ref.j_L - l * p3, "s_Q": ref.s_L - l * p4,
+        "F": F, "F_dot": mT * ref.j_L - mQ * l * p3, "F_ddot": mT * ref.s_L - mQ * l * p4,
+        "f": norm(F), "tension": m_L * norm(u),
+    }  # fmt: skip
+
+
+def test_force_reference_kernel_is_the_numpy_formula(plan):
+    """reference_for_model's compiled force level against its numpy formulas, bit for bit (the
+    norms in the recording machine's dot3 order where this numpy sums them otherwise), at 40
+    points of a plan and random models; every other field is the plan's."""
+    task, _ = plan
+    rng = np.random.default_rng(8)
+    fused = vector_dots_fused()
+    ts = np.linspace(0.0, task.duration, 40)
+    flat = task.flat(ts)
+    for i, t in enumerate(ts):
+        r0 = ReferencePoint.from_flat(flat, i, t=t, yaw=task.yaw)
+        m_L, l = P0.m_L * float(rng.uniform(0.5, 1.5)), P0.l * float(rng.uniform(0.8, 1.2))
+        got = reference_for_model(r0, P0, m_L, l, attitude=False)
+        want = _numpy_force_reference(r0, P0, m_L, l, dots_fused=not fused)
+        for name, value in want.items():
+            assert np.array_equal(getattr(got, name), value), (i, name)
+        for name in ("x_L", "v_L", "a_L", "p", "p_ddot", "R", "Omega", "M", "t", "yaw"):
+            assert np.array_equal(getattr(got, name), getattr(r0, name)), (i, name)
 
 
 def test_cable_force_regression_is_exact_on_the_taut_model(plan):
@@ -248,12 +292,10 @@ def test_imu_regressor_is_the_numpy_formula() -> None:
     """The compiled IMU regressor of add_imu_sample against its numpy formula, bit for bit
     where numpy's dot products are fused chains (as on the recording machine), else to 1e-12."""
     from slungenv.estimation.identification import _imu_regressor
-    from slungenv.fma import dot3
     from slungenv.geometry import expm_so3
 
     rng = np.random.default_rng(3)
-    probe = [rng.standard_normal((2, 3)) for _ in range(200)]
-    exact = all(float(a @ b) == dot3(*a, *b) for a, b in probe)
+    exact = vector_dots_fused()
     for _ in range(5000):
         f, R = float(rng.uniform(0.0, 40.0)), expm_so3(rng.standard_normal(3))
         s_w = rng.standard_normal(3) * 10.0

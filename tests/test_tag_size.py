@@ -9,6 +9,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco's re
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from numpy_order import matrix_products_fused, vector_dots_fused  # noqa: E402
 from scipy.stats import chi2  # noqa: E402
 
 from slungenv.geometry import rot_x, rot_y, rot_z  # noqa: E402
@@ -448,3 +449,44 @@ def test_tag_range_removes_the_calibrated_size_bias() -> None:
     m0 = CameraMeasurement(0.0, 0.0, PIN.center, "image", axes=(11.08, 9.08), axis_angle=0.3)
     assert tag_range(biased, m, R_TAG)[0] == pytest.approx(tag_range(PIN, m0, R_TAG)[0], rel=1e-12)
     assert tag_range(biased, m, R_TAG)[0] < tag_range(PIN, m, R_TAG)[0]
+
+
+def _numpy_half_angle(cal, pixel, a, b, ang, fused_dots):  # noqa: ANN001, ANN202
+    """The numpy formula diameter_half_angle replaced (its kernel's reference); the two ray
+    dot products as numpy sums them, or as dot3 does (``fused_dots``: the recording machine's
+    order, for a machine whose BLAS sums a 3-vector dot product plainly)."""
+    from slungenv.fma import dot3
+
+    c, s = math.cos(ang), math.sin(ang)
+    A = np.array([[a * c, -b * s], [a * s, b * c]])  # unit circle -> the ellipse's offsets
+    J = cal.ray_jacobian(pixel)
+    M = A.T @ (J.T @ J) @ A
+    half = 0.5 * math.atan2(2.0 * M[0, 1], M[0, 0] - M[1, 1])
+    w = A @ np.array([math.cos(half), math.sin(half)])
+    n1, n2 = cal.back_project(np.array([pixel + w, pixel - w]))
+    cr = np.cross(n1, n2)
+    if fused_dots:
+        return 0.5 * math.atan2(math.sqrt(dot3(*cr, *cr)), dot3(*n1, *n2))
+    return 0.5 * math.atan2(float(np.linalg.norm(cr)), float(n1 @ n2))
+
+
+@pytest.mark.parametrize("name", CALS)
+def test_diameter_half_angle_is_the_numpy_formula(name: str) -> None:
+    """The compiled half angle of tag_range against its numpy formula on 4,000 ellipses over
+    the whole sensor, circles included: bit for bit where numpy's small matrix products are
+    fused chains (where its 3-vector dot products are plain sums, as on some BLAS builds,
+    against the formula with those two as dot3), else to 1e-14 relative."""
+    cal = CALS[name]
+    mats, dots = matrix_products_fused(), vector_dots_fused()
+    rng = np.random.default_rng(21)
+    for k in range(4000):
+        pix = np.array([rng.uniform(0.0, cal.width), rng.uniform(0.0, cal.height)])
+        a = float(rng.uniform(1.0, 80.0))
+        b = float(rng.uniform(0.5, a)) if k % 10 else a  # circles too (the eigenvector's tie)
+        ang = float(rng.uniform(0.0, math.pi))
+        got = cal.diameter_half_angle(pix[0], pix[1], a, b, ang)
+        ref = _numpy_half_angle(cal, pix, a, b, ang, fused_dots=not dots)
+        if mats:
+            assert got == ref, (k, got, ref)
+        else:
+            assert got == pytest.approx(ref, rel=1e-14, abs=0.0), (k, got, ref)

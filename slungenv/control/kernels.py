@@ -941,6 +941,35 @@ def check_reference_rotation(REF):
 
 
 @numba.njit(cache=True)
+def force_reference_into(out, D, g, mQ, l0, mT0, l, mT, m_L):
+    """``out`` = the packed reference ``D`` (flattened for the nominal ``m_Q l0``, ``m_T0``) with
+    its force level for the payload mass ``m_L`` and cable length ``l`` (``m_T = m_Q + m_L``):
+    ``x_Q`` .. ``s_Q``, ``F`` and its two derivatives, the collective ``|F|`` and the tension
+    ``m_L |a_L + g e3|``, the formulas of :func:`~slungenv.control.reference.reference_for_model`
+    in numpy's elementwise order (the norms' sums as :func:`~slungenv.fma.dot3`)."""
+    for i in range(R_SIZE):
+        out[i] = D[i]
+    mQl, mQl0 = mQ * l, mQ * l0
+    u = np.empty(3)
+    F = np.empty(3)
+    for i in range(3):
+        u[i] = D[R_AL + i] + g * (1.0 if i == 2 else 0.0)  # a_L + g e3 (signed zeros kept)
+        p3 = (mT0 * D[R_JL + i] - D[R_FD + i]) / mQl0  # p's 3rd and 4th derivatives
+        p4 = (mT0 * D[R_SL + i] - D[R_FDD + i]) / mQl0
+        F[i] = mT * u[i] - mQl * D[R_PDD + i]
+        out[R_F + i] = F[i]
+        out[R_FD + i] = mT * D[R_JL + i] - mQl * p3
+        out[R_FDD + i] = mT * D[R_SL + i] - mQl * p4
+        out[R_XQ + i] = D[R_XL + i] - l * D[R_P + i]
+        out[R_VQ + i] = D[R_VL + i] - l * D[R_PD + i]
+        out[R_AQ + i] = D[R_AL + i] - l * D[R_PDD + i]
+        out[R_JQ + i] = D[R_JL + i] - l * p3
+        out[R_SQ + i] = D[R_SL + i] - l * p4
+    out[R_FC] = math.sqrt(dot3_floats(F[0], F[1], F[2], F[0], F[1], F[2]))
+    out[R_TEN] = m_L * math.sqrt(dot3_floats(u[0], u[1], u[2], u[0], u[1], u[2]))
+
+
+@numba.njit(cache=True)
 def check_reference(REF):
     """-1 when the packed reference is finite and R a rotation, else the index of the first
     bad entry (R_R for a non-rotation)."""

@@ -344,34 +344,13 @@ def reference_for_model(
     ``attitude=False`` keeps the plan's attitude, rates and moment (the force level only).
     """
     D = reference_data(ref)
-    g, mQ, l0 = nominal.g, nominal.m_Q, nominal.l
-    mT0 = nominal.m_total
-    l = float(cable_length)
-    mT = mQ + float(m_L)
-
-    def v(name: str) -> np.ndarray:
-        o = _OFFSET[name]
-        return D[o : o + 3]
-
-    u = v("a_L") + g * E3
-    p, pd, pdd = v("p"), v("p_dot"), v("p_ddot")
-    p3 = (mT0 * v("j_L") - v("F_dot")) / (mQ * l0)
-    p4 = (mT0 * v("s_L") - v("F_ddot")) / (mQ * l0)
-    F = mT * u - mQ * l * pdd
-    Fd = mT * v("j_L") - mQ * l * p3
-    Fdd = mT * v("s_L") - mQ * l * p4
-    out = D.copy()
-    new = {
-        "x_Q": v("x_L") - l * p,
-        "v_Q": v("v_L") - l * pd,
-        "a_Q": v("a_L") - l * pdd,
-        "j_Q": v("j_L") - l * p3,
-        "s_Q": v("s_L") - l * p4,
-        "F": F,
-        "F_dot": Fd,
-        "F_ddot": Fdd,
-    }
+    out = np.empty(K.R_SIZE)
+    K.force_reference_into(
+        out, D, nominal.g, nominal.m_Q, nominal.l, nominal.m_total, float(cable_length),
+        nominal.m_Q + float(m_L), float(m_L),
+    )  # fmt: skip
     if attitude:
+        F, Fd, Fdd = (out[o : o + 3] for o in (K.R_F, K.R_FD, K.R_FDD))
         status, Rt, Om, Omd, _ = K.attitude_from_thrust(
             tuple(F.tolist()), tuple(Fd.tolist()), tuple(Fdd.tolist()), float(D[K.R_YAW])
         )
@@ -382,13 +361,10 @@ def reference_for_model(
             )
         J = nominal.J
         Om_a, Omd_a = np.array(Om), np.array(Omd)
-        new.update(Omega=Om_a, Omega_dot=Omd_a, M=J @ Omd_a + np.cross(Om_a, J @ Om_a))
+        out[K.R_OM : K.R_OM + 3] = Om_a
+        out[K.R_OMD : K.R_OMD + 3] = Omd_a
+        out[K.R_M : K.R_M + 3] = J @ Omd_a + np.cross(Om_a, J @ Om_a)
         out[K.R_R : K.R_R + 9] = np.array(Rt, dtype=float)
-    for name, val in new.items():
-        o = _OFFSET[name]
-        out[o : o + 3] = val
-    out[K.R_FC] = float(np.linalg.norm(F))
-    out[K.R_TEN] = float(m_L) * float(np.linalg.norm(u))
     if K.check_reference(out) >= 0:
         raise ValueError(f"reference for m_L = {m_L!r}, l = {cable_length!r} is not finite")
     return ReferencePoint._from_data(out)

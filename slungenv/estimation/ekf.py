@@ -422,6 +422,15 @@ class PayloadEKF:
         self._require_init()
         return self._PP[self._idx[1] - 1].copy()
 
+    def newest(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The current ``[p, p_dot]`` and covariance as views of the filter's buffers (None
+        before initialisation): for a caller that reads them at once (the identifier at the
+        IMU rate) without the copies of :attr:`x` and :attr:`P`; do not keep or write them."""
+        e = int(self._idx[1])
+        if e > int(self._idx[0]) and self._HAS[e - 1]:
+            return self._X[e - 1], self._PP[e - 1]
+        return None
+
     def _require_init(self) -> None:
         if not self.initialized:
             raise RuntimeError("PayloadEKF is not initialized: call initialize() first")

@@ -272,14 +272,11 @@ class PayloadEstimator:
         idf = self.identifier
         # mass samples need the filter's track confirmed: a start from a false detection
         # is garbage until the gate has rejected it and the filter started over
-        if (
-            idf is not None
-            and specific_force is not None
-            and self._confirmed >= CONFIRMED_TRACK
-            and self.ekf.initialized
-        ):
-            x = self.ekf.x
-            idf.add_imu_sample(t, f, R, specific_force, x[:3], x[3:], self.ekf.P)
+        if idf is not None and specific_force is not None and self._confirmed >= CONFIRMED_TRACK:
+            newest = self.ekf.newest()
+            if newest is not None:
+                x, P = newest
+                idf.add_imu_sample(t, f, R, specific_force, x[:3], x[3:], P)
         if self.prior is not None and not self.ekf.initialized:
             p0, v0, P0 = self.prior
             self.ekf.initialize(t, p0, v0, P0)

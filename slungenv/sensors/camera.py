@@ -246,6 +246,38 @@ def ray_jacobian_into(J, u, v, center, Ai, poly, dpoly):
 
 
 @numba.njit(cache=True)
+def _diameter_half_angle(u, v, a, b, angle, center, Ai, poly, dpoly):
+    """Half the angle between the rays through the ends of the longest *angular* diameter of
+    the ellipse centred on the pixel ``(u, v)``, semi-axes ``a``, ``b`` [px], major axis at
+    ``angle``: the diameter ``A z`` (``A`` maps the unit circle onto the ellipse's offsets) of
+    the largest ``|J A z|``, ``J`` the ray Jacobian at the pixel (the top eigenvector of
+    ``A^T J^T J A``, closed form). numpy's order of the formula (its ``@`` in the BLAS orders
+    above, ``cross`` plain; the ray dot products as :func:`dot3`)."""
+    c, s = math.cos(angle), math.sin(angle)
+    A00, A01, A10, A11 = a * c, -b * s, a * s, b * c
+    J = np.empty((3, 2))
+    ray_jacobian_into(J, u, v, center, Ai, poly, dpoly)
+    G00 = fma(J[2, 0], J[2, 0], fma(J[1, 0], J[1, 0], J[0, 0] * J[0, 0]))  # J^T J
+    G01 = fma(J[2, 0], J[2, 1], fma(J[1, 0], J[1, 1], J[0, 0] * J[0, 1]))
+    G11 = fma(J[2, 1], J[2, 1], fma(J[1, 1], J[1, 1], J[0, 1] * J[0, 1]))
+    T00, T01 = fma(A10, G01, A00 * G00), fma(A10, G11, A00 * G01)  # A^T (J^T J)
+    T10, T11 = fma(A11, G01, A01 * G00), fma(A11, G11, A01 * G01)
+    M00, M01 = fma(T01, A10, T00 * A00), fma(T01, A11, T00 * A01)  # ... A
+    M11 = fma(T11, A11, T10 * A01)
+    half = 0.5 * math.atan2(2.0 * M01, M00 - M11)
+    ch, sh = math.cos(half), math.sin(half)
+    w0, w1 = fma(A00, ch, A01 * sh), fma(A10, ch, A11 * sh)  # A (cos, sin)
+    n1, n2 = np.empty(3), np.empty(3)
+    ray_into(n1, u + w0, v + w1, center, Ai, poly)
+    ray_into(n2, u - w0, v - w1, center, Ai, poly)
+    c0 = n1[1] * n2[2] - n1[2] * n2[1]
+    c1 = n1[2] * n2[0] - n1[0] * n2[2]
+    c2 = n1[0] * n2[1] - n1[1] * n2[0]
+    sin_ = math.sqrt(dot3(c0, c1, c2, c0, c1, c2))
+    return 0.5 * math.atan2(sin_, dot3(n1[0], n1[1], n1[2], n2[0], n2[1], n2[2]))
+
+
+@numba.njit(cache=True)
 def _back_project_rows(out, pix, center, Ai, poly):
     for i in range(pix.shape[0]):
         ray_into(out[i], pix[i, 0], pix[i, 1], center, Ai, poly)
@@ -770,6 +802,16 @@ class CameraCalibration:
             J, float(pix[0]), float(pix[1]), self._center, self._A_inv, self._poly, self._dpoly
         )
         return J
+
+    def diameter_half_angle(self, u: float, v: float, a: float, b: float, angle: float) -> float:
+        """Half the angle [rad] between the rays through the ends of the longest angular
+        diameter of the ellipse centred on the pixel ``(u, v)``, semi-axes ``a >= b`` [px],
+        major axis at ``angle`` [rad] from +u towards +v (:func:`_diameter_half_angle`;
+        :func:`~slungenv.sensors.measurement.tag_range` turns it into a range)."""
+        return _diameter_half_angle(
+            float(u), float(v), float(a), float(b), float(angle), self._center, self._A_inv,
+            self._poly, self._dpoly,
+        )  # fmt: skip
 
     def _flags(self, pixels: np.ndarray, which: int) -> np.ndarray:
         pix = np.asarray(pixels, dtype=float)

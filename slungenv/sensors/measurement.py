@@ -598,16 +598,7 @@ def _range_of(
     tag_radius: float,
 ) -> float:
     """Camera-to-tag distance of one ellipse (see :func:`tag_range`)."""
-    c, s = math.cos(angle), math.sin(angle)
-    A = np.array([[a * c, -b * s], [a * s, b * c]])  # unit circle -> the ellipse's offsets
-    J = calib.ray_jacobian(pixel)
-    M = A.T @ (J.T @ J) @ A  # squared angular length of the diameter A z, |z| = 1
-    # Top eigenvector of the symmetric 2 x 2 M (closed form; e1 when M is diagonal).
-    half = 0.5 * math.atan2(2.0 * M[0, 1], M[0, 0] - M[1, 1])
-    w = A @ np.array([math.cos(half), math.sin(half)])
-    rays = calib.back_project(np.array([pixel + w, pixel - w]))
-    n1, n2 = rays[0], rays[1]
-    alpha = 0.5 * math.atan2(float(np.linalg.norm(np.cross(n1, n2))), float(n1 @ n2))
+    alpha = calib.diameter_half_angle(pixel[0], pixel[1], a, b, angle)
     if not 0 < alpha < math.pi / 2:
         raise ValueError(f"the ellipse (a, b) = ({a!r}, {b!r}) px spans no usable angle")
     return tag_radius / math.tan(alpha)
