@@ -7,6 +7,7 @@ the simulated vehicle, the frozen adaptive expert against the nominal expert bit
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 
@@ -16,7 +17,12 @@ from numpy_order import vector_dots_fused
 
 from slungenv.control import AdaptivePayloadController, PayloadController
 from slungenv.control.reference import ReferencePoint, reference_for_model
-from slungenv.estimation.identification import IdentificationConfig, PayloadIdentifier
+from slungenv.estimation.identification import (
+    MASS_RANGE,
+    ST_ML,
+    IdentificationConfig,
+    PayloadIdentifier,
+)
 from slungenv.flight import fly
 from slungenv.params import DEFAULT_PARAMS as P0
 from slungenv.tasks import make_task
@@ -131,7 +137,7 @@ def test_identifier_rejects_bad_samples_and_config():
         idf.add_length_sample(k / 30, 0.666 + 0.004 * (-1) ** k, 8e-5)
     assert idf.l == pytest.approx(0.666, abs=2e-3)
     # a mass estimate the data keep disagreeing with starts over instead of locking in
-    idf._m_L = 0.5 * P0.m_L
+    idf._st[ST_ML] = 0.5 * P0.m_L
     idf._mass.n = 50
     idf._mass.s_pp, idf._mass.s_py, idf._mass.s_yy, idf._mass.s_w = (
         50 * 96.0,
@@ -312,3 +318,107 @@ def test_imu_regressor_is_the_numpy_formula() -> None:
             assert np.array_equal(y, y_ref) and np.array_equal(phi, phi_ref)
         else:
             np.testing.assert_allclose(np.r_[y, phi], np.r_[y_ref, phi_ref], rtol=1e-12)
+
+
+class _PythonMass:
+    """The mass estimate as Python code (the reference of mass_sample_kernel): the sums,
+    forgetting, gate, restart and clamp of PayloadIdentifier.add_mass_sample before it was
+    compiled."""
+
+    def __init__(self, nominal, config):  # noqa: ANN001
+        self.nom, self.c = nominal, config
+        self.rejected = self.restarts = 0
+        self.restart()
+
+    def restart(self) -> None:
+        m0 = self.nom.m_L
+        self.prior, self.info = m0, 1.0 / (self.c.mass_prior_sigma * m0) ** 2
+        self.t, self.n = -math.inf, 0
+        self.s_pp = self.s_py = self.s_yy = self.s_w2pp = self.s_w = 0.0
+        self.m, self.run = m0, 0
+
+    def noise_var(self) -> float:
+        if self.n < self.c.min_samples or self.s_w <= 0:
+            return self.c.force_sigma**2
+        m = self.m
+        r2 = max(self.s_yy - 2.0 * m * self.s_py + m * m * self.s_pp, 0.0) / (3.0 * self.s_w)
+        return max(r2, 1e-12)
+
+    def add(self, t, y, phi, p) -> bool:  # noqa: ANN001
+        c, nom = self.c, self.nom
+        tension = -(y[0] * p[0] + y[1] * p[1] + y[2] * p[2])
+        pp = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+        if not (math.isfinite(tension) and math.isfinite(pp)):
+            return False
+        if tension < c.min_tension_frac * nom.m_L * nom.g or pp < (c.min_phi * nom.g) ** 2:
+            return False
+        m = self.m
+        r = (y[0] - m * phi[0], y[1] - m * phi[1], y[2] - m * phi[2])
+        if self.n >= c.min_samples and (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) > (
+            3.0 * c.mass_gate**2 * self.noise_var()
+        ):
+            self.rejected += 1
+            self.run += 1
+            if self.run >= c.mass_restart_after:
+                self.restart()
+                self.restarts += 1
+            return False
+        self.run = 0
+        if self.n and math.isfinite(c.forget_s) and t > self.t:
+            lam = math.exp(-(t - self.t) / c.forget_s)
+            self.s_pp *= lam
+            self.s_py *= lam
+            self.s_yy *= lam
+            self.s_w *= lam
+            self.s_w2pp *= lam * lam
+        self.t = max(self.t, t)
+        self.s_pp += pp
+        self.s_py += phi[0] * y[0] + phi[1] * y[1] + phi[2] * y[2]
+        self.s_yy += y[0] * y[0] + y[1] * y[1] + y[2] * y[2]
+        self.s_w2pp += pp
+        self.s_w += 1.0
+        self.n += 1
+        nv = c.force_sigma**2
+        est = (self.prior * self.info + self.s_py / nv) / (self.info + self.s_pp / nv)
+        lo, hi = MASS_RANGE
+        self.m = min(max(est, lo * nom.m_L), hi * nom.m_L)
+        return True
+
+
+@pytest.mark.parametrize("forget", [4.0, math.inf])
+def test_mass_sample_kernel_is_the_python_estimator(forget: float) -> None:
+    """The compiled mass estimate against its Python formulas bit for bit over 6,000 seeded
+    samples: slack and free-fall samples skipped, a gate that rejects a run of outliers until
+    it restarts (twice), the forgetting (or none), the variance."""
+    cfg = IdentificationConfig(forget_s=forget, mass_restart_after=40)
+    idf, ref = PayloadIdentifier(P0, cfg), _PythonMass(P0, cfg)
+    for _ in range(cfg.length_start_samples):  # mass samples wait for the length's start
+        assert not idf.add_mass_sample(0.0, P0.m_L * 9.81 * E3, 9.81 * E3, -E3)
+        assert idf.add_length_sample(0.0, P0.l, 1e-6)
+    rng = np.random.default_rng(31)
+    p = -E3
+    for k in range(6000):
+        t = 0.002 * k
+        phi = 9.81 * E3 + rng.normal(0.0, 3.0, 3)
+        m_true = 1.3 * P0.m_L if (k // 1500) % 2 else 0.8 * P0.m_L
+        y = m_true * phi + rng.normal(0.0, 0.05, 3)
+        if k % 97 == 0:
+            y = -y  # slack: the cable pushes
+        if 2000 <= k < 2100 or 4000 <= k < 4060:
+            y = y + rng.normal(0.0, 5.0, 3)  # a run of outliers: rejected, then a restart
+        if k % 211 == 0:
+            phi = 0.01 * phi  # near free fall
+        used = idf.add_mass_sample(t, y, phi, p)
+        assert used == ref.add(t, y, phi, p), k
+        assert idf.m_L == ref.m, k
+    s = idf.samples
+    assert (s["mass"], s["mass_rejected"], s["mass_restarts"]) == (
+        ref.n,
+        ref.rejected,
+        ref.restarts,
+    )
+    assert ref.restarts >= 2 and ref.rejected > 100
+    a = idf._mass
+    assert (a.s_pp, a.s_py, a.s_yy, a.s_w2pp, a.s_w) == (
+        ref.s_pp, ref.s_py, ref.s_yy, ref.s_w2pp, ref.s_w,
+    )  # fmt: skip

@@ -258,6 +258,12 @@ class PayloadEstimator:
         self.after_predict(t, f, R, measurements, specific_force)
         return self.estimate(x_Q, v_Q) if want_estimate else None
 
+    @property
+    def track_confirmed(self) -> bool:
+        """Whether the filter's track is confirmed (``CONFIRMED_TRACK`` consecutive accepted
+        detections since its last start): the identifier's mass samples wait for it."""
+        return self._confirmed >= CONFIRMED_TRACK
+
     def after_predict(
         self,
         t: float,
@@ -272,7 +278,7 @@ class PayloadEstimator:
         idf = self.identifier
         # mass samples need the filter's track confirmed: a start from a false detection
         # is garbage until the gate has rejected it and the filter started over
-        if idf is not None and specific_force is not None and self._confirmed >= CONFIRMED_TRACK:
+        if idf is not None and specific_force is not None and self.track_confirmed:
             newest = self.ekf.newest()
             if newest is not None:
                 x, P = newest

@@ -138,28 +138,160 @@ class IdentificationConfig:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
 
 
+# An accumulator's state (one float64 array, so compiled callers update it in place): the prior
+# and its information, the last sample time, the samples used, the forgetting-weighted sums of
+# phi . phi, phi . y, y . y, the squared weights times phi . phi, and the weights.
+A_PRIOR, A_INFO, A_T, A_N, A_PP, A_PY, A_YY, A_W2PP, A_W, A_SIZE = range(10)
+# The identifier's state besides its accumulators: the estimates, the mass gate's consecutive
+# rejections, its rejections and restarts.
+ST_ML, ST_L, ST_MASS_RUN, ST_MASS_REJECTED, ST_MASS_RESTARTS, ST_SIZE = range(6)
+# The mass sample kernel's settings (PayloadIdentifier._kernel_config): the tension and |phi|^2
+# floors, min_samples, the gate 3 mass_gate^2, mass_restart_after, forget_s, force_sigma^2,
+# frozen, the clamp, the prior and its information, the P trace bound 2 max_pdot_sigma^2, m_Q.
+K_TENSION, K_PHI2, K_MIN_N, K_GATE, K_RESTART, K_FORGET, K_FORCE_VAR, K_FROZEN = range(8)
+K_LO, K_HI, K_M0, K_INFO0, K_PDOT_VAR, K_MQ, K_SIZE = range(8, 15)
+
+
+def _field(i: int, kind: type = float) -> property:
+    """An accumulator field as a property of its array entry ``i``."""
+
+    def get(self: _Accumulator) -> Any:
+        return kind(self.v[i])
+
+    def put(self: _Accumulator, value: float) -> None:
+        self.v[i] = value
+
+    return property(get, put)
+
+
 class _Accumulator:
     """Forgetting-weighted sums of one scalar regression ``y = theta phi`` (phi . phi, phi . y,
-    y . y and the squared weights for the variance), with a fixed prior."""
+    y . y and the squared weights for the variance), with a fixed prior; the fields live in
+    ``v`` (layout ``A_*``), which the compiled mass sample updates in place."""
 
-    __slots__ = ("prior", "prior_info", "t", "n", "s_pp", "s_py", "s_yy", "s_w2pp", "s_w")
+    __slots__ = ("v",)
 
     def __init__(self, prior: float, prior_sigma: float) -> None:
-        self.prior = prior
-        self.prior_info = 1.0 / prior_sigma**2
-        self.t = -math.inf
-        self.n = 0
-        self.s_pp = self.s_py = self.s_yy = self.s_w2pp = self.s_w = 0.0
+        self.v = np.zeros(A_SIZE)
+        self.restart(prior, prior_sigma)
 
-    def decay(self, t: float, tau: float) -> None:
-        if self.n and math.isfinite(tau) and t > self.t:
-            lam = math.exp(-(t - self.t) / tau)
-            self.s_pp *= lam
-            self.s_py *= lam
-            self.s_yy *= lam
-            self.s_w *= lam
-            self.s_w2pp *= lam * lam
-        self.t = max(self.t, t)
+    def restart(self, prior: float, prior_sigma: float) -> None:
+        """No samples, this prior (in place)."""
+        self.v[:] = 0.0
+        self.v[A_PRIOR] = prior
+        self.v[A_INFO] = 1.0 / prior_sigma**2
+        self.v[A_T] = -math.inf
+
+    prior = _field(A_PRIOR)
+    prior_info = _field(A_INFO)
+    n = _field(A_N, int)
+    s_pp = _field(A_PP)
+    s_py = _field(A_PY)
+    s_yy = _field(A_YY)
+    s_w2pp = _field(A_W2PP)
+    s_w = _field(A_W)
+
+    def add(self, t: float, tau: float, pp: float, py: float, yy: float, w2pp: float) -> None:
+        """One sample's terms (after the decay to ``t``)."""
+        _decay(self.v, t, tau)
+        v = self.v
+        v[A_PP] += pp
+        v[A_PY] += py
+        v[A_YY] += yy
+        v[A_W2PP] += w2pp
+        v[A_W] += 1.0
+        v[A_N] += 1.0
+
+
+@numba.njit(cache=True)
+def _pymax(a, b):
+    """Python's ``max(a, b)`` (``a`` unless ``b > a``: a NaN ``a`` stays)."""
+    return b if b > a else a
+
+
+@numba.njit(cache=True)
+def _pymin(a, b):
+    """Python's ``min(a, b)``."""
+    return b if b < a else a
+
+
+@numba.njit(cache=True)
+def _decay(a, t, tau):
+    """Forget the sums of ``a`` (layout ``A_*``) from its last sample to ``t`` (``tau`` the
+    time constant, inf: none)."""
+    if a[A_N] != 0.0 and math.isfinite(tau) and t > a[A_T]:
+        lam = math.exp(-(t - a[A_T]) / tau)
+        a[A_PP] *= lam
+        a[A_PY] *= lam
+        a[A_YY] *= lam
+        a[A_W] *= lam
+        a[A_W2PP] *= lam * lam
+    a[A_T] = _pymax(a[A_T], t)
+
+
+@numba.njit(cache=True)
+def _mass_noise_var(a, st, k):
+    """Per-component variance of the cable-force residual: ``force_sigma^2`` until
+    ``min_samples``, then the weighted scatter about the current slope."""
+    if a[A_N] < k[K_MIN_N] or a[A_W] <= 0.0:
+        return k[K_FORCE_VAR]
+    m = st[ST_ML]
+    r2 = _pymax(a[A_YY] - 2.0 * m * a[A_PY] + m * m * a[A_PP], 0.0) / (3.0 * a[A_W])
+    return _pymax(r2, 1e-12)
+
+
+@numba.njit(cache=True)
+def mass_sample_kernel(a, st, len_n, k, t, y, phi, p):
+    """:meth:`PayloadIdentifier.add_mass_sample` on the mass accumulator ``a``, the state
+    ``st`` (``ST_*``) and the settings ``k`` (``K_*``), ``len_n`` the length samples so far:
+    whether the sample was used."""
+    if len_n == 0.0:
+        return False  # phi needs the cable direction, which a wrong length biases
+    tension = -(y[0] * p[0] + y[1] * p[1] + y[2] * p[2])
+    pp = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    if not (math.isfinite(tension) and math.isfinite(pp)):
+        return False
+    if tension < k[K_TENSION] or pp < k[K_PHI2]:
+        return False
+    m = st[ST_ML]
+    r0, r1, r2 = y[0] - m * phi[0], y[1] - m * phi[1], y[2] - m * phi[2]
+    if a[A_N] >= k[K_MIN_N] and (r0 * r0 + r1 * r1 + r2 * r2) > k[K_GATE] * _mass_noise_var(
+        a, st, k
+    ):
+        st[ST_MASS_REJECTED] += 1.0
+        st[ST_MASS_RUN] += 1.0
+        if st[ST_MASS_RUN] >= k[K_RESTART]:  # the estimate, not the data, is off
+            a[:] = 0.0
+            a[A_PRIOR], a[A_INFO], a[A_T] = k[K_M0], k[K_INFO0], -math.inf
+            st[ST_ML], st[ST_MASS_RUN] = k[K_M0], 0.0
+            st[ST_MASS_RESTARTS] += 1.0
+        return False
+    st[ST_MASS_RUN] = 0.0
+    _decay(a, t, k[K_FORGET])
+    a[A_PP] += pp
+    a[A_PY] += phi[0] * y[0] + phi[1] * y[1] + phi[2] * y[2]
+    a[A_YY] += y[0] * y[0] + y[1] * y[1] + y[2] * y[2]
+    a[A_W2PP] += pp
+    a[A_W] += 1.0
+    a[A_N] += 1.0
+    if k[K_FROZEN] == 0.0:
+        nv = k[K_FORCE_VAR]  # a fixed weight: the slope does not depend on the noise
+        est = (a[A_PRIOR] * a[A_INFO] + a[A_PY] / nv) / (a[A_INFO] + a[A_PP] / nv)
+        st[ST_ML] = _pymin(_pymax(est, k[K_LO]), k[K_HI])
+    return True
+
+
+@numba.njit(cache=True)
+def imu_mass_sample_kernel(a, st, len_n, k, t, f, R, s_w, p, p_dot, P):
+    """:meth:`PayloadIdentifier.add_imu_sample` (the arguments of :func:`mass_sample_kernel`
+    and the sample's): the sample waits for the filter's cable rate (``P``'s trace bound),
+    then :func:`_imu_regressor` and :func:`mass_sample_kernel`. The sensing loop's compiled
+    replay calls it at the IMU rate."""
+    if P[3, 3] + P[4, 4] + P[5, 5] > k[K_PDOT_VAR]:
+        return False  # (the ambient 3x3 block of a 2-dof tangent covariance: trace / 2)
+    y, phi = np.empty(3), np.empty(3)
+    _imu_regressor(f, R, s_w, p, p_dot, k[K_MQ], st[ST_L], y, phi)
+    return mass_sample_kernel(a, st, len_n, k, t, y, phi, p)
 
 
 @numba.njit(cache=True)
@@ -173,6 +305,9 @@ def _imu_regressor(f, R, s_w, p, p_dot, mQ, l, y, phi):
     for i, Fi in enumerate((F0, F1, F2)):
         y[i] = Fi - mQ * s_w[i]
         phi[i] = (s_w[i] + (pF * p[i] - Fi) / mQ) - k * p[i]
+
+
+_NO_COV = np.zeros((6, 6))  # add_imu_sample without a covariance: no wait for the cable rate
 
 
 class PayloadIdentifier:
@@ -201,6 +336,10 @@ class PayloadIdentifier:
             raise TypeError(f"config must be IdentificationConfig, got {type(config).__name__}")
         self.frozen = bool(frozen)
         self._attach = np.array(nominal.attach_offset, dtype=float)
+        self._st = np.zeros(ST_SIZE)
+        self._mass = _Accumulator(nominal.m_L, self.config.mass_prior_sigma * nominal.m_L)
+        self._len = _Accumulator(nominal.l, self.config.length_prior_sigma * nominal.l)
+        self._kernel_key: tuple[Any, ...] = ()
         self.reset()
 
     def reset(self) -> None:
@@ -208,7 +347,7 @@ class PayloadIdentifier:
         nom = self.nominal
         self._restart_mass()
         self._restart_length()
-        self._mass_rejected = self._mass_restarts = 0
+        self._st[ST_MASS_REJECTED] = self._st[ST_MASS_RESTARTS] = 0.0
         self._len_rejected = self._len_restarts = 0
         self._len_floor = 0.0  # the largest systematic relative error of the samples so far
         self._params: SystemParams | None = nom
@@ -217,15 +356,15 @@ class PayloadIdentifier:
     def _restart_mass(self) -> None:
         """The mass estimate back to its prior, no samples."""
         m0 = self.nominal.m_L
-        self._mass = _Accumulator(m0, self.config.mass_prior_sigma * m0)
-        self._m_L = m0
-        self._mass_run = 0  # consecutive rejections
+        self._mass.restart(m0, self.config.mass_prior_sigma * m0)
+        self._st[ST_ML] = m0
+        self._st[ST_MASS_RUN] = 0.0  # consecutive rejections
 
     def _restart_length(self) -> None:
         """The length estimate back to its prior, no samples (none held back either)."""
         l0 = self.nominal.l
-        self._len = _Accumulator(l0, self.config.length_prior_sigma * l0)
-        self._l = l0
+        self._len.restart(l0, self.config.length_prior_sigma * l0)
+        self._st[ST_L] = l0
         self._len_run = 0
         self._len_start: list[tuple[float, float, float]] = []  # held back (robust start)
 
@@ -233,17 +372,17 @@ class PayloadIdentifier:
     @property
     def m_L(self) -> float:
         """Payload mass estimate [kg]."""
-        return self._m_L
+        return float(self._st[ST_ML])
 
     @property
     def l(self) -> float:  # noqa: E743 - the paper's symbol
         """Cable length estimate [m]."""
-        return self._l
+        return float(self._st[ST_L])
 
     @property
     def m_L_var(self) -> float:
         """Variance of the mass estimate [kg^2]."""
-        return self._variance(self._mass, self._mass_noise_var())
+        return self._variance(self._mass, _mass_noise_var(self._mass.v, self._st, self._kernel()))
 
     @property
     def l_var(self) -> float:
@@ -253,7 +392,7 @@ class PayloadIdentifier:
         info = a.prior_info + a.s_pp
         if not a.n:
             return 1.0 / a.prior_info
-        return (a.s_w2pp + a.prior_info) / info**2 + (self._len_floor * self._l) ** 2
+        return (a.s_w2pp + a.prior_info) / info**2 + (self._len_floor * self.l) ** 2
 
     @property
     def samples(self) -> dict[str, int]:
@@ -261,28 +400,44 @@ class PayloadIdentifier:
         return {
             "mass": self._mass.n,
             "length": self._len.n,
-            "mass_rejected": self._mass_rejected,
-            "mass_restarts": self._mass_restarts,
+            "mass_rejected": int(self._st[ST_MASS_REJECTED]),
+            "mass_restarts": int(self._st[ST_MASS_RESTARTS]),
             "length_rejected": self._len_rejected,
             "length_restarts": self._len_restarts,
         }
 
     def params(self) -> SystemParams:
         """The nominal model with the current ``m_L`` and ``l`` (cached until they change)."""
-        key = (self._m_L, self._l)
+        key = (self.m_L, self.l)
         if key != self._params_key or self._params is None:
-            self._params = self.nominal.replace(m_L=self._m_L, cable_length=self._l)
+            self._params = self.nominal.replace(m_L=key[0], cable_length=key[1])
             self._params_key = key
         return self._params
 
-    def _mass_noise_var(self) -> float:
-        a, c = self._mass, self.config
-        if a.n < c.min_samples or a.s_w <= 0:
-            return c.force_sigma**2
-        # weighted residual scatter about the current slope, per component of y
-        m = self._m_L
-        r2 = max(a.s_yy - 2.0 * m * a.s_py + m * m * a.s_pp, 0.0) / (3.0 * a.s_w)
-        return max(r2, 1e-12)
+    def _kernel(self) -> np.ndarray:
+        """The settings of :func:`mass_sample_kernel` (layout ``K_*``), rebuilt when the
+        config, the nominal model or ``frozen`` is replaced."""
+        key, old = (self.config, self.nominal, self.frozen), self._kernel_key
+        if not old or old[0] is not key[0] or old[1] is not key[1] or old[2] != key[2]:
+            c, nom, m0 = self.config, self.nominal, self.nominal.m_L
+            lo, hi = MASS_RANGE
+            k = np.empty(K_SIZE)
+            k[K_TENSION] = c.min_tension_frac * nom.m_L * nom.g
+            k[K_PHI2] = (c.min_phi * nom.g) ** 2
+            k[K_MIN_N], k[K_GATE] = c.min_samples, 3.0 * c.mass_gate**2
+            k[K_RESTART], k[K_FORGET] = c.mass_restart_after, c.forget_s
+            k[K_FORCE_VAR], k[K_FROZEN] = c.force_sigma**2, float(self.frozen)
+            k[K_LO], k[K_HI] = lo * m0, hi * m0
+            k[K_M0], k[K_INFO0] = m0, 1.0 / (c.mass_prior_sigma * m0) ** 2
+            k[K_PDOT_VAR], k[K_MQ] = 2.0 * c.max_pdot_sigma**2, nom.m_Q
+            self._kernel_key, self._kernel_cfg = key, k
+        return self._kernel_cfg
+
+    def sample_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(mass accumulator, state, length accumulator, settings)``: the arrays of
+        :func:`imu_mass_sample_kernel` (``len_n`` is the length accumulator's ``A_N``), for a
+        compiled caller that feeds IMU samples itself (the sensing loop's replay)."""
+        return self._mass.v, self._st, self._len.v, self._kernel()
 
     def _variance(self, a: _Accumulator, noise_var: float) -> float:
         # The slope weighs every sample with 1 / force_sigma^2; its variance is the sandwich of
@@ -298,42 +453,12 @@ class PayloadIdentifier:
     def add_mass_sample(self, t: float, y: np.ndarray, phi: np.ndarray, p: np.ndarray) -> bool:
         """One cable-force sample at ``t``: ``y = F - m_Q s_w`` [N], ``phi = a_L + g e3``
         [m/s^2] and the cable direction ``p`` (module docstring). Returns whether it was used."""
-        c, nom = self.config, self.nominal
-        if self._len.n == 0:
-            return False  # phi needs the cable direction, which a wrong length biases
-        tension = -(y[0] * p[0] + y[1] * p[1] + y[2] * p[2])
-        pp = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
-        if not (math.isfinite(tension) and math.isfinite(pp)):
-            return False
-        if tension < c.min_tension_frac * nom.m_L * nom.g or pp < (c.min_phi * nom.g) ** 2:
-            return False
-        a = self._mass
-        m = self._m_L
-        r = (y[0] - m * phi[0], y[1] - m * phi[1], y[2] - m * phi[2])
-        if a.n >= c.min_samples and (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) > (
-            3.0 * c.mass_gate**2 * self._mass_noise_var()
-        ):
-            self._mass_rejected += 1
-            self._mass_run += 1
-            if self._mass_run >= c.mass_restart_after:  # the estimate, not the data, is off
-                self._restart_mass()
-                self._mass_restarts += 1
-            return False
-        self._mass_run = 0
-        a.decay(t, c.forget_s)
-        py = phi[0] * y[0] + phi[1] * y[1] + phi[2] * y[2]
-        a.s_pp += pp
-        a.s_py += py
-        a.s_yy += y[0] * y[0] + y[1] * y[1] + y[2] * y[2]
-        a.s_w2pp += pp
-        a.s_w += 1.0
-        a.n += 1
-        if not self.frozen:
-            nv = c.force_sigma**2  # a fixed weight: the slope does not depend on the noise
-            m = (a.prior * a.prior_info + a.s_py / nv) / (a.prior_info + a.s_pp / nv)
-            lo, hi = MASS_RANGE
-            self._m_L = min(max(m, lo * nom.m_L), hi * nom.m_L)
-        return True
+        y, phi, p = (np.ascontiguousarray(v, dtype=float) for v in (y, phi, p))
+        return bool(
+            mass_sample_kernel(
+                self._mass.v, self._st, self._len.v[A_N], self._kernel(), float(t), y, phi, p
+            )
+        )
 
     def add_length_sample(
         self, t: float, l_meas: float, var: float, systematic_rel: float = 0.0
@@ -369,7 +494,7 @@ class PayloadIdentifier:
                 else:
                     self._len_rejected += 1
             return used
-        if (l_meas - self._l) ** 2 > c.length_gate**2 * (var + self.l_var):
+        if (l_meas - self.l) ** 2 > c.length_gate**2 * (var + self.l_var):
             # (the stated variance includes the systematic floor: the gate is not too tight)
             self._len_rejected += 1
             self._len_run += 1
@@ -383,16 +508,11 @@ class PayloadIdentifier:
 
     def _add_length(self, t: float, l_meas: float, var: float) -> None:
         c, nom, a = self.config, self.nominal, self._len
-        a.decay(t, c.forget_s)
-        a.s_pp += 1.0 / var
-        a.s_py += l_meas / var
-        a.s_w2pp += 1.0 / var
-        a.s_w += 1.0
-        a.n += 1
+        a.add(t, c.forget_s, 1.0 / var, l_meas / var, 0.0, 1.0 / var)
         if not self.frozen:
             est = (a.prior * a.prior_info + a.s_py) / (a.prior_info + a.s_pp)
             lo, hi = LENGTH_RANGE
-            self._l = min(max(est, lo * nom.l), hi * nom.l)
+            self._st[ST_L] = min(max(est, lo * nom.l), hi * nom.l)
 
     def add_imu_sample(
         self,
@@ -407,15 +527,12 @@ class PayloadIdentifier:
         """A mass sample from the IMU: thrust ``f`` [N] along ``R e3``, the world specific force
         ``s_w`` at the centre of mass [m/s^2] and the filter's cable state ``(p, p_dot)`` with
         its covariance ``P`` (6x6; the sample waits for ``max_pdot_sigma``)."""
-        if P is not None and P[3, 3] + P[4, 4] + P[5, 5] > 2.0 * self.config.max_pdot_sigma**2:
-            return False  # (the ambient 3x3 block of a 2-dof tangent covariance: trace / 2)
-        y, phi = np.empty(3), np.empty(3)
-        _imu_regressor(
-            float(f), np.ascontiguousarray(R, dtype=float), np.ascontiguousarray(s_w, dtype=float),
-            np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(p_dot, dtype=float),
-            self.nominal.m_Q, self._l, y, phi,
-        )  # fmt: skip
-        return self.add_mass_sample(t, y, phi, p)
+        R, s_w, p, p_dot = (np.ascontiguousarray(v, dtype=float) for v in (R, s_w, p, p_dot))
+        P = _NO_COV if P is None else np.ascontiguousarray(P, dtype=float)
+        a, st, ln, k = self.sample_args()
+        return bool(
+            imu_mass_sample_kernel(a, st, ln[A_N], k, float(t), float(f), R, s_w, p, p_dot, P)
+        )
 
     def add_state_pair(self, prev: Any, cur: Any) -> None:
         """Samples from two successive true states (``obs_mode="state"``): the mass from the
@@ -443,8 +560,8 @@ class PayloadIdentifier:
     def record(self) -> dict[str, float]:
         """The current estimates and standard deviations (for logs and metrics)."""
         return {
-            "m_L": self._m_L,
-            "l": self._l,
+            "m_L": self.m_L,
+            "l": self.l,
             "m_L_sigma": math.sqrt(self.m_L_var),
             "l_sigma": math.sqrt(self.l_var),
         }

@@ -84,7 +84,14 @@ import numpy as np
 
 from slungenv.estimation.ekf import EkfNoise
 from slungenv.estimation.estimator import PayloadEstimate, PayloadEstimator
-from slungenv.estimation.identification import PayloadIdentifier
+from slungenv.estimation.identification import (
+    A_N,
+    A_SIZE,
+    K_SIZE,
+    ST_SIZE,
+    PayloadIdentifier,
+    imu_mass_sample_kernel,
+)
 from slungenv.estimation.kernels import (
     PREDICT_EARLIER,
     PREDICT_NOT_FINITE,
@@ -220,6 +227,10 @@ _IMU_D0, _IMU_DN = IMU_DRAWS[0], IMU_DRAWS[1] - IMU_DRAWS[0]  # draws: start, co
 _POSE_D0, _POSE_DN = POSE_DRAWS[0], POSE_DRAWS[1] - POSE_DRAWS[0]
 
 
+_NO_IDENTIFIER = (np.zeros(A_SIZE), np.zeros(ST_SIZE), np.zeros(A_SIZE), np.zeros(K_SIZE))
+"""replay_kernel's identifier arrays when there is none (never read: its cfg flag is off)."""
+
+
 @numba.njit(cache=True, inline="always")
 def _put(dst, d0, src, s0, n):
     """``dst[d0:d0 + n] = src[s0:s0 + n]`` as a loop (slice assignments cost compile time)."""
@@ -260,7 +271,7 @@ def record_kernel(readouts, start, rows, n_rows, imu_sched, pose_sched, cam_next
 @numba.njit(cache=True)
 def replay_kernel(
     rows, n_rows, start, tick, f_cmd, ls, lf, cfg, draws, imu_st, pose_st, vehicle, thrust, ekf,
-    ekf_par,
+    ekf_par, ident,
 ):  # fmt: skip
     """Replay the samples buffered since the last tick (``rows[:n_rows]``, layout ``ROW_*``) and
     the tick's own step, in time order, as the module docstring says: the sensors' noise, the
@@ -275,9 +286,14 @@ def replay_kernel(
     vectors.
 
     ``cfg``: IMU lever arm (3), lever flag, g, attitude gain, vehicle-filter flag, the camera's
-    first arrival time, stop after every step (an identifier or a prior needs it), the vehicle
-    filter's accel PSD, position and velocity variances and initial velocity variance, the
-    motor time constant. ``ekf``: the EKF buffers of :meth:`PayloadEKF.predict_args`.
+    first arrival time, stop after every step (a prior needs it), the vehicle filter's accel
+    PSD, position and velocity variances and initial velocity variance, the motor time
+    constant, feed the identifier's mass estimate. ``ekf``: the EKF buffers of
+    :meth:`PayloadEKF.predict_args`; ``ident``: the identifier's arrays
+    (:meth:`PayloadIdentifier.sample_args`), which every step after its EKF prediction gives an
+    IMU sample (:func:`~slungenv.estimation.identification.imu_mass_sample_kernel`: the
+    world specific force, the mean thrust, the attitude and the filter's newest state) when
+    that is on, the filter initialised and a world acceleration known.
 
     Returns ``(status, resume, same-time predictions, mean thrust or the failing time, predict
     code)``: the caller finishes a ``REPLAY_STEP`` (measurements arrived, or ``cfg`` asks for
@@ -287,6 +303,7 @@ def replay_kernel(
     lever, g, k, vehicle_filter = cfg[3] != 0.0, cfg[4], cfg[5], cfg[6] != 0.0
     first_arrival, every_step = cfg[7], cfg[8] != 0.0
     accel_psd, pos_var, vel_var, init_vvar, tau = cfg[9], cfg[10], cfg[11], cfg[12], cfg[13]
+    identify = cfg[14] != 0.0
     r = cfg[0:3]
     zero3 = np.zeros(3)
     same = 0
@@ -392,6 +409,15 @@ def replay_kernel(
             lf[LF_STEP] = 1
             if code == PREDICT_SAME_TIME:
                 same += 1
+            e = ekf[7][1]
+            if identify and lf[LF_ACC] and e > ekf[7][0] and ekf[6][e - 1]:
+                s_w = np.empty(3)  # the specific force: the acceleration plus g e3
+                s_w[0], s_w[1], s_w[2] = ls[LS_ACC], ls[LS_ACC + 1], ls[LS_ACC + 2] + g
+                x = ekf[4][e - 1]
+                imu_mass_sample_kernel(
+                    ident[0], ident[1], ident[2][A_N], ident[3], tr, f,
+                    ls[LS_R : LS_R + 9].reshape(3, 3), s_w, x[0:3], x[3:6], ekf[5][e - 1],
+                )  # fmt: skip
             if every_step or tr + 1e-9 >= first_arrival:
                 return REPLAY_STEP, pos, same, f, code
     return REPLAY_DONE, pos, same, 0.0, 0
@@ -612,7 +638,7 @@ class EstimatorSource:
             [
                 *params.imu_pos, float(any(params.imu_pos)), params.g, self.attitude_gain,
                 float(self.vehicle_filter), math.inf, 0.0, vf.noise.accel_psd, vf.position_var,
-                vf.velocity_var, vf.init_velocity_var, self.estimator.thrust_tau,
+                vf.velocity_var, vf.init_velocity_var, self.estimator.thrust_tau, 0.0,
             ],
             dtype=float,
         )  # fmt: skip
@@ -621,7 +647,6 @@ class EstimatorSource:
         self._rows = np.zeros((16, ROW_SIZE))  # the samples since the last tick, grown if needed
         self._n_rows = 0
         self._counts = np.zeros(2, dtype=np.int64)  # IMU and pose samples in the rows
-        self._g = params.g
         self._hover = params.hover_thrust
         self.estimate = None
         self.frame = None
@@ -789,7 +814,9 @@ class EstimatorSource:
         ekf = est.ekf
         # the settings as they are now (the kernel reads them from cfg)
         cfg[5], cfg[6] = self.attitude_gain, float(self.vehicle_filter)
-        cfg[8] = float(self.identifier is not None or est.prior is not None)
+        cfg[8] = float(est.prior is not None)
+        idf = self.identifier
+        ident = _NO_IDENTIFIER if idf is None else idf.sample_args()
         cfg[9], cfg[10], cfg[11], cfg[12] = (
             vf.noise.accel_psd, vf.position_var, vf.velocity_var, vf.init_velocity_var,
         )  # fmt: skip
@@ -806,10 +833,11 @@ class EstimatorSource:
         pos = 0
         while True:
             cfg[7] = cam.first_arrival
+            cfg[14] = float(idf is not None and est.track_confirmed)
             buffers, par = ekf.predict_args(n + 1)
             status, pos, same, f, code = replay_kernel(
                 self._rows, n, pos, t, f_cmd, ls, self._lf, cfg, draws, imu.state, pose.state,
-                self.vehicle.state, est.thrust_state, buffers, par,
+                self.vehicle.state, est.thrust_state, buffers, par, ident,
             )  # fmt: skip
             ekf.predicted(same)
             if status == REPLAY_DONE:
@@ -821,13 +849,9 @@ class EstimatorSource:
                 return
             if status == REPLAY_STEP:  # EstimatorSource's step after the prediction
                 ts = float(ls[LS_TEST])
-                arrived = cam.arrived(ts)
-                s_w = None
-                if self.identifier is not None and self._lf[LF_ACC]:
-                    s_w = ls[LS_ACC : LS_ACC + 3].copy()  # specific force = acceleration + g e3
-                    s_w[2] += self._g
                 R = ls[LS_R : LS_R + 9].reshape(3, 3).copy()
-                est.after_predict(ts, f, R, arrived, s_w)
+                # (the identifier's IMU sample of this step: the kernel's, before it stopped)
+                est.after_predict(ts, f, R, cam.arrived(ts))
             elif status == REPLAY_FIRST_ACC:  # the centre of mass's, from this IMU reading
                 _imu_kernel(
                     ls[LS_R : LS_R + 9].reshape(3, 3), ls[LS_READ : LS_READ + 6], self._zero3,
