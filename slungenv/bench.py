@@ -12,8 +12,10 @@ One run measures, on this machine and under its current load:
     in one process (its worlds' physics batched over its default ``threads``, the CPU count);
     ``vector_env_workers``: N = 256 split over ``max(2, os.cpu_count())`` processes (one
     thread each on this many CPUs);
-(d) ``expert``: the expert closed loop on the EKF estimate, as a real-time factor, and
-    ``expert_truth`` the same on the true state;
+(d) ``expert``: the expert closed loop on the EKF estimate, as a real-time factor,
+    ``expert_truth`` the same on the true state, and ``expert_adaptive`` the adaptive expert
+    (the mismatch tables' controller, identifying the payload in flight) on the EKF, flying a
+    vehicle whose payload is :data:`ADAPTIVE_PLANT` off the nominal;
 (e) ``planner``: planner solve times for 5, 10 and 20 segments (``segments``, from
     :mod:`slungenv.planning.benchmark`), and (``large``) one plan through 1000 waypoints (200 with
     ``--quick``) in a fresh process: wall and CPU time and peak RSS, against the target of
@@ -318,10 +320,29 @@ def vector_env_rates(
 
 
 # ------------------------------------------------------------------------------------- (d)
+ADAPTIVE_PLANT = {"m_L": 1.3, "l": 0.9}
+"""The factors of the payload mass and cable length the adaptive expert's bench flight flies
+(inside the mismatch tables' +-50 % and +-20 %)."""
+
+EXPERT_RUNS = (
+    ("expert", "ekf", "payload", None),
+    ("expert_truth", "truth", "payload", None),
+    ("expert_adaptive", "ekf", "adaptive", ADAPTIVE_PLANT),
+)
+"""Section (d): result key, state source, controller, plant factors."""
+
+
 def expert_rtf(
-    quick: bool, repeats: int, task_name: str = "hover", state_source: str = "ekf"
+    quick: bool,
+    repeats: int,
+    task_name: str = "hover",
+    state_source: str = "ekf",
+    controller: str = "payload",
+    plant: dict[str, float] | None = None,
 ) -> dict[str, Any]:
-    """Real-time factor of the expert closed loop (:func:`slungenv.flight.fly`, payload cascade).
+    """Real-time factor of the expert closed loop (:func:`slungenv.flight.fly`, the payload
+    cascade, or ``controller="adaptive"``), on the task's vehicle or with the ``plant``
+    factors of its ``m_L`` and ``l``.
 
     The task is built once, outside the timing (planning is section (e)); ``record=False``.
     Real-time factor = simulated seconds / wall seconds (up to a crash, if any: ``crashed``).
@@ -336,16 +357,23 @@ def expert_rtf(
         task = replace(task, duration=min(task.duration, 1.0))
     rtfs, rtfs_cpu = [], []
     metrics: dict[str, Any] = {}
+    changed = None
+    if plant is not None:
+        changed = {
+            "m_L": task.params.m_L * plant["m_L"],
+            "cable_length": task.params.l * plant["l"],
+        }
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
         res = flight.fly(
             task,
-            "payload",
+            controller,
             control_freq=100.0,
             seed=0,
             record=False,
             state_source=state_source,
             progress=False,
+            plant=changed,
         )
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         flown = float(res.metrics.get("crash_time_s") or task.duration)
@@ -355,6 +383,8 @@ def expert_rtf(
     return {
         "task": task_name,
         "state_source": state_source,
+        "controller": controller,
+        "plant_factors": plant,
         "control_hz": 100.0,
         "duration_s": float(task.duration),
         "crashed": bool(metrics.get("crashed")),
@@ -623,9 +653,12 @@ def run_bench(quick: bool = False, repeats: int | None = None) -> dict[str, Any]
         repeats=1 if quick else reps,
         workers=max(2, ncpu),
     )
-    for key, source in (("expert", "ekf"), ("expert_truth", "truth")):
+    for key, source, controller, plant in EXPERT_RUNS:
         try:
-            result[key] = expert_rtf(quick, 1 if quick else reps, state_source=source)
+            result[key] = expert_rtf(
+                quick, 1 if quick else reps, state_source=source, controller=controller,
+                plant=plant,
+            )  # fmt: skip
         except Exception as exc:
             result[key] = {"error": f"{type(exc).__name__}: {exc}"}
     result["planner"] = planner_times(quick, reps)
@@ -664,7 +697,7 @@ def _add_ratios(result: dict[str, Any]) -> None:
         row["ratio_to_physics_cpu"] = None if cpu is None else cpu["median"] / limit_cpu
         # The batch limit is multi-threaded: its CPU time is no reference; the wall one is.
         row["ratio_to_batch_physics_cpu"] = None if cpu is None else cpu["median"] / batch
-    for key in ("expert", "expert_truth"):
+    for key, *_ in EXPERT_RUNS:
         ex = result.get(key, {})
         if "real_time_factor" in ex:
             # The physics limit as a real-time factor: control steps/s times the control period.
@@ -822,16 +855,20 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(
             f"    {label:<20} {rng(r['env_steps_per_s']):<32} {r['ratio_to_physics']:6.3f}{tail}"
         )
-    for key in ("expert", "expert_truth"):
+    for key, *_ in EXPERT_RUNS:
         ex = result.get(key)
         if ex is None:
             continue
         if "error" in ex:
-            lines.append(f"\n(d) expert closed loop: unavailable: {ex['error']}")
+            lines.append(f"\n(d) {key} closed loop: unavailable: {ex['error']}")
             continue
+        ctrl = ex.get("controller", "payload")  # (files from before the adaptive row)
+        who = "expert" if ctrl == "payload" else f"{ctrl} expert"
+        pf = ex.get("plant_factors")
+        off = "" if not pf else f", payload mass x{pf['m_L']:g}, cable x{pf['l']:g}"
         lines.append(
-            f"\n(d) expert closed loop ({ex['task']}, {ex['state_source']}, "
-            f"{ex['control_hz']:g} Hz): {rng(ex['real_time_factor'], '{:,.1f}')} x real "
+            f"\n(d) {who} closed loop ({ex['task']}, {ex['state_source']}, "
+            f"{ex['control_hz']:g} Hz{off}): {rng(ex['real_time_factor'], '{:,.1f}')} x real "
             f"time (per CPU s {ex['real_time_factor_cpu']['median']:,.1f} x); physics "
             f"limit {ex['physics_real_time_factor']:.0f} x, ratio "
             f"{ex['ratio_to_physics']:.3f} (CPU {ex['ratio_to_physics_cpu']:.3f})"

@@ -54,6 +54,7 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
         "vector_env_workers",
         "expert",
         "expert_truth",
+        "expert_adaptive",
         "planner",
         "ekf",
         "compile",
@@ -101,10 +102,12 @@ def test_quick_bench_has_every_key(quick_result: dict) -> None:
             assert row["env_steps_per_cpu_s"] is None and row["ratio_to_physics_cpu"] is None
     assert r["vector_env_workers"]["256"]["workers"] >= 2
 
-    for key, source in (("expert", "ekf"), ("expert_truth", "truth")):
+    for key, source, controller, plant in bench.EXPERT_RUNS:
         ex = r[key]
         assert "error" not in ex, ex.get("error")
-        assert ex["state_source"] == source
+        assert (ex["state_source"], ex["controller"], ex["plant_factors"]) == (
+            source, controller, plant,
+        )  # fmt: skip
         _check_stats(ex["real_time_factor"])
         _check_stats(ex["real_time_factor_cpu"])
         assert ex["physics_real_time_factor"] == pytest.approx(limit / ex["control_hz"])
