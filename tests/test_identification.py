@@ -422,3 +422,36 @@ def test_mass_sample_kernel_is_the_python_estimator(forget: float) -> None:
     assert (a.s_pp, a.s_py, a.s_yy, a.s_w2pp, a.s_w) == (
         ref.s_pp, ref.s_py, ref.s_yy, ref.s_w2pp, ref.s_w,
     )  # fmt: skip
+
+
+def test_state_pair_kernels_are_the_numpy_formulas() -> None:
+    """add_state_pair's compiled regressor and cable length against the numpy formulas they
+    replaced on 3,000 random state pairs: bit for bit where numpy sums its small products in
+    the kernels' order (numpy_order), else to its RTOL (the length's norm and matrix-vector
+    product are BLAS sums)."""
+    from numpy_order import assert_same, recording_order
+
+    from slungenv.estimation.identification import _cable_length, _state_pair_regressor
+    from slungenv.geometry import expm_so3
+
+    exact = recording_order()
+    rng = np.random.default_rng(5)
+    attach = np.array(P0.attach_offset, dtype=float)
+    for k in range(3000):
+        u0, u1 = rng.uniform(0.0, 8.0, 4), rng.uniform(0.0, 8.0, 4)
+        R0, R1 = expm_so3(rng.standard_normal(3)), expm_so3(rng.standard_normal(3))
+        vQ0, vQ1, vL0, vL1 = rng.standard_normal((4, 3)) * 3.0
+        dt = float(rng.uniform(0.002, 0.02))
+        F0, F1 = float(np.sum(u0)) * R0[:, 2], float(np.sum(u1)) * R1[:, 2]
+        s_w = (vQ1 - vQ0) / dt
+        s_w[2] += P0.g
+        phi_ref = (vL1 - vL0) / dt
+        phi_ref[2] += P0.g
+        y_ref = 0.5 * (F0 + F1) - P0.m_Q * s_w
+        y, phi = np.empty(3), np.empty(3)
+        _state_pair_regressor(u0, R0, u1, R1, vQ0, vQ1, vL0, vL1, dt, P0.g, P0.m_Q, y, phi)
+        assert y.tobytes() == y_ref.tobytes() and phi.tobytes() == phi_ref.tobytes(), k
+        x_Q = rng.standard_normal(3)
+        x_L = x_Q + rng.standard_normal(3)
+        want = float(np.linalg.norm(x_L - x_Q - R1 @ attach))
+        assert_same(_cable_length(x_L, x_Q, R1, attach), want, exact, k)

@@ -307,6 +307,41 @@ def _imu_regressor(f, R, s_w, p, p_dot, mQ, l, y, phi):
         phi[i] = (s_w[i] + (pF * p[i] - Fi) / mQ) - k * p[i]
 
 
+@numba.njit(cache=True)
+def _cable_length(x_L, x_Q, R, attach):
+    """``|x_L - x_Q - R attach|``, numpy's order (``R attach`` as ``dgemv`` sums a row, the
+    norm as :func:`~slungenv.fma.dot3`)."""
+    d = np.empty(3)
+    for i in range(3):
+        d[i] = x_L[i] - x_Q[i] - dot3(R[i, 1], R[i, 0], R[i, 2], attach[1], attach[0], attach[2])
+    return math.sqrt(dot3(d[0], d[1], d[2], d[0], d[1], d[2]))
+
+
+@numba.njit(cache=True)
+def _state_pair_regressor(u0, R0, u1, R1, vQ0, vQ1, vL0, vL1, dt, g, mQ, y, phi):
+    """:meth:`PayloadIdentifier.add_state_pair`'s mass regressor in numpy's order: the thrust
+    ``F = (sum of the rotor thrusts) R e3`` at both states (the sum from the first, as
+    ``np.sum`` adds a few numbers), ``s_w`` and ``phi`` the quadrotor's and the payload's
+    velocity differences over ``dt`` plus ``g e3``, ``y = (F0 + F1) / 2 - m_Q s_w``."""
+    f0, f1 = u0[0], u1[0]
+    for j in range(1, u0.shape[0]):
+        f0 += u0[j]
+    for j in range(1, u1.shape[0]):
+        f1 += u1[j]
+    for i in range(3):
+        s_w = (vQ1[i] - vQ0[i]) / dt
+        ph = (vL1[i] - vL0[i]) / dt
+        if i == 2:
+            s_w += g
+            ph += g
+        y[i] = 0.5 * (f0 * R0[i, 2] + f1 * R1[i, 2]) - mQ * s_w
+        phi[i] = ph
+
+
+def _f64(x: Any) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=float)
+
+
 _NO_COV = np.zeros((6, 6))  # add_imu_sample without a covariance: no wait for the cable rate
 
 
@@ -541,21 +576,22 @@ class PayloadIdentifier:
         nom = self.nominal
         dt = float(cur.t) - float(prev.t)
         if cur.x_Q is not None and bool(cur.taut):
-            d = np.asarray(cur.x_L) - np.asarray(cur.x_Q) - np.asarray(cur.R) @ self._attach
-            self.add_length_sample(float(cur.t), float(np.linalg.norm(d)), 1e-6)
+            length = _cable_length(_f64(cur.x_L), _f64(cur.x_Q), _f64(cur.R), self._attach)
+            self.add_length_sample(float(cur.t), length, 1e-6)
         if not dt > 0 or prev.v_Q is None or cur.v_Q is None:
             return
         if prev.motor_thrusts is None or cur.motor_thrusts is None:
             return
-        g = nom.g
-        F0 = float(np.sum(prev.motor_thrusts)) * np.asarray(prev.R)[:, 2]
-        F1 = float(np.sum(cur.motor_thrusts)) * np.asarray(cur.R)[:, 2]
-        s_w = (np.asarray(cur.v_Q) - np.asarray(prev.v_Q)) / dt
-        s_w[2] += g
-        phi = (np.asarray(cur.v_L) - np.asarray(prev.v_L)) / dt
-        phi[2] += g
-        y = 0.5 * (F0 + F1) - nom.m_Q * s_w
-        self.add_mass_sample(float(cur.t), y, phi, np.asarray(cur.p))
+        y, phi = np.empty(3), np.empty(3)
+        _state_pair_regressor(
+            _f64(prev.motor_thrusts), _f64(prev.R), _f64(cur.motor_thrusts), _f64(cur.R),
+            _f64(prev.v_Q), _f64(cur.v_Q), _f64(prev.v_L), _f64(cur.v_L), dt, nom.g, nom.m_Q,
+            y, phi,
+        )  # fmt: skip
+        mass_sample_kernel(
+            self._mass.v, self._st, self._len.v[A_N], self._kernel(), float(cur.t), y, phi,
+            _f64(cur.p),
+        )  # fmt: skip
 
     def record(self) -> dict[str, float]:
         """The current estimates and standard deviations (for logs and metrics)."""
