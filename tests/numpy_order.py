@@ -13,7 +13,7 @@ import functools
 
 import numpy as np
 
-from slungenv.fma import dot3
+from slungenv.fma import dot3, fma
 
 RTOL = 1e-12
 """Kernel against numpy reference where their orders differ (a few ulps, amplified a little)."""
@@ -21,14 +21,25 @@ RTOL = 1e-12
 
 @functools.cache
 def matrix_products_fused() -> bool:
-    """numpy's 3 x 3 and 3 x 2 products ``A^T B`` are fused chains over k from the left."""
+    """numpy's small matrix products in the kernels' orders: ``A^T B`` (3 x 3, 3 x 2 and
+    ``J^T J``, which numpy may route to another BLAS call) as fused chains over k from the
+    left, 2 x 2 ``A B`` likewise, and a 2 x 2 matrix times a vector as one rounded product
+    plus a fused multiply-add (``dgemv``'s order)."""
     rng = np.random.default_rng(11)
     for _ in range(200):
         for n in (3, 2):
             A, B = rng.standard_normal((3, n)), rng.standard_normal((3, n))
-            C = A.T @ B
-            if any(C[i, j] != dot3(*A[:, i], *B[:, j]) for i in range(n) for j in range(n)):
-                return False
+            for X, Y in ((A, B), (A, A)):
+                C = X.T @ Y
+                if any(C[i, j] != dot3(*X[:, i], *Y[:, j]) for i in range(n) for j in range(n)):
+                    return False
+        A, B, x = rng.standard_normal((2, 2)), rng.standard_normal((2, 2)), rng.standard_normal(2)
+        C = A @ B
+        if any(C[i, j] != fma(A[i, 1], B[1, j], A[i, 0] * B[0, j]) for i in (0, 1) for j in (0, 1)):
+            return False
+        w = A @ x
+        if any(w[i] != fma(A[i, 0], x[0], A[i, 1] * x[1]) for i in (0, 1)):
+            return False
     return True
 
 

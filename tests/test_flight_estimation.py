@@ -572,7 +572,10 @@ def test_sense_gate_keeps_every_sensor_schedule():
     sim.close()
 
 
-def _reference_loop(sim, task, rng, n_ticks, thrusts, substeps=10, vehicle_filter=True):
+def _reference_loop(
+    sim, task, rng, n_ticks, thrusts, substeps=10, vehicle_filter=True, identifier=None,
+    prior=None,
+):  # fmt: skip
     """The sensing loop of the module docstring written with the public per-sample APIs
     (Imu.measure, PoseSensor.measure, CameraSensor.arrived at every IMU sample,
     VehicleFilter.predict/update, PayloadEstimator.step with its estimate at every step) and
@@ -591,6 +594,11 @@ def _reference_loop(sim, task, rng, n_ticks, thrusts, substeps=10, vehicle_filte
         s.reset(0.0)
     noise = FLIGHT_EKF_NOISE.replace(attitude_sigma=PoseNoise().attitude_sigma)
     est = PayloadEstimator(params, DEFAULT_CALIBRATION, noise)
+    est.prior = prior
+    if identifier is not None:  # as EstimatorSource.reset attaches one
+        identifier.reset()
+        est.identifier = identifier
+        est.set_cable_length(identifier.l)
     vf = VehicleFilter(VehicleFilterNoise.from_sensors(ImuNoise(), PoseNoise(), g=params.g))
     z = np.zeros(3)
     R = gyro = acc_w = pm = None
@@ -640,35 +648,66 @@ def _reference_loop(sim, task, rng, n_ticks, thrusts, substeps=10, vehicle_filte
                     acc_w = a
             if s_imu is not None and R is not None:
                 x_Q, v_Q = (vf.x, vf.v) if vf.initialized else (pm.x_Q, pm.v_Q)
-                e = est.step(t, f_cmd, R, gyro, x_Q.copy(), v_Q.copy(), cam.arrived(t))
+                s_w = None
+                if identifier is not None and acc_w is not None:
+                    s_w = acc_w.copy()  # the specific force: the acceleration plus g e3
+                    s_w[2] += params.g
+                e = est.step(
+                    t, f_cmd, R, gyro, x_Q.copy(), v_Q.copy(), cam.arrived(t), specific_force=s_w
+                )
         assert group_times and group_times[-1] == pytest.approx(k * substeps / 1000, abs=1e-9)
         estimates.append(e)
     return samples, estimates
 
 
 @pytest.mark.parametrize(
-    ("substeps", "vehicle_filter"), [(10, True), (50, True), (10, False)], ids=str
+    ("substeps", "vehicle_filter", "identify", "with_prior"),
+    [
+        (10, True, False, False),
+        (50, True, False, False),
+        (10, False, False, False),
+        (10, True, True, False),
+        (10, True, True, True),
+    ],
+    ids=str,
 )
-def test_the_loop_replays_the_public_per_sample_api_bitwise(substeps, vehicle_filter):
+def test_the_loop_replays_the_public_per_sample_api_bitwise(
+    substeps, vehicle_filter, identify, with_prior
+):
     """The loop's fast path (true readings buffered one row per physics step, their noise,
     filters and EKF predictions replayed in one compiled call, arrived() only once a detection
     can have arrived) gives the same sample schedule and estimates, bit for bit, as the public
     per-sample APIs on a seeded flight with camera detections (and their fusion) in it; at
-    100 Hz and at 20 Hz control (30 rows a tick: the buffer grows), and with the raw pose
-    instead of the vehicle filter."""
+    100 Hz and at 20 Hz control (30 rows a tick: the buffer grows), with the raw pose instead
+    of the vehicle filter, and with an identifier (its IMU mass samples inside the replay
+    against PayloadEstimator.step's specific_force; its length samples, estimates and counts
+    at every tick) on a vehicle whose payload is not the nominal one, and with an estimator
+    prior (the filter starts from it at the first step: the replay stops at every step while
+    it waits)."""
+    from slungenv.estimation.identification import PayloadIdentifier
+
     task = make_task("hover", cable_angle_deg=20.0)
-    thrusts = np.full(4, P.hover_thrust / 4)
-    n_ticks = 300 // substeps
+    plant = task.params.replace(m_L=1.4 * task.params.m_L) if identify else task.params
+    thrusts = np.full(4, plant.hover_thrust / 4)
+    n_ticks = (600 if identify else 300) // substeps
     from slungenv.sim import Simulator
 
-    sim = Simulator(task.params)
+    sim = Simulator(plant)
     sim.reset(task.start)
+    ref_idf = PayloadIdentifier(task.params) if identify else None
+    prior = None
+    if with_prior:  # hanging at rest, cable rate unknown to 0.5 rad/s
+        prior = (np.array([0.0, 0.0, -1.0]), np.zeros(3), np.diag([0.05] * 3 + [0.25] * 3))
     ref_samples, ref_est = _reference_loop(
-        sim, task, np.random.default_rng(7), n_ticks, thrusts, substeps, vehicle_filter
-    )
+        sim, task, np.random.default_rng(7), n_ticks, thrusts, substeps, vehicle_filter, ref_idf,
+        prior,
+    )  # fmt: skip
     sim.reset(task.start)
     src = EstimatorSource(vehicle_filter=vehicle_filter)
+    if identify:
+        src.identifier = PayloadIdentifier(task.params)
     src.reset(sim, task, np.random.default_rng(7))
+    src.estimator.prior = prior
     got_samples, last = [], None
     for k in range(1, n_ticks + 1):
         for _ in range(substeps):
@@ -682,6 +721,15 @@ def test_the_loop_replays_the_public_per_sample_api_bitwise(substeps, vehicle_fi
             assert np.array_equal(getattr(e, name), getattr(r, name)), (k, name)
         assert (e.t, e.initialized, e.last_update) == (r.t, r.initialized, r.last_update)
     assert src.estimator.stats.accepted >= 5  # detections were fused
+    if with_prior:  # started from it at the first step, before any detection
+        assert ref_est[0].initialized and ref_est[0].last_update is None
+    if identify:
+        idf = src.identifier
+        assert (idf.m_L, idf.l, idf.m_L_var, idf.l_var) == (
+            ref_idf.m_L, ref_idf.l, ref_idf.m_L_var, ref_idf.l_var,
+        )  # fmt: skip
+        assert idf.samples == ref_idf.samples
+        assert idf.samples["mass"] > 100 and idf.m_L != task.params.m_L  # it identified
     expected = []
     for t, s_imu, s_pose in ref_samples:
         expected += [(t, "imu")] if s_imu is not None else []

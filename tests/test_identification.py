@@ -325,8 +325,8 @@ class _PythonMass:
     forgetting, gate, restart and clamp of PayloadIdentifier.add_mass_sample before it was
     compiled."""
 
-    def __init__(self, nominal, config):  # noqa: ANN001
-        self.nom, self.c = nominal, config
+    def __init__(self, nominal, config, frozen=False):  # noqa: ANN001
+        self.nom, self.c, self.frozen = nominal, config, frozen
         self.rejected = self.restarts = 0
         self.restart()
 
@@ -378,20 +378,29 @@ class _PythonMass:
         self.s_w2pp += pp
         self.s_w += 1.0
         self.n += 1
-        nv = c.force_sigma**2
-        est = (self.prior * self.info + self.s_py / nv) / (self.info + self.s_pp / nv)
-        lo, hi = MASS_RANGE
-        self.m = min(max(est, lo * nom.m_L), hi * nom.m_L)
+        if not self.frozen:
+            nv = c.force_sigma**2
+            est = (self.prior * self.info + self.s_py / nv) / (self.info + self.s_pp / nv)
+            lo, hi = MASS_RANGE
+            self.m = min(max(est, lo * nom.m_L), hi * nom.m_L)
         return True
 
+    def variance(self) -> float:
+        wf = 1.0 / self.c.force_sigma**2
+        info = self.info + wf * self.s_pp
+        data = self.c.corr_samples * self.noise_var() * wf * wf * self.s_w2pp
+        return (self.info + data) / info**2
 
-@pytest.mark.parametrize("forget", [4.0, math.inf])
-def test_mass_sample_kernel_is_the_python_estimator(forget: float) -> None:
+
+@pytest.mark.parametrize(("forget", "frozen"), [(4.0, False), (math.inf, False), (4.0, True)])
+def test_mass_sample_kernel_is_the_python_estimator(forget: float, frozen: bool) -> None:
     """The compiled mass estimate against its Python formulas bit for bit over 6,000 seeded
     samples: slack and free-fall samples skipped, a gate that rejects a run of outliers until
-    it restarts (twice), the forgetting (or none), the variance."""
+    it restarts (twice), the forgetting (or none), frozen (counted, not used), the variance,
+    a config replaced mid-flight (the kernel's settings follow), and IMU samples (their
+    cable-rate wait and regressor) through the same kernel."""
     cfg = IdentificationConfig(forget_s=forget, mass_restart_after=40)
-    idf, ref = PayloadIdentifier(P0, cfg), _PythonMass(P0, cfg)
+    idf, ref = PayloadIdentifier(P0, cfg, frozen=frozen), _PythonMass(P0, cfg, frozen)
     for _ in range(cfg.length_start_samples):  # mass samples wait for the length's start
         assert not idf.add_mass_sample(0.0, P0.m_L * 9.81 * E3, 9.81 * E3, -E3)
         assert idf.add_length_sample(0.0, P0.l, 1e-6)
@@ -408,20 +417,46 @@ def test_mass_sample_kernel_is_the_python_estimator(forget: float) -> None:
             y = y + rng.normal(0.0, 5.0, 3)  # a run of outliers: rejected, then a restart
         if k % 211 == 0:
             phi = 0.01 * phi  # near free fall
+        if k == 3000:  # a tighter gate from here on, in both
+            idf.config = ref.c = IdentificationConfig(
+                forget_s=forget, mass_restart_after=40, mass_gate=4.0
+            )
         used = idf.add_mass_sample(t, y, phi, p)
         assert used == ref.add(t, y, phi, p), k
-        assert idf.m_L == ref.m, k
+        assert idf.m_L == ref.m and idf.m_L_var == ref.variance(), k
     s = idf.samples
     assert (s["mass"], s["mass_rejected"], s["mass_restarts"]) == (
         ref.n,
         ref.rejected,
         ref.restarts,
     )
-    assert ref.restarts >= 2 and ref.rejected > 100
+    assert ref.restarts >= (1 if frozen else 2) and ref.rejected > 50
     a = idf._mass
     assert (a.s_pp, a.s_py, a.s_yy, a.s_w2pp, a.s_w) == (
         ref.s_pp, ref.s_py, ref.s_yy, ref.s_w2pp, ref.s_w,
     )  # fmt: skip
+    assert (idf.m_L == P0.m_L) == frozen
+    # IMU samples: the wait for the cable rate (P's trace), then the regressor and the estimate
+    from slungenv.estimation.identification import _imu_regressor
+    from slungenv.geometry import expm_so3
+
+    for k in range(500):
+        t = 12.0 + 0.002 * k
+        f, R = float(rng.uniform(10.0, 30.0)), expm_so3(rng.normal(0.0, 0.3, 3))
+        s_w, p_dot = 9.81 * E3 + rng.normal(0.0, 2.0, 3), rng.normal(0.0, 0.3, 3)
+        P = np.diag(rng.uniform(0.0, 0.02, 6))  # the wait: trace of the rate block vs 0.02
+        y, phi = np.empty(3), np.empty(3)
+        _imu_regressor(f, R, s_w, p, p_dot, P0.m_Q, idf.l, y, phi)
+        waits = P[3, 3] + P[4, 4] + P[5, 5] > 2.0 * idf.config.max_pdot_sigma**2
+        want = False if waits else ref.add(t, y, phi, p)
+        assert idf.add_imu_sample(t, f, R, s_w, p, p_dot, P) == want, k
+        assert idf.m_L == ref.m, k
+    with pytest.raises(ValueError, match="phi must have shape"):
+        idf.add_mass_sample(0.0, np.zeros(3), np.zeros(2), p)
+    with pytest.raises(ValueError, match="P must have shape"):
+        idf.add_imu_sample(0.0, 1.0, np.eye(3), np.zeros(3), p, np.zeros(3), np.eye(3))
+    with pytest.raises(TypeError, match="t must be a number"):
+        idf.add_mass_sample("0.3", np.zeros(3), np.zeros(3), p)
 
 
 def test_state_pair_kernels_are_the_numpy_formulas() -> None:

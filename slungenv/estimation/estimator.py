@@ -273,8 +273,9 @@ class PayloadEstimator:
         specific_force: np.ndarray | None = None,
     ) -> None:
         """The rest of :meth:`step` once the EKF has predicted to ``t`` with the mean thrust
-        ``f`` and attitude ``R``: the identifier's mass sample, the prior, the arrived
-        detections. The sensing loop's compiled replay predicts and calls this."""
+        ``f`` and attitude ``R``: the identifier's mass sample (with ``specific_force``), the
+        prior, the arrived detections. The sensing loop's compiled replay predicts, gives the
+        identifier its IMU samples itself and calls this without ``specific_force``."""
         idf = self.identifier
         # mass samples need the filter's track confirmed: a start from a false detection
         # is garbage until the gate has rejected it and the filter started over

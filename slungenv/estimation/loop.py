@@ -43,10 +43,12 @@ with a sample due buffers the *true* readings (one row per physics step: gyro an
 the pose) and the camera exposes at once. At the tick, :func:`replay_kernel` replays the rows in
 one compiled call: each sensor's noise (its draws taken for all its samples at once, the same
 numbers as per sample: one stream per sensor), the attitude propagation and world acceleration
-(``_imu_kernel``), the vehicle filter, the motor-lag thrust and the EKF predictions. It returns
-to Python only where Python objects act: a step at which camera detections have arrived (the
-estimator fuses them, :meth:`~slungenv.estimation.PayloadEstimator.after_predict`), every step
-when an identifier or a prior needs it, and the complementary filter's attitude blend; then it
+(``_imu_kernel``), the vehicle filter, the motor-lag thrust, the EKF predictions and the
+identifier's mass samples (:func:`~slungenv.estimation.identification.imu_mass_sample_kernel`,
+after each step's prediction). It returns to Python only where Python objects act: a step at
+which camera detections have arrived (the estimator fuses them,
+:meth:`~slungenv.estimation.PayloadEstimator.after_predict`), every step while an estimator
+prior waits for the filter's start, and the complementary filter's attitude blend; then it
 resumes. The trajectories are bitwise those of the per-sample Python loop it replaced
 (``tests/fixtures``, and a test against the public per-sample APIs).
 
@@ -807,15 +809,16 @@ class EstimatorSource:
     # ------------------------------------------------------------------ internals
     def _replay(self, t: float, f_cmd: float) -> None:
         """The buffered rows and the tick's step through :func:`replay_kernel`; the parts it
-        leaves to Python (a step with arrived detections or an identifier, the complementary
-        filter) are finished here and the kernel resumed."""
+        leaves to Python (a step with arrived detections, a step while a prior waits, the
+        complementary filter) are finished here and the kernel resumed. The estimator's
+        identifier gets its IMU samples inside the kernel."""
         n, self._n_rows = self._n_rows, 0
         est, cam, ls, cfg, vf = self.estimator, self.cam, self._ls, self._cfg, self.vehicle
         ekf = est.ekf
         # the settings as they are now (the kernel reads them from cfg)
         cfg[5], cfg[6] = self.attitude_gain, float(self.vehicle_filter)
         cfg[8] = float(est.prior is not None)
-        idf = self.identifier
+        idf = est.identifier  # (the one the detections' length samples go to)
         ident = _NO_IDENTIFIER if idf is None else idf.sample_args()
         cfg[9], cfg[10], cfg[11], cfg[12] = (
             vf.noise.accel_psd, vf.position_var, vf.velocity_var, vf.init_velocity_var,
