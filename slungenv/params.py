@@ -74,6 +74,23 @@ def finite_number(name: str, value: Any) -> float:
     return float(value)
 
 
+_F64 = np.dtype(np.float64)
+
+
+def float_array(name: str, v: object, shape: tuple[int, ...]) -> np.ndarray:
+    """``v`` as a C-contiguous float64 array of ``shape`` (ValueError naming ``name``
+    otherwise); ``v`` itself if it is one (the compiled kernels index it unchecked)."""
+    if type(v) is np.ndarray and v.dtype is _F64 and v.shape == shape and v.flags.c_contiguous:
+        return v
+    try:
+        arr = np.ascontiguousarray(v, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a float array of shape {shape}, got {v!r}") from exc
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    return arr
+
+
 def _real(name: str, value: Any) -> float:
     """``value`` as a Python float (so ``to_dict`` is plain JSON). TypeError naming ``name`` for a
     bool, string, list or other non-number (a bool would silently count as 0 or 1); ValueError

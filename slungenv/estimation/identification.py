@@ -57,7 +57,7 @@ import numba
 import numpy as np
 
 from slungenv.fma import dot3
-from slungenv.params import SystemParams, finite_number
+from slungenv.params import SystemParams, finite_number, float_array
 
 MASS_RANGE = (0.2, 3.0)
 """Factor range of the mass estimate about the nominal (clamped: a wild early sample must not
@@ -349,17 +349,6 @@ def _time(t: Any) -> float:
     return float(t)
 
 
-def _checked(name: str, x: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """``x`` as a contiguous float64 array of ``shape`` (the kernels index it unchecked)."""
-    try:
-        a = np.ascontiguousarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be numbers of shape {shape}, got {x!r}") from exc
-    if a.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got shape {a.shape}")
-    return a
-
-
 _NO_COV = np.zeros((6, 6))  # add_imu_sample without a covariance: no wait for the cable rate
 
 
@@ -506,7 +495,7 @@ class PayloadIdentifier:
     def add_mass_sample(self, t: float, y: np.ndarray, phi: np.ndarray, p: np.ndarray) -> bool:
         """One cable-force sample at ``t``: ``y = F - m_Q s_w`` [N], ``phi = a_L + g e3``
         [m/s^2] and the cable direction ``p`` (module docstring). Returns whether it was used."""
-        y, phi, p = (_checked(k, v, (3,)) for k, v in (("y", y), ("phi", phi), ("p", p)))
+        y, phi, p = (float_array(k, v, (3,)) for k, v in (("y", y), ("phi", phi), ("p", p)))
         return bool(
             mass_sample_kernel(
                 self._mass.v, self._st, self._len.v[A_N], self._kernel(), _time(t), y, phi, p
@@ -580,11 +569,11 @@ class PayloadIdentifier:
         """A mass sample from the IMU: thrust ``f`` [N] along ``R e3``, the world specific force
         ``s_w`` at the centre of mass [m/s^2] and the filter's cable state ``(p, p_dot)`` with
         its covariance ``P`` (6x6; the sample waits for ``max_pdot_sigma``)."""
-        R = _checked("R", R, (3, 3))
+        R = float_array("R", R, (3, 3))
         s_w, p, p_dot = (
-            _checked(k, v, (3,)) for k, v in (("s_w", s_w), ("p", p), ("p_dot", p_dot))
+            float_array(k, v, (3,)) for k, v in (("s_w", s_w), ("p", p), ("p_dot", p_dot))
         )
-        P = _NO_COV if P is None else _checked("P", P, (6, 6))
+        P = _NO_COV if P is None else float_array("P", P, (6, 6))
         a, st, ln, k = self.sample_args()
         return bool(
             imu_mass_sample_kernel(a, st, ln[A_N], k, _time(t), float(f), R, s_w, p, p_dot, P)

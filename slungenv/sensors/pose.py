@@ -29,7 +29,7 @@ import numba
 import numpy as np
 
 from slungenv.geometry import propagate_attitude_kernel
-from slungenv.params import finite_number
+from slungenv.params import finite_number, float_array
 from slungenv.sensors.schedule import schedule_due
 
 
@@ -115,22 +115,6 @@ def pose_sample_kernel(x_Q, v_Q, R, st, out, R_out):
             R_out[i, j] = Rm[i, j]
 
 
-_F64 = np.dtype(np.float64)
-
-
-def _float_array(name: str, v: object, shape: tuple[int, ...]) -> np.ndarray:
-    """``v`` as a float64 array of ``shape`` (ValueError naming it otherwise); no copy if it is."""
-    if type(v) is np.ndarray and v.dtype is _F64 and v.shape == shape:
-        return v
-    try:
-        arr = np.ascontiguousarray(v, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a float array of shape {shape}, got {v!r}") from exc
-    if arr.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
-    return arr
-
-
 class PoseSensor:
     """Noisy motion-capture pose at its own rate.
 
@@ -191,9 +175,9 @@ class PoseSensor:
         """Corrupt the true pose: the noisy ``(x_Q, v_Q, R)`` as fresh arrays (``x_Q`` and
         ``v_Q`` views of one), without the :class:`PoseMeasurement` (time, yaw) a caller that
         consumes the sample at once does not need. Inputs are checked as in :meth:`measure`."""
-        x_Q = _float_array("x_Q", x_Q, (3,))
-        v_Q = _float_array("v_Q", v_Q, (3,))
-        R = _float_array("R", R, (3, 3))
+        x_Q = float_array("x_Q", x_Q, (3,))
+        v_Q = float_array("v_Q", v_Q, (3,))
+        R = float_array("R", R, (3, 3))
         self.rng.standard_normal(out=self._st[POSE_DRAWS[0] : POSE_DRAWS[1]])
         out = np.empty(9)  # fresh per sample: x_Q and v_Q are views of it
         R_m = np.empty((3, 3))
