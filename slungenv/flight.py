@@ -30,7 +30,7 @@ from slungenv.control import ControlOutput, make_controller
 from slungenv.model import DEFAULT_TIMESTEP
 from slungenv.state import SlungState
 from slungenv.tasks import Task, make_task
-from slungenv.world.core import ReferenceGrid, World
+from slungenv.world.core import World, reference_grid
 from slungenv.world.metrics import (
     ARENA_HALF_SIZE,
     EST_LOG_KEYS,
@@ -181,7 +181,7 @@ def fly(
     sim = Simulator(plant_params, timestep=physics_dt, obstacles=task.obstacles)
     n = int(math.ceil(task.duration * control_freq - 1e-9))
     try:
-        world = World(sim, task, source, dt, n, ReferenceGrid(task, dt, n))
+        world = World(sim, task, source, dt, n, reference_grid(task, dt, n))
     except ValueError:
         sim.close()
         raise

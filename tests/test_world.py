@@ -22,7 +22,7 @@ from slungenv.params import DEFAULT_PARAMS
 from slungenv.sim import Simulator
 from slungenv.state import SlungState
 from slungenv.tasks import make_task
-from slungenv.world.core import LOG_SPEC, ReferenceGrid, World
+from slungenv.world.core import LOG_SPEC, ReferenceGrid, World, reference_grid
 from slungenv.world.sources import TruthSource
 
 
@@ -70,6 +70,33 @@ def test_reference_grid_is_the_flatness_map_per_tick() -> None:
 def _world(task, n: int = 50, dt: float = 0.01) -> World:
     sim = Simulator(task.params, obstacles=task.obstacles)
     return World(sim, task, TruthSource(), dt, n, ReferenceGrid(task, dt, n))
+
+
+def test_hover_grids_are_shared_only_between_equal_references() -> None:
+    """A hover task's reference is its constant target: the tasks of two seeds (different
+    starts) share one grid, equal field by field to the grid each would build alone; another
+    target, model, period or length builds its own; a planned course never shares."""
+    dt, n = 0.01, 80
+    a, b = make_task("hover", seed=1), make_task("hover", seed=2)
+    assert not np.array_equal(a.start.x_L, b.start.x_L)
+    ga, gb = reference_grid(a, dt, n), reference_grid(b, dt, n)
+    assert gb is ga
+    alone = ReferenceGrid(b, dt, n)
+    for f in ("t", "x", "v", "a", "p", "x_Q", "cable_angle"):
+        assert np.array_equal(getattr(ga, f), getattr(alone, f)), f
+    assert ga.yaw == alone.yaw
+    other = make_task("hover", seed=1, target=(0.5, 0.0, 1.5))
+    heavy = make_task("hover", seed=1, params=DEFAULT_PARAMS.replace(m_L=0.4))
+    for g in (
+        reference_grid(other, dt, n),
+        reference_grid(heavy, dt, n),
+        reference_grid(a, 0.02, n),
+        reference_grid(a, dt, n + 1),
+    ):
+        assert g is not ga
+    assert not np.array_equal(reference_grid(other, dt, n).x, ga.x)
+    w = make_task("waypoints", seed=5)
+    assert reference_grid(w, dt, n) is not reference_grid(w, dt, n)
 
 
 def test_hold_equals_single_steps_checked_for_contacts() -> None:

@@ -46,7 +46,7 @@ from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.sim import PeriodCall, drive
 from slungenv.state import SlungState
 from slungenv.tasks import Task, make_task
-from slungenv.world.core import ReferenceGrid, World
+from slungenv.world.core import ReferenceGrid, World, reference_grid
 from slungenv.world.sources import STATE_SOURCES
 
 OBS_MODES = ("ekf", "state", "image")
@@ -453,7 +453,7 @@ class SlungEnv(gym.Env):
             if keep is not None:
                 keep[key] = task
         n_grid = self.max_episode_steps + 1 + self.ref_samples * self._ref_stride
-        ref = ReferenceGrid(task, self.control_dt, n_grid)
+        ref = reference_grid(task, self.control_dt, n_grid)
         cache[key] = (task, ref)
         while len(cache) > _TASK_CACHE_SIZE:
             cache.popitem(last=False)

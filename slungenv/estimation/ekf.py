@@ -341,7 +341,7 @@ class PayloadEKF:
     def _make_room(self, grow: bool = False) -> None:
         """Move the live rows to the front, doubling the arrays unless that frees half (or
         doubling anyway with ``grow``)."""
-        s, e = (int(i) for i in self._idx)
+        s, e = self._idx.tolist()
         old = self._buffers()
         n = old[0].shape[0]
         if grow or e - s > n // 2:
@@ -381,7 +381,7 @@ class PayloadEKF:
     @property
     def _nodes(self) -> list[_Node]:
         """Snapshot of the live input samples, oldest first (diagnostics and tests)."""
-        s, e = (int(i) for i in self._idx)
+        s, e = self._idx.tolist()
         return [
             _Node(
                 t=float(self._T[i]),
@@ -442,7 +442,7 @@ class PayloadEKF:
 
     def attitude_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Sensed (R, Omega) at time ``t`` within the buffer (interpolated between samples)."""
-        s, e = (int(i) for i in self._idx)
+        s, e = self._idx.tolist()
         if e == s:
             raise RuntimeError("no input samples yet")
         if t >= self._T[e - 1]:
@@ -605,7 +605,7 @@ class PayloadEKF:
         when the caller has it (it is not computed again)."""
         if not self.initialized:
             return UpdateResult("not_initialized", dim=z.size)
-        s0, e = (int(i) for i in self._idx)
+        s0, e = self._idx.tolist()
         t_last = float(self._T[e - 1])
         if t > t_last + 1e-9:
             raise ValueError(f"update: exposure time {t!r} is after the newest sample {t_last!r}")

@@ -22,6 +22,7 @@ reference on the control grid, computed once per task.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from collections.abc import Generator
 from typing import TYPE_CHECKING, Any
 
@@ -74,6 +75,27 @@ class ReferenceGrid:
     def point(self, k: int) -> ReferencePoint:
         """The :class:`ReferencePoint` the controllers read at tick ``k``."""
         return ReferencePoint.from_flat(self.flat, k, t=float(self.t[k]), yaw=self.yaw)
+
+
+_HOVER_GRIDS: OrderedDict[tuple[Any, ...], ReferenceGrid] = OrderedDict()
+_HOVER_GRIDS_SIZE = 8
+
+
+def reference_grid(task: Task, dt: float, n_grid: int) -> ReferenceGrid:
+    """:class:`ReferenceGrid` ``(task, dt, n_grid)``; a hover task's is shared by every task of
+    the same target, model and yaw (its reference is that constant point: the seeds differ only
+    in the start), so a hover reset does not recompute the same grid (2 ms of a 2.3 ms reset)."""
+    if task.trajectory is not None or task.hover_target is None:
+        return ReferenceGrid(task, dt, n_grid)
+    key = (tuple(task.hover_target.tolist()), task.params, task.yaw, float(dt), int(n_grid))
+    grid = _HOVER_GRIDS.get(key)
+    if grid is None:
+        grid = _HOVER_GRIDS[key] = ReferenceGrid(task, dt, n_grid)
+        while len(_HOVER_GRIDS) > _HOVER_GRIDS_SIZE:
+            _HOVER_GRIDS.popitem(last=False)
+    else:
+        _HOVER_GRIDS.move_to_end(key)
+    return grid
 
 
 # name: (shape per tick, dtype)
@@ -380,4 +402,4 @@ class World:
         return m
 
 
-__all__ = ["LOG_SPEC", "METRIC_KEYS", "FlightLog", "ReferenceGrid", "World"]
+__all__ = ["LOG_SPEC", "METRIC_KEYS", "FlightLog", "ReferenceGrid", "World", "reference_grid"]
