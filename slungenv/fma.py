@@ -28,13 +28,13 @@ def _llvm_fma(typingctx, a, b, c):  # noqa: ARG001 (numba's intrinsic signature)
     return sig, codegen
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def fma(a, b, c):
     """``a * b + c`` rounded once (IEEE 754 fused multiply-add)."""
     return _llvm_fma(a, b, c)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def dot3(a0, a1, a2, b0, b1, b2):
     """``a . b`` of 3-vectors as fused multiply-adds from the first pair on:
     ``fma(a2, b2, fma(a1, b1, a0 * b0))`` (OpenBLAS's ``ddot`` order; a matrix-vector row in

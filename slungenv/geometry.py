@@ -24,6 +24,7 @@ import math
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
 from slungenv.fma import dot3
 
@@ -131,7 +132,7 @@ def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ SO(3) kernels (numba)
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _expm_into(E, w0, w1, w2):
     """``E = exp(hat(w))`` (Rodrigues): ``I + a K + (b K) K`` with ``K = hat(w)``."""
     th = math.sqrt(dot3(w0, w1, w2, w0, w1, w2))
@@ -150,7 +151,7 @@ def _expm_into(E, w0, w1, w2):
             E[i, j] = ((1.0 if i == j else 0.0) + a * K[i][j]) + s
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def expm_so3_kernel(w):
     """:func:`expm_so3` of a float64 3-vector, unchecked."""
     E = np.empty((3, 3))
@@ -158,7 +159,7 @@ def expm_so3_kernel(w):
     return E
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def propagate_attitude_kernel(R, w, h):
     """``R @ expm_so3(w * h)`` (float64 ``R`` 3x3, ``w`` 3-vector), unchecked."""
     E = np.empty((3, 3))
@@ -194,7 +195,7 @@ def propagate_attitude(R: np.ndarray, w: np.ndarray, h: float) -> np.ndarray:
     return propagate_attitude_kernel(_mat3("R", R), _vec3("w", w), float(h))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _relative_cos_into(M, Ra, Rb):
     """``M = Ra^T Rb`` (numpy's product order, :func:`dot3`); returns :func:`logm_so3`'s cosine
     of its angle, ``clip((trace(M) - 1) / 2, -1, 1)`` (a NaN stays NaN, as with ``np.clip``)."""
@@ -209,7 +210,7 @@ def _relative_cos_into(M, Ra, Rb):
     return c
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _geodesic_into(R, Ra, M, k, s):
     """``R = Ra expm_so3(s w)`` with ``w = k vee(M)`` (``k`` 0: ``w = vee(M)``), as numpy's
     ``Ra @ expm_so3(s * (k * vee(M)))``."""

@@ -63,13 +63,13 @@ def _as_pointer(typingctx, address):  # noqa: ARG001 (numba's intrinsic signatur
     return sig, codegen
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def mj_step(model_address, data_address):
     """One ``mj_step(m, d)`` of the model and data at these addresses (:func:`address`)."""
     _mj_step(_as_pointer(model_address), _as_pointer(data_address))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def mj_forward(model_address, data_address):
     """One ``mj_forward(m, d)`` of the model and data at these addresses (:func:`address`)."""
     _mj_forward(_as_pointer(model_address), _as_pointer(data_address))

@@ -49,6 +49,7 @@ from typing import Any, NamedTuple
 import mujoco
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
 from slungenv.control.allocation import allocate, allocation_inverse
 from slungenv.control.kernels import rate_loop as _rate_loop
@@ -101,7 +102,7 @@ _X_L, _V_L, _P, _P_DOT, _R, _OMEGA, _X_Q, _V_Q, _MOTORS = (
 _TENSION, _LENGTH, STATE_SIZE = 34, 35, 36
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _state_into(b, qpos, qvel, xmat, motors, sens, idx, attach):
     """The fields of :attr:`Simulator.state` into ``b`` (layout ``_X_L`` ...), the tension (the
     cable-tension sensor) and the attachment-payload distance. ``idx``: qpos/qvel addresses
@@ -155,7 +156,7 @@ READ_T, READ_GYRO, READ_ACC, READ_XQ, READ_VQ, READ_R, READ_XL, READ_SIZE = (
 PERIOD_DONE, PERIOD_CONTACT, PERIOD_WARNING, PERIOD_NONFINITE = 0, 1, 2, 3
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _sensor_readouts(o, sens, ag, aa, ax):
     """A readout row's gyro, specific force and R from the sensors (addresses ag, aa, ax)."""
     for k in range(3):
@@ -165,7 +166,7 @@ def _sensor_readouts(o, sens, ag, aa, ax):
             o[READ_R + 3 * k + j] = sens[ax + 3 * j + k]
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def _pose_readouts(o, t, qpos, qvel, qQ, vQ, qL):
     """A readout row's time, x_Q, v_Q and x_L from the state in ``qpos``, ``qvel``."""
     o[READ_T] = t
@@ -175,7 +176,7 @@ def _pose_readouts(o, t, qpos, qvel, qQ, vQ, qL):
         o[READ_XL + k] = qpos[qL + k]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def period_kernel(
     m_addr, d_addr, n, stop_on_contact, C, f, c0, c1, c2, ctrl, lo, hi, qpos, qvel, sens,
     warn, t0, dt, idx, rows, last, forward_first, fin, xmat, motors, sidx, attach,
@@ -247,7 +248,7 @@ def period_kernel(
     return n, PERIOD_DONE
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _clip_into(u, lo, hi, out):
     """``out = np.clip(u, lo, hi)`` if every ``u`` is finite (then True); else False, ``out``
     untouched."""

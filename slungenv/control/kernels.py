@@ -31,6 +31,7 @@ import math
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
 from slungenv.fma import dot3 as dot3_floats
 from slungenv.fma import fma
@@ -85,43 +86,43 @@ BAD_STATE = 2  # a state field is not finite
 
 
 # ------------------------------------------------------------------------------- vectors
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def dot3(a, b):
     """a . b (3-tuples) in ddot's order."""
     return dot3_floats(a[0], a[1], a[2], b[0], b[1], b[2])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def rdot3(a, x):
     """Row a of a C-ordered matrix times x, in dgemv_t's order."""
     return fma(a[2], x[2], fma(a[0], x[0], a[1] * x[1]))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def norm(a):
     return math.sqrt(dot3(a, a))
 
 
 # Helpers take array slices, not (array, offset): a constant offset would make numba compile
 # one specialisation per literal value.
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def vec(x):
     """The 3-tuple of x[:3]."""
     return (x[0], x[1], x[2])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def mat(x):
     """The row-major 9-tuple of x[:9]."""
     return (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def mv(A, x):
     """A @ x for a C-ordered 3x3 A (row-major 9-tuple)."""
     return (
@@ -131,7 +132,7 @@ def mv(A, x):
     )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def mtv(A, x):
     """A^T @ x (A row-major)."""
     return (
@@ -141,7 +142,7 @@ def mtv(A, x):
     )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def mm(A, B, transpose_a):
     """A @ B, or A^T @ B when transpose_a (row-major 9-tuples)."""
     out = np.empty(9)
@@ -155,21 +156,21 @@ def mm(A, B, transpose_a):
     return mat(out)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def perp(p, v):
     """v - (p . v) p."""
     s = dot3(p, v)
     return (v[0] - s * p[0], v[1] - s * p[1], v[2] - s * p[2])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def put(out, v):
     """out[:len(v)] = v."""
     for k in range(len(v)):
         out[k] = v[k]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def vee_diff(X, Y):
     """vee(X - Y) = 0.5 (S21 - S12, S02 - S20, S10 - S01) with S = X - Y."""
     return (
@@ -179,27 +180,27 @@ def vee_diff(X, Y):
     )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def pmin(a, b):
     """Python's min(a, b) (the first on ties)."""
     return b if b < a else a
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def pmax(a, b):
     """Python's max(a, b) (the first on ties)."""
     return b if b > a else a
 
 
 # ------------------------------------------------------------------------------- allocation
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def rdot4(a, i, x):
     """Row i of the C-ordered 4x4 matrix held flat in a, times the 4-vector x."""
     r = 4 * i
     return (a[r] * x[0] + a[r + 2] * x[2]) + (a[r + 1] * x[1] + a[r + 3] * x[3])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def wrench_into(A, u, w):
     """w = A u: the wrench [f, M] of the rotor thrusts u (A the allocation matrix, flat)."""
     x = (u[0], u[1], u[2], u[3])
@@ -207,7 +208,7 @@ def wrench_into(A, u, w):
         w[i] = rdot4(A, i, x)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def allocate_into(Ai, lo, hi, f, m0, m1, m2, u):
     """Rotor thrusts ``u`` (4) for the wrench (f, m0, m1, m2) under the limits [lo, hi]:
     the saturation policy of :mod:`slungenv.control.allocation`. ``Ai`` is the inverse
@@ -265,7 +266,7 @@ def allocate_into(Ai, lo, hi, f, m0, m1, m2, u):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def allocate_finite(Ai, lo, hi, f, M, u):
     """allocate_into for a finite (f, M); False (u untouched) otherwise."""
     if not (math.isfinite(f) and math.isfinite(M[0]) and math.isfinite(M[1])):
@@ -276,7 +277,7 @@ def allocate_finite(Ai, lo, hi, f, M, u):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _min4(x):
     m = x[0]
     for i in range(1, 4):
@@ -285,7 +286,7 @@ def _min4(x):
     return m
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _max4(x):
     m = x[0]
     for i in range(1, 4):
@@ -294,7 +295,7 @@ def _max4(x):
     return m
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _finite4(x):
     return (
         math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2]) and math.isfinite(x[3])
@@ -302,19 +303,19 @@ def _finite4(x):
 
 
 # ------------------------------------------------------------------------------- SO(3)
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def heading(yaw):
     """c1 = (cos yaw, sin yaw, 0)."""
     return (math.cos(yaw), math.sin(yaw), 0.0)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def wrap(a):
     """(a + pi) % (2 pi) - pi (numba's float % is Python's: fmod, then the divisor's sign)."""
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def limit_tilt(b3, max_tilt):
     """b3 turned towards e3 to at most ``max_tilt`` from it; and whether it was."""
     if b3[2] >= math.cos(max_tilt):
@@ -325,7 +326,7 @@ def limit_tilt(b3, max_tilt):
     return (s * d0, s * d1, math.cos(max_tilt)), True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def rotation_from_b3(b3, yaw):
     """R_c = [b2 x b3, b2, b3] with b2 = b3 x c1 / ||.|| (row-major 9-tuple); a heading
     parallel to b3 is turned by 90 deg."""
@@ -339,7 +340,7 @@ def rotation_from_b3(b3, yaw):
     return (b1[0], b2[0], b3[0], b1[1], b2[1], b3[1], b1[2], b2[2], b3[2])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def attitude_command(b3c, R, Rr, Om_r, Omd_r, yaw_r, track, yaw_lim):
     """(R_c, Omega_c, Omega_c_dot) for the thrust axis b3c (see attitude.attitude_command)."""
     if track:
@@ -359,7 +360,7 @@ def attitude_command(b3c, R, Rr, Om_r, Omd_r, yaw_r, track, yaw_lim):
     return Rc, mtv(Rc, w_perp), mtv(Rc, cross(b3r, b3dd))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _unit_derivs(v, vd, vdd, n):
     """u = v/n and its two derivatives from those of v (n = ||v||)."""
     u = (v[0] / n, v[1] / n, v[2] / n)
@@ -375,7 +376,7 @@ def _unit_derivs(v, vd, vdd, n):
     return u, ud, udd
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def attitude_from_thrust(F, Fd, Fdd, yaw):
     """(status, R, Omega, Omega_dot, ||F||): the attitude pointing b3 along F(t) at constant
     yaw; status 1: ||F|| <= 1e-6, 2: F parallel to the heading (R etc. then zero)."""
@@ -406,7 +407,7 @@ def attitude_from_thrust(F, Fd, Fdd, yaw):
     return 0, R, Om, Omd, n
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def so3_moment(J, kR, kW, R, Om, Rc, Omc, Omdc):
     """Lee (2010) attitude law, gains normalised by J: (M, e_R, e_Omega)."""
     RtRc = mm(R, Rc, True)
@@ -428,7 +429,7 @@ def so3_moment(J, kR, kW, R, Om, Rc, Omc, Omdc):
 
 
 # ------------------------------------------------------------------------------- loops
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def position_feedback(G, e, ev, I, dt, frozen):
     """PID acceleration -k_x e - k_v e_v - k_i int e with anti-windup (gains.position_feedback)
     for a loop's gains G (layout G_KX ...); updates the integral I (3). Returns (a, capped)."""
@@ -455,7 +456,7 @@ def position_feedback(G, e, ev, I, dt, frozen):
     return a, False
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def allocate_checked(P, f, M, out):
     """Allocate (f, M) into out[O_U:]; out[O_F], out[O_M:] the wrench the thrusts make.
     Returns (status, whether saturation changed the wrench)."""
@@ -473,7 +474,7 @@ def allocate_checked(P, f, M, out):
     return 0, sat
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def motor_lead(P, tau_eff, mem, u_target, dt, has_meas, meas, u):
     """MotorLagInverse.command: rotor commands u (4) that drive the motor state towards
     u_target with time constant tau_eff; the motor model is mem (layout M_HAS_T ...). Returns
@@ -519,7 +520,7 @@ def motor_lead(P, tau_eff, mem, u_target, dt, has_meas, meas, u):
     return 0, cut
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def check_state(S):
     """False when a state field (x_Q, v_Q when present) is not finite."""
     for i in range(S_TEN):
@@ -530,7 +531,7 @@ def check_state(S):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def pack_state_into(S, x_L, v_L, p, p_dot, R, Om, x_Q, v_Q, tension, u):
     """Fill S (layout S_*) from a state's arrays (x_Q, v_Q, u may be None); False when a
     shape is wrong (the caller then takes its checked path)."""
@@ -566,7 +567,7 @@ def pack_state_into(S, x_L, v_L, p, p_dot, R, Om, x_Q, v_Q, tension, u):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def quad_loop(S, REF, P, G, mem, mass, dt, out):
     """QuadrotorPositionLoop.compute: Lee (2010) position + attitude loop for the point mass
     ``mass`` at the quadrotor, gains G (a loop block), memory mem (M_INT ...); fills out.
@@ -628,7 +629,7 @@ def quad_loop(S, REF, P, G, mem, mass, dt, out):
     return _allocate_and_record(P, f_des, Md, sat, F, Rc, Omc, Omdc, e, eR, 0.0, mem, out)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _thrust_and_moment(P, G, ga, F, R, Om, Rc, Omc, Omdc):
     """Collective ``F . b3`` and the SO(3) moment towards ``Rc`` (attitude gains at ``ga``):
     ``(f_des, M_des, e_R)``, the common tail of both position loops."""
@@ -646,7 +647,7 @@ def _thrust_and_moment(P, G, ga, F, R, Om, Rc, Omc, Omdc):
     return f_des, Md, eR
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _allocate_and_record(P, f_des, Md, sat, F, Rc, Omc, Omdc, e, eR, mode, mem, out):
     """Allocate the wrench into ``out`` and record the loop's command there (ControlOutput's
     fields) and its saturation in ``mem``; returns the allocation status."""
@@ -667,7 +668,7 @@ def _allocate_and_record(P, f_des, Md, sat, F, Rc, Omc, Omdc, e, eR, mode, mem, 
     return 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _lead_motors(S, P, tau_eff, mem, dt, out):
     """Lead out[O_U:] through the motor model mem (MotorLagInverse)."""
     ut = out[O_U : O_U + 4].copy()
@@ -679,7 +680,7 @@ def _lead_motors(S, P, tau_eff, mem, dt, out):
     return st
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def quad_compute(S, REF, P, G, mem, mass, dt, out):
     """QuadrotorController.compute (memory layout M_QUAD_SIZE)."""
     if not check_state(S):
@@ -690,7 +691,7 @@ def quad_compute(S, REF, P, G, mem, mass, dt, out):
     return _lead_motors(S, P, G[G_POS_SIZE + G_TAU_EFF], mem[M_LOOP_SIZE:], dt, out)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def payload_law(S, REF, P, G, mem, dt, out):
     """The payload cascade of payload.py (memory layout M_PAYLOAD_SIZE); fills out."""
     mQ, mT, l, grav = P[P_MQ], P[P_MT], P[P_L], P[P_G]
@@ -829,7 +830,7 @@ def payload_law(S, REF, P, G, mem, dt, out):
     return 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _remember_plan(REF, mem):
     mem[M_HAS_PREV] = 1.0
     mem[M_PREV_T] = REF[R_T]
@@ -837,7 +838,7 @@ def _remember_plan(REF, mem):
         mem[M_PREV_M + i] = REF[R_M + i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def payload_compute(S, REF, P, G, mem, dt, out):
     """PayloadController.compute: slack detection and hysteresis, the payload law or the
     quadrotor fallback, then the motor lead. Returns the status."""
@@ -894,7 +895,7 @@ C_K, C_KAPPA, C_A, C_ACTIVE, C_HAS_T, C_T = (
 C_SIZE = C_T + 4
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def rate_loop(C, f, c0, c1, c2, w0, w1, w2):
     """One step of the ctbr rate loop (envs.actions.RateLoop) on its array C (layout C_*,
     the predicted motor states updated in place): (u0, u1, u2, u3, whether a limit cut in)."""
@@ -928,7 +929,7 @@ def rate_loop(C, f, c0, c1, c2, w0, w1, w2):
 
 
 # ------------------------------------------------------------------------------- reference
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def check_reference_rotation(REF):
     """-1 when REF's R is a rotation to np.allclose(R^T R, I, atol=1e-6), else R_R."""
     RtR = mm(mat(REF[R_R : R_R + 9]), mat(REF[R_R : R_R + 9]), True)
@@ -940,7 +941,7 @@ def check_reference_rotation(REF):
     return -1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def force_reference_into(out, D, g, mQ, l0, mT0, l, mT, m_L):
     """``out`` = the packed reference ``D`` (flattened for the nominal ``m_Q l0``, ``m_T0``) with
     its force level for the payload mass ``m_L`` and cable length ``l`` (``m_T = m_Q + m_L``):
@@ -969,7 +970,7 @@ def force_reference_into(out, D, g, mQ, l0, mT0, l, mT, m_L):
     out[R_TEN] = m_L * math.sqrt(dot3_floats(u[0], u[1], u[2], u[0], u[1], u[2]))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def check_reference(REF):
     """-1 when the packed reference is finite and R a rotation, else the index of the first
     bad entry (R_R for a non-rotation)."""

@@ -44,7 +44,7 @@ CTBR_MAX_RATE = (10.0, 10.0, 5.0)
 """Body rates [rad/s] that a ctbr action of +-1 commands (roll, pitch, yaw)."""
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _clip_unit(a, out):
     """``out = np.clip(a, -1, 1)``; -1 if an entry is not finite (``out`` then partly
     written), else whether the clip changed an entry (1) or not (0)."""
@@ -81,7 +81,7 @@ def check_action(action: object, dim: int, *, clipped: bool = False) -> Any:
     return (c, bool(changed)) if clipped else c
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _unit_to_range(a, lo, hi, out):
     """``out = lo + 0.5 * (a + 1) * (hi - lo)``, numpy's operations in numpy's order."""
     span = hi - lo
@@ -89,7 +89,7 @@ def _unit_to_range(a, lo, hi, out):
         out[i] = lo + 0.5 * (a[i] + 1.0) * span
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def limit_thrusts(u, lo, hi, out):
     """``out = np.clip(u, lo, hi)`` (NaN stays NaN); returns whether an entry of ``u`` is
     outside the limits by more than 1e-12 N (a command the rotors cannot make)."""

@@ -145,12 +145,12 @@ _FIXED_SIZE = 27
 :func:`_observation_into` writes in)."""
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, no_cfunc_wrapper=True)  # (a call: 9 inlined copies cost more)
 def _vec_ok(a, N):
     return a.shape[0] == N and a.shape[1] == 3
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def _check_shapes(out, high, ref_samples, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev):
     """Every input ``(N, ...)`` with the per-world shapes of :func:`build_observation`."""
     N = out.shape[0]
@@ -175,7 +175,7 @@ def _check_shapes(out, high, ref_samples, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv
         raise ValueError("observation: prev_action does not fit the layout's action_dim")
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def _observation_into(out, i, high, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev):
     """World ``i``'s observation into ``out[i]``, in :class:`ObsLayout` order: each entry in
     float64, rounded to float32 on the store, then clipped to ``[-high, high]`` (NaN stays NaN,
@@ -206,7 +206,7 @@ def _observation_into(out, i, high, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, 
             out[i, c] = -hi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def observation_row(
     out, high, ref_samples, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev
 ):
@@ -221,7 +221,7 @@ def observation_row(
     _observation_into(o, 0, high, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _observation_batch(
     out, high, ref_samples, x_L, v_L, v_Q, R, Om, p, p_dot, rx, rv, ra, ahead, prev
 ):
@@ -357,7 +357,7 @@ def rotation_from_6d(c1: np.ndarray, c2: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- image
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _square_area_resize(frame, n, out):
     """Centre square of ``frame`` (H, W, C uint8, H <= W, C >= 3) averaged down to ``n x n`` by
     area: output pixel ``(i, j)`` is the mean of the source square it covers, fractional edge

@@ -47,6 +47,7 @@ from dataclasses import dataclass, fields, replace
 import numba
 import numpy as np
 from numba.core.errors import TypingError
+from numba.extending import register_jitable
 
 from slungenv.fma import dot3
 from slungenv.world.metrics import ARENA_HALF_SIZE
@@ -146,19 +147,19 @@ _W_WAYPOINT, _W_WAYPOINT_RADIUS, _W_EFFORT, _W_SMOOTHNESS, _W_SWING, _W_SWING_TO
 _W_SLACK, _W_CRASH = 10, 11
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _maximum(a, b):
     """``np.maximum`` on floats: NaN in either gives NaN."""
     return a if (a >= b or a != a) else b
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _minimum(a, b):
     """``np.minimum`` on floats: NaN in either gives NaN."""
     return a if (a <= b or a != a) else b
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def _check_shapes(out, w, e_x, p, p_ref, thrust_dev, action, prev_action, slack, n, crashed):
     """Every input ``(N, ...)`` (flags ``(N,)``) with the per-world shapes of
     :func:`reward_terms`."""
@@ -180,7 +181,7 @@ def _check_shapes(out, w, e_x, p, p_ref, thrust_dev, action, prev_action, slack,
         raise ValueError("reward: slack, waypoints_passed and crashed need one entry per world")
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def _reward_into(out, i, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, slack, n, crashed):
     """Every term of the module docstring for world ``i`` into ``out[i]`` (REWARD_TERMS order).
 
@@ -218,7 +219,7 @@ def _reward_into(out, i, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, 
     out[i, 7] = -w[_W_CRASH] * crashed[i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def reward_row(out, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, slack, n, crashed):
     """One world's terms into ``out`` (8 entries, REWARD_TERMS order): ``e_x``, ``p``, ``p_ref``
     ``(3,)``, ``thrust_dev`` ``(U,)``, ``action``, ``prev_action`` ``(A,)``, ``slack``, ``n``
@@ -234,7 +235,7 @@ def reward_row(out, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, slack
     _reward_into(o, 0, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, s, k, c)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _reward_batch(out, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, slack, n, crashed):
     """:func:`_reward_into` for every row of the ``(N, ...)`` inputs."""
     _check_shapes(out, w, e_x, p, p_ref, thrust_dev, action, prev_action, slack, n, crashed)
@@ -244,7 +245,7 @@ def _reward_batch(out, w, dt, e_x, p, p_ref, thrust_dev, action, prev_action, sl
         )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def step_reward(
     out, w, dt, x_L, x_ref, p, p_ref, u_cmd, u_hover, u_span, action, prev_action, slack,
     wp_points, wp_next, crashed, finite,

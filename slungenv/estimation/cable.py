@@ -52,7 +52,7 @@ from slungenv.sensors.camera import (
 SOLVED, NO_SOLUTION, BAD_RAY, NOT_FINITE = 1, 0, -1, -2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def solve_into(y, dz, n, w0, w1, w2, length):
     """Intersect the unit ray ``n`` from ``w`` (camera minus attachment minus tag offset) with the
     sphere ``|y| = length``: ``y = w + d n`` into ``y``, ``dz = d (I - n y^T / (y . n))`` into
@@ -80,7 +80,7 @@ def solve_into(y, dz, n, w0, w1, w2, length):
     return SOLVED, d
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _unit_ray(n, r0, r1, r2):
     """``n = r / |r|``; False for a non-finite or zero ``r``."""
     nn = math.sqrt(dot3(r0, r1, r2, r0, r1, r2))
@@ -90,7 +90,7 @@ def _unit_ray(n, r0, r1, r2):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def measure_into(z, cov, dz, u, v, R, n_tag, h, c_B, R_BC, a, length, sigma2, cam):
     """Pixel ``(u, v)`` -> ``z = x_L^B`` (into ``z``), ``cov = sigma2 J J^T`` with ``J`` =
     d z / d pixel, and ``dz`` = d z / d n (see :func:`pixel_to_cable`).

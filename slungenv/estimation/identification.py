@@ -203,19 +203,19 @@ class _Accumulator:
         v[A_N] += 1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _pymax(a, b):
     """Python's ``max(a, b)`` (``a`` unless ``b > a``: a NaN ``a`` stays)."""
     return b if b > a else a
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _pymin(a, b):
     """Python's ``min(a, b)``."""
     return b if b < a else a
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _decay(a, t, tau):
     """Forget the sums of ``a`` (layout ``A_*``) from its last sample to ``t`` (``tau`` the
     time constant, inf: none)."""
@@ -229,7 +229,7 @@ def _decay(a, t, tau):
     a[A_T] = _pymax(a[A_T], t)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _mass_noise_var(a, st, k):
     """Per-component variance of the cable-force residual: ``force_sigma^2`` until
     ``min_samples``, then the weighted scatter about the current slope."""
@@ -240,7 +240,7 @@ def _mass_noise_var(a, st, k):
     return _pymax(r2, 1e-12)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def mass_sample_kernel(a, st, len_n, k, t, y, phi, p):
     """:meth:`PayloadIdentifier.add_mass_sample` on the mass accumulator ``a``, the state
     ``st`` (``ST_*``) and the settings ``k`` (``K_*``), ``len_n`` the length samples so far:
@@ -281,7 +281,7 @@ def mass_sample_kernel(a, st, len_n, k, t, y, phi, p):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def imu_mass_sample_kernel(a, st, len_n, k, t, f, R, s_w, p, p_dot, P):
     """:meth:`PayloadIdentifier.add_imu_sample` (the arguments of :func:`mass_sample_kernel`
     and the sample's): the sample waits for the filter's cable rate (``P``'s trace bound),
@@ -294,7 +294,7 @@ def imu_mass_sample_kernel(a, st, len_n, k, t, f, R, s_w, p, p_dot, P):
     return mass_sample_kernel(a, st, len_n, k, t, y, phi, p)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _imu_regressor(f, R, s_w, p, p_dot, mQ, l, y, phi):
     """An IMU sample's regressor, numpy's ``F = f R e3``, ``y = F - m_Q s_w`` and
     ``phi = s_w + (p.F p - F) / m_Q - l |p_dot|^2 p`` in its order (the dot products as
@@ -307,7 +307,7 @@ def _imu_regressor(f, R, s_w, p, p_dot, mQ, l, y, phi):
         phi[i] = (s_w[i] + (pF * p[i] - Fi) / mQ) - k * p[i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _cable_length(x_L, x_Q, R, attach):
     """``|x_L - x_Q - R attach|``, numpy's order (``R attach`` as ``dgemv`` sums a row, the
     norm as :func:`~slungenv.fma.dot3`)."""
@@ -317,7 +317,7 @@ def _cable_length(x_L, x_Q, R, attach):
     return math.sqrt(dot3(d[0], d[1], d[2], d[0], d[1], d[2]))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _state_pair_regressor(u0, R0, u1, R1, vQ0, vQ1, vL0, vL1, dt, g, mQ, y, phi):
     """:meth:`PayloadIdentifier.add_state_pair`'s mass regressor in numpy's order: the thrust
     ``F = (sum of the rotor thrusts) R e3`` at both states (the sum from the first, as

@@ -6,6 +6,17 @@ left-to-right order (explicit loops, not BLAS) so they do not depend on the BLAS
 ``cache=True`` keeps the machine code in ``__pycache__`` (or ``NUMBA_CACHE_DIR`` when set), so
 only the first call of a fresh install compiles.
 
+What keeps that first compile short (the package's kernels follow it; none of it changes the
+code's operations or numbers): ``no_cfunc_wrapper=True`` (numba would build a C-callable wrapper
+per kernel, unused here); helpers only ever called from compiled code are
+``register_jitable(cache=True, ...)`` (numba's overload path: no Python entry point to build;
+called from Python they run as plain Python; and numba types their arguments as run-time
+values, where a jitted callee compiles once more for each literal ``True``, ``False`` or ``3`` a
+caller passes); a helper with one compiled caller is ``inline="always"`` where it heads a call
+tree (numba links and re-optimises a callee's whole tree into every caller); an optional part
+that a caller may lack is a None argument tested with ``is None`` (numba prunes the branch
+before typing it).
+
 The measurement update (:func:`ekf_update`) replaced numpy code whose products ran in OpenBLAS:
 its sums are fused multiply-adds in the order OpenBLAS took for those shapes on the machine that
 recorded the trajectory fixtures (a matrix product: a chain over k from the left; the 2 x 2 solves:
@@ -19,12 +30,13 @@ import math
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
 from slungenv.fma import dot3, fma
 
 
 # ------------------------------------------------------------------------------- model parts
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _rhs_into(out, x, F0, F1, F2, mQl):
     """``out = d/dt [p, p_dot]`` for the thrust vector ``(F0, F1, F2)`` (MODEL.md)."""
     p0, p1, p2, v0, v1, v2 = x[0], x[1], x[2], x[3], x[4], x[5]
@@ -38,7 +50,7 @@ def _rhs_into(out, x, F0, F1, F2, mQl):
     out[5] = (p2 * pF - F2 * pp) / mQl - vv * p2
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _jacobian_into(A, x, F0, F1, F2, mQl):
     """``A = d rhs / d x`` (every entry written)."""
     p0, p1, p2, v0, v1, v2 = x[0], x[1], x[2], x[3], x[4], x[5]
@@ -58,7 +70,7 @@ def _jacobian_into(A, x, F0, F1, F2, mQl):
             A[3 + i, 3 + j] = -2.0 * p[i] * v[j]
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _retract_into(out, x):
     """``out`` = the closest point of ``TS^2`` to ``x`` (``out`` may be ``x``)."""
     p0, p1, p2, v0, v1, v2 = x[0], x[1], x[2], x[3], x[4], x[5]
@@ -69,7 +81,7 @@ def _retract_into(out, x):
     out[3], out[4], out[5] = v0 - pv * p0, v1 - pv * p1, v2 - pv * p2
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _retraction_jacobian_into(Pi, x):
     """``Pi = [[I - p p^T, 0], [-p v^T, I - p p^T]]`` (every entry written)."""
     for i in range(3):
@@ -81,7 +93,7 @@ def _retraction_jacobian_into(Pi, x):
             Pi[3 + i, j] = -x[i] * x[3 + j]
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _process_noise_into(Q, h, accel_psd, rate_psd):
     """Discretised white-acceleration (+ white-rate) noise over ``h``: ``kron(q, I3)``."""
     # h**3.0 is libm pow as in CPython; LLVM folds a constant **2.0 to h * h (correctly rounded)
@@ -98,7 +110,7 @@ def _process_noise_into(Q, h, accel_psd, rate_psd):
         Q[3 + i, 3 + i] = q11
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _thrust(Ra, d0, d1, d2, ta, span, f, t):
     """``F(t)``: thrust ``f`` along ``R_a e3 + s (R_b e3 - R_a e3)`` normalised, ``s`` linear in t."""
     s = (t - ta) / span
@@ -107,7 +119,7 @@ def _thrust(Ra, d0, d1, d2, ta, span, f, t):
     return c * ex, c * ey, c * ez
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _matmul_into(C, A, B, transpose_b):
     """``C = A @ B`` (or ``A @ B.T``) for 6 x 6, sums over k in order."""
     for i in range(6):
@@ -119,7 +131,7 @@ def _matmul_into(C, A, B, transpose_b):
 
 
 # -------------------------------------------------------------------------------- public API
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def process_rhs(x, F, m_Q, l):
     """``d/dt [p, p_dot]`` of the taut cable for the thrust vector ``F = f R e3``."""
     out = np.empty(6)
@@ -127,7 +139,7 @@ def process_rhs(x, F, m_Q, l):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def process_jacobian(x, F, m_Q, l):
     """Analytic ``d process_rhs / d x`` (6 x 6)."""
     A = np.empty((6, 6))
@@ -135,7 +147,7 @@ def process_jacobian(x, F, m_Q, l):
     return A
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def retract(x):
     """Closest point of ``TS^2``: normalise ``p``, remove the radial part of ``p_dot``."""
     out = np.empty(6)
@@ -143,7 +155,7 @@ def retract(x):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def retraction_jacobian(x):
     """Jacobian of :func:`retract` at a point of ``TS^2`` (a projector onto its tangent space)."""
     Pi = np.empty((6, 6))
@@ -151,7 +163,7 @@ def retraction_jacobian(x):
     return Pi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def process_noise(h, accel_psd, rate_psd):
     """Discretised process noise ``Q`` (6 x 6) over a step ``h``."""
     Q = np.empty((6, 6))
@@ -159,13 +171,13 @@ def process_noise(h, accel_psd, rate_psd):
     return Q
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _workspace():
     """Scratch arrays of :func:`_propagate_into`, allocated once per kernel call, not per step."""
     return np.empty((9, 6, 6)), np.empty((5, 6))
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _propagate_into(
     X, Pk, x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_psd, work
 ):
@@ -237,7 +249,7 @@ def _propagate_into(
         tc += h
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def propagate(x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_psd):
     """Mean and covariance from ``t0`` to ``t1`` inside the input interval ``[ta, tb]``.
 
@@ -263,7 +275,7 @@ def propagate(x, P, Ra, Rb, ta, tb, f, t0, t1, mQl, max_step, accel_psd, rate_ps
 PREDICT_OK, PREDICT_NOT_FINITE, PREDICT_EARLIER, PREDICT_SAME_TIME, PREDICT_FULL = 0, 1, 2, 3, 4
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _put_sample(RR, OM, row, R, Om):
     # Element loops, not RR[row, :, :] = R: numba's slicing setitem costs seconds to compile.
     for i in range(3):
@@ -272,7 +284,7 @@ def _put_sample(RR, OM, row, R, Om):
             RR[row, i, j] = R[i, j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def ekf_predict(T, FS, RR, OM, X, PP, HAS, idx, t, f, R, Om, mQl, max_step, accel, rate, hist):
     """Append the input sample ``(t, f, R, Om)``, propagate the estimate onto it, drop the
     samples older than ``hist`` before it (keeping the last one at or before the cutoff).
@@ -315,7 +327,7 @@ def ekf_predict(T, FS, RR, OM, X, PP, HAS, idx, t, f, R, Om, mQl, max_step, acce
     return PREDICT_OK
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def ekf_replay(T, FS, RR, X, PP, HAS, x, P, i, tc, t_stop, mQl, max_step, accel, rate, end):
     """Re-run the predictions of the buffer from the state ``(x, P)`` at ``tc`` in the interval
     from row ``i`` to ``i + 1`` up to ``t_stop``, storing the estimate at every row passed.
@@ -357,7 +369,7 @@ EST_P, EST_PDOT, EST_COV, EST_XL, EST_VL, EST_XQ, EST_VQ, EST_R, EST_OM, EST_T =
 EST_SIZE = 67
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def estimate_into(out, X, PP, HAS, RR, OM, T, idx, x_Q, v_Q, a, l):
     """The estimate at the newest sample into ``out`` (layout ``EST_*``): ``p, p_dot, P`` (the
     hanging-at-rest guess ``-e3`` with spread ``1 rad, 3 rad/s`` before the first detection), the
@@ -413,7 +425,7 @@ def estimate_into(out, X, PP, HAS, RR, OM, T, idx, x_Q, v_Q, a, l):
 
 
 # ------------------------------------------------------------------ quadrotor vehicle filter
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _matmul2(A, B, transpose_b):
     """``A @ B`` (or ``A @ B.T``) for 2 x 2, sums over k in order."""
     C = np.empty((2, 2))
@@ -426,7 +438,7 @@ def _matmul2(A, B, transpose_b):
     return C
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _vehicle_P(s):
     """The covariance of the vehicle filter's state vector ``s`` (a 2 x 2 copy)."""
     P = np.empty((2, 2))
@@ -435,7 +447,7 @@ def _vehicle_P(s):
 
 
 # ------------------------------------------------------------------ payload EKF measurement update
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _mm(C, A, B, ta, tb):
     """``C = op(A) @ op(B)`` (``op`` = transpose where ``ta`` / ``tb``): per entry a chain of fused
     multiply-adds over k from the left, OpenBLAS's gemm order."""
@@ -448,7 +460,7 @@ def _mm(C, A, B, ta, tb):
             C[i, j] = s
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _rt_times(R, x, o):
     """``R^T x[o:o+3]`` (a transposed 3 x 3 times a vector: a chain from the left)."""
     return (
@@ -458,14 +470,15 @@ def _rt_times(R, x, o):
     )
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _hat_into(M, v0, v1, v2):
     M[0, 0], M[0, 1], M[0, 2] = 0.0, -v2, v1
     M[1, 0], M[1, 1], M[1, 2] = v2, 0.0, -v0
     M[2, 0], M[2, 1], M[2, 2] = -v1, v0, 0.0
 
 
-@numba.njit(cache=True)
+# inline: one compiled caller, which would otherwise re-optimise this kernel's whole call tree
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def measurement_model(x, R, Omega, l, with_velocity):
     """``[l R^T p]`` or ``[l R^T p, l (R^T p_dot - Omega x R^T p)]``."""
     z = np.empty(6 if with_velocity else 3)
@@ -480,7 +493,8 @@ def measurement_model(x, R, Omega, l, with_velocity):
     return z
 
 
-@numba.njit(cache=True)
+# inline: one compiled caller, which would otherwise re-optimise this kernel's whole call tree
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def measurement_jacobian(R, Omega, l, with_velocity):
     """``d measurement_model / d x`` (3 x 6 or 6 x 6; the model is linear in x)."""
     H = np.zeros((6 if with_velocity else 3, 6))
@@ -497,7 +511,8 @@ def measurement_jacobian(R, Omega, l, with_velocity):
     return H
 
 
-@numba.njit(cache=True)
+# inline: one compiled caller, which would otherwise re-optimise this kernel's whole call tree
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def sphere_basis(u0, u1, u2):
     """Orthonormal basis (3 x 2) of the plane orthogonal to the nonzero vector ``u``."""
     n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
@@ -514,7 +529,7 @@ def sphere_basis(u0, u1, u2):
     return B
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def tangent_frames_into(X, G):
     """``G[k]`` (6 x 4) for each state ``X[k] = (p, v)``: the columns ``(b_i, -(v . b_i) p)``
     and ``(0, b_i)`` for the pair ``b_i`` of :func:`sphere_basis` (unnormalised: QR follows)."""
@@ -530,7 +545,8 @@ def tangent_frames_into(X, G):
             G[k, 3, j], G[k, 4, j], G[k, 5, j] = -(p0 * w), -(p1 * w), -(p2 * w)
 
 
-@numba.njit(cache=True)
+# inline: one compiled caller, which would otherwise re-optimise this kernel's whole call tree
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def _scaled_gram(T, A, c, H):
     """``T = (c H) H^T`` (3 x 3; ``A`` scratch), scaled first as the numpy ``c * H @ H.T``."""
     for i in range(3):
@@ -539,7 +555,7 @@ def _scaled_gram(T, A, c, H):
     _mm(T, A, H, False, True)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def measurement_cov(x, S, R, l, att2, gyro2, pos2, vel2):
     """``S`` (3 x 3 or 6 x 6) plus the attitude, gyro and floor terms at the state ``x``:
     ``att2 Hz Hz^T + pos2 I`` on the position block (``Hz = hat(l R^T p)``) and
@@ -566,22 +582,32 @@ def measurement_cov(x, S, R, l, att2, gyro2, pos2, vel2):
     return Sm
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def lu_solve(A, B, one_rhs):
     """``A^-1 B`` (B: n x m) by LU with partial pivoting, as LAPACK's gesv in OpenBLAS runs it:
     the pivot the first largest magnitude, multipliers times the pivot's reciprocal, the
     triangular solves by fused multiply-adds, the diagonal divided for one right-hand side and
-    multiplied by its reciprocal for several. Returns None for a zero pivot."""
-    n, m = A.shape[0], B.shape[1]
-    U = A.copy()
+    multiplied by its reciprocal for several. Returns None for a zero pivot
+    (:func:`_lu_solve_into` on copies)."""
     X = B.copy()
+    if not _lu_solve_into(A.copy(), X, one_rhs):
+        return None
+    return X
+
+
+@register_jitable(cache=True, no_cfunc_wrapper=True)
+def _lu_solve_into(U, X, one_rhs):
+    """:func:`lu_solve` in place: ``U`` (the matrix) is overwritten by its LU factors and ``X``
+    (the right-hand sides) by the solution. False (both partly overwritten) for a zero pivot.
+    (The compiled callers use it: no optional array to carry through their typing.)"""
+    n, m = U.shape[0], X.shape[1]
     for k in range(n):
         p = k
         for i in range(k + 1, n):
             if abs(U[i, k]) > abs(U[p, k]):
                 p = i
         if U[p, k] == 0.0:
-            return None
+            return False
         if p != k:
             for j in range(n):
                 U[k, j], U[p, j] = U[p, j], U[k, j]
@@ -602,13 +628,13 @@ def lu_solve(A, B, one_rhs):
             X[k, j] = X[k, j] / U[k, k] if one_rhs else X[k, j] * rcp
             for i in range(k):
                 X[i, j] = fma(-X[k, j], U[i, k], X[i, j])
-    return X
+    return True
 
 
 UPDATE_ACCEPTED, UPDATE_REJECTED, UPDATE_SINGULAR = 0, 1, 2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def ekf_update(x, P, z, S, R, Om, l, att2, gyro2, pos2, vel2, gate):
     """The EKF's measurement update of ``(x, P)`` in place (:mod:`.ekf`, "Update").
 
@@ -632,7 +658,10 @@ def ekf_update(x, P, z, S, R, Om, l, att2, gyro2, pos2, vel2, gate):
             Tm[2 + i, 3 + i] = 1.0
     H = np.empty((dim, 6))
     _mm(H, Tm, measurement_jacobian(R, Om, l, vel), False, False)
-    r = z - measurement_model(x, R, Om, l, vel)
+    zm = measurement_model(x, R, Om, l, vel)
+    r = np.empty(nzm)  # z - zm (a loop, not an array expression: compile time)
+    for i in range(nzm):
+        r[i] = z[i] - zm[i]
     y = np.empty(dim)
     for i in range(dim):  # Tm r, the order of OpenBLAS's gemv for 3 columns
         if nzm == 3:
@@ -654,16 +683,16 @@ def ekf_update(x, P, z, S, R, Om, l, att2, gyro2, pos2, vel2, gate):
     for i in range(dim):
         for j in range(dim):
             St[i, j] += Sm[i, j]
-    sy = lu_solve(St, y.reshape(dim, 1), True)
-    if sy is None:
+    sy = y.reshape(dim, 1).copy()
+    if not _lu_solve_into(St.copy(), sy, True):
         return UPDATE_SINGULAR, math.nan
     nis = y[0] * sy[0, 0]
     for k in range(1, dim):
         nis = fma(y[k], sy[k, 0], nis)
     if nis > gate:
         return UPDATE_REJECTED, nis
-    Kt = lu_solve(St, HP, False)  # K^T = St^-1 H P (St, P symmetric)
-    if Kt is None:
+    Kt = HP.copy()  # K^T = St^-1 H P (St, P symmetric)
+    if not _lu_solve_into(St.copy(), Kt, False):
         return UPDATE_SINGULAR, math.nan
     xn = np.empty(6)
     for i in range(6):  # x + K y, the order of OpenBLAS's gemv for a transposed 2-column K
@@ -701,7 +730,7 @@ def ekf_update(x, P, z, S, R, Om, l, att2, gyro2, pos2, vel2, gate):
 
 
 # ------------------------------------------------------------------ thrust lag, vehicle filter state
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def thrust_lag(ts, t, f_cmd, tau):
     """Mean motor thrust over ``[t_prev, t]`` for the collective ``f_cmd`` held since ``t_prev``
     (the payload estimator's thrust input, its one implementation): the first-order lag
@@ -726,7 +755,7 @@ def thrust_lag(ts, t, f_cmd, tau):
 VEHICLE_STATE_SIZE = 11
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def vehicle_predict_state(s, t, a, accel_psd):
     """The vehicle filter's prediction of the state vector ``s`` (``VEHICLE_STATE_SIZE``) to
     ``t``, in place. Returns 0 (propagated), 1 (nothing to do: not started, or ``t`` at the filter time)
@@ -754,7 +783,7 @@ def vehicle_predict_state(s, t, a, accel_psd):
     return 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def vehicle_update_state(s, t, zx, zv, position_var, velocity_var, init_velocity_var):
     """The vehicle filter's update of the state vector ``s`` with the pose ``(zx, zv)`` at the
     filter time, in place (``velocity_var < 0``: position only, ``zv`` not read). The first update
@@ -788,7 +817,10 @@ def vehicle_update_state(s, t, zx, zv, position_var, velocity_var, init_velocity
     else:
         D = np.zeros((2, 2))
         D[0, 0], D[1, 1] = position_var, velocity_var
-        S = P + D
+        S = np.empty((2, 2))  # P + D (element loops, not an array expression: compile time)
+        for i in range(2):
+            for j in range(2):
+                S[i, j] = P[i, j] + D[i, j]
         # X = S^-1 P by LU with partial pivoting; K = X^T (P, S symmetric).
         r0, r1 = (1, 0) if abs(S[1, 0]) > abs(S[0, 0]) else (0, 1)
         u00, u01 = S[r0, 0], S[r0, 1]
@@ -812,7 +844,9 @@ def vehicle_update_state(s, t, zx, zv, position_var, velocity_var, init_velocity
                 IK[i, j] = (1.0 if i == j else 0.0) - K[i, j]
         A = _matmul2(_matmul2(IK, P, False), IK, True)
         B = _matmul2(_matmul2(K, D, False), K, True)
-        P1 = A + B
+        for i in range(2):
+            for j in range(2):
+                P1[i, j] = A[i, j] + B[i, j]
     s[7], s[10] = 0.5 * (P1[0, 0] + P1[0, 0]), 0.5 * (P1[1, 1] + P1[1, 1])
     s[8] = 0.5 * (P1[0, 1] + P1[1, 0])
     s[9] = 0.5 * (P1[1, 0] + P1[0, 1])

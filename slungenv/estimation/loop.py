@@ -88,9 +88,6 @@ from slungenv.estimation.ekf import EkfNoise
 from slungenv.estimation.estimator import PayloadEstimate, PayloadEstimator
 from slungenv.estimation.identification import (
     A_N,
-    A_SIZE,
-    K_SIZE,
-    ST_SIZE,
     PayloadIdentifier,
     imu_mass_sample_kernel,
 )
@@ -160,7 +157,7 @@ track (payload error 24-48 cm) at 1e-3 and below; at 0.1 it flies with 11 mm (2.
 exact model, NEES 1.4: pessimistic there)."""
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _imu_kernel(
     R, reading, gyro_prev, mean_gyro, h, r, lever, g, acc_prev, mean_acc, R_out, a_out, u_out
 ):
@@ -229,18 +226,14 @@ _IMU_D0, _IMU_DN = IMU_DRAWS[0], IMU_DRAWS[1] - IMU_DRAWS[0]  # draws: start, co
 _POSE_D0, _POSE_DN = POSE_DRAWS[0], POSE_DRAWS[1] - POSE_DRAWS[0]
 
 
-_NO_IDENTIFIER = (np.zeros(A_SIZE), np.zeros(ST_SIZE), np.zeros(A_SIZE), np.zeros(K_SIZE))
-"""replay_kernel's identifier arrays when there is none (never read: its cfg flag is off)."""
-
-
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def _put(dst, d0, src, s0, n):
     """``dst[d0:d0 + n] = src[s0:s0 + n]`` as a loop (slice assignments cost compile time)."""
     for i in range(n):
         dst[d0 + i] = src[s0 + i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def record_kernel(readouts, start, rows, n_rows, imu_sched, pose_sched, cam_next, counts):
     """The IMU and pose samples of a recorded period's intermediate states (``readouts``,
     ``Simulator.step_period``; their times taken to the nanosecond grid, :func:`ns_time`) into
@@ -270,7 +263,7 @@ def record_kernel(readouts, start, rows, n_rows, imu_sched, pose_sched, cam_next
     return readouts.shape[0], n_rows, 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def replay_kernel(
     rows, n_rows, start, tick, f_cmd, ls, lf, cfg, draws, imu_st, pose_st, vehicle, thrust, ekf,
     ekf_par, ident,
@@ -295,7 +288,9 @@ def replay_kernel(
     (:meth:`PayloadIdentifier.sample_args`), which every step after its EKF prediction gives an
     IMU sample (:func:`~slungenv.estimation.identification.imu_mass_sample_kernel`: the
     world specific force, the mean thrust, the attitude and the filter's newest state) when
-    that is on, the filter initialised and a world acceleration known.
+    that is on, the filter initialised and a world acceleration known; None without an
+    identifier. (numba prunes the ``ident is not None`` branch of a None argument before typing,
+    so the nominal path does not compile the identifier's kernels: its own signature.)
 
     Returns ``(status, resume, same-time predictions, mean thrust or the failing time, predict
     code)``: the caller finishes a ``REPLAY_STEP`` (measurements arrived, or ``cfg`` asks for
@@ -411,15 +406,16 @@ def replay_kernel(
             lf[LF_STEP] = 1
             if code == PREDICT_SAME_TIME:
                 same += 1
-            e = ekf[7][1]
-            if identify and lf[LF_ACC] and e > ekf[7][0] and ekf[6][e - 1]:
-                s_w = np.empty(3)  # the specific force: the acceleration plus g e3
-                s_w[0], s_w[1], s_w[2] = ls[LS_ACC], ls[LS_ACC + 1], ls[LS_ACC + 2] + g
-                x = ekf[4][e - 1]
-                imu_mass_sample_kernel(
-                    ident[0], ident[1], ident[2][A_N], ident[3], tr, f,
-                    ls[LS_R : LS_R + 9].reshape(3, 3), s_w, x[0:3], x[3:6], ekf[5][e - 1],
-                )  # fmt: skip
+            if ident is not None:  # (pruned at compile time for None)
+                e = ekf[7][1]
+                if identify and lf[LF_ACC] and e > ekf[7][0] and ekf[6][e - 1]:
+                    s_w = np.empty(3)  # the specific force: the acceleration plus g e3
+                    s_w[0], s_w[1], s_w[2] = ls[LS_ACC], ls[LS_ACC + 1], ls[LS_ACC + 2] + g
+                    x = ekf[4][e - 1]
+                    imu_mass_sample_kernel(
+                        ident[0], ident[1], ident[2][A_N], ident[3], tr, f,
+                        ls[LS_R : LS_R + 9].reshape(3, 3), s_w, x[0:3], x[3:6], ekf[5][e - 1],
+                    )  # fmt: skip
             if every_step or tr + 1e-9 >= first_arrival:
                 return REPLAY_STEP, pos, same, f, code
     return REPLAY_DONE, pos, same, 0.0, 0
@@ -819,7 +815,7 @@ class EstimatorSource:
         cfg[5], cfg[6] = self.attitude_gain, float(self.vehicle_filter)
         cfg[8] = float(est.prior is not None)
         idf = est.identifier  # (the one the detections' length samples go to)
-        ident = _NO_IDENTIFIER if idf is None else idf.sample_args()
+        ident = None if idf is None else idf.sample_args()
         cfg[9], cfg[10], cfg[11], cfg[12] = (
             vf.noise.accel_psd, vf.position_var, vf.velocity_var, vf.init_velocity_var,
         )  # fmt: skip

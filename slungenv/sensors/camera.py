@@ -35,6 +35,7 @@ from typing import Any
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 from scipy.optimize import brentq
 
 from slungenv.fma import dot3, fma
@@ -95,7 +96,7 @@ _F64 = np.dtype(np.float64)
 
 
 # ------------------------------------------------------------------ projection kernels (numba)
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _poly_t(B, n, t):
     """Horner ``sum_k B[k] t^k`` from the top, as numpy's ``polyval``."""
     v = B[n]
@@ -104,7 +105,7 @@ def _poly_t(B, n, t):
     return v
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _dpoly_t(B, n, t):
     """Horner of the derivative, coefficients ``k B[k]`` (numpy's ``polyval`` of them)."""
     v = B[n] * n
@@ -113,14 +114,14 @@ def _dpoly_t(B, n, t):
     return v
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _pixel_of(s0, s1, A, center):
     """Pixel ``A s + centre`` of a sensor point: numpy's ``s @ A.T + centre`` on OpenBLAS (one
     rounded product plus a fused multiply-add per entry)."""
     return fma(s0, A[0, 0], s1 * A[0, 1]) + center[0], fma(s0, A[1, 0], s1 * A[1, 1]) + center[1]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _project_rows(X, poly, b, n, rho_max, A, center, width, height, pix, valid):
     """:meth:`CameraCalibration.project` of the points ``X`` (N x 3, camera frame) into ``pix``
     (N x 2, NaN where there is no image point) and ``valid`` (in the field of view and on the
@@ -186,7 +187,7 @@ def _project_rows(X, poly, b, n, rho_max, A, center, width, height, pix, valid):
 # recorded the trajectory fixtures (OpenBLAS: a vector times a transposed 2 x 2 is one rounded
 # product plus a fused multiply-add, a matrix product a chain of fused multiply-adds over k from
 # the left, numpy's own reductions plain sums), so the results are the same bits there.
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _horner(c, x):
     """``sum_k c[k] x^k`` from the top, as ``numpy.polynomial.polynomial.polyval``."""
     v = c[c.shape[0] - 1]
@@ -195,14 +196,14 @@ def _horner(c, x):
     return v
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _sensor_point(u, v, center, Ai):
     """Sensor point ``A^-1 ((u, v) - centre)`` of one pixel."""
     d0, d1 = u - center[0], v - center[1]
     return fma(d0, Ai[0, 0], d1 * Ai[0, 1]), fma(d0, Ai[1, 0], d1 * Ai[1, 1])
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def ray_into(n, u, v, center, Ai, poly):
     """``n`` = the unit ray (camera frame C) through the pixel ``(u, v)``: ``[s, f(|s|)]``
     normalised, ``s`` the sensor point (``Ai`` the inverse affine matrix, ``poly`` ``a0..aN``)."""
@@ -213,7 +214,7 @@ def ray_into(n, u, v, center, Ai, poly):
     n[0], n[1], n[2] = s0 / nm, s1 / nm, f / nm
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def ray_jacobian_into(J, u, v, center, Ai, poly, dpoly):
     """``J`` (3 x 2) = d n / d (u, v) of :func:`ray_into` (``dpoly`` the coefficients of f').
 
@@ -245,7 +246,7 @@ def ray_jacobian_into(J, u, v, center, Ai, poly, dpoly):
         J[i, 1] = fma(t1, Ai[1, 1], t0 * Ai[0, 1])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _diameter_half_angle(u, v, a, b, angle, center, Ai, poly, dpoly):
     """Half the angle between the rays through the ends of the longest *angular* diameter of
     the ellipse centred on the pixel ``(u, v)``, semi-axes ``a``, ``b`` [px], major axis at
@@ -277,16 +278,18 @@ def _diameter_half_angle(u, v, a, b, angle, center, Ai, poly, dpoly):
     return 0.5 * math.atan2(sin_, dot3(n1[0], n1[1], n1[2], n2[0], n2[1], n2[2]))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _back_project_rows(out, pix, center, Ai, poly):
     for i in range(pix.shape[0]):
         ray_into(out[i], pix[i, 0], pix[i, 1], center, Ai, poly)
 
 
-_BOUNDS, _FOV = 1, 2  # the tests of _view_flags
+# The tests of _view_flags, numpy ints: a compiled caller's Python int constant would be typed as
+# a literal and compile _view_flags and _pixel_ok once more for it (kernels._NO, ...).
+_BOUNDS, _FOV = np.int64(1), np.int64(2)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _pixel_ok(u, v, center, Ai, rho_max, width, height, which):
     """One pixel of :func:`_view_flags`."""
     ok = True
@@ -298,7 +301,7 @@ def _pixel_ok(u, v, center, Ai, rho_max, width, height, which):
     return ok
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _view_flags(pix, center, Ai, rho_max, width, height, which, out):
     """Per pixel (N x 2): on the sensor (``which & _BOUNDS``) and inside the field of view
     (``which & _FOV``: the sensor point's radius, :func:`_sensor_point`, at most ``rho_max``);
@@ -307,7 +310,8 @@ def _view_flags(pix, center, Ai, rho_max, width, height, which, out):
         out[i] = _pixel_ok(pix[i, 0], pix[i, 1], center, Ai, rho_max, width, height, which)
 
 
-@numba.njit(cache=True)
+# inline: one compiled caller, which would otherwise re-optimise this kernel's whole call tree
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def project_point(x, y, z, poly, b, n, rho_max, A, center, Ai, width, height, pix):
     """:meth:`CameraCalibration.project` of one camera-frame point into ``pix`` (2,), and why
     it is not imaged (the reason codes of :func:`~slungenv.sensors.measurement.view_tag`):
@@ -373,7 +377,7 @@ _RIM_SIN = np.sin(_RIM_ANGLES)
 _RIM_D = _spectral_derivative(RIM_POINTS)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _closed_curve_ellipse(pix, D):
     """Moment ellipse of the region inside the closed curve sampled at ``pix`` (K x 2, equally
     spaced in the curve's periodic parameter): ``(ok, a, b, angle)``.
@@ -438,7 +442,7 @@ def _closed_curve_ellipse(pix, D):
     return True, 2.0 * math.sqrt(ev1), 2.0 * math.sqrt(ev0), angle
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _solve_rho(poly, m, rho_max, guess):
     """The root of ``f(rho) = m rho`` in ``[0, rho_max]`` (unique there: theta(rho) increases
     strictly), or -1 when there is none. Newton from ``guess``, safeguarded by bisection on the
@@ -469,7 +473,7 @@ def _solve_rho(poly, m, rho_max, guess):
     return rho
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def _disk_pixels(cx, cy, cz, e1, e2, radius, cosk, sink, poly, rho_max, A, center, width, height):
     """Pixels of the rim points ``c + radius (cos t e1 + sin t e2)`` (camera frame C) and
     whether all are imaged (in the field of view, on the sensor, none on the optical axis)."""
@@ -502,7 +506,8 @@ def _disk_pixels(cx, cy, cz, e1, e2, radius, cosk, sink, poly, rho_max, A, cente
     return pix, True
 
 
-@numba.njit(cache=True)
+# inline: one compiled caller, which would otherwise re-optimise this kernel's whole call tree
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def disk_ellipse(cx, cy, cz, nx, ny, nz, radius, proj):
     """:meth:`CameraCalibration.circle_ellipse` in one call (also from other kernels):
     ``(ok, a, b, angle)`` of the disk with centre ``c`` and normal ``n`` (camera frame),

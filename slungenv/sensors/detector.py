@@ -60,7 +60,7 @@ _LUMA = (0.299, 0.587, 0.114)
 
 
 # ------------------------------------------------------------------------------------ kernels
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _rgb_to_gray(img, w0, w1, w2):
     """Luminance of the first 3 channels of an (H, W, C) image; rounds like numpy's
     ``img[..., :3].astype(float) @ (w0, w1, w2)`` on OpenBLAS's FMA kernels."""
@@ -74,7 +74,7 @@ def _rgb_to_gray(img, w0, w1, w2):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _gray_stats(flat):
     """Minimum, maximum and the 256-bin histogram of ``clip(g, 0, 255)`` truncated to integers
     (of finite values). Four running extremes break the dependency chain."""
@@ -108,7 +108,7 @@ def _gray_stats(flat):
     return min(min(lo0, lo1), min(lo2, lo3)), max(max(hi0, hi1), max(hi2, hi3)), hist
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _otsu_from_hist(hist):
     """Otsu's threshold from a 256-bin histogram: the upper edge of the bin maximising the
     between-class variance (first maximum; undefined classes count as -1)."""
@@ -138,7 +138,7 @@ def _otsu_from_hist(hist):
     return float(arg + 1)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _block_sum(a, lo, n):
     """numpy's sum of ``a[lo:lo + n]`` for ``n <= 128``: 8 accumulators, then the rest."""
     if n < 8:
@@ -167,7 +167,7 @@ def _block_sum(a, lo, n):
     return res
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _pairwise_sum(a):
     """numpy's pairwise summation of the 1-D ``a`` (blocks of up to 128 terms, halves above,
     the lower half a multiple of 8), so a sum rounds like ``ndarray.sum``. The recursion runs
@@ -203,7 +203,7 @@ def _pairwise_sum(a):
     return vals[0]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _select_pair(buf, n, k):
     """The ``k``-th and ``(k+1)``-th smallest of ``buf[:n]`` (the second is the first when
     ``k = n - 1``); reorders ``buf``. Three-way quickselect: grey levels repeat a lot."""
@@ -240,7 +240,7 @@ def _select_pair(buf, n, k):
     return vk, vn
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _percentile(buf, n, q):
     """numpy's ``percentile(buf[:n], 100 q)`` (method ``linear``); reorders ``buf``."""
     vi = (n - 1) * q
@@ -255,7 +255,7 @@ def _percentile(buf, n, q):
     return a + d * g
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _median(buf, n):
     """numpy's ``median(buf[:n])``; reorders ``buf``."""
     if n % 2 == 1:
@@ -264,7 +264,7 @@ def _median(buf, n):
     return (a + b) / 2.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _central(n, s, t, st):
     """``sum (x - mean x)(y - mean y) / n`` from the integer sums ``s = sum x``, ``t = sum y``,
     ``st = sum x y`` (x, y >= 0): the integer part of ``s t / n`` is split off exactly."""
@@ -276,7 +276,7 @@ def _central(n, s, t, st):
     return (float(j) - float(rs * rt) / n) / n
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _ellipse(n, su, sv, suu, svv, suv):
     """Uniform ellipse with the moments of ``n`` unit pixels (integer sums of their column u
     and row v, all >= 0): centre, semi-axes ``a >= b`` and covariance, ``ok`` False when
@@ -298,7 +298,7 @@ def _ellipse(n, su, sv, suu, svv, suv):
     return ok, cu, cv, a, b, c00, c01, c11
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _find(parent, a):
     """Root of ``a`` (path halving)."""
     while parent[a] != a:
@@ -307,7 +307,7 @@ def _find(parent, a):
     return a
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _label_runs(gray, t):
     """4-connected components of ``gray >= t`` as horizontal runs.
 
@@ -373,7 +373,7 @@ def _label_runs(gray, t):
     return rr[:nr], r0[:nr], r1[:nr], label, n
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _label8(mask):
     """8-connected components of a 2-D bool mask, labels 1.. in raster order of first pixel."""
     S0, S1 = mask.shape
@@ -408,14 +408,14 @@ def _label8(mask):
     return lab, n
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _radius(du, dv, m):
     """Normalised radius ``sqrt(d^T M d) / 2`` of the offset ``(du, dv)`` for the inverse
     covariance ``m = (M00, M01, M11)``: 1 on the moment ellipse."""
     return math.sqrt(du * (m[0] * du + m[1] * dv) + dv * (m[1] * du + m[2] * dv)) / 2.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _zone_values(g, u0, v0, cu, cv, m, c00, c11, lo, hi, threshold):
     """The values of the window ``g`` (origin ``(u0, v0)`` in the image) whose normalised radius
     about ``(cu, cv)`` is in ``[lo, hi]`` (in ``buf[:n]``), their count ``n`` and how many are
@@ -444,7 +444,7 @@ def _zone_values(g, u0, v0, cu, cv, m, c00, c11, lo, hi, threshold):
     return buf, n, n_below
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _check_hole(gray, threshold, cu, cv, a_in, c00, c01, c11, rr, r0, r1, hole, p, out):
     """Test one hole (centre ``(cu, cv)``, moment ellipse ``a_in``, ``c..``; its runs
     ``hole`` of the runs ``rr, r0, r1``) as the white disk of a tag; a local threshold segments the outer edge. Writes
@@ -622,7 +622,7 @@ def _check_hole(gray, threshold, cu, cv, a_in, c00, c01, c11, rr, r0, r1, hole, 
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _candidates(gray, threshold, min_inner, max_inner, reach, dirs, p):
     """Tags whose white disk is a hole of the dark mask ``gray < threshold``: one row per tag
     (centre u, v, outer centre u, v, axes a, b, area ratio, quality, local threshold, major

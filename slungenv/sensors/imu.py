@@ -130,7 +130,7 @@ IMU_DRAWS = (10, 22)
 """Where a sample's normal draws go in the IMU's state vector (:attr:`Imu.state`): start, end."""
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def imu_sample_kernel(gyro_true, accel_true, st, out):
     """One corrupted reading ``out = (gyro, accel)`` from ``st`` (see ``_ST_SIZE``); advances the
     biases in ``st``.

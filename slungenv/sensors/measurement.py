@@ -211,7 +211,7 @@ def frame_occludes(params: SystemParams, start_B: np.ndarray, end_B: np.ndarray)
     return bool(_frame_occludes((a0, a1, a2), (b0, b1, b2), (r, r, h)))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _frame_occludes(a, b, half):
     """:func:`frame_occludes` on 3-tuples: the slab test, one axis at a time."""
     enter, leave, leave_axis = -math.inf, math.inf, 0
@@ -258,7 +258,8 @@ VIEW_REASONS = ("visible", "fov", "bounds", "facing_away", "incidence", "occlude
 """:attr:`TagView.reason` by the code of :func:`_view_kernel`."""
 
 
-@numba.njit(cache=True)
+# inline: one compiled caller, which would otherwise re-optimise this kernel's whole call tree
+@numba.njit(cache=True, inline="always", no_cfunc_wrapper=True)
 def _view_kernel(x_Q, R, x_tag, n_tag, c_B, R_BC, cos_max, half, proj, pix, out):
     """:func:`view_tag` in one call: the pixel into ``pix``, the tag centre and normal in the
     camera frame into ``out[:3]``, ``out[3:]``; returns the index of the reason in
@@ -329,7 +330,7 @@ def view_tag(
     return TagView(pix, code == 0, VIEW_REASONS[code], out[:3], out[3:])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _exposure_kernel(x_Q, R, x_tag, n_tag, c_B, R_BC, cos_max, half, proj, tag_radius, pix, ell):
     """The geometry of a geometric-camera exposure in one call: :func:`_view_kernel` of the tag
     (its code returned, the pixel into ``pix``) and, when it is visible, its rim's true ellipse

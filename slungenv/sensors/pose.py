@@ -27,6 +27,7 @@ from typing import Any
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
 from slungenv.geometry import propagate_attitude_kernel
 from slungenv.params import finite_number, float_array
@@ -90,7 +91,7 @@ POSE_DRAWS = (3, 12)
 """Where a sample's normal draws go in the pose sensor's state vector: start, end."""
 
 
-@numba.njit(cache=True)
+@register_jitable(cache=True, no_cfunc_wrapper=True)
 def pose_noise_kernel(x_Q, v_Q, st, out):
     """``out = (x_Q + sp w0, v_Q + sv w1, sa w2)`` from ``st`` (see ``_ST_SIZE``): the noisy
     position and velocity and the attitude's rotation vector, elementwise as the numpy
@@ -103,7 +104,7 @@ def pose_noise_kernel(x_Q, v_Q, st, out):
         out[6 + i] = st[2] * st[9 + i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def pose_sample_kernel(x_Q, v_Q, R, st, out, R_out):
     """One sample from the draws in ``st``: :func:`pose_noise_kernel` into ``out`` (noisy
     ``x_Q``, ``v_Q``, then the attitude error's rotation vector) and the noisy attitude

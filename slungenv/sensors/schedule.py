@@ -18,7 +18,7 @@ import numpy as np
 from slungenv.fma import fma
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def schedule_due(sched, t):
     """True (once) when a sample falls at or before ``t`` (1 ns slack); then ``sched[0]`` moves
     to the first sample time after ``t``: missed samples are skipped. False, with no side
@@ -30,7 +30,7 @@ def schedule_due(sched, t):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def ns_time(t):
     """``t`` [s] on the nanosecond grid: Python's ``round(t, 9)``, bit for bit (the double
     nearest the decimal rounding, half to even, of ``t``'s exact value), for ``|t| < 9e6``.

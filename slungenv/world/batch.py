@@ -73,13 +73,13 @@ def _data_address(typingctx, arr):  # noqa: ARG001 (numba's intrinsic signature)
     return sig, codegen
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def address_of(a):
     """The address of an array's first element (cheaper than ``a.ctypes.data``)."""
     return _data_address(a)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, no_cfunc_wrapper=True)
 def periods_kernel(ptr, val, dim, out):
     """:func:`~slungenv.sim.period_kernel` for every row of the tables (module docstring), in
     order, without the GIL; ``out[w]``: world ``w``'s ``(steps, status)``."""

@@ -137,7 +137,7 @@ def identification_metrics(t: np.ndarray, log: dict[str, np.ndarray], plant: Any
 
 
 # ---------------------------------------------------------------------------- crash geometry
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _segment_hits(a, b, lo, hi):
     """The slab test of :func:`segment_hits_box` on 3-vectors, the box as its corners."""
     t0, t1 = 0.0, 1.0
@@ -156,19 +156,21 @@ def _segment_hits(a, b, lo, hi):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, no_cfunc_wrapper=True)
 def _geometry_crash(x_L, x_Q, lo, hi, arena):
     """-1: the payload is non-finite or out of the arena; else the first box ``j`` (corners
-    ``lo[j]``, ``hi[j]``) that the segment x_Q-x_L meets, or -2 for none."""
+    ``lo[j]``, ``hi[j]``) that the segment x_Q-x_L meets, or -2 for none. ``lo``, ``hi`` None:
+    no boxes (numba prunes the box test for None before typing: not compiled without obstacles)."""
     for c in range(3):
         if not math.isfinite(x_L[c]):
             return -1
     for c in range(3):
         if abs(x_L[c]) > arena:
             return -1
-    for j in range(lo.shape[0]):
-        if _segment_hits(x_Q, x_L, lo[j], hi[j]):
-            return j
+    if lo is not None:
+        for j in range(lo.shape[0]):
+            if _segment_hits(x_Q, x_L, lo[j], hi[j]):
+                return j
     return -2
 
 
@@ -177,12 +179,13 @@ def _corners(box: Box) -> tuple[np.ndarray, np.ndarray]:
     return c - h, c + h
 
 
-_NO_BOXES = (np.empty((0, 3)), np.empty((0, 3)))
-_CORNERS: dict[tuple[Box, ...], tuple[np.ndarray, np.ndarray]] = {}
+_NO_BOXES = (None, None)  # (_geometry_crash without its box test)
+_CORNERS: dict[tuple[Box, ...], tuple[np.ndarray | None, np.ndarray | None]] = {}
 
 
-def _box_corners(obstacles: tuple[Box, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """The boxes' lower and upper corners as (n, 3) arrays (kept per obstacle tuple)."""
+def _box_corners(obstacles: tuple[Box, ...]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The boxes' lower and upper corners as (n, 3) arrays (kept per obstacle tuple); None
+    without boxes."""
     got = _CORNERS.get(obstacles)
     if got is None:
         if len(_CORNERS) > 256:
