@@ -33,12 +33,13 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from slungenv.control.allocation import allocate
 from slungenv.control.reference import ReferencePoint
 from slungenv.files import read_text
 from slungenv.geometry import E3
@@ -194,6 +195,30 @@ class Task:
 
     def is_success(self, metrics: dict[str, Any]) -> bool:
         return not self.criterion.failures(metrics)
+
+    def from_time(self, t0: float) -> Task:
+        """The task joined at time ``t0`` of its plan (reference state initialisation, Peng et
+        al. 2018): the plan from ``t0`` on (:meth:`PayloadTrajectory.from_time`), started on
+        the plan's state there (payload, cable, attitude, body rate, and the rotor thrusts of
+        the plan's collective and moment, within the limits), ``t0`` less flight time, the
+        waypoints not yet reached. ``t0 = 0`` is this task; ValueError for a hover task or
+        ``t0`` outside ``[0, plan duration)``."""
+        if self.trajectory is None:
+            raise ValueError(f"task {self.name!r} has no plan to join at a time")
+        traj = self.trajectory.from_time(t0)
+        if traj is self.trajectory:
+            return self
+        t0 = float(traj.info["from_time"])
+        s = self.trajectory.flat(t0, self.params, self.yaw)
+        start = SlungState.from_payload(self.params, s.x_L, s.v_L, s.p, s.p_dot, s.R, s.Omega)
+        start.motor_thrusts = allocate(self.params, float(s.f), s.M)
+        return replace(
+            self,
+            start=start,
+            duration=self.duration - t0,
+            trajectory=traj,
+            info={**self.info, "from_time": t0},
+        )
 
 
 # ---------------------------------------------------------------------------- waypoint files

@@ -659,6 +659,46 @@ def test_waypoints_aggressiveness_range_is_drawn_per_reset_and_planned() -> None
     assert i1["aggressiveness"] == 1.0 and i1["task_seed"] == i2["task_seed"]
 
 
+def test_waypoints_start_phase_joins_the_plan_part_way() -> None:
+    """A (lo, hi) start_phase is drawn per reset from np_random after the aggressiveness (same
+    seed, same value); the episode is the reset's task joined at that fraction of its plan
+    (Task.from_time): the start state and the reference are the plan's from there, the
+    waypoints those still ahead; a fixed phase draws nothing (the default's streams); the
+    Gymnasium checker passes."""
+    from gymnasium.utils.env_checker import check_env
+
+    env = _make("slungenv/Waypoints-v0", control_freq=50, start_phase=(0.2, 0.8)).unwrapped
+    seen = []
+    for seed in range(3):
+        _, info = env.reset(seed=seed)
+        phase, t0 = info["start_phase"], info["start_time"]
+        base = make_task("waypoints", seed=info["task_seed"])
+        assert 0.2 <= phase <= 0.8 and t0 == pytest.approx(phase * base.trajectory.duration)
+        ref = base.flat(t0 + np.arange(3) * env.control_dt)
+        np.testing.assert_allclose(env.reference_point(0).x_L, ref.x_L[0], atol=1e-9)
+        np.testing.assert_allclose(env.reference_point(2).v_L, ref.v_L[2], atol=1e-9)
+        np.testing.assert_allclose(info["truth"]["x_L"], ref.x_L[0], atol=1e-6)
+        np.testing.assert_allclose(info["truth"]["v_L"], ref.v_L[0], atol=1e-6)
+        ahead = base.trajectory.breaks[1:] > t0
+        np.testing.assert_array_equal(env._wp_points, base.trajectory.waypoints[1:][ahead])
+        seen.append(phase)
+    assert len(set(seen)) == 3 and env.reset(seed=1)[1]["start_phase"] == seen[1]
+    o1, i1 = _make("slungenv/Waypoints-v0").reset(seed=4)
+    o2, i2 = _make("slungenv/Waypoints-v0", start_phase=0.0).reset(seed=4)
+    np.testing.assert_array_equal(o1, o2)
+    assert i1["start_time"] == 0.0 and i1["task_seed"] == i2["task_seed"]
+    fixed = _make("slungenv/Waypoints-v0", start_phase=0.5)
+    _, i3 = fixed.reset(seed=4)
+    assert i3["task_seed"] == i1["task_seed"] and i3["start_phase"] == 0.5
+    check_env(env, skip_render_check=True)
+
+
+@pytest.mark.parametrize("bad", [(0.8, 0.2), 1.0, -0.1, (0.5, 1.0), "0.5", (0.1,), float("nan")])
+def test_waypoints_start_phase_validation_names_the_value(bad: object) -> None:
+    with pytest.raises(ValueError, match="start_phase"):
+        _make("slungenv/Waypoints-v0", start_phase=bad)
+
+
 @pytest.mark.parametrize("bad", [(0.9, 0.8), 0.0, 1.5, (0.5, 1.2), "1", (1.0,), float("nan")])
 def test_waypoints_aggressiveness_validation_names_the_value(bad: object) -> None:
     with pytest.raises(ValueError, match="aggressiveness"):

@@ -544,3 +544,32 @@ def test_flatness_inputs_fly_the_plan_open_loop() -> None:
         errs.append(err)
     assert errs[1] <= 1e-3
     assert 3.0 < errs[0] / errs[1] < 5.0
+
+
+@pytest.mark.parametrize("t0", [0.0, 0.37, 1.0, 2.0 - 1e-7, 2.9])
+def test_from_time_is_the_same_path_from_t0(t0: float) -> None:
+    """``from_time(t0)`` at ``t`` is the plan at ``t0 + t`` for every derivative up to the
+    6th, including the hold after the end; a cut within 1 us of a break starts there; the
+    waypoints are x_L(t0) and those after it. Against the original's own evaluation."""
+    tr = plan_trajectory(LOOP, [1, 1, 1, 1], time_scaling=False)
+    j = tr.from_time(t0)
+    start = 0.0 if j is tr else j.info["from_time"]
+    assert start == pytest.approx(t0, abs=1e-6)
+    assert j.duration == pytest.approx(tr.duration - start, abs=1e-12)
+    t = np.linspace(0.0, j.duration + 0.3, 301)
+    a, b = tr.derivatives(start + t, 6), j.derivatives(t, 6)
+    for k in range(7):
+        np.testing.assert_allclose(b[k], a[k], rtol=1e-11, atol=1e-11 * np.abs(a[k]).max())
+    later = tr.breaks > start + 1e-9
+    np.testing.assert_allclose(j.breaks[1:], tr.breaks[later] - start, atol=1e-12)
+    np.testing.assert_allclose(j.waypoints[0], tr.eval(start), atol=1e-12)
+    np.testing.assert_array_equal(j.waypoints[1:], tr.waypoints[later])
+    assert j.alpha == tr.alpha and j.yaw == tr.yaw
+
+
+def test_from_time_refuses_times_outside_the_plan() -> None:
+    tr = plan_trajectory(LOOP, [1, 1, 1, 1], time_scaling=False)
+    for bad in (-0.1, tr.duration, tr.duration - 1e-8, float("nan")):
+        with pytest.raises(ValueError, match="t0 must lie in"):
+            tr.from_time(bad)
+    assert tr.from_time(0.0) is tr

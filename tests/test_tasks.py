@@ -278,3 +278,40 @@ def test_success_criterion():
         {"slack_fraction": 0.01},
     ):
         assert len(c.failures(_metrics(**kw))) == 1
+
+
+def test_a_task_joined_at_a_time_starts_on_the_plan():
+    """``Task.from_time(t0)`` starts on the plan's own state at ``t0`` (payload, cable,
+    attitude, body rate and rotor thrusts): the expert, flying the joined task closed loop,
+    is within 1 mm of the reference over its first 0.5 s and 2.5 mm over the flight, as on
+    the whole plan (a start
+    off the plan's velocity, attitude or thrust shows as a transient of centimetres). The
+    reference is the original's from t0 on; a hover task has no plan to join."""
+    from dataclasses import replace
+
+    from slungenv.control.allocation import wrench_from_thrusts
+    from slungenv.flight import fly
+
+    task = replace(make_task("waypoints", seed=3), duration=6.0)
+    for t0 in (1.1, 2.5):
+        j = task.from_time(t0)
+        assert j.duration == pytest.approx(6.0 - t0) and j.info["from_time"] == t0
+        s = task.flat(t0)
+        np.testing.assert_allclose(j.start.x_L, s.x_L, atol=1e-12)
+        np.testing.assert_allclose(j.start.v_L, s.v_L, atol=1e-12)
+        np.testing.assert_allclose(j.start.R, s.R, atol=1e-12)
+        np.testing.assert_allclose(j.start.Omega, s.Omega, atol=1e-12)
+        t = np.linspace(0.0, 3.0, 31)
+        np.testing.assert_allclose(j.flat(t).x_L, task.flat(t0 + t).x_L, atol=1e-9)
+        np.testing.assert_allclose(j.start.p, s.p, atol=1e-12)
+        # the rotors make the plan's collective and moment (within the limits here)
+        w = wrench_from_thrusts(P, j.start.motor_thrusts)
+        np.testing.assert_allclose(w, np.r_[s.f, s.M], rtol=1e-9, atol=1e-12)
+        r = fly(j)
+        e = np.linalg.norm(r.log["x_L"] - r.log["x_L_ref"], axis=1)
+        # (measured: 0.84 / 0.29 mm in the first 0.5 s, 2.2 / 1.2 mm at most; with hover
+        # thrusts at the start 2.5 mm, without the body rate 1.4 mm, at rest 0.56 m)
+        assert not r.metrics["crashed"] and e[:50].max() < 1e-3 and e.max() < 2.5e-3, (t0, e)
+    assert task.from_time(0.0) is task
+    with pytest.raises(ValueError, match="no plan"):
+        make_task("hover").from_time(1.0)

@@ -398,6 +398,14 @@ class SlungEnv(gym.Env):
         a randomised task draws them here from the reset's stream; none by default)."""
         return {}
 
+    def _join_task(
+        self, task: Task, ref: ReferenceGrid, draws: np.random.Generator
+    ) -> tuple[Task, ReferenceGrid]:
+        """The episode's task and grid from the reset's task (a subclass that starts episodes
+        part-way along the plan draws the time here, from the reset's stream; as it is by
+        default)."""
+        return task, ref
+
     def _build_task(self, seed: int, options: Mapping[str, Any] | None = None) -> Task:
         """The task of this env for a task seed and this reset's drawn options."""
         opts = {**self.task_options, **(options or {})}
@@ -531,6 +539,7 @@ class SlungEnv(gym.Env):
             task_opts = self._draw_task_options(draws)
         self.task_options_drawn = task_opts
         self.task, self._ref = self._task_for(task_seed, task_opts, keep=keep)
+        self.task, self._ref = self._join_task(self.task, self._ref, draws)
         # each tick's look-ahead reference points, one contiguous row per tick (not a fancy
         # index per step); the grid has them up to the last tick
         ahead = self._ahead_index

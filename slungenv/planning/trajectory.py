@@ -213,6 +213,46 @@ class PayloadTrajectory:
             info={"time_scaled_from": self.alpha},
         )
 
+    def from_time(self, t0: float) -> PayloadTrajectory:
+        """The same path from time ``t0`` on, with its time starting at 0 there: ``x_L(t)`` of
+        the result is ``x_L(t0 + t)`` of this one (to rounding). The segment holding ``t0`` is
+        cut there (its polynomial re-expanded in the remaining part's normalised time), the
+        later ones are kept; the first waypoint is ``x_L(t0)``. ``t0`` within 1 us of a break
+        starts at that break. ValueError for ``t0`` outside ``[0, duration)``."""
+        t0 = float(t0)
+        if not (math.isfinite(t0) and 0.0 <= t0 < self.duration):
+            raise ValueError(f"t0 must lie in [0, {self.duration}) s, got {t0!r}")
+        b = self._breaks
+        j = int(np.searchsorted(b, t0, side="right") - 1)
+        if b[j + 1] - t0 < 1e-6:  # a sliver of a segment: start at the next break
+            j, t0 = j + 1, float(b[j + 1])
+            if j == self.n_segments:
+                raise ValueError(f"t0 must lie in [0, {self.duration}) s, got {t0!r}")
+        if t0 == 0.0:
+            return self
+        T = self._T[j:].copy()
+        c = self._c[j:].copy()
+        a = (t0 - b[j]) / self._T[j]  # tau = a + s u on the cut segment's own tau
+        T[0] = b[j + 1] - t0
+        s = T[0] / self._T[j]
+        n = poly.NCOEF
+        cut = np.zeros((n, 3))
+        for m in range(n):  # c'_m = s^m sum_{k >= m} c_k C(k, m) a^(k - m)
+            for k in range(m, n):
+                cut[m] += self._c[j, k] * (math.comb(k, m) * a ** (k - m))
+            cut[m] *= s**m
+        c[0] = cut
+        w = np.vstack([self.eval(t0), self._w[j + 1 :]])
+        return PayloadTrajectory(
+            T,
+            c,
+            waypoints=w,
+            alpha=self.alpha,
+            binding_constraint=self.binding_constraint,
+            yaw=self.yaw,
+            info={"from_time": t0},
+        )
+
     # Serialisation ------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         return {
