@@ -52,6 +52,7 @@ from __future__ import annotations
 import bisect
 import functools
 import math
+import operator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -255,6 +256,9 @@ class _Meas:
 
 def _meas_key(m: _Meas) -> tuple[float, int]:
     return (m.t, m.seq)
+
+
+_meas_time = operator.attrgetter("t")
 
 
 def _interp_attitude(
@@ -635,10 +639,10 @@ class PayloadEKF:
         bufs = (T, self._F, self._RR, self._X, self._PP, self._HAS)
         x, P = self._X[j].copy(), self._PP[j].copy()
         i, tc = j, float(T[j])
-        t_start = tc
-        for m in self._meas:
-            if m.t <= t_start:  # stamped at or before the start row: already in its state
-                continue
+        meas = self._meas  # sorted by time: those stamped after the start row (the others
+        # are already in its state)
+        for k in range(bisect.bisect_right(meas, tc, key=_meas_time), len(meas)):
+            m = meas[k]
             i = kernels.ekf_replay(*bufs, x, P, i, tc, m.t, *consts)
             tc = m.t
             if m.gen != self._att_gen:
