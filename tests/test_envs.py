@@ -664,8 +664,9 @@ def test_waypoints_start_phase_joins_the_plan_part_way() -> None:
     seed, same value); the episode is the reset's task joined at that fraction of its plan
     (Task.from_time): the start state and the reference are the plan's from there, the
     waypoints those still ahead; a fixed phase draws nothing (the default's streams); the
-    Gymnasium checker passes."""
+    Gymnasium and stable-baselines3 checkers pass."""
     from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
     env = _make("slungenv/Waypoints-v0", control_freq=50, start_phase=(0.2, 0.8)).unwrapped
     seen = []
@@ -690,7 +691,14 @@ def test_waypoints_start_phase_joins_the_plan_part_way() -> None:
     fixed = _make("slungenv/Waypoints-v0", start_phase=0.5)
     _, i3 = fixed.reset(seed=4)
     assert i3["task_seed"] == i1["task_seed"] and i3["start_phase"] == 0.5
-    check_env(env, skip_render_check=True)
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=True)
+        sb3_check_env(env, warn=True)
+    found = [str(w.message) for w in caught if not issubclass(w.category, ResourceWarning)]
+    assert not found, found
 
 
 @pytest.mark.parametrize("bad", [(0.8, 0.2), 1.0, -0.1, (0.5, 1.0), "0.5", (0.1,), float("nan")])
