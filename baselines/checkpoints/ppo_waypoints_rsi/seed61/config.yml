@@ -95,6 +95,8 @@ meta:
       - 300502
     - - 300600
       - 300620
+    - - 300700
+      - 300720
 published:
   from_run: runs/ppo_wp_rsi_s61
   model: best_model.zip
