@@ -143,6 +143,7 @@ POLICY_ENV_KEYS = (
     "ref_samples",
     "ref_spacing",
     "residual_scale",
+    "ctbr_max_rate",
     "image_size",
 )
 """Env arguments that define a trained policy's interface; evaluation takes these from the

@@ -539,6 +539,45 @@ def test_bad_residual_scale_is_named(bad: object) -> None:
         gym.make("slungenv/Hover-v0", action_mode="residual", residual_scale=bad)
 
 
+def test_ctbr_max_rate_is_the_rate_command_of_a_full_action() -> None:
+    # A ctbr action a commands Omega_c = a * ctbr_max_rate: with the roll/pitch range 25 rad/s
+    # the actions +-0.25 fly the same flight, bit for bit, as +-0.625 with the default 10 rad/s
+    # (both 6.25 rad/s; the yaw range is 5 in both). One number is three equal ones.
+    wide = _make(obs_mode="state", action_mode="ctbr", ctbr_max_rate=(25.0, 25.0, 5.0))
+    base = _make(obs_mode="state", action_mode="ctbr")
+    sc = wide.unwrapped.action_scaling
+    assert sc.ctbr_max_rate == (25.0, 25.0, 5.0)
+    np.testing.assert_array_equal(sc.rate_max, [25.0, 25.0, 5.0])
+    np.testing.assert_array_equal(base.unwrapped.action_scaling.rate_max, CTBR_MAX_RATE)
+    f, rates = sc.rates(np.array([0.1, 0.25, -0.5, 1.0]))
+    np.testing.assert_array_equal(rates, [6.25, -12.5, 5.0])
+    np.testing.assert_allclose(sc.from_rates(f, rates), [0.1, 0.25, -0.5, 1.0], atol=1e-15)
+    c = float(sc.from_rates(DEFAULT_PARAMS.hover_thrust, np.zeros(3))[0])
+    wide.reset(seed=3)
+    base.reset(seed=3)
+    for k in range(6):
+        s = 1.0 if k % 2 == 0 else -1.0
+        a_wide = np.array([c, 0.25 * s, -0.25 * s, 0.5], dtype=np.float32)
+        a_base = np.array([c, 0.625 * s, -0.625 * s, 0.5], dtype=np.float32)
+        o_w, r_w, *_ = wide.step(a_wide)
+        o_b, r_b, *_ = base.step(a_base)
+        # the observations' previous action differs (it is the action as sent); the rest not
+        n = len(o_w) - 4
+        np.testing.assert_array_equal(o_w[:n], o_b[:n])
+    np.testing.assert_array_equal(wide.unwrapped.sim.data.qvel, base.unwrapped.sim.data.qvel)
+    assert abs(wide.unwrapped.sim.data.qvel[4]) > 0.5  # the commands moved the body rate
+    one = _make(obs_mode="state", action_mode="ctbr", ctbr_max_rate=8.0).unwrapped
+    np.testing.assert_array_equal(one.action_scaling.rate_max, [8.0, 8.0, 8.0])
+
+
+@pytest.mark.parametrize(
+    "bad", [0.0, -1.0, float("nan"), float("inf"), [10.0, 10.0], [10.0, 0.0, 5.0], "10", True]
+)
+def test_bad_ctbr_max_rate_is_named(bad: object) -> None:
+    with pytest.raises(ValueError, match="ctbr_max_rate"):
+        gym.make("slungenv/Hover-v0", action_mode="ctbr", ctbr_max_rate=bad)
+
+
 # ------------------------------------------------------------------------------ arguments
 @pytest.mark.filterwarnings("ignore:.*not in the possible render_modes:UserWarning")
 @pytest.mark.parametrize(

@@ -27,6 +27,7 @@ import numpy as np
 import slungenv  # noqa: F401  (registers the envs)
 from slungenv.control import PayloadController
 from slungenv.control.gains import AttitudeGains
+from slungenv.envs.actions import CTBR_MAX_RATE
 
 
 def _range(text: str) -> range:
@@ -54,16 +55,16 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--gain must be >= 0, got {a.gain}")
     if a.rate_max is not None and not a.rate_max > 0:
         ap.error(f"--rate-max must be > 0, got {a.rate_max}")
+    rates = CTBR_MAX_RATE if a.rate_max is None else (a.rate_max, a.rate_max, CTBR_MAX_RATE[2])
     env = gym.make(
         "slungenv/Waypoints-v0",
         obs_mode="state",
         action_mode="ctbr",
         control_freq=a.control_freq,
         aggressiveness=a.aggressiveness,
+        ctbr_max_rate=rates,
     ).unwrapped
     sc = env.action_scaling
-    if a.rate_max is not None:
-        sc.rate_max = np.array([a.rate_max, a.rate_max, sc.rate_max[2]])
     ctl = PayloadController(env.params)
     g = AttitudeGains()
     k = np.asarray(g.k_R, dtype=float) / np.asarray(g.k_Omega, dtype=float)

@@ -6,8 +6,9 @@ mode            dim   meaning of ``a`` (every entry in [-1, 1]; outside values a
 ``motors``      4     rotor thrust commands, ``u_i = u_min + (a_i + 1)/2 (u_max - u_min)``,
                       rotor order front-left, back-left, back-right, front-right
 ``ctbr``        4     collective thrust ``f = f_min + (a_0 + 1)/2 (f_max - f_min)`` and body
-                      rates ``Omega_c = a_1..3 * CTBR_MAX_RATE``, tracked by a rate loop at the
-                      physics rate (:class:`RateLoop`)
+                      rates ``Omega_c = a_1..3 * rate_max`` (the env's ``ctbr_max_rate``,
+                      default :data:`CTBR_MAX_RATE`), tracked by a rate loop at the physics
+                      rate (:class:`RateLoop`)
 ``wrench``      4     collective thrust (as ``ctbr``) and body moments ``M = a_1..3 * M_max``,
                       ``M_max`` the largest moment the rotors can make about each axis
                       (:func:`moment_limits`); allocated with the package's saturation policy
@@ -136,16 +137,39 @@ def residual_scales(value: Any) -> tuple[float | tuple[float, ...], np.ndarray]:
     return tuple(float(x) for x in arr), arr
 
 
+def max_rates(value: Any) -> tuple[float | tuple[float, ...], np.ndarray]:
+    """``ctbr_max_rate`` checked: a number (every body axis) or 3 numbers (roll, pitch, yaw)
+    [rad/s], each finite and > 0. Returns the value as given (float or tuple) and the 3
+    per-axis rates that a ctbr action of +-1 commands."""
+    bad = ValueError(f"ctbr_max_rate must be a finite number > 0 or 3 of them, got {value!r}")
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise bad
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise bad from exc
+    if arr.shape not in ((), (3,)) or not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
+        raise bad
+    if arr.shape == ():
+        return float(arr), np.full(3, float(arr))
+    return tuple(float(x) for x in arr), arr
+
+
 class ActionScaling:
     """Normalised <-> physical maps of the action modes, for one (nominal) vehicle."""
 
-    def __init__(self, params: SystemParams, residual_scale: float | Sequence[float]) -> None:
+    def __init__(
+        self,
+        params: SystemParams,
+        residual_scale: float | Sequence[float],
+        ctbr_max_rate: float | Sequence[float] = CTBR_MAX_RATE,
+    ) -> None:
         self.residual_scale, scales = residual_scales(residual_scale)
+        self.ctbr_max_rate, self.rate_max = max_rates(ctbr_max_rate)
         self.params = params
         self.u_lo, self.u_hi = params.thrust_min, params.thrust_max
         self.f_lo, self.f_hi = params.f_min, params.f_max
         self.M_max = moment_limits(params)
-        self.rate_max = np.asarray(CTBR_MAX_RATE, dtype=float)
         self.Ainv = allocation_inverse(params)
         self.wrench_scale = np.concatenate([[0.5 * (self.f_hi - self.f_lo)], self.M_max])
         # Rotor-space correction per unit residual action: A^-1 s W.
@@ -260,6 +284,7 @@ __all__ = [
     "RateLoop",
     "check_action",
     "limit_thrusts",
+    "max_rates",
     "moment_limits",
     "residual_scales",
 ]

@@ -33,6 +33,7 @@ from slungenv.control.reference import ReferencePoint
 from slungenv.envs import episode
 from slungenv.envs.actions import (
     ACTION_MODES,
+    CTBR_MAX_RATE,
     ActionScaling,
     RateLoop,
     check_action,
@@ -141,8 +142,8 @@ COMMON_DOC = """
 
     ``gym.make(id, obs_mode="ekf", action_mode="motors", control_freq=100.0, randomize=False,
     render_mode=None, task_seed=None, image_size=64, ref_samples=5, ref_spacing=0.1,
-    residual_scale=0.2, reward_weights=None, params=None, render_size=(640, 480),
-    expert="nominal", task_pool=None, task_pool_seed=0)``
+    residual_scale=0.2, ctbr_max_rate=(10.0, 10.0, 5.0), reward_weights=None, params=None,
+    render_size=(640, 480), expert="nominal", task_pool=None, task_pool_seed=0)``
 
     * ``obs_mode``: ``"ekf"`` | ``"state"`` | ``"image"``.
     * ``action_mode``: ``"motors"`` | ``"ctbr"`` | ``"wrench"`` | ``"residual"``.
@@ -168,6 +169,10 @@ COMMON_DOC = """
     * ``ref_samples``, ``ref_spacing``: K future reference samples, h apart [s].
     * ``residual_scale``: size of a full residual action as a fraction of the wrench range: a
       number, or 4 (collective thrust, then the moment about each body axis).
+    * ``ctbr_max_rate``: the body rates [rad/s] that a ``ctbr`` action of +-1 commands: a
+      number (every axis) or 3 (roll, pitch, yaw). The default's 10 rad/s roll and pitch
+      limit the tracking of aggressive plans (the README's ctbr proxy study,
+      ``docs/results/ctbr_proxy.py``).
     * ``reward_weights``: overrides of :class:`slungenv.envs.reward.RewardWeights` fields.
     * ``params``: the nominal vehicle (:class:`slungenv.params.SystemParams`).
     * ``expert``: the base of ``action_mode="residual"``: ``"nominal"`` (the payload cascade on
@@ -265,6 +270,7 @@ class SlungEnv(gym.Env):
         ref_samples: int = 5,
         ref_spacing: float = 0.1,
         residual_scale: float | Sequence[float] = 0.2,
+        ctbr_max_rate: float | Sequence[float] = CTBR_MAX_RATE,
         reward_weights: Mapping[str, float] | RewardWeights | None = None,
         params: SystemParams | None = None,
         render_size: tuple[int, int] = (640, 480),
@@ -339,7 +345,7 @@ class SlungEnv(gym.Env):
         self.metadata = {**type(self).metadata, "render_fps": int(round(self.control_freq))}
         self.randomization_ranges = RandomizationRanges()
 
-        self.action_scaling = ActionScaling(params, residual_scale)
+        self.action_scaling = ActionScaling(params, residual_scale, ctbr_max_rate)
         self._ainv_flat = np.ascontiguousarray(self.action_scaling.Ainv, dtype=float).reshape(16)
         self._a_flat = np.ascontiguousarray(params.allocation_matrix, dtype=float).reshape(16)
         self.rate_loop = RateLoop(params, self.physics_dt)
