@@ -189,6 +189,7 @@ def test_smoke_run_per_algorithm_and_action_mode(tmp_path, algo, mode):
     summary = train(cfg)
     out = Path(cfg.out)
     assert summary["timesteps"] >= 200 and not summary["interrupted"]
+    assert summary["time_split"]["eval_s"] == 0.0  # no evaluations in a smoke run
     for name in (
         "model.zip",
         "config.yml",
@@ -482,6 +483,15 @@ def test_resume_continues_steps_evaluations_and_replay_buffer(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["timesteps"] == 450
     assert [(g["from_step"], g["to_step"]) for g in s["segments"]] == [(0, 300), (300, 450)]
+    # Each segment's wall time by phase: every phase took time, the evaluations (4, the one
+    # before training included) are taken out of the rollouts, and the phases fit in the wall
+    # time; the run's split is their sum.
+    for g in s["segments"]:
+        t = g["time_split"]
+        assert t["rollout_s"] > 0 and t["update_s"] > 0 and t["eval_s"] > 0, t
+        assert t["rollout_s"] + t["update_s"] + t["eval_s"] <= g["wall_s"] + 0.03, (t, g)
+    for k in ("rollout_s", "update_s", "eval_s"):
+        assert s["time_split"][k] == pytest.approx(sum(g["time_split"][k] for g in s["segments"]))
     with np.load(out / "eval" / "evaluations.npz") as d:
         assert list(d["timesteps"]) == [0, 150, 300, 450]
     from stable_baselines3 import SAC

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -88,6 +89,59 @@ class FreezeActor(BaseCallback):
             self._set(False)
 
 
+class WallTime(BaseCallback):
+    """Where a run's wall time goes, phase by phase of ``learn``: ``rollout_s`` (collecting
+    experience: env steps and resets, the policy's actions, the checkpoints), ``update_s`` (the
+    gradient updates and the logging after each rollout) and ``eval_s`` (every periodic
+    evaluation of ``run_eval``, :class:`RunEval`, the one before training included; taken out
+    of the rollouts they interrupt). :meth:`split` reads the totals so far, also mid-phase (a
+    run stopped by a signal)."""
+
+    def __init__(self, run_eval: RunEval | None = None) -> None:
+        super().__init__(0)
+        self.run_eval = run_eval
+        self.rollout_s = 0.0
+        self.update_s = 0.0
+        self._phase: str | None = None  # "rollout" or "update", since self._since
+        self._since = 0.0
+        self._eval_since = 0.0  # run_eval.eval_s at self._since
+
+    def _eval_s(self) -> float:
+        return 0.0 if self.run_eval is None else self.run_eval.eval_s
+
+    def _switch(self, phase: str | None) -> None:
+        now, ev = time.perf_counter(), self._eval_s()
+        if self._phase == "rollout":
+            self.rollout_s += (now - self._since) - (ev - self._eval_since)
+        elif self._phase == "update":
+            self.update_s += now - self._since
+        self._phase, self._since, self._eval_since = phase, now, ev
+
+    def _on_training_start(self) -> None:
+        self._switch(None)  # learn's set-up (the first env reset) is not a phase
+
+    def _on_rollout_start(self) -> None:
+        self._switch("rollout")
+
+    def _on_rollout_end(self) -> None:
+        self._switch("update")
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_training_end(self) -> None:
+        self._switch(None)
+
+    def split(self) -> dict[str, float]:
+        """``rollout_s`` (without the evaluations), ``update_s`` and ``eval_s`` so far [s]."""
+        self._switch(self._phase)
+        return {
+            "rollout_s": round(self.rollout_s, 2),
+            "update_s": round(self.update_s, 2),
+            "eval_s": round(self._eval_s(), 2),
+        }
+
+
 class _SaveBestStats(BaseCallback):
     """Called by :class:`RunEval` on a new best: saves the statistics beside ``best_model``."""
 
@@ -121,6 +175,7 @@ class RunEval(EvalCallback):
     ) -> None:
         out = Path(out)
         self.eval_seed = seed
+        self.eval_s = 0.0  # wall time in evaluations (WallTime reads it)
         super().__init__(
             eval_env,
             callback_on_new_best=_SaveBestStats(out),
@@ -144,10 +199,16 @@ class RunEval(EvalCallback):
                 self.best_mean_reward = float(max(np.mean(r) for r in self.evaluations_results))
 
     def _on_step(self) -> bool:
+        if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
+            return super()._on_step()
+        t = time.perf_counter()
         # Same episodes at every evaluation (reseeded), so the curve compares like with like.
-        if self.eval_seed is not None and self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+        if self.eval_seed is not None:
             self.eval_env.seed(self.eval_seed)
-        return super()._on_step()
+        try:
+            return super()._on_step()
+        finally:
+            self.eval_s += time.perf_counter() - t
 
     def _on_training_start(self) -> None:
         # A first evaluation before any update: where the curve starts (for a residual
@@ -170,4 +231,4 @@ class RunEval(EvalCallback):
             self._is_success_buffer.append(bool(info["metrics"]["success"]))
 
 
-__all__ = ["FreezeActor", "LastCheckpoint", "RunEval", "save_run_state"]
+__all__ = ["FreezeActor", "LastCheckpoint", "RunEval", "WallTime", "save_run_state"]

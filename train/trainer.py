@@ -10,7 +10,8 @@ A run directory (``--out``) ends up holding::
     checkpoints/model_<N>_steps.zip                periodic snapshots (model only)
     monitor/*.monitor.csv           training episodes (return, length, time)
     logs/progress.csv, logs/events.out.tfevents.*  SB3 logger (CSV, TensorBoard)
-    summary.json                    steps, wall time, steps/s, best evaluation
+    summary.json                    steps, wall time (and by phase: rollouts, updates,
+                                    evaluations), steps/s, best evaluation
 
 Seeds: the algorithm gets ``seed``, training env ``i`` gets ``seed + i`` and the evaluation
 env ``seed + EVAL_SEED_OFFSET`` (reseeded before every evaluation, so each evaluation runs the
@@ -279,23 +280,27 @@ def read_config(run_dir: str | Path) -> TrainConfig:
     return TrainConfig.from_dict(doc)
 
 
-def _make_callbacks(cfg: TrainConfig, out: Path, train_env: Any, eval_env: Any | None) -> list:
-    from train.callbacks import FreezeActor, LastCheckpoint, RunEval
+def _make_callbacks(
+    cfg: TrainConfig, out: Path, train_env: Any, eval_env: Any | None
+) -> tuple[list, Any]:
+    """The run's callbacks and, among them, its :class:`~train.callbacks.WallTime`."""
+    from train.callbacks import FreezeActor, LastCheckpoint, RunEval, WallTime
 
     cbs: list = [LastCheckpoint(out / "checkpoints", every=cfg.checkpoint_freq, n_envs=cfg.n_envs)]
     if cfg.actor_warmup > 0:
         cbs.append(FreezeActor(cfg.actor_warmup))
+    run_eval = None
     if eval_env is not None:
-        cbs.append(
-            RunEval(
-                eval_env,
-                out,
-                n_eval_episodes=cfg.eval_episodes,
-                eval_freq=max(cfg.eval_freq // cfg.n_envs, 1),
-                seed=cfg.seed + EVAL_SEED_OFFSET,
-            )
+        run_eval = RunEval(
+            eval_env,
+            out,
+            n_eval_episodes=cfg.eval_episodes,
+            eval_freq=max(cfg.eval_freq // cfg.n_envs, 1),
+            seed=cfg.seed + EVAL_SEED_OFFSET,
         )
-    return cbs
+        cbs.append(run_eval)
+    clock = WallTime(run_eval)
+    return [clock, *cbs], clock
 
 
 def _logger(out: Path) -> Any:
@@ -399,11 +404,12 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     t0 = time.perf_counter()
     interrupted = False
     _sigterm_as_interrupt()
+    callbacks, clock = _make_callbacks(cfg, out, train_env, eval_env)
     if remaining > 0:
         try:
             model.learn(
                 total_timesteps=remaining,
-                callback=_make_callbacks(cfg, out, train_env, eval_env),
+                callback=callbacks,
                 progress_bar=cfg.progress_bar,
                 reset_num_timesteps=not resume,
                 tb_log_name="run",
@@ -419,7 +425,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         vn = model.get_vec_normalize_env()
         if vn is not None:
             vn.save(str(out / "model_vecnormalize.pkl"))
-    summary = _summary(out, model, wall, done, interrupted)
+    summary = _summary(out, model, wall, done, interrupted, clock.split())
     train_env.close()
     if eval_env is not None:
         eval_env.close()
@@ -527,7 +533,12 @@ def _custom_objects(cfg: TrainConfig) -> dict[str, Any]:
 
 
 def _summary(
-    out: Path, model: Any, wall: float, start_step: int, interrupted: bool
+    out: Path,
+    model: Any,
+    wall: float,
+    start_step: int,
+    interrupted: bool,
+    split: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     path = out / "summary.json"
     prev: dict[str, Any] = {}
@@ -539,11 +550,14 @@ def _summary(
             "from_step": start_step,
             "to_step": steps,
             "wall_s": round(wall, 2),
+            # the wall time by phase (train.callbacks.WallTime); the rest: set-up and saving
+            **({"time_split": split} if split is not None else {}),
             "interrupted": interrupted,
             "git": git_state(),
         }
     ]
     total_wall = sum(s["wall_s"] for s in segments)
+    splits = [s["time_split"] for s in segments if "time_split" in s]
     best = None
     npz = out / "eval" / "evaluations.npz"
     if npz.is_file():
@@ -556,6 +570,10 @@ def _summary(
         "timesteps": steps,
         "wall_s": round(total_wall, 2),
         "steps_per_s": round(steps / total_wall, 1) if total_wall > 0 else None,
+        # summed over the segments that recorded one (a run older than the split: the rest)
+        "time_split": {k: round(sum(t[k] for t in splits), 2) for k in splits[0]}
+        if splits
+        else None,
         "best_eval": best,
         "interrupted": interrupted,
         "segments": segments,
