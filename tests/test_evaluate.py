@@ -609,6 +609,25 @@ def test_cli_obs_mode_flies_every_policy_on_it(tmp_path, monkeypatch):
         assert seen["SAC"]["obs_mode"] == want and seen["SAC"]["action_mode"] == "ctbr"
 
 
+def test_a_checkpoints_interface_keys_come_from_its_config(tmp_path) -> None:
+    """Every interface key of POLICY_ENV_KEYS in a run's config.yml (here the ctbr rate range
+    and the residual scale) reaches the env the checkpoint flies in, over the command line's."""
+    import yaml
+
+    from slungenv.evaluate import POLICY_ENV_KEYS, load_policy, make_env
+
+    run = tmp_path / "run"
+    shutil.copytree(CHECKPOINTS / "sac_hover", run)
+    cfg = yaml.safe_load((run / "config.yml").read_text())
+    cfg["env_kwargs"]["ctbr_max_rate"] = [25.0, 25.0, 5.0]
+    (run / "config.yml").write_text(yaml.safe_dump(cfg))
+    assert {"ctbr_max_rate", "residual_scale"} <= set(POLICY_ENV_KEYS)
+    pol = load_policy(str(run), common_env_kwargs={"ctbr_max_rate": 8.0})
+    assert pol.env_kwargs["ctbr_max_rate"] == [25.0, 25.0, 5.0]
+    env = make_env(HOVER, **{"obs_mode": "state", "ctbr_max_rate": 8.0, **pol.env_kwargs})
+    np.testing.assert_array_equal(env.unwrapped.action_scaling.rate_max, [25.0, 25.0, 5.0])
+
+
 def test_make_env_above_100_hz_runs_the_whole_episode() -> None:
     """At 200 Hz make_env leaves out the registered 100 Hz step limit (500 steps for Hover),
     so the episode lasts its 5 s (1000 steps) and ends with its metrics; an explicit

@@ -490,6 +490,7 @@ def test_resume_continues_steps_evaluations_and_replay_buffer(tmp_path):
         t = g["time_split"]
         assert t["rollout_s"] > 0 and t["update_s"] > 0 and t["eval_s"] > 0, t
         assert t["rollout_s"] + t["update_s"] + t["eval_s"] <= g["wall_s"] + 0.03, (t, g)
+    assert s["time_split"]["wall_s"] == pytest.approx(sum(g["wall_s"] for g in s["segments"]))
     for k in ("rollout_s", "update_s", "eval_s"):
         assert s["time_split"][k] == pytest.approx(sum(g["time_split"][k] for g in s["segments"]))
     with np.load(out / "eval" / "evaluations.npz") as d:

@@ -91,8 +91,9 @@ class FreezeActor(BaseCallback):
 
 class WallTime(BaseCallback):
     """Where a run's wall time goes, phase by phase of ``learn``: ``rollout_s`` (collecting
-    experience: env steps and resets, the policy's actions, the checkpoints), ``update_s`` (the
-    gradient updates and the logging after each rollout) and ``eval_s`` (every periodic
+    experience: env steps and resets, the policy's actions, the checkpoints; for SB3's
+    off-policy algorithms also their logging), ``update_s`` (the gradient updates; for PPO also
+    the logging after each rollout) and ``eval_s`` (every periodic
     evaluation of ``run_eval``, :class:`RunEval`, the one before training included; taken out
     of the rollouts they interrupt). :meth:`split` reads the totals so far, also mid-phase (a
     run stopped by a signal)."""

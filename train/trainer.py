@@ -417,6 +417,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         except KeyboardInterrupt:
             interrupted = True
     wall = time.perf_counter() - t0
+    split = clock.split()  # before the saving below (an interrupted run's phase is still open)
     from train.callbacks import save_run_state
 
     save_run_state(model, out / "checkpoints", "last", replay_buffer=True)
@@ -425,7 +426,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
         vn = model.get_vec_normalize_env()
         if vn is not None:
             vn.save(str(out / "model_vecnormalize.pkl"))
-    summary = _summary(out, model, wall, done, interrupted, clock.split())
+    summary = _summary(out, model, wall, done, interrupted, split)
     train_env.close()
     if eval_env is not None:
         eval_env.close()
@@ -570,8 +571,12 @@ def _summary(
         "timesteps": steps,
         "wall_s": round(total_wall, 2),
         "steps_per_s": round(steps / total_wall, 1) if total_wall > 0 else None,
-        # summed over the segments that recorded one (a run older than the split: the rest)
-        "time_split": {k: round(sum(t[k] for t in splits), 2) for k in splits[0]}
+        # summed over the segments that recorded one, with their wall time (segments of a run
+        # started before the split was recorded have none)
+        "time_split": {
+            "wall_s": round(sum(s["wall_s"] for s in segments if "time_split" in s), 2),
+            **{k: round(sum(t[k] for t in splits), 2) for k in splits[0]},
+        }
         if splits
         else None,
         "best_eval": best,

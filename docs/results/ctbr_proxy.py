@@ -20,6 +20,7 @@ Prints the payload RMSE and the crash reason per episode, then the mean and the 
 from __future__ import annotations
 
 import argparse
+import math
 
 import gymnasium as gym
 import numpy as np
@@ -53,8 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.gain is not None and not a.gain >= 0:
         ap.error(f"--gain must be >= 0, got {a.gain}")
-    if a.rate_max is not None and not a.rate_max > 0:
-        ap.error(f"--rate-max must be > 0, got {a.rate_max}")
+    if a.rate_max is not None and not (math.isfinite(a.rate_max) and a.rate_max > 0):
+        ap.error(f"--rate-max must be a finite number > 0, got {a.rate_max}")
     rates = CTBR_MAX_RATE if a.rate_max is None else (a.rate_max, a.rate_max, CTBR_MAX_RATE[2])
     env = gym.make(
         "slungenv/Waypoints-v0",

@@ -151,8 +151,11 @@ def max_rates(value: Any) -> tuple[float | tuple[float, ...], np.ndarray]:
     if arr.shape not in ((), (3,)) or not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
         raise bad
     if arr.shape == ():
-        return float(arr), np.full(3, float(arr))
-    return tuple(float(x) for x in arr), arr
+        rates = np.full(3, float(arr))
+    else:
+        rates = np.array(arr)  # the env's own copy, not the caller's array
+    rates.setflags(write=False)
+    return (float(arr) if arr.shape == () else tuple(float(x) for x in arr)), rates
 
 
 class ActionScaling:
