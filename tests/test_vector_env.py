@@ -55,17 +55,20 @@ def _single_run(kw: dict, seed: int, acts: np.ndarray) -> list[tuple]:
 
 
 @pytest.mark.parametrize(
-    ("obs_mode", "action_mode", "randomize"),
+    ("obs_mode", "action_mode", "randomize", "extra"),
     [
-        ("ekf", "motors", False),
-        ("state", "ctbr", False),
-        ("ekf", "residual", False),
-        ("state", "wrench", True),
-        ("ekf", "motors", True),
+        ("ekf", "motors", False, {}),
+        ("state", "ctbr", False, {}),
+        ("state", "ctbr", False, {"ctbr_max_rate": (25.0, 25.0, 5.0)}),
+        ("ekf", "residual", False, {}),
+        ("state", "wrench", True, {}),
+        ("ekf", "motors", True, {}),
     ],
 )
-def test_matches_single_env_bitwise(obs_mode: str, action_mode: str, randomize: bool) -> None:
-    kw = dict(obs_mode=obs_mode, action_mode=action_mode, randomize=randomize)
+def test_matches_single_env_bitwise(
+    obs_mode: str, action_mode: str, randomize: bool, extra: dict
+) -> None:
+    kw = dict(obs_mode=obs_mode, action_mode=action_mode, randomize=randomize, **extra)
     n, steps, seed = 3, 170, 11
     acts = _actions(np.random.default_rng(5), steps, n, action_mode)
     venv = _make_vec(n, max_episode_steps=LIMIT, **kw)
