@@ -8,6 +8,7 @@ SubprocVecEnv path itself is tested.
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -506,6 +507,21 @@ def test_resume_continues_steps_evaluations_and_replay_buffer(tmp_path):
     # evaluation env's (slungenv.protocol).
     seeds = yaml.safe_load((out / "config.yml").read_text())["meta"]["seeds"]
     assert seeds == {"train": [[3, 4], [303, 304]], "selection": [[100003, 100004]]}
+
+
+def test_a_copied_run_folder_resumes_where_it_is(tmp_path):
+    # The config records the folder the run was started in; a copy resumes in the copy and
+    # leaves the original as it was.
+    cfg = smoke_config(tmp_path, "ppo", "ctbr", timesteps=128)
+    train(cfg)
+    orig = Path(cfg.out)
+    copy = tmp_path / "copy"
+    shutil.copytree(orig, copy)
+    before = (orig / "summary.json").read_bytes()
+    assert train_main(["--resume", "--out", str(copy), "--timesteps", "256", "--no-progress"]) == 0
+    assert json.loads((copy / "summary.json").read_text())["timesteps"] >= 256
+    assert (orig / "summary.json").read_bytes() == before
+    assert yaml.safe_load((copy / "config.yml").read_text())["out"] == str(copy)
 
 
 def test_publish_keeps_the_policy_and_drops_optimizer_state(tmp_path):

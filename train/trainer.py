@@ -270,13 +270,16 @@ def write_config(cfg: TrainConfig, out: Path, extra: dict[str, Any] | None = Non
 
 
 def read_config(run_dir: str | Path) -> TrainConfig:
-    """The :class:`TrainConfig` stored in ``run_dir/config.yml`` (provenance dropped)."""
+    """The :class:`TrainConfig` stored in ``run_dir/config.yml`` (provenance dropped), with
+    ``out`` = ``run_dir``: a run folder that was copied or moved resumes where it is now, not
+    in the folder it was started in."""
     path = Path(run_dir) / "config.yml"
     if not path.is_file():
         raise FileNotFoundError(f"no config.yml in {run_dir} (not a run directory?)")
     with open(path) as fh:
         doc = yaml.safe_load(fh) or {}
     doc.pop("meta", None)
+    doc["out"] = str(run_dir)
     return TrainConfig.from_dict(doc)
 
 
