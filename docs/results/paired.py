@@ -28,6 +28,7 @@ from slungenv.stats import iqm_with_ci, paired_comparison  # noqa: E402
 
 COMPARISONS = (
     # (task, policy entry, baseline)
+    ("Waypoints", "PPO, ref. state init", "PPO"),
     ("Waypoints, mismatch", "residual SAC", "expert"),
     ("Waypoints, mismatch", "residual SAC", "adaptive expert"),
     ("Waypoints, mismatch", "adaptive expert", "expert"),

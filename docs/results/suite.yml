@@ -18,7 +18,7 @@
 seed: 500000
 episodes: 100
 env_kwargs: {obs_mode: state}
-columns: [expert, adaptive expert, "expert, true model", payload-unaware, PPO, PPO ekf-trained, "PPO ekf-trained, lr 1e-4", SAC, residual SAC, residual SAC ekf-trained, residual SAC ekf fine-tuned]
+columns: [expert, adaptive expert, "expert, true model", payload-unaware, PPO, "PPO, ref. state init", PPO ekf-trained, "PPO ekf-trained, lr 1e-4", SAC, residual SAC, residual SAC ekf-trained, residual SAC ekf fine-tuned]
 tasks:
   Hover:
     env: slungenv/Hover-v0
@@ -45,6 +45,8 @@ tasks:
       payload-unaware: quad
       PPO:
         specs: [baselines/checkpoints/ppo_waypoints/seed11, baselines/checkpoints/ppo_waypoints/seed12, baselines/checkpoints/ppo_waypoints/seed13]
+      PPO, ref. state init:
+        specs: [baselines/checkpoints/ppo_waypoints_rsi/seed61, baselines/checkpoints/ppo_waypoints_rsi/seed62, baselines/checkpoints/ppo_waypoints_rsi/seed63]
       SAC: baselines/checkpoints/sac_waypoints
   Waypoints, mismatch:
     env: slungenv/Waypoints-v0

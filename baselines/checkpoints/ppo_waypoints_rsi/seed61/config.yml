@@ -1,7 +1,7 @@
 algo: ppo
 env_id: slungenv/Waypoints-v0
 out: baselines/checkpoints/ppo_waypoints_rsi/seed61
-timesteps: 3000000
+timesteps: 6000000
 seed: 61
 residual: false
 env_kwargs:
@@ -56,10 +56,9 @@ threads: 1
 device: cpu
 progress_bar: false
 meta:
-  written: '2026-12-18T12:52:06+00:00'
-  command: 'python -m train --algo ppo --env slungenv/Waypoints-v0 --env-kwargs start_phase=[0.0,0.9]
-    --hyperparams eval_env_kwargs={aggressiveness: 1.0, start_phase: 0.0} --seed 61
-    --timesteps 3000000 --threads 1 --no-progress --out runs/ppo_wp_rsi_s61'
+  written: '2026-12-18T14:11:43+00:00'
+  command: python -m train --resume --out runs/ppo_wp_rsi_s61 --timesteps 6000000
+    --threads 1 --no-progress
   versions:
     python: 3.11.7
     numpy: 2.4.6
@@ -80,14 +79,17 @@ meta:
   - fma
   platform: Linux-6.18.44-fc-v2836-x86_64-with-glibc2.36
   git:
-    commit: 186503d1e7508329d22f5a84752325a888ce37a4
-    dirty: true
+    commit: e93260c95be2cb58b43b6036ce0aeb56cdfc76ee
+    dirty: false
   lock_matches: true
   cpu_count: 2
+  resumed_from_step: 2134804
   seeds:
     train:
     - - 61
       - 65
+    - - 2134865
+      - 2134869
     selection:
     - - 100061
       - 100062
@@ -97,10 +99,14 @@ meta:
       - 300620
     - - 300700
       - 300720
+    - - 300800
+      - 300820
+    - - 300900
+      - 300920
 published:
   from_run: runs/ppo_wp_rsi_s61
   model: best_model.zip
-  step: 2000000
+  step: 3134804
   best_eval:
-    step: 2000000
-    mean_return: 14.699670791625977
+    step: 3134804
+    mean_return: 16.172421741485596

@@ -1,7 +1,7 @@
 algo: ppo
 env_id: slungenv/Waypoints-v0
 out: baselines/checkpoints/ppo_waypoints_rsi/seed62
-timesteps: 3000000
+timesteps: 6000000
 seed: 62
 residual: false
 env_kwargs:
@@ -56,10 +56,9 @@ threads: 1
 device: cpu
 progress_bar: false
 meta:
-  written: '2026-12-18T12:58:06+00:00'
-  command: 'python -m train --algo ppo --env slungenv/Waypoints-v0 --env-kwargs start_phase=[0.0,0.9]
-    --hyperparams eval_env_kwargs={aggressiveness: 1.0, start_phase: 0.0} --seed 62
-    --timesteps 3000000 --threads 1 --no-progress --out runs/ppo_wp_rsi_s62'
+  written: '2026-12-18T14:11:43+00:00'
+  command: python -m train --resume --out runs/ppo_wp_rsi_s62 --timesteps 6000000
+    --threads 1 --no-progress
   versions:
     python: 3.11.7
     numpy: 2.4.6
@@ -80,14 +79,17 @@ meta:
   - fma
   platform: Linux-6.18.44-fc-v2836-x86_64-with-glibc2.36
   git:
-    commit: f5c1c58ab265a9826d22b009a8695c92d0239cde
+    commit: e93260c95be2cb58b43b6036ce0aeb56cdfc76ee
     dirty: false
   lock_matches: true
   cpu_count: 2
+  resumed_from_step: 2165260
   seeds:
     train:
     - - 62
       - 66
+    - - 2165322
+      - 2165326
     selection:
     - - 100062
       - 100063
@@ -97,10 +99,14 @@ meta:
       - 300620
     - - 300700
       - 300720
+    - - 300800
+      - 300820
+    - - 300900
+      - 300920
 published:
   from_run: runs/ppo_wp_rsi_s62
   model: best_model.zip
-  step: 1800000
+  step: 3765260
   best_eval:
-    step: 1800000
-    mean_return: 15.982028007507324
+    step: 3765260
+    mean_return: 16.768406009674074
