@@ -117,45 +117,37 @@ def moment_limits(params: SystemParams) -> np.ndarray:
     return 0.5 * np.abs(A[1:]).sum(axis=1) * (params.thrust_max - params.thrust_min)
 
 
+def _positive(name: str, value: Any, n: int) -> tuple[float | tuple[float, ...], np.ndarray]:
+    """``value`` checked as a finite number > 0 or ``n`` of them (ValueError naming ``name``):
+    the value as given (float or tuple) and the ``n`` numbers, a read-only copy."""
+    bad = ValueError(f"{name} must be a finite number > 0 or {n} of them, got {value!r}")
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise bad
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise bad from exc
+    if arr.shape not in ((), (n,)) or not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
+        raise bad
+    out = np.full(n, float(arr)) if arr.shape == () else np.array(arr)  # not the caller's array
+    out.setflags(write=False)
+    return (float(arr) if arr.shape == () else tuple(float(x) for x in arr)), out
+
+
 def residual_scales(value: Any) -> tuple[float | tuple[float, ...], np.ndarray]:
     """``residual_scale`` checked: a number (every channel) or 4 numbers (collective thrust,
     then the moment about each body axis), each finite and > 0. Returns the value as given
     (float or tuple) and the 4 per-channel scales. Per-channel scales let a correction reach
     the collective thrust without also reaching the moments, which the expert's fast attitude
     loop fights (a residual moment mostly shifts the attitude it holds)."""
-    bad = ValueError(f"residual_scale must be a finite number > 0 or 4 of them, got {value!r}")
-    if isinstance(value, (bool, np.bool_, str, bytes)):
-        raise bad
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise bad from exc
-    if arr.shape not in ((), (4,)) or not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
-        raise bad
-    if arr.shape == ():
-        return float(arr), np.full(4, float(arr))
-    return tuple(float(x) for x in arr), arr
+    return _positive("residual_scale", value, 4)
 
 
 def max_rates(value: Any) -> tuple[float | tuple[float, ...], np.ndarray]:
     """``ctbr_max_rate`` checked: a number (every body axis) or 3 numbers (roll, pitch, yaw)
     [rad/s], each finite and > 0. Returns the value as given (float or tuple) and the 3
     per-axis rates that a ctbr action of +-1 commands."""
-    bad = ValueError(f"ctbr_max_rate must be a finite number > 0 or 3 of them, got {value!r}")
-    if isinstance(value, (bool, np.bool_, str, bytes)):
-        raise bad
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise bad from exc
-    if arr.shape not in ((), (3,)) or not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
-        raise bad
-    if arr.shape == ():
-        rates = np.full(3, float(arr))
-    else:
-        rates = np.array(arr)  # the env's own copy, not the caller's array
-    rates.setflags(write=False)
-    return (float(arr) if arr.shape == () else tuple(float(x) for x in arr)), rates
+    return _positive("ctbr_max_rate", value, 3)
 
 
 class ActionScaling:
