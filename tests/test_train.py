@@ -641,3 +641,41 @@ def test_the_periodic_evaluation_flies_no_task_pool() -> None:
     )  # fmt: skip
     assert eval_env_kwargs(cfg) == {"obs_mode": "state", "task_pool": 2}
     assert cfg.env_kwargs == kw  # the training env keeps its pool
+
+
+def _fake_run(folder: Path, env_id: str, k: int) -> Path:
+    """A run folder with an evaluation history (3 evaluations of 2 episodes) and its env id."""
+    (folder / "eval").mkdir(parents=True)
+    res = np.array([[0.0, 1.0], [k, k + 1.0], [2 * k, 2 * k + 1.0]])
+    np.savez(
+        folder / "eval" / "evaluations.npz",
+        timesteps=np.array([0, 100, 200]),
+        results=res,
+        ep_lengths=np.full((3, 2), 10),
+        successes=np.array([[0, 0], [0, 1], [1, 1]]),
+    )
+    (folder / "config.yml").write_text(yaml.safe_dump({"env_id": env_id}))
+    (folder / "summary.json").write_text(json.dumps({"wall_s": 60.0 * (k + 1)}))
+    return folder
+
+
+def test_learning_curves_read_the_runs_evaluations(tmp_path):
+    # The curve is each evaluation's mean, min and max over its episodes; the figure is drawn
+    # with the legend inside the panel and, past _LEGEND_INSIDE runs, beside the row.
+    import matplotlib.image as mpimg
+
+    from train.curves import _LEGEND_INSIDE, load_curve, plot_curves
+
+    c = load_curve(_fake_run(tmp_path / "one", "slungenv/Hover-v0", 3))
+    np.testing.assert_array_equal(c["mean"], [0.5, 3.5, 6.5])
+    np.testing.assert_array_equal(c["low"], [0.0, 3.0, 6.0])
+    np.testing.assert_array_equal(c["success"], [0.0, 0.5, 1.0])
+    assert c["wall_s"] == 240.0
+    few = {f"run {k}": _fake_run(tmp_path / f"a{k}", "slungenv/Hover-v0", k) for k in range(2)}
+    many = {
+        f"run {k}": _fake_run(tmp_path / f"b{k}", "slungenv/Hover-v0", k)
+        for k in range(_LEGEND_INSIDE + 1)
+    }
+    for runs, name in ((few, "few.png"), (many, "many.png")):
+        img = mpimg.imread(plot_curves(runs, tmp_path / name))
+        assert img.shape[0] > 200 and img.shape[1] > 800  # two panels, one row

@@ -19,6 +19,9 @@ from typing import Any
 
 import numpy as np
 
+_LEGEND_INSIDE = 6
+"""A panel with more runs (and reference lines) than this gets its legend beside the row."""
+
 
 def load_curve(run_dir: str | Path) -> dict[str, Any]:
     """``{"steps", "mean", "low", "high", "success" (or None), "wall_s"}`` of one run."""
@@ -85,10 +88,13 @@ def plot_curves(
     fig, axes = plt.subplots(len(envs), ncol, figsize=(5.5 * ncol, 3.6 * len(envs)), squeeze=False)
     for r, env in enumerate(envs):
         ax = axes[r, 0]
-        for i, (label, c) in enumerate(curves.items()):
+        mine = [label for label in curves if env_of[label] == env]
+        # one color per run of the panel (tab10's ten repeat beyond ten runs)
+        cmap = plt.get_cmap("tab10" if len(mine) <= 10 else "tab20")
+        for label, c in curves.items():
             if env_of[label] != env:
                 continue
-            color = f"C{i}"
+            color = cmap(mine.index(label) % cmap.N)
             wall = f" ({c['wall_s'] / 60:.0f} min)" if c["wall_s"] else ""
             ax.plot(c["steps"], c["mean"], color=color, label=f"{label}{wall}")
             ax.fill_between(c["steps"], c["low"], c["high"], color=color, alpha=0.15, lw=0)
@@ -105,7 +111,11 @@ def plot_curves(
         ax.set_xlabel("env steps")
         ax.set_ylabel("evaluation return")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        if len(ax.get_legend_handles_labels()[0]) <= _LEGEND_INSIDE:
+            ax.legend(fontsize=8)
+        else:  # beside the row's last panel: inside, it would cover the curves
+            h, lab = ax.get_legend_handles_labels()
+            axes[r, -1].legend(h, lab, fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
         if has_succ:
             axes[r, 1].set_title(env, fontsize=10)
             axes[r, 1].set_xlabel("env steps")
@@ -117,7 +127,7 @@ def plot_curves(
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
+    fig.savefig(out, dpi=100, bbox_inches="tight")  # (the legends beside the panels)
     plt.close(fig)
     return out
 
