@@ -542,7 +542,7 @@ def _summary(
     wall: float,
     start_step: int,
     interrupted: bool,
-    split: dict[str, float] | None = None,
+    split: dict[str, float],
 ) -> dict[str, Any]:
     path = out / "summary.json"
     prev: dict[str, Any] = {}
@@ -555,7 +555,7 @@ def _summary(
             "to_step": steps,
             "wall_s": round(wall, 2),
             # the wall time by phase (train.callbacks.WallTime); the rest: set-up and saving
-            **({"time_split": split} if split is not None else {}),
+            "time_split": split,
             "interrupted": interrupted,
             "git": git_state(),
         }
