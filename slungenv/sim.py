@@ -78,7 +78,6 @@ from slungenv.model import (
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.state import SlungState
 
-_ZERO3 = np.zeros(3)
 _WARNING_NAMES = [
     w.name
     for w in sorted(mujoco.mjtWarning.__members__.values(), key=int)
@@ -293,6 +292,7 @@ class PeriodCall(NamedTuple):
 
     sim: Simulator  # whose model and data the call steps
     args: tuple  # period_kernel's arguments, in its order
+    ctx: tuple = ()  # what Simulator.period_end needs besides the outcome
 
 
 def drive(steps: Generator[PeriodCall, Any, Any], result: Sequence[int] | None = None) -> Any:
@@ -423,6 +423,13 @@ class Simulator:
         self._no_state = np.empty(0)
         self._rows: dict[int, np.ndarray] = {}
         self._last = np.zeros(5)
+        self._no_act = m.na == 0
+        # period_kernel's arguments that never change, around those of each call
+        self._args_head = self._addr
+        self._args_mid = (
+            self._ctrl, self._lo, self._hi, self._qpos, self._qvel, self._sens, self._warn_counts,
+        )  # fmt: skip
+        self._args_tail = (self._xmat, self._motors, self._state_idx, self._attach)
         self.reset()
 
     # ------------------------------------------------------------------ reset
@@ -543,7 +550,7 @@ class Simulator:
             if np.count_nonzero(self._warn_counts):
                 self._check_warnings()
             return n
-        steps, status, _ = self._run(n, None, 0.0, _ZERO3, stop_on_contact, after_step)
+        steps, status = self._per_step(n, None, 0.0, 0.0, 0.0, 0.0, stop_on_contact, after_step)
         if status == PERIOD_WARNING:
             self._check_warnings()
         return steps
@@ -603,9 +610,35 @@ class Simulator:
         it yields the period's :class:`PeriodCall` (none with ``after_step``), takes back that
         call's ``(steps, status)`` and returns the :class:`Period`. :func:`drive` runs it
         alone; :func:`slungenv.world.batch.run_periods` runs the calls of many simulators
-        together. The call's arrays, except the rate loop's state, the readout rows and the
-        end state's buffer, are this simulator's own, bound once at construction (the batch
-        reads their addresses once per simulator)."""
+        together. Without ``after_step`` it is :meth:`period_call`, the call, then
+        :meth:`period_end`."""
+        call = self.period_call(
+            nsteps, thrusts, rates=rates, record=record, after_step=after_step,
+            read_state=read_state,
+        )  # fmt: skip
+        if after_step is None:
+            steps, status = yield call
+        else:  # one compiled call per step, run here
+            steps, status = self._steps_with(call, after_step)
+        return self.period_end(call, steps, status)
+
+    def period_call(
+        self,
+        nsteps: int,
+        thrusts: Sequence[float] | np.ndarray | None = None,
+        *,
+        rates: tuple[float, Sequence[float] | np.ndarray, object] | None = None,
+        record: bool = False,
+        after_step: Callable[[Simulator], None] | None = None,
+        read_state: bool = False,
+    ) -> PeriodCall:
+        """The compiled call of a period (arguments of :meth:`step_period`), checked and ready:
+        run it (:func:`period_kernel` on its ``args``, or :func:`~slungenv.world.batch.run_periods`),
+        then give its ``(steps, status)`` to :meth:`period_end`. (With ``after_step`` the
+        call is :meth:`period_steps`'s to run, one step at a time.) The call's arrays, except
+        the rate loop's state, the readout rows and the end state's buffer, are this
+        simulator's own, bound once at construction (the batch reads their addresses once per
+        simulator)."""
         n = self._check_nsteps(nsteps)
         if (thrusts is None) == (rates is None):
             raise ValueError("give either thrusts or rates")
@@ -615,7 +648,7 @@ class Simulator:
             u = self._thrusts(thrusts)
             if not _clip_into(u, self._lo, self._hi, self._ctrl):
                 raise ValueError(f"thrusts must be finite, got {u.tolist()}")
-            C, f, c = None, 0.0, _ZERO3
+            C, f, c0, c1, c2 = None, 0.0, 0.0, 0.0, 0.0
         else:
             f, Omega_c, rate_loop = rates
             C = getattr(rate_loop, "state", None)
@@ -624,26 +657,47 @@ class Simulator:
             c = np.asarray(Omega_c, dtype=float)
             if c.shape != (3,):
                 raise ValueError(f"Omega_c must have shape (3,), got shape {c.shape}")
-            f = float(f)
-        if record:  # the start, to step again on a warning (below)
-            m, d = self.model, self.data
-            mujoco.mj_getState(m, d, self._saved, self._int_spec)
-            saved_C = None if C is None else C.copy()
-            warned = self._warn_counts.copy()
+            f, u = float(f), None
+            c0, c1, c2 = float(c[0]), float(c[1]), float(c[2])
+        saved = None
+        rows = self._no_rows
+        if record:  # the start, to step again on a warning (period_end); n rows: the states
+            # after steps 1 .. n - 1, and the end state's
+            mujoco.mj_getState(self.model, self.data, self._saved, self._int_spec)
+            saved = (None if C is None else C.copy(), self._warn_counts.copy())
+            rows = self._rows.get(n)
+            if rows is None:
+                rows = self._rows[n] = np.empty((n, READ_SIZE))
         fin = np.empty(STATE_SIZE) if read_state else self._no_state
-        steps, status, rows = yield from self._run_steps(n, C, f, c, True, after_step, record, fin)
+        forward_first = C is not None and self._no_act
+        self._stale = True
+        args = (
+            self._args_head + (n, True, C, f, c0, c1, c2) + self._args_mid
+            + (float(self.data.time), self.dt, self._period_idx, rows, self._last,
+               forward_first, fin) + self._args_tail
+        )  # fmt: skip
+        return PeriodCall(self, args, (u, C, f, (c0, c1, c2), record, saved))
+
+    def period_end(self, call: PeriodCall, steps: int, status: int) -> Period:
+        """The :class:`Period` of ``call`` (:meth:`period_call`) that ran with this outcome;
+        raises as :meth:`step_period` does."""
+        u, C, f, c, record, saved = call.ctx
+        a = call.args
+        rows, fin = a[19], a[22]
         done = status == PERIOD_DONE and fin.shape[0] > 0  # with the end state's row
+        if done:
+            self._stale = False
         readouts = (rows[:steps] if done else rows[: max(steps - 1, 0)]) if record else None
         if status == PERIOD_WARNING and record:
             # The warned step may have reset the data (a bad qpos), and with it the sensors of
             # the state before it: stepped again from the start with each state's own readouts.
-            mujoco.mj_setState(m, d, self._saved, self._int_spec)
+            mujoco.mj_setState(self.model, self.data, self._saved, self._int_spec)
             if C is not None:
-                C[:] = saved_C
-            self._warn_counts[:] = warned
+                C[:] = saved[0]
+            self._warn_counts[:] = saved[1]
             got: list[np.ndarray] = []
-            steps, status, _ = self._run(
-                n, C, f, c, True, lambda s: got.append(s._readout()), fin=fin
+            steps, status = self._per_step(
+                a[2], C, f, *c, True, lambda s: got.append(s._readout()), fin
             )
             readouts = np.array(got).reshape(-1, READ_SIZE)
             # no end row: a warned period is not done (the retry stops at the warning)
@@ -654,76 +708,60 @@ class Simulator:
                 self._check_warnings()
             except SimulationError as exc:
                 exc.readouts = readouts
-                exc.thrusts = None if rates is None else self._last[:4].copy()
+                exc.thrusts = None if C is None else self._last[:4].copy()
                 raise
-        sent = u if rates is None else self._last[:4].copy()
-        sat = rates is not None and bool(self._last[4])
-        if read_state and status == PERIOD_DONE:
+        sent = u if C is None else self._last[:4].copy()
+        sat = C is not None and bool(self._last[4])
+        if fin.shape[0] > 0 and status == PERIOD_DONE:
             st = self._state_of(fin)
             return Period(steps, False, sent, sat, readouts, st, float(fin[_LENGTH]))
         return Period(steps, status == PERIOD_CONTACT, sent, sat, readouts)
 
-    def _run(
-        self,
-        n: int,
-        C: np.ndarray | None,
-        f: float,
-        c: np.ndarray,
-        stop_on_contact: bool,
-        after_step: Callable[[Simulator], None] | None,
-        record: bool = False,
-        fin: np.ndarray | None = None,
-    ) -> tuple[int, int, np.ndarray]:
-        """:meth:`_run_steps` run here (:func:`drive`)."""
-        return drive(self._run_steps(n, C, f, c, stop_on_contact, after_step, record, fin))
+    def _steps_with(
+        self, call: PeriodCall, after_step: Callable[[Simulator], None]
+    ) -> tuple[int, int]:
+        """``call``'s period one compiled call per step, ``after_step`` between (the rate
+        loop's saturation then summed over the calls; the state read into the call's end
+        buffer by the last, before its ``after_step``)."""
+        a = call.args
+        n, C, f, c0, c1, c2, fin = a[2], a[4], a[5], a[6], a[7], a[8], a[22]
+        return self._per_step(n, C, f, c0, c1, c2, True, after_step, fin)
 
-    def _run_steps(
+    def _per_step(
         self,
         n: int,
         C: np.ndarray | None,
         f: float,
-        c: np.ndarray,
+        c0: float,
+        c1: float,
+        c2: float,
         stop_on_contact: bool,
         after_step: Callable[[Simulator], None] | None,
-        record: bool = False,
         fin: np.ndarray | None = None,
-    ) -> Generator[PeriodCall, tuple[int, int], tuple[int, int, np.ndarray]]:
-        """:func:`period_kernel` on this data: ``n`` steps in one call (yielded as a
-        :class:`PeriodCall`, its ``(steps, status)`` sent back), or one call per step with
-        ``after_step`` between, run here (the rate loop's saturation then summed over the
-        calls; the state read into a non-empty ``fin`` by the last, before its
-        ``after_step``)."""
-        m_addr, d_addr = self._addr
-        c0, c1, c2 = float(c[0]), float(c[1]), float(c[2])
-        lo, hi, dt, idx, last = self._lo, self._hi, self.dt, self._period_idx, self._last
-        args = (self._ctrl, lo, hi, self._qpos, self._qvel, self._sens, self._warn_counts)
+    ) -> tuple[int, int]:
+        """:func:`period_kernel` on this data, run here: ``n`` steps in one call without
+        ``after_step``, else one call per step with ``after_step`` between (the rate loop's
+        saturation then summed over the calls; the state read into a non-empty ``fin`` by the
+        last, before its ``after_step``). Returns ``(steps, status)``."""
         fin = self._no_state if fin is None else fin
-        tail = (self._xmat, self._motors, self._state_idx, self._attach)
-        rows = self._no_rows
-        forward_first = C is not None and self.model.na == 0
-        if record:  # n rows: the states after steps 1 .. n - 1, and the end state's
-            rows = self._rows.get(n)
-            if rows is None:
-                rows = self._rows[n] = np.empty((n, READ_SIZE))
+        head, mid, tail = self._args_head, self._args_mid, self._args_tail
+        idx, rows, last = self._period_idx, self._no_rows, self._last
         if after_step is None:
             self._stale = True
-            steps, status = yield PeriodCall(
-                self,
-                (
-                    m_addr, d_addr, n, stop_on_contact, C, f, c0, c1, c2, *args,
-                    float(self.data.time), dt, idx, rows, last, forward_first, fin, *tail,
-                ),
+            steps, status = period_kernel(
+                *head, n, stop_on_contact, C, f, c0, c1, c2, *mid,
+                float(self.data.time), self.dt, idx, rows, last, False, fin, *tail,
             )  # fmt: skip
             if status == PERIOD_DONE and fin.shape[0]:
                 self._stale = False
-            return steps, status, rows
+            return steps, status
         steps, status, sat = 0, PERIOD_DONE, 0.0
         for i in range(n):
             self._stale = True
             fin_i = fin if i == n - 1 else self._no_state
             k, status = period_kernel(
-                m_addr, d_addr, 1, stop_on_contact, C, f, c0, c1, c2, *args,
-                float(self.data.time), dt, idx, rows, last, False, fin_i, *tail,
+                *head, 1, stop_on_contact, C, f, c0, c1, c2, *mid,
+                float(self.data.time), self.dt, idx, rows, last, False, fin_i, *tail,
             )  # fmt: skip
             steps += k
             sat = max(sat, last[4])
@@ -733,7 +771,7 @@ class Simulator:
                 self._stale = False
             after_step(self)
         last[4] = sat
-        return steps, status, rows
+        return steps, status
 
     def step_wrench(self, f: float, M: Sequence[float] | np.ndarray, nsteps: int = 1) -> np.ndarray:
         """Command a collective thrust ``f`` [N] and body moment ``M`` [N m] for ``nsteps`` steps.

@@ -745,13 +745,13 @@ def test_control_periods_are_stepped_as_recorded_periods_on_the_geometric_path(m
     from slungenv.sim import Simulator
 
     calls = {"rollout": 0}
-    real = Simulator.period_steps  # what World.hold steps a period with (step_period's body)
+    real = Simulator.period_call  # what World.hold prepares a period with (step_period's too)
 
     def counting(self, nsteps, thrusts=None, **kw):
         calls["rollout"] += bool(kw.get("record"))
         return real(self, nsteps, thrusts, **kw)
 
-    monkeypatch.setattr(Simulator, "period_steps", counting)
+    monkeypatch.setattr(Simulator, "period_call", counting)
     task = replace(make_task("hover", cable_angle_deg=20.0), duration=0.2)
     fly(task, state_source="ekf", progress=False)
     assert calls["rollout"] == 20

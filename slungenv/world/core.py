@@ -324,11 +324,15 @@ class World:
         try:
             try:
                 if recorded is not None:  # one compiled call, then the sensing from its rows
-                    period = yield from sim.period_steps(
-                        n, thrusts, rates=rates, record=True, read_state=True
-                    )
+                    call = sim.period_call(n, thrusts, rates=rates, record=True, read_state=True)
+                    steps, status = yield call
+                    period = sim.period_end(call, steps, status)
                     recorded(sim, period.readouts)
-                else:  # sensing (if any) after every step, with the data at that step
+                elif self._sense is None:  # one compiled call
+                    call = sim.period_call(n, thrusts, rates=rates, read_state=True)
+                    steps, status = yield call
+                    period = sim.period_end(call, steps, status)
+                else:  # sensing after every step, with the data at that step
                     period = yield from sim.period_steps(
                         n, thrusts, rates=rates, after_step=self._sense, read_state=True
                     )
