@@ -53,6 +53,7 @@ from numba.extending import register_jitable
 
 from slungenv.control.allocation import allocate, allocation_inverse
 from slungenv.control.kernels import rate_loop as _rate_loop
+from slungenv.crash import ARENA_HALF_SIZE, END_CONTACT, END_NONE, box_corners, geometry_crash
 from slungenv.fma import dot3
 from slungenv.geometry import rotmat_to_quat
 from slungenv.mjc import address, mj_forward, mj_step
@@ -98,7 +99,7 @@ _X_L, _V_L, _P, _P_DOT, _R, _OMEGA, _X_Q, _V_Q, _MOTORS = (
     slice(27, 30),
     slice(30, 34),
 )
-_TENSION, _LENGTH, STATE_SIZE = 34, 35, 36
+_TENSION, _LENGTH, _END, STATE_SIZE = 34, 35, 36, 37
 
 
 @numba.njit(cache=True, no_cfunc_wrapper=True)
@@ -178,7 +179,8 @@ def _pose_readouts(o, t, qpos, qvel, qQ, vQ, qL):
 @numba.njit(cache=True, no_cfunc_wrapper=True)
 def period_kernel(
     m_addr, d_addr, n, stop_on_contact, C, f, c0, c1, c2, ctrl, lo, hi, qpos, qvel, sens,
-    warn, t0, dt, idx, rows, last, forward_first, fin, xmat, motors, sidx, attach,
+    warn, t0, dt, idx, rows, last, forward_first, fin, xmat, motors, sidx, attach, box_lo,
+    box_hi, arena,
 ):  # fmt: skip
     """Up to ``n`` physics steps of the model and data at ``m_addr``, ``d_addr``, in one call.
 
@@ -200,9 +202,12 @@ def period_kernel(
     loop without motor lag: there the specific force depends on the command it replaces).
     With ``fin`` non-empty (``STATE_SIZE``), a period that took all its steps ends with an
     ``mj_forward`` and the state read into ``fin`` (:func:`_state_into` with ``xmat``,
-    ``motors``, ``sidx``, ``attach``): what :attr:`Simulator.state` would read next; with ``n``
-    rows, row ``n - 1`` gets that end state's readouts, from the same forward (what
-    :meth:`Simulator.imu` and :meth:`Simulator.pose_into` would read next).
+    ``motors``, ``sidx``, ``attach``): what :attr:`Simulator.state` would read next, and its
+    crash test in ``fin[_END]``: ``END_CONTACT`` for a contact of the end state (the contact
+    sensor), else :func:`~slungenv.crash.geometry_crash` (arena ``arena``, obstacle boxes of
+    corners ``box_lo``, ``box_hi``); with ``n`` rows, row ``n - 1`` gets that end state's
+    readouts, from the same forward (what :meth:`Simulator.imu` and
+    :meth:`Simulator.pose_into` would read next).
     Returns (steps taken, ``PERIOD_*``): the rows of the first ``steps - 1`` states are filled.
     """
     qQ, vQ, qL, ag, aa, ax, ac = idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6]
@@ -241,6 +246,10 @@ def period_kernel(
     if fin.shape[0] > 0:
         mj_forward(m_addr, d_addr)
         _state_into(fin, qpos, qvel, xmat, motors, sens, sidx, attach)
+        if sens[ac] > 0.0:
+            fin[_END] = END_CONTACT
+        else:
+            fin[_END] = geometry_crash(fin[0:3], fin[24:27], box_lo, box_hi, arena)
         if rows.shape[0] >= n:  # the end state's row too, from the same forward
             _pose_readouts(rows[n - 1], t, qpos, qvel, qQ, vQ, qL)
             _sensor_readouts(rows[n - 1], sens, ag, aa, ax)
@@ -281,9 +290,11 @@ class Period(NamedTuple):
     # with record=True: rows READ_* of the states after steps 1 .. steps - 1, then (with
     # read_state=True and all steps taken, state not None) the end state's row
     readouts: np.ndarray | None
-    # with read_state=True and all steps taken: the state at the end, and its cable length [m]
+    # with read_state=True and all steps taken: the state at the end, its cable length [m] and
+    # its crash test (slungenv.crash: END_NONE, END_ARENA, END_CONTACT or an obstacle's index)
     state: SlungState | None = None
     cable_length: float = math.nan
+    end: int = END_NONE
 
 
 class PeriodCall(NamedTuple):
@@ -429,7 +440,12 @@ class Simulator:
         self._args_mid = (
             self._ctrl, self._lo, self._hi, self._qpos, self._qvel, self._sens, self._warn_counts,
         )  # fmt: skip
-        self._args_tail = (self._xmat, self._motors, self._state_idx, self._attach)
+        self.obstacles = tuple(obstacles)
+        self._box_lo, self._box_hi = box_corners(self.obstacles)  # the end state's crash test
+        self._args_tail = (
+            self._xmat, self._motors, self._state_idx, self._attach, self._box_lo, self._box_hi,
+            ARENA_HALF_SIZE,
+        )  # fmt: skip
         self.reset()
 
     # ------------------------------------------------------------------ reset
@@ -714,7 +730,9 @@ class Simulator:
         sat = C is not None and bool(self._last[4])
         if fin.shape[0] > 0 and status == PERIOD_DONE:
             st = self._state_of(fin)
-            return Period(steps, False, sent, sat, readouts, st, float(fin[_LENGTH]))
+            return Period(
+                steps, False, sent, sat, readouts, st, float(fin[_LENGTH]), int(fin[_END])
+            )
         return Period(steps, status == PERIOD_CONTACT, sent, sat, readouts)
 
     def _steps_with(

@@ -126,6 +126,56 @@ def test_hold_equals_single_steps_checked_for_contacts() -> None:
     assert np.array_equal(w.truth.x_Q, ref.state.x_Q)
 
 
+def test_the_end_state_crash_test_of_a_period_is_crash_reason_on_that_state() -> None:
+    """The period kernel tests its end state (arena, the cable through an obstacle) in the same
+    compiled call; the world's crash must be :func:`crash_reason` on the state it ends with,
+    each way to end, in the simulator with obstacles and in the batch of the vector env."""
+    from dataclasses import replace
+
+    from slungenv.crash import ARENA_HALF_SIZE
+    from slungenv.model import Box
+    from slungenv.sim import drive
+    from slungenv.world.batch import run_periods
+    from slungenv.world.metrics import crash_reason
+
+    P = DEFAULT_PARAMS
+    u = np.full(4, P.hover_thrust / 4)
+    hover = SlungState.from_payload(P, x_L=[0.0, 0.0, 1.0])
+    # A thin slab around the cable's middle (no body touches it), one far away, none.
+    slab = Box("slab", (0.0, 0.0, 1.0 + 0.5 * P.l), (0.3, 0.3, 0.01))
+    far = Box("far", (5.0, 5.0, 1.0), (0.1, 0.1, 0.1))
+    # The payload 1 mm inside the arena, leaving it at 2 m/s: out after the first period.
+    edge = SlungState.from_payload(P, x_L=[ARENA_HALF_SIZE - 1e-3, 0.0, 1.0], v_L=[2.0, 0, 0])
+    cases = [
+        ((far, slab), hover, "cable through slab"),
+        ((far,), hover, None),
+        ((), edge, "left the arena"),
+    ]
+    for obstacles, start, want in cases:
+        task = replace(make_task("hover", seed=0), obstacles=obstacles, start=start)
+        worlds = []
+        for _ in range(2):
+            w = _world(task, n=3)
+            w.reset(start, np.random.default_rng(0))
+            worlds.append(w)
+        one, batched = worlds
+        one.hold(u)
+        gen = batched.hold_steps(u)
+        (res,) = run_periods([next(gen)])
+        drive(gen, res)
+        for w in (one, batched):
+            got = None if w.crash is None else w.crash[0]
+            assert got == want == crash_reason(w.sim, w.truth, obstacles), (want, got)
+            if want is not None:
+                assert w.crash[1] == w.sim.time == w.truth.t
+        assert np.array_equal(one.truth.x_L, batched.truth.x_L)
+    with pytest.raises(ValueError, match="obstacles"):
+        World(
+            Simulator(P), replace(make_task("hover"), obstacles=(far,)), TruthSource(), 0.01, 3,
+            ReferenceGrid(make_task("hover"), 0.01, 3),
+        )  # fmt: skip
+
+
 def test_rate_command_is_the_rate_loop_at_every_physics_step() -> None:
     P = DEFAULT_PARAMS
     task = make_task("hover", seed=0)

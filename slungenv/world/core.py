@@ -38,6 +38,7 @@ from slungenv.world.metrics import (
     SLACK_TOLERANCE,
     IdentificationLog,
     crash_reason,
+    end_reason,
     estimate_arrays,
     estimation_metrics,
     flight_metrics,
@@ -251,6 +252,8 @@ class World:
         if len(ref) < n_ticks:
             raise ValueError(f"the reference grid has {len(ref)} ticks, the flight {n_ticks}")
         self.sim, self.task, self.source, self.ref = sim, task, source, ref
+        if tuple(task.obstacles) != sim.obstacles:  # the end state's crash test is the sim's
+            raise ValueError("the task's obstacles must be those the simulator was built with")
         self.control_dt = float(control_dt)
         self.n_substeps = n_sub
         self.n_ticks = int(n_ticks)
@@ -357,8 +360,8 @@ class World:
             truth, length = period.state, period.cable_length
             if truth is None:  # ended on a contact: read now
                 truth, length = sim.state, sim.cable_length_now
-            if crash is None:  # the end state's contacts (synced with it), arena, obstacles
-                reason = crash_reason(sim, truth, self.task.obstacles)
+            if crash is None:  # the end state's contacts, arena, obstacles (its period's test)
+                reason = end_reason(sim, period.end, sim.obstacles)
                 if reason:
                     crash = (reason, sim.time)
             x = truth.x_L

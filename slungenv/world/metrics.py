@@ -65,9 +65,16 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
-import numba
 import numpy as np
 
+from slungenv.crash import (
+    ARENA_HALF_SIZE,
+    END_CONTACT,
+    END_NONE,
+    box_corners,
+    geometry_crash,
+    segment_hits,
+)
 from slungenv.estimation.ekf import nees_batch
 from slungenv.tasks import GOAL_TOLERANCE
 
@@ -78,9 +85,6 @@ if TYPE_CHECKING:
 
 SLACK_TOLERANCE = 1e-3
 """A cable shorter than l by more than this counts as slack [m] (taut stretch is < 0.1 mm)."""
-
-ARENA_HALF_SIZE = 20.0
-"""Leaving this cube around the origin (or going non-finite) ends the flight as a crash [m]."""
 
 
 MASS_CONVERGED_REL = 0.05
@@ -137,71 +141,26 @@ def identification_metrics(t: np.ndarray, log: dict[str, np.ndarray], plant: Any
 
 
 # ---------------------------------------------------------------------------- crash geometry
-@numba.njit(cache=True, no_cfunc_wrapper=True)
-def _segment_hits(a, b, lo, hi):
-    """The slab test of :func:`segment_hits_box` on 3-vectors, the box as its corners."""
-    t0, t1 = 0.0, 1.0
-    for i in range(3):
-        d = b[i] - a[i]
-        if abs(d) < 1e-15:
-            if a[i] < lo[i] or a[i] > hi[i]:
-                return False
-            continue
-        u0, u1 = (lo[i] - a[i]) / d, (hi[i] - a[i]) / d
-        if u0 > u1:
-            u0, u1 = u1, u0
-        t0, t1 = max(t0, u0), min(t1, u1)
-        if t0 > t1:
-            return False
-    return True
-
-
-@numba.njit(cache=True, no_cfunc_wrapper=True)
-def _geometry_crash(x_L, x_Q, lo, hi, arena):
-    """-1: the payload is non-finite or out of the arena; else the first box ``j`` (corners
-    ``lo[j]``, ``hi[j]``) that the segment x_Q-x_L meets, or -2 for none. ``lo``, ``hi`` None:
-    no boxes (numba prunes the box test for None before typing: not compiled without obstacles)."""
-    for c in range(3):
-        if not math.isfinite(x_L[c]):
-            return -1
-    for c in range(3):
-        if abs(x_L[c]) > arena:
-            return -1
-    if lo is not None:
-        for j in range(lo.shape[0]):
-            if _segment_hits(x_Q, x_L, lo[j], hi[j]):
-                return j
-    return -2
-
-
-def _corners(box: Box) -> tuple[np.ndarray, np.ndarray]:
-    c, h = np.asarray(box.pos, dtype=float), np.asarray(box.half_size, dtype=float)
-    return c - h, c + h
-
-
-_NO_BOXES = (None, None)  # (_geometry_crash without its box test)
+_NO_BOXES = (None, None)  # (geometry_crash without its box test)
 _CORNERS: dict[tuple[Box, ...], tuple[np.ndarray | None, np.ndarray | None]] = {}
 
 
-def _box_corners(obstacles: tuple[Box, ...]) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """The boxes' lower and upper corners as (n, 3) arrays (kept per obstacle tuple); None
-    without boxes."""
+def obstacle_corners(obstacles: tuple[Box, ...]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The boxes' lower and upper corners as (n, 3) arrays (:func:`~slungenv.crash.box_corners`,
+    kept per obstacle tuple); None without boxes."""
     got = _CORNERS.get(obstacles)
     if got is None:
         if len(_CORNERS) > 256:
             _CORNERS.clear()
-        got = _NO_BOXES
-        if obstacles:
-            pairs = [_corners(b) for b in obstacles]
-            got = (np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs]))
+        got = box_corners(obstacles) if obstacles else _NO_BOXES
         _CORNERS[obstacles] = got
     return got
 
 
 def segment_hits_box(a: np.ndarray, b: np.ndarray, box: Box) -> bool:
     """True if the segment a-b meets the axis-aligned box (slab method)."""
-    lo, hi = _corners(box)
-    return bool(_segment_hits(np.asarray(a, dtype=float), np.asarray(b, dtype=float), lo, hi))
+    lo, hi = box_corners((box,))
+    return bool(segment_hits(np.asarray(a, dtype=float), np.asarray(b, dtype=float), lo[0], hi[0]))
 
 
 def crash_reason(
@@ -210,20 +169,29 @@ def crash_reason(
     """Why the flight is over at this instant, or None: any MuJoCo contact (floor, obstacles,
     vehicle-payload); with ``truth``: a non-finite state, leaving the arena, or the cable (the
     segment quadrotor-payload, which has no collision geometry) crossing an obstacle. The
-    environments use the same test."""
+    environments use the same test (:func:`slungenv.sim.period_kernel` at the end of each
+    control period, named by :func:`end_reason`)."""
     if sim.n_contacts:
         return _contact_name(sim)
-    if truth is not None:
-        obstacles = tuple(obstacles)
-        lo, hi = _box_corners(obstacles) if truth.x_Q is not None else _NO_BOXES
-        x_L = np.asarray(truth.x_L, dtype=float)
-        x_Q = x_L if truth.x_Q is None else np.asarray(truth.x_Q, dtype=float)
-        j = _geometry_crash(x_L, x_Q, lo, hi, ARENA_HALF_SIZE)
-        if j == -1:
-            return "left the arena"
-        if j >= 0:
-            return f"cable through {obstacles[j].name}"
-    return None
+    if truth is None:
+        return None
+    obstacles = tuple(obstacles)
+    lo, hi = obstacle_corners(obstacles) if truth.x_Q is not None else _NO_BOXES
+    x_L = np.asarray(truth.x_L, dtype=float)
+    x_Q = x_L if truth.x_Q is None else np.asarray(truth.x_Q, dtype=float)
+    return end_reason(sim, geometry_crash(x_L, x_Q, lo, hi, ARENA_HALF_SIZE), obstacles)
+
+
+def end_reason(sim: Any, code: int, obstacles: tuple[Box, ...]) -> str | None:
+    """The crash reason of an end-state code (:mod:`slungenv.crash`: ``END_*`` or the index of
+    the obstacle the cable crosses), or None for ``END_NONE``."""
+    if code == END_NONE:
+        return None
+    if code == END_CONTACT:
+        return _contact_name(sim)
+    if code >= 0:
+        return f"cable through {obstacles[code].name}"
+    return "left the arena"
 
 
 def _contact_name(sim: Any) -> str:
@@ -435,6 +403,7 @@ __all__ = [
     "SLACK_TOLERANCE",
     "completion_time",
     "crash_reason",
+    "end_reason",
     "estimate_arrays",
     "estimation_metrics",
     "flight_metrics",
