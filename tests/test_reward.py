@@ -539,3 +539,49 @@ _CALM_STEP = (
     np.array([0.0, 0.0, 1.0]), np.array([0.05, 0.0, 1.0]), DOWN, DOWN, np.full(4, 1.9), 1.9, 5.8,
     np.zeros(4), np.zeros(4), False, np.array([[3.0, 0.0, 1.0]]), 0, False, True,
 )  # fmt: skip
+
+
+def test_step_tail_is_the_command_record_the_log_row_and_step_reward() -> None:
+    """The env step's compiled tail (slungenv.envs.tick.step_tail) against its parts: the
+    record holds the rotor commands and their wrench A u (numpy's matrix product on the
+    allocation matrix, to an ulp: a different summation order), row k of the log's command
+    columns the same, and the reward is step_reward's (bitwise, the same kernel); the other
+    rows stay as they were."""
+    from slungenv.control import kernels as K
+    from slungenv.control.attitude import output_record
+    from slungenv.envs.reward import step_reward
+    from slungenv.envs.tick import step_tail
+    from slungenv.params import DEFAULT_PARAMS
+
+    A = np.asarray(DEFAULT_PARAMS.allocation_matrix, dtype=float)
+    rng = np.random.default_rng(11)
+    n = 6
+    log = (np.full((n, 4), 7.0), np.full(n, 7.0), np.full((n, 3), 7.0), np.zeros(n, bool),
+           np.zeros(n, np.int8))  # fmt: skip
+    for k, (sat, mode) in enumerate([(False, 1), (True, 0), (True, 1)]):
+        u = rng.uniform(0.2, 5.0, 4)
+        out = np.full(K.O_SIZE, np.nan)
+        terms, want_terms = np.empty(len(REWARD_TERMS)), np.empty(len(REWARD_TERMS))
+        c = _CALM_STEP[:4] + _CALM_STEP[5:]  # step_reward's arguments but the commands u
+        got = step_tail(A.reshape(16), u, sat, mode, out, *log, 2 * k, terms, W.as_array(), DT, *c)
+        want = step_reward(want_terms, W.as_array(), DT, *c[:4], u, *c[4:])
+        assert got == want and np.array_equal(terms, want_terms)
+        w = A @ u
+        np.testing.assert_allclose(out[[K.O_F, K.O_FDES]], w[0], rtol=1e-15)
+        np.testing.assert_allclose(out[K.O_M : K.O_M + 3], w[1:], rtol=1e-14, atol=1e-16)
+        assert np.array_equal(out[K.O_M : K.O_M + 3], out[K.O_MDES : K.O_MDES + 3])
+        assert np.array_equal(out[K.O_U : K.O_U + 4], u)
+        assert np.array_equal(out[K.O_RC : K.O_RC + 9].reshape(3, 3), np.eye(3))
+        assert out[K.O_SAT] == sat and out[K.O_MODE] == mode
+        rest = np.ones(K.O_SIZE, bool)
+        for lo, size in ((K.O_F, 1), (K.O_FDES, 1), (K.O_M, 3), (K.O_MDES, 3), (K.O_U, 4),
+                         (K.O_RC, 9), (K.O_SAT, 1), (K.O_MODE, 1)):  # fmt: skip
+            rest[lo : lo + size] = False
+        assert not out[rest].any()  # F, Omega_c, e_x, ... are 0
+        rec = output_record(out, "payload" if mode else "quad", cascade=False)
+        assert rec.f == out[K.O_F] and np.array_equal(rec.thrusts, u) and rec.saturated == sat
+        assert rec.p_c is None and rec.e_p is None and rec.extra == {}
+        assert np.array_equal(log[0][2 * k], u) and log[1][2 * k] == out[K.O_F]
+        assert np.array_equal(log[2][2 * k], out[K.O_M : K.O_M + 3])
+        assert log[3][2 * k] == sat and log[4][2 * k] == mode
+        assert (log[0][2 * k + 1] == 7.0).all() and log[1][2 * k + 1] == 7.0  # untouched

@@ -321,11 +321,12 @@ _NAN3 = np.full(3, math.nan)
 _NAN4 = np.full(4, math.nan)
 
 
-def output_record(out: np.ndarray, mode: str) -> ControlOutput:
+def output_record(out: np.ndarray, mode: str, cascade: bool = True) -> ControlOutput:
     """ControlOutput on the kernels' output array (``kernels.O_*``); its array fields are views
-    of ``out``, made when first read."""
+    of ``out``, made when first read. ``cascade`` False: a command that did not come from the
+    payload cascade (a policy's), without its ``p_c``, ``e_p`` and ``extra`` in either mode."""
     rec = object.__new__(ControlOutput)
-    payload = mode == "payload"
+    payload = cascade and mode == "payload"
     rec.__dict__.update(
         _out=out,
         f=float(out[K.O_F]),

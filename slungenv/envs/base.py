@@ -26,8 +26,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from slungenv.control.attitude import ControlOutput
-from slungenv.control.kernels import wrench_into
+from slungenv.control.attitude import ControlOutput, output_record
+from slungenv.control.kernels import O_SIZE
 from slungenv.control.payload import AdaptivePayloadController, PayloadController
 from slungenv.control.reference import ReferencePoint
 from slungenv.envs import episode
@@ -41,7 +41,8 @@ from slungenv.envs.actions import (
 )
 from slungenv.envs.observation import ObsLayout, build_observation, image_observation
 from slungenv.envs.randomization import Draw, RandomizationRanges, sample
-from slungenv.envs.reward import REWARD_TERMS, RewardWeights, step_reward
+from slungenv.envs.reward import REWARD_TERMS, RewardWeights
+from slungenv.envs.tick import step_tail
 from slungenv.model import DEFAULT_TIMESTEP, TRACK_CAMERA
 from slungenv.params import DEFAULT_PARAMS, SystemParams
 from slungenv.sim import PeriodCall, drive
@@ -238,11 +239,7 @@ def number_or_range(
     return lo, hi
 
 
-_ZERO3 = np.zeros(3)
-_EYE3 = np.eye(3)
 _INFO_REWARD_KEYS = tuple(f"reward_{name}" for name in REWARD_TERMS)
-for _a in (_ZERO3, _EYE3):
-    _a.setflags(write=False)  # shared by every command record: nobody writes them
 
 
 class SlungEnv(gym.Env):
@@ -699,12 +696,6 @@ class SlungEnv(gym.Env):
             u, s = yield from world.hold_steps(rates=(f, rates, self.rate_loop))
             limit_thrusts(u, lo, hi, u_cmd)
             sat = sat or s
-        if mode == "residual" and not a.any():
-            self._last = self.expert_output
-        else:
-            self._last = self._command_record(u_cmd, sat, ctrl_mode)
-        last = self._last
-        world.log.command(k, u_cmd, last.f, last.M, sat, ctrl_mode)
         self.elapsed_steps = world.ticks
         crash = world.crash
         finite = world.fresh
@@ -716,25 +707,18 @@ class SlungEnv(gym.Env):
         k1 = min(self.elapsed_steps, len(self._ref.x) - 1)
         T = self._truth
         terms = np.empty(len(REWARD_TERMS))
-        reward, self._wp_next = step_reward(
-            terms,
-            self.reward_weights.as_array(),
-            self.control_dt,
-            T.x_L,
-            self._ref.x[k1],
-            T.p,
-            self._ref.p[k1],
-            u_cmd,
-            self.nominal_params.hover_thrust / 4,
-            hi - lo,
-            a,
-            self._prev_action,
-            world.slack if finite else False,
-            self._wp_points,
-            self._wp_next,
-            terminated,
-            finite,
-        )
+        out = np.empty(O_SIZE)
+        reward, self._wp_next = step_tail(
+            self._a_flat, u_cmd, sat, ctrl_mode, out, *world.log.command_rows, k, terms,
+            self.reward_weights.as_array(), self.control_dt, T.x_L, self._ref.x[k1], T.p, self._ref.p[k1],
+            self.nominal_params.hover_thrust / 4, hi - lo, a, self._prev_action, world.slack if finite else False,
+            self._wp_points, self._wp_next, terminated, finite,
+        )  # fmt: skip
+        if mode == "residual" and not a.any():  # the expert's own command and record
+            last = self._last = self.expert_output
+            world.log.command(k, u_cmd, last.f, last.M, sat, ctrl_mode)
+        else:
+            self._last = output_record(out, "payload" if ctrl_mode else "quad", cascade=False)
         self._prev_action = a
         if terminated or truncated:
             self._done = True
@@ -758,20 +742,6 @@ class SlungEnv(gym.Env):
             self._ainv_flat, sc.u_lo, sc.u_hi, float(f), float(M[0]), float(M[1]), float(M[2]), u
         )
         return u, bool(sat)
-
-    def _command_record(self, u: np.ndarray, saturated: bool, mode: int) -> ControlOutput:
-        """What the state source is told was commanded (it reads the collective thrust)."""
-        w = np.empty(4)
-        wrench_into(self._a_flat, u, w)  # the controllers' one wrench of rotor thrusts
-        z = _ZERO3
-        f = float(w[0])
-        rec = object.__new__(ControlOutput)  # every field given: skip the dataclass __init__
-        rec.__dict__.update(
-            f=f, M=w[1:], thrusts=u, f_des=f, M_des=w[1:], F=z, R_c=_EYE3, Omega_c=z,
-            Omega_c_dot=z, e_x=z, e_R=z, saturated=saturated, mode="payload" if mode else "quad",
-            p_c=None, e_p=None, extra={},
-        )  # fmt: skip
-        return rec
 
     def _final_observation(self, a: np.ndarray) -> Any:
         """Observation on the last step: from the final truth through the layout, no estimator

@@ -155,6 +155,8 @@ class FlightLog:
     def __init__(self, n: int, ref: ReferenceGrid) -> None:
         self.ref = ref
         self.rows = {k: np.zeros((int(n),) + LOG_SPEC[k][0], LOG_SPEC[k][1]) for k in self._COMMAND}
+        # for a compiled writer of the rows (slungenv.envs.tick): thrusts, f, M, saturated, mode
+        self.command_rows = tuple(self.rows[k] for k in self._COMMAND)
         self.n = 0
         self._t: list[float] = []
         self._truth: list[SlungState] = []
