@@ -344,16 +344,17 @@ def expert_rtf(
     cascade, or ``controller="adaptive"``), on the task's vehicle or with the ``plant``
     factors of its ``m_L`` and ``l``.
 
-    The task is built once, outside the timing (planning is section (e)); ``record=False``.
+    The task is built once, outside the timing (planning is section (e)), and flown for 50 ms
+    once before it (the kernels compiled or loaded: section (g)); ``record=False``.
     Real-time factor = simulated seconds / wall seconds (up to a crash, if any: ``crashed``).
     """
+    from dataclasses import replace
+
     from slungenv import flight
     from slungenv.tasks import make_task
 
     task = make_task(task_name, seed=0)
     if quick:
-        from dataclasses import replace
-
         task = replace(task, duration=min(task.duration, 1.0))
     rtfs, rtfs_cpu = [], []
     metrics: dict[str, Any] = {}
@@ -363,18 +364,15 @@ def expert_rtf(
             "m_L": task.params.m_L * plant["m_L"],
             "cable_length": task.params.l * plant["l"],
         }
+    kw = {
+        "control_freq": 100.0, "seed": 0, "record": False, "state_source": state_source,
+        "progress": False, "plant": changed,
+    }  # fmt: skip
+    # untimed first: the loop's kernels compiled or loaded (section (g) times that)
+    flight.fly(replace(task, duration=0.05), controller, **kw)
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
-        res = flight.fly(
-            task,
-            controller,
-            control_freq=100.0,
-            seed=0,
-            record=False,
-            state_source=state_source,
-            progress=False,
-            plant=changed,
-        )
+        res = flight.fly(task, controller, **kw)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         flown = float(res.metrics.get("crash_time_s") or task.duration)
         rtfs.append(flown / wall)

@@ -9,8 +9,10 @@ Where the rest lives (all still importable from here):
 
 * :mod:`slungenv.world.sources`: the state sources (``fly(state_source=...)``: ``"truth"``,
   ``"ekf"``, ``"image"`` or one added with :func:`register_state_source`) and their hooks.
-* :mod:`slungenv.world.metrics`: crash geometry (:func:`crash_reason`), the metrics (its
+* :mod:`slungenv.world.metrics`: crash reasons (:func:`crash_reason`), the metrics (its
   docstring has the table of keys) and the estimate log.
+* :mod:`slungenv.world.expert`: the loop below in compiled chunks for the payload cascade on
+  ground truth (no video), the same flight bit for bit.
 * :mod:`slungenv.flight_io`: ``save_results`` (``metrics.json``, ``trajectory.npz``,
   ``flight.png``, optionally ``flight.mp4``), ``plot_flight``, ``write_video``,
   ``print_summary`` and the ``fly`` / ``demo`` CLI.
@@ -31,6 +33,7 @@ from slungenv.model import DEFAULT_TIMESTEP
 from slungenv.state import SlungState
 from slungenv.tasks import Task, make_task
 from slungenv.world.core import World, reference_grid
+from slungenv.world.expert import ExpertFlight
 from slungenv.world.metrics import (
     ARENA_HALF_SIZE,
     EST_LOG_KEYS,
@@ -192,27 +195,16 @@ def fly(
             t=start.t,
         )  # fmt: skip
     world.reset(start, np.random.default_rng(seed))
-
-    ref_grid, log_rows = world.ref, world.log
+    log_rows = world.log
     frame_every = max(1, int(round(control_freq / video_fps))) if video else 0
     frames: list[np.ndarray] = []
-    last: ControlOutput | None = None
     bar = _progress(n, f"{task.name}/{controller}", progress)
+    compiled = None if frame_every else ExpertFlight.of(world, ctrl, dt)
     try:
-        for k in range(n):
-            est = world.estimate(last)
-            out = ctrl.compute(est, ref_grid.point(k), dt)
-            last = out
-            log_rows.command(
-                k, out.thrusts, out.f, out.M, out.saturated, 1 if out.mode == "payload" else 0
-            )
-            if frame_every and k % frame_every == 0:
-                frames.append(_render(sim, video_size))
-            world.hold(out.thrusts)
-            if bar is not None:
-                bar.update(1)
-            if world.crash is not None:
-                break
+        if compiled is not None:  # every piece of the loop compiled: the same flight, faster
+            compiled.run(n, bar)
+        else:
+            _python_loop(world, ctrl, n, dt, sim, frame_every, frames, video_size, bar)
     finally:
         if bar is not None:
             bar.close()
@@ -237,6 +229,29 @@ def fly(
         frames=frames,
         video_fps=float(video_fps),
     )
+
+
+def _python_loop(
+    world: World, ctrl: Any, n: int, dt: float, sim: Any, frame_every: int,
+    frames: list[np.ndarray], video_size: tuple[int, int], bar: Any,
+) -> None:  # fmt: skip
+    """fly's loop, tick by tick: the state source, the controller, the log, the period."""
+    ref_grid, log_rows = world.ref, world.log
+    last: ControlOutput | None = None
+    for k in range(n):
+        est = world.estimate(last)
+        out = ctrl.compute(est, ref_grid.point(k), dt)
+        last = out
+        log_rows.command(
+            k, out.thrusts, out.f, out.M, out.saturated, 1 if out.mode == "payload" else 0
+        )
+        if frame_every and k % frame_every == 0:
+            frames.append(_render(sim, video_size))
+        world.hold(out.thrusts)
+        if bar is not None:
+            bar.update(1)
+        if world.crash is not None:
+            break
 
 
 class VideoError(RuntimeError):

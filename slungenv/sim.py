@@ -100,6 +100,13 @@ _X_L, _V_L, _P, _P_DOT, _R, _OMEGA, _X_Q, _V_Q, _MOTORS = (
     slice(30, 34),
 )
 _TENSION, _LENGTH, _END, STATE_SIZE = 34, 35, 36, 37
+STATE_LAYOUT = {
+    "x_L": _X_L, "v_L": _V_L, "p": _P, "p_dot": _P_DOT, "R": _R, "Omega": _OMEGA, "x_Q": _X_Q,
+    "v_Q": _V_Q, "motor_thrusts": _MOTORS, "tension": slice(_TENSION, _TENSION + 1),
+    "cable_length": slice(_LENGTH, _LENGTH + 1), "end": slice(_END, _END + 1),
+}  # fmt: skip
+"""Where each field lies in a state buffer (``STATE_SIZE`` floats: :meth:`Simulator.state_buffer`,
+a period's end state; ``R`` row-major, ``end`` the period's crash test)."""
 
 
 @numba.njit(cache=True, no_cfunc_wrapper=True)
@@ -257,7 +264,7 @@ def period_kernel(
 
 
 @numba.njit(cache=True, no_cfunc_wrapper=True)
-def _clip_into(u, lo, hi, out):
+def clip_into(u, lo, hi, out):
     """``out = np.clip(u, lo, hi)`` if every ``u`` is finite (then True); else False, ``out``
     untouched."""
     for i in range(u.shape[0]):
@@ -558,7 +565,7 @@ class Simulator:
         """
         u = self._thrusts(thrusts)
         n = self._check_nsteps(nsteps)
-        if not _clip_into(u, self._lo, self._hi, self._ctrl):
+        if not clip_into(u, self._lo, self._hi, self._ctrl):
             raise ValueError(f"thrusts must be finite, got {u.tolist()}")
         if not stop_on_contact and after_step is None:  # nothing to look at between steps
             mujoco.mj_step(self.model, self.data, n)
@@ -662,7 +669,7 @@ class Simulator:
             raise ValueError("record and after_step exclude each other")
         if rates is None:
             u = self._thrusts(thrusts)
-            if not _clip_into(u, self._lo, self._hi, self._ctrl):
+            if not clip_into(u, self._lo, self._hi, self._ctrl):
                 raise ValueError(f"thrusts must be finite, got {u.tolist()}")
             C, f, c0, c1, c2 = None, 0.0, 0.0, 0.0, 0.0
         else:
@@ -860,8 +867,19 @@ class Simulator:
         )  # fmt: skip
         return b
 
-    def _state_of(self, b: np.ndarray) -> SlungState:
-        """The :class:`SlungState` of a buffer filled by :func:`_state_into` (views of it)."""
+    def state_buffer(self) -> np.ndarray:
+        """The current state as a fresh buffer of ``STATE_SIZE`` floats, the layout the period
+        kernel's end state has (:func:`period_kernel` ``fin``); :meth:`state_of` reads it."""
+        return self._read()
+
+    def state_of(self, b: np.ndarray, t: float) -> SlungState:
+        """The :class:`SlungState` at time ``t`` of a state buffer (:meth:`state_buffer`, a
+        period's end state): its fields are views of ``b``."""
+        return self._state_of(b, t)
+
+    def _state_of(self, b: np.ndarray, t: float | None = None) -> SlungState:
+        """The :class:`SlungState` of a buffer filled by :func:`_state_into` (views of it), at
+        ``t`` (default: the data's time)."""
         T = float(b[_TENSION])
         s = object.__new__(SlungState)  # fields are valid by construction: skip re-validation
         s.__dict__.update(
@@ -875,7 +893,7 @@ class Simulator:
             v_Q=b[_V_Q],
             tension=T,
             taut=T > 0.0,
-            t=float(self.data.time),
+            t=float(self.data.time) if t is None else t,
             motor_thrusts=b[_MOTORS],
         )
         return s
@@ -1040,4 +1058,13 @@ class Simulator:
         self.close()
 
 
-__all__ = ["Contact", "Period", "SimulationError", "Simulator", "period_kernel"]
+__all__ = [
+    "STATE_LAYOUT",
+    "STATE_SIZE",
+    "Contact",
+    "Period",
+    "SimulationError",
+    "Simulator",
+    "clip_into",
+    "period_kernel",
+]

@@ -298,3 +298,123 @@ def test_crash_geometry_against_a_python_reference() -> None:
     bad = SlungState.from_payload(DEFAULT_PARAMS, x_L=[0.0, 0.0, 1.0])
     bad.x_L = np.array([0.0, math.nan, 1.0])
     assert crash_reason(sim, bad, (box,)) == "left the arena"
+
+
+def _crashing_tasks() -> list:
+    """A flight that starts on a slack cable (the cascade's fallback mode first), and flights
+    that end each way a compiled chunk can stop: a contact within a period (the payload thrown
+    at the floor), the end state's crash (the cable through a slab; leaving the arena)."""
+    from dataclasses import replace
+
+    from slungenv.crash import ARENA_HALF_SIZE
+    from slungenv.model import Box
+
+    P = DEFAULT_PARAMS
+    hover = make_task("hover", seed=0)
+    slab = Box("slab", (0.0, 0.0, 1.0 + 0.5 * P.l), (0.3, 0.3, 0.01))
+    thrown = SlungState.from_payload(P, x_L=[0.0, 0.0, 0.3], v_L=[0.0, 0.0, -6.0])
+    edge = SlungState.from_payload(P, x_L=[ARENA_HALF_SIZE - 0.05, 0, 1.0], v_L=[4.0, 0, 0])
+    slack = SlungState(
+        x_L=[0, 0, 1.0], v_L=[0, 0, 0], p=[0, 0, -1.0], p_dot=[0, 0, 0], R=np.eye(3),
+        Omega=[0, 0, 0], x_Q=[0, 0, 1.0 + 0.5 * P.l], v_Q=[0, 0, 0],
+    )  # fmt: skip
+    return [
+        (replace(hover, start=slack), None),  # the slack-cable fallback, then the cascade
+        (replace(hover, start=thrown), "contact"),
+        (
+            replace(hover, obstacles=(slab,), start=SlungState.from_payload(P, x_L=[0, 0, 1.0])),
+            "cable through slab",
+        ),  # fmt: skip
+        (replace(hover, start=edge), "left the arena"),
+    ]
+
+
+@pytest.mark.parametrize("chunk", [250, 7])
+def test_the_compiled_expert_flight_is_fly_s_python_loop_bitwise(monkeypatch, chunk) -> None:
+    """fly on truth with the payload cascade runs in compiled chunks (slungenv.world.expert);
+    the Python loop (the same World, the controller's own compute, a period per hold) must give
+    the same flight: every log series and metric, bit for bit, on whole courses (a plan with
+    obstacles, a plant unlike the model) and on flights that end each way a chunk can stop,
+    with chunks that end between ticks; the progress bar counts every tick flown."""
+    import slungenv.flight as F
+    from slungenv.world.expert import ExpertFlight
+
+    run = ExpertFlight.run
+    monkeypatch.setattr(
+        ExpertFlight, "run", lambda self, n, progress=None: run(self, n, progress, chunk)
+    )
+    counted: list[int] = []
+
+    class Bar:
+        def update(self, k: int) -> None:
+            counted.append(k)
+
+        def close(self) -> None:
+            pass
+
+    monkeypatch.setattr(F, "_progress", lambda total, label, show: Bar())
+    cases = [
+        (make_task("waypoints", seed=3), {}, None),
+        (make_task("window", seed=1), {}, None),
+        (make_task("swing", seed=2), {"plant": {"m_L": DEFAULT_PARAMS.m_L * 1.4}}, None),
+        *[(task, {}, want) for task, want in _crashing_tasks()],
+    ]
+    used = []
+    of = ExpertFlight.of
+    for task, kw, want in cases:
+        monkeypatch.setattr(ExpertFlight, "of", lambda *a: used.append(1) or of(*a))
+        counted.clear()
+        fast = fly(task, "payload", **kw)
+        assert used and sum(counted) == len(fast.log["t"])
+        monkeypatch.setattr(ExpertFlight, "of", lambda *a: None)
+        counted.clear()
+        slow = fly(task, "payload", **kw)
+        assert sum(counted) == len(slow.log["t"])
+        assert fast.log.keys() == slow.log.keys()
+        for k, v in slow.log.items():
+            assert np.array_equal(v, fast.log[k], equal_nan=True), (task.name, k)
+        assert fast.metrics == slow.metrics, task.name
+        reason = fast.metrics["crash_reason"]
+        assert (reason is None) if want is None else reason.startswith(want), (want, reason)
+        used.clear()
+
+
+def a_log_mode(w: World) -> np.ndarray:
+    return w.log.arrays(("mode",))["mode"]
+
+
+def test_the_compiled_expert_flight_leaves_the_world_as_the_python_loop() -> None:
+    """After the compiled chunks the world is where fly's Python loop leaves it: the ticks, the
+    crash, the true state (every field and its time, MuJoCo's), the controller's memory."""
+    import slungenv.flight as F
+    from slungenv.control import PayloadController
+    from slungenv.world.expert import ExpertFlight
+
+    dt = 0.01
+    for task, _ in [(make_task("waypoints", seed=4), None), *_crashing_tasks()]:
+        n = int(math.ceil(task.duration / dt - 1e-9))
+        worlds, ctrls = [], []
+        for _ in range(2):
+            w = _world(task, n=n, dt=dt)
+            w.reset(task.start, np.random.default_rng(0))
+            worlds.append(w)
+            ctrls.append(PayloadController(task.params))
+        ExpertFlight.of(worlds[0], ctrls[0], dt).run(n, chunk=13)
+        st = task.start
+        if np.linalg.norm(st.x_L - st.x_Q) < task.params.l - 0.01:  # slack: the fallback flown
+            assert not a_log_mode(worlds[0]).all()
+        F._python_loop(worlds[1], ctrls[1], n, dt, worlds[1].sim, 0, [], (8, 8), None)
+        a, b = worlds
+        assert (a.ticks, a.crash, a.fresh, a.cable_length) == (
+            b.ticks,
+            b.crash,
+            b.fresh,
+            b.cable_length,
+        )
+        assert a.truth.t == b.truth.t == a.sim.data.time
+        for f in ("x_L", "v_L", "p", "p_dot", "R", "Omega", "x_Q", "v_Q", "motor_thrusts"):
+            assert np.array_equal(getattr(a.truth, f), getattr(b.truth, f)), f
+        assert a.truth.tension == b.truth.tension
+        assert np.array_equal(ctrls[0].mem, ctrls[1].mem)
+        for k, v in b.log.arrays().items():
+            assert np.array_equal(v, a.log.arrays()[k], equal_nan=True), k

@@ -128,6 +128,12 @@ class PayloadController:
         """Clear the integral, the saturation and slack memory and the lead filter."""
         self.mem[:] = 0.0
 
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The arrays :func:`~slungenv.control.kernels.payload_compute` runs on: the packed
+        model, the gains and the controller's memory (updated in place by each call), for a
+        compiled loop that calls the kernel itself (:mod:`slungenv.world.expert`)."""
+        return self._P, self._G, self.mem
+
     def applied(self, thrusts: np.ndarray) -> None:
         """Report the rotor commands actually sent after :meth:`compute` (when they differ from
         ``ControlOutput.thrusts``, e.g. a residual policy on top); only needed when the state

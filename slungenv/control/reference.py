@@ -314,6 +314,27 @@ class ReferencePoint:
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "data"}
 
 
+def reference_table(flat: Any, t: np.ndarray, yaw: float | None) -> np.ndarray | None:
+    """The packed arrays (``kernels.R_*``) of ``ReferencePoint.from_flat(flat, k, t=t[k],
+    yaw=yaw)`` for every ``k < len(t)``, as one read-only (len(t), R_SIZE) table; None when
+    some sample would not take from_flat's packed path (then read the points one by one)."""
+    tab = _table_for(flat)
+    n = len(t)
+    if tab is None or tab.table.shape[0] < n:
+        return None
+    data = tab.table[:n].copy()
+    data[:, K.R_T] = np.asarray(t, dtype=float)
+    for row in data:  # from_flat's yaw and check, sample by sample
+        if yaw is not None:
+            row[K.R_YAW] = yaw
+        elif not tab.has["yaw"]:
+            row[K.R_YAW] = math.atan2(-row[K.R_R + 1], row[K.R_R + 4])
+        if K.check_reference(row) >= 0:
+            return None
+    data.setflags(write=False)
+    return data
+
+
 def reference_data(ref: Any) -> np.ndarray:
     """The packed array (``kernels.R_*``) of a ReferencePoint, or of any object with its
     fields (packed and checked here)."""
@@ -384,6 +405,7 @@ __all__ = [
     "ReferencePoint",
     "reference_at",
     "reference_data",
+    "reference_table",
     "reference_for_model",
     "yaw_from_rotation",
 ]

@@ -1,11 +1,14 @@
 """The closed loop's shared parts: what :func:`slungenv.flight.fly` and the envs both run on.
 
 * :mod:`.sources`: state sources (truth, EKF, image) and their registry, :data:`STATE_SOURCES`.
-* :mod:`.metrics`: crash geometry, the flight metrics and the estimate log with its metrics.
+* :mod:`.metrics`: crash reasons, the flight metrics and the estimate log with its metrics
+  (the crash geometry itself is :mod:`slungenv.crash`, tested inside each compiled period).
 * :mod:`.core`: :class:`~slungenv.world.core.World`, the one control-period loop, the flight
   log and the reference grid.
 * :mod:`.batch`: many worlds' control periods in one compiled call over threads (the vector
   env's physics).
+* :mod:`.expert`: the expert on ground truth in compiled chunks of ticks (``fly``'s loop when
+  every piece of it is compiled; the same flight bit for bit).
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from slungenv.control.attitude import tilt_angle
-from slungenv.control.reference import ReferencePoint
+from slungenv.control.reference import ReferencePoint, reference_table
 from slungenv.estimation.estimator import PayloadEstimate
 from slungenv.geometry import rotmat_to_quat
 from slungenv.sim import PeriodCall, SimulationError, drive
@@ -69,6 +69,14 @@ class ReferenceGrid:
         self.yaw = task.yaw
         for arr in (self.t, self.x, self.v, self.a, self.p, self.x_Q, self.cable_angle):
             arr.setflags(write=False)
+        self._table: np.ndarray | None | bool = False  # not built yet
+
+    def table(self) -> np.ndarray | None:
+        """Every tick's :meth:`point` data as one read-only (n, R_SIZE) table (built on first
+        use; None when the plan is not a plain table: read the points one by one)."""
+        if self._table is False:
+            self._table = reference_table(self.flat, self.t, self.yaw)
+        return self._table
 
     def __len__(self) -> int:
         return len(self.t)
@@ -323,42 +331,73 @@ class World:
         runs its worlds' calls together."""
         sim, n = self.sim, self.n_substeps
         recorded = self._sense_recorded
+        period, error = None, None
+        try:
+            if recorded is not None:  # one compiled call, then the sensing from its rows
+                call = sim.period_call(n, thrusts, rates=rates, record=True, read_state=True)
+                steps, status = yield call
+                period = sim.period_end(call, steps, status)
+                recorded(sim, period.readouts)
+            elif self._sense is None:  # one compiled call
+                call = sim.period_call(n, thrusts, rates=rates, read_state=True)
+                steps, status = yield call
+                period = sim.period_end(call, steps, status)
+            else:  # sensing after every step, with the data at that step
+                period = yield from sim.period_steps(
+                    n, thrusts, rates=rates, after_step=self._sense, read_state=True
+                )
+        except SimulationError as exc:  # what was sensed before the step that raised
+            if recorded is not None and exc.readouts is not None:
+                recorded(sim, exc.readouts)
+            error = exc
+        return self._end_period(period, error, thrusts, rates)
+
+    def finish_period(
+        self, call: PeriodCall, steps: int, status: int, thrusts: np.ndarray
+    ) -> tuple[np.ndarray, bool]:
+        """:meth:`hold` of ``thrusts`` for a caller that ran the period's call itself:
+        ``call`` from ``sim.period_call(n_substeps, thrusts, read_state=True)``, run with this
+        outcome (a source that senses during the period cannot be run this way)."""
+        if self._sense is not None or self._sense_recorded is not None:
+            raise ValueError("finish_period: the state source senses during the period")
+        try:
+            period, error = self.sim.period_end(call, steps, status), None
+        except SimulationError as exc:
+            period, error = None, exc
+        return self._end_period(period, error, thrusts, None)
+
+    def book_period(self, state: SlungState, cable_length: float) -> None:
+        """A tick whose period ran elsewhere and ended cleanly (all its steps, no crash of its
+        end state, :mod:`slungenv.world.expert`): ``state`` and its ``cable_length`` are the
+        flight's now, as :meth:`hold` would leave them."""
+        self.ticks += 1
+        self.truth, self.fresh, self.cable_length = state, True, float(cable_length)
+        self.crash = None
+
+    def _end_period(
+        self,
+        period: Any,
+        error: SimulationError | None,
+        thrusts: np.ndarray | None,
+        rates: tuple[float, Any, Any] | None,
+    ) -> tuple[np.ndarray, bool]:
+        """The tick after its period (:meth:`hold_steps`): the crash, the state, the count."""
+        sim = self.sim
         crash = None
         sat = False
         u = thrusts
-        try:
-            try:
-                if recorded is not None:  # one compiled call, then the sensing from its rows
-                    call = sim.period_call(n, thrusts, rates=rates, record=True, read_state=True)
-                    steps, status = yield call
-                    period = sim.period_end(call, steps, status)
-                    recorded(sim, period.readouts)
-                elif self._sense is None:  # one compiled call
-                    call = sim.period_call(n, thrusts, rates=rates, read_state=True)
-                    steps, status = yield call
-                    period = sim.period_end(call, steps, status)
-                else:  # sensing after every step, with the data at that step
-                    period = yield from sim.period_steps(
-                        n, thrusts, rates=rates, after_step=self._sense, read_state=True
-                    )
-            except SimulationError as exc:  # what was sensed before the step that raised
-                if recorded is not None and exc.readouts is not None:
-                    recorded(sim, exc.readouts)
-                raise
+        if error is not None:
+            crash = (f"simulation error: {error}", sim.time)
+            if rates is not None:  # the rate loop's last command, else the collective split
+                u = error.thrusts if error.thrusts is not None else np.full(4, float(rates[0]) / 4)
+        else:
             if rates is not None:
                 u, sat = period.thrusts, period.saturated
             if period.contact:  # the contacts of the step that stopped the period
                 crash = (crash_reason(sim), sim.time)
-        except SimulationError as exc:
-            crash = (f"simulation error: {exc}", sim.time)
-            failed = True
-            if rates is not None:  # the rate loop's last command, else the collective split
-                u = exc.thrusts if exc.thrusts is not None else np.full(4, float(rates[0]) / 4)
-        else:
-            failed = False
         self.ticks += 1
         self.fresh = False
-        if not failed:  # after a contact too: the state at the contact is the last one
+        if error is None:  # after a contact too: the state at the contact is the last one
             truth, length = period.state, period.cable_length
             if truth is None:  # ended on a contact: read now
                 truth, length = sim.state, sim.cable_length_now
