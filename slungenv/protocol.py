@@ -5,8 +5,9 @@ episode ``i`` of a run from ``seed`` is ``seed + i``). A trained checkpoint has 
 episodes before anyone tests it:
 
 * **train**: the reset seeds of its training envs (``python -m train``: env ``i`` is reset with
-  ``seed + i``, a resumed run with ``seed + steps_done + i``; later episodes continue those
-  streams), and those of the run it was fine-tuned from (``init_from``);
+  ``seed + i``, a resumed run with ``resume_seed(seed, steps_done, n_envs) + i``; later
+  episodes continue those streams), and those of the run it was fine-tuned from
+  (``init_from``);
 * **selection**: episodes it was chosen on: the periodic evaluation that picks ``best_model``
   (``seed + EVAL_SEED_OFFSET``), and any comparison of checkpoints or hyperparameters made by
   hand (recorded with ``python -m train.publish --selection LO:HI``).
@@ -80,6 +81,18 @@ def merge(ranges: Iterable[Sequence[int]]) -> list[SeedRange]:
     return [(lo, hi) for lo, hi in out]
 
 
+def resume_seed(seed: int, steps_done: int, n_envs: int) -> int:
+    """The reset seed of env 0 of a training run resumed at ``steps_done`` (its envs reset with
+    this ``+ i``): ``seed + steps_done``, new episodes rather than the first start's, moved
+    past :data:`TEST_SEEDS` when its ``n_envs`` seeds would meet the selection or test range
+    (a resume between about 100k and 600k steps), so that training never resets on a seed that
+    selection or the published table uses."""
+    start = int(seed) + int(steps_done)
+    if start < TEST_SEEDS[1] and start + int(n_envs) > TRAIN_SEEDS[1]:
+        start += TEST_SEEDS[1] - TRAIN_SEEDS[1] + int(n_envs)
+    return start
+
+
 def run_seeds(
     seed: int,
     n_envs: int,
@@ -91,7 +104,7 @@ def run_seeds(
     """The ``meta.seeds`` of a training run started (or resumed at ``steps_done``) now:
     its training envs' reset seeds, its evaluation env's, plus the ranges of the
     ``previous`` start of the same run and of the ``parent`` it was initialised from."""
-    start = seed + steps_done
+    start = resume_seed(seed, steps_done, n_envs) if steps_done else seed
     train: list[Sequence[int]] = [(start, start + n_envs)]
     selection: list[Sequence[int]] = [(seed + EVAL_SEED_OFFSET, seed + EVAL_SEED_OFFSET + 1)]
     if not evaluates:
@@ -163,6 +176,7 @@ __all__ = [
     "merge",
     "overlap",
     "overlaps",
+    "resume_seed",
     "run_seeds",
     "seed_range",
 ]

@@ -20,6 +20,7 @@ from slungenv.protocol import (
     merge,
     overlap,
     overlaps,
+    resume_seed,
     run_seeds,
     seed_range,
 )
@@ -47,6 +48,31 @@ def test_run_seeds_records_starts_evaluation_and_parent():
     parent = {"train": [(1, 5)], "selection": [(1000, 1050)]}
     got = run_seeds(3, 4, True, parent=parent)
     assert got == {"train": [[1, 7]], "selection": [[1000, 1050], [100003, 100004]]}
+
+
+def test_a_resumed_run_never_trains_on_selection_or_test_seeds():
+    """A resume seeds its envs at seed + steps_done (new episodes), except where those seeds
+    would meet the selection or test range: there they move past the test range. Checked on a
+    grid of resume points, the ranges' edges included, against the ranges themselves."""
+    held_out = (SELECTION_SEEDS[0], TEST_SEEDS[1])
+    done_grid = [0, 150, 50_000, 99_937, 99_990, 99_999, 100_000, 250_000, 499_990, 500_000,
+                 550_123, 599_990, 600_000, 2_100_000]  # fmt: skip
+    for seed in (0, 7, 63, 99_000):
+        for n_envs in (1, 8, 16):
+            for done in done_grid:
+                start = resume_seed(seed, done, n_envs)
+                block = (start, start + n_envs)
+                assert overlap(block, held_out) is None, (seed, n_envs, done, block)
+                plain = (seed + done, seed + done + n_envs)
+                if overlap(plain, held_out) is None:
+                    assert start == seed + done  # unchanged where it was held out already
+                else:
+                    assert start >= TEST_SEEDS[1]
+                rec = run_seeds(seed, n_envs, True, steps_done=done)
+                if done:
+                    assert rec["train"] == [[start, start + n_envs]]
+    # the published resumes (2.1M steps) keep their seeds
+    assert resume_seed(61, 2_100_000, 8) == 2_100_061
 
 
 def test_checkpoint_seeds_derives_what_an_old_config_implies():

@@ -36,7 +36,7 @@ import numpy as np
 import yaml
 
 from slungenv.files import atomic_write
-from slungenv.protocol import EVAL_SEED_OFFSET, checkpoint_seeds, run_seeds
+from slungenv.protocol import EVAL_SEED_OFFSET, checkpoint_seeds, resume_seed, run_seeds
 from slungenv.provenance import git_state, provenance
 from train.config import ACTIVATIONS, TrainConfig
 
@@ -350,11 +350,12 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict[str, Any]:
     (out / "monitor").mkdir(exist_ok=True)
 
     done = _checkpoint_step(out) if resume else 0
-    # A resumed run seeds its envs past the steps done, so it does not replay the first episodes.
+    # A resumed run seeds its envs past the steps done (not the first episodes again), outside
+    # the selection and test ranges (slungenv.protocol.resume_seed).
     train_env = build_vec_env(
         cfg,
         cfg.n_envs,
-        cfg.seed + done,
+        resume_seed(cfg.seed, done, cfg.n_envs) if done else cfg.seed,
         str(out / "monitor"),
         normalize_training=True,
         subproc=True,
