@@ -305,8 +305,9 @@ class Period(NamedTuple):
 
 
 class PeriodCall(NamedTuple):
-    """The compiled call of one control period, as :meth:`Simulator.period_steps` yields it:
-    ``period_kernel(*args)``, whose ``(steps, status)`` goes back to the generator."""
+    """The compiled call of one control period (:meth:`Simulator.period_call`, which
+    :meth:`Simulator.period_steps` yields): ``period_kernel(*args)``, whose ``(steps, status)``
+    goes to :meth:`Simulator.period_end` (through the generator)."""
 
     sim: Simulator  # whose model and data the call steps
     args: tuple  # period_kernel's arguments, in its order
@@ -447,8 +448,8 @@ class Simulator:
         self._args_mid = (
             self._ctrl, self._lo, self._hi, self._qpos, self._qvel, self._sens, self._warn_counts,
         )  # fmt: skip
-        self.obstacles = tuple(obstacles)
-        self._box_lo, self._box_hi = box_corners(self.obstacles)  # the end state's crash test
+        self._obstacles = tuple(obstacles)
+        self._box_lo, self._box_hi = box_corners(self._obstacles)  # the end state's crash test
         self._args_tail = (
             self._xmat, self._motors, self._state_idx, self._attach, self._box_lo, self._box_hi,
             ARENA_HALF_SIZE,
@@ -605,8 +606,10 @@ class Simulator:
         contact or warning, with the data at that step (one compiled call per step).
         ``read_state``: a period that takes all its steps also returns the state at its end
         (:class:`Period` ``state``, what :attr:`state` reads; the data synced in the same
-        compiled call) and its attachment-payload distance (``cable_length``); with ``record``
-        its readouts then end with the end state's row (``steps`` rows in all).
+        compiled call), its attachment-payload distance (``cable_length``) and its crash test
+        (``end``: :mod:`slungenv.crash`'s ``END_*`` or the index of the obstacle the cable
+        crosses); with ``record`` its readouts then end with the end state's row (``steps``
+        rows in all).
 
         Raises ValueError for a bad command (a non-finite rotor command of the rate loop: after
         the steps before it), SimulationError on a MuJoCo warning, after the step that raised it
@@ -692,14 +695,44 @@ class Simulator:
             if rows is None:
                 rows = self._rows[n] = np.empty((n, READ_SIZE))
         fin = np.empty(STATE_SIZE) if read_state else self._no_state
-        forward_first = C is not None and self._no_act
         self._stale = True
-        args = (
+        args = self._call_args(n, C, f, c0, c1, c2, rows, C is not None and self._no_act, fin)
+        return PeriodCall(self, args, (u, C, f, (c0, c1, c2), record, saved))
+
+    def ran_period_call(
+        self, nsteps: int, thrusts: np.ndarray, end_state: np.ndarray
+    ) -> PeriodCall:
+        """The call of a held-command period that already ran, its end state read into
+        ``end_state`` (``STATE_SIZE``): a compiled loop that calls :func:`period_kernel`
+        itself (:meth:`held_period_args`) hands a period that did not end cleanly to
+        :meth:`period_end` with it. Unlike :meth:`period_call` the command is not written
+        again (a warning's reset of the data stays as it left it)."""
+        n = self._check_nsteps(nsteps)
+        u = self._thrusts(thrusts)
+        self._stale = True
+        args = self._call_args(n, None, 0.0, 0.0, 0.0, 0.0, self._no_rows, False, end_state)
+        return PeriodCall(self, args, (u, None, 0.0, (0.0, 0.0, 0.0), False, None))
+
+    def held_period_args(self) -> tuple:
+        """This simulator's arguments of :func:`period_kernel` for a held command, in the
+        kernel's order without ``n, stop_on_contact, C, f, c0, c1, c2``, ``t0`` and
+        ``forward_first, fin``: ``(m_addr, d_addr)``, ``(ctrl, lo, hi, qpos, qvel, sens,
+        warn)``, ``(dt, idx, rows, last)`` (no readout rows) and ``(xmat, motors, sidx,
+        attach, box_lo, box_hi, arena)``, for a compiled loop that calls the kernel itself."""
+        return (
+            self._args_head + self._args_mid + (self.dt, self._period_idx, self._no_rows, self._last)
+            + self._args_tail
+        )  # fmt: skip
+
+    def _call_args(
+        self, n: int, C: np.ndarray | None, f: float, c0: float, c1: float, c2: float,
+        rows: np.ndarray, forward_first: bool, fin: np.ndarray,
+    ) -> tuple:  # fmt: skip
+        return (
             self._args_head + (n, True, C, f, c0, c1, c2) + self._args_mid
             + (float(self.data.time), self.dt, self._period_idx, rows, self._last,
                forward_first, fin) + self._args_tail
         )  # fmt: skip
-        return PeriodCall(self, args, (u, C, f, (c0, c1, c2), record, saved))
 
     def period_end(self, call: PeriodCall, steps: int, status: int) -> Period:
         """The :class:`Period` of ``call`` (:meth:`period_call`) that ran with this outcome;
@@ -836,6 +869,11 @@ class Simulator:
             self._stale = False
 
     # ------------------------------------------------------------------ readouts
+    @property
+    def obstacles(self) -> tuple[Box, ...]:
+        """The obstacle boxes the model was built with (its period's crash test tests them)."""
+        return self._obstacles
+
     @property
     def time(self) -> float:
         """Simulation time [s]."""

@@ -134,7 +134,7 @@ def test_a_simulators_fixed_period_arrays_never_change() -> None:
     same objects in every call, after resets and with either command."""
     sim = Simulator(P)
     loop = RateLoop(P, sim.dt)
-    fixed = [i for _, _, i in _STATIC] + [15, 23]
+    fixed = [i for _, _, i in _STATIC] + [15, 23, 27, 28]  # and the obstacle corners
     first = None
     for k in range(4):
         if k == 2:

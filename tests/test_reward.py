@@ -567,6 +567,9 @@ def test_step_tail_is_the_command_record_the_log_row_and_step_reward() -> None:
         want = step_reward(want_terms, W.as_array(), DT, *c[:4], u, *c[4:])
         assert got == want and np.array_equal(terms, want_terms)
         w = A @ u
+        wk = np.empty(4)
+        K.wrench_into(A.reshape(16), u, wk)  # the controllers' own wrench: bit for bit
+        assert np.array_equal(out[[K.O_F, K.O_M, K.O_M + 1, K.O_M + 2]], wk)
         np.testing.assert_allclose(out[[K.O_F, K.O_FDES]], w[0], rtol=1e-15)
         np.testing.assert_allclose(out[K.O_M : K.O_M + 3], w[1:], rtol=1e-14, atol=1e-16)
         assert np.array_equal(out[K.O_M : K.O_M + 3], out[K.O_MDES : K.O_MDES + 3])

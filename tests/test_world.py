@@ -132,7 +132,7 @@ def test_the_end_state_crash_test_of_a_period_is_crash_reason_on_that_state() ->
     each way to end, in the simulator with obstacles and in the batch of the vector env."""
     from dataclasses import replace
 
-    from slungenv.crash import ARENA_HALF_SIZE
+    from slungenv.crash import ARENA_HALF_SIZE, END_CONTACT, END_NONE
     from slungenv.model import Box
     from slungenv.sim import drive
     from slungenv.world.batch import run_periods
@@ -169,6 +169,21 @@ def test_the_end_state_crash_test_of_a_period_is_crash_reason_on_that_state() ->
             if want is not None:
                 assert w.crash[1] == w.sim.time == w.truth.t
         assert np.array_equal(one.truth.x_L, batched.truth.x_L)
+    # A contact that begins with the end state of a period (no step of it ended in one): the
+    # payload falling onto the floor, found by the period's closing forward (END_CONTACT),
+    # three periods in; the next period would meet it only after its first step.
+    fall = SlungState.from_payload(P, x_L=[0.0, 0.0, 0.207], v_L=[0.0, 0.0, -6.0])
+    task = replace(make_task("hover", seed=0), start=fall)
+    probe = Simulator(P)
+    probe.reset(fall)
+    ends = [probe.step_period(10, u, read_state=True) for _ in range(3)]
+    assert [p.state is not None and p.end for p in ends] == [END_NONE, END_NONE, END_CONTACT]
+    w = _world(task, n=10)
+    w.reset(fall, np.random.default_rng(0))
+    while w.crash is None:
+        w.hold(u)
+    assert w.ticks == 3 and w.crash[1] == w.sim.time == probe.time
+    assert w.crash[0].startswith("contact") and w.crash[0] == crash_reason(w.sim, w.truth)
     with pytest.raises(ValueError, match="obstacles"):
         World(
             Simulator(P), replace(make_task("hover"), obstacles=(far,)), TruthSource(), 0.01, 3,
@@ -362,10 +377,11 @@ def test_the_compiled_expert_flight_is_fly_s_python_loop_bitwise(monkeypatch, ch
     used = []
     of = ExpertFlight.of
     for task, kw, want in cases:
-        monkeypatch.setattr(ExpertFlight, "of", lambda *a: used.append(1) or of(*a))
+        monkeypatch.setattr(ExpertFlight, "of", lambda *a: used.append(of(*a)) or used[-1])
         counted.clear()
         fast = fly(task, "payload", **kw)
-        assert used and sum(counted) == len(fast.log["t"])
+        assert used and used[0] is not None  # the compiled flight, not the Python loop twice
+        assert sum(counted) == len(fast.log["t"])
         monkeypatch.setattr(ExpertFlight, "of", lambda *a: None)
         counted.clear()
         slow = fly(task, "payload", **kw)
@@ -385,13 +401,18 @@ def a_log_mode(w: World) -> np.ndarray:
 
 def test_the_compiled_expert_flight_leaves_the_world_as_the_python_loop() -> None:
     """After the compiled chunks the world is where fly's Python loop leaves it: the ticks, the
-    crash, the true state (every field and its time, MuJoCo's), the controller's memory."""
+    crash, the true state (every field and its time, MuJoCo's), the controller's memory and the
+    simulator's data (also after a MuJoCo warning, whose reset of the data stays)."""
+    from dataclasses import replace
+
     import slungenv.flight as F
     from slungenv.control import PayloadController
     from slungenv.world.expert import ExpertFlight
 
     dt = 0.01
-    for task, _ in [(make_task("waypoints", seed=4), None), *_crashing_tasks()]:
+    spin = SlungState.from_payload(DEFAULT_PARAMS, x_L=[0, 0, 1.0], Omega=[1e11, 0, 0])
+    warned = (replace(make_task("hover"), start=spin), "simulation error")  # MuJoCo's warning
+    for task, _ in [(make_task("waypoints", seed=4), None), *_crashing_tasks(), warned]:
         n = int(math.ceil(task.duration / dt - 1e-9))
         worlds, ctrls = [], []
         for _ in range(2):
@@ -411,10 +432,37 @@ def test_the_compiled_expert_flight_leaves_the_world_as_the_python_loop() -> Non
             b.fresh,
             b.cable_length,
         )
-        assert a.truth.t == b.truth.t == a.sim.data.time
+        assert a.truth.t == b.truth.t
+        assert not a.fresh or a.truth.t == a.sim.data.time  # (a failure keeps the last state)
         for f in ("x_L", "v_L", "p", "p_dot", "R", "Omega", "x_Q", "v_Q", "motor_thrusts"):
             assert np.array_equal(getattr(a.truth, f), getattr(b.truth, f)), f
         assert a.truth.tension == b.truth.tension
         assert np.array_equal(ctrls[0].mem, ctrls[1].mem)
+        for f in ("ctrl", "act", "qpos", "qvel", "qacc_warmstart", "sensordata"):  # the data
+            assert np.array_equal(getattr(a.sim.data, f), getattr(b.sim.data, f)), f
+        assert a.sim.data.time == b.sim.data.time
         for k, v in b.log.arrays().items():
             assert np.array_equal(v, a.log.arrays()[k], equal_nan=True), k
+
+
+def test_the_compiled_expert_flight_refuses_bad_arguments() -> None:
+    """A tick count past the world or its reference table (the kernel does not check its
+    indices), a negative or fractional one, and a chunk that would never advance: ValueError
+    naming the value, before any tick; the flight applies only to what it compiles."""
+    from slungenv.control import AdaptivePayloadController, PayloadController
+    from slungenv.world.expert import ExpertFlight
+
+    task = make_task("hover", seed=0)
+    w = _world(task, n=20)
+    w.reset(task.start, np.random.default_rng(0))
+    flight = ExpertFlight.of(w, PayloadController(task.params), 0.01)
+    for n in (-1, 1.5, True, 21):
+        with pytest.raises(ValueError, match=r"\bn\b"):
+            flight.run(n)
+    for chunk in (0, -3, True, 2.0):
+        with pytest.raises(ValueError, match="chunk"):
+            flight.run(5, chunk=chunk)
+    assert w.ticks == 0 and w.log.n == 0
+    assert ExpertFlight.of(w, AdaptivePayloadController(task.params), 0.01) is None
+    with pytest.raises(ValueError, match="dt"):
+        ExpertFlight.of(w, PayloadController(task.params), 0.0)

@@ -708,11 +708,12 @@ class SlungEnv(gym.Env):
         T = self._truth
         terms = np.empty(len(REWARD_TERMS))
         out = np.empty(O_SIZE)
+        ref = self._ref
         reward, self._wp_next = step_tail(
             self._a_flat, u_cmd, sat, ctrl_mode, out, *world.log.command_rows, k, terms,
-            self.reward_weights.as_array(), self.control_dt, T.x_L, self._ref.x[k1], T.p, self._ref.p[k1],
-            self.nominal_params.hover_thrust / 4, hi - lo, a, self._prev_action, world.slack if finite else False,
-            self._wp_points, self._wp_next, terminated, finite,
+            self.reward_weights.as_array(), self.control_dt, T.x_L, ref.x[k1], T.p, ref.p[k1],
+            self.nominal_params.hover_thrust / 4, hi - lo, a, self._prev_action,
+            world.slack if finite else False, self._wp_points, self._wp_next, terminated, finite,
         )  # fmt: skip
         if mode == "residual" and not a.any():  # the expert's own command and record
             last = self._last = self.expert_output

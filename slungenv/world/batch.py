@@ -224,7 +224,7 @@ def run_periods(
         C, out_rows, fin = a[4], a[19], a[22]
         d[D_N], d[D_STOP], d[D_FORWARD] = a[2], a[3], a[21]
         if C is not None:
-            if not C.flags.c_contiguous:  # (float64 and 1-D: checked by period_steps)
+            if not C.flags.c_contiguous:  # (float64 and 1-D: checked by period_call)
                 raise TypeError("the rate loop's state must be a contiguous array")
             d[D_HAS_C], d[D_NC], p[P_C] = 1, C.shape[0], address_of(C)
         p[P_ROWS], d[D_ROWS] = address_of(out_rows), out_rows.shape[0]

@@ -327,8 +327,9 @@ class World:
         self, thrusts: np.ndarray | None = None, rates: tuple[float, Any, Any] | None = None
     ) -> Generator[PeriodCall, tuple[int, int], tuple[np.ndarray, bool]]:
         """:meth:`hold` as a generator that yields the period's compiled call
-        (:meth:`Simulator.period_steps <slungenv.sim.Simulator.period_steps>`): a vector env
-        runs its worlds' calls together."""
+        (:meth:`Simulator.period_call <slungenv.sim.Simulator.period_call>`, or with per-step
+        sensing :meth:`~slungenv.sim.Simulator.period_steps`, which runs its steps itself): a
+        vector env runs its worlds' calls together."""
         sim, n = self.sim, self.n_substeps
         recorded = self._sense_recorded
         period, error = None, None

@@ -108,11 +108,14 @@ class ExpertFlight:
         """Fly ticks ``0 .. n - 1`` (or until the flight ends), ``chunk`` ticks per call;
         ``progress.update(k)`` after each."""
         world, sim = self.world, self.world.sim
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"n must be an integer >= 0, got {n!r}")
+        if n > min(world.n_ticks, len(self.table)):
+            raise ValueError(f"n = {n} ticks: the world and its reference have {world.n_ticks}")
+        if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+            raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
         log = world.log
-        call = sim.period_call(world.n_substeps, sim.data.ctrl.copy(), read_state=True)
-        a = call.args  # the period kernel's arrays of this simulator (and its time step)
-        tail = (a[9], a[10], a[11], a[12], a[13], a[14], a[15], a[17], a[18], a[19], a[20],
-                a[23], a[24], a[25], a[26], a[27], a[28], a[29])  # fmt: skip
+        m_addr, d_addr, *arrays = sim.held_period_args()
         P, G, mem = self.ctrl.kernel_arrays()
         states = np.empty((n + 1, STATE_SIZE))
         times = np.empty(n + 1)
@@ -122,10 +125,10 @@ class ExpertFlight:
         S = np.empty(K.S_SIZE)
         k = 0
         while k < n:
-            k1 = min(n, k + chunk)
+            k1 = min(n, k + int(chunk))
             end, x, y, stop = expert_ticks(
-                states, times, outs, self.table, P, G, mem, self.dt, k, k1, S, a[0], a[1],
-                world.n_substeps, *tail,
+                states, times, outs, self.table, P, G, mem, self.dt, k, k1, S, m_addr, d_addr,
+                world.n_substeps, *arrays,
             )  # fmt: skip
             for j in range(k, end):  # the clean ticks, as fly's loop books them
                 world.estimate(None)
@@ -146,9 +149,9 @@ class ExpertFlight:
             o = outs[end]
             out = output_record(o, "payload" if o[K.O_MODE] else "quad")
             log.command(end, out.thrusts, out.f, out.M, out.saturated, 1 if o[K.O_MODE] else 0)
-            call = sim.period_call(world.n_substeps, out.thrusts, read_state=True)  # (raises
-            # the period's error for a non-finite command: STOP_THRUSTS)
-            call.args[22][:] = states[end + 1]  # the end state the kernel read, if any
+            if stop == STOP_THRUSTS:  # the period's own error, before any step
+                sim.period_call(world.n_substeps, out.thrusts, read_state=True)
+            call = sim.ran_period_call(world.n_substeps, out.thrusts, states[end + 1])
             world.finish_period(call, x, y, out.thrusts)
             if progress is not None:
                 progress.update(1)

@@ -1,4 +1,4 @@
-"""Scoring a flight: crash geometry, the flight metrics and the estimate log.
+"""Scoring a flight: crash reasons, the flight metrics and the estimate log.
 
 :func:`crash_reason` ends a flight (the same test in :func:`slungenv.flight.fly` and the
 envs); :func:`flight_metrics` scores a flight log against its task; :func:`log_estimate`,
@@ -140,7 +140,8 @@ def identification_metrics(t: np.ndarray, log: dict[str, np.ndarray], plant: Any
     }
 
 
-# ---------------------------------------------------------------------------- crash geometry
+# ---------------------------------------------------------------------------- crash reasons
+# (the geometry is slungenv.crash's, also tested inside each compiled period)
 _NO_BOXES = (None, None)  # (geometry_crash without its box test)
 _CORNERS: dict[tuple[Box, ...], tuple[np.ndarray | None, np.ndarray | None]] = {}
 

@@ -55,9 +55,9 @@ def profile(obs_mode: str, action_mode: str, steps: int) -> None:
     cnt: collections.Counter = collections.Counter()
     for obj, name in [
         (B.SlungEnv, "step"), (B.SlungEnv, "_observe"), (B.SlungEnv, "_info"),
-        (B.SlungEnv, "_command_record"), (B, "check_action"), (B, "step_reward"),
-        (B, "build_observation"), (C.World, "hold"), (C.World, "estimate"),
-        (S.Simulator, "step_period"), (L.EstimatorSource, "__call__"),
+        (B, "output_record"), (B, "check_action"), (B, "step_tail"),
+        (B, "build_observation"), (C.World, "_end_period"), (C.World, "estimate"),
+        (S.Simulator, "period_call"), (S.Simulator, "period_end"), (L.EstimatorSource, "__call__"),
         (L.EstimatorSource, "_replay"), (L.EstimatorSource, "_sense_recorded"),
         (L, "replay_kernel"), (L, "record_kernel"), (E.PayloadEstimator, "after_predict"),
         (E.PayloadEstimator, "estimate"), (CameraSensor, "capture_geometry"),

@@ -52,7 +52,12 @@ def main() -> None:
     u0 = np.full(4, env.params.hover_thrust / 4)
     call = sim.period_call(env.world.n_substeps, u0, read_state=True)
     args, fin = call.args, call.args[22]
-    lay, ref = env.obs_layout, env._ref
+    lay, ref = env.obs_layout, env.world.ref
+    ahead = np.ascontiguousarray(np.repeat(ref.x[1:2], lay.ref_samples, axis=0))  # (its shape)
+    L = {k: (v.start, v.stop) for k, v in S.STATE_LAYOUT.items()}
+    xl, vl, pp, pd, rr, om, vq = (
+        slice(*L[k]) for k in ("x_L", "v_L", "p", "p_dot", "R", "Omega", "v_Q")
+    )
     lo, hi = env.params.thrust_min, env.params.thrust_max
     a = env.action_scaling.from_thrusts(u0)  # the hover command as an action
     c, u, uc = np.empty(4), np.empty(4), np.empty(4)
@@ -71,12 +76,12 @@ def main() -> None:
         S.period_kernel(*args)
         b = fin
         step_reward(
-            terms, w, env.control_dt, b[0:3], ref.x[1], b[6:9], ref.p[1], uc, lo, hi - lo, a,
-            a, False, wp, 0, False, True,
+            terms, w, env.control_dt, b[xl], ref.x[1], b[pp], ref.p[1], uc, lo, hi - lo, a, a,
+            False, wp, 0, False, True,
         )  # fmt: skip
         observation_row(
-            obs, lay.high, lay.ref_samples, b[0:3], b[3:6], b[27:30], b[12:21].reshape(3, 3),
-            b[21:24], b[6:9], b[9:12], ref.x[1], ref.v[1], ref.a[1], env._ref_ahead[1], a,
+            obs, lay.high, lay.ref_samples, b[xl], b[vl], b[vq], b[rr].reshape(3, 3), b[om],
+            b[pp], b[pd], ref.x[1], ref.v[1], ref.a[1], ahead, a,
         )  # fmt: skip
         return obs.copy()
 
