@@ -1,4 +1,5 @@
-"""MuJoCo's ``mj_step`` and ``mj_forward`` callable from compiled kernels (:func:`address`).
+"""MuJoCo's ``mj_step``, ``mj_forward`` and ``mj_getState`` callable from compiled kernels
+(:func:`address`).
 
 Why: the control period's loop (hold a command or close the ctbr rate loop, then step, check
 for contacts and warnings, record the sensors' readouts) runs at every physics step; through
@@ -51,6 +52,9 @@ llvm.load_library_permanently(LIBRARY)
 
 _mj_step = types.ExternalFunction("mj_step", types.void(types.voidptr, types.voidptr))
 _mj_forward = types.ExternalFunction("mj_forward", types.void(types.voidptr, types.voidptr))
+_mj_get_state = types.ExternalFunction(
+    "mj_getState", types.void(types.voidptr, types.voidptr, types.voidptr, types.int32)
+)
 
 
 @intrinsic
@@ -75,9 +79,21 @@ def mj_forward(model_address, data_address):
     _mj_forward(_as_pointer(model_address), _as_pointer(data_address))
 
 
+@numba.njit(cache=True, no_cfunc_wrapper=True)
+def mj_get_state(model_address, data_address, state, sig):
+    """``mj_getState(m, d, state, sig)``: the components ``sig`` (``mujoco.mjtState`` flags) of
+    the data into the float64 array ``state`` (``mj_stateSize(m, sig)`` long)."""
+    _mj_get_state(
+        _as_pointer(model_address),
+        _as_pointer(data_address),
+        _as_pointer(state.ctypes.data),
+        numba.int32(sig),
+    )
+
+
 def address(obj: mujoco.MjModel | mujoco.MjData) -> int:
     """The C address of an ``MjModel`` or ``MjData`` (valid while the object lives)."""
     return int(obj._address)
 
 
-__all__ = ["LIBRARY", "address", "mj_forward", "mj_step"]
+__all__ = ["LIBRARY", "address", "mj_forward", "mj_get_state", "mj_step"]

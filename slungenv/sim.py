@@ -56,7 +56,7 @@ from slungenv.control.kernels import rate_loop as _rate_loop
 from slungenv.crash import ARENA_HALF_SIZE, END_CONTACT, END_NONE, box_corners, geometry_crash
 from slungenv.fma import dot3
 from slungenv.geometry import rotmat_to_quat
-from slungenv.mjc import address, mj_forward, mj_step
+from slungenv.mjc import address, mj_forward, mj_get_state, mj_step
 from slungenv.model import (
     ACCEL_SENSOR,
     ATTACH_SITE,
@@ -187,7 +187,7 @@ def _pose_readouts(o, t, qpos, qvel, qQ, vQ, qL):
 def period_kernel(
     m_addr, d_addr, n, stop_on_contact, C, f, c0, c1, c2, ctrl, lo, hi, qpos, qvel, sens,
     warn, t0, dt, idx, rows, last, forward_first, fin, xmat, motors, sidx, attach, box_lo,
-    box_hi, arena,
+    box_hi, arena, saved, sig,
 ):  # fmt: skip
     """Up to ``n`` physics steps of the model and data at ``m_addr``, ``d_addr``, in one call.
 
@@ -215,8 +215,12 @@ def period_kernel(
     corners ``box_lo``, ``box_hi``); with ``n`` rows, row ``n - 1`` gets that end state's
     readouts, from the same forward (what :meth:`Simulator.imu` and
     :meth:`Simulator.pose_into` would read next).
+    With ``saved`` non-empty, the data's state components ``sig`` are saved into it first
+    (``mj_getState``: the start a warned recorded period is stepped again from).
     Returns (steps taken, ``PERIOD_*``): the rows of the first ``steps - 1`` states are filled.
     """
+    if saved.shape[0] > 0:
+        mj_get_state(m_addr, d_addr, saved, sig)
     qQ, vQ, qL, ag, aa, ax, ac = idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6]
     record = rows.shape[0] > 0
     sat = False
@@ -420,6 +424,7 @@ class Simulator:
         self._addr = (address(m), address(d))
         self._int_spec = mujoco.mjtState.mjSTATE_INTEGRATION
         self._saved = np.empty(mujoco.mj_stateSize(m, self._int_spec))
+        self._int_sig = int(self._int_spec)  # (the kernel's mj_getState takes the int)
         axes = [name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, a) for a in QUAD_AXIS_SENSORS]
         if [int(m.sensor_adr[a]) for a in axes] != [
             int(m.sensor_adr[axes[0]]) + 3 * k for k in range(3)
@@ -687,16 +692,18 @@ class Simulator:
             c0, c1, c2 = float(c[0]), float(c[1]), float(c[2])
         saved = None
         rows = self._no_rows
-        if record:  # the start, to step again on a warning (period_end); n rows: the states
-            # after steps 1 .. n - 1, and the end state's
-            mujoco.mj_getState(self.model, self.data, self._saved, self._int_spec)
+        if record:  # the start, to step again on a warning (period_end; the kernel saves the
+            # data's into _saved first); n rows: the states after steps 1 .. n - 1, and the end
+            # state's
             saved = (None if C is None else C.copy(), self._warn_counts.copy())
             rows = self._rows.get(n)
             if rows is None:
                 rows = self._rows[n] = np.empty((n, READ_SIZE))
         fin = np.empty(STATE_SIZE) if read_state else self._no_state
         self._stale = True
-        args = self._call_args(n, C, f, c0, c1, c2, rows, C is not None and self._no_act, fin)
+        args = self._call_args(
+            n, C, f, c0, c1, c2, rows, C is not None and self._no_act, fin, record
+        )
         return PeriodCall(self, args, (u, C, f, (c0, c1, c2), record, saved))
 
     def ran_period_call(
@@ -718,20 +725,22 @@ class Simulator:
         kernel's order without ``n, stop_on_contact, C, f, c0, c1, c2``, ``t0`` and
         ``forward_first, fin``: ``(m_addr, d_addr)``, ``(ctrl, lo, hi, qpos, qvel, sens,
         warn)``, ``(dt, idx, rows, last)`` (no readout rows) and ``(xmat, motors, sidx,
-        attach, box_lo, box_hi, arena)``, for a compiled loop that calls the kernel itself."""
+        attach, box_lo, box_hi, arena, saved, sig)`` (no state saved), for a compiled loop
+        that calls the kernel itself."""
         return (
             self._args_head + self._args_mid + (self.dt, self._period_idx, self._no_rows, self._last)
-            + self._args_tail
+            + self._args_tail + (self._no_state, 0)
         )  # fmt: skip
 
     def _call_args(
         self, n: int, C: np.ndarray | None, f: float, c0: float, c1: float, c2: float,
-        rows: np.ndarray, forward_first: bool, fin: np.ndarray,
+        rows: np.ndarray, forward_first: bool, fin: np.ndarray, save: bool = False,
     ) -> tuple:  # fmt: skip
+        saved = (self._saved, self._int_sig) if save else (self._no_state, 0)
         return (
             self._args_head + (n, True, C, f, c0, c1, c2) + self._args_mid
             + (float(self.data.time), self.dt, self._period_idx, rows, self._last,
-               forward_first, fin) + self._args_tail
+               forward_first, fin) + self._args_tail + saved
         )  # fmt: skip
 
     def period_end(self, call: PeriodCall, steps: int, status: int) -> Period:
@@ -802,7 +811,7 @@ class Simulator:
         saturation then summed over the calls; the state read into a non-empty ``fin`` by the
         last, before its ``after_step``). Returns ``(steps, status)``."""
         fin = self._no_state if fin is None else fin
-        head, mid, tail = self._args_head, self._args_mid, self._args_tail
+        head, mid, tail = self._args_head, self._args_mid, self._args_tail + (self._no_state, 0)
         idx, rows, last = self._period_idx, self._no_rows, self._last
         if after_step is None:
             self._stale = True

@@ -882,8 +882,9 @@ def test_compiled_mj_step_and_forward_are_the_bindings_calls(
 ) -> None:
     """slungenv.mjc calls the same C functions as mujoco.mj_step / mj_forward: a bouncing,
     spinning free body stepped both ways is the same bit for bit (contacts included), and the
-    compiled mj_forward fills the same sensors; MuJoCo's warnings are counted in data.warning."""
-    from slungenv.mjc import address, mj_forward, mj_step
+    compiled mj_forward fills the same sensors and mj_getState the same state vector; MuJoCo's
+    warnings are counted in data.warning."""
+    from slungenv.mjc import address, mj_forward, mj_get_state, mj_step
 
     xml = """<mujoco><worldbody><geom type='plane' size='5 5 .1'/>
       <body pos='0 0 0.3'><freejoint/><geom type='box' size='.1 .05 .02'/>
@@ -907,6 +908,13 @@ def test_compiled_mj_step_and_forward_are_the_bindings_calls(
     mujoco.mj_forward(m, b)
     np.testing.assert_array_equal(a.sensordata, b.sensordata)
     assert np.any(a.sensordata != 0.0)
+    # the compiled mj_getState: the bindings' state vector, for two component sets
+    for spec in (mujoco.mjtState.mjSTATE_INTEGRATION, mujoco.mjtState.mjSTATE_PHYSICS):
+        want = np.full(mujoco.mj_stateSize(m, spec), np.nan)
+        got = np.full_like(want, np.nan)
+        mujoco.mj_getState(m, a, want, spec)
+        mj_get_state(ma, da, got, int(spec))
+        assert np.array_equal(got, want) and not np.isnan(got).any()
     monkeypatch.chdir(tmp_path)  # MuJoCo also appends the warning to ./MUJOCO_LOG.TXT
     a.qvel[:] = 1e12  # beyond MuJoCo's limit: a warning, not an exception
     mj_step(ma, da)

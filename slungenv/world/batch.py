@@ -35,12 +35,13 @@ from slungenv.sim import READ_SIZE, PeriodCall, Simulator, period_kernel
 
 # Columns of the per-world address table (ptr) ...
 (P_M, P_D, P_CTRL, P_QPOS, P_QVEL, P_SENS, P_WARN, P_IDX, P_LAST, P_XMAT, P_MOTORS, P_SIDX,
- P_ATTACH, P_C, P_ROWS, P_FIN, P_BLO, P_BHI, N_PTR) = range(19)  # fmt: skip
+ P_ATTACH, P_C, P_ROWS, P_FIN, P_BLO, P_BHI, P_SAVED, N_PTR) = range(20)  # fmt: skip
 # ... of the float values (val) ...
 V_F, V_C0, V_C1, V_C2, V_LO, V_HI, V_T0, V_DT, V_ARENA, N_VAL = range(10)
 # ... and of the sizes and flags (dim).
 (D_N, D_STOP, D_FORWARD, D_HAS_C, D_NU, D_NQ, D_NV, D_NSENS, D_NWARN, D_NIDX, D_NLAST,
- D_NBODY, D_NMOTORS, D_NSIDX, D_NATTACH, D_NC, D_ROWS, D_FIN, D_NBOX, N_DIM) = range(20)  # fmt: skip
+ D_NBODY, D_NMOTORS, D_NSIDX, D_NATTACH, D_NC, D_ROWS, D_FIN, D_NBOX, D_NSAVED, D_SIG,
+ N_DIM) = range(22)  # fmt: skip
 
 
 def _pointer_intrinsic(dtype: types.Type):  # noqa: ANN202 (numba intrinsic)
@@ -101,19 +102,22 @@ def periods_kernel(ptr, val, dim, out):
         fin = carray(_f64(p[P_FIN]), d[D_FIN])
         box_lo = carray(_f64(p[P_BLO]), (d[D_NBOX], 3))
         box_hi = carray(_f64(p[P_BHI]), (d[D_NBOX], 3))
+        saved = carray(_f64(p[P_SAVED]), d[D_NSAVED])
         stop, forward = d[D_STOP] != 0, d[D_FORWARD] != 0
         if d[D_HAS_C] != 0:
             C = carray(_f64(p[P_C]), d[D_NC])
             steps, status = period_kernel(
                 p[P_M], p[P_D], d[D_N], stop, C, v[V_F], v[V_C0], v[V_C1], v[V_C2], ctrl,
                 v[V_LO], v[V_HI], qpos, qvel, sens, warn, v[V_T0], v[V_DT], idx, rows, last,
-                forward, fin, xmat, motors, sidx, attach, box_lo, box_hi, v[V_ARENA],
+                forward, fin, xmat, motors, sidx, attach, box_lo, box_hi, v[V_ARENA], saved,
+                d[D_SIG],
             )  # fmt: skip
         else:
             steps, status = period_kernel(
                 p[P_M], p[P_D], d[D_N], stop, None, v[V_F], v[V_C0], v[V_C1], v[V_C2], ctrl,
                 v[V_LO], v[V_HI], qpos, qvel, sens, warn, v[V_T0], v[V_DT], idx, rows, last,
-                forward, fin, xmat, motors, sidx, attach, box_lo, box_hi, v[V_ARENA],
+                forward, fin, xmat, motors, sidx, attach, box_lo, box_hi, v[V_ARENA], saved,
+                d[D_SIG],
             )  # fmt: skip
         out[w, 0] = steps
         out[w, 1] = status
@@ -229,6 +233,8 @@ def run_periods(
             d[D_HAS_C], d[D_NC], p[P_C] = 1, C.shape[0], address_of(C)
         p[P_ROWS], d[D_ROWS] = address_of(out_rows), out_rows.shape[0]
         p[P_FIN], d[D_FIN] = address_of(fin), fin.shape[0]
+        saved = a[30]  # (float64, 1-D, contiguous: the simulator's own buffers)
+        p[P_SAVED], d[D_NSAVED], d[D_SIG] = address_of(saved), saved.shape[0], a[31]
         val[w] = a[5], a[6], a[7], a[8], a[10], a[11], a[16], a[17], a[29]
     out = np.empty((n, 2), dtype=np.int64)
     if n:

@@ -47,7 +47,7 @@ STOP_NONE, STOP_PERIOD, STOP_COMPUTE, STOP_THRUSTS = 0, 1, 2, 3
 def expert_ticks(
     states, times, outs, table, P, G, mem, dt_ctrl, k0, k1, S, m_addr, d_addr, nsub, ctrl, lo,
     hi, qpos, qvel, sens, warn, dt, idx, rows, last, xmat, motors, sidx, attach, box_lo, box_hi,
-    arena,
+    arena, saved, sig,
 ):  # fmt: skip
     """Ticks ``k0 .. k1 - 1`` of the expert on truth: tick ``k`` reads the state row ``k`` (at
     ``times[k]``), writes the controller's output row ``outs[k]`` and the end state's row
@@ -71,7 +71,7 @@ def expert_ticks(
         steps, status = period_kernel(
             m_addr, d_addr, nsub, True, None, 0.0, 0.0, 0.0, 0.0, ctrl, lo, hi, qpos, qvel, sens,
             warn, t, dt, idx, rows, last, False, states[k + 1], xmat, motors, sidx, attach,
-            box_lo, box_hi, arena,
+            box_lo, box_hi, arena, saved, sig,
         )  # fmt: skip
         for _ in range(steps):  # MuJoCo's time, step by step
             t += dt
