@@ -42,6 +42,7 @@ with ``data`` or with another state.
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable, Generator, Sequence
 from typing import Any, NamedTuple
@@ -265,6 +266,12 @@ def period_kernel(
             _pose_readouts(rows[n - 1], t, qpos, qvel, qQ, vQ, qL)
             _sensor_readouts(rows[n - 1], sens, ag, aa, ax)
     return n, PERIOD_DONE
+
+
+PERIOD_ARG = {name: i for i, name in enumerate(inspect.signature(period_kernel.py_func).parameters)}
+"""The position of each of :func:`period_kernel`'s arguments in a :class:`PeriodCall`'s ``args``
+(read from the kernel's own signature)."""
+_A_N, _A_ROWS, _A_FIN = PERIOD_ARG["n"], PERIOD_ARG["rows"], PERIOD_ARG["fin"]
 
 
 @numba.njit(cache=True, no_cfunc_wrapper=True)
@@ -650,7 +657,9 @@ class Simulator:
         if after_step is None:
             steps, status = yield call
         else:  # one compiled call per step, run here
-            steps, status = self._steps_with(call, after_step)
+            _, C, f, c, _, _ = call.ctx
+            n, fin = call.args[_A_N], call.args[_A_FIN]
+            steps, status = self._per_step(n, C, f, *c, True, after_step, fin)
         return self.period_end(call, steps, status)
 
     def period_call(
@@ -748,7 +757,7 @@ class Simulator:
         raises as :meth:`step_period` does."""
         u, C, f, c, record, saved = call.ctx
         a = call.args
-        rows, fin = a[19], a[22]
+        rows, fin = a[_A_ROWS], a[_A_FIN]
         done = status == PERIOD_DONE and fin.shape[0] > 0  # with the end state's row
         if done:
             self._stale = False
@@ -762,7 +771,7 @@ class Simulator:
             self._warn_counts[:] = saved[1]
             got: list[np.ndarray] = []
             steps, status = self._per_step(
-                a[2], C, f, *c, True, lambda s: got.append(s._readout()), fin
+                a[_A_N], C, f, *c, True, lambda s: got.append(s._readout()), fin
             )
             readouts = np.array(got).reshape(-1, READ_SIZE)
             # no end row: a warned period is not done (the retry stops at the warning)
@@ -783,16 +792,6 @@ class Simulator:
                 steps, False, sent, sat, readouts, st, float(fin[_LENGTH]), int(fin[_END])
             )
         return Period(steps, status == PERIOD_CONTACT, sent, sat, readouts)
-
-    def _steps_with(
-        self, call: PeriodCall, after_step: Callable[[Simulator], None]
-    ) -> tuple[int, int]:
-        """``call``'s period one compiled call per step, ``after_step`` between (the rate
-        loop's saturation then summed over the calls; the state read into the call's end
-        buffer by the last, before its ``after_step``)."""
-        a = call.args
-        n, C, f, c0, c1, c2, fin = a[2], a[4], a[5], a[6], a[7], a[8], a[22]
-        return self._per_step(n, C, f, c0, c1, c2, True, after_step, fin)
 
     def _per_step(
         self,
@@ -1106,6 +1105,7 @@ class Simulator:
 
 
 __all__ = [
+    "PERIOD_ARG",
     "STATE_LAYOUT",
     "STATE_SIZE",
     "Contact",

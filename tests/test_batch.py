@@ -14,7 +14,7 @@ import pytest
 
 from slungenv.envs.actions import RateLoop
 from slungenv.params import DEFAULT_PARAMS as P
-from slungenv.sim import PeriodCall, SimulationError, Simulator, drive
+from slungenv.sim import PERIOD_ARG, PeriodCall, SimulationError, Simulator, drive
 from slungenv.state import SlungState
 from slungenv.world.batch import _STATIC, PhysicsThreads, run_periods
 
@@ -134,7 +134,8 @@ def test_a_simulators_fixed_period_arrays_never_change() -> None:
     same objects in every call, after resets and with either command."""
     sim = Simulator(P)
     loop = RateLoop(P, sim.dt)
-    fixed = [i for _, _, i in _STATIC] + [15, 23, 27, 28]  # and the obstacle corners
+    fixed = [PERIOD_ARG[k] for _, _, k in _STATIC]
+    fixed += [PERIOD_ARG[k] for k in ("warn", "xmat", "box_lo", "box_hi")]
     first = None
     for k in range(4):
         if k == 2:

@@ -31,7 +31,7 @@ import numpy as np
 from numba import carray, types
 from numba.extending import intrinsic
 
-from slungenv.sim import READ_SIZE, PeriodCall, Simulator, period_kernel
+from slungenv.sim import PERIOD_ARG, READ_SIZE, PeriodCall, Simulator, period_kernel
 
 # Columns of the per-world address table (ptr) ...
 (P_M, P_D, P_CTRL, P_QPOS, P_QVEL, P_SENS, P_WARN, P_IDX, P_LAST, P_XMAT, P_MOTORS, P_SIDX,
@@ -126,9 +126,16 @@ def periods_kernel(ptr, val, dim, out):
 # The arrays of a simulator that every call passes: its views of the MuJoCo data and its own
 # index and buffer arrays, bound once at its construction (Simulator's contract, tested), so
 # their addresses and sizes are read once per simulator.
-_STATIC = ((P_CTRL, D_NU, 9), (P_QPOS, D_NQ, 12), (P_QVEL, D_NV, 13), (P_SENS, D_NSENS, 14),
-           (P_IDX, D_NIDX, 18), (P_LAST, D_NLAST, 20), (P_MOTORS, D_NMOTORS, 24),
-           (P_SIDX, D_NSIDX, 25), (P_ATTACH, D_NATTACH, 26))  # fmt: skip
+_STATIC = ((P_CTRL, D_NU, "ctrl"), (P_QPOS, D_NQ, "qpos"), (P_QVEL, D_NV, "qvel"),
+           (P_SENS, D_NSENS, "sens"), (P_IDX, D_NIDX, "idx"), (P_LAST, D_NLAST, "last"),
+           (P_MOTORS, D_NMOTORS, "motors"), (P_SIDX, D_NSIDX, "sidx"),
+           (P_ATTACH, D_NATTACH, "attach"))  # fmt: skip
+_A = PERIOD_ARG
+# the per-call arguments run_periods reads, and those of the float table (column order V_*)
+_C, _ROWS, _FIN, _N, _STOP, _FORWARD, _SAVED, _SIG = (
+    _A[k] for k in ("C", "rows", "fin", "n", "stop_on_contact", "forward_first", "saved", "sig")
+)
+_VALUES = [_A[k] for k in ("f", "c0", "c1", "c2", "lo", "hi", "t0", "dt", "arena")]
 _cache: weakref.WeakKeyDictionary[Simulator, tuple[np.ndarray, np.ndarray]] = (
     weakref.WeakKeyDictionary()
 )
@@ -139,16 +146,16 @@ def static_rows(call: PeriodCall) -> tuple[np.ndarray, np.ndarray]:
     a = call.args
     ptr = np.zeros(N_PTR, dtype=np.int64)
     dim = np.zeros(N_DIM, dtype=np.int64)
-    ptr[P_M], ptr[P_D] = a[0], a[1]
-    for col, size, i in _STATIC:
-        x = a[i]
+    ptr[P_M], ptr[P_D] = a[_A["m_addr"]], a[_A["d_addr"]]
+    for col, size, name in _STATIC:
+        x = a[_A[name]]
         want = np.int64 if col in (P_IDX, P_SIDX) else np.float64
         if not (isinstance(x, np.ndarray) and x.flags.c_contiguous and x.ndim == 1) or (
             x.dtype != want
         ):
-            raise TypeError(f"period argument {i} must be a contiguous {want.__name__} vector")
+            raise TypeError(f"period argument {name} must be a contiguous {want.__name__} vector")
         ptr[col], dim[size] = address_of(x), x.shape[0]
-    warn, xmat = a[15], a[23]
+    warn, xmat = a[_A["warn"]], a[_A["xmat"]]
     if warn.dtype != np.int32 or warn.strides != (8,):
         raise TypeError("the warning counters must be data.warning.number (int32, stride 8)")
     ptr[P_WARN], dim[D_NWARN] = warn.__array_interface__["data"][0], warn.shape[0]
@@ -158,7 +165,7 @@ def static_rows(call: PeriodCall) -> tuple[np.ndarray, np.ndarray]:
     ):
         raise TypeError("xmat must be a contiguous float64 (nbody, 9) array")
     ptr[P_XMAT], dim[D_NBODY] = address_of(xmat), xmat.shape[0]
-    lo, hi = a[27], a[28]
+    lo, hi = a[_A["box_lo"]], a[_A["box_hi"]]
     for x in (lo, hi):
         if not (isinstance(x, np.ndarray) and x.flags.c_contiguous and x.ndim == 2) or (
             x.dtype != np.float64 or x.shape != lo.shape or x.shape[1] != 3
@@ -225,17 +232,17 @@ def run_periods(
             rows = cache[call.sim] = static_rows(call)
         p, d = ptr[w], dim[w]
         p[:], d[:] = rows
-        C, out_rows, fin = a[4], a[19], a[22]
-        d[D_N], d[D_STOP], d[D_FORWARD] = a[2], a[3], a[21]
+        C, out_rows, fin = a[_C], a[_ROWS], a[_FIN]
+        d[D_N], d[D_STOP], d[D_FORWARD] = a[_N], a[_STOP], a[_FORWARD]
         if C is not None:
             if not C.flags.c_contiguous:  # (float64 and 1-D: checked by period_call)
                 raise TypeError("the rate loop's state must be a contiguous array")
             d[D_HAS_C], d[D_NC], p[P_C] = 1, C.shape[0], address_of(C)
         p[P_ROWS], d[D_ROWS] = address_of(out_rows), out_rows.shape[0]
         p[P_FIN], d[D_FIN] = address_of(fin), fin.shape[0]
-        saved = a[30]  # (float64, 1-D, contiguous: the simulator's own buffers)
-        p[P_SAVED], d[D_NSAVED], d[D_SIG] = address_of(saved), saved.shape[0], a[31]
-        val[w] = a[5], a[6], a[7], a[8], a[10], a[11], a[16], a[17], a[29]
+        saved = a[_SAVED]  # (float64, 1-D, contiguous: the simulator's own buffers)
+        p[P_SAVED], d[D_NSAVED], d[D_SIG] = address_of(saved), saved.shape[0], a[_SIG]
+        val[w] = [a[i] for i in _VALUES]
     out = np.empty((n, 2), dtype=np.int64)
     if n:
         if threads is None:
